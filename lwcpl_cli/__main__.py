@@ -1,0 +1,3 @@
+from lwcpl_cli.cli.app import main
+
+main()

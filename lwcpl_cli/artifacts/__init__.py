@@ -1,0 +1,1 @@
+"""HDF5 artifacts: one module per artifact kind, the common machinery in :mod:`.hdf5`."""

@@ -1,0 +1,126 @@
+"""The dataset artifact (``schemas/dataset.schema.json``): demonstrations ready to estimate."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import h5py
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+
+KIND = "dataset"
+ROBOT_ATTRS = ("robot", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
+
+
+@dataclass
+class Circle:
+    """A 3-D circle: centre (3,) m, radius m, unit plane normal (3,), RMS residual m, laps."""
+
+    centre: NDArray[np.float64]
+    radius: float
+    normal: NDArray[np.float64]
+    rms: float = 0.0
+    laps: float = 0.0
+
+
+@dataclass
+class Demo:
+    """One demonstration: t (K,), q (K, n), u (K, n), optional wrench (K, 6)."""
+
+    name: str
+    t: NDArray[np.float64]
+    q: NDArray[np.float64]
+    u: NDArray[np.float64]
+    wrench: NDArray[np.float64] | None = None
+    circle: Circle | None = None
+    source: str = ""
+    source_sha256: str = ""
+    rate_hz: float = 0.0
+    crop_start: float = 0.0
+    crop_end: float = 0.0
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.q.shape[0])
+
+
+@dataclass
+class Dataset:
+    """Demonstrations of one robot; ``robot`` holds the attributes of ``Robot.describe()``."""
+
+    demos: list[Demo]
+    robot: dict[str, Any]
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.robot["joint_names"])
+
+    def demo(self, name: str) -> Demo:
+        for d in self.demos:
+            if d.name == name:
+                return d
+        raise KeyError(name)
+
+
+def write_dataset(path: PathLike, ds: Dataset, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
+    attrs = {**(provenance or {}), **{k: ds.robot[k] for k in ROBOT_ATTRS}}
+
+    def fill(f: h5py.File) -> None:
+        demos = f.create_group("demos", track_order=True)
+        for d in ds.demos:
+            _write_demo(demos.create_group(d.name), d)
+
+    write_artifact(path, KIND, fill, force=force, attrs=attrs)
+
+
+def _write_demo(g: h5py.Group, d: Demo) -> None:
+    for key in ("t", "q", "u"):
+        g.create_dataset(key, data=np.asarray(getattr(d, key), dtype=np.float64))
+    if d.wrench is not None:
+        g.create_dataset("wrench", data=np.asarray(d.wrench, dtype=np.float64))
+    for key in ("source", "source_sha256", "rate_hz", "crop_start", "crop_end"):
+        g.attrs[key] = getattr(d, key)
+    if d.circle is not None:
+        c = d.circle
+        set_attr(g, "circle_centre", list(map(float, c.centre)))
+        g.attrs["circle_radius"] = float(c.radius)
+        set_attr(g, "circle_normal", list(map(float, c.normal)))
+        g.attrs["circle_rms"] = float(c.rms)
+        g.attrs["circle_laps"] = float(c.laps)
+
+
+def read_dataset(path: PathLike) -> Dataset:
+    with open_artifact(path, KIND) as f:
+        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS}
+        attrs = {k: get_attr(f, k) for k in f.attrs if k not in ROBOT_ATTRS}
+        demos = [_read_demo(name, g) for name, g in f["demos"].items()]
+    return Dataset(demos=demos, robot=robot, attrs=attrs)
+
+
+def _read_demo(name: str, g: h5py.Group) -> Demo:
+    circle = None
+    if "circle_radius" in g.attrs:
+        circle = Circle(
+            centre=np.asarray(get_attr(g, "circle_centre"), dtype=float),
+            radius=float(get_attr(g, "circle_radius")),
+            normal=np.asarray(get_attr(g, "circle_normal"), dtype=float),
+            rms=float(get_attr(g, "circle_rms", 0.0)),
+            laps=float(get_attr(g, "circle_laps", 0.0)),
+        )
+    return Demo(
+        name=name,
+        t=g["t"][()],
+        q=g["q"][()],
+        u=g["u"][()],
+        wrench=g["wrench"][()] if "wrench" in g else None,
+        circle=circle,
+        source=str(get_attr(g, "source", "")),
+        source_sha256=str(get_attr(g, "source_sha256", "")),
+        rate_hz=float(get_attr(g, "rate_hz", 0.0)),
+        crop_start=float(get_attr(g, "crop_start", 0.0)),
+        crop_end=float(get_attr(g, "crop_end", 0.0)),
+    )

@@ -1,0 +1,64 @@
+"""The ``lwcpl`` application: one module per command, joined here."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from lwcpl_cli import __version__
+from lwcpl_cli.cli import common
+
+app = typer.Typer(
+    name="lwcpl",
+    help=(
+        "Learn surface-task policies (wiping, polishing, writing) from robot demonstrations "
+        "and replay them on unseen surfaces (LWCPL).\n\n"
+        "Pipeline: ingest → estimate-constraints → fit-policy → evaluate → simulate; "
+        "or all at once with `lwcpl pipeline sample_logs/ --out runs/demo`."
+    ),
+    no_args_is_help=True,
+    add_completion=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode="rich",
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"lwcpl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    quiet: common.Quiet = False,
+    verbose: common.Verbose = False,
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks for errors.")] = False,
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")] = False,
+) -> None:
+    common.set_verbosity(quiet, verbose)
+    common.state.debug = debug or common.state.debug
+
+
+def _register() -> None:
+    # imported here so that `lwcpl --help` stays fast and each module owns its command
+    from lwcpl_cli.cli import benchmark, estimate, evaluate, fit, info, ingest, pipeline, simulate, synth
+
+    app.command("info")(info.info)
+    app.command("ingest")(ingest.ingest)
+    app.command("estimate-constraints")(estimate.estimate_constraints)
+    app.command("fit-policy")(fit.fit_policy)
+    app.command("fit", hidden=True, help="Alias of fit-policy.")(fit.fit_policy)
+    app.command("evaluate")(evaluate.evaluate)
+    app.command("simulate")(simulate.simulate)
+    app.command("synth")(synth.synth)
+    app.command("benchmark")(benchmark.benchmark)
+    app.command("pipeline")(pipeline.pipeline)
+
+
+_register()
+
+
+def main() -> None:
+    app()

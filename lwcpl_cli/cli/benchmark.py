@@ -1,0 +1,10 @@
+"""`lwcpl benchmark` (not built yet)."""
+
+from __future__ import annotations
+
+from lwcpl_cli.cli.common import not_built
+
+
+def benchmark() -> None:
+    """Not built yet."""
+    raise not_built("benchmark")

@@ -1,0 +1,10 @@
+"""`lwcpl evaluate` (not built yet)."""
+
+from __future__ import annotations
+
+from lwcpl_cli.cli.common import not_built
+
+
+def evaluate() -> None:
+    """Not built yet."""
+    raise not_built("evaluate")

@@ -1,0 +1,10 @@
+"""`lwcpl simulate` (not built yet)."""
+
+from __future__ import annotations
+
+from lwcpl_cli.cli.common import not_built
+
+
+def simulate() -> None:
+    """Not built yet."""
+    raise not_built("simulate")

@@ -1,0 +1,104 @@
+"""One exception tree for the whole tool; each class carries the exit code the CLI returns.
+
+Exit codes (documented in README.md):
+
+==== =====================================================================
+code meaning
+==== =====================================================================
+0    success
+1    a quality gate failed (``evaluate --max-*``, simulation thresholds)
+2    usage error or bad input (missing file, not a log, no joint topic, ...)
+3    completed with data loss (truncated log read as far as it goes)
+4    invalid artifact (not HDF5, wrong schema, wrong or missing schema_version)
+5    output exists (pass ``--force`` to overwrite)
+6    data cannot support the estimate (too few samples, zero actions, NaNs)
+7    simulation failed (surface never reached, contact lost, unstable)
+70   internal error (a bug: rerun with ``--debug`` for the traceback)
+==== =====================================================================
+"""
+
+from __future__ import annotations
+
+EXIT_OK = 0
+EXIT_GATE = 1
+EXIT_USAGE = 2
+EXIT_DATA_LOSS = 3
+EXIT_ARTIFACT = 4
+EXIT_OUTPUT_EXISTS = 5
+EXIT_DATA = 6
+EXIT_SIMULATION = 7
+EXIT_INTERNAL = 70
+
+
+class LwcplError(Exception):
+    """Base of every error lwcpl reports to a user."""
+
+    exit_code: int = EXIT_USAGE
+
+    def __init__(self, message: str, *, path: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.path = path
+
+    def __str__(self) -> str:
+        return self.message
+
+
+class UsageError(LwcplError, ValueError):
+    """An option or argument that cannot be used as given."""
+
+
+class InputNotFound(LwcplError, FileNotFoundError):
+    """A named input file does not exist."""
+
+
+class LogError(LwcplError):
+    """A log cannot be read or does not hold what is needed."""
+
+
+class TopicError(LogError):
+    """No suitable topic, or several candidates and none chosen."""
+
+    def __init__(self, message: str, *, topic: str | None = None, path: str | None = None) -> None:
+        super().__init__(message, path=path)
+        self.topic = topic
+
+
+class ArtifactError(LwcplError):
+    """An HDF5 artifact that is missing, malformed or of the wrong schema."""
+
+    exit_code = EXIT_ARTIFACT
+
+
+class ArtifactNotFound(InputNotFound, ArtifactError):
+    exit_code = EXIT_USAGE
+
+
+class OutputExists(LwcplError, FileExistsError):
+    exit_code = EXIT_OUTPUT_EXISTS
+
+
+class EstimationError(LwcplError):
+    """The data cannot support the estimate asked for."""
+
+    exit_code = EXIT_DATA
+
+
+class NotFittedError(LwcplError, AttributeError):
+    """An estimator used before ``fit``."""
+
+    exit_code = EXIT_INTERNAL
+
+
+class SimulationError(LwcplError):
+    exit_code = EXIT_SIMULATION
+
+
+class GateFailed(LwcplError):
+    """A quality threshold was exceeded."""
+
+    exit_code = EXIT_GATE
+
+
+class DataLossWarning(UserWarning):
+    """Part of an input was unreadable; the rest was used."""

@@ -1,0 +1,163 @@
+"""Robot models by name or URDF, with the tool frame added (pinocchio ``model``, immutable).
+
+The tool frame is the tip frame moved by ``tool_offset`` (metres, in tip axes); it is part
+of the model and recorded in every artifact so that a policy is only replayed on the robot
+it was learned on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sysconfig
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.errors import UsageError
+
+DEFAULT_TOOL_OFFSET = (0.0, 0.0, 0.10)
+TOOL_FRAME = "lwcpl_tool"
+
+
+def _pybullet_data() -> Path:
+    import pybullet_data
+
+    return Path(pybullet_data.getDataPath())
+
+
+def _example_robot_data() -> Path:
+    # example-robot-data >= 6 ships only URDFs under the cmeel prefix (no Python loader).
+    root = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data"
+    return root / "robots"
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Where a named robot's URDF lives and which frame carries the tool."""
+
+    name: str
+    urdf: Path
+    tip_frame: str
+    arm_joints: tuple[str, ...] | None = None  # None: every actuated joint of the URDF
+
+
+def known_robots() -> dict[str, RobotSpec]:
+    erd = _example_robot_data()
+    panda_joints = tuple(f"panda_joint{i}" for i in range(1, 8))
+    return {
+        "iiwa": RobotSpec("iiwa", _pybullet_data() / "kuka_iiwa" / "model.urdf", "lbr_iiwa_link_7"),
+        "panda": RobotSpec(
+            "panda", erd / "panda_description" / "urdf" / "panda.urdf", "panda_link8", panda_joints
+        ),
+    }
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """A pinocchio model with the tool frame added. Build it with :func:`load_robot`."""
+
+    name: str
+    urdf: Path
+    urdf_sha256: str
+    tip_frame: str
+    tool_offset: NDArray[np.float64]
+    model: object = field(repr=False)  # pinocchio.Model
+    tool_frame_id: int = field(repr=False)
+    joint_names: tuple[str, ...] = ()
+    lower: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
+    upper: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
+
+    @property
+    def nq(self) -> int:
+        return len(self.joint_names)
+
+    def new_data(self) -> object:
+        """Fresh pinocchio scratch data (one per thread or loop)."""
+        return self.model.createData()  # type: ignore[attr-defined]
+
+    def describe(self) -> dict[str, object]:
+        """What artifacts record about the robot."""
+        return {
+            "robot": self.name,
+            "urdf": str(self.urdf),
+            "urdf_sha256": self.urdf_sha256,
+            "tip_frame": self.tip_frame,
+            "tool_offset": [float(v) for v in self.tool_offset],
+            "joint_names": list(self.joint_names),
+        }
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def load_robot(
+    name: str | None = "iiwa",
+    *,
+    urdf: str | os.PathLike[str] | None = None,
+    tip_frame: str | None = None,
+    tool_offset: tuple[float, float, float] | NDArray[np.float64] = DEFAULT_TOOL_OFFSET,
+) -> Robot:
+    """Load a robot by name (``iiwa``, ``panda``) or from ``urdf`` + ``tip_frame``."""
+    import pinocchio as pin
+
+    spec = _resolve_spec(name, urdf, tip_frame)
+    if not spec.urdf.is_file():
+        raise UsageError(f"URDF not found: {spec.urdf}", path=str(spec.urdf))
+    try:
+        model = pin.buildModelFromUrdf(str(spec.urdf))
+    except Exception as exc:  # pinocchio raises bare RuntimeError/ValueError on bad URDFs
+        raise UsageError(f"cannot parse URDF {spec.urdf}: {exc}", path=str(spec.urdf)) from exc
+    model = _reduce_to_arm(pin, model, spec)
+    offset = np.asarray(tool_offset, dtype=float).reshape(3)
+    frame_id = _add_tool_frame(pin, model, spec, offset)
+    names = tuple(model.names[1:])
+    return Robot(
+        name=spec.name,
+        urdf=spec.urdf,
+        urdf_sha256=_sha256(spec.urdf),
+        tip_frame=spec.tip_frame,
+        tool_offset=offset,
+        model=model,
+        tool_frame_id=frame_id,
+        joint_names=names,
+        lower=np.array(model.lowerPositionLimit, dtype=float),
+        upper=np.array(model.upperPositionLimit, dtype=float),
+    )
+
+
+def _resolve_spec(name: str | None, urdf: object, tip_frame: str | None) -> RobotSpec:
+    if urdf is not None:
+        if not tip_frame:
+            raise UsageError("--urdf needs --tip-frame NAME (the link that carries the tool)")
+        path = Path(urdf)  # type: ignore[arg-type]
+        return RobotSpec(name or path.stem, path, tip_frame)
+    robots = known_robots()
+    if name not in robots:
+        raise UsageError(f"unknown robot {name!r}; expected one of {', '.join(robots)} or --urdf PATH")
+    spec = robots[name]
+    return RobotSpec(spec.name, spec.urdf, tip_frame or spec.tip_frame, spec.arm_joints)
+
+
+def _reduce_to_arm(pin: object, model: object, spec: RobotSpec) -> object:
+    if spec.arm_joints is None:
+        return model
+    lock = [model.getJointId(n) for n in model.names[1:] if n not in spec.arm_joints]  # type: ignore[attr-defined]
+    if not lock:
+        return model
+    q0 = pin.neutral(model)  # type: ignore[attr-defined]
+    return pin.buildReducedModel(model, lock, q0)  # type: ignore[attr-defined]
+
+
+def _add_tool_frame(pin: object, model: object, spec: RobotSpec, offset: NDArray[np.float64]) -> int:
+    if not model.existFrame(spec.tip_frame):  # type: ignore[attr-defined]
+        frames = [f.name for f in model.frames]  # type: ignore[attr-defined]
+        raise UsageError(f"tip frame {spec.tip_frame!r} not in {spec.urdf.name}; frames are {', '.join(frames)}")
+    tip = model.getFrameId(spec.tip_frame)  # type: ignore[attr-defined]
+    parent = model.frames[tip]  # type: ignore[attr-defined]
+    placement = parent.placement * pin.SE3(np.eye(3), offset)  # type: ignore[attr-defined]
+    frame = pin.Frame(TOOL_FRAME, parent.parentJoint, tip, placement, pin.FrameType.OP_FRAME)  # type: ignore[attr-defined]
+    return int(model.addFrame(frame))  # type: ignore[attr-defined]

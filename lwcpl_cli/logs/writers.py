@@ -1,0 +1,276 @@
+"""Write a :class:`JointLog` as a robot log, in every container and encoding lwcpl reads.
+
+Formats (``write_log(..., format=...)``):
+
+================ ======================================================================
+mcap-ros2        MCAP, profile ros2, ``cdr`` messages, ``ros2msg`` schemas (default)
+mcap-ros1        MCAP, profile ros1, ``ros1`` messages, ``ros1msg`` schemas
+mcap-json        MCAP, ``json`` messages, ``jsonschema`` schemas named like the ROS types
+mcap-protobuf    MCAP, ``protobuf`` messages (lwcpl.JointState / lwcpl.WrenchStamped)
+bag              ROS 1 bag (compression none / bz2 / lz4; "zstd" falls back to lz4)
+rosbag2-db3      ROS 2 bag directory, sqlite3 storage (uncompressed)
+rosbag2-mcap     ROS 2 bag directory, MCAP storage (uncompressed)
+================ ======================================================================
+
+Topics: ``log.joint_topic`` (sensor_msgs/msg/JointState) and, when ``log.wrench`` is not
+None, ``log.wrench_topic`` (geometry_msgs/msg/WrenchStamped, frame ``log.wrench_frame``).
+Log time is ``t_ns``; the header stamp is ``header_ns`` (or ``t_ns``). Messages of all
+topics are written in log-time order. The output appears atomically (written beside the
+target, then renamed) and an existing one is replaced only with ``force``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.errors import OutputExists, UsageError
+from lwcpl_cli.logs import protobuf as pb
+from lwcpl_cli.logs import ros
+from lwcpl_cli.logs.model import JointLog
+
+PathLike = str | os.PathLike[str]
+MCAP_COMPRESSION = ("zstd", "lz4", "none")
+BAG_COMPRESSION = ("lz4", "bz2", "none")
+
+
+@dataclass
+class Stream:
+    """One topic ready to write: payloads as rows of bytes, in the stream's own order."""
+
+    topic: str
+    typename: str  # ROS type name, or the protobuf full name
+    log_ns: NDArray[np.int64]
+    payloads: Sequence[bytes] | NDArray[np.uint8]
+
+
+def write_log(path: PathLike, log: JointLog, *, format: str = "mcap-ros2", compression: str = "zstd", force: bool = False) -> Path:
+    """Write ``log`` to ``path`` in ``format``; return the path written.
+
+    Raises OutputExists when ``path`` exists and not ``force``; UsageError for an unknown
+    format or compression. Nothing is left at ``path`` when writing fails.
+    """
+    if format not in FORMATS:
+        raise UsageError(f"unknown log format {format!r}; expected one of {', '.join(FORMATS)}")
+    out = Path(path)
+    if (out.exists() or out.is_symlink()) and not force:
+        raise OutputExists(f"output exists: {out}; pass --force to overwrite it", path=str(out))
+    writer = FORMATS[format]
+    with _atomic(out) as tmp:
+        writer(tmp, log, compression)
+    return out
+
+
+# ---------------------------------------------------------------- payloads per encoding
+
+
+def _header_ns(log: JointLog) -> NDArray[np.int64]:
+    return np.asarray(log.header_ns if log.header_ns is not None else log.t_ns, dtype=np.int64)
+
+
+def _ros_streams(log: JointLog, ros_version: ros.RosVersion) -> list[Stream]:
+    vel = log.velocity is not None
+    tpl = ros.joint_state_template(tuple(log.joint_names), ros_version, vel)
+    blocks = [log.position] + ([log.velocity] if vel else [])  # type: ignore[list-item]
+    streams = [Stream(log.joint_topic, ros.JOINT_STATE, np.asarray(log.t_ns), tpl.fill(_header_ns(log), blocks))]
+    if log.wrench is not None and log.wrench_t_ns is not None:
+        wt = np.asarray(log.wrench_t_ns, dtype=np.int64)
+        wtpl = ros.wrench_template(log.wrench_frame, ros_version)
+        streams.append(Stream(log.wrench_topic, ros.WRENCH_STAMPED, wt, wtpl.fill(wt, [log.wrench])))
+    return streams
+
+
+def _stamp_dict(ns: int) -> dict[str, int]:
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    return {"sec": sec, "nanosec": nsec}
+
+
+def _json_streams(log: JointLog) -> list[Stream]:
+    names = list(log.joint_names)
+    vel = log.velocity
+    rows = [
+        json.dumps(
+            {
+                "header": {"stamp": _stamp_dict(h), "frame_id": ""},
+                "name": names,
+                "position": log.position[i].tolist(),
+                "velocity": vel[i].tolist() if vel is not None else [],
+                "effort": [],
+            }
+        ).encode()
+        for i, h in enumerate(_header_ns(log))
+    ]
+    streams = [Stream(log.joint_topic, ros.JOINT_STATE, np.asarray(log.t_ns), rows)]
+    if log.wrench is not None and log.wrench_t_ns is not None:
+        streams.append(Stream(log.wrench_topic, ros.WRENCH_STAMPED, np.asarray(log.wrench_t_ns), _json_wrenches(log)))
+    return streams
+
+
+def _json_wrenches(log: JointLog) -> list[bytes]:
+    assert log.wrench is not None and log.wrench_t_ns is not None  # checked by the caller
+    out = []
+    for t, w in zip(log.wrench_t_ns, log.wrench.tolist(), strict=True):
+        msg = {
+            "header": {"stamp": _stamp_dict(t), "frame_id": log.wrench_frame},
+            "wrench": {"force": dict(zip("xyz", w[:3], strict=True)), "torque": dict(zip("xyz", w[3:], strict=True))},
+        }
+        out.append(json.dumps(msg).encode())
+    return out
+
+
+def _pb_streams(log: JointLog) -> list[Stream]:
+    cls = pb.message_classes()
+    names, vel = list(log.joint_names), log.velocity
+    rows = []
+    for i, h in enumerate(_header_ns(log)):
+        m = cls[pb.JOINT_STATE](name=names, position=log.position[i].tolist(), velocity=vel[i].tolist() if vel is not None else [])
+        m.timestamp.FromNanoseconds(int(h))
+        rows.append(m.SerializeToString())
+    streams = [Stream(log.joint_topic, pb.JOINT_STATE, np.asarray(log.t_ns), rows)]
+    if log.wrench is not None and log.wrench_t_ns is not None:
+        vec = cls[f"{pb.PACKAGE}.Vector3"]
+        wrows = []
+        for t, w in zip(log.wrench_t_ns, log.wrench.tolist(), strict=True):
+            m = cls[pb.WRENCH_STAMPED](frame_id=log.wrench_frame, force=vec(x=w[0], y=w[1], z=w[2]), torque=vec(x=w[3], y=w[4], z=w[5]))
+            m.timestamp.FromNanoseconds(int(t))
+            wrows.append(m.SerializeToString())
+        streams.append(Stream(log.wrench_topic, pb.WRENCH_STAMPED, np.asarray(log.wrench_t_ns), wrows))
+    return streams
+
+
+# ---------------------------------------------------------------- schemas
+
+_JSON_SCHEMAS: dict[str, dict[str, Any]] = {
+    ros.JOINT_STATE: {
+        "type": "object",
+        "properties": {
+            "header": {"type": "object"},
+            "name": {"type": "array", "items": {"type": "string"}},
+            "position": {"type": "array", "items": {"type": "number"}},
+            "velocity": {"type": "array", "items": {"type": "number"}},
+            "effort": {"type": "array", "items": {"type": "number"}},
+        },
+    },
+    ros.WRENCH_STAMPED: {"type": "object", "properties": {"header": {"type": "object"}, "wrench": {"type": "object"}}},
+}
+
+
+def _schema_data(encoding: str, typename: str) -> tuple[str, bytes]:
+    """(schema encoding, schema bytes) for an MCAP schema record."""
+    if encoding == "cdr":
+        return "ros2msg", ros.msgdef(typename, 2)[0].encode()
+    if encoding == "ros1":
+        return "ros1msg", ros.msgdef(typename, 1)[0].encode()
+    if encoding == "json":
+        return "jsonschema", json.dumps(_JSON_SCHEMAS[typename]).encode()
+    from mcap_protobuf.schema import build_file_descriptor_set
+
+    return "protobuf", build_file_descriptor_set(pb.message_classes()[typename]).SerializeToString()
+
+
+# ---------------------------------------------------------------- containers
+
+
+def _merged(streams: list[Stream]) -> Iterator[tuple[int, int, int]]:
+    """(stream index, row, log time) over all streams in log-time order (stable)."""
+    which = np.concatenate([np.full(len(s.log_ns), i) for i, s in enumerate(streams)])
+    rows = np.concatenate([np.arange(len(s.log_ns)) for s in streams])
+    times = np.concatenate([np.asarray(s.log_ns, dtype=np.int64) for s in streams])
+    order = np.argsort(times, kind="stable")
+    return zip(which[order].tolist(), rows[order].tolist(), times[order].tolist(), strict=True)
+
+
+def _payload(s: Stream, row: int) -> bytes:
+    p = s.payloads[row]
+    return p.tobytes() if isinstance(p, np.ndarray) else p
+
+
+def _write_mcap(path: Path, streams: list[Stream], encoding: str, profile: str, compression: str) -> None:
+    from mcap.writer import CompressionType, Writer
+
+    if compression not in MCAP_COMPRESSION:
+        raise UsageError(f"unknown MCAP compression {compression!r}; expected one of {', '.join(MCAP_COMPRESSION)}")
+    with open(path, "wb") as fh:
+        w = Writer(fh, compression=CompressionType[compression.upper()])
+        w.start(profile=profile, library="lwcpl")
+        channels = []
+        for s in streams:
+            sch_enc, sch_data = _schema_data(encoding, s.typename)
+            sid = w.register_schema(name=s.typename, encoding=sch_enc, data=sch_data)
+            channels.append(w.register_channel(topic=s.topic, message_encoding=encoding, schema_id=sid))
+        seq = [0] * len(streams)
+        for i, row, t in _merged(streams):
+            w.add_message(channel_id=channels[i], log_time=t, publish_time=t, sequence=seq[i], data=_payload(streams[i], row))
+            seq[i] += 1
+        w.finish()
+
+
+def _write_bag(path: Path, streams: list[Stream], compression: str) -> None:
+    from rosbags.rosbag1 import Writer
+
+    comp = "lz4" if compression == "zstd" else compression
+    if comp not in BAG_COMPRESSION:
+        raise UsageError(f"unknown ROS 1 bag compression {compression!r}; expected one of {', '.join(BAG_COMPRESSION)}")
+    w = Writer(path)
+    if comp != "none":
+        w.set_compression(Writer.CompressionFormat[comp.upper()])
+    w.open()
+    try:
+        conns = [w.add_connection(s.topic, s.typename, typestore=ros.typestore(1)) for s in streams]
+        for i, row, t in _merged(streams):
+            w.write(conns[i], t, _payload(streams[i], row))
+    finally:
+        w.close()
+
+
+def _write_rosbag2(path: Path, streams: list[Stream], storage: str) -> None:
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    w = Writer(path, version=9, storage_plugin=StoragePlugin[storage])
+    w.open()
+    try:
+        conns = [w.add_connection(s.topic, s.typename, typestore=ros.typestore(2)) for s in streams]
+        for i, row, t in _merged(streams):
+            w.write(conns[i], t, _payload(streams[i], row))
+    finally:
+        w.close()
+
+
+FORMATS: dict[str, Callable[[Path, JointLog, str], None]] = {
+    "mcap-ros2": lambda p, log, c: _write_mcap(p, _ros_streams(log, 2), "cdr", "ros2", c),
+    "mcap-ros1": lambda p, log, c: _write_mcap(p, _ros_streams(log, 1), "ros1", "ros1", c),
+    "mcap-json": lambda p, log, c: _write_mcap(p, _json_streams(log), "json", "", c),
+    "mcap-protobuf": lambda p, log, c: _write_mcap(p, _pb_streams(log), "protobuf", "", c),
+    "bag": lambda p, log, c: _write_bag(p, _ros_streams(log, 1), c),
+    "rosbag2-db3": lambda p, log, c: _write_rosbag2(p, _ros_streams(log, 2), "SQLITE3"),
+    "rosbag2-mcap": lambda p, log, c: _write_rosbag2(p, _ros_streams(log, 2), "MCAP"),
+}
+
+
+@contextlib.contextmanager
+def _atomic(out: Path) -> Iterator[Path]:
+    """A path inside a private temp folder beside ``out``, moved onto ``out`` on success.
+
+    A folder rather than a file so that ROS 2 bag directories (whose storage file is named
+    after the directory) get their final names while still hidden.
+    """
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        tmp = tmpdir / out.name
+        yield tmp
+        if out.is_dir() and not out.is_symlink():
+            old = tmpdir / ".replaced"
+            os.replace(out, old)  # a directory cannot be renamed onto a non-empty one
+        os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)

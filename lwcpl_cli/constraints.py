@@ -1,0 +1,185 @@
+"""Closed-form constraint estimation and the task / null-space split (Section II, eqs. 8-16).
+
+For one demonstration (one constraint), H = [Φ_A(x)u; −Φ_b(x)] has shape w × K. The
+constraint rows W̃ = [W̃_A W̃_b] (s × w) span the left null space of H: the left singular
+vectors of its s smallest singular values (eq. 13). Then Ã(x) = W̃_A Φ_A(x),
+b̃(x) = W̃_b Φ_b(x), Ñ(x) = I − Ã⁺Ã (eq. 5), ns_ũ = Ñu, ts_ũ = u − ns_ũ (eqs. 14-16).
+W̃ is known only up to an invertible s × s mixing; Ñ does not depend on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.errors import EstimationError, UsageError
+from lwcpl_cli.kinematics import ToolStates, tool_states
+from lwcpl_cli.regressors import constraint_regressors, h_columns
+from lwcpl_cli.robots import Robot
+
+Array = NDArray[np.float64]
+
+#: a singular-value gap (ratio) below this is "no clear cut" in the diagnostics
+CLEAR_GAP = 10.0
+METHODS = ("svd", "gram")
+
+
+@dataclass
+class RankDiagnosis:
+    """How many singular values of H look like zero, and what that says."""
+
+    singular_values: Array  # (w,), descending
+    s_auto: int  # number of constraints at the largest relative gap
+    gap_ratio: float  # σ_{w-s} / σ_{w-s+1} at the automatic cut
+    s_used: int
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class ConstraintEstimate:
+    """The estimate for one demonstration; arrays batched over its K samples."""
+
+    W: Array  # (s, w), rows orthonormal
+    w_a: int  # columns of W that multiply Φ_A u
+    diagnosis: RankDiagnosis
+    A: Array  # (K, s, n)
+    b: Array  # (K, s)
+    N: Array  # (K, n, n)
+    ns_u: Array  # (K, n)
+    ts_u: Array  # (K, n)
+
+    @property
+    def rank(self) -> int:
+        return self.diagnosis.s_used
+
+    @property
+    def singular_values(self) -> Array:
+        return self.diagnosis.singular_values
+
+    @property
+    def warnings(self) -> list[str]:
+        return self.diagnosis.warnings
+
+
+def check_samples(q: Array, u: Array, w: int, name: str = "demonstration") -> None:
+    """Refuse data that cannot define a constraint; say what is wrong with it."""
+    if q.ndim != 2 or u.shape != q.shape:
+        raise EstimationError(f"{name}: expected q and u of the same shape (K, n), got {q.shape} and {u.shape}")
+    if not (np.isfinite(q).all() and np.isfinite(u).all()):
+        bad = int((~np.isfinite(q)).any(axis=1).sum() + (~np.isfinite(u)).any(axis=1).sum())
+        raise EstimationError(f"{name}: {bad} samples hold NaN or infinite values; re-run ingest to drop them")
+    if q.shape[0] < w:
+        raise EstimationError(
+            f"{name}: {q.shape[0]} samples, fewer than the {w} regressors (w); record a longer demonstration"
+        )
+    if not np.any(np.abs(u) > 0):
+        raise EstimationError(f"{name}: every action u is zero; the robot did not move")
+
+
+def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Array]:
+    """Singular values (w,) of H, descending, and its left singular vectors as rows Uᵀ (w, w).
+
+    ``h_rows`` is Hᵀ, shape (K, w). ``svd`` is an economy SVD of Hᵀ (K × w, never K × K);
+    ``gram`` an eigendecomposition of H Hᵀ (w × w), 3-5× faster but with squared conditioning.
+    The closed-form W̃ (eq. 13) is the last s rows of Uᵀ.
+    """
+    if method == "svd":
+        _, sv, vh = np.linalg.svd(h_rows, full_matrices=False)
+        return sv, vh
+    if method == "gram":
+        evals, evecs = np.linalg.eigh(h_rows.T @ h_rows)
+        return np.sqrt(np.clip(evals[::-1], 0.0, None)), evecs[:, ::-1].T
+    raise UsageError(f"unknown SVD method {method!r}; expected one of {', '.join(METHODS)}")
+
+
+def diagnose_rank(sv: Array, n: int, s_expected: int | None, s_given: int | None) -> RankDiagnosis:
+    """Pick s at the largest relative gap among cuts that leave 1..n-1 constraints."""
+    w = sv.shape[0]
+    floor = max(float(sv[0]), 1e-300) * 1e-16
+    logs = np.log10(np.maximum(sv, floor))
+    s_range = np.arange(1, min(n, w))  # s constraints: cut between σ_{w-s-1} and σ_{w-s} (0-based)
+    gaps = logs[w - s_range - 1] - logs[w - s_range]
+    best = int(np.argmax(gaps))
+    s_auto, ratio = int(s_range[best]), float(10 ** gaps[best])
+    s_used = s_given if s_given is not None else s_auto
+    return RankDiagnosis(sv, s_auto, ratio, s_used, _rank_warnings(w, s_auto, ratio, s_expected, s_given))
+
+
+def _rank_warnings(w: int, s_auto: int, ratio: float, s_expected: int | None, s_given: int | None) -> list[str]:
+    out: list[str] = []
+    if ratio < CLEAR_GAP:
+        out.append(
+            f"no clear gap in the singular values of H (largest ratio {ratio:.3g} at s = {s_auto}); "
+            "the constraint is poorly determined: check the regressors or give --rank"
+        )
+    target = s_given if s_given is not None else s_expected
+    if target is None or ratio < CLEAR_GAP:
+        return out
+    if s_auto > target:
+        out.append(
+            f"H has {s_auto} near-zero singular values, more than the {target} constraints "
+            f"(rank(H) = {w - s_auto} < w − s = {w - target}): the regressors are over-parametrised "
+            "or the data are not rich enough (the demonstration never leaves the surface task's zero)"
+        )
+    elif s_auto < target:
+        out.append(
+            f"H has only {s_auto} near-zero singular values, fewer than the {target} constraints "
+            f"(rank(H) = {w - s_auto} > w − s = {w - target}): the regressors are under-parametrised or wrong "
+            "(try --phi-b flat+quadratic)"
+        )
+    return out
+
+
+def null_space_projectors(a: Array, rcond: float = 1e-10) -> Array:
+    """Ñ = I − Ã⁺Ã for a stack of Ã (K, s, n): exact projector from the right singular vectors.
+
+    Directions with singular value below ``rcond``·max are treated as absent (the damped
+    limit of the pseudo-inverse), so a singular Ã never produces huge entries.
+    """
+    _, sv, vh = np.linalg.svd(a, full_matrices=False)  # vh: (K, s, n)
+    keep = sv > rcond * np.maximum(sv[:, :1], 1e-300)
+    v = vh * keep[:, :, None]
+    return np.eye(a.shape[2]) - np.einsum("ksi,ksj->kij", v, v)
+
+
+def estimate_constraint(
+    robot: Robot,
+    q: Array,
+    u: Array,
+    *,
+    rank: int | None = None,
+    phi_b: str = "flat",
+    method: str = "svd",
+    states: ToolStates | None = None,
+    expected_rank: int | None = 3,
+    name: str = "demonstration",
+) -> ConstraintEstimate:
+    """Closed-form constraint estimate of one demonstration (q, u: shape (K, n))."""
+    q = np.asarray(q, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if q.ndim == 2 and q.shape[1] != robot.nq:
+        raise EstimationError(f"{name}: q has {q.shape[1]} joints, the robot {robot.name} has {robot.nq}")
+    if rank is not None and not 1 <= rank < robot.nq:
+        raise UsageError(f"--rank must be between 1 and {robot.nq - 1} (s < n), got {rank}")
+    states = states if states is not None else tool_states(robot, q)
+    phi_a, phi_b_val = constraint_regressors(states, q, phi_b)
+    w = phi_a.shape[1] + phi_b_val.shape[1]
+    check_samples(q, u, w, name)
+    h_rows = h_columns(phi_a, u, phi_b_val)
+    if h_rows.shape[0] < h_rows.shape[1]:
+        raise EstimationError(f"{name}: {h_rows.shape[0]} samples, fewer than the {h_rows.shape[1]} regressors")
+    sv, ut = left_singular_vectors(h_rows, method)
+    diag = diagnose_rank(sv, robot.nq, expected_rank if phi_b.startswith("flat") else None, rank)
+    return split_with(ut[ut.shape[0] - diag.s_used :], phi_a, phi_b_val, u, diag)
+
+
+def split_with(W: Array, phi_a: Array, phi_b: Array, u: Array, diag: RankDiagnosis) -> ConstraintEstimate:
+    """Ã, b̃, Ñ and the split of u for given constraint rows W̃ (eqs. 5-7, 14-16)."""
+    w_a = phi_a.shape[1]
+    a = np.einsum("sa,kan->ksn", W[:, :w_a], phi_a)
+    b = phi_b @ W[:, w_a:].T
+    n_proj = null_space_projectors(a)
+    ns_u = np.einsum("kij,kj->ki", n_proj, u)
+    return ConstraintEstimate(W=W, w_a=w_a, diagnosis=diag, A=a, b=b, N=n_proj, ns_u=ns_u, ts_u=u - ns_u)

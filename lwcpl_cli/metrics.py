@@ -1,0 +1,65 @@
+"""Policy learning errors of Table II, and the ones computable from observations alone.
+
+All ground-truth metrics are normalised by K·σ²_π, σ²_π the summed per-dimension variance
+of the true policy π over the evaluated samples (arrays of shape (K, n)):
+
+- nUPE = Σ ‖π − π̃‖² / (K σ²_π)                               (unconstrained policy error)
+- nCPE = Σ ‖ns_u − N π̃‖² / (K σ²_π)                           (constrained policy error)
+- nCCE = Σ ‖ns_u − (ns_u ns_uᵀ / ‖ns_u‖²) π̃‖² / (K σ²_π)      (constraint-consistent error)
+
+Without ground truth the same forms are taken with the estimated ns_ũ and Ñ, normalised by
+the variance of ns_ũ: how much of the observed null-space motion the policy reproduces.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+def policy_variance(pi: Array) -> float:
+    """σ²_π: the summed per-dimension variance of π over the samples."""
+    return float(np.var(pi, axis=0).sum())
+
+
+def _normalised(err: Array, k: int, var: float) -> float:
+    return float(np.einsum("ki,ki->", err, err) / (k * var)) if var > 0 else float("nan")
+
+
+def project(projectors: Array, v: Array) -> Array:
+    return np.einsum("kij,kj->ki", projectors, v)
+
+
+def one_d_projection(ns: Array, v: Array) -> Array:
+    """(ns nsᵀ/‖ns‖²) v per sample; zero where ns is zero."""
+    norm2 = np.einsum("ki,ki->k", ns, ns)
+    coef = np.einsum("ki,ki->k", ns, v) / np.where(norm2 > 0, norm2, np.inf)
+    return ns * coef[:, None]
+
+
+def nupe(pi: Array, pi_hat: Array) -> float:
+    return _normalised(pi - pi_hat, pi.shape[0], policy_variance(pi))
+
+
+def ncpe(ns: Array, projectors: Array, pi_hat: Array, pi: Array) -> float:
+    return _normalised(ns - project(projectors, pi_hat), ns.shape[0], policy_variance(pi))
+
+
+def ncce(ns: Array, pi_hat: Array, pi: Array) -> float:
+    return _normalised(ns - one_d_projection(ns, pi_hat), ns.shape[0], policy_variance(pi))
+
+
+def truth_metrics(pi: Array, ns: Array, projectors: Array, pi_hat: Array) -> dict[str, float]:
+    """nUPE, nCPE, nCCE of Table II against the true π, ns_u and N."""
+    return {"nUPE": nupe(pi, pi_hat), "nCPE": ncpe(ns, projectors, pi_hat, pi), "nCCE": ncce(ns, pi_hat, pi)}
+
+
+def observed_metrics(ns_hat: Array, n_hat: Array, pi_hat: Array) -> dict[str, float]:
+    """From observations alone: nCPE and nCCE with the estimated ns_ũ and Ñ, normalised by var(ns_ũ)."""
+    k, var = ns_hat.shape[0], policy_variance(ns_hat)
+    return {
+        "obs_nCPE": _normalised(ns_hat - project(n_hat, pi_hat), k, var),
+        "obs_nCCE": _normalised(ns_hat - one_d_projection(ns_hat, pi_hat), k, var),
+    }

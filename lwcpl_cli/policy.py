@@ -1,0 +1,254 @@
+"""Locally weighted policy learning from projected observations (Sections III-IV, eqs. 17-24).
+
+π̃(x) = Σ_m w_m(x) Ψ(x) b_m / Σ_m w_m(x), w_m(x) = exp(−½ (x − c_m)ᵀ D_m⁻¹ (x − c_m)).
+Each b_m minimises Σ_k w_m(x_k) ‖y_k − P_k Ψ(x_k) b_m‖² by weighted least squares (eq. 21):
+
+- ``lwcpl``: y = ns_ũ, P_k = Ñ(x_k), the estimated null-space projector (eq. 20);
+- ``lwccl``: y = ns_ũ, P_k = ns_ũ ns_ũᵀ / ‖ns_ũ‖², the 1-D projection (Howard et al.);
+- ``dpl``:   y = u (raw), P_k = I (direct policy learning).
+
+Shapes: K samples, n joints, M local models, P parameters per model (Ψ has shape (K, n, P)).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.cluster.vq import kmeans2
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
+from lwcpl_cli.kinematics import ToolStates, tool_states
+from lwcpl_cli.regressors import PolicyFeatures, check_psi
+from lwcpl_cli.robots import Robot
+
+Array = NDArray[np.float64]
+METHODS = ("lwcpl", "lwccl", "dpl")
+
+
+@dataclass(frozen=True)
+class WipingContext:
+    """The circle to wipe: centre (3,) in world metres and radius in metres."""
+
+    centre: Array
+    radius: float
+
+
+@dataclass
+class ReceptiveFields:
+    """Gaussian receptive fields: centres (M, n) and per-dimension widths σ (M, n)."""
+
+    centres: Array
+    widths: Array
+
+    @property
+    def n_models(self) -> int:
+        return int(self.centres.shape[0])
+
+    def weights(self, q: Array) -> Array:
+        """w_m(x_k), shape (K, M)."""
+        z = (q[:, None, :] - self.centres[None]) / self.widths[None]
+        return np.exp(-0.5 * np.einsum("kmn,kmn->km", z, z))
+
+    def coverage(self, q: Array) -> float:
+        """The smallest, over samples, of the largest weight any model gives it."""
+        return float(self.weights(q).max(axis=1).min())
+
+
+def fit_receptive_fields(
+    q: Array,
+    *,
+    min_weight: float = 0.7,
+    initial_models: int = 25,
+    max_models: int = 300,
+    width: float = 1.0,
+    growth: float = 1.25,
+    seed: int = 0,
+) -> ReceptiveFields:
+    """k-means centres, widths σ = width · std(q); models added until coverage ≥ min_weight."""
+    scale = np.maximum(q.std(axis=0), 1e-6)
+    m = max(1, min(initial_models, max_models, q.shape[0]))
+    while True:
+        centres = _kmeans(q / scale, m, seed) * scale
+        fields = ReceptiveFields(centres, np.broadcast_to(width * scale, centres.shape).copy())
+        if fields.coverage(q) >= min_weight or m >= min(max_models, q.shape[0]):
+            return fields
+        m = min(max_models, q.shape[0], max(m + 1, math.ceil(m * growth)))
+
+
+def _kmeans(data: Array, m: int, seed: int) -> Array:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # empty clusters are dropped below
+        centres, labels = kmeans2(data, m, minit="++", rng=np.random.default_rng(seed))
+    used = np.unique(labels)
+    return centres[used]
+
+
+def projection_targets(method: str, y: Array, projectors: Array | None) -> Array | None:
+    """P_k of the method (K, n, n), or None for the identity (DPL)."""
+    if method == "lwcpl":
+        if projectors is None:
+            raise UsageError("method lwcpl needs the null-space projectors Ñ (run estimate-constraints)")
+        return projectors
+    if method == "lwccl":
+        norm2 = np.einsum("ki,ki->k", y, y)
+        unit = y / np.sqrt(np.where(norm2 > 0, norm2, 1.0))[:, None]
+        return np.einsum("ki,kj->kij", unit, unit)
+    return None
+
+
+def solve_local_models(r: Array, y: Array, weights: Array, *, ridge: float, cutoff: float) -> Array:
+    """b_m for every model by weighted least squares (eq. 21), shape (M, P).
+
+    ``r`` stacks R_k = P_k Ψ_k, shape (K, n, P); ``weights`` is (K, M). Samples whose weight
+    is below ``cutoff`` are left out of a model: they change its normal equations by less
+    than ``cutoff`` relative, and leaving them out makes each model a small GEMM.
+    """
+    k, n, p = r.shape
+    params = np.zeros((weights.shape[1], p))
+    eye = np.eye(p)
+    for m in range(weights.shape[1]):  # loop over models; each is one BLAS GEMM
+        idx = np.flatnonzero(weights[:, m] > cutoff)
+        if idx.size == 0:
+            continue
+        sw = np.sqrt(weights[idx, m])
+        rm = (r[idx] * sw[:, None, None]).reshape(-1, p)
+        ym = (y[idx] * sw[:, None]).reshape(-1)
+        gram = rm.T @ rm
+        lam = ridge * (np.trace(gram) / p + 1e-12)
+        try:
+            params[m] = cho_solve(cho_factor(gram + lam * eye), rm.T @ ym)
+        except LinAlgError:
+            params[m] = np.linalg.lstsq(gram + lam * eye, rm.T @ ym, rcond=None)[0]
+    return params
+
+
+def _context_arrays(k: int, centre: Any, radius: Any, context: WipingContext | None) -> tuple[Array, Array]:
+    if context is not None:
+        centre, radius = context.centre, context.radius
+    if centre is None:
+        raise UsageError("the policy regressors need the circle centre (a WipingContext or centre=)")
+    centre = np.broadcast_to(np.asarray(centre, dtype=float), (k, 3))
+    radius = np.broadcast_to(np.asarray(0.0 if radius is None else radius, dtype=float), (k,))
+    return centre, radius
+
+
+class LocallyWeightedPolicy:
+    """LWCPL / LWCCL / DPL policy with linear or wiping regressors (scikit-learn style).
+
+    Parameters are stored by ``__init__`` and checked by ``fit``; learned state ends in ``_``.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        *,
+        method: str = "lwcpl",
+        regressors: str = "wiping",
+        min_weight: float = 0.7,
+        initial_models: int = 25,
+        max_models: int = 300,
+        width: float = 1.0,
+        ridge: float = 1e-8,
+        weight_cutoff: float = 1e-4,
+        seed: int = 0,
+        fields: ReceptiveFields | None = None,
+    ) -> None:
+        self.robot = robot
+        self.method = method
+        self.regressors = regressors
+        self.min_weight = min_weight
+        self.initial_models = initial_models
+        self.max_models = max_models
+        self.width = width
+        self.ridge = ridge
+        self.weight_cutoff = weight_cutoff
+        self.seed = seed
+        self.fields = fields
+
+    def _check_params(self) -> None:
+        if self.method not in METHODS:
+            raise UsageError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
+        check_psi(self.regressors)
+        if not 0.0 < self.min_weight < 1.0:
+            raise UsageError(f"--min-weight must be in (0, 1), got {self.min_weight}")
+        if self.max_models < 1 or self.initial_models < 1:
+            raise UsageError("--max-models and the initial model count must be at least 1")
+        if self.width <= 0:
+            raise UsageError(f"--width must be positive, got {self.width}")
+
+    def fit(
+        self,
+        q: Array,
+        y: Array,
+        projectors: Array | None = None,
+        *,
+        centre: Array | None = None,
+        radius: Array | float | None = None,
+        states: ToolStates | None = None,
+    ) -> LocallyWeightedPolicy:
+        """Learn π̃ from q (K, n), targets y (K, n) and projectors P (K, n, n) where needed."""
+        self._check_params()
+        q, y = np.asarray(q, dtype=float), np.asarray(y, dtype=float)
+        if q.shape != y.shape or q.ndim != 2:
+            raise EstimationError(f"expected q and y of the same shape (K, n), got {q.shape} and {y.shape}")
+        if not (np.isfinite(q).all() and np.isfinite(y).all()):
+            raise EstimationError("training data hold NaN or infinite values")
+        psi = self._psi(q, centre, radius, None, states)
+        proj = projection_targets(self.method, y, projectors)
+        r = psi if proj is None else np.einsum("kij,kjp->kip", proj, psi)
+        fields = self.fields or fit_receptive_fields(
+            q,
+            min_weight=self.min_weight,
+            initial_models=self.initial_models,
+            max_models=self.max_models,
+            width=self.width,
+            seed=self.seed,
+        )
+        weights = fields.weights(q)
+        self.fields_ = fields
+        self.coverage_ = float(weights.max(axis=1).min())
+        self.n_models_ = fields.n_models
+        self.params_ = solve_local_models(r, y, weights, ridge=self.ridge, cutoff=self.weight_cutoff)
+        self.n_samples_ = int(q.shape[0])
+        if self.coverage_ < self.min_weight:
+            warnings.warn(
+                f"receptive fields reach a coverage of {self.coverage_:.2f} < --min-weight {self.min_weight} "
+                f"with --max-models {self.max_models}; raise --max-models or --width",
+                stacklevel=2,
+            )
+        return self
+
+    def _psi(self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None) -> Array:
+        centre_a, radius_a = _context_arrays(q.shape[0], centre, radius, context)
+        states = states if states is not None else tool_states(self.robot, q)
+        return check_psi(self.regressors)(PolicyFeatures(q, states, centre_a, radius_a))
+
+    def predict(
+        self,
+        q: Array,
+        context: WipingContext | None = None,
+        *,
+        centre: Array | None = None,
+        radius: Array | float | None = None,
+        states: ToolStates | None = None,
+    ) -> Array:
+        """π̃(x) for each row of q (K, n), shape (K, n)."""
+        if not hasattr(self, "params_"):
+            raise NotFittedError("this policy is not fitted yet; call fit() or read a policy artifact")
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        psi = self._psi(q, centre, radius, context, states)
+        w = self.fields_.weights(q)
+        total = w.sum(axis=1, keepdims=True)
+        # far from every centre the normalised mix is 0/0: fall back to the nearest model
+        far = total[:, 0] < 1e-300
+        if far.any():
+            w[far] = np.eye(w.shape[1])[np.argmax(np.log(np.maximum(w[far], 1e-320)), axis=1)]
+            total = w.sum(axis=1, keepdims=True)
+        mix = (w / total) @ self.params_
+        return np.einsum("knp,kp->kn", psi, mix)

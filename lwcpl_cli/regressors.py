@@ -1,0 +1,132 @@
+"""Regressors of the constraint (Φ_A, Φ_b; eqs. 6-10, 27-28) and of the policy (Ψ; eqs. 18, 34-37).
+
+Notation: K samples, n joints, x = q. Tool frame from :mod:`lwcpl_cli.kinematics`.
+
+- Φ_A(x) = [∂t_T/∂q; ∂x_T/∂q; ∂y_T/∂q], shape (K, 9, n)              (eq. 27)
+- Φ_b(x) = [t_T; x_T; y_T; 1], shape (K, 10)                           (eq. 28)
+  ``flat+quadratic`` appends the second-order monomials q_i q_j (i ≤ j) (Section VI-B)
+- H(x, u) = [Φ_A(x) u; −Φ_b(x)], shape (K, w)                          (eq. 10)
+- ρ plane: J_ρ = [x_Tᵀ ∂t_T/∂q; y_Tᵀ ∂t_T/∂q], shape (K, 2, n)         (eq. 31)
+- c_ρ = [x_Tᵀ (c − t_T), y_Tᵀ (c − t_T)], the circle centre in the tool plane, (K, 2)
+- linear Ψ = [xᵀ c_ρᵀ 1] ⊗ I_n, wiping Ψ = [J_ρ⁺ Ψ_κ, N_ρ Ψ_γ]         (eqs. 34-37)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.errors import UsageError
+from lwcpl_cli.kinematics import ToolStates, tool_point_jacobian
+
+Array = NDArray[np.float64]
+
+
+def phi_b_flat(states: ToolStates, q: Array) -> Array:
+    """[t_T; x_T; y_T; 1] of eq. 28, shape (K, 10)."""
+    ones = np.ones((q.shape[0], 1))
+    return np.concatenate([states.position, states.x_axis, states.y_axis, ones], axis=1)
+
+
+def quadratic_monomials(q: Array) -> Array:
+    """q_i q_j for i ≤ j, shape (K, n(n+1)/2)."""
+    i, j = np.triu_indices(q.shape[1])
+    return q[:, i] * q[:, j]
+
+
+def phi_b_flat_quadratic(states: ToolStates, q: Array) -> Array:
+    return np.concatenate([phi_b_flat(states, q), quadratic_monomials(q)], axis=1)
+
+
+PHI_B: dict[str, Callable[[ToolStates, Array], Array]] = {
+    "flat": phi_b_flat,
+    "flat+quadratic": phi_b_flat_quadratic,
+}
+
+
+def check_phi_b(name: str) -> Callable[[ToolStates, Array], Array]:
+    if name not in PHI_B:
+        raise UsageError(f"unknown Φ_b regressors {name!r}; expected one of {', '.join(PHI_B)}")
+    return PHI_B[name]
+
+
+def h_columns(phi_a: Array, u: Array, phi_b: Array) -> Array:
+    """The columns of H (eq. 11) as rows: [Φ_A u, −Φ_b], shape (K, w)."""
+    return np.concatenate([np.einsum("kan,kn->ka", phi_a, u), -phi_b], axis=1)
+
+
+def constraint_regressors(states: ToolStates, q: Array, phi_b: str = "flat") -> tuple[Array, Array]:
+    """Φ_A (K, 9, n) and Φ_b (K, w_b) for the named Φ_b set."""
+    return tool_point_jacobian(states), check_phi_b(phi_b)(states, q)
+
+
+# --- policy regressors ------------------------------------------------------------------
+
+
+def tool_plane_jacobian(states: ToolStates) -> Array:
+    """J_ρ of eq. 31: tool-point velocity along x_T and y_T, shape (K, 2, n)."""
+    jv = states.jacobian[:, :3, :]
+    return np.einsum("kia,kin->kan", states.rotation[:, :, :2], jv)
+
+
+def circle_in_tool_plane(states: ToolStates, centre: Array) -> Array:
+    """c_ρ: circle centre (world, (3,) or (K, 3)) in tool x/y coordinates, shape (K, 2)."""
+    d = np.broadcast_to(centre, states.position.shape) - states.position
+    return np.einsum("kia,ki->ka", states.rotation[:, :, :2], d)
+
+
+def damped_pinv(a: Array, damping: float = 1e-6) -> Array:
+    """Batched damped pseudo-inverse aᵀ (a aᵀ + λ² I)⁻¹ for wide a, shape (K, m, n) -> (K, n, m)."""
+    gram = a @ np.swapaxes(a, 1, 2)
+    gram = gram + (damping**2) * np.eye(a.shape[1])
+    return np.swapaxes(np.linalg.solve(gram, a), 1, 2)
+
+
+@dataclass(frozen=True)
+class PolicyFeatures:
+    """What the policy regressors need at each sample: states and circle context."""
+
+    q: Array
+    states: ToolStates
+    centre: Array  # (K, 3)
+    radius: Array  # (K,)
+
+
+def linear_psi(f: PolicyFeatures) -> Array:
+    """Ψ = [xᵀ c_ρᵀ 1] ⊗ I_n, shape (K, n, n(n+3))."""
+    k, n = f.q.shape
+    phi = np.concatenate([f.q, circle_in_tool_plane(f.states, f.centre), np.ones((k, 1))], axis=1)
+    return np.einsum("kp,ij->kipj", phi, np.eye(n)).reshape(k, n, -1)
+
+
+def kappa_psi(c_rho: Array, radius: Array) -> Array:
+    """Ψ_κ of eq. 36: [c⊥_ρ, c_ρ (1 − r/‖c_ρ‖)], shape (K, 2, 2)."""
+    norm = np.maximum(np.linalg.norm(c_rho, axis=1), 1e-9)
+    perp = np.stack([-c_rho[:, 1], c_rho[:, 0]], axis=1)
+    radial = c_rho * (1.0 - radius / norm)[:, None]
+    return np.stack([perp, radial], axis=2)
+
+
+def wiping_psi(f: PolicyFeatures) -> Array:
+    """Ψ = [J_ρ⁺ Ψ_κ, N_ρ Ψ_γ] (eqs. 34-37), shape (K, n, 2 + n(n+1))."""
+    k, n = f.q.shape
+    j_rho = tool_plane_jacobian(f.states)
+    j_pinv = damped_pinv(j_rho)
+    n_rho = np.eye(n) - j_pinv @ j_rho
+    psi_k = j_pinv @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
+    phi = np.concatenate([f.q, np.ones((k, 1))], axis=1)
+    # N_ρ (φᵀ ⊗ I) = φᵀ ⊗ N_ρ, built without forming the Kronecker product
+    psi_g = np.einsum("kp,kij->kipj", phi, n_rho).reshape(k, n, -1)
+    return np.concatenate([psi_k, psi_g], axis=2)
+
+
+PSI: dict[str, Callable[[PolicyFeatures], Array]] = {"linear": linear_psi, "wiping": wiping_psi}
+
+
+def check_psi(name: str) -> Callable[[PolicyFeatures], Array]:
+    if name not in PSI:
+        raise UsageError(f"unknown policy regressors {name!r}; expected one of {', '.join(PSI)}")
+    return PSI[name]

@@ -1,0 +1,17 @@
+"""Closed-loop replay of a learned policy on a simulated KUKA iiwa (paper Section VI).
+
+Notation (paper eqs. 38-39, SIM_NOTES.md):
+
+- q (n,), u = q̇ (n,): joint positions (rad) and commanded joint speeds (rad/s).
+- t_T, R = [x_T y_T z_T]: tool point and tool axes in world coordinates (pinocchio ``oMf``).
+- w = [f; m] (6,): the wrench the tool exerts on the surface, about the tool point, in tool
+  axes (N, Nm); pressing into the surface gives f_z > 0.
+- e_F = [f_c − f_z, −m_x, −m_y] (eq. 38), the force/torque alignment error.
+- J̄_T (6, n): geometric Jacobian [v; ω] at the tool point, world axes; J6 = diag(Rᵀ, Rᵀ) J̄_T
+  the same in tool axes; S (3, 6) selects [v_z, ω_x, ω_y], so J_F = S J6 (eq. 39).
+- u = J_F⁺ b + (I − J_F⁺ J_F) π̃(q) with b = Kp e_F (+ Kd ė_F).
+
+Modules: :mod:`.surfaces` (flat, cylinder, sphere), :mod:`.world` (PyBullet),
+:mod:`.controller` (eqs. 38-39), :mod:`.policies` (learned and stand-in null-space policies),
+:mod:`.run` (the loop), :mod:`.metrics`, :mod:`.recording` (MCAP), :mod:`.plot`.
+"""

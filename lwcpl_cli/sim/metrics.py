@@ -1,0 +1,128 @@
+"""Figures of a closed-loop run: contact, alignment, normal force, the wiped circle.
+
+All functions take the recorded arrays (K samples) and a mask of the samples to judge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.sim.surfaces import Surface
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FittedCircle:
+    """A 3-D circle: centre (3,) m, radius m, plane normal (3,), RMS residual m."""
+
+    centre: Array
+    radius: float
+    normal: Array
+    rms: float
+
+
+def fit_circle(points: Array) -> FittedCircle:
+    """Least-squares circle through ``points`` (K, 3): best plane by SVD, then Kåsa fit in it."""
+    mean = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - mean, full_matrices=False)
+    e1, e2, normal = vt[0], vt[1], vt[2]
+    xy = np.column_stack([(points - mean) @ e1, (points - mean) @ e2])
+    a = np.column_stack([2 * xy, np.ones(len(xy))])
+    sol, *_ = np.linalg.lstsq(a, (xy**2).sum(axis=1), rcond=None)
+    radius = float(np.sqrt(max(sol[2] + sol[0] ** 2 + sol[1] ** 2, 0.0)))
+    resid = np.linalg.norm(xy - sol[:2], axis=1) - radius
+    return FittedCircle(mean + sol[0] * e1 + sol[1] * e2, radius, normal, float(np.sqrt(np.mean(resid**2))))
+
+
+def alignment_error_deg(rotation: Array, position: Array, surface: Surface) -> Array:
+    """Angle between the tool z axis and the inward surface normal at the tool, degrees (K,)."""
+    normals = surface.normals_at(position)
+    cos = np.clip(-np.einsum("ki,ki->k", rotation[:, :, 2], normals), -1.0, 1.0)
+    return np.degrees(np.arccos(cos))
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """What ``lwcpl simulate`` prints and ``--json`` returns (SI units, angles in degrees)."""
+
+    first_contact_s: float
+    contact_fraction: float
+    alignment_mean_deg: float
+    alignment_max_deg: float
+    force_mean: float
+    force_std: float
+    force_target: float
+    force_error_pct: float
+    circle_radius: float
+    circle_radius_asked: float
+    circle_radius_error_pct: float
+    circle_centre_offset: float
+    circle_rms: float
+    steps: int
+    sim_seconds: float
+    wall_seconds: float
+    real_time_factor: float
+    settle_s: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def compute_metrics(
+    rec: dict[str, Array],
+    surface: Surface,
+    *,
+    first: int,
+    force_target: float,
+    centre: Array,
+    radius: float,
+    settle_s: float,
+    wall_seconds: float,
+) -> Metrics:
+    """Metrics of record ``rec`` (keys t, position, rotation, wrench, contact) after step ``first``.
+
+    Contact is judged over every step after first contact; force and alignment over the steps
+    after ``settle_s`` more seconds; the circle over the second half of the in-contact time.
+    """
+    t = rec["t"]
+    after = np.arange(len(t)) >= first
+    settled = after & (t >= t[first] + settle_s)
+    if not settled.any():
+        settled = after
+    tail = after & (t >= 0.5 * (t[first] + t[-1]))
+    align = alignment_error_deg(rec["rotation"][settled], rec["position"][settled], surface)
+    fz = rec["wrench"][settled, 2]
+    circle = fit_circle(rec["position"][tail]) if tail.sum() >= 8 else FittedCircle(np.full(3, np.nan), np.nan, np.full(3, np.nan), np.nan)
+    sim_s = float(t[-1] - t[0] + (t[1] - t[0] if len(t) > 1 else 0.0))
+    return Metrics(
+        first_contact_s=float(t[first]),
+        contact_fraction=float(rec["contact"][after].mean()),
+        alignment_mean_deg=float(align.mean()),
+        alignment_max_deg=float(align.max()),
+        force_mean=float(fz.mean()),
+        force_std=float(fz.std()),
+        force_target=float(force_target),
+        force_error_pct=float(100 * (fz.mean() - force_target) / force_target),
+        circle_radius=circle.radius,
+        circle_radius_asked=float(radius),
+        circle_radius_error_pct=float(100 * (circle.radius - radius) / radius),
+        circle_centre_offset=float(np.linalg.norm(_on_plane(circle, centre) - circle.centre)),
+        circle_rms=circle.rms,
+        steps=int(len(t)),
+        sim_seconds=sim_s,
+        wall_seconds=float(wall_seconds),
+        real_time_factor=float(sim_s / wall_seconds) if wall_seconds > 0 else float("inf"),
+        settle_s=float(settle_s),
+    )
+
+
+def _on_plane(circle: FittedCircle, point: Array) -> Array:
+    # the asked centre lies on the surface while the path is ~3 mm lower (sponge compression):
+    # compare within the circle's plane
+    d = point - circle.centre
+    return point - (d @ circle.normal) * circle.normal

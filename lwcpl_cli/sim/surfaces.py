@@ -1,0 +1,149 @@
+"""Surfaces to wipe: flat (any normal), cylinder and sphere, as PyBullet primitive shapes.
+
+Each surface is placed by its *apex* p (the point the tool is sent to, world m) and the
+outward unit normal n there. Curved surfaces bulge towards the tool: a cylinder's axis and
+a sphere's centre lie at p − R n. PyBullet's own box/cylinder/sphere shapes are used
+because meshes and heightfields are zero-thickness shells that give noisy contact forces
+(SIM_NOTES.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.errors import UsageError
+
+SURFACE_KINDS = ("flat", "cylinder", "sphere")
+_PLATE_HALF = (0.3, 0.3, 0.05)  # half extents of the flat plate, m
+
+
+def unit(v: NDArray[np.float64] | list[float] | tuple[float, ...], what: str = "vector") -> NDArray[np.float64]:
+    """``v`` scaled to unit length; a UsageError for a zero or non-3-vector."""
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise UsageError(f"expected a 3-vector for the {what}, got {list(a)}")
+    norm = float(np.linalg.norm(a))
+    if norm < 1e-9:
+        raise UsageError(f"the {what} must not be zero")
+    return a / norm
+
+
+def normal_from_roll_pitch(roll: float, pitch: float) -> NDArray[np.float64]:
+    """The world z axis turned by roll (about x) then pitch (about y), degrees."""
+    r, p = np.radians(roll), np.radians(pitch)
+    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    return ry @ rx @ np.array([0.0, 0.0, 1.0])
+
+
+def quaternion_from_z(z: NDArray[np.float64]) -> tuple[float, float, float, float]:
+    """A quaternion (x, y, z, w) that turns the world z axis onto unit vector ``z``."""
+    ez = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(ez, z)
+    s, c = float(np.linalg.norm(axis)), float(np.dot(ez, z))
+    if s < 1e-12:
+        return (0.0, 0.0, 0.0, 1.0) if c > 0 else (1.0, 0.0, 0.0, 0.0)
+    half = 0.5 * np.arctan2(s, c)
+    xyz = axis / s * np.sin(half)
+    return (float(xyz[0]), float(xyz[1]), float(xyz[2]), float(np.cos(half)))
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A surface: ``kind``, apex (3,), outward normal at the apex (3,), radius, axis (3,).
+
+    ``radius`` and ``axis`` are 0 / zeros for flat surfaces; ``axis`` is the cylinder axis.
+    """
+
+    kind: str
+    apex: NDArray[np.float64]
+    normal: NDArray[np.float64]
+    radius: float = 0.0
+    axis: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def centre(self) -> NDArray[np.float64]:
+        """Cylinder axis point or sphere centre (world m); the apex for a flat surface."""
+        return self.apex - self.radius * self.normal
+
+    def normals_at(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Outward unit normals at the surface points nearest ``points`` (shape (K, 3))."""
+        pts = np.atleast_2d(points)
+        if self.kind == "flat":
+            return np.broadcast_to(self.normal, pts.shape).copy()
+        d = pts - self.centre
+        if self.kind == "cylinder":
+            d = d - np.outer(d @ self.axis, self.axis)
+        return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+
+    def distance(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Signed distance of ``points`` (K, 3) from the surface, positive outside (m)."""
+        pts = np.atleast_2d(points)
+        if self.kind == "flat":
+            return (pts - self.apex) @ self.normal
+        d = pts - self.centre
+        if self.kind == "cylinder":
+            d = d - np.outer(d @ self.axis, self.axis)
+        return np.linalg.norm(d, axis=1) - self.radius
+
+    def describe(self) -> dict[str, Any]:
+        """What the simulation artifact records about the surface."""
+        return {
+            "kind": self.kind,
+            "apex": [float(v) for v in self.apex],
+            "normal": [float(v) for v in self.normal],
+            "radius": float(self.radius),
+            "axis": [float(v) for v in self.axis],
+        }
+
+    def create(self, pb: Any, client: int) -> int:
+        """Add the surface to PyBullet as a fixed body; returns its body id."""
+        shape, pos, orn = self._shape(pb, client)
+        return int(pb.createMultiBody(0.0, shape, -1, pos, orn, physicsClientId=client))
+
+    def _shape(self, pb: Any, client: int) -> tuple[int, list[float], tuple[float, ...]]:
+        if self.kind == "flat":
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=_PLATE_HALF, physicsClientId=client)
+            pos = self.apex - _PLATE_HALF[2] * self.normal
+            return shape, list(pos), quaternion_from_z(self.normal)
+        if self.kind == "cylinder":
+            shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=self.radius, height=1.2, physicsClientId=client)
+            return shape, list(self.centre), quaternion_from_z(self.axis)
+        shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=self.radius, physicsClientId=client)
+        return shape, list(self.centre), (0.0, 0.0, 0.0, 1.0)
+
+
+def make_surface(
+    kind: str,
+    apex: NDArray[np.float64] | list[float],
+    normal: NDArray[np.float64] | list[float] = (0.0, 0.0, 1.0),  # type: ignore[assignment]
+    *,
+    radius: float = 0.4,
+    axis: NDArray[np.float64] | list[float] | None = None,
+) -> Surface:
+    """Build and check a surface; ``axis`` defaults to the world x axis made normal to n."""
+    if kind not in SURFACE_KINDS:
+        raise UsageError(f"unknown surface {kind!r}; expected one of {', '.join(SURFACE_KINDS)}")
+    n = unit(normal, "surface normal")
+    p = np.asarray(apex, dtype=float).reshape(3)
+    if kind == "flat":
+        return Surface("flat", p, n)
+    if not np.isfinite(radius) or radius <= 0.05:
+        raise UsageError(f"expected a surface radius above 0.05 m, got {radius}")
+    if kind == "sphere":
+        return Surface("sphere", p, n, float(radius))
+    return Surface("cylinder", p, n, float(radius), _cylinder_axis(n, axis))
+
+
+def _cylinder_axis(n: NDArray[np.float64], axis: NDArray[np.float64] | list[float] | None) -> NDArray[np.float64]:
+    a = np.array([1.0, 0.0, 0.0]) if axis is None else unit(axis, "cylinder axis")
+    a = a - (a @ n) * n
+    if np.linalg.norm(a) < 1e-6:
+        if axis is not None:
+            raise UsageError("the cylinder axis must not be parallel to the surface normal")
+        a = np.array([0.0, 1.0, 0.0]) - n[1] * n
+    return a / np.linalg.norm(a)

@@ -1,0 +1,86 @@
+"""Per-step tool kinematics with reusable pinocchio scratch data, and the start-pose IK.
+
+:func:`lwcpl_cli.kinematics.tool_states` is batched and allocates per call; the control loop
+needs one configuration at a time at 240 Hz, so this keeps one ``data`` per loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.errors import SimulationError
+from lwcpl_cli.robots import Robot
+
+Array = NDArray[np.float64]
+
+
+class ToolModel:
+    """Tool point t_T (3,), axes R (3, 3) and Jacobian J̄_T (6, n) of one configuration."""
+
+    def __init__(self, robot: Robot) -> None:
+        import pinocchio as pin
+
+        self._pin, self.robot = pin, robot
+        self._data = robot.new_data()
+
+    def state(self, q: Array) -> tuple[Array, Array, Array]:
+        """(t_T, R, J̄_T) at ``q`` (n,), world axes, J̄_T LOCAL_WORLD_ALIGNED [v; ω]."""
+        pin, r = self._pin, self.robot
+        jac = pin.computeFrameJacobian(r.model, self._data, q, r.tool_frame_id, pin.LOCAL_WORLD_ALIGNED)
+        m = self._data.oMf[r.tool_frame_id]  # type: ignore[attr-defined]
+        return m.translation.copy(), m.rotation.copy(), jac
+
+
+def solve_start_pose(
+    robot: Robot,
+    position: Array,
+    z_axis: Array,
+    q_seed: Array,
+    *,
+    iterations: int = 400,
+    tolerance: float = 1e-6,
+) -> Array:
+    """A configuration with the tool at ``position`` and tool z along ``z_axis``.
+
+    Damped Gauss-Newton on the 5-D task [t_T − position; z_T × z_axis]; the free rotation
+    about z_T is used to stay near ``q_seed`` (null-space pull). Raises SimulationError when
+    the pose is out of reach.
+    """
+    tool, q = ToolModel(robot), np.array(q_seed, dtype=float)
+    lo, hi = robot.lower + 0.05, robot.upper - 0.05
+    for i in range(iterations):
+        t, rot, jac = tool.state(q)
+        err, jt = _pose_task(t, rot, jac, position, z_axis)
+        if np.linalg.norm(err) < tolerance:
+            return q
+        jinv = jt.T @ np.linalg.inv(jt @ jt.T + 1e-6 * np.eye(len(err)))
+        pull = 0.2 if i < iterations // 2 else 0.0  # posture first, then exact convergence
+        dq = -jinv @ err + pull * (np.eye(len(q)) - jinv @ jt) @ (q_seed - q)
+        q = np.clip(q + np.clip(dq, -0.2, 0.2), lo, hi)
+    raise SimulationError(
+        f"the start pose {np.round(position, 3).tolist()} m with tool z {np.round(z_axis, 3).tolist()} is out of "
+        f"the robot's reach (pose error {np.linalg.norm(err):.3g}); move the surface (--apex) or change its normal"
+    )
+
+
+def _pose_task(t: Array, rot: Array, jac: Array, position: Array, z_axis: Array) -> tuple[Array, Array]:
+    z = rot[:, 2]
+    # ż_T = ω × z_T = −[z_T]× ω, so d(z_T × a)/dt = −[a]× ż_T
+    dz = -_skew(z) @ jac[3:]
+    rows = np.vstack([jac[:3], -_skew(z_axis) @ dz])
+    # keep two components of z_T × a (the third is dependent): project on axes ⊥ a
+    basis = _orthonormal_pair(z_axis)
+    err = np.r_[t - position, basis @ np.cross(z, z_axis)]
+    return err, np.vstack([rows[:3], basis @ rows[3:]])
+
+
+def _skew(v: Array) -> Array:
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def _orthonormal_pair(a: Array) -> Array:
+    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(a, helper)
+    e1 /= np.linalg.norm(e1)
+    return np.vstack([e1, np.cross(a, e1)])

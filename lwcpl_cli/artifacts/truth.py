@@ -1,0 +1,166 @@
+"""The ground-truth artifact (``schemas/truth.schema.json``) of synthetic demonstrations.
+
+One group per demonstration, named like the log file stem (so ``ingest`` and ``evaluate
+--truth`` match them by name). All arrays are at the true, noise-free state; ``t`` is
+seconds from that log's first joint state, so a reader matches samples by interpolating
+in ``t`` (:meth:`DemoTruth.at`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import h5py
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.errors import ArtifactError
+
+KIND = "truth"
+ROBOT_ATTRS = ("robot", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
+PER_SAMPLE = ("q", "u", "pi", "ns", "ts", "N", "A", "b")
+
+
+@dataclass
+class DemoTruth:
+    """Ground truth of one demonstration.
+
+    t : shape (K,), seconds from the log's first joint state
+    q, u, pi, ns, ts : shape (K, n), rad and rad/s; u = ts + ns, ns = N pi, ts = A⁺ b
+    N : shape (K, n, n); A : shape (K, 3, n); b : shape (K, 3)
+    surface_normal, surface_point, circle_centre : shape (3,), world frame, m
+    in_contact : shape (K,) bool, or None (protocol mode: always on the task)
+    """
+
+    t: NDArray[np.float64]
+    q: NDArray[np.float64]
+    u: NDArray[np.float64]
+    pi: NDArray[np.float64]
+    ns: NDArray[np.float64]
+    ts: NDArray[np.float64]
+    N: NDArray[np.float64]
+    A: NDArray[np.float64]
+    b: NDArray[np.float64]
+    surface_normal: NDArray[np.float64]
+    surface_point: NDArray[np.float64]
+    circle_centre: NDArray[np.float64]
+    circle_radius: float
+    in_contact: NDArray[np.bool_] | None = None
+    roll: float = 0.0
+    pitch: float = 0.0
+    log: str = ""
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.t.shape[0])
+
+    def at(self, t: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+        """Per-sample arrays linearly interpolated at times ``t`` (shape (M,), seconds).
+
+        ``N`` is interpolated element-wise and so is only close to a projector between
+        samples; callers that need exact projectors should use sample times.
+        """
+        t = np.asarray(t, dtype=float)
+        return {key: _interp(self.t, getattr(self, key), t) for key in PER_SAMPLE}
+
+    def subset(self, index: NDArray[np.int64] | slice) -> DemoTruth:
+        """The same demonstration restricted to samples ``index``."""
+        arrays = {key: getattr(self, key)[index] for key in ("t", *PER_SAMPLE)}
+        contact = None if self.in_contact is None else self.in_contact[index]
+        return DemoTruth(
+            **arrays,
+            surface_normal=self.surface_normal,
+            surface_point=self.surface_point,
+            circle_centre=self.circle_centre,
+            circle_radius=self.circle_radius,
+            in_contact=contact,
+            roll=self.roll,
+            pitch=self.pitch,
+            log=self.log,
+        )
+
+
+@dataclass
+class Truth:
+    """Ground truth of every demonstration of one synthetic run, keyed by demo name."""
+
+    demos: dict[str, DemoTruth]
+    robot: dict[str, Any]
+    mode: str = "protocol"
+    policy: dict[str, Any] = field(default_factory=dict)
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    def demo(self, name: str) -> DemoTruth:
+        try:
+            return self.demos[name]
+        except KeyError:
+            raise ArtifactError(
+                f"no ground truth for demonstration {name!r}; the truth file has {', '.join(self.demos) or 'none'}"
+            ) from None
+
+
+def _interp(t0: NDArray[np.float64], values: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
+    flat = values.reshape(values.shape[0], -1)
+    out = np.stack([np.interp(t, t0, flat[:, j]) for j in range(flat.shape[1])], axis=1)
+    return out.reshape((t.shape[0], *values.shape[1:]))
+
+
+def write_truth(path: PathLike, truth: Truth, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
+    """Write ``truth`` atomically to ``path`` (refuses to overwrite without ``force``)."""
+    attrs = {**(provenance or {}), **{k: truth.robot[k] for k in ROBOT_ATTRS}}
+    attrs["mode"] = truth.mode
+    attrs["policy"] = dict(truth.policy)
+
+    def fill(f: h5py.File) -> None:
+        demos = f.create_group("demos", track_order=True)
+        for name, d in truth.demos.items():
+            _write_demo(demos.create_group(name), d)
+
+    write_artifact(path, KIND, fill, force=force, attrs=attrs)
+
+
+def _write_demo(g: h5py.Group, d: DemoTruth) -> None:
+    g.create_dataset("t", data=np.asarray(d.t, dtype=np.float64))
+    for key in PER_SAMPLE:
+        g.create_dataset(key, data=np.asarray(getattr(d, key), dtype=np.float64), compression="gzip", shuffle=True)
+    if d.in_contact is not None:
+        g.create_dataset("in_contact", data=np.asarray(d.in_contact, dtype=bool))
+    for key in ("surface_normal", "surface_point", "circle_centre"):
+        set_attr(g, key, [float(v) for v in getattr(d, key)])
+    g.attrs["circle_radius"] = float(d.circle_radius)
+    g.attrs["roll"] = float(d.roll)
+    g.attrs["pitch"] = float(d.pitch)
+    g.attrs["log"] = d.log
+
+
+def read_truth(path: PathLike) -> Truth:
+    """Read and validate a truth artifact; a wrong or old file raises :class:`ArtifactError`."""
+    with open_artifact(path, KIND) as f:
+        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS}
+        skip = {*ROBOT_ATTRS, "mode", "policy"}
+        attrs = {k: get_attr(f, k) for k in f.attrs if k not in skip}
+        demos = {name: _read_demo(g) for name, g in f["demos"].items()}
+        return Truth(
+            demos=demos,
+            robot=robot,
+            mode=str(get_attr(f, "mode", "")),
+            policy=dict(get_attr(f, "policy", {}) or {}),
+            attrs=attrs,
+        )
+
+
+def _read_demo(g: h5py.Group) -> DemoTruth:
+    arrays = {key: g[key][()] for key in ("t", *PER_SAMPLE)}
+    return DemoTruth(
+        **arrays,
+        surface_normal=np.asarray(get_attr(g, "surface_normal"), dtype=float),
+        surface_point=np.asarray(get_attr(g, "surface_point"), dtype=float),
+        circle_centre=np.asarray(get_attr(g, "circle_centre"), dtype=float),
+        circle_radius=float(get_attr(g, "circle_radius")),
+        in_contact=g["in_contact"][()] if "in_contact" in g else None,
+        roll=float(get_attr(g, "roll", 0.0)),
+        pitch=float(get_attr(g, "pitch", 0.0)),
+        log=str(get_attr(g, "log", "")),
+    )

@@ -1,0 +1,147 @@
+"""The paper's simulated protocol (Section V), in memory: a Dataset and its Truth.
+
+Per trial: ``configs`` random initial configurations (default 25) shared by every surface
+orientation, so that constraints of different orientations are observed from the same
+states; from each, ``points`` samples (default 150) integrated at ``rate_hz`` (50 Hz)
+under u = A⁺b + Nπ, b = −Kp e. One demonstration per orientation holds its trajectories
+one after another (t runs on across them). Observation noise, a percentage of each
+component's RMS per joint, is added to the task and the null-space parts of u after the
+rollout, so several noise levels share one clean rollout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
+from lwcpl_cli.artifacts.truth import DemoTruth, Truth
+from lwcpl_cli.kinematics import tool_states
+from lwcpl_cli.robots import Robot
+from lwcpl_cli.synth.policy import PolicyParams
+from lwcpl_cli.synth.rollout import Contexts, rollout_euler
+from lwcpl_cli.synth.surface import Surface, random_surfaces
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """Parameters of the simulated protocol (SI units; angles in degrees where named so)."""
+
+    orientations: int = 12
+    configs: int = 25
+    points: int = 150
+    rate_hz: float = 50.0
+    max_tilt_deg: float = 30.0
+    radius: float = 0.05
+    centre_offset: float = 0.03  # m, circle centre within this distance of the surface point
+    config_spread: float = 0.2  # rad, initial configurations uniform in home ± spread
+    params: PolicyParams = field(default_factory=PolicyParams)
+
+
+def demo_name(index: int) -> str:
+    return f"orient_{index:02d}"
+
+
+def surface_centres(
+    rng: np.random.Generator, surfaces: list[Surface], offset: float
+) -> NDArray[np.float64]:
+    """A circle centre on each surface within ``offset`` m of its point, shape (S, 3)."""
+    out = []
+    for s in surfaces:
+        e1, e2 = s.in_plane_axes()
+        a, b = rng.uniform(-offset, offset, size=2)
+        out.append(s.point + a * e1 + b * e2)
+    return np.array(out)
+
+
+def simulate_protocol(robot: Robot, cfg: ProtocolConfig, seed: int) -> Truth:
+    """Clean rollouts of ``cfg.orientations`` surfaces × ``cfg.configs`` starts (no noise)."""
+    rng = np.random.default_rng(seed)
+    home = np.asarray(cfg.params.home, dtype=float)
+    through = tool_states(robot, home[None]).position[0]
+    surfaces = random_surfaces(rng, cfg.orientations, through, np.deg2rad(cfg.max_tilt_deg))
+    centres = surface_centres(rng, surfaces, cfg.centre_offset)
+    q0 = home + rng.uniform(-cfg.config_spread, cfg.config_spread, size=(cfg.configs, home.size))
+    n_s, n_c = len(surfaces), cfg.configs
+    rows = np.repeat(np.arange(n_s), n_c)  # row = (surface, config), surface-major
+    ctx = Contexts(
+        normal=np.array([s.normal for s in surfaces])[rows],
+        point=np.array([s.point for s in surfaces])[rows],
+        centre=centres[rows],
+        radius=np.full(rows.size, cfg.radius),
+    )
+    q, parts = rollout_euler(robot, np.tile(q0, (n_s, 1)), ctx, cfg.params, cfg.points, 1.0 / cfg.rate_hz)
+    demos = {
+        demo_name(i): _demo_truth(q, parts, slice(i * n_c, (i + 1) * n_c), surfaces[i], centres[i], cfg)
+        for i in range(n_s)
+    }
+    return Truth(demos=demos, robot=robot.describe(), mode="protocol", policy=cfg.params.describe())
+
+
+def _demo_truth(
+    q: NDArray[np.float64],
+    parts: dict[str, NDArray[np.float64]],
+    rows: slice,
+    surface: Surface,
+    centre: NDArray[np.float64],
+    cfg: ProtocolConfig,
+) -> DemoTruth:
+    def flat(a: NDArray[np.float64]) -> NDArray[np.float64]:
+        a = a[rows]
+        return a.reshape((a.shape[0] * a.shape[1], *a.shape[2:]))
+
+    qd = flat(q)
+    ts, ns = flat(parts["ts"]), flat(parts["ns"])
+    return DemoTruth(
+        t=np.arange(qd.shape[0]) / cfg.rate_hz,
+        q=qd,
+        u=ts + ns,
+        pi=flat(parts["pi"]),
+        ns=ns,
+        ts=ts,
+        N=flat(parts["N"]),
+        A=flat(parts["A"]),
+        b=flat(parts["b"]),
+        surface_normal=surface.normal,
+        surface_point=surface.point,
+        circle_centre=centre,
+        circle_radius=cfg.radius,
+        roll=surface.roll,
+        pitch=surface.pitch,
+    )
+
+
+def add_noise(truth: DemoTruth, level: float, rng: np.random.Generator) -> NDArray[np.float64]:
+    """Observed u: ts and ns each plus Gaussian noise of ``level`` × their per-joint RMS, shape (K, n)."""
+    if level == 0.0:
+        return truth.u.copy()
+    out = truth.u.copy()
+    for part in (truth.ts, truth.ns):
+        rms = np.sqrt(np.mean(part**2, axis=0))
+        out += level * rms * rng.standard_normal(part.shape)
+    return out
+
+
+def observe(truth: Truth, noise: float = 0.0, seed: int = 0, names: list[str] | None = None) -> Dataset:
+    """The Dataset a learner sees: q exact, u with ``noise`` (fraction, 0.1 = 10 %)."""
+    rng = np.random.default_rng([seed, 0x6E6F6973])  # a stream of its own: same noise whatever else ran
+    demos = []
+    for name in names or list(truth.demos):
+        d = truth.demos[name]
+        circle = Circle(centre=d.circle_centre, radius=d.circle_radius, normal=d.surface_normal)
+        rate = 1.0 / float(d.t[1] - d.t[0]) if d.t.size > 1 else 0.0
+        demos.append(
+            Demo(name=name, t=d.t.copy(), q=d.q.copy(), u=add_noise(d, noise, rng), circle=circle,
+                 source="synthetic", rate_hz=rate, crop_start=float(d.t[0]), crop_end=float(d.t[-1]))
+        )
+    return Dataset(demos=demos, robot=dict(truth.robot), attrs={"noise": noise})
+
+
+def protocol_dataset(
+    robot: Robot, cfg: ProtocolConfig | None = None, *, noise: float = 0.0, seed: int = 0
+) -> tuple[Dataset, Truth]:
+    """The paper's protocol in memory: (Dataset with noisy u, clean Truth), seeded."""
+    truth = simulate_protocol(robot, cfg or ProtocolConfig(), seed)
+    return observe(truth, noise, seed), truth

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,3 +34,44 @@ class JointLog:
     wrench_frame: str = "lwcpl_tool"
     joint_topic: str = "/joint_states"
     wrench_topic: str = "/ft_sensor/wrench"
+
+
+@dataclass
+class ChannelInfo:
+    """A topic as the container describes it (no decoding): type, encoding, message count."""
+
+    topic: str
+    type: str
+    encoding: str
+    count: int
+    schema_encoding: str = ""
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    """One message: topic, log time (ns), and the decoded message (or raw bytes)."""
+
+    topic: str
+    log_ns: int
+    msg: Any
+
+
+@dataclass
+class DataLoss:
+    """What part of a damaged log could not be read."""
+
+    reason: str
+    bytes_unread: int
+    bytes_total: int
+    messages_salvaged: int = 0
+
+    @property
+    def fraction(self) -> float:
+        return self.bytes_unread / self.bytes_total if self.bytes_total else 0.0
+
+    def describe(self, messages_read: int) -> str:
+        return (
+            f"log {self.reason}: read {messages_read} messages "
+            f"({self.messages_salvaged} salvaged from the cut chunk); "
+            f"{self.bytes_unread} bytes ({100 * self.fraction:.1f} %) could not be read"
+        )

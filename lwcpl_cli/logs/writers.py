@@ -206,7 +206,8 @@ def _write_mcap(path: Path, streams: list[Stream], encoding: str, profile: str, 
         channels = []
         for s in streams:
             sch_enc, sch_data = _schema_data(encoding, s.typename)
-            sid = w.register_schema(name=s.typename, encoding=sch_enc, data=sch_data)
+            name = s.typename.replace("/msg/", "/") if encoding == "ros1" else s.typename  # ROS 1 names
+            sid = w.register_schema(name=name, encoding=sch_enc, data=sch_data)
             channels.append(w.register_channel(topic=s.topic, message_encoding=encoding, schema_id=sid))
         seq = [0] * len(streams)
         for i, row, t in _merged(streams):

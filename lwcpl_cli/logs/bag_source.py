@@ -1,0 +1,175 @@
+"""ROS bags: ROS 1 ``.bag`` (rosbags), ROS 2 storage files and ROS 2 bag directories.
+
+ROS 2 bag directories are read from their storage files, not through metadata.yaml: rosbags
+matches a directory's topics to its storage by QoS profile too, and yields 0 messages
+without a word when they differ (as in rosbag2's own test bags). metadata.yaml only names
+the files and gives counts, which are cross-checked (:attr:`Rosbag2Dir.mismatch`).
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from lwcpl_cli.logs.errors import NotALog
+from lwcpl_cli.logs.mcap_source import McapSource
+from lwcpl_cli.logs.model import ChannelInfo, DataLoss, RawMessage
+from lwcpl_cli.logs.ros import typestore
+
+
+class Ros1BagSource:
+    """A ROS 1 bag (v2.0; any chunk compression rosbags reads: none, bz2, lz4)."""
+
+    container = "ros1 bag"
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.highlevel import AnyReader
+        from rosbags.rosbag1 import ReaderError
+
+        self.path, self.loss = path, None
+        self._reader = AnyReader([path])
+        try:
+            self._reader.open()
+        except (ReaderError, OSError, ValueError) as exc:
+            raise NotALog(f"cannot read ROS 1 bag {path}: {exc}", path=str(path)) from exc
+
+    def close(self) -> None:
+        self._reader.close()
+
+    def channels(self) -> list[ChannelInfo]:
+        counts: dict[tuple[str, str], int] = {}
+        for c in self._reader.connections:
+            counts[(c.topic, c.msgtype)] = counts.get((c.topic, c.msgtype), 0) + c.msgcount
+        return [ChannelInfo(t, typ, "ros1", n, "ros1msg") for (t, typ), n in counts.items()]
+
+    def iter_messages(
+        self, topics: Sequence[str] | None = None, start_ns: int | None = None, end_ns: int | None = None, decode: bool = True
+    ) -> Iterator[RawMessage]:
+        conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
+        if not conns:
+            return
+        for c, t, raw in self._reader.messages(connections=conns, start=start_ns, stop=end_ns):
+            yield RawMessage(c.topic, t, self._reader.deserialize(raw, c.msgtype) if decode else raw)
+
+
+
+class Db3Source:
+    """A rosbag2 sqlite3 storage file, read with sqlite3 and deserialised with rosbags."""
+
+    container = "ros2 bag (sqlite3)"
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.loss = path, None
+        try:
+            self._db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+            rows = self._db.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
+        except sqlite3.DatabaseError as exc:
+            raise NotALog(f"not a rosbag2 sqlite3 file: {path} ({exc})", path=str(path)) from exc
+        self._topics = {r[0]: (r[1], r[2], r[3]) for r in rows}
+        self._stores: dict[str, Any] = {}
+
+    def close(self) -> None:
+        self._db.close()
+
+    def channels(self) -> list[ChannelInfo]:
+        counts = dict(self._db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall())
+        return [ChannelInfo(name, typ, fmt, counts.get(i, 0), "ros2msg") for i, (name, typ, fmt) in self._topics.items()]
+
+    def iter_messages(
+        self, topics: Sequence[str] | None = None, start_ns: int | None = None, end_ns: int | None = None, decode: bool = True
+    ) -> Iterator[RawMessage]:
+        ids = [i for i, (name, _, _) in self._topics.items() if topics is None or name in topics]
+        if not ids:
+            return
+        sql = f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({','.join('?' * len(ids))})"
+        args: list[int] = list(ids)
+        if start_ns is not None:
+            sql, args = sql + " AND timestamp >= ?", [*args, start_ns]
+        if end_ns is not None:
+            sql, args = sql + " AND timestamp < ?", [*args, end_ns]
+        for tid, ts, data in self._db.execute(sql + " ORDER BY timestamp, id", args):
+            name, typ, _ = self._topics[tid]
+            yield RawMessage(name, int(ts), self._store(typ).deserialize_cdr(data, typ) if decode else data)
+
+    def _store(self, typename: str) -> Any:
+        """The typestore for ``typename``: embedded definition when it parses, else ROS 2 Humble."""
+        if typename not in self._stores:
+            self._stores[typename] = _embedded_store(self._db, typename) or typestore(2)
+        return self._stores[typename]
+
+
+
+def _embedded_store(db: sqlite3.Connection, typename: str) -> Any:
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    try:
+        row = db.execute(
+            "SELECT encoded_message_definition FROM message_definitions WHERE topic_type = ? AND encoding = 'ros2msg'",
+            (typename,),
+        ).fetchone()
+    except sqlite3.DatabaseError:
+        return None  # older storage without embedded definitions
+    if not row or not row[0].strip():
+        return None
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    try:
+        store.register(get_types_from_msg(row[0], typename))
+    except Exception:  # a stub or unparsable definition: fall back to the built-in types
+        return None
+    return store
+
+
+class Rosbag2Dir:
+    """A ROS 2 bag directory: metadata.yaml plus one or more storage files (sqlite3 or MCAP)."""
+
+    def __init__(self, path: Path) -> None:
+        import yaml
+
+        self.path = path
+        try:
+            meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+            raise NotALog(f"unreadable rosbag2 metadata.yaml in {path}: {exc}", path=str(path)) from exc
+        self.storage = str(meta.get("storage_identifier", ""))
+        self.container = f"ros2 bag ({self.storage})"
+        files = [path / f for f in meta.get("relative_file_paths", [])]
+        missing = [f.name for f in files if not f.exists()]
+        if not files or missing:
+            raise NotALog(f"rosbag2 directory {path} lists missing storage files: {', '.join(missing) or '(none listed)'}", path=str(path))
+        self.parts: list[McapSource | Db3Source] = [McapSource(f) if self.storage == "mcap" else Db3Source(f) for f in files]
+        self.meta_counts = {
+            t["topic_metadata"]["name"]: int(t.get("message_count", 0)) for t in meta.get("topics_with_message_count", [])
+        }
+
+    @property
+    def loss(self) -> DataLoss | None:
+        return next((p.loss for p in self.parts if p.loss is not None), None)
+
+    def close(self) -> None:
+        for p in self.parts:
+            p.close()
+
+    def channels(self) -> list[ChannelInfo]:
+        merged: dict[str, ChannelInfo] = {}
+        for part in self.parts:
+            for c in part.channels():
+                if c.topic in merged:
+                    merged[c.topic].count += c.count
+                else:
+                    merged[c.topic] = ChannelInfo(c.topic, c.type, c.encoding, c.count, c.schema_encoding)
+        return list(merged.values())
+
+    def mismatch(self) -> list[str]:
+        """Topics whose storage count differs from metadata.yaml's, as 'topic: a vs b'."""
+        stored = {c.topic: c.count for c in self.channels()}
+        return [f"{t}: metadata {n}, storage {stored.get(t, 0)}" for t, n in self.meta_counts.items() if stored.get(t, 0) != n]
+
+    def iter_messages(
+        self, topics: Sequence[str] | None = None, start_ns: int | None = None, end_ns: int | None = None, decode: bool = True
+    ) -> Iterator[RawMessage]:
+        for part in self.parts:
+            yield from part.iter_messages(topics, start_ns, end_ns, decode)
+
+

@@ -1,0 +1,132 @@
+"""Message decoders chosen by a channel's *message encoding*, and shape-based field access.
+
+MCAP decoding goes through decoder-factory plug-ins (``mcap-ros2-support`` for ``cdr``,
+``mcap-ros1-support`` for ``ros1``, ``mcap-protobuf-support`` for ``protobuf``, ours for
+``json``). The encoding decides, never the schema's name: a schema called
+``sensor_msgs/msg/JointState`` whose messages are JSON is decoded as JSON.
+
+Decoded messages differ by library (attribute objects, rosbags dataclasses, dicts,
+protobuf messages). The accessors below read them all by *field shape*: a joint state is
+anything with ``name`` + ``position``; a wrench anything with ``force`` + ``torque``
+(optionally inside ``wrench``); a stamp is ``header.stamp`` or ``timestamp`` with
+(sec, nanosec), (secs, nsecs) or (seconds, nanos).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from mcap.decoder import DecoderFactory
+from mcap.records import Schema
+
+from lwcpl_cli.logs.errors import UnsupportedEncoding
+
+Decoder = Callable[[bytes], Any]
+SUPPORTED_ENCODINGS = ("cdr", "ros1", "json", "protobuf")
+
+
+class JsonDecoderFactory(DecoderFactory):
+    """``json`` messages (any schema encoding: jsonschema, or none)."""
+
+    def decoder_for(self, message_encoding: str, schema: Schema | None) -> Decoder | None:
+        return json.loads if message_encoding == "json" else None
+
+
+def _factories() -> dict[str, DecoderFactory]:
+    from mcap_protobuf.decoder import DecoderFactory as ProtobufFactory
+    from mcap_ros1.decoder import DecoderFactory as Ros1Factory
+    from mcap_ros2.decoder import DecoderFactory as Ros2Factory
+
+    return {"cdr": Ros2Factory(), "ros1": Ros1Factory(), "protobuf": ProtobufFactory(), "json": JsonDecoderFactory()}
+
+
+class DecoderTable:
+    """One decoder per (encoding, schema id), built on first use."""
+
+    def __init__(self) -> None:
+        self._factories: dict[str, DecoderFactory] | None = None
+        self._cache: dict[tuple[str, int], Decoder] = {}
+
+    def get(self, message_encoding: str, schema: Schema | None) -> Decoder:
+        key = (message_encoding, schema.id if schema is not None else 0)
+        dec = self._cache.get(key)
+        if dec is None:
+            dec = self._cache[key] = self._build(message_encoding, schema)
+        return dec
+
+    def _build(self, message_encoding: str, schema: Schema | None) -> Decoder:
+        if self._factories is None:
+            self._factories = _factories()
+        factory = self._factories.get(message_encoding)
+        if factory is None:
+            raise UnsupportedEncoding(
+                f"message encoding {message_encoding!r} is not supported; lwcpl decodes {', '.join(SUPPORTED_ENCODINGS)}"
+            )
+        try:
+            dec = factory.decoder_for(message_encoding, schema)
+        except Exception as exc:  # schema text the plug-in cannot parse
+            name = schema.name if schema else "?"
+            raise UnsupportedEncoding(f"cannot build a {message_encoding} decoder for schema {name!r}: {exc}") from exc
+        if dec is None:
+            raise UnsupportedEncoding(f"no {message_encoding} decoder for schema {schema.name if schema else '(none)'!r}")
+        return dec
+
+
+# ---------------------------------------------------------------- shape-based access
+
+
+def field(msg: Any, name: str) -> Any:
+    """``msg[name]`` for dicts, ``msg.name`` otherwise; None when absent."""
+    if isinstance(msg, dict):
+        return msg.get(name)
+    return getattr(msg, name, None)
+
+
+def stamp_ns(msg: Any) -> int | None:
+    """Header stamp in ns, or None when the message has none."""
+    header = field(msg, "header")
+    stamp = field(header, "stamp") if header is not None else field(msg, "timestamp")
+    if stamp is None:
+        return None
+    for sec_key, nsec_key in (("sec", "nanosec"), ("secs", "nsecs"), ("seconds", "nanos"), ("sec", "nsec")):
+        sec = field(stamp, sec_key)
+        if sec is not None:
+            return int(sec) * 1_000_000_000 + int(field(stamp, nsec_key) or 0)
+    return None
+
+
+def is_joint_state(msg: Any) -> bool:
+    names, pos = field(msg, "name"), field(msg, "position")
+    return _is_seq(names) and _is_seq(pos) and all(isinstance(n, str) for n in names)
+
+
+def _is_seq(x: Any) -> bool:
+    return x is not None and not isinstance(x, (str, bytes, dict)) and hasattr(x, "__len__")
+
+
+def wrench_part(msg: Any) -> Any:
+    """The object holding ``force`` and ``torque`` (the message or its ``wrench``), or None."""
+    inner = field(msg, "wrench")
+    for cand in (inner, msg):
+        if cand is not None and field(cand, "force") is not None and field(cand, "torque") is not None:
+            return cand
+    return None
+
+
+def wrench_values(part: Any) -> list[float]:
+    """[fx fy fz tx ty tz] of a ``wrench_part``."""
+    f, t = field(part, "force"), field(part, "torque")
+    return [float(field(v, k) or 0.0) for v in (f, t) for k in "xyz"]
+
+
+def joint_arrays(msg: Any) -> tuple[Sequence[str], Sequence[float]]:
+    return field(msg, "name"), field(msg, "position")
+
+
+def type_of(msg: Any) -> str:
+    """Best-effort type name of a decoded message, for messages."""
+    if isinstance(msg, dict):
+        return "json object"
+    return str(getattr(msg, "__msgtype__", None) or type(msg).__name__)

@@ -83,7 +83,7 @@ class ControllerSpec:
     max_speed : joint-speed limit, rad/s (the whole command is scaled to respect it)
     """
 
-    kp: tuple[float, float, float] = (0.003, 10.0, 10.0)
+    kp: tuple[float, float, float] = (0.003, 40.0, 40.0)
     kd: tuple[float, float, float] = (0.0, 0.0, 0.0)
     force_target: float = 10.0
     inverse: str = DEFAULT_INVERSE

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import ArtifactError
+from lwcpl_cli.kinematics import ToolStates
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.sim.tool import ToolModel
 
@@ -21,7 +22,7 @@ Array = NDArray[np.float64]
 
 
 class NullSpacePolicy(Protocol):
-    def predict(self, q: Array, context: Any = None) -> Array: ...
+    def predict(self, q: Array, context: Any = None, *, states: ToolStates | None = None) -> Array: ...
 
 
 @dataclass(frozen=True)
@@ -61,8 +62,8 @@ class CirclePolicy:
         self._tool, self.q_home = ToolModel(robot), np.asarray(q_home, float)
         self.omega, self.k, self.k_q = omega, k, k_q
 
-    def predict(self, q: Array, context: Any = None) -> Array:
-        """π̃ for every row of ``q`` (K, n); zeros where no context is given."""
+    def predict(self, q: Array, context: Any = None, *, states: ToolStates | None = None) -> Array:
+        """π̃ for every row of ``q`` (K, n); zeros where no context is given (``states`` unused)."""
         q2 = np.atleast_2d(q)
         if context is None:
             return np.zeros_like(q2)
@@ -77,6 +78,26 @@ class CirclePolicy:
         j_inv = np.linalg.pinv(j_rho)
         gamma = self.k_q * (self.q_home - q)
         return j_inv @ kappa + gamma - j_inv @ (j_rho @ gamma)
+
+
+@dataclass(frozen=True)
+class PolicyDefaults:
+    """Where a policy was demonstrated: mean circle centre (3,) m, mean radius m, a joint
+    configuration (n,) inside its receptive fields (their mean centre)."""
+
+    centre: Array | None
+    radius: float | None
+    q_seed: Array | None
+
+
+def policy_defaults(policy: Any) -> PolicyDefaults:
+    """The demonstrated circle and posture of a learned policy (None where it records none)."""
+    circles = getattr(policy, "demo_circles_", None) or {}
+    centre = np.mean([np.asarray(c, float) for c, _ in circles.values()], axis=0) if circles else None
+    radius = float(np.mean([r for _, r in circles.values()])) if circles else None
+    fields = getattr(policy, "fields_", None)
+    q_seed = np.asarray(fields.centres, float).mean(axis=0) if fields is not None else None
+    return PolicyDefaults(centre, radius, q_seed)
 
 
 _ROBOT_KEYS = ("robot", "urdf_sha256", "tip_frame", "joint_names")

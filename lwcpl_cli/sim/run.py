@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import SimulationError, UsageError
+from lwcpl_cli.kinematics import ToolStates
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.sim.controller import AlignmentController, ControllerSpec
 from lwcpl_cli.sim.metrics import Metrics, compute_metrics
@@ -155,7 +156,8 @@ class _Loop:
             self._first_contact(k, t)
         pi = None
         if self.context is not None and self.policy is not None:
-            pi = np.asarray(self.policy.predict(q[None, :], self.context), dtype=float)[0]
+            states = ToolStates(t[None], rot[None], jac[None])
+            pi = np.asarray(self.policy.predict(q[None, :], self.context, states=states), dtype=float)[0]
         u = self.controller.command(rot, jac, wrench, pi)
         if not np.all(np.isfinite(u)):
             raise SimulationError(f"the controller asked for non-finite joint speeds at t = {k * self.config.dt:.3f} s")

@@ -32,12 +32,18 @@ PAD_LINK = "lwcpl_sponge"
 
 @dataclass(frozen=True)
 class SpongeSpec:
-    """The compliant pad: sphere radius and spacing (m), total stiffness (N/m), friction."""
+    """The compliant pad: sphere radius and spacing (m), total stiffness (N/m), friction.
+
+    The contact damping is kept low: the moment it adds is proportional to the tool's
+    rotation speed, which closes an algebraic loop with the torque gain and makes the loop
+    alternate step by step once Kp·damping-moment exceeds one (measured: unstable at torque
+    gain 20 with damping 11, stable to 80 with 2.7).
+    """
 
     sphere_radius: float = 0.006
     spacing: float = 0.011
     stiffness: float = 3000.0
-    damping_ratio: float = 0.2
+    damping: float = 2.7  # PyBullet contactDamping; higher values limit the torque gain
     friction: float = 0.3
 
     def centres(self, tool_offset: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -134,7 +140,7 @@ class World:
         n = len(sponge.centres(self.robot.tool_offset))
         k = sponge.stiffness
         pb.changeDynamics(
-            self.body, self.pad, contactStiffness=k / n, contactDamping=sponge.damping_ratio * np.sqrt(k),
+            self.body, self.pad, contactStiffness=k / n, contactDamping=sponge.damping,
             lateralFriction=sponge.friction, physicsClientId=c,
         )
         self.surface_body = self.surface.create(pb, c)
@@ -222,9 +228,13 @@ def _wrench_from_contacts(
     # contactNormalOnB points from the surface (B) to the pad (A): the pad pushes along −n.
     if not points:
         return np.zeros(6)
-    arr = np.array([[*p[6], *p[7], p[9], *p[11], p[10], *p[13], p[12]] for p in points])
-    pos_b, normal, fn = arr[:, 0:3], arr[:, 3:6], arr[:, 6]
-    f_on_pad = normal * fn[:, None] + arr[:, 7:10] * arr[:, 10:11] + arr[:, 11:14] * arr[:, 14:15]
-    f = -f_on_pad
-    m = np.cross(pos_b - t, f)
-    return np.r_[rotation.T @ f.sum(axis=0), rotation.T @ m.sum(axis=0)]
+    arr = np.array([(*p[6], *p[7], p[9], *p[11], p[10], *p[13], p[12]) for p in points])
+    f = -(arr[:, 3:6] * arr[:, 6:7] + arr[:, 7:10] * arr[:, 10:11] + arr[:, 11:14] * arr[:, 14:15])
+    r = arr[:, 0:3] - t
+    # Σ r × f written out: np.cross costs more than the rest of this function at 19 points
+    m = np.array([
+        r[:, 1] @ f[:, 2] - r[:, 2] @ f[:, 1],
+        r[:, 2] @ f[:, 0] - r[:, 0] @ f[:, 2],
+        r[:, 0] @ f[:, 1] - r[:, 1] @ f[:, 0],
+    ])
+    return np.concatenate([rotation.T @ f.sum(axis=0), rotation.T @ m])

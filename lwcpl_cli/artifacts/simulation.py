@@ -1,0 +1,82 @@
+"""The simulation artifact (``schemas/simulation.schema.json``): one recorded closed-loop run."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import h5py
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+
+KIND = "simulation"
+ROBOT_ATTRS = ("robot", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
+RUN_DATASETS = ("t", "q", "u", "tool_position", "tool_orientation", "wrench", "contact", "contact_points", "alignment_deg")
+
+
+@dataclass
+class SimulationRecord:
+    """A run as stored: ``run`` maps the names of :data:`RUN_DATASETS` to arrays (K rows).
+
+    ``surface``, ``controller`` and ``metrics`` are plain dicts (JSON in the file); ``robot``
+    holds the attributes of ``Robot.describe()``.
+    """
+
+    run: dict[str, NDArray[Any]]
+    robot: dict[str, Any]
+    surface: dict[str, Any]
+    controller: dict[str, Any]
+    metrics: dict[str, Any]
+    circle_centre: NDArray[np.float64]
+    circle_radius: float
+    first_contact: int
+    dt: float
+    policy: str = ""
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.run["t"].shape[0])
+
+
+_DTYPES = {"contact": np.uint8, "contact_points": np.int32}
+
+
+def write_simulation(path: PathLike, rec: SimulationRecord, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
+    """Write ``rec`` atomically; refuses to overwrite without ``force``."""
+    attrs = {**(provenance or {}), **{k: rec.robot[k] for k in ROBOT_ATTRS}}
+    attrs.update(
+        surface=rec.surface, controller=rec.controller, metrics=rec.metrics, first_contact=int(rec.first_contact),
+        circle_radius=float(rec.circle_radius), dt=float(rec.dt), policy=rec.policy,
+    )
+
+    def fill(f: h5py.File) -> None:
+        set_attr(f, "circle_centre", [float(v) for v in rec.circle_centre])
+        g = f.create_group("run", track_order=True)
+        for key in RUN_DATASETS:
+            data = np.asarray(rec.run[key], dtype=_DTYPES.get(key, np.float64))
+            g.create_dataset(key, data=data, compression="gzip", compression_opts=4, shuffle=True)
+
+    write_artifact(path, KIND, fill, force=force, attrs=attrs)
+
+
+def read_simulation(path: PathLike) -> SimulationRecord:
+    """Read and validate a simulation artifact."""
+    with open_artifact(path, KIND) as f:
+        attrs = {k: get_attr(f, k) for k in f.attrs}
+        run = {k: f["run"][k][()] for k in RUN_DATASETS}
+    return SimulationRecord(
+        run=run,
+        robot={k: attrs[k] for k in ROBOT_ATTRS},
+        surface=dict(attrs["surface"]),
+        controller=dict(attrs["controller"]),
+        metrics=dict(attrs["metrics"]),
+        circle_centre=np.asarray(attrs["circle_centre"], dtype=float),
+        circle_radius=float(attrs["circle_radius"]),
+        first_contact=int(attrs["first_contact"]),
+        dt=float(attrs["dt"]),
+        policy=str(attrs.get("policy", "")),
+        attrs=attrs,
+    )

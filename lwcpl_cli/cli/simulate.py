@@ -1,10 +1,120 @@
-"""`lwcpl simulate` (not built yet)."""
+"""`lwcpl simulate`: replay a learned policy on the PyBullet KUKA under the F/T alignment task."""
 
 from __future__ import annotations
 
-from lwcpl_cli.cli.common import not_built
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from lwcpl_cli.artifacts.hdf5 import check_output, provenance
+from lwcpl_cli.cli import common
+from lwcpl_cli.errors import UsageError
+
+Vec = Annotated[str | None, typer.Option(help="Three comma-separated numbers.")]
 
 
-def simulate() -> None:
-    """Not built yet."""
-    raise not_built("simulate")
+def parse_vector(text: str | None, option: str) -> tuple[float, float, float] | None:
+    """``"x,y,z"`` as three floats; a UsageError naming ``option`` otherwise."""
+    if text is None:
+        return None
+    parts = [p for p in text.replace(" ", ",").split(",") if p]
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise UsageError(f"{option} expects three comma-separated numbers like 0,0,1, got {text!r}")
+    return values  # type: ignore[return-value]
+
+
+@common.command
+def simulate(
+    policy: Annotated[Path, typer.Argument(help="policy.h5 from `lwcpl fit-policy`.")],
+    surface: Annotated[str, typer.Option("--surface", help="flat, cylinder or sphere.")] = "flat",
+    normal: Annotated[str | None, typer.Option("--normal", help="Outward surface normal at the apex, nx,ny,nz (default: up).")] = None,
+    roll: Annotated[float | None, typer.Option("--roll", help="Surface normal: world z turned about x by this many degrees ...")] = None,
+    pitch: Annotated[float | None, typer.Option("--pitch", help="... then about y by this many degrees.")] = None,
+    radius: Annotated[float, typer.Option("--radius", help="Cylinder or sphere radius, m.")] = 0.4,
+    axis: Annotated[str | None, typer.Option("--axis", help="Cylinder axis ax,ay,az (default: world x, made normal to the surface normal).")] = None,
+    apex: Annotated[str | None, typer.Option("--apex", help="Surface point the tool is sent to, x,y,z m (default: the demonstrated circle centre).")] = None,
+    duration: Annotated[float, typer.Option("--duration", help="Simulated seconds.")] = 10.0,
+    force_target: Annotated[float, typer.Option("--force-target", help="Normal force f_c to hold, N.")] = 10.0,
+    centre: Annotated[str | None, typer.Option("--centre", help="Circle centre x,y,z m (default: the first contact point).")] = None,
+    circle_radius: Annotated[float | None, typer.Option("--circle-radius", help="Circle radius, m (default: the demonstrated one).")] = None,
+    inverse: Annotated[str, typer.Option("--inverse", help="J_F⁺: right (J6^# Sᵀ, default, measures best) or pinv (the paper's).")] = "right",
+    standoff: Annotated[float, typer.Option("--standoff", help="Start distance of the tool from the surface, m.")] = 0.01,
+    tilt: Annotated[float, typer.Option("--tilt", help="Start tilt of the tool from the surface normal, degrees.")] = 0.0,
+    force_noise: Annotated[float, typer.Option("--force-noise", help="F/T sensor force noise std, N.")] = 0.0,
+    moment_noise: Annotated[float, typer.Option("--moment-noise", help="F/T sensor moment noise std, Nm.")] = 0.0,
+    filter_alpha: Annotated[float, typer.Option("--filter", help="F/T low-pass factor α in (0, 1]; 1 = no filter.")] = 1.0,
+    output: Annotated[Path | None, typer.Option("--output", "-o", help="Simulation artifact (HDF5) to write.")] = None,
+    mcap: Annotated[Path | None, typer.Option("--mcap", help="MCAP of the run (JointState, WrenchStamped, PoseStamped).")] = None,
+    plot: Annotated[Path | None, typer.Option("--plot", help="PNG: tool path, normal force, alignment error.")] = None,
+    seed: common.Seed = 0,
+    force: common.Force = False,
+    json_out: common.Json = False,
+    quiet: common.Quiet = False,
+    verbose: common.Verbose = False,
+) -> None:
+    """Replay a policy in closed loop on a simulated KUKA iiwa with a sponge and a F/T sensor.
+
+    Example: lwcpl simulate policy.h5 --surface cylinder --radius 0.4 -o sim.h5 --mcap sim.mcap --plot sim.png
+    """
+    from lwcpl_cli.sim.replay import ReplayOptions, replay, write_outputs
+
+    common.set_verbosity(quiet, verbose)
+    for out in (output, mcap, plot):
+        if out is not None:
+            check_output(out, force)
+    opts = ReplayOptions(
+        surface=surface, normal=parse_vector(normal, "--normal"), roll=roll, pitch=pitch, radius=radius,
+        axis=parse_vector(axis, "--axis"), apex=parse_vector(apex, "--apex"), duration=duration,
+        force_target=force_target, centre=parse_vector(centre, "--centre"), circle_radius=circle_radius,
+        inverse=inverse, standoff=standoff, tilt=tilt, force_noise=force_noise, moment_noise=moment_noise,
+        filter_alpha=filter_alpha, seed=seed,
+    )
+    opts.check()
+    result, robot = _run(policy, opts)
+    written = write_outputs(result, robot, output=output, mcap=mcap, plot=plot, force=force,
+                            provenance=provenance([policy], seed=seed), policy_name=str(policy))
+    _report(result, written, json_out)
+
+
+def _run(policy: Path, opts: Any) -> Any:
+    from lwcpl_cli.sim.replay import replay
+
+    if common.state.quiet:
+        return replay(policy, opts)
+    columns = (TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"), TimeRemainingColumn())
+    with Progress(*columns, console=common.stderr, transient=True) as bar:
+        task = bar.add_task("sim", total=1.0)
+        res = replay(policy, opts, progress=lambda f: bar.update(task, completed=f))
+    return res
+
+
+def _report(result: Any, written: list[Path], json_out: bool) -> None:
+    m = result.metrics.as_dict()
+    if json_out:
+        common.print_json({"metrics": m, "surface": result.surface.describe(), "circle_centre": result.centre,
+                           "outputs": [str(p) for p in written]})
+        return
+    table = Table(title=f"closed loop on a {result.surface.kind} surface", show_header=True)
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    rows = [
+        ("first contact", f"{m['first_contact_s']:.3f} s"),
+        ("in contact after first contact", f"{100 * m['contact_fraction']:.2f} %"),
+        ("alignment error mean / max", f"{m['alignment_mean_deg']:.3f}° / {m['alignment_max_deg']:.3f}°"),
+        ("normal force", f"{m['force_mean']:.3f} ± {m['force_std']:.3f} N (target {m['force_target']:g}, {m['force_error_pct']:+.2f} %)"),
+        ("circle radius fitted / asked", f"{100 * m['circle_radius']:.2f} / {100 * m['circle_radius_asked']:.2f} cm ({m['circle_radius_error_pct']:+.1f} %)"),
+        ("circle centre offset", f"{1000 * m['circle_centre_offset']:.1f} mm"),
+        ("real-time factor", f"{m['real_time_factor']:.1f}× ({m['steps']} steps in {m['wall_seconds']:.2f} s)"),
+    ]
+    for name, value in rows:
+        table.add_row(name, value)
+    common.stdout.print(table)
+    for p in written:
+        common.info(f"wrote {p}")

@@ -10,17 +10,18 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.artifacts.simulation import SimulationRecord
 from lwcpl_cli.errors import SimulationError, UsageError
 from lwcpl_cli.kinematics import ToolStates
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.sim.controller import AlignmentController, ControllerSpec
-from lwcpl_cli.sim.metrics import Metrics, compute_metrics
+from lwcpl_cli.sim.metrics import Metrics, alignment_error_deg, compute_metrics
 from lwcpl_cli.sim.policies import NullSpacePolicy, make_context
 from lwcpl_cli.sim.surfaces import Surface
 from lwcpl_cli.sim.tool import ToolModel, solve_start_pose
@@ -97,6 +98,21 @@ class SimulationResult:
         from scipy.spatial.transform import Rotation
 
         return np.asarray(Rotation.from_matrix(self.rotation).as_quat())
+
+    def to_record(self, robot: Robot, policy: str = "") -> SimulationRecord:
+        """The artifact form of this run (:mod:`lwcpl_cli.artifacts.simulation`)."""
+        run = {
+            "t": self.t, "q": self.q, "u": self.u, "tool_position": self.position,
+            "tool_orientation": self.quaternion, "wrench": self.wrench,
+            "contact": self.contact.astype(np.uint8), "contact_points": self.contact_points,
+            "alignment_deg": alignment_error_deg(self.rotation, self.position, self.surface),
+        }
+        return SimulationRecord(
+            run=run, robot=robot.describe(), surface=self.surface.describe(),
+            controller=asdict(self.config.controller), metrics=self.metrics.as_dict(),
+            circle_centre=self.centre, circle_radius=self.radius, first_contact=self.first_contact,
+            dt=self.config.dt, policy=policy,
+        )
 
 
 def start_configuration(robot: Robot, config: SimulationConfig) -> Array:

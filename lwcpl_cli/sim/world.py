@@ -14,6 +14,8 @@ optional.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import re
 import tempfile
 from dataclasses import dataclass
@@ -94,6 +96,28 @@ def tool_urdf(robot: Robot, sponge: SpongeSpec) -> str:
     return text.replace("</robot>", link + "</robot>")
 
 
+@contextlib.contextmanager
+def quiet_c_stderr() -> Any:
+    """Send fd 2 to /dev/null: PyBullet's C code prints "pybullet build time: ..." on every
+    import, noise in a CLI whose stderr is meant for one-line diagnostics."""
+    import ctypes
+    import sys
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            try:
+                yield
+            finally:
+                with contextlib.suppress(Exception):
+                    ctypes.CDLL(None).fflush(None)  # flush C stdio while fd 2 is still /dev/null
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 class World:
     """One PyBullet DIRECT client holding the arm, its sponge and a surface.
 
@@ -115,13 +139,15 @@ class World:
         seed: int = 0,
         max_torque: float = 300.0,
     ) -> None:
-        import pybullet as pb
+        with quiet_c_stderr():
+            import pybullet as pb
 
         self.pb, self.robot, self.surface, self.dt = pb, robot, surface, dt
         self.sensor, self.max_torque = sensor, max_torque
         self._rng = np.random.default_rng(seed)
         self._filtered: NDArray[np.float64] | None = None
-        self.client = pb.connect(pb.DIRECT)
+        with quiet_c_stderr():
+            self.client = pb.connect(pb.DIRECT)
         try:
             self._build(sponge)
         except Exception:

@@ -86,7 +86,7 @@ def simulate(
 def _run(policy: Path, opts: Any) -> Any:
     from lwcpl_cli.sim.replay import replay
 
-    if common.state.quiet:
+    if common.state.quiet or not common.stderr.is_terminal:  # a bar in a pipe is only noise
         return replay(policy, opts)
     columns = (TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"), TimeRemainingColumn())
     with Progress(*columns, console=common.stderr, transient=True) as bar:

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.artifacts.hdf5 import provenance as default_provenance
 
 KIND = "simulation"
 ROBOT_ATTRS = ("robot", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
@@ -45,8 +46,11 @@ _DTYPES = {"contact": np.uint8, "contact_points": np.int32}
 
 
 def write_simulation(path: PathLike, rec: SimulationRecord, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
-    """Write ``rec`` atomically; refuses to overwrite without ``force``."""
-    attrs = {**(provenance or {}), **{k: rec.robot[k] for k in ROBOT_ATTRS}}
+    """Write ``rec`` atomically; refuses to overwrite without ``force``.
+
+    ``provenance`` defaults to :func:`lwcpl_cli.artifacts.hdf5.provenance` of no inputs.
+    """
+    attrs = {**(provenance if provenance is not None else default_provenance()), **{k: rec.robot[k] for k in ROBOT_ATTRS}}
     attrs.update(
         surface=rec.surface, controller=rec.controller, metrics=rec.metrics, first_contact=int(rec.first_contact),
         circle_radius=float(rec.circle_radius), dt=float(rec.dt), policy=rec.policy,

@@ -1,10 +1,53 @@
-"""`lwcpl info` (not built yet)."""
+"""`lwcpl info LOG`: what a log holds (like `mcap info`, but it decodes, and reads rosbags)."""
 
 from __future__ import annotations
 
-from lwcpl_cli.cli.common import not_built
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from lwcpl_cli.cli.common import Json, command, print_json, stdout, warn
+from lwcpl_cli.errors import EXIT_DATA_LOSS
+from lwcpl_cli.logs.summary import LogSummary, summarize
+
+LogArg = Annotated[Path, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or .db3.", show_default=False)]
 
 
-def info() -> None:
-    """Not built yet."""
-    raise not_built("info")
+@command
+def info(log: LogArg, json: Json = False) -> None:
+    """Topics, types, encodings, counts, duration, rates and joint names of a log."""
+    summary = summarize(log)
+    if json:
+        print_json(summary.as_dict())
+    else:
+        _print(summary)
+    for w in summary.warnings:
+        warn(w)
+    if summary.data_loss:
+        warn(summary.data_loss)
+        raise typer.Exit(EXIT_DATA_LOSS)
+
+
+def _stamp(ns: int | None) -> str:
+    if ns is None:
+        return "-"
+    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _print(s: LogSummary) -> None:
+    stdout.print(f"[bold]{s.path}[/bold]  ({s.container})", highlight=False)
+    stdout.print(f"messages: {s.messages}   duration: {s.duration_s:.3f} s   start: {_stamp(s.start_ns)}   end: {_stamp(s.end_ns)}", highlight=False)
+    table = Table(show_edge=False)
+    for col, justify in (("topic", "left"), ("type", "left"), ("encoding", "left"), ("count", "right"), ("rate Hz", "right"), ("shape", "left")):
+        table.add_column(col, justify=justify, overflow="fold")  # type: ignore[arg-type]
+    for t in s.topics:
+        shape = t.shape or (f"[red]undecodable[/red]: {t.error}" if t.error else "")
+        rate = f"{t.rate_hz:.1f}" if t.rate_hz else "-"
+        table.add_row(t.topic, t.type, t.encoding, str(t.count), rate, shape)
+    stdout.print(table)
+    for t in s.topics:
+        if t.joint_names:
+            stdout.print(f"joint names on {t.topic}: {', '.join(t.joint_names)}", highlight=False)

@@ -1,10 +1,100 @@
-"""`lwcpl ingest` (not built yet)."""
+"""`lwcpl ingest LOG... -o dataset.h5`: robot logs to a dataset of demonstrations."""
 
 from __future__ import annotations
 
-from lwcpl_cli.cli.common import not_built
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from lwcpl_cli.artifacts.dataset import write_dataset
+from lwcpl_cli.artifacts.hdf5 import check_output, provenance
+from lwcpl_cli.cli.common import Force, Json, Robot, TipFrame, ToolOffset, Urdf, command, print_json, state, stderr, stdout, warn
+from lwcpl_cli.errors import EXIT_DATA_LOSS
+from lwcpl_cli.ingest.pipeline import IngestOptions, IngestReport, ingest_logs
+from lwcpl_cli.robots import load_robot
+
+Logs = Annotated[list[Path], typer.Argument(help="Logs: MCAP, ROS 1 .bag, ROS 2 bag directory or .db3; one demonstration each.", show_default=False)]
+Output = Annotated[Path, typer.Option("--output", "-o", help="Dataset file to write (HDF5).", show_default=False)]
 
 
-def ingest() -> None:
-    """Not built yet."""
-    raise not_built("ingest")
+@command
+def ingest(
+    logs: Logs,
+    output: Output,
+    joint_topic: Annotated[str | None, typer.Option("--joint-topic", help="JointState topic (default: the only one).")] = None,
+    wrench_topic: Annotated[str | None, typer.Option("--wrench-topic", help="WrenchStamped topic (default: the only one, if any).")] = None,
+    start: Annotated[float | None, typer.Option("--start", help="Window start: seconds from the first message, or absolute ns.")] = None,
+    end: Annotated[float | None, typer.Option("--end", help="Window end: seconds from the first message, or absolute ns.")] = None,
+    time_source: Annotated[str, typer.Option("--time-source", help="Time of a sample: log (recorder) or header (stamp).")] = "log",
+    robot: Robot = "iiwa",
+    urdf: Urdf = None,
+    tip_frame: TipFrame = None,
+    tool_offset: ToolOffset = 0.10,
+    rate: Annotated[float, typer.Option("--rate", help="Uniform resampling rate, Hz.")] = 100.0,
+    smooth: Annotated[float, typer.Option("--smooth", help="Savitzky–Golay window, seconds (0: none).")] = 0.15,
+    contact_force: Annotated[float | None, typer.Option("--contact-force", help="Contact when f_z exceeds this, N (default: automatic).")] = None,
+    crop: Annotated[bool, typer.Option("--crop/--no-crop", help="Crop to the in-contact moving part.")] = True,
+    circle: Annotated[bool, typer.Option("--circle/--no-circle", help="Fit (and require) a circular tool path.")] = True,
+    force: Force = False,
+    json: Json = False,
+) -> None:
+    """Read joint states (and wrenches), clean, resample, smooth, differentiate, crop, fit circles."""
+    out = check_output(output, force)
+    model = load_robot(None if urdf else robot, urdf=urdf, tip_frame=tip_frame, tool_offset=(0.0, 0.0, tool_offset))
+    opts = IngestOptions(
+        joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
+        rate_hz=rate, smooth_s=smooth, contact_force=contact_force, crop=crop, circle=circle,
+    ).check()
+    with _progress() as bar:
+        task = bar.add_task("reading", total=None)
+        ds, report = ingest_logs(logs, model, opts, progress=lambda n, total: bar.update(task, completed=n, total=total or None))
+    write_dataset(out, ds, force=force, provenance=provenance(inputs=[p for p in logs if p.is_file()]))
+    if json:
+        print_json({"output": str(out), "demos": [d.as_dict() for d in report.demos]})
+    else:
+        _print(report, out)
+    _warnings(report)
+
+
+def _progress() -> Progress:
+    return Progress(
+        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        console=stderr, transient=True, disable=state.quiet or not stderr.is_terminal,
+    )
+
+
+def _warnings(report: IngestReport) -> None:
+    for d in report.demos:
+        dropped = {"non-finite": d.clean.non_finite, "duplicate": d.clean.duplicates, "malformed": d.malformed}
+        if any(dropped.values()):
+            warn(f"{d.source}: dropped " + ", ".join(f"{n} {k}" for k, n in dropped.items() if n) + " joint-state samples")
+        if d.extra_joints:
+            warn(f"{d.source}: joints not in the robot model dropped: {', '.join(d.extra_joints)}")
+        for w in d.warnings:
+            warn(f"{d.source}: {w}")
+    if report.data_loss:
+        for line in report.data_loss:
+            warn(line)
+        raise typer.Exit(EXIT_DATA_LOSS)
+
+
+def _print(report: IngestReport, out: Path) -> None:
+    table = Table(show_edge=False)
+    for col in ("demo", "msgs", "dropped", "samples", "crop s", "radius mm", "rms mm", "laps"):
+        table.add_column(col, overflow="fold")
+    for d in report.demos:
+        c = d.circle
+        dropped = d.clean.non_finite + d.clean.duplicates + d.malformed
+        crop = f"{d.crop_start_s:.2f}–{d.crop_end_s:.2f} {d.crop.method}" if d.crop else "-"
+        table.add_row(
+            d.name, str(d.joint_messages), str(dropped), str(d.crop.n_samples if d.crop else d.resampled), crop,
+            f"{1e3 * c.radius:.1f}" if c else "-", f"{1e3 * c.rms:.2f}" if c else "-", f"{c.laps:.2f}" if c else "-",
+        )
+    stdout.print(table)
+    for d in report.demos:
+        topics = d.joint_topic + (f" + {d.wrench_topic}" if d.wrench_topic else "")
+        stdout.print(f"{d.name}: {d.source} ({d.container}), topics {topics}", highlight=False)
+    stdout.print(f"wrote {out} ({len(report.demos)} demonstrations)", highlight=False)

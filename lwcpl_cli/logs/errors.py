@@ -11,7 +11,8 @@ NoJointTopic         2    no JointState-shaped topic (the message lists the topi
 AmbiguousTopic       2    several candidate topics and none chosen
 WrongTopicType       2    ``--joint-topic`` / ``--wrench-topic`` names a topic of another type
 JointMismatch        2    joint names of the log do not cover the robot model's joints
-BadSamples           6    too few usable samples after cleaning (NaNs, time going backwards)
+BadSamples           6    too few usable samples after cleaning (NaNs, infs)
+TimeWentBackwards    6    time jumps backwards by more than the reorder window (clock reset)
 DataLossError        3    raised by callers after a complete run that lost part of the input
 ==================== ==== ==============================================================
 """
@@ -57,6 +58,10 @@ class BadSamples(LogError):
     """Too few usable samples remain after cleaning."""
 
     exit_code = EXIT_DATA
+
+
+class TimeWentBackwards(BadSamples):
+    """Time jumps backwards by more than the reorder window (two recordings, a clock reset)."""
 
 
 class DataLossError(LogError):

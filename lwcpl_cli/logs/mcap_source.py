@@ -130,7 +130,7 @@ class McapSource:
         try:
             yield from reader.iter_messages(topics=topics, start_time=start_ns, end_time=end_ns)
         except _READ_ERRORS as exc:  # a damaged chunk in an indexed file: keep what came before
-            self.loss = DataLoss(reason=f"damaged data ({type(exc).__name__}: {exc})", bytes_unread=0, bytes_total=self.size)
+            self.loss = DataLoss(reason=f"damaged ({type(exc).__name__}: {exc})", bytes_intact=0, bytes_total=self.size)
 
     def _stream_records(self) -> Iterator[Schema | Channel | Message]:
         """Records in file order up to the end or the damage, salvaging a partial chunk."""
@@ -145,7 +145,7 @@ class McapSource:
         except _READ_ERRORS as exc:
             salvaged = list(self._salvage(good_end))
             yield from salvaged
-            self._set_loss(exc, good_end, len(salvaged))
+            self._set_loss(exc, good_end, sum(isinstance(r, Message) for r in salvaged))
             return
         if not footer:
             self._set_loss(EOFError("no footer"), good_end, 0)
@@ -160,11 +160,10 @@ class McapSource:
                 yield r
 
     def _set_loss(self, exc: BaseException, good_end: int, salvaged: int) -> None:
-        unread = max(self.size - good_end, 0)
         why = "truncated" if isinstance(exc, (EOFError, McapError)) else "damaged"
         self.loss = DataLoss(
-            reason=f"{why} at byte {good_end} of {self.size} ({type(exc).__name__})",
-            bytes_unread=unread,
+            reason=f"{why} after byte {good_end} ({type(exc).__name__})",
+            bytes_intact=good_end,
             bytes_total=self.size,
             messages_salvaged=salvaged,
         )

@@ -58,20 +58,25 @@ class RawMessage:
 
 @dataclass
 class DataLoss:
-    """What part of a damaged log could not be read."""
+    """What part of a damaged log could not be read.
+
+    bytes_intact : bytes up to the end of the last complete record
+    messages_salvaged : messages recovered from the incomplete chunk after that
+    """
 
     reason: str
-    bytes_unread: int
+    bytes_intact: int
     bytes_total: int
     messages_salvaged: int = 0
 
     @property
-    def fraction(self) -> float:
-        return self.bytes_unread / self.bytes_total if self.bytes_total else 0.0
+    def bytes_damaged(self) -> int:
+        return max(self.bytes_total - self.bytes_intact, 0)
 
     def describe(self, messages_read: int) -> str:
+        salvaged = f", {self.messages_salvaged} of them recovered from the incomplete chunk" if self.messages_salvaged else ""
         return (
-            f"log {self.reason}: read {messages_read} messages "
-            f"({self.messages_salvaged} salvaged from the cut chunk); "
-            f"{self.bytes_unread} bytes ({100 * self.fraction:.1f} %) could not be read"
+            f"log {self.reason}: read {messages_read} messages{salvaged}; "
+            f"the last {self.bytes_damaged} of {self.bytes_total} bytes are incomplete or damaged and "
+            "whatever they held after that point is lost"
         )

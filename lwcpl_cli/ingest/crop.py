@@ -1,0 +1,122 @@
+"""Crop a demonstration to its in-contact moving part.
+
+With a wrench: in contact while the normal force f_z (tool pressing on the surface, f_z > 0)
+exceeds a threshold (default a quarter of its 95th percentile, at least ``min_force`` N).
+Without: moving (tool speed above a fraction of its typical speed) and near the plane fitted
+robustly to the moving samples (within 3 robust σ of it, at least ``min_plane_tol`` m).
+Either way short interruptions are bridged (``bridge_s``), the longest run is kept, and
+its slow ends are trimmed. Points p are (K, 3) tool positions in metres, sampled uniformly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.ndimage import median_filter
+from scipy.signal import savgol_filter
+
+from lwcpl_cli.ingest.circle import plane_from_points
+from lwcpl_cli.ingest.errors import NoContact
+
+F64 = NDArray[np.float64]
+BoolA = NDArray[np.bool_]
+
+
+@dataclass
+class Crop:
+    """Samples ``start:stop`` kept; how they were chosen."""
+
+    start: int
+    stop: int
+    method: str  # "force", "motion" or "none"
+    threshold: float = 0.0  # N for force, m/s for motion
+    plane_tol: float = 0.0  # m, motion only
+
+    @property
+    def n_samples(self) -> int:
+        return self.stop - self.start
+
+
+def speed(points: F64, rate_hz: float, window_s: float = 0.15) -> F64:
+    """Tool speed ‖ṗ‖ (K,) in m/s by a Savitzky–Golay derivative."""
+    wl = odd_window(window_s * rate_hz, points.shape[0])
+    if wl < 5:
+        return np.linalg.norm(np.gradient(points, 1.0 / rate_hz, axis=0), axis=1)
+    return np.linalg.norm(savgol_filter(points, wl, 3, deriv=1, delta=1.0 / rate_hz, axis=0), axis=1)
+
+
+def odd_window(samples: float, n: int) -> int:
+    """An odd window length near ``samples``, at most ``n`` (odd)."""
+    wl = max(int(round(samples)) | 1, 1)
+    return min(wl, n if n % 2 else n - 1)
+
+
+def spikes(points: F64, rate_hz: float, window_s: float = 1.0, k: float = 8.0, floor: float = 0.01) -> BoolA:
+    """Glitches: samples farther than max(k · robust σ, floor) m from a running median, (K,)."""
+    size = odd_window(window_s * rate_hz, points.shape[0])
+    dev = np.linalg.norm(points - median_filter(points, size=(size, 1), mode="nearest"), axis=1)
+    sigma = 1.4826 * np.median(dev)
+    return np.asarray(dev > max(k * sigma, floor))
+
+
+def longest_run(mask: BoolA, bridge: int) -> tuple[int, int] | None:
+    """(start, stop) of the longest True run after bridging False gaps up to ``bridge`` samples."""
+    if not mask.any():
+        return None
+    m = np.concatenate([[False], mask, [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    starts, stops = edges[0::2], edges[1::2]
+    gaps = starts[1:] - stops[:-1]
+    groups = np.concatenate([[0], np.cumsum(gaps > bridge)])
+    best, best_len = (0, 0), -1
+    for g in np.unique(groups):  # runs, not samples
+        s, e = int(starts[groups == g][0]), int(stops[groups == g][-1])
+        if e - s > best_len:
+            best, best_len = (s, e), e - s
+    return best
+
+
+def _trim_slow(start: int, stop: int, spd: F64, fraction: float) -> tuple[int, int]:
+    inside = spd[start:stop]
+    fast = np.flatnonzero(inside > fraction * np.median(inside))
+    if fast.size == 0:
+        return start, stop
+    return start + int(fast[0]), start + int(fast[-1]) + 1
+
+
+def crop_by_force(fz: F64, spd: F64, rate_hz: float, *, threshold: float | None = None, min_force: float = 0.5, bridge_s: float = 0.2) -> Crop:
+    """Crop to the longest run with f_z above ``threshold`` N (auto when None)."""
+    fz = np.asarray(fz, dtype=np.float64)
+    thr = threshold if threshold is not None else max(min_force, 0.25 * float(np.percentile(fz, 95)))
+    run = longest_run(fz > thr, int(bridge_s * rate_hz))
+    if run is None or run[1] - run[0] < 3:
+        raise NoContact(
+            f"no contact: the normal force f_z never exceeds {thr:.2f} N (max {fz.max():.2f} N); "
+            "check the wrench topic (f_z > 0 when pressing, in tool axes) or set --contact-force"
+        )
+    start, stop = _trim_slow(*run, spd, 0.2)
+    return Crop(start, stop, "force", thr)
+
+
+def crop_by_motion(points: F64, spd: F64, rate_hz: float, *, moving: float = 0.25, min_plane_tol: float = 0.002, bridge_s: float = 0.5) -> Crop:
+    """Crop to the longest run that moves and stays near the fitted plane."""
+    typical = float(np.percentile(spd, 75))
+    if typical <= 0:
+        raise NoContact("no motion: the tool never moves")
+    vthr = moving * typical
+    mask = spd > vthr
+    tol = min_plane_tol
+    for _ in range(3):  # refit the plane on the samples it keeps
+        if mask.sum() < 3:
+            break
+        c, n, _ = plane_from_points(points[mask])
+        h = (points - c) @ n
+        tol = max(3.0 * 1.4826 * float(np.median(np.abs(h[mask]))), min_plane_tol)
+        mask = (spd > vthr) & (np.abs(h) < tol)
+    run = longest_run(mask, int(bridge_s * rate_hz))
+    if run is None or run[1] - run[0] < 3:
+        raise NoContact("no in-contact motion found: the tool never moves near a common plane")
+    start, stop = _trim_slow(*run, spd, 0.2)
+    return Crop(start, stop, "motion", vthr, tol)

@@ -20,19 +20,28 @@ from lwcpl_cli.logs.ros import typestore
 
 
 class Ros1BagSource:
-    """A ROS 1 bag (v2.0; any chunk compression rosbags reads: none, bz2, lz4)."""
+    """A ROS 1 bag (v2.0; any chunk compression rosbags reads: none, bz2, lz4), any file name.
+
+    Types come from the definitions stored in the bag's connections (rosbags' AnyReader
+    would do the same but decides ROS 1 vs 2 by the ``.bag`` suffix).
+    """
 
     container = "ros1 bag"
 
     def __init__(self, path: Path) -> None:
-        from rosbags.highlevel import AnyReader
-        from rosbags.rosbag1 import ReaderError
+        from rosbags.rosbag1 import Reader, ReaderError
+        from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 
         self.path, self.loss = path, None
-        self._reader = AnyReader([path])
+        self._reader = Reader(path)
         try:
             self._reader.open()
-        except (ReaderError, OSError, ValueError) as exc:
+            types: dict[str, Any] = {}
+            for c in self._reader.connections:
+                types.update(get_types_from_msg(c.msgdef.data, c.msgtype))
+            self._store = get_typestore(Stores.EMPTY)
+            self._store.register(types)
+        except (ReaderError, TypesysError, OSError, ValueError) as exc:
             raise NotALog(f"cannot read ROS 1 bag {path}: {exc}", path=str(path)) from exc
 
     def close(self) -> None:
@@ -51,8 +60,7 @@ class Ros1BagSource:
         if not conns:
             return
         for c, t, raw in self._reader.messages(connections=conns, start=start_ns, stop=end_ns):
-            yield RawMessage(c.topic, t, self._reader.deserialize(raw, c.msgtype) if decode else raw)
-
+            yield RawMessage(c.topic, t, self._store.deserialize_ros1(raw, c.msgtype) if decode else raw)
 
 
 class Db3Source:

@@ -75,10 +75,12 @@ def choose_topic(source: LogSource, shapes: list[TopicShape], shape: str, wanted
 
 
 def _no_joint_topic(source: LogSource, shapes: list[TopicShape]) -> None:
+    loss = source.loss
+    lost = f"; {loss.describe(sum(s.channel.count for s in shapes))}" if loss else ""
     if not any(s.channel.count for s in shapes):
-        raise EmptyLog(f"{source.path} holds no messages ({source.container})", path=str(source.path))
+        raise EmptyLog(f"{source.path} holds no messages ({source.container}){lost}", path=str(source.path))
     raise NoJointTopic(
-        f"no sensor_msgs/JointState-shaped topic (name + position) in {source.path}; topics are: {_listing(shapes)}",
+        f"no sensor_msgs/JointState-shaped topic (name + position) in {source.path}; topics are: {_listing(shapes)}{lost}",
         path=str(source.path),
     )
 

@@ -64,6 +64,7 @@ def _inverse_right(j6: Array, damping: float) -> Array:
 
 INVERSES: dict[str, Callable[[Array, float], Array]] = {"right": _inverse_right, "pinv": _inverse_pinv}
 DEFAULT_INVERSE = "right"
+DEFAULT_KP: dict[str, tuple[float, float, float]] = {"right": (0.01, 60.0, 60.0), "pinv": (0.01, 20.0, 20.0)}
 
 
 def check_inverse(name: str) -> str:
@@ -76,14 +77,16 @@ def check_inverse(name: str) -> str:
 class ControllerSpec:
     """Gains and limits of the alignment task.
 
-    kp, kd : shape (3,), for [f_z (m/s per N), m_x, m_y (rad/s per Nm)]; kd in the same units × s
+    kp, kd : shape (3,), for [f_z (m/s per N), m_x, m_y (rad/s per Nm)]; kd in the same units × s.
+        kp defaults per inverse (:data:`DEFAULT_KP`): the torque gain at which each is
+        stable with margin (``right`` measured stable to 80, ``pinv`` oscillates at 60).
     force_target : f_c, N
     inverse : ``right`` or ``pinv``
     damping : λ of the damped inverses
     max_speed : joint-speed limit, rad/s (the whole command is scaled to respect it)
     """
 
-    kp: tuple[float, float, float] = (0.003, 40.0, 40.0)
+    kp: tuple[float, float, float] | None = None
     kd: tuple[float, float, float] = (0.0, 0.0, 0.0)
     force_target: float = 10.0
     inverse: str = DEFAULT_INVERSE
@@ -92,6 +95,8 @@ class ControllerSpec:
 
     def __post_init__(self) -> None:
         check_inverse(self.inverse)
+        if self.kp is None:
+            object.__setattr__(self, "kp", DEFAULT_KP[self.inverse])
         if not np.isfinite(self.force_target) or self.force_target <= 0:
             raise UsageError(f"expected a positive force target in N, got {self.force_target}")
 

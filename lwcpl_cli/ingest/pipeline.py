@@ -186,6 +186,8 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     wrench = WrenchSamples(StreamResampler(6, period, window, "wrench"), use_header=header) if wt else None
     total = sum(c.count for c in source.channels() if c.topic in (jt, wt))
     _pump(source, [t for t in (jt, wt) if t], jt, joints, wrench, opts, report, progress, total)
+    if report.joint_messages == 0:
+        raise EmptyLog(f"no joint-state messages on {jt} in the chosen time window", path=report.source)
     joints.check_names(robot.name, jt)
     return _finish_streams(source, joints, wrench, report, period)
 
@@ -234,8 +236,6 @@ def _finish_streams(source: LogSource, joints: JointSamples, wrench: WrenchSampl
         report.warnings.append("metadata.yaml counts differ from the storage: " + "; ".join(mismatch()))
     report.malformed, report.no_robot_joints = joints.malformed, joints.no_robot_joints
     report.extra_joints = sorted(joints.extra_joints)
-    if report.joint_messages == 0:
-        raise EmptyLog(f"no joint-state messages on {report.joint_topic} in the chosen time window", path=report.source)
     jr = joints.resampler
     j = jr.finish()
     report.clean = jr.counts

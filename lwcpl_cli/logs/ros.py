@@ -67,6 +67,8 @@ class Template:
         """
         k = stamp_ns.shape[0]
         out = np.tile(np.frombuffer(self.data, dtype=np.uint8), (k, 1))
+        if k == 0:
+            return out
         sec, nsec = np.divmod(stamp_ns.astype(np.int64), 1_000_000_000)
         _put(out, self.sec, sec.astype("<i4"))
         _put(out, self.nsec, nsec.astype("<u4"))

@@ -106,7 +106,8 @@ def test_cli_writes_artifact_mcap_and_plot(learned: dict, tmp_path: Path) -> Non
     assert k == 360 and set(rec.run) == set(RUN_DATASETS)
     assert rec.run["q"].shape == (k, 7) and rec.run["tool_orientation"].shape == (k, 4)
     assert rec.surface["kind"] == "sphere" and rec.surface["radius"] == 0.5
-    assert rec.metrics == pytest.approx(report["metrics"])
+    timing = ("wall_seconds", "real_time_factor")  # printed, not stored: artifacts are reproducible
+    assert rec.metrics == pytest.approx({k: v for k, v in report["metrics"].items() if k not in timing})
     assert rec.run["contact"][rec.first_contact:].mean() >= 0.995
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
     _check_mcap(mc, k, rec)
@@ -129,6 +130,22 @@ def _check_mcap(path: Path, k: int, rec: object) -> None:
     assert ws.wrench.force.z == pytest.approx(rec.run["wrench"][-1, 2])  # type: ignore[attr-defined]
     ps = last["geometry_msgs/msg/PoseStamped"]
     assert ps.pose.orientation.w == pytest.approx(rec.run["tool_orientation"][-1, 3])  # type: ignore[attr-defined]
+
+
+def test_same_inputs_give_the_same_artifact(learned: dict, tmp_path: Path) -> None:
+    for name in ("a.h5", "b.h5"):
+        r = _cli("simulate", learned["policy"], "--surface", "cylinder", "--duration", "0.8", "-o", tmp_path / name, "-q")
+        assert r.exit_code == 0, r.output
+    a, b = read_simulation(tmp_path / "a.h5"), read_simulation(tmp_path / "b.h5")
+    assert all(np.array_equal(a.run[k], b.run[k]) for k in RUN_DATASETS)
+    assert a.metrics == b.metrics
+
+
+def test_cli_gates_exit_1_after_writing(learned: dict, tmp_path: Path) -> None:
+    out = tmp_path / "sim.h5"
+    r = _cli("simulate", learned["policy"], "--duration", "0.8", "--max-alignment", "0.0001", "-o", out)
+    assert r.exit_code == 1 and "simulation gate failed: alignment_mean_deg" in r.stderr
+    assert out.exists()
 
 
 def test_cli_refuses_to_overwrite(learned: dict, tmp_path: Path) -> None:

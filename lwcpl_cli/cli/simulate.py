@@ -11,7 +11,8 @@ from rich.table import Table
 
 from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
-from lwcpl_cli.errors import UsageError
+from lwcpl_cli.errors import GateFailed, UsageError
+from lwcpl_cli.sim.metrics import ISSUE_GATES, failed_gates
 
 Vec = Annotated[str | None, typer.Option(help="Three comma-separated numbers.")]
 
@@ -53,6 +54,12 @@ def simulate(
     output: Annotated[Path | None, typer.Option("--output", "-o", help="Simulation artifact (HDF5) to write.")] = None,
     mcap: Annotated[Path | None, typer.Option("--mcap", help="MCAP of the run (JointState, WrenchStamped, PoseStamped).")] = None,
     plot: Annotated[Path | None, typer.Option("--plot", help="PNG: tool path, normal force, alignment error.")] = None,
+    check: Annotated[bool, typer.Option("--check", help="Gate on the issue's figures: contact ≥ 99.5 %, alignment ≤ 1°, force ±5 %, radius ±10 %.")] = False,
+    min_contact: Annotated[float | None, typer.Option("--min-contact", help="Exit 1 if the contact fraction after first contact is below this (0-1).")] = None,
+    max_alignment: Annotated[float | None, typer.Option("--max-alignment", help="Exit 1 if the mean alignment error exceeds this many degrees.")] = None,
+    max_force_error: Annotated[float | None, typer.Option("--max-force-error", help="Exit 1 if the mean normal force is off the target by more than this %.")] = None,
+    max_radius_error: Annotated[float | None, typer.Option("--max-radius-error", help="Exit 1 if the fitted circle radius is off by more than this %.")] = None,
+    min_real_time: Annotated[float | None, typer.Option("--min-real-time", help="Exit 1 if the run is slower than this many times real time.")] = None,
     seed: common.Seed = 0,
     force: common.Force = False,
     json_out: common.Json = False,
@@ -63,7 +70,7 @@ def simulate(
 
     Example: lwcpl simulate policy.h5 --surface cylinder --radius 0.4 -o sim.h5 --mcap sim.mcap --plot sim.png
     """
-    from lwcpl_cli.sim.replay import ReplayOptions, replay, write_outputs
+    from lwcpl_cli.sim.replay import ReplayOptions, write_outputs
 
     common.set_verbosity(quiet, verbose)
     for out in (output, mcap, plot):
@@ -81,6 +88,13 @@ def simulate(
     written = write_outputs(result, robot, output=output, mcap=mcap, plot=plot, force=force,
                             provenance=provenance([policy], seed=seed), policy_name=str(policy))
     _report(result, written, json_out)
+    gates = {**(ISSUE_GATES if check else {})}
+    given = {"min_contact": min_contact, "max_alignment": max_alignment, "max_force_error": max_force_error,
+             "max_radius_error": max_radius_error, "min_real_time": min_real_time}
+    gates.update({k: v for k, v in given.items() if v is not None})
+    failures = failed_gates(result.metrics, gates)
+    if failures:
+        raise GateFailed("simulation gate failed: " + "; ".join(failures))
 
 
 def _run(policy: Path, opts: Any) -> Any:

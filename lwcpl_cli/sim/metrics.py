@@ -72,6 +72,38 @@ class Metrics:
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    def reproducible(self) -> dict[str, Any]:
+        """The figures without wall-clock timing: what the artifact stores, so that the same
+        inputs and seed give the same artifact."""
+        return {k: v for k, v in asdict(self).items() if k not in TIMING}
+
+
+TIMING = ("wall_seconds", "real_time_factor")
+GATES: dict[str, tuple[str, str]] = {
+    # option name -> (metric, "min" or "max"); applied to absolute values for *_pct
+    "min_contact": ("contact_fraction", "min"),
+    "max_alignment": ("alignment_mean_deg", "max"),
+    "max_force_error": ("force_error_pct", "max"),
+    "max_radius_error": ("circle_radius_error_pct", "max"),
+    "min_real_time": ("real_time_factor", "min"),
+}
+ISSUE_GATES = {"min_contact": 0.995, "max_alignment": 1.0, "max_force_error": 5.0, "max_radius_error": 10.0}
+
+
+def failed_gates(metrics: Metrics, gates: dict[str, float | None]) -> list[str]:
+    """One line per threshold of ``gates`` (names of :data:`GATES`) that ``metrics`` misses."""
+    out = []
+    values = metrics.as_dict()
+    for name, limit in gates.items():
+        if limit is None:
+            continue
+        key, kind = GATES[name]
+        value = abs(values[key]) if key.endswith("_pct") else values[key]
+        ok = value >= limit if kind == "min" else value <= limit
+        if not (ok and np.isfinite(value)):
+            out.append(f"{key} = {value:.4g}, {'below' if kind == 'min' else 'above'} the limit {limit:g}")
+    return out
+
 
 def compute_metrics(
     rec: dict[str, Array],

@@ -9,6 +9,7 @@ point, radius the demonstrated one) and π̃ is switched on in the null space.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -28,6 +29,7 @@ from lwcpl_cli.sim.tool import ToolModel, solve_start_pose
 from lwcpl_cli.sim.world import SensorSpec, SpongeSpec, World
 
 Array = NDArray[np.float64]
+UNSTABLE_FORCE = 20.0  # × the target force: the run is aborted as unstable
 Q_HOME = np.array([0.0, 0.6, 0.0, -1.3, 0.0, 1.2, 0.0])  # tool down, 0.62 m in front of the base
 
 
@@ -109,7 +111,7 @@ class SimulationResult:
         }
         return SimulationRecord(
             run=run, robot=robot.describe(), surface=self.surface.describe(),
-            controller=asdict(self.config.controller), metrics=self.metrics.as_dict(),
+            controller=asdict(self.config.controller), metrics=self.metrics.reproducible(),
             circle_centre=self.centre, circle_radius=self.radius, first_contact=self.first_contact,
             dt=self.config.dt, policy=policy,
         )
@@ -150,7 +152,13 @@ def simulate(
         wall = time.perf_counter() - wall
     if loop.first < 0:
         raise _never_reached(config, rec)
-    return _result(robot, config, rec, loop, wall)
+    result = _result(robot, config, rec, loop, wall)
+    if result.metrics.contact_fraction < 0.995:
+        warnings.warn(
+            f"the tool lost contact in {100 * (1 - result.metrics.contact_fraction):.1f} % of the steps after first contact",
+            stacklevel=2,
+        )
+    return result
 
 
 class _Loop:
@@ -168,6 +176,11 @@ class _Loop:
         q = world.joint_positions()
         t, rot, jac = self.tool.state(q)
         wrench, n_points = world.contact_wrench(t, rot)
+        if abs(wrench[2]) > UNSTABLE_FORCE * self.config.controller.force_target:
+            raise SimulationError(
+                f"the loop went unstable: normal force {wrench[2]:.0f} N at t = {k * self.config.dt:.3f} s "
+                f"(target {self.config.controller.force_target:g} N); lower the gains or use --inverse right"
+            )
         if n_points and self.first < 0:
             self._first_contact(k, t)
         pi = None

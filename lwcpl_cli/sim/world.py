@@ -126,6 +126,7 @@ class World:
     robot : the pinocchio robot; its URDF, joint names and tool offset are used here.
     surface : the surface to add.
     dt : physics time step, s (1/240 by default).
+    solver_iterations : PyBullet constraint-solver iterations per step.
     """
 
     def __init__(
@@ -138,12 +139,13 @@ class World:
         sensor: SensorSpec = SensorSpec(),  # noqa: B008
         seed: int = 0,
         max_torque: float = 300.0,
+        solver_iterations: int = 20,
     ) -> None:
         with quiet_c_stderr():
             import pybullet as pb
 
         self.pb, self.robot, self.surface, self.dt = pb, robot, surface, dt
-        self.sensor, self.max_torque = sensor, max_torque
+        self.sensor, self.max_torque, self.solver_iterations = sensor, max_torque, solver_iterations
         self._rng = np.random.default_rng(seed)
         self._filtered: NDArray[np.float64] | None = None
         with quiet_c_stderr():
@@ -158,6 +160,9 @@ class World:
         pb, c = self.pb, self.client
         pb.setGravity(0, 0, -9.81, physicsClientId=c)
         pb.setTimeStep(self.dt, physicsClientId=c)
+        # PyBullet's default of 50 solver iterations costs 40 % more per step and changed no
+        # figure beyond the third digit on flat and cylinder runs; 5 made the force chatter
+        pb.setPhysicsEngineParameter(numSolverIterations=self.solver_iterations, physicsClientId=c)
         with tempfile.TemporaryDirectory(prefix="lwcpl-sim-") as tmp:
             path = Path(tmp) / "robot_with_sponge.urdf"
             path.write_text(tool_urdf(self.robot, sponge))

@@ -102,29 +102,41 @@ def projection_targets(method: str, y: Array, projectors: Array | None) -> Array
     return None
 
 
-def solve_local_models(r: Array, y: Array, weights: Array, *, ridge: float, cutoff: float) -> Array:
+def solve_local_models(r: Array, y: Array, weights: Array, *, ridge: float, chunk: int = 2048) -> Array:
     """b_m for every model by weighted least squares (eq. 21), shape (M, P).
 
-    ``r`` stacks R_k = P_k Ψ_k, shape (K, n, P); ``weights`` is (K, M). Samples whose weight
-    is below ``cutoff`` are left out of a model: they change its normal equations by less
-    than ``cutoff`` relative, and leaving them out makes each model a small GEMM.
+    ``r`` stacks R_k = P_k Ψ_k, shape (K, n, P); ``weights`` is (K, M). The normal equations
+    of all models at once are one GEMM: [Rᵀ W_m R]_m = Wᵀ G with G_k = R_kᵀ R_k (upper
+    triangle, P(P+1)/2 entries), accumulated over chunks of samples to bound memory.
     """
     k, n, p = r.shape
-    params = np.zeros((weights.shape[1], p))
-    eye = np.eye(p)
-    for m in range(weights.shape[1]):  # loop over models; each is one BLAS GEMM
-        idx = np.flatnonzero(weights[:, m] > cutoff)
-        if idx.size == 0:
-            continue
-        sw = np.sqrt(weights[idx, m])
-        rm = (r[idx] * sw[:, None, None]).reshape(-1, p)
-        ym = (y[idx] * sw[:, None]).reshape(-1)
-        gram = rm.T @ rm
-        lam = ridge * (np.trace(gram) / p + 1e-12)
+    m = weights.shape[1]
+    iu = np.triu_indices(p)
+    gram = np.zeros((m, iu[0].size))
+    rhs = np.zeros((m, p))
+    for lo in range(0, k, chunk):
+        rc, wc = r[lo : lo + chunk], weights[lo : lo + chunk]
+        g_k = np.matmul(np.swapaxes(rc, 1, 2), rc)[:, iu[0], iu[1]]
+        gram += wc.T @ g_k
+        rhs += wc.T @ np.einsum("kip,ki->kp", rc, y[lo : lo + chunk])
+    return _solve_packed(gram, rhs, iu, ridge)
+
+
+def _solve_packed(gram: Array, rhs: Array, iu: tuple[Array, Array], ridge: float) -> Array:
+    m, p = rhs.shape
+    full = np.zeros((m, p, p))
+    full[:, iu[0], iu[1]] = gram
+    full[:, iu[1], iu[0]] = gram
+    diag = np.einsum("mpp->mp", full)
+    # relative ridge: parameters the local data cannot see go to zero instead of to noise
+    lam = ridge * (diag.sum(axis=1) / p + 1e-12)
+    full[:, np.arange(p), np.arange(p)] += lam[:, None]
+    params = np.empty((m, p))
+    for i in range(m):  # M small dense solves
         try:
-            params[m] = cho_solve(cho_factor(gram + lam * eye), rm.T @ ym)
+            params[i] = cho_solve(cho_factor(full[i]), rhs[i])
         except LinAlgError:
-            params[m] = np.linalg.lstsq(gram + lam * eye, rm.T @ ym, rcond=None)[0]
+            params[i] = np.linalg.lstsq(full[i], rhs[i], rcond=None)[0]
     return params
 
 
@@ -155,7 +167,6 @@ class LocallyWeightedPolicy:
         max_models: int = 300,
         width: float = 1.0,
         ridge: float = 1e-8,
-        weight_cutoff: float = 1e-4,
         seed: int = 0,
         fields: ReceptiveFields | None = None,
     ) -> None:
@@ -167,7 +178,6 @@ class LocallyWeightedPolicy:
         self.max_models = max_models
         self.width = width
         self.ridge = ridge
-        self.weight_cutoff = weight_cutoff
         self.seed = seed
         self.fields = fields
 
@@ -214,7 +224,7 @@ class LocallyWeightedPolicy:
         self.fields_ = fields
         self.coverage_ = float(weights.max(axis=1).min())
         self.n_models_ = fields.n_models
-        self.params_ = solve_local_models(r, y, weights, ridge=self.ridge, cutoff=self.weight_cutoff)
+        self.params_ = solve_local_models(r, y, weights, ridge=self.ridge)
         self.n_samples_ = int(q.shape[0])
         if self.coverage_ < self.min_weight:
             warnings.warn(

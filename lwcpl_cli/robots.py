@@ -161,3 +161,28 @@ def _add_tool_frame(pin: object, model: object, spec: RobotSpec, offset: NDArray
     placement = parent.placement * pin.SE3(np.eye(3), offset)  # type: ignore[attr-defined]
     frame = pin.Frame(TOOL_FRAME, parent.parentJoint, tip, placement, pin.FrameType.OP_FRAME)  # type: ignore[attr-defined]
     return int(model.addFrame(frame))  # type: ignore[attr-defined]
+
+
+def robot_from_description(desc: dict[str, object], where: str = "artifact") -> Robot:
+    """Load the robot an artifact was made for (see :meth:`Robot.describe`), checking its URDF."""
+    from lwcpl_cli.errors import ArtifactError
+
+    name = str(desc.get("robot"))
+    urdf = None if name in known_robots() else desc.get("urdf")
+    try:
+        robot = load_robot(
+            name,
+            urdf=urdf,  # type: ignore[arg-type]
+            tip_frame=str(desc["tip_frame"]),
+            tool_offset=np.asarray(desc["tool_offset"], dtype=float),
+        )
+    except UsageError as exc:
+        raise ArtifactError(f"{where}: cannot load its robot {name!r}: {exc}") from exc
+    if desc.get("urdf_sha256") and desc["urdf_sha256"] != robot.urdf_sha256:
+        raise ArtifactError(
+            f"{where} was made for a different {name} URDF (sha256 {str(desc['urdf_sha256'])[:12]}…, "
+            f"installed {robot.urdf_sha256[:12]}…); re-create it for this robot"
+        )
+    if desc.get("joint_names") and list(desc["joint_names"]) != list(robot.joint_names):  # type: ignore[call-overload]
+        raise ArtifactError(f"{where}: its joint names do not match the {name} model")
+    return robot

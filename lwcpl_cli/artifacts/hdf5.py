@@ -215,3 +215,15 @@ def _check_datasets(group: h5py.Group, spec: dict[str, Any], where: str) -> None
                 ok = dims.setdefault(sym, size) == size
             if not ok:
                 raise ArtifactError(f"{where}: {group.name}/{key} has shape {shape}, expected {want}", path=where)
+
+
+def artifact_kind(path: PathLike) -> str | None:
+    """The ``schema`` attribute of an lwcpl artifact (e.g. ``lwcpl.dataset``), or None."""
+    p = Path(path)
+    if not p.exists():
+        raise ArtifactNotFound(f"file not found: {p}", path=str(p))
+    if not h5py.is_hdf5(p):
+        return None
+    with h5py.File(p, "r") as f:
+        value = get_attr(f, "schema")
+    return str(value) if value is not None else None

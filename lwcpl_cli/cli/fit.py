@@ -1,10 +1,58 @@
-"""`lwcpl fit-policy` (not built yet)."""
+"""`lwcpl fit-policy` (alias `lwcpl fit`): learn one unconstrained policy from all constraints."""
 
 from __future__ import annotations
 
-from lwcpl_cli.cli.common import not_built
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from lwcpl_cli.artifacts.constraints import read_constraints
+from lwcpl_cli.artifacts.hdf5 import check_output, provenance
+from lwcpl_cli.artifacts.policy import write_policy
+from lwcpl_cli.cli import common
+from lwcpl_cli.learning import fit_policy as fit_policy_step
 
 
-def fit_policy() -> None:
-    """Not built yet."""
-    raise not_built("fit-policy")
+@common.command
+def fit_policy(
+    constraints: Annotated[Path, typer.Argument(help="constraints.h5 from `lwcpl estimate-constraints`.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="policy.h5 to write.")],
+    method: Annotated[str, typer.Option("--method", help="lwcpl (default), lwccl or dpl.")] = "lwcpl",
+    regressors: Annotated[str, typer.Option("--regressors", help="wiping (eqs. 34-37, default) or linear.")] = "wiping",
+    min_weight: Annotated[float, typer.Option("--min-weight", help="Add models until every sample has a weight ≥ this.")] = 0.7,
+    max_models: Annotated[int, typer.Option("--max-models", help="Upper bound on the number of local models.")] = 300,
+    initial_models: Annotated[int, typer.Option("--initial-models", help="Models to start from before growing.")] = 25,
+    width: Annotated[float, typer.Option("--width", help="Receptive-field width σ in units of the data's std per joint.")] = 1.0,
+    exclude: Annotated[list[str] | None, typer.Option("--exclude", help="Hold this demonstration out (repeatable); evaluate uses it.")] = None,
+    seed: common.Seed = 0,
+    force: common.Force = False,
+    json_out: common.Json = False,
+    quiet: common.Quiet = False,
+    verbose: common.Verbose = False,
+) -> None:
+    """Learn the unconstrained policy π̃(x) from the null-space parts of every demonstration.
+
+    Example: lwcpl fit-policy constraints.h5 -o policy.h5 --exclude demo_07
+    """
+    common.set_verbosity(quiet, verbose)
+    check_output(output, force)
+    cs = read_constraints(constraints)
+    res = fit_policy_step(
+        cs, exclude=exclude or [], method=method, regressors=regressors, min_weight=min_weight,
+        max_models=max_models, initial_models=initial_models, width=width, seed=seed,
+    )
+    write_policy(output, res.policy, train_demos=res.train, held_out=res.held_out, demo_circles=res.circles,
+                 force=force, provenance=provenance([constraints], seed=seed))
+    p = res.policy
+    out = {"output": str(output), "method": method, "regressors": regressors, "models": p.n_models_,
+           "coverage": p.coverage_, "samples": p.n_samples_, "train": res.train, "held_out": res.held_out}
+    if json_out:
+        common.print_json(out)
+    else:
+        common.info(
+            f"{method} policy with {regressors} regressors: {p.n_models_} local models, coverage {p.coverage_:.3f} "
+            f"(min weight {min_weight}), {p.n_samples_} samples from {len(res.train)} demonstrations"
+            + (f"; held out: {', '.join(res.held_out)}" if res.held_out else "")
+        )
+        common.info(f"wrote {output}")

@@ -1,0 +1,99 @@
+"""The constraints artifact (``schemas/constraints.schema.json``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import h5py
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, Circle
+from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.constraints import ConstraintEstimate, RankDiagnosis
+
+KIND = "constraints"
+_ARRAYS = ("t", "q", "u", "singular_values", "W", "A", "b", "N", "ns_u", "ts_u")
+
+
+@dataclass
+class DemoConstraint:
+    """One demonstration with its estimate: q, u (K, n) and the ConstraintEstimate."""
+
+    name: str
+    t: NDArray[np.float64]
+    q: NDArray[np.float64]
+    u: NDArray[np.float64]
+    estimate: ConstraintEstimate
+    circle: Circle | None = None
+    source: str = ""
+
+
+@dataclass
+class ConstraintSet:
+    demos: list[DemoConstraint]
+    robot: dict[str, Any]
+    phi_b: str = "flat"
+    svd_method: str = "svd"
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    def names(self) -> list[str]:
+        return [d.name for d in self.demos]
+
+
+def write_constraints(path: PathLike, cs: ConstraintSet, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
+    attrs = {**(provenance or {}), **{k: cs.robot[k] for k in ROBOT_ATTRS}}
+    attrs.update(phi_a="tool", phi_b=cs.phi_b, svd_method=cs.svd_method)
+
+    def fill(f: h5py.File) -> None:
+        demos = f.create_group("demos", track_order=True)
+        for d in cs.demos:
+            _write_demo(demos.create_group(d.name), d)
+
+    write_artifact(path, KIND, fill, force=force, attrs=attrs)
+
+
+def _write_demo(g: h5py.Group, d: DemoConstraint) -> None:
+    e = d.estimate
+    values = {"t": d.t, "q": d.q, "u": d.u, "singular_values": e.singular_values, "W": e.W,
+              "A": e.A, "b": e.b, "N": e.N, "ns_u": e.ns_u, "ts_u": e.ts_u}
+    for key in _ARRAYS:
+        g.create_dataset(key, data=np.asarray(values[key], dtype=np.float64))
+    g.attrs.update(rank=e.rank, s_auto=e.diagnosis.s_auto, gap_ratio=e.diagnosis.gap_ratio, w_a=e.w_a, source=d.source)
+    set_attr(g, "warnings", list(e.warnings) or "[]")
+    if d.circle is not None:
+        set_attr(g, "circle_centre", list(map(float, d.circle.centre)))
+        g.attrs["circle_radius"] = float(d.circle.radius)
+        set_attr(g, "circle_normal", list(map(float, d.circle.normal)))
+
+
+def read_constraints(path: PathLike) -> ConstraintSet:
+    with open_artifact(path, KIND) as f:
+        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS}
+        demos = [_read_demo(name, g) for name, g in f["demos"].items()]
+        return ConstraintSet(
+            demos=demos,
+            robot=robot,
+            phi_b=str(get_attr(f, "phi_b")),
+            svd_method=str(get_attr(f, "svd_method")),
+            attrs={k: get_attr(f, k) for k in f.attrs},
+        )
+
+
+def _read_demo(name: str, g: h5py.Group) -> DemoConstraint:
+    arr = {k: g[k][()] for k in _ARRAYS}
+    diag = RankDiagnosis(
+        singular_values=arr["singular_values"],
+        s_auto=int(get_attr(g, "s_auto")),
+        gap_ratio=float(get_attr(g, "gap_ratio")),
+        s_used=int(get_attr(g, "rank")),
+        warnings=list(get_attr(g, "warnings") or []),
+    )
+    est = ConstraintEstimate(W=arr["W"], w_a=int(get_attr(g, "w_a")), diagnosis=diag, A=arr["A"], b=arr["b"],
+                             N=arr["N"], ns_u=arr["ns_u"], ts_u=arr["ts_u"])
+    circle = None
+    if "circle_radius" in g.attrs:
+        circle = Circle(np.asarray(get_attr(g, "circle_centre"), float), float(get_attr(g, "circle_radius")),
+                        np.asarray(get_attr(g, "circle_normal"), float))
+    return DemoConstraint(name, arr["t"], arr["q"], arr["u"], est, circle, str(get_attr(g, "source", "")))

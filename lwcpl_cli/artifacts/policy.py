@@ -1,0 +1,68 @@
+"""The policy artifact (``schemas/policy.schema.json``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import h5py
+import numpy as np
+
+from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, write_artifact
+from lwcpl_cli.policy import LocallyWeightedPolicy, ReceptiveFields
+from lwcpl_cli.robots import robot_from_description
+
+KIND = "policy"
+_ROBOT = ("robot", "urdf", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
+_PARAMS = ("method", "regressors", "min_weight", "width", "ridge", "seed")
+
+
+def write_policy(
+    path: PathLike,
+    policy: LocallyWeightedPolicy,
+    *,
+    train_demos: list[str],
+    held_out: list[str],
+    demo_circles: dict[str, dict[str, Any]],
+    force: bool = False,
+    provenance: dict[str, Any] | None = None,
+) -> None:
+    robot = policy.robot.describe()
+    attrs: dict[str, Any] = {**(provenance or {}), **{k: robot[k] for k in _ROBOT}}
+    attrs.update({k: getattr(policy, k) for k in _PARAMS})
+    attrs.update(
+        coverage=policy.coverage_,
+        n_models=policy.n_models_,
+        n_samples=policy.n_samples_,
+        train_demos=train_demos or "[]",
+        held_out=held_out or "[]",
+        demo_circles=demo_circles or "{}",
+    )
+
+    def fill(f: h5py.File) -> None:
+        g = f.create_group("model")
+        g.create_dataset("centres", data=policy.fields_.centres)
+        g.create_dataset("widths", data=policy.fields_.widths)
+        g.create_dataset("params", data=policy.params_)
+
+    write_artifact(path, KIND, fill, force=force, attrs=attrs)
+
+
+def read_policy(path: PathLike) -> LocallyWeightedPolicy:
+    """A fitted policy, with its robot loaded and checked against the installed URDF."""
+    with open_artifact(path, KIND) as f:
+        attrs = {k: get_attr(f, k) for k in f.attrs}
+        centres, widths, params = (f["model"][k][()] for k in ("centres", "widths", "params"))
+    robot = robot_from_description(attrs, where=str(path))
+    policy = LocallyWeightedPolicy(robot, **{k: attrs[k] for k in _PARAMS})
+    policy.fields_ = ReceptiveFields(np.asarray(centres), np.asarray(widths))
+    policy.params_ = np.asarray(params)
+    policy.coverage_ = float(attrs["coverage"])
+    policy.n_models_ = int(attrs["n_models"])
+    policy.n_samples_ = int(attrs["n_samples"])
+    policy.train_demos_ = list(attrs.get("train_demos") or [])
+    policy.held_out_ = list(attrs.get("held_out") or [])
+    circles = attrs.get("demo_circles") or {}
+    policy.demo_circles_ = {k: (np.asarray(v["centre"], float), float(v["radius"])) for k, v in circles.items()}
+    policy.robot_ = {k: attrs[k] for k in _ROBOT}
+    policy.attrs_ = attrs
+    return policy

@@ -1,0 +1,173 @@
+"""The pipeline steps between artifacts: estimate constraints, fit a policy, evaluate it.
+
+Each step takes and returns in-memory artifacts (Dataset, ConstraintSet, policy) so that the
+CLI, the one-shot pipeline and the tests share one implementation.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
+from lwcpl_cli.artifacts.dataset import Dataset
+from lwcpl_cli.constraints import estimate_constraint
+from lwcpl_cli.errors import EstimationError, UsageError
+from lwcpl_cli.metrics import observed_metrics, truth_metrics
+from lwcpl_cli.policy import LocallyWeightedPolicy
+from lwcpl_cli.robots import Robot, robot_from_description
+
+Array = NDArray[np.float64]
+Progress = Callable[[str], None]
+
+
+def estimate_dataset(
+    ds: Dataset,
+    *,
+    rank: int | None = None,
+    phi_b: str = "flat",
+    method: str = "svd",
+    robot: Robot | None = None,
+    progress: Progress | None = None,
+) -> ConstraintSet:
+    """Estimate the constraint of every demonstration of ``ds`` (one constraint each)."""
+    robot = robot or robot_from_description(ds.robot, where="dataset")
+    out = []
+    for d in ds.demos:
+        if progress:
+            progress(d.name)
+        est = estimate_constraint(robot, d.q, d.u, rank=rank, phi_b=phi_b, method=method, name=f"demo {d.name!r}")
+        out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source))
+    return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method)
+
+
+def select_demos(names: Sequence[str], exclude: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(train, held out): every name not in ``exclude``; unknown names are an error."""
+    unknown = [e for e in exclude if e not in names]
+    if unknown:
+        raise UsageError(f"--exclude {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}")
+    train = [n for n in names if n not in exclude]
+    if not train:
+        raise UsageError("every demonstration is excluded; nothing is left to fit")
+    return train, [n for n in names if n in exclude]
+
+
+def _circle_arrays(demos: Sequence[DemoConstraint]) -> tuple[Array, Array]:
+    missing = [d.name for d in demos if d.circle is None]
+    if missing:
+        raise EstimationError(
+            f"demonstrations {', '.join(missing)} have no fitted circle (centre, radius), which the policy "
+            "regressors need; re-run ingest"
+        )
+    centre = np.concatenate([np.tile(d.circle.centre, (len(d.q), 1)) for d in demos])  # type: ignore[union-attr]
+    radius = np.concatenate([np.full(len(d.q), d.circle.radius) for d in demos])  # type: ignore[union-attr]
+    return centre, radius
+
+
+@dataclass
+class FitResult:
+    policy: LocallyWeightedPolicy
+    train: list[str]
+    held_out: list[str]
+    circles: dict[str, dict[str, Any]]
+
+
+def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot | None = None, **params: Any) -> FitResult:
+    """Fit one policy to the training demonstrations of ``cs`` (parameters of LocallyWeightedPolicy)."""
+    robot = robot or robot_from_description(cs.robot, where="constraints")
+    train, held = select_demos(cs.names(), exclude)
+    demos = [d for d in cs.demos if d.name in train]
+    q = np.concatenate([d.q for d in demos])
+    method = params.get("method", "lwcpl")
+    y = np.concatenate([d.u if method == "dpl" else d.estimate.ns_u for d in demos])
+    proj = np.concatenate([d.estimate.N for d in demos]) if method == "lwcpl" else None
+    centre, radius = _circle_arrays(demos)
+    policy = LocallyWeightedPolicy(robot, **params).fit(q, y, proj, centre=centre, radius=radius)
+    circles = {d.name: {"centre": list(map(float, d.circle.centre)), "radius": float(d.circle.radius)} for d in cs.demos if d.circle}
+    return FitResult(policy, train, held, circles)
+
+
+@dataclass
+class Evaluation:
+    """Metrics per evaluated demonstration and pooled over all of them."""
+
+    demos: list[str]
+    per_demo: dict[str, dict[str, float]] = field(default_factory=dict)
+    pooled: dict[str, float] = field(default_factory=dict)
+    on_training_data: bool = False
+    truth_used: bool = False
+
+
+def choose_eval_demos(cs: ConstraintSet, held_out: Sequence[str], which: str | None) -> tuple[list[str], bool]:
+    names = cs.names()
+    if which in (None, "held-out"):
+        chosen = [n for n in held_out if n in names]
+        if chosen:
+            return chosen, False
+        if which == "held-out":
+            raise UsageError("the policy has no held-out demonstrations in this data; use --demos all")
+        warnings.warn("the policy was fitted on every demonstration: evaluating on training data", stacklevel=2)
+        return names, True
+    if which == "all":
+        return names, bool(set(names) - set(held_out))
+    chosen = [n.strip() for n in which.split(",") if n.strip()]
+    unknown = [n for n in chosen if n not in names]
+    if unknown:
+        raise UsageError(f"--demos {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}")
+    return chosen, bool(set(chosen) - set(held_out))
+
+
+def evaluate_policy(
+    policy: LocallyWeightedPolicy,
+    cs: ConstraintSet,
+    *,
+    truth: Any | None = None,
+    which: str | None = None,
+) -> Evaluation:
+    """Table II metrics against ``truth`` (a Truth of lwcpl_cli.artifacts.truth) and observed metrics."""
+    names, on_train = choose_eval_demos(cs, getattr(policy, "held_out_", []), which)
+    ev = Evaluation(names, on_training_data=on_train, truth_used=truth is not None)
+    pooled: dict[str, list[Array]] = {k: [] for k in ("pi", "ns", "N", "ns_hat", "N_hat", "pi_hat")}
+    for d in (cs.demos[cs.names().index(n)] for n in names):
+        centre, radius = _circle_arrays([d])
+        pi_hat = policy.predict(d.q, centre=centre, radius=radius)
+        m = observed_metrics(d.estimate.ns_u, d.estimate.N, pi_hat)
+        parts = {"ns_hat": d.estimate.ns_u, "N_hat": d.estimate.N, "pi_hat": pi_hat}
+        if truth is not None:
+            t = truth_at(truth, d)
+            m |= truth_metrics(t["pi"], t["ns"], t["N"], pi_hat)
+            m["N_error_max"] = float(np.abs(t["N"] - d.estimate.N).max())
+            parts |= {"pi": t["pi"], "ns": t["ns"], "N": t["N"]}
+        ev.per_demo[d.name] = m
+        for k, v in parts.items():
+            pooled[k].append(v)
+    cat = {k: np.concatenate(v) for k, v in pooled.items() if v}
+    ev.pooled = observed_metrics(cat["ns_hat"], cat["N_hat"], cat["pi_hat"])
+    if truth is not None:
+        ev.pooled |= truth_metrics(cat["pi"], cat["ns"], cat["N"], cat["pi_hat"])
+        ev.pooled["N_error_max"] = float(np.abs(cat["N"] - cat["N_hat"]).max())
+    return ev
+
+
+def truth_at(truth: Any, d: DemoConstraint) -> dict[str, Array]:
+    """The true π, ns_u and N at the samples of ``d``: matched exactly, or interpolated in time."""
+    if d.name not in truth.demos:
+        raise UsageError(f"the truth file has no demonstration {d.name!r}; it has {', '.join(truth.demos)}")
+    tr = truth.demos[d.name]
+    if tr.q.shape == d.q.shape and np.allclose(tr.q, d.q, atol=1e-9):
+        return {"pi": tr.pi, "ns": tr.ns, "N": tr.N}
+    if d.t[0] < tr.t[0] - 1e-6 or d.t[-1] > tr.t[-1] + 1e-6:
+        raise UsageError(f"demo {d.name!r} spans {d.t[0]:.3f}-{d.t[-1]:.3f} s, outside its truth ({tr.t[0]:.3f}-{tr.t[-1]:.3f} s)")
+    return {k: _interp(d.t, tr.t, getattr(tr, k)) for k in ("pi", "ns", "N")}
+
+
+def _interp(t: Array, tp: Array, fp: Array) -> Array:
+    flat = fp.reshape(fp.shape[0], -1)
+    idx = np.clip(np.searchsorted(tp, t) - 1, 0, len(tp) - 2)
+    a = ((t - tp[idx]) / (tp[idx + 1] - tp[idx]))[:, None]
+    return ((1 - a) * flat[idx] + a * flat[idx + 1]).reshape((t.shape[0], *fp.shape[1:]))

@@ -1,0 +1,153 @@
+"""Ingest throughput beside raw MCAP decode throughput, and peak memory on a large log.
+
+    python benchmarks/bench_ingest.py                 # ~50 MB log, about a minute
+    python benchmarks/bench_ingest.py --size-mb 1024  # the 1 GB figure
+
+The log: /joint_states (iiwa, 7 joints, position + velocity) and /ft_sensor/wrench at
+``--rate`` Hz each (default 1 kHz, like FRI), the tool circling on a plane in contact, zstd
+chunks (``--compression``). It is written block by block (bounded memory) with the same
+fixed-layout serialiser as ``write_log``.
+
+Figures:
+- raw decode: ``mcap`` reader + ``mcap-ros2-support`` decoder over every message (no
+  numpy, nothing kept) — the ceiling for any ingest that decodes with mcap;
+- ingest: ``lwcpl_cli.ingest.ingest_logs`` end to end (topic discovery, decode, clean,
+  resample to 100 Hz, smooth, kinematics, crop, circle fit), in messages per second;
+- peak memory: max RSS of a fresh process that runs only the ingest (``resource``), next to
+  the RSS of the same process after imports.
+The machine is shared: figures are noisy; run twice and keep the better.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))  # the synthetic IK demonstration
+
+
+def _circle_q(rate_hz: float) -> np.ndarray:
+    """One lap of in-contact joint angles at ``rate_hz`` (periodic, from the test IK demo)."""
+    from test_logs_helpers import demo_log
+
+    log = demo_log(rate=100.0, wrench=False)
+    lap = log.position[100:500]  # 4 s = one lap, in contact
+    t_src = np.arange(lap.shape[0] + 1) / 100.0
+    closed = np.vstack([lap, lap[:1]])
+    t = np.arange(int(4.0 * rate_hz)) / rate_hz
+    return np.column_stack([np.interp(t, t_src, closed[:, j]) for j in range(7)])
+
+
+def write_big_log(path: Path, size_mb: float, rate_hz: float, compression: str) -> int:
+    """Write the benchmark log; returns the number of messages."""
+    from mcap.writer import CompressionType, Writer
+
+    from lwcpl_cli.logs import ros
+
+    names = tuple(f"lbr_iiwa_joint_{i}" for i in range(1, 8))
+    jt, wt = ros.joint_state_template(names, 2, True), ros.wrench_template("lwcpl_tool", 2)
+    lap = _circle_q(rate_hz)
+    vel = np.gradient(lap, 1.0 / rate_hz, axis=0)
+    period = int(round(1e9 / rate_hz))
+    t0, n_msgs, block = 1_700_000_000_000_000_000, 0, lap.shape[0]
+    rng = np.random.default_rng(0)
+    with open(path, "wb") as fh:
+        w = Writer(fh, compression=CompressionType[compression.upper()])
+        w.start(profile="ros2", library="lwcpl-bench")
+        chans = []
+        for topic, typ in (("/joint_states", ros.JOINT_STATE), ("/ft_sensor/wrench", ros.WRENCH_STAMPED)):
+            sid = w.register_schema(typ, "ros2msg", ros.msgdef(typ, 2)[0].encode())
+            chans.append(w.register_channel(topic, "cdr", sid))
+        k = 0
+        while fh.tell() < size_mb * 1e6:
+            t = t0 + (k * block + np.arange(block, dtype=np.int64)) * period
+            wrench = np.zeros((block, 6))
+            wrench[:, 2] = 10.0 + rng.normal(scale=0.3, size=block)
+            jrows = jt.fill(t, [lap + rng.normal(scale=1e-5, size=lap.shape), vel])
+            wrows = wt.fill(t, [wrench])
+            for i in range(block):
+                ti = int(t[i])
+                w.add_message(chans[0], ti, jrows[i].tobytes(), ti, sequence=n_msgs)
+                w.add_message(chans[1], ti, wrows[i].tobytes(), ti, sequence=n_msgs)
+                n_msgs += 2
+            k += 1
+        w.finish()
+    return n_msgs
+
+
+def raw_decode(path: Path) -> tuple[int, float]:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    t = time.perf_counter()
+    n = 0
+    with open(path, "rb") as fh:
+        for _ in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            n += 1
+    return n, time.perf_counter() - t
+
+
+def _child(path: str) -> None:
+    """Run one ingest in this (fresh) process and print JSON figures."""
+    from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+    from lwcpl_cli.robots import load_robot
+
+    robot = load_robot("iiwa")
+    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    t = time.perf_counter()
+    ds, report = ingest_logs([path], robot, IngestOptions())
+    dt = time.perf_counter() - t
+    r = report.demos[0]
+    print(json.dumps({
+        "seconds": dt, "messages": r.joint_messages + r.wrench_messages, "samples": ds.demos[0].n_samples,
+        "rss_after_imports_mb": base, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "radius_mm": 1e3 * r.circle.radius if r.circle else None,
+    }))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--size-mb", type=float, default=50.0, help="size of the generated log (MB); 1024 for the 1 GB figure")
+    ap.add_argument("--rate", type=float, default=1000.0, help="message rate per topic, Hz")
+    ap.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
+    ap.add_argument("--log", type=Path, help="use this log instead of generating one")
+    ap.add_argument("--keep", action="store_true", help="keep the generated log")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        _child(args.child)
+        return
+    tmp = Path(tempfile.mkdtemp(prefix="lwcpl-bench-"))
+    path = args.log or tmp / "big.mcap"
+    try:
+        if args.log is None:
+            t = time.perf_counter()
+            n = write_big_log(path, args.size_mb, args.rate, args.compression)
+            print(f"wrote {path}: {path.stat().st_size / 1e6:.1f} MB, {n} messages in {time.perf_counter() - t:.1f} s")
+        n_raw, t_raw = raw_decode(path)
+        print(f"raw mcap decode      : {n_raw} msgs in {t_raw:6.1f} s = {n_raw / t_raw:9.0f} msgs/s")
+        out = subprocess.run([sys.executable, __file__, "--child", str(path)], capture_output=True, text=True, check=True)
+        fig = json.loads(out.stdout.strip().splitlines()[-1])
+        rate = fig["messages"] / fig["seconds"]
+        print(f"lwcpl ingest         : {fig['messages']} msgs in {fig['seconds']:6.1f} s = {rate:9.0f} msgs/s "
+              f"({100 * rate / (n_raw / t_raw):.0f} % of raw decode)")
+        print(f"peak memory (ingest) : {fig['peak_rss_mb']:.0f} MB max RSS ({fig['rss_after_imports_mb']:.0f} MB after imports), "
+              f"{fig['samples']} samples kept at 100 Hz, circle radius {fig['radius_mm']:.1f} mm")
+    finally:
+        if not args.keep and args.log is None:
+            path.unlink(missing_ok=True)
+            os.rmdir(tmp)
+
+
+if __name__ == "__main__":
+    main()

@@ -67,6 +67,20 @@ def test_cylinder_r04_meets_the_figures(learned: dict) -> None:
     _check_must_show(res.metrics.as_dict(), res.radius)
 
 
+@pytest.mark.parametrize(
+    "opts",
+    [
+        ReplayOptions(surface="cylinder", radius=0.4, roll=40.0, duration=3.0),
+        ReplayOptions(surface="sphere", radius=0.4, pitch=-40.0, duration=3.0),
+        ReplayOptions(surface="cylinder", radius=0.4, axis=(0.0, 1.0, 0.0), tilt=30.0, duration=3.0),
+    ],
+    ids=["cylinder-tilted-40", "sphere-tilted-40", "cylinder-axis-y-start-tilt-30"],
+)
+def test_curved_surfaces_far_from_training(learned: dict, opts: ReplayOptions) -> None:
+    res, _ = replay(learned["policy"], opts)
+    _check_must_show(res.metrics.as_dict(), res.radius)
+
+
 def test_context_from_the_command_line_is_followed(learned: dict) -> None:
     res0, _ = replay(learned["policy"], ReplayOptions(duration=0.6))
     centre = res0.position[res0.first_contact] + np.array([0.01, 0.0, 0.0])

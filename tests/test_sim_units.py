@@ -180,6 +180,21 @@ def test_force_task_alone_presses_with_the_target_force() -> None:
     assert res.contact[res.first_contact:].all() and res.contact_points[-1] == 19
 
 
+def test_sensor_noise_is_seeded_and_the_filter_is_first_order() -> None:
+    from lwcpl_cli.sim.world import SensorSpec, World
+
+    s = make_surface("flat", [0.6, 0, 0.0], [0, 0, 1])
+    with World(ROBOT, s, sensor=SensorSpec(force_noise=0.5, alpha=0.25), seed=4) as a, World(
+        ROBOT, s, sensor=SensorSpec(force_noise=0.5, alpha=0.25), seed=4
+    ) as b:
+        ya = [a._measure(np.r_[0, 0, 10.0, 0, 0, 0]) for _ in range(200)]
+        yb = [b._measure(np.r_[0, 0, 10.0, 0, 0, 0]) for _ in range(200)]
+    fz = np.array(ya)[:, 2]
+    assert np.array_equal(ya, yb)
+    assert fz[50:].mean() == pytest.approx(10.0, abs=0.15)
+    assert fz[50:].std() < 0.5 * 0.5  # filtered: std √(α/(2−α)) ≈ 0.38 of the raw noise
+
+
 def test_stand_in_policy_wipes_a_tilted_start_into_alignment() -> None:
     s = make_surface("cylinder", tool_states(ROBOT, Q_HOME[None]).position[0], [0, 0, 1], radius=0.3)
     cfg = SimulationConfig(surface=s, duration=3.0, tilt_deg=20.0, settle_s=1.0)

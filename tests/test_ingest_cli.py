@@ -203,3 +203,26 @@ def test_several_logs_one_demo_each(tmp_path: Path, good_log: Path) -> None:
     out = tmp_path / "ds.h5"
     assert run("ingest", str(good_log), str(other), "-o", str(out)).exit_code == 0
     assert [d.name for d in read_dataset(out).demos] == ["demo", "demo_2"]
+
+
+def test_panda_with_finger_joints_dropped(tmp_path: Path) -> None:
+    log = demo_log(wrench=False)
+    names = tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_finger_joint1", "panda_finger_joint2")
+    log.joint_names = names[::-1]  # a different order than the model's
+    log.position = np.hstack([log.position, np.full((log.position.shape[0], 2), 0.04)])[:, ::-1]
+    out = tmp_path / "ds.h5"
+    r = run("ingest", str(write_log(tmp_path / "panda.mcap", log)), "-o", str(out), "--robot", "panda", "--no-crop", "--no-circle")
+    assert r.exit_code == 0, r.output
+    assert "joints not in the robot model dropped: panda_finger_joint1, panda_finger_joint2" in r.stderr
+    ds = read_dataset(out)
+    assert ds.joint_names == [f"panda_joint{i}" for i in range(1, 8)]
+    np.testing.assert_allclose(ds.demos[0].q[500], demo_log(wrench=False).position[500], atol=1e-3)
+
+
+@pytest.mark.parametrize(("make", "code", "match"), [
+    (lambda p: p, 2, "no such log"),
+    (lambda p: (p.write_text("x" * 100), p)[1], 2, "not a log"),
+    (lambda p: (p.mkdir(), p)[1], 2, "directory without metadata.yaml"),
+])
+def test_info_bad_inputs(tmp_path: Path, make, code: int, match: str) -> None:  # type: ignore[no-untyped-def]
+    one_line_error(run("info", str(make(tmp_path / "thing"))), code, match)

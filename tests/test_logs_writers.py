@@ -63,3 +63,20 @@ def test_bad_format_and_compression(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="unknown MCAP compression"):
         write_log(tmp_path / "x", small_log(), compression="gzip")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_wrench_without_its_own_times_uses_the_joint_times(tmp_path: Path) -> None:
+    from lwcpl_cli.logs.joint_log import read_joint_log
+
+    log = small_log()
+    log.wrench_t_ns = None
+    back = read_joint_log(write_log(tmp_path / "w.mcap", log, format="mcap-json"))
+    np.testing.assert_array_equal(back.wrench_t_ns, log.t_ns)
+
+
+def test_inconsistent_log_is_refused(tmp_path: Path) -> None:
+    log = small_log()
+    log.position = log.position[:, :6]
+    with pytest.raises(UsageError, match=r"shape \(50, 6\), expected \(50, 7\)"):
+        write_log(tmp_path / "x", log)
+    assert list(tmp_path.iterdir()) == []

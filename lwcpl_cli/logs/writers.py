@@ -13,7 +13,9 @@ rosbag2-mcap     ROS 2 bag directory, MCAP storage (uncompressed)
 ================ ======================================================================
 
 Topics: ``log.joint_topic`` (sensor_msgs/msg/JointState) and, when ``log.wrench`` is not
-None, ``log.wrench_topic`` (geometry_msgs/msg/WrenchStamped, frame ``log.wrench_frame``).
+None, ``log.wrench_topic`` (geometry_msgs/msg/WrenchStamped, frame ``log.wrench_frame``,
+at ``log.wrench_t_ns`` or, when that is None, at the joint times). Wrench convention: the
+wrench the tool exerts on the surface, about the tool point, in tool axes; f_z > 0 pressing.
 Log time is ``t_ns``; the header stamp is ``header_ns`` (or ``t_ns``). Messages of all
 topics are written in log-time order. The output appears atomically (written beside the
 target, then renamed) and an existing one is replaced only with ``force``.
@@ -62,6 +64,7 @@ def write_log(path: PathLike, log: JointLog, *, format: str = "mcap-ros2", compr
     """
     if format not in FORMATS:
         raise UsageError(f"unknown log format {format!r}; expected one of {', '.join(FORMATS)}")
+    _check_log(log)
     out = Path(path)
     if (out.exists() or out.is_symlink()) and not force:
         raise OutputExists(f"output exists: {out}; pass --force to overwrite it", path=str(out))
@@ -69,6 +72,24 @@ def write_log(path: PathLike, log: JointLog, *, format: str = "mcap-ros2", compr
     with _atomic(out) as tmp:
         writer(tmp, log, compression)
     return out
+
+
+def _check_log(log: JointLog) -> None:
+    k = len(log.t_ns)
+    shape = np.shape(log.position)
+    if shape != (k, len(log.joint_names)):
+        raise UsageError(f"JointLog position has shape {shape}, expected ({k}, {len(log.joint_names)}) for {k} times and {len(log.joint_names)} names")
+    for key in ("velocity", "header_ns"):
+        value = getattr(log, key)
+        if value is not None and np.shape(value)[0] != k:
+            raise UsageError(f"JointLog {key} has {np.shape(value)[0]} rows, expected {k}")
+    if log.wrench is not None and np.shape(log.wrench) != (len(_wrench_ns(log)), 6):
+        raise UsageError(f"JointLog wrench has shape {np.shape(log.wrench)}, expected ({len(_wrench_ns(log))}, 6)")
+
+
+def _wrench_ns(log: JointLog) -> NDArray[np.int64]:
+    """Wrench times: ``wrench_t_ns``, or the joint times when None."""
+    return np.asarray(log.wrench_t_ns if log.wrench_t_ns is not None else log.t_ns, dtype=np.int64)
 
 
 # ---------------------------------------------------------------- payloads per encoding
@@ -83,8 +104,8 @@ def _ros_streams(log: JointLog, ros_version: ros.RosVersion) -> list[Stream]:
     tpl = ros.joint_state_template(tuple(log.joint_names), ros_version, vel)
     blocks = [log.position] + ([log.velocity] if vel else [])  # type: ignore[list-item]
     streams = [Stream(log.joint_topic, ros.JOINT_STATE, np.asarray(log.t_ns), tpl.fill(_header_ns(log), blocks))]
-    if log.wrench is not None and log.wrench_t_ns is not None:
-        wt = np.asarray(log.wrench_t_ns, dtype=np.int64)
+    if log.wrench is not None:
+        wt = _wrench_ns(log)
         wtpl = ros.wrench_template(log.wrench_frame, ros_version)
         streams.append(Stream(log.wrench_topic, ros.WRENCH_STAMPED, wt, wtpl.fill(wt, [log.wrench])))
     return streams
@@ -111,15 +132,15 @@ def _json_streams(log: JointLog) -> list[Stream]:
         for i, h in enumerate(_header_ns(log))
     ]
     streams = [Stream(log.joint_topic, ros.JOINT_STATE, np.asarray(log.t_ns), rows)]
-    if log.wrench is not None and log.wrench_t_ns is not None:
-        streams.append(Stream(log.wrench_topic, ros.WRENCH_STAMPED, np.asarray(log.wrench_t_ns), _json_wrenches(log)))
+    if log.wrench is not None:
+        streams.append(Stream(log.wrench_topic, ros.WRENCH_STAMPED, _wrench_ns(log), _json_wrenches(log)))
     return streams
 
 
 def _json_wrenches(log: JointLog) -> list[bytes]:
-    assert log.wrench is not None and log.wrench_t_ns is not None  # checked by the caller
+    assert log.wrench is not None  # checked by the caller
     out = []
-    for t, w in zip(log.wrench_t_ns, log.wrench.tolist(), strict=True):
+    for t, w in zip(_wrench_ns(log).tolist(), np.asarray(log.wrench).tolist(), strict=True):
         msg = {
             "header": {"stamp": _stamp_dict(t), "frame_id": log.wrench_frame},
             "wrench": {"force": dict(zip("xyz", w[:3], strict=True)), "torque": dict(zip("xyz", w[3:], strict=True))},
@@ -137,14 +158,14 @@ def _pb_streams(log: JointLog) -> list[Stream]:
         m.timestamp.FromNanoseconds(int(h))
         rows.append(m.SerializeToString())
     streams = [Stream(log.joint_topic, pb.JOINT_STATE, np.asarray(log.t_ns), rows)]
-    if log.wrench is not None and log.wrench_t_ns is not None:
+    if log.wrench is not None:
         vec = cls[f"{pb.PACKAGE}.Vector3"]
         wrows = []
-        for t, w in zip(log.wrench_t_ns, log.wrench.tolist(), strict=True):
+        for t, w in zip(_wrench_ns(log).tolist(), np.asarray(log.wrench).tolist(), strict=True):
             m = cls[pb.WRENCH_STAMPED](frame_id=log.wrench_frame, force=vec(x=w[0], y=w[1], z=w[2]), torque=vec(x=w[3], y=w[4], z=w[5]))
             m.timestamp.FromNanoseconds(int(t))
             wrows.append(m.SerializeToString())
-        streams.append(Stream(log.wrench_topic, pb.WRENCH_STAMPED, np.asarray(log.wrench_t_ns), wrows))
+        streams.append(Stream(log.wrench_topic, pb.WRENCH_STAMPED, _wrench_ns(log), wrows))
     return streams
 
 

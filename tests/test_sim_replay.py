@@ -186,6 +186,11 @@ def test_cli_bad_input(learned: dict, args: list[str], code: int, message: str) 
     assert message in r.stderr and r.stderr.count("\n") == 1
 
 
+def test_cli_missing_policy_is_a_usage_error(tmp_path: Path) -> None:
+    r = _cli("simulate", tmp_path / "nope.h5")
+    assert r.exit_code == 2 and "file not found" in r.stderr
+
+
 def test_cli_refuses_another_schema(learned: dict) -> None:
     r = _cli("simulate", learned["dataset"], "--duration", "0.5")
     assert r.exit_code == 4 and "expected lwcpl.policy" in r.stderr

@@ -86,7 +86,7 @@ def simulate(
     opts.check()
     result, robot = _run(policy, opts)
     written = write_outputs(result, robot, output=output, mcap=mcap, plot=plot, force=force,
-                            provenance=provenance([policy], seed=seed), policy_name=str(policy))
+                            provenance=provenance([policy], seed=seed), policy_name=policy.name)
     _report(result, written, json_out)
     gates = {**(ISSUE_GATES if check else {})}
     given = {"min_contact": min_contact, "max_alignment": max_alignment, "max_force_error": max_force_error,
@@ -114,6 +114,8 @@ def _report(result: Any, written: list[Path], json_out: bool) -> None:
     if json_out:
         common.print_json({"metrics": m, "surface": result.surface.describe(), "circle_centre": result.centre,
                            "outputs": [str(p) for p in written]})
+        return
+    if common.state.quiet:
         return
     table = Table(title=f"closed loop on a {result.surface.kind} surface", show_header=True)
     table.add_column("figure")

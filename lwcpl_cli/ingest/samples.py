@@ -109,7 +109,13 @@ class JointSamples:
         if m.dst.size == 0 or good.size == 0:
             keep[good] = False
             return
-        block = np.asarray([self._p[r] for r in good], dtype=np.float64).reshape(good.size, width)
+        try:
+            block = np.asarray([self._p[r] for r in good], dtype=np.float64).reshape(good.size, width)
+        except (TypeError, ValueError):  # a non-numeric position somewhere: count the rows, drop them
+            block = np.asarray([_floats(self._p[r], width) for r in good]).reshape(good.size, width)
+            bad = ~np.isfinite(block).any(axis=1) & np.isnan(block).all(axis=1)
+            self.malformed += int(bad.sum())
+            keep[good[bad]] = False
         values[np.ix_(good, m.dst)] = block[:, m.src]
         carried[np.ix_(good, m.dst)] = True
 
@@ -123,6 +129,13 @@ class JointSamples:
             f"joint names on {topic} do not match robot {robot_name}: missing {', '.join(missing)}; "
             f"the log has {got}; choose the robot with --robot or --urdf"
         )
+
+
+def _floats(row: Sequence[Any], width: int) -> list[float]:
+    try:
+        return [float(x) for x in row]
+    except (TypeError, ValueError):
+        return [np.nan] * width
 
 
 @dataclass

@@ -14,9 +14,6 @@ from lwcpl_cli.cli import common
 from lwcpl_cli.errors import GateFailed, UsageError
 from lwcpl_cli.sim.metrics import ISSUE_GATES, failed_gates
 
-Vec = Annotated[str | None, typer.Option(help="Three comma-separated numbers.")]
-
-
 def parse_vector(text: str | None, option: str) -> tuple[float, float, float] | None:
     """``"x,y,z"`` as three floats; a UsageError naming ``option`` otherwise."""
     if text is None:

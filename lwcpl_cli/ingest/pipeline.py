@@ -52,6 +52,7 @@ class IngestOptions:
     crop: bool = True
     contact_force: float | None = None
     circle: bool = True
+    min_laps: float = 0.5
     reorder_window_s: float = 1.0
     min_samples: int = 20
 
@@ -273,7 +274,7 @@ def _demo_from_streams(s: Streams, robot: Robot, opts: IngestOptions, report: De
     _check_enough(crop.n_samples, opts, report, after_crop=True)
     report.crop, report.crop_start_s, report.crop_end_s = crop, float(t[crop.start]), float(t[crop.stop - 1])
     sl = slice(crop.start, crop.stop)
-    report.circle = fit_circle(points[sl]) if opts.circle else None
+    report.circle = fit_circle(points[sl], min_laps=opts.min_laps) if opts.circle else None
     return Demo(
         name=report.name, t=t[sl], q=q[sl], u=u[sl], wrench=None if w is None else w[sl], circle=report.circle,
         source=str(path), source_sha256=sha256_log(path), rate_hz=opts.rate_hz,

@@ -94,10 +94,16 @@ def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Ar
     raise UsageError(f"unknown SVD method {method!r}; expected one of {', '.join(METHODS)}")
 
 
-def diagnose_rank(sv: Array, n: int, s_expected: int | None, s_given: int | None) -> RankDiagnosis:
-    """Pick s at the largest relative gap among cuts that leave 1..n-1 constraints."""
+def diagnose_rank(
+    sv: Array, n: int, s_expected: int | None, s_given: int | None, precision: float = 1e-15
+) -> RankDiagnosis:
+    """Pick s at the largest relative gap among cuts that leave 1..n-1 constraints.
+
+    Singular values below ``precision``·σ_max are numerically zero and compared as equal
+    (about 1e-15 for an SVD; about 1e-8 through the Gram matrix, which squares them).
+    """
     w = sv.shape[0]
-    floor = max(float(sv[0]), 1e-300) * 1e-16
+    floor = max(float(sv[0]), 1e-300) * precision
     logs = np.log10(np.maximum(sv, floor))
     s_range = np.arange(1, min(n, w))  # s constraints: cut between σ_{w-s-1} and σ_{w-s} (0-based)
     gaps = logs[w - s_range - 1] - logs[w - s_range]
@@ -171,7 +177,8 @@ def estimate_constraint(
     if h_rows.shape[0] < h_rows.shape[1]:
         raise EstimationError(f"{name}: {h_rows.shape[0]} samples, fewer than the {h_rows.shape[1]} regressors")
     sv, ut = left_singular_vectors(h_rows, method)
-    diag = diagnose_rank(sv, robot.nq, expected_rank if phi_b.startswith("flat") else None, rank)
+    precision = 1e-15 if method == "svd" else 1e-8
+    diag = diagnose_rank(sv, robot.nq, expected_rank if phi_b.startswith("flat") else None, rank, precision)
     return split_with(ut[ut.shape[0] - diag.s_used :], phi_a, phi_b_val, u, diag)
 
 

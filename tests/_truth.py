@@ -55,7 +55,7 @@ def true_policy(states, q, centre, radius, omega=2.0, k_r=2.0, q0=HOME, k_p=0.5)
     kappa = omega * perp + k_r * c * (1 - radius / nc)
     jp = _pinv(j_rho)
     n_rho = np.eye(q.shape[1]) - jp @ j_rho
-    gamma = -k_p * np.tanh(2.0 * (q - q0))
+    gamma = -k_p * np.tanh(q - q0)
     return np.einsum("kna,ka->kn", jp, kappa) + np.einsum("kij,kj->ki", n_rho, gamma)
 
 

@@ -1,0 +1,54 @@
+"""Shared fixtures: the robot, noise-free ground-truth demonstrations, artifact builders."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+sys.path.insert(0, str(Path(__file__).parent))
+
+from _truth import surface_demo  # noqa: E402
+
+from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo, write_dataset  # noqa: E402
+from lwcpl_cli.robots import load_robot  # noqa: E402
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+RING = [(0.4 * np.cos(a), 0.4 * np.sin(a)) for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)]
+HELD_OUT = (0.15, -0.1)  # an orientation inside the ring, never in training
+
+
+@pytest.fixture(scope="session")
+def robot():
+    return load_robot("iiwa")
+
+
+@pytest.fixture(scope="session")
+def truth_demos(robot):
+    """Eight training surfaces on a ring of ±0.4 rad tilts and one held-out surface inside it."""
+    rng = np.random.default_rng(7)
+    return [surface_demo(robot, r, p, rng, n_traj=3) for r, p in [*RING, HELD_OUT]]
+
+
+def demo_names(n: int) -> list[str]:
+    return [f"surface_{i:02d}" for i in range(n)]
+
+
+def dataset_from_truth(robot, demos, dt: float = 0.02) -> Dataset:
+    out = []
+    for name, d in zip(demo_names(len(demos)), demos):
+        t = np.arange(d.q.shape[0]) * dt
+        circle = Circle(centre=d.centre, radius=d.radius, normal=d.normal)
+        out.append(Demo(name=name, t=t, q=d.q, u=d.u, circle=circle, source="synthetic", rate_hz=1 / dt))
+    return Dataset(demos=out, robot=robot.describe())
+
+
+@pytest.fixture()
+def dataset_file(tmp_path, robot, truth_demos) -> Path:
+    path = tmp_path / "dataset.h5"
+    write_dataset(path, dataset_from_truth(robot, truth_demos), provenance={"command": "test", "inputs": "[]", "seed": 7, "lwcpl_version": "test"})
+    return path

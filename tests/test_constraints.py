@@ -1,0 +1,111 @@
+import numpy as np
+import pytest
+
+from lwcpl_cli.constraints import estimate_constraint, null_space_projectors, split_with
+from lwcpl_cli.errors import EstimationError, UsageError
+from lwcpl_cli.kinematics import tool_states
+from lwcpl_cli.regressors import constraint_regressors
+
+
+@pytest.fixture(scope="module")
+def demo(truth_demos):
+    return truth_demos[0]
+
+
+def test_closed_form_recovers_true_null_space(robot, truth_demos):
+    for d in truth_demos:
+        est = estimate_constraint(robot, d.q, d.u)
+        assert est.rank == 3 and est.diagnosis.s_auto == 3
+        assert est.warnings == []
+        assert np.abs(est.N - d.N).max() < 1e-9
+        assert np.abs(est.ns_u - d.ns).max() < 1e-9
+        assert np.abs(est.ts_u - d.ts).max() < 1e-9
+
+
+def test_projector_is_symmetric_idempotent_and_splits_u(robot, demo):
+    est = estimate_constraint(robot, demo.q, demo.u)
+    n = est.N
+    np.testing.assert_allclose(n, np.swapaxes(n, 1, 2), atol=1e-12)
+    np.testing.assert_allclose(n @ n, n, atol=1e-12)
+    np.testing.assert_allclose(est.ns_u + est.ts_u, demo.u, atol=1e-14)
+    # ts ⊥ ns and Ã ns = 0 at every sample
+    assert np.abs(np.einsum("ki,ki->k", est.ns_u, est.ts_u)).max() < 1e-12
+    assert np.abs(np.einsum("ksn,kn->ks", est.A, est.ns_u)).max() < 1e-12
+
+
+def test_estimated_task_matches_truth_up_to_mixing(robot, demo):
+    est = estimate_constraint(robot, demo.q, demo.u)
+    # Ã u = b̃ holds for the data (W̃ H = 0), and Ã spans the rows of the true A
+    np.testing.assert_allclose(np.einsum("ksn,kn->ks", est.A, demo.u), est.b, atol=1e-12)
+    mix, *_ = np.linalg.lstsq(est.A.reshape(-1, 7)[:3].T, demo.A[0].T, rcond=None)
+    assert np.linalg.matrix_rank(mix) == 3
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_projector_invariant_to_mixing_and_scaling_of_w(robot, demo, seed):
+    est = estimate_constraint(robot, demo.q, demo.u)
+    phi_a, phi_b = constraint_regressors(tool_states(robot, demo.q), demo.q)
+    mix = np.random.default_rng(seed).normal(size=(3, 3)) * np.array([1e-3, 1.0, 1e3])
+    assert abs(np.linalg.det(mix)) > 1e-6
+    mixed = split_with(mix @ est.W, phi_a, phi_b, demo.u, est.diagnosis)
+    np.testing.assert_allclose(mixed.N, est.N, atol=1e-9)
+
+
+def test_gram_method_agrees_less_accurately(robot, demo):
+    est = estimate_constraint(robot, demo.q, demo.u, method="gram")
+    assert np.abs(est.N - demo.N).max() < 1e-5
+    with pytest.raises(UsageError, match="unknown SVD method 'qr'; expected one of svd, gram"):
+        estimate_constraint(robot, demo.q, demo.u, method="qr")
+
+
+def test_quadratic_phi_b_still_recovers_n(robot, demo):
+    est = estimate_constraint(robot, demo.q, demo.u, phi_b="flat+quadratic", rank=3)
+    assert len(est.singular_values) == 19 + 28
+    assert np.abs(est.N - demo.N).max() < 1e-6
+
+
+def test_data_not_rich_enough_is_diagnosed(robot, demo):
+    # only the converged end of each trajectory: e ≈ 0, so b ≈ 0 and Φ_b obeys extra relations
+    k = demo.q.shape[0] // 3
+    tail = np.concatenate([np.arange(i * k + 120, (i + 1) * k) for i in range(3)])
+    est = estimate_constraint(robot, demo.q[tail], demo.u[tail])
+    assert est.diagnosis.s_auto > 3
+    assert any("not rich enough" in w for w in est.warnings)
+
+
+def test_wrong_regressors_are_diagnosed(robot, demo):
+    # a sphere-like task the flat regressors cannot express: scale u by a state-dependent factor
+    u = demo.u * (1.0 + 0.5 * np.sin(3 * demo.q[:, :1]))
+    est = estimate_constraint(robot, demo.q, u, rank=3)
+    assert est.warnings, "expected a warning about the spectrum"
+    assert np.abs(est.N - demo.N).max() > 1e-3
+
+
+def test_projectors_of_singular_a_stay_bounded():
+    a = np.zeros((2, 3, 7))
+    a[1, 0, 0] = 1.0
+    n = null_space_projectors(a)
+    np.testing.assert_allclose(n[0], np.eye(7))
+    assert n[1, 0, 0] == 0.0 and np.isfinite(n).all()
+
+
+def test_too_few_samples(robot, demo):
+    with pytest.raises(EstimationError, match="demonstration: 10 samples, fewer than the 19 regressors"):
+        estimate_constraint(robot, demo.q[:10], demo.u[:10])
+
+
+def test_all_zero_actions(robot, demo):
+    with pytest.raises(EstimationError, match="every action u is zero; the robot did not move"):
+        estimate_constraint(robot, demo.q, np.zeros_like(demo.u))
+
+
+def test_nans(robot, demo):
+    u = demo.u.copy()
+    u[5, 2] = np.nan
+    with pytest.raises(EstimationError, match="1 samples hold NaN or infinite values"):
+        estimate_constraint(robot, demo.q, u)
+
+
+def test_rank_out_of_range(robot, demo):
+    with pytest.raises(UsageError, match="--rank must be between 1 and 6"):
+        estimate_constraint(robot, demo.q, demo.u, rank=7)

@@ -1,0 +1,52 @@
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from lwcpl_cli.errors import UsageError
+from lwcpl_cli.kinematics import tool_point_jacobian, tool_states
+from lwcpl_cli.robots import load_robot
+
+
+def test_tool_frame_is_tip_plus_offset(robot):
+    q = np.random.default_rng(0).uniform(-1, 1, (5, 7))
+    st = tool_states(robot, q)
+    data = robot.new_data()
+    tip = robot.model.getFrameId(robot.tip_frame)
+    for i in range(5):
+        pin.framesForwardKinematics(robot.model, data, q[i])
+        m = data.oMf[tip]
+        np.testing.assert_allclose(st.position[i], m.translation + m.rotation @ [0, 0, 0.10], atol=1e-12)
+        np.testing.assert_allclose(st.rotation[i], m.rotation, atol=1e-12)
+
+
+def test_phi_a_matches_finite_differences(robot):
+    q = np.random.default_rng(1).uniform(-1, 1, 7)
+    phi = tool_point_jacobian(tool_states(robot, q[None]))[0]
+
+    def f(x):
+        s = tool_states(robot, x[None])
+        return np.r_[s.position[0], s.rotation[0][:, 0], s.rotation[0][:, 1]]
+
+    eps = 1e-6
+    num = np.stack([(f(q + eps * e) - f(q - eps * e)) / (2 * eps) for e in np.eye(7)], axis=1)
+    np.testing.assert_allclose(phi, num, atol=1e-8)
+
+
+def test_panda_is_reduced_to_the_arm():
+    panda = load_robot("panda")
+    assert panda.joint_names == tuple(f"panda_joint{i}" for i in range(1, 8))
+
+
+def test_unknown_robot_lists_the_known_ones():
+    with pytest.raises(UsageError, match="unknown robot 'ur99'; expected one of iiwa, panda"):
+        load_robot("ur99")
+
+
+def test_urdf_needs_tip_frame(tmp_path):
+    with pytest.raises(UsageError, match="--urdf needs --tip-frame"):
+        load_robot(None, urdf=tmp_path / "x.urdf")
+
+
+def test_bad_tip_frame_lists_frames():
+    with pytest.raises(UsageError, match="tip frame 'nope' not in model.urdf; frames are universe"):
+        load_robot("iiwa", tip_frame="nope")

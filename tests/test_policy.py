@@ -1,0 +1,112 @@
+import numpy as np
+import pytest
+
+from lwcpl_cli.constraints import estimate_constraint
+from lwcpl_cli.errors import NotFittedError, UsageError
+from lwcpl_cli.metrics import truth_metrics
+from lwcpl_cli.policy import LocallyWeightedPolicy, ReceptiveFields, fit_receptive_fields, solve_local_models
+
+
+def _stack(robot, demos):
+    ests = [estimate_constraint(robot, d.q, d.u) for d in demos]
+    cat = np.concatenate
+    return dict(
+        q=cat([d.q for d in demos]),
+        ns=cat([e.ns_u for e in ests]),
+        N=cat([e.N for e in ests]),
+        u=cat([d.u for d in demos]),
+        centre=cat([np.tile(d.centre, (len(d.q), 1)) for d in demos]),
+        radius=cat([np.full(len(d.q), d.radius) for d in demos]),
+    )
+
+
+@pytest.fixture(scope="module")
+def train(robot, truth_demos):
+    return _stack(robot, truth_demos[:-1])
+
+
+def _fit(robot, train, **kw):
+    y = train["u"] if kw.get("method") == "dpl" else train["ns"]
+    return LocallyWeightedPolicy(robot, **kw).fit(train["q"], y, train["N"], centre=train["centre"], radius=train["radius"])
+
+
+def _held_out_metrics(policy, demo):
+    pi_hat = policy.predict(demo.q, centre=demo.centre, radius=demo.radius)
+    return truth_metrics(demo.pi, demo.ns, demo.N, pi_hat)
+
+
+def test_lwcpl_wiping_recovers_policy_on_held_out_orientation_and_beats_lwccl(robot, train, truth_demos):
+    test = truth_demos[-1]
+    fields = fit_receptive_fields(train["q"], seed=0)  # the same field placement for both methods
+    lwcpl = _held_out_metrics(_fit(robot, train, method="lwcpl", fields=fields), test)
+    lwccl = _held_out_metrics(_fit(robot, train, method="lwccl", fields=fields), test)
+    dpl = _held_out_metrics(_fit(robot, train, method="dpl", fields=fields), test)
+    assert lwcpl["nUPE"] < 0.01
+    assert lwcpl["nUPE"] < lwccl["nUPE"]
+    assert lwcpl["nCPE"] < lwccl["nCPE"]
+    assert dpl["nUPE"] > 10 * lwcpl["nUPE"]  # direct learning does not generalise across constraints
+
+
+def test_wiping_regressors_beat_linear(robot, train, truth_demos):
+    test = truth_demos[-1]
+    wiping = _held_out_metrics(_fit(robot, train, regressors="wiping"), test)
+    linear = _held_out_metrics(_fit(robot, train, regressors="linear"), test)
+    assert wiping["nUPE"] < linear["nUPE"]
+
+
+def test_fields_cover_every_sample(train):
+    fields = fit_receptive_fields(train["q"], min_weight=0.7, seed=3)
+    assert fields.coverage(train["q"]) >= 0.7
+    assert fields.n_models >= 25
+
+
+def test_max_models_caps_growth_and_warns(robot, train):
+    with pytest.warns(UserWarning, match="coverage of .* < --min-weight 0.7 with --max-models 5"):
+        p = _fit(robot, train, max_models=5, initial_models=5)
+    assert p.n_models_ <= 5
+
+
+def test_same_seed_same_policy(robot, train):
+    a, b = _fit(robot, train, seed=4), _fit(robot, train, seed=4)
+    np.testing.assert_array_equal(a.params_, b.params_)
+    np.testing.assert_array_equal(a.fields_.centres, b.fields_.centres)
+
+
+def test_gemm_normal_equations_match_per_model_lstsq():
+    rng = np.random.default_rng(0)
+    r = rng.normal(size=(300, 4, 6))
+    y = rng.normal(size=(300, 4))
+    w = rng.uniform(0, 1, size=(300, 3))
+    params = solve_local_models(r, y, w, ridge=0.0, chunk=64)
+    for m in range(3):
+        sw = np.sqrt(w[:, m])
+        ref = np.linalg.lstsq((r * sw[:, None, None]).reshape(-1, 6), (y * sw[:, None]).reshape(-1), rcond=None)[0]
+        np.testing.assert_allclose(params[m], ref, rtol=1e-9, atol=1e-12)
+
+
+def test_weights_are_gaussian():
+    f = ReceptiveFields(np.zeros((1, 2)), np.array([[1.0, 2.0]]))
+    np.testing.assert_allclose(f.weights(np.array([[1.0, 2.0]])), [[np.exp(-1.0)]])
+
+
+def test_predict_before_fit(robot):
+    with pytest.raises(NotFittedError, match="not fitted yet"):
+        LocallyWeightedPolicy(robot).predict(np.zeros((1, 7)), centre=np.zeros(3), radius=0.05)
+
+
+@pytest.mark.parametrize(
+    ("kw", "msg"),
+    [
+        ({"method": "gpr"}, "unknown method 'gpr'; expected one of lwcpl, lwccl, dpl"),
+        ({"regressors": "rbf"}, "unknown policy regressors 'rbf'; expected one of linear, wiping"),
+        ({"min_weight": 1.5}, r"--min-weight must be in \(0, 1\)"),
+    ],
+)
+def test_parameters_are_checked_by_fit(robot, train, kw, msg):
+    with pytest.raises(UsageError, match=msg):
+        _fit(robot, train, **kw)
+
+
+def test_lwcpl_needs_projectors(robot, train):
+    with pytest.raises(UsageError, match="method lwcpl needs the null-space projectors"):
+        LocallyWeightedPolicy(robot).fit(train["q"], train["ns"], None, centre=train["centre"], radius=train["radius"])

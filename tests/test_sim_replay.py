@@ -162,6 +162,11 @@ def test_cli_gates_exit_1_after_writing(learned: dict, tmp_path: Path) -> None:
     assert out.exists()
 
 
+def test_cli_too_high_torque_gain_fails_the_check(learned: dict) -> None:
+    r = _cli("simulate", learned["policy"], "--duration", "2", "--kp", "0.01,200,200", "--check", "-q")
+    assert r.exit_code == 1 and "simulation gate failed" in r.stderr
+
+
 def test_cli_refuses_to_overwrite(learned: dict, tmp_path: Path) -> None:
     out = tmp_path / "sim.h5"
     out.write_bytes(b"keep me")

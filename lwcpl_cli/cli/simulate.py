@@ -42,6 +42,8 @@ def simulate(
     force_target: Annotated[float, typer.Option("--force-target", help="Normal force f_c to hold, N.")] = 10.0,
     centre: Annotated[str | None, typer.Option("--centre", help="Circle centre x,y,z m (default: the first contact point).")] = None,
     circle_radius: Annotated[float | None, typer.Option("--circle-radius", help="Circle radius, m (default: the demonstrated one).")] = None,
+    kp: Annotated[str | None, typer.Option("--kp", help="Task gains for f_z (m/s per N), m_x, m_y (rad/s per Nm); default 0.01,60,60 (right) or 0.01,20,20 (pinv).")] = None,
+    kd: Annotated[str | None, typer.Option("--kd", help="D gains on ė_F, same order (default 0,0,0; any D term made the prototype chatter).")] = None,
     inverse: Annotated[str, typer.Option("--inverse", help="J_F⁺: right (J6^# Sᵀ, default, measures best) or pinv (the paper's).")] = "right",
     standoff: Annotated[float, typer.Option("--standoff", help="Start distance of the tool from the surface, m.")] = 0.01,
     tilt: Annotated[float, typer.Option("--tilt", help="Start tilt of the tool from the surface normal, degrees.")] = 0.0,
@@ -66,6 +68,9 @@ def simulate(
     """Replay a policy in closed loop on a simulated KUKA iiwa with a sponge and a F/T sensor.
 
     Example: lwcpl simulate policy.h5 --surface cylinder --radius 0.4 -o sim.h5 --mcap sim.mcap --plot sim.png
+
+    Exit codes: 1 a gate (--check, --max-*, --min-*) failed (outputs are written), 4 not a policy
+    of the iiwa, 7 the simulation failed (surface never reached, start pose out of reach, unstable).
     """
     from lwcpl_cli.sim.replay import ReplayOptions, write_outputs
 
@@ -77,7 +82,7 @@ def simulate(
         surface=surface, normal=parse_vector(normal, "--normal"), roll=roll, pitch=pitch, radius=radius,
         axis=parse_vector(axis, "--axis"), apex=parse_vector(apex, "--apex"), duration=duration,
         force_target=force_target, centre=parse_vector(centre, "--centre"), circle_radius=circle_radius,
-        inverse=inverse, standoff=standoff, tilt=tilt, force_noise=force_noise, moment_noise=moment_noise,
+        kp=parse_vector(kp, "--kp"), kd=parse_vector(kd, "--kd"), inverse=inverse, standoff=standoff, tilt=tilt, force_noise=force_noise, moment_noise=moment_noise,
         filter_alpha=filter_alpha, seed=seed,
     )
     opts.check()

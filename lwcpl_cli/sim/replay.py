@@ -44,6 +44,8 @@ class ReplayOptions:
     centre: tuple[float, float, float] | None = None
     circle_radius: float | None = None
     inverse: str = "right"
+    kp: tuple[float, float, float] | None = None
+    kd: tuple[float, float, float] | None = None
     standoff: float = 0.01
     tilt: float = 0.0
     dt: float = 1.0 / 240.0
@@ -101,7 +103,9 @@ def build_config(opts: ReplayOptions, policy: Any, robot: Robot) -> SimulationCo
         surface=build_surface(opts, apex),
         duration=opts.duration,
         dt=opts.dt,
-        controller=ControllerSpec(force_target=opts.force_target, inverse=opts.inverse),
+        controller=ControllerSpec(
+            kp=opts.kp, kd=opts.kd or (0.0, 0.0, 0.0), force_target=opts.force_target, inverse=opts.inverse
+        ),
         centre=None if opts.centre is None else np.asarray(opts.centre, float),
         circle_radius=opts.circle_radius,
         default_radius=d.radius if d is not None and d.radius is not None else 0.05,

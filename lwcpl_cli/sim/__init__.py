@@ -13,5 +13,6 @@ Notation (paper eqs. 38-39, SIM_NOTES.md):
 
 Modules: :mod:`.surfaces` (flat, cylinder, sphere), :mod:`.world` (PyBullet),
 :mod:`.controller` (eqs. 38-39), :mod:`.policies` (learned and stand-in null-space policies),
-:mod:`.run` (the loop), :mod:`.metrics`, :mod:`.recording` (MCAP), :mod:`.plot`.
+:mod:`.tool` (per-step kinematics, start pose), :mod:`.run` (the loop), :mod:`.metrics`,
+:mod:`.recording` (MCAP), :mod:`.plot`, :mod:`.replay` (what `lwcpl simulate` calls).
 """

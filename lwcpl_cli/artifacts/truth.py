@@ -4,6 +4,12 @@ One group per demonstration, named like the log file stem (so ``ingest`` and ``e
 --truth`` match them by name). All arrays are at the true, noise-free state; ``t`` is
 seconds from that log's first joint state, so a reader matches samples by interpolating
 in ``t`` (:meth:`DemoTruth.at`).
+
+The file stores what cannot be recomputed — t, the true q, the true π and the task policy
+b actually followed — and :func:`read_truth` derives the rest exactly as the generator
+did: A = ∂e/∂q from the robot's kinematics and the surface normal (eq. 25), N = I − A⁺A,
+ts = A⁺b, ns = Nπ, u = ts + ns. That keeps ``sample_logs/`` small (a third of storing
+every array) and the derived arrays consistent to rounding.
 """
 
 from __future__ import annotations
@@ -16,11 +22,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.artifacts.hdf5 import provenance as make_provenance
 from lwcpl_cli.errors import ArtifactError
+from lwcpl_cli.robots import Robot
 
 KIND = "truth"
 ROBOT_ATTRS = ("robot", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
 PER_SAMPLE = ("q", "u", "pi", "ns", "ts", "N", "A", "b")
+STORED = ("q", "pi", "b")
 
 
 @dataclass
@@ -109,7 +118,7 @@ def _interp(t0: NDArray[np.float64], values: NDArray[np.float64], t: NDArray[np.
 
 def write_truth(path: PathLike, truth: Truth, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
     """Write ``truth`` atomically to ``path`` (refuses to overwrite without ``force``)."""
-    attrs = {**(provenance or {}), **{k: truth.robot[k] for k in ROBOT_ATTRS}}
+    attrs = {**(provenance or make_provenance()), **{k: truth.robot[k] for k in ROBOT_ATTRS}}
     attrs["mode"] = truth.mode
     attrs["policy"] = dict(truth.policy)
 
@@ -122,9 +131,10 @@ def write_truth(path: PathLike, truth: Truth, *, force: bool = False, provenance
 
 
 def _write_demo(g: h5py.Group, d: DemoTruth) -> None:
-    g.create_dataset("t", data=np.asarray(d.t, dtype=np.float64))
-    for key in PER_SAMPLE:
-        g.create_dataset(key, data=np.asarray(getattr(d, key), dtype=np.float64), compression="gzip", shuffle=True)
+    g.create_dataset("t", data=np.asarray(d.t, dtype=np.float64), compression="gzip", compression_opts=9, shuffle=True)
+    for key in STORED:
+        data = np.asarray(getattr(d, key), dtype=np.float64)
+        g.create_dataset(key, data=data, compression="gzip", compression_opts=9, shuffle=True)
     if d.in_contact is not None:
         g.create_dataset("in_contact", data=np.asarray(d.in_contact, dtype=bool))
     for key in ("surface_normal", "surface_point", "circle_centre"):
@@ -136,12 +146,19 @@ def _write_demo(g: h5py.Group, d: DemoTruth) -> None:
 
 
 def read_truth(path: PathLike) -> Truth:
-    """Read and validate a truth artifact; a wrong or old file raises :class:`ArtifactError`."""
+    """Read and validate a truth artifact; a wrong or old file raises :class:`ArtifactError`.
+
+    Loads the robot the truth was made for (to derive A from q); a file of another URDF
+    than the installed one is refused.
+    """
+    from lwcpl_cli.robots import robot_from_description
+
     with open_artifact(path, KIND) as f:
         robot = {k: get_attr(f, k) for k in ROBOT_ATTRS}
         skip = {*ROBOT_ATTRS, "mode", "policy"}
         attrs = {k: get_attr(f, k) for k in f.attrs if k not in skip}
-        demos = {name: _read_demo(g) for name, g in f["demos"].items()}
+        model = robot_from_description(robot, where=str(path))
+        demos = {name: _read_demo(g, model) for name, g in f["demos"].items()}
         return Truth(
             demos=demos,
             robot=robot,
@@ -151,11 +168,27 @@ def read_truth(path: PathLike) -> Truth:
         )
 
 
-def _read_demo(g: h5py.Group) -> DemoTruth:
-    arrays = {key: g[key][()] for key in ("t", *PER_SAMPLE)}
+def derived_arrays(robot: Robot, q: NDArray[np.float64], pi: NDArray[np.float64], b: NDArray[np.float64],
+                   normal: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+    """A, N, ts, ns, u at true states q (K, n), as the generator computes them."""
+    from lwcpl_cli.kinematics import tool_states
+    from lwcpl_cli.synth.surface import split, task_jacobian
+
+    a = task_jacobian(tool_states(robot, q), normal)
+    ts, ns, nproj = split(a, b, pi)
+    return {"A": a, "N": nproj, "ts": ts, "ns": ns, "u": ts + ns}
+
+
+def _read_demo(g: h5py.Group, robot: Robot) -> DemoTruth:
+    stored = {key: g[key][()] for key in ("t", *STORED)}
+    for key in ("q", "pi", "b"):
+        if stored[key].shape[0] != stored["t"].shape[0]:
+            raise ArtifactError(f"{g.file.filename}: {g.name}/{key} has {stored[key].shape[0]} rows, t has {stored['t'].shape[0]}")
+    normal = np.asarray(get_attr(g, "surface_normal"), dtype=float)
+    arrays = {**stored, **derived_arrays(robot, stored["q"], stored["pi"], stored["b"], normal)}
     return DemoTruth(
         **arrays,
-        surface_normal=np.asarray(get_attr(g, "surface_normal"), dtype=float),
+        surface_normal=normal,
         surface_point=np.asarray(get_attr(g, "surface_point"), dtype=float),
         circle_centre=np.asarray(get_attr(g, "circle_centre"), dtype=float),
         circle_radius=float(get_attr(g, "circle_radius")),

@@ -1,10 +1,15 @@
 """The paper's simulated protocol (Section V), in memory: a Dataset and its Truth.
 
-Per trial: ``configs`` random initial configurations (default 25) shared by every surface
-orientation, so that constraints of different orientations are observed from the same
-states; from each, ``points`` samples (default 150) integrated at ``rate_hz`` (50 Hz)
-under u = A⁺b + Nπ, b = −Kp e. One demonstration per orientation holds its trajectories
-one after another (t runs on across them). Observation noise, a percentage of each
+Per trial: ``configs`` random initial configurations (default 25); from each, one
+trajectory of ``points`` samples (default 150) integrated at ``rate_hz`` (50 Hz) under
+u = A⁺b + Nπ, b = −Kp e. The paper: "each trial contains trajectories of 150 points
+corresponding to 25 random initial configurations". With ``layout="split"`` (default)
+the trial's 25 trajectories are dealt out to the orientations in turn (orientation i gets
+configurations i, i + Nc, ...), so a trial holds 25 × 150 samples whatever Nc; with
+``layout="shared"`` every orientation runs from every configuration (25 × Nc
+trajectories: constraints of different orientations observed from the same starts, and
+Nc times the data and the fitting time). One demonstration per orientation holds its
+trajectories one after another (t runs on across them). Observation noise, a percentage of each
 component's RMS per joint, is added to the task and the null-space parts of u after the
 rollout, so several noise levels share one clean rollout.
 """
@@ -18,6 +23,7 @@ from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
 from lwcpl_cli.artifacts.truth import DemoTruth, Truth
+from lwcpl_cli.errors import UsageError
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.synth.policy import PolicyParams
@@ -37,7 +43,21 @@ class ProtocolConfig:
     radius: float = 0.05
     centre_offset: float = 0.03  # m, circle centre within this distance of the surface point
     config_spread: float = 0.2  # rad, initial configurations uniform in home ± spread
+    layout: str = "split"  # "split" or "shared", see the module docstring
     params: PolicyParams = field(default_factory=PolicyParams)
+
+    def assignment(self) -> list[NDArray[np.int64]]:
+        """Indices of the initial configurations each orientation starts from."""
+        if self.layout == "shared":
+            return [np.arange(self.configs)] * self.orientations
+        if self.layout == "split":
+            if self.configs < self.orientations:
+                raise UsageError(
+                    f"layout split needs at least one configuration per orientation, got "
+                    f"{self.configs} configurations for {self.orientations} orientations; raise --configs"
+                )
+            return [np.arange(i, self.configs, self.orientations) for i in range(self.orientations)]
+        raise UsageError(f"unknown layout {self.layout!r}; expected split or shared")
 
 
 def demo_name(index: int) -> str:
@@ -64,18 +84,19 @@ def simulate_protocol(robot: Robot, cfg: ProtocolConfig, seed: int) -> Truth:
     surfaces = random_surfaces(rng, cfg.orientations, through, np.deg2rad(cfg.max_tilt_deg))
     centres = surface_centres(rng, surfaces, cfg.centre_offset)
     q0 = home + rng.uniform(-cfg.config_spread, cfg.config_spread, size=(cfg.configs, home.size))
-    n_s, n_c = len(surfaces), cfg.configs
-    rows = np.repeat(np.arange(n_s), n_c)  # row = (surface, config), surface-major
+    starts = cfg.assignment()
+    rows = np.concatenate([np.full(len(a), i) for i, a in enumerate(starts)])  # row -> surface
+    bounds = np.cumsum([0, *map(len, starts)])
     ctx = Contexts(
         normal=np.array([s.normal for s in surfaces])[rows],
         point=np.array([s.point for s in surfaces])[rows],
         centre=centres[rows],
         radius=np.full(rows.size, cfg.radius),
     )
-    q, parts = rollout_euler(robot, np.tile(q0, (n_s, 1)), ctx, cfg.params, cfg.points, 1.0 / cfg.rate_hz)
+    q, parts = rollout_euler(robot, q0[np.concatenate(starts)], ctx, cfg.params, cfg.points, 1.0 / cfg.rate_hz)
     demos = {
-        demo_name(i): _demo_truth(q, parts, slice(i * n_c, (i + 1) * n_c), surfaces[i], centres[i], cfg)
-        for i in range(n_s)
+        demo_name(i): _demo_truth(q, parts, slice(bounds[i], bounds[i + 1]), surfaces[i], centres[i], cfg)
+        for i in range(len(surfaces))
     }
     return Truth(demos=demos, robot=robot.describe(), mode="protocol", policy=cfg.params.describe())
 

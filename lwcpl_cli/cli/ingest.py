@@ -38,6 +38,7 @@ def ingest(
     contact_force: Annotated[float | None, typer.Option("--contact-force", help="Contact when f_z exceeds this, N (default: automatic).")] = None,
     crop: Annotated[bool, typer.Option("--crop/--no-crop", help="Crop to the in-contact moving part.")] = True,
     circle: Annotated[bool, typer.Option("--circle/--no-circle", help="Fit (and require) a circular tool path.")] = True,
+    split: Annotated[bool, typer.Option("--split", help="One demonstration per constant-constraint segment (windowed SVD) instead of per log.")] = False,
     min_laps: Annotated[float, typer.Option("--min-laps", help="Refuse a circle fit on fewer laps than this.")] = 0.5,
     force: Force = False,
     json: Json = False,
@@ -47,7 +48,7 @@ def ingest(
     model = load_robot(None if urdf else robot, urdf=urdf, tip_frame=tip_frame, tool_offset=(0.0, 0.0, tool_offset))
     opts = IngestOptions(
         joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
-        rate_hz=rate, smooth_s=smooth, contact_force=contact_force, crop=crop, circle=circle, min_laps=min_laps,
+        rate_hz=rate, smooth_s=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
     ).check()
     with _progress() as bar:
         task = bar.add_task("reading", total=None)

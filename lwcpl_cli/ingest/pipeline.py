@@ -1,6 +1,7 @@
 """``ingest_logs``: robot logs → a Dataset of cleaned, resampled, cropped demonstrations.
 
-Per log (one demonstration each): pick the joint-state (and wrench) topic; stream the
+Per log (one demonstration each, or one per constant-constraint segment with ``split``,
+see :mod:`~lwcpl_cli.ingest.segment`): pick the joint-state (and wrench) topic; stream the
 messages through name-keyed accumulation, cleaning and resampling onto a uniform grid
 (:mod:`~lwcpl_cli.ingest.resample`); smooth and differentiate with Savitzky–Golay to get
 q and u = q̇; crop to the in-contact moving part (:mod:`~lwcpl_cli.ingest.crop`); fit the
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +25,10 @@ from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
 from lwcpl_cli.errors import LwcplError, UsageError
 from lwcpl_cli.ingest.circle import fit_circle
 from lwcpl_cli.ingest.crop import Crop, crop_by_force, crop_by_motion, odd_window, speed
+from lwcpl_cli.ingest.errors import NoContact
 from lwcpl_cli.ingest.resample import CleanCounts, Resampled, StreamResampler
 from lwcpl_cli.ingest.samples import JointSamples, WrenchSamples
+from lwcpl_cli.ingest.segment import split_segments
 from lwcpl_cli.logs.errors import BadSamples, EmptyLog
 from lwcpl_cli.logs.reader import LogSource, open_log
 from lwcpl_cli.logs.topics import JOINT, WRENCH, choose_topic, topic_shapes
@@ -52,6 +55,7 @@ class IngestOptions:
     crop: bool = True
     contact_force: float | None = None
     circle: bool = True
+    split: bool = False
     min_laps: float = 0.5
     reorder_window_s: float = 1.0
     min_samples: int = 20
@@ -140,9 +144,9 @@ def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOption
     opts = (options or IngestOptions()).check()
     demos, reports = [], []
     for path, name in zip(paths, _demo_names(paths), strict=True):
-        demo, report = ingest_log(path, robot, opts, name=name, progress=progress)
-        demos.append(demo)
-        reports.append(report)
+        for demo, report in ingest_log(path, robot, opts, name=name, progress=progress):
+            demos.append(demo)
+            reports.append(report)
     ds = Dataset(demos=demos, robot=robot.describe(), attrs={})
     return ds, IngestReport(reports)
 
@@ -159,14 +163,14 @@ def _demo_names(paths: Sequence[str | Path]) -> list[str]:
     return names
 
 
-def ingest_log(path: str | Path, robot: Robot, opts: IngestOptions, *, name: str = "demo", progress: Progress | None = None) -> tuple[Demo, DemoReport]:
-    """One log → one Demo (see the module docstring for the steps)."""
+def ingest_log(path: str | Path, robot: Robot, opts: IngestOptions, *, name: str = "demo", progress: Progress | None = None) -> list[tuple[Demo, DemoReport]]:
+    """One log → one Demo, or one per constant-constraint segment with ``opts.split``."""
     report = DemoReport(name=name, source=str(path))
     try:
         with open_log(path) as source:
             report.container = source.container
             streams = read_streams(source, robot, opts, report, progress)
-        return _demo_from_streams(streams, robot, opts, report, Path(path)), report
+        return _demos_from_streams(streams, robot, opts, report, Path(path))
     except LwcplError as exc:  # say which log, once
         if str(path) not in exc.message:
             exc.message = f"{path}: {exc.message}"
@@ -259,7 +263,7 @@ def _aligned(s: Streams) -> tuple[NDArray[np.int64], F64, F64 | None]:
     return idx[jm], q[jm], s.wrench.values[wm]
 
 
-def _demo_from_streams(s: Streams, robot: Robot, opts: IngestOptions, report: DemoReport, path: Path) -> Demo:
+def _demos_from_streams(s: Streams, robot: Robot, opts: IngestOptions, report: DemoReport, path: Path) -> list[tuple[Demo, DemoReport]]:
     idx, q_raw, w = _aligned(s)
     _check_enough(q_raw.shape[0], opts, report)
     if s.wrench is not None and w is None:
@@ -270,16 +274,36 @@ def _demo_from_streams(s: Streams, robot: Robot, opts: IngestOptions, report: De
     report.duration_s = float(t[-1])
     points = tool_positions(robot, q)
     spd = speed(points, opts.rate_hz)
-    crop = _crop(points, spd, w, opts) if opts.crop else Crop(0, q.shape[0], "none")
-    _check_enough(crop.n_samples, opts, report, after_crop=True)
-    report.crop, report.crop_start_s, report.crop_end_s = crop, float(t[crop.start]), float(t[crop.stop - 1])
-    sl = slice(crop.start, crop.stop)
-    report.circle = fit_circle(points[sl], min_laps=opts.min_laps) if opts.circle else None
-    return Demo(
-        name=report.name, t=t[sl], q=q[sl], u=u[sl], wrench=None if w is None else w[sl], circle=report.circle,
-        source=str(path), source_sha256=sha256_log(path), rate_hz=opts.rate_hz,
-        crop_start=report.crop_start_s, crop_end=report.crop_end_s,
-    )
+    crops = _crops(points, spd, w, opts, report)
+    sha = sha256_log(path)
+    out = []
+    for k, crop in enumerate(crops):
+        rep = replace(report, name=f"{report.name}_{k + 1:02d}", warnings=list(report.warnings)) if opts.split else report
+        _check_enough(crop.n_samples, opts, rep, after_crop=True)
+        rep.crop, rep.crop_start_s, rep.crop_end_s = crop, float(t[crop.start]), float(t[crop.stop - 1])
+        sl = slice(crop.start, crop.stop)
+        rep.circle = fit_circle(points[sl], min_laps=opts.min_laps) if opts.circle else None
+        demo = Demo(
+            name=rep.name, t=t[sl], q=q[sl], u=u[sl], wrench=None if w is None else w[sl], circle=rep.circle,
+            source=str(path), source_sha256=sha, rate_hz=opts.rate_hz, crop_start=rep.crop_start_s, crop_end=rep.crop_end_s,
+        )
+        out.append((demo, rep))
+    return out
+
+
+def _crops(points: F64, spd: F64, w: F64 | None, opts: IngestOptions, report: DemoReport) -> list[Crop]:
+    if not opts.crop:
+        return [Crop(0, points.shape[0], "none")]
+    if not opts.split:
+        return [_crop(points, spd, w, opts)]
+    if w is not None:
+        contact = w[:, 2] > (opts.contact_force if opts.contact_force is not None else max(0.5, 0.25 * float(np.percentile(w[:, 2], 95))))
+    else:
+        contact = spd > 0.25 * float(np.percentile(spd, 75))
+    crops = split_segments(points, contact, spd, opts.rate_hz)
+    if not crops:
+        raise NoContact(f"--split found no constant-constraint segment of at least 3 s in {report.source}")
+    return crops
 
 
 def _check_enough(k: int, opts: IngestOptions, report: DemoReport, after_crop: bool = False) -> None:

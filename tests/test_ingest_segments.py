@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import json
 from functools import cache
 from pathlib import Path
 
 import numpy as np
 from test_logs_helpers import ik, iiwa
+from typer.testing import CliRunner
 
+from lwcpl_cli.cli.app import app
 from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
 from lwcpl_cli.ingest.segment import contact_runs, split_segments
 from lwcpl_cli.logs.model import JointLog
@@ -73,10 +76,6 @@ def test_split_gives_one_demonstration_per_surface(tmp_path: Path) -> None:
         assert d.circle is not None and abs(abs(d.circle.normal @ n) - 1) < 1e-4
         assert abs(d.circle.radius - 0.05) < 1e-4 and abs(d.circle.laps - 1.5) < 0.05
     assert report.demos[1].crop_start_s > report.demos[0].crop_end_s
-    from typer.testing import CliRunner
-
-    from lwcpl_cli.cli.app import app
-
     r = CliRunner().invoke(app, ["ingest", str(path), "-o", str(tmp_path / "ds.h5"), "--split", "--json"])
     assert r.exit_code == 0, r.output
-    assert len(__import__("json").loads(r.stdout)["demos"]) == 2
+    assert len(json.loads(r.stdout)["demos"]) == 2

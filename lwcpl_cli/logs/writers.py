@@ -68,6 +68,8 @@ def write_log(path: PathLike, log: JointLog, *, format: str = "mcap-ros2", compr
     out = Path(path)
     if (out.exists() or out.is_symlink()) and not force:
         raise OutputExists(f"output exists: {out}; pass --force to overwrite it", path=str(out))
+    if not out.parent.is_dir():
+        raise UsageError(f"output folder does not exist: {out.parent}")
     writer = FORMATS[format]
     with _atomic(out) as tmp:
         writer(tmp, log, compression)

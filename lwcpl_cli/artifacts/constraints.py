@@ -43,7 +43,7 @@ class ConstraintSet:
 
 
 def write_constraints(path: PathLike, cs: ConstraintSet, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
-    attrs = {**(provenance or {}), **{k: cs.robot[k] for k in ROBOT_ATTRS}}
+    attrs = {**(provenance or {}), **{k: cs.robot[k] for k in ROBOT_ATTRS if k in cs.robot}}
     attrs.update(phi_a="tool", phi_b=cs.phi_b, svd_method=cs.svd_method)
 
     def fill(f: h5py.File) -> None:
@@ -70,7 +70,7 @@ def _write_demo(g: h5py.Group, d: DemoConstraint) -> None:
 
 def read_constraints(path: PathLike) -> ConstraintSet:
     with open_artifact(path, KIND) as f:
-        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS}
+        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS if k in f.attrs}
         demos = [_read_demo(name, g) for name, g in f["demos"].items()]
         return ConstraintSet(
             demos=demos,

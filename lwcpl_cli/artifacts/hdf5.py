@@ -102,7 +102,8 @@ def write_artifact(
         with h5py.File(tmp, "w", track_order=True) as f:
             f.attrs["schema"] = schema["schema"]
             f.attrs["schema_version"] = schema["schema_version"]
-            for key, value in (attrs or {}).items():
+            # provenance is part of every artifact, even when a caller passes none
+            for key, value in {**provenance(), **(attrs or {})}.items():
                 set_attr(f, key, value)
             fill(f)
             validate(f, kind, str(out))

@@ -226,3 +226,19 @@ def test_panda_with_finger_joints_dropped(tmp_path: Path) -> None:
 ])
 def test_info_bad_inputs(tmp_path: Path, make, code: int, match: str) -> None:  # type: ignore[no-untyped-def]
     one_line_error(run("info", str(make(tmp_path / "thing"))), code, match)
+
+
+def test_urdf_with_tip_frame(tmp_path: Path) -> None:
+    from lwcpl_cli.robots import known_robots
+
+    urdf = known_robots()["panda"].urdf
+    log = demo_log(wrench=False)  # a URDF model keeps every joint, the fingers too
+    log.joint_names = tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_finger_joint1", "panda_finger_joint2")
+    log.position = np.hstack([log.position, np.full((log.position.shape[0], 2), 0.02)])
+    src = write_log(tmp_path / "p.mcap", log)
+    out = tmp_path / "ds.h5"
+    r = run("ingest", str(src), "-o", str(out), "--urdf", str(urdf), "--tip-frame", "panda_link8", "--no-crop", "--no-circle")
+    assert r.exit_code == 0, r.output
+    ds = read_dataset(out)
+    assert ds.robot["tip_frame"] == "panda_link8" and len(ds.joint_names) == 9
+    one_line_error(run("ingest", str(src), "-o", str(out), "--force", "--urdf", str(urdf)), 2, "--tip-frame")

@@ -3,11 +3,16 @@
 Each demonstration, one per surface orientation, 100 Hz, ≈2000 samples (≈20 s):
 
 1. approach, out of contact: the tool starts a few centimetres above the surface,
-   misaligned, and is brought down (the distance target ramps to the press depth);
+   misaligned; it is aligned while hovering, then brought down and pressed in;
 2. contact: the person presses the sponge in by ``press_depth`` (with slow variation),
-   wipes circles at a pace that varies (ω scaled by a slowly varying factor), and lets the
-   tool drift out of alignment and corrects it (misalignment targets that jump every few
-   seconds, sometimes abruptly);
+   wipes circles at a pace that varies (ω scaled by a slowly varying factor), and keeps
+   correcting the alignment towards what the person takes for flat: a bias that follows
+   the tool's position on the surface (≈2° of tilt and ≈1 mm of depth across the circle),
+   e*(x) = G (t_T − t_0). The alignment task lags behind the moving target, so e keeps
+   leaving its equilibrium — data rich enough for the closed form — while b = −Kp (e − e*)
+   stays exactly in the span of Φ_b = [t_T; x_T; y_T; 1] (only W_b changes; A and N do
+   not). Optional knocks (``knock_deg`` > 0) add short bursts of misalignment that no
+   regressor models;
 3. retreat: the tool lifts off.
 
 Motion: u = A⁺b + Nπ with b = −Kp (e − e*(t)), e* the phase's targets, integrated with RK4
@@ -30,7 +35,6 @@ from lwcpl_cli.logs.model import JointLog
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.synth.contact import SpongeModel, contact_wrench
 from lwcpl_cli.synth.policy import PolicyParams
-from lwcpl_cli.synth.protocol import surface_centres
 from lwcpl_cli.synth.rollout import Contexts, Parts, decompose
 from lwcpl_cli.synth.surface import Surface, normal_from_roll_pitch
 
@@ -50,14 +54,16 @@ class HumanConfig:
     hover: tuple[float, float] = (0.02, 0.04)  # m above the surface at the start
     lift: float = 0.04  # m above the surface at the end
     press_depth: float = 0.005  # m of sponge compression (≈10 N with the default sponge)
-    press_variation: float = 0.001  # m
+    press_variation: float = 0.0  # m, slow variation of the press depth (breaks b = W_b Φ_b)
     speed_variation: float = 0.25  # relative amplitude of the pace's slow variation
-    misalignment_deg: float = 2.5  # largest deliberate misalignment before a correction
-    correction_every_s: tuple[float, float] = (1.5, 3.5)
-    correction_s: tuple[float, float] = (0.15, 0.8)  # duration of a correction
+    bias_tilt_deg: float = 2.0  # tilt bias: this many degrees per radius of tool travel
+    bias_depth: float = 0.001  # m of depth bias per radius of tool travel
+    knock_deg: float = 0.0  # largest misalignment target of a knock (0: no knocks)
+    correction_every_s: tuple[float, float] = (0.8, 2.0)
+    correction_s: tuple[float, float] = (0.1, 0.3)  # duration of a knock
     max_tilt_deg: float = 30.0
     radius: float = 0.05
-    centre_offset: float = 0.02
+    centre_offset: float = 0.005  # m, how far from the circle's rim the tool comes down
     start_spread: float = 0.08  # rad around home
     joint_noise: float = 2e-5  # rad, encoder noise
     velocity_noise: float = 1e-3  # rad/s
@@ -92,22 +98,38 @@ class Schedule:
     hover: float
     depth_phase: float
     speed_phases: tuple[float, float]
-    jumps: Array  # (J,) times of corrections
+    jumps: Array  # (J,) times of knocks
     durations: Array  # (J,)
-    angles: Array  # (J + 1, 2) misalignment targets, rad; angles[0] before the first jump
+    angles: Array  # (J, 2) peak misalignment targets of the knocks, rad
     initial: Array = field(default_factory=lambda: np.zeros(2))  # alignment error at t = 0
+    bias: Array = field(default_factory=lambda: np.zeros((3, 3)))  # G, (3, 3), per metre
+    bias_origin: Array = field(default_factory=lambda: np.zeros(3))  # t_0, m
+
+    def pose_bias(self, position: Array) -> Array:
+        """The demonstrator's alignment bias G (t_T − t_0) at tool positions (M, 3) -> (M, 3)."""
+        return (position - self.bias_origin) @ self.bias.T
+
+    @property
+    def t_press(self) -> float:
+        """When the person starts pressing down; touch-down follows ≈0.4 s later."""
+        return self.t_contact - 0.5
 
     def distance(self, t: float, cfg: HumanConfig) -> float:
-        press = cfg.press_depth + cfg.press_variation * np.sin(2 * np.pi * 0.13 * t + self.depth_phase)
-        down = float(_smoothstep(np.array(t / self.t_contact)))
-        up = float(_smoothstep(np.array((t - self.t_retreat) / (self.t_end - self.t_retreat))))
-        return (1 - down) * self.hover + down * (1 - up) * (-press) + up * cfg.lift
+        """Distance target: hover, then press (−depth), then lift. Steps, not ramps: the
+        task b = −Kp (e − e*) then moves the tool exponentially, and every in-contact
+        sample but the few of lift-off has the same constant target — the flat task model
+        holds exactly (a ramped target would not be in the span of Φ_b)."""
+        if t < self.t_press:
+            return self.hover
+        if t < self.t_retreat:
+            return -(cfg.press_depth + cfg.press_variation * np.sin(2 * np.pi * 0.13 * t + self.depth_phase))
+        return cfg.lift
 
     def misalignment(self, t: float) -> Array:
-        out = self.angles[0].copy()
-        for j, (t0, dur) in enumerate(zip(self.jumps, self.durations, strict=True)):
-            out += float(_smoothstep(np.array((t - t0) / dur))) * (self.angles[j + 1] - self.angles[j])
-        return out
+        """Misalignment target: sin² bursts of the knocks, zero between them (rad, (2,))."""
+        x = (t - self.jumps) / self.durations
+        bump = np.where((x > 0) & (x < 1), np.sin(np.pi * np.clip(x, 0, 1)) ** 2, 0.0)
+        return bump @ self.angles
 
     def speed(self, t: float, cfg: HumanConfig) -> float:
         on = float(_smoothstep(np.array(t - self.t_contact + 0.5)))
@@ -116,15 +138,35 @@ class Schedule:
         pace = 1 + cfg.speed_variation * np.sin(2 * np.pi * 0.11 * t + a) + 0.1 * np.sin(2 * np.pi * 0.37 * t + b)
         return on * off * pace
 
-    def target(self, t: float, cfg: HumanConfig) -> Array:
-        """e* (3,): distance target (negative: pressed in), then the alignment targets.
+    def target(self, t: float, cfg: HumanConfig, position: Array) -> Array:
+        """e* (3,) at time t, tool at ``position`` (3,): distance target (negative: pressed in), then alignment.
 
         The tool starts as it was picked up (``initial``) and is aligned while it comes
         down, so the approach is as smooth as a person's.
         """
-        settle = float(_smoothstep(np.array(t / self.t_contact)))
+        settle = float(_smoothstep(np.array(t / self.t_press)))
         align = (1.0 - settle) * self.initial + np.sin(self.misalignment(t))
-        return np.array([self.distance(t, cfg), *align])
+        return np.array([self.distance(t, cfg), *align]) + self.pose_bias(position[None])[0]
+
+
+def draw_bias(rng: np.random.Generator, surface: Surface, cfg: HumanConfig) -> Array:
+    """G (3, 3): each task row's bias grows along a random in-plane direction, per metre."""
+    e1, e2 = surface.in_plane_axes()
+    slope = np.array([cfg.bias_depth, *[np.deg2rad(cfg.bias_tilt_deg)] * 2]) / cfg.radius
+    a = rng.uniform(0, 2 * np.pi, size=3)
+    dirs = np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2
+    return slope[:, None] * dirs
+
+
+def _rim_centres(rng: np.random.Generator, surfaces: list[Surface], radius: float, jitter: float) -> Array:
+    """Centres one radius (± ``jitter``) from each surface's point: the person puts the tool down on the rim."""
+    out = []
+    for s in surfaces:
+        e1, e2 = s.in_plane_axes()
+        a = rng.uniform(0, 2 * np.pi)
+        dist = radius + rng.uniform(-jitter, jitter)
+        out.append(s.point + dist * (np.cos(a) * e1 + np.sin(a) * e2))
+    return np.array(out)
 
 
 def draw_schedule(rng: np.random.Generator, cfg: HumanConfig) -> Schedule:
@@ -132,12 +174,10 @@ def draw_schedule(rng: np.random.Generator, cfg: HumanConfig) -> Schedule:
     t_retreat = t_contact + rng.uniform(*cfg.contact_s)
     t_end = t_retreat + rng.uniform(*cfg.retreat_s)
     jumps = [t_contact + rng.uniform(*cfg.correction_every_s)]
-    while jumps[-1] < t_retreat - 1.0:
+    while jumps[-1] < t_retreat - 1.5:
         jumps.append(jumps[-1] + rng.uniform(*cfg.correction_every_s))
-    limit = np.deg2rad(cfg.misalignment_deg)
-    angles = rng.uniform(-limit, limit, size=(len(jumps) + 1, 2))
-    angles[0] = 0.0
-    angles[-1] = 0.0  # aligned again when lifting off
+    limit = np.deg2rad(cfg.knock_deg)
+    angles = rng.uniform(-limit, limit, size=(len(jumps), 2))
     return Schedule(
         t_contact=t_contact, t_retreat=t_retreat, t_end=t_end, hover=rng.uniform(*cfg.hover),
         depth_phase=rng.uniform(0, 2 * np.pi), speed_phases=(rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)),
@@ -186,10 +226,10 @@ def simulate_human(robot: Robot, cfg: HumanConfig, seed: int) -> list[HumanDemo]
     states0 = tool_states(robot, q0)
     for i, su in enumerate(surfaces):
         initial = np.array([states0.x_axis[i] @ su.normal, states0.y_axis[i] @ su.normal])
-        schedules[i] = replace(schedules[i], initial=initial)
-    centres = surface_centres(rng, surfaces, cfg.centre_offset) + np.array(
-        [s.hover * su.normal for s, su in zip(schedules, surfaces, strict=True)]
-    )  # the projection of the start onto the surface, plus an in-plane offset
+        schedules[i] = replace(schedules[i], initial=initial, bias=draw_bias(rng, su, cfg))
+    centres = _rim_centres(rng, surfaces, cfg.radius, cfg.centre_offset)
+    for i in range(m):
+        schedules[i] = replace(schedules[i], bias_origin=centres[i])
     ctx = Contexts(
         normal=np.array([s.normal for s in surfaces]),
         point=np.array([s.point for s in surfaces]),
@@ -200,7 +240,8 @@ def simulate_human(robot: Robot, cfg: HumanConfig, seed: int) -> list[HumanDemo]
     steps = int(np.ceil(max(s.t_end for s in schedules) * cfg.rate_hz)) + 1
 
     def velocity(q: Array, t: float) -> Parts:
-        target = np.array([s.target(t, cfg) for s in schedules])
+        position = tool_states(robot, q).position
+        target = np.array([s.target(t, cfg, position[i]) for i, s in enumerate(schedules)])
         speed = np.array([s.speed(t, cfg) for s in schedules])
         return decompose(robot, q, ctx, cfg.params, target=target, speed=speed)
 

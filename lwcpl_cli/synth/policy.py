@@ -5,8 +5,18 @@ the Jacobian of the tool point's x and y coordinates in tool axes, N_ρ = I − 
 c_ρ = [x_T·(c − t_T), y_T·(c − t_T)] the circle centre c in tool x/y coordinates,
 c⊥_ρ = [−c_y, c_x]; κ = ω c⊥_ρ + k c_ρ (1 − r/‖c_ρ‖) (eq. 36: circles of radius r about c);
 γ a posture term that saturates (tanh) plus a joint-limit-avoidance gradient
-(Chan & Dubey), neither linear in q, so neither regressor family holds the truth exactly;
-π = J_ρ⁺ κ + N_ρ γ (eq. 30).
+(Chan & Dubey), neither linear in q, so neither regressor family holds the truth exactly.
+
+The wiping motion keeps the tool's tilt: with J_τ = [J_ρ; x_Tᵀ J_ω; y_Tᵀ J_ω] (4×n, the
+tool-plane translation and the rotations about x_T and y_T), N_τ = I − J_τ⁺J_τ,
+
+    π = J_τ⁺ [κ; 0; 0] + N_τ γ.
+
+This is the paper's form π = J_ρ⁺ κ + N_ρ γ' (eq. 30): J_ρ π = κ, so π − J_ρ⁺κ lies in
+the null space of J_ρ and γ' = π − J_ρ⁺κ is a tertiary "hold the tilt, keep the posture"
+policy. The plain J_ρ⁺ κ moves the tool point mostly by tilting the wrist, which the
+surface constraint then projects away (J_ρ N J_ρ⁺ ≈ 0.2 on the iiwa): no circles would
+reach the surface. A person wiping keeps the tool flat, and so does this policy.
 """
 
 from __future__ import annotations
@@ -35,9 +45,9 @@ class PolicyParams:
 
     omega: float = np.pi
     k: float = 2.0
-    posture_gain: float = 1.0
+    posture_gain: float = 0.5
     posture_scale: float = 0.3
-    limit_gain: float = 0.05
+    limit_gain: float = 0.01
     home: tuple[float, ...] = field(default=HOME)
 
     def describe(self) -> dict[str, object]:
@@ -94,12 +104,19 @@ def true_policy(
     params: PolicyParams,
     speed: float | NDArray[np.float64] = 1.0,
 ) -> NDArray[np.float64]:
-    """π = J_ρ⁺ κ + N_ρ γ for every sample, shape (K, n), rad/s.
+    """π = J_τ⁺ [κ; 0; 0] + N_τ γ for every sample, shape (K, n), rad/s.
 
     centre shape (3,) or (K, 3), m; radius scalar or (K,), m; q shape (K, n), rad.
     """
-    j_rho = plane_jacobian(states)
-    j_pinv = pinv_rows(j_rho)
-    n_rho = np.eye(q.shape[1])[None] - j_pinv @ j_rho
-    k_term = np.einsum("kij,kj->ki", j_pinv, kappa(circle_centre_in_tool(states, centre), radius, params, speed))
-    return k_term + np.einsum("kij,kj->ki", n_rho, gamma(q, lower, upper, params))
+    j_tau = tilt_plane_jacobian(states)
+    j_pinv = pinv_rows(j_tau)
+    n_tau = np.eye(q.shape[1])[None] - j_pinv @ j_tau
+    k = kappa(circle_centre_in_tool(states, centre), radius, params, speed)
+    k_term = np.einsum("kij,kj->ki", j_pinv[:, :, :2], k)
+    return k_term + np.einsum("kij,kj->ki", n_tau, gamma(q, lower, upper, params))
+
+
+def tilt_plane_jacobian(states: ToolStates) -> NDArray[np.float64]:
+    """J_τ = [J_ρ; x_Tᵀ J_ω; y_Tᵀ J_ω], shape (K, 4, n)."""
+    axes = np.swapaxes(states.rotation[:, :, :2], 1, 2)
+    return np.concatenate([plane_jacobian(states), axes @ states.jacobian[:, 3:, :]], axis=1)

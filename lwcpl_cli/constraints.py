@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from scipy.linalg import qr
+
 from lwcpl_cli.errors import EstimationError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.regressors import constraint_regressors, h_columns
@@ -86,7 +88,10 @@ def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Ar
     The closed-form W̃ (eq. 13) is the last s rows of Uᵀ.
     """
     if method == "svd":
-        _, sv, vh = np.linalg.svd(h_rows, full_matrices=False)
+        # Hᵀ = QR, then the SVD of the w×w R: the singular values and right vectors of Hᵀ
+        # without forming its K×w left factor (backward stable, like the economy SVD)
+        r = qr(h_rows, mode="r", overwrite_a=False, check_finite=False)[0]
+        _, sv, vh = np.linalg.svd(r[: h_rows.shape[1]])
         return sv, vh
     if method == "gram":
         evals, evecs = np.linalg.eigh(h_rows.T @ h_rows)
@@ -138,16 +143,36 @@ def _rank_warnings(w: int, s_auto: int, ratio: float, s_expected: int | None, s_
     return out
 
 
-def null_space_projectors(a: Array, rcond: float = 1e-10) -> Array:
-    """Ñ = I − Ã⁺Ã for a stack of Ã (K, s, n): exact projector from the right singular vectors.
+def null_space_projectors(a: Array, damping: float = 1e-15) -> Array:
+    """Ñ = I − Ãᵀ(ÃÃᵀ + λ²I)⁻¹Ã for a stack of Ã (K, s, n): the damped limit of I − Ã⁺Ã.
 
-    Directions with singular value below ``rcond``·max are treated as absent (the damped
-    limit of the pseudo-inverse), so a singular Ã never produces huge entries.
+    λ² = ``damping``·trace(ÃÃᵀ)/s, so a well-conditioned Ã gives the exact projector to
+    round-off while a singular one (a lost constraint) gives bounded entries, never 1e11.
+    The s×s inverse is a closed-form adjugate for s ≤ 3 (vectorised, no per-sample LAPACK).
     """
-    _, sv, vh = np.linalg.svd(a, full_matrices=False)  # vh: (K, s, n)
-    keep = sv > rcond * np.maximum(sv[:, :1], 1e-300)
-    v = vh * keep[:, :, None]
-    return np.eye(a.shape[2]) - np.einsum("ksi,ksj->kij", v, v)
+    k, s, n = a.shape
+    gram = np.einsum("ksi,kti->kst", a, a)
+    lam = damping * np.einsum("kss->k", gram) / s + 1e-30
+    gram = gram + lam[:, None, None] * np.eye(s)
+    inv = _small_inverse(gram)
+    return np.eye(n) - np.einsum("ksi,kst,ktj->kij", a, inv, a, optimize=True)
+
+
+def _small_inverse(g: Array) -> Array:
+    """Inverse of a stack of symmetric positive definite s×s matrices."""
+    s = g.shape[1]
+    if s == 1:
+        return 1.0 / g
+    if s == 2:
+        det = g[:, 0, 0] * g[:, 1, 1] - g[:, 0, 1] * g[:, 1, 0]
+        adj = np.stack([np.stack([g[:, 1, 1], -g[:, 0, 1]], -1), np.stack([-g[:, 1, 0], g[:, 0, 0]], -1)], 1)
+        return adj / det[:, None, None]
+    if s == 3:
+        c = np.cross(g[:, 1], g[:, 2]), np.cross(g[:, 2], g[:, 0]), np.cross(g[:, 0], g[:, 1])
+        adj = np.stack(c, axis=2)  # columns are the cofactor rows: adj = cofactorᵀ
+        det = np.einsum("ki,ki->k", g[:, 0], c[0])
+        return adj / det[:, None, None]
+    return np.linalg.inv(g)
 
 
 def estimate_constraint(
@@ -185,6 +210,9 @@ def estimate_constraint(
 def split_with(W: Array, phi_a: Array, phi_b: Array, u: Array, diag: RankDiagnosis) -> ConstraintEstimate:
     """Ã, b̃, Ñ and the split of u for given constraint rows W̃ (eqs. 5-7, 14-16)."""
     w_a = phi_a.shape[1]
+    # any invertible mixing of W̃ spans the same rows; orthonormal rows keep ÃÃᵀ well conditioned
+    q_w, _ = np.linalg.qr(W.T)
+    W = q_w.T
     a = np.einsum("sa,kan->ksn", W[:, :w_a], phi_a)
     b = phi_b @ W[:, w_a:].T
     n_proj = null_space_projectors(a)

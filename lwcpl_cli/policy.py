@@ -51,9 +51,10 @@ class ReceptiveFields:
         return int(self.centres.shape[0])
 
     def weights(self, q: Array) -> Array:
-        """w_m(x_k), shape (K, M)."""
-        z = (q[:, None, :] - self.centres[None]) / self.widths[None]
-        return np.exp(-0.5 * np.einsum("kmn,kmn->km", z, z))
+        """w_m(x_k), shape (K, M), the Mahalanobis distances expanded into two GEMMs."""
+        inv2 = 1.0 / self.widths**2
+        d2 = (q * q) @ inv2.T - 2.0 * q @ (self.centres * inv2).T + np.sum(self.centres**2 * inv2, axis=1)
+        return np.exp(-0.5 * np.maximum(d2, 0.0))
 
     def coverage(self, q: Array) -> float:
         """The smallest, over samples, of the largest weight any model gives it."""
@@ -66,27 +67,54 @@ def fit_receptive_fields(
     min_weight: float = 0.7,
     initial_models: int = 25,
     max_models: int = 300,
-    width: float = 1.0,
+    width: float = 2.0,
     growth: float = 1.25,
     seed: int = 0,
 ) -> ReceptiveFields:
-    """k-means centres, widths σ = width · std(q); models added until coverage ≥ min_weight."""
+    """k-means centres with widths σ = width · std(q) per joint, grown until coverage ≥ min_weight.
+
+    Each round adds models at the worst-covered samples (greedily, one at a time, so every
+    addition covers a sample that no model covered) and refines all centres with a few
+    k-means (Lloyd) iterations; it stops when every sample has a weight ≥ ``min_weight``
+    from some model, or at ``max_models``.
+    """
     scale = np.maximum(q.std(axis=0), 1e-6)
-    m = max(1, min(initial_models, max_models, q.shape[0]))
+    z = q / scale
+    cap = min(max_models, q.shape[0])
+    centres = _kmeans(z, max(1, min(initial_models, cap)), seed)
+    inv_w2 = 1.0 / width**2
     while True:
-        centres = _kmeans(q / scale, m, seed) * scale
-        fields = ReceptiveFields(centres, np.broadcast_to(width * scale, centres.shape).copy())
-        if fields.coverage(q) >= min_weight or m >= min(max_models, q.shape[0]):
-            return fields
-        m = min(max_models, q.shape[0], max(m + 1, math.ceil(m * growth)))
+        best = _best_weight(z, centres, inv_w2)
+        if best.min() >= min_weight or centres.shape[0] >= cap:
+            break
+        target = min(cap, max(centres.shape[0] + 1, math.ceil(centres.shape[0] * growth)))
+        added = []
+        while centres.shape[0] + len(added) < target and best.min() < min_weight:
+            i = int(np.argmin(best))
+            added.append(z[i])
+            best = np.maximum(best, np.exp(-0.5 * inv_w2 * np.sum((z - z[i]) ** 2, axis=1)))
+        centres = _kmeans(z, np.vstack([centres, added]), seed, iterations=3)
+    return ReceptiveFields(centres * scale, np.broadcast_to(width * scale, centres.shape).copy())
 
 
-def _kmeans(data: Array, m: int, seed: int) -> Array:
+def _best_weight(z: Array, centres: Array, inv_w2: float) -> Array:
+    d2 = np.maximum(cdist_sq(z, centres), 0.0)
+    return np.exp(-0.5 * inv_w2 * d2.min(axis=1))
+
+
+def cdist_sq(a: Array, b: Array) -> Array:
+    """Squared Euclidean distances, shape (len(a), len(b)), by one GEMM."""
+    return np.einsum("ij,ij->i", a, a)[:, None] - 2.0 * a @ b.T + np.einsum("ij,ij->i", b, b)[None]
+
+
+def _kmeans(data: Array, init: int | Array, seed: int, iterations: int = 10) -> Array:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # empty clusters are dropped below
-        centres, labels = kmeans2(data, m, minit="++", rng=np.random.default_rng(seed))
-    used = np.unique(labels)
-    return centres[used]
+        if isinstance(init, int):
+            centres, labels = kmeans2(data, init, iter=iterations, minit="++", rng=np.random.default_rng(seed))
+        else:
+            centres, labels = kmeans2(data, init, iter=iterations, minit="matrix")
+    return centres[np.unique(labels)]
 
 
 def projection_targets(method: str, y: Array, projectors: Array | None) -> Array | None:
@@ -106,37 +134,38 @@ def solve_local_models(r: Array, y: Array, weights: Array, *, ridge: float, chun
     """b_m for every model by weighted least squares (eq. 21), shape (M, P).
 
     ``r`` stacks R_k = P_k Ψ_k, shape (K, n, P); ``weights`` is (K, M). The normal equations
-    of all models at once are one GEMM: [Rᵀ W_m R]_m = Wᵀ G with G_k = R_kᵀ R_k (upper
-    triangle, P(P+1)/2 entries), accumulated over chunks of samples to bound memory.
+    of all models at once are one GEMM, [Rᵀ W_m R]_m = Wᵀ G with G_k = R_kᵀ R_k (its upper
+    triangle, P(P+1)/2 entries a sample), accumulated over chunks of samples so that memory
+    stays bounded.
     """
     k, n, p = r.shape
-    m = weights.shape[1]
     iu = np.triu_indices(p)
-    gram = np.zeros((m, iu[0].size))
-    rhs = np.zeros((m, p))
+    w_t = np.ascontiguousarray(weights.T)
+    tri = np.zeros((w_t.shape[0], iu[0].size))
+    rhs = np.zeros((w_t.shape[0], p))
     for lo in range(0, k, chunk):
-        rc, wc = r[lo : lo + chunk], weights[lo : lo + chunk]
+        rc = r[lo : lo + chunk]
         g_k = np.matmul(np.swapaxes(rc, 1, 2), rc)[:, iu[0], iu[1]]
-        gram += wc.T @ g_k
-        rhs += wc.T @ np.einsum("kip,ki->kp", rc, y[lo : lo + chunk])
-    return _solve_packed(gram, rhs, iu, ridge)
+        tri += w_t[:, lo : lo + chunk] @ g_k
+        rhs += w_t[:, lo : lo + chunk] @ np.matmul(y[lo : lo + chunk, None, :], rc)[:, 0]
+    gram = np.zeros((w_t.shape[0], p, p))
+    gram[:, iu[0], iu[1]] = tri
+    gram[:, iu[1], iu[0]] = tri
+    return _solve_normal_equations(gram, rhs, ridge)
 
 
-def _solve_packed(gram: Array, rhs: Array, iu: tuple[Array, Array], ridge: float) -> Array:
+def _solve_normal_equations(gram: Array, rhs: Array, ridge: float) -> Array:
     m, p = rhs.shape
-    full = np.zeros((m, p, p))
-    full[:, iu[0], iu[1]] = gram
-    full[:, iu[1], iu[0]] = gram
-    diag = np.einsum("mpp->mp", full)
+    diag = np.einsum("mpp->mp", gram)
     # relative ridge: parameters the local data cannot see go to zero instead of to noise
     lam = ridge * (diag.sum(axis=1) / p + 1e-12)
-    full[:, np.arange(p), np.arange(p)] += lam[:, None]
+    gram[:, np.arange(p), np.arange(p)] += lam[:, None]
     params = np.empty((m, p))
     for i in range(m):  # M small dense solves
         try:
-            params[i] = cho_solve(cho_factor(full[i]), rhs[i])
+            params[i] = cho_solve(cho_factor(gram[i]), rhs[i])
         except LinAlgError:
-            params[i] = np.linalg.lstsq(full[i], rhs[i], rcond=None)[0]
+            params[i] = np.linalg.lstsq(gram[i], rhs[i], rcond=None)[0]
     return params
 
 
@@ -165,7 +194,7 @@ class LocallyWeightedPolicy:
         min_weight: float = 0.7,
         initial_models: int = 25,
         max_models: int = 300,
-        width: float = 1.0,
+        width: float = 2.0,
         ridge: float = 1e-8,
         seed: int = 0,
         fields: ReceptiveFields | None = None,
@@ -211,7 +240,7 @@ class LocallyWeightedPolicy:
             raise EstimationError("training data hold NaN or infinite values")
         psi = self._psi(q, centre, radius, None, states)
         proj = projection_targets(self.method, y, projectors)
-        r = psi if proj is None else np.einsum("kij,kjp->kip", proj, psi)
+        r = psi if proj is None else np.matmul(proj, psi)
         fields = self.fields or fit_receptive_fields(
             q,
             min_weight=self.min_weight,

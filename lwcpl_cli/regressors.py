@@ -119,7 +119,7 @@ def wiping_psi(f: PolicyFeatures) -> Array:
     psi_k = j_pinv @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
     phi = np.concatenate([f.q, np.ones((k, 1))], axis=1)
     # N_ρ (φᵀ ⊗ I) = φᵀ ⊗ N_ρ, built without forming the Kronecker product
-    psi_g = np.einsum("kp,kij->kipj", phi, n_rho).reshape(k, n, -1)
+    psi_g = (n_rho[:, :, None, :] * phi[:, None, :, None]).reshape(k, n, -1)
     return np.concatenate([psi_k, psi_g], axis=2)
 
 

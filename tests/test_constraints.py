@@ -86,7 +86,8 @@ def test_projectors_of_singular_a_stay_bounded():
     a[1, 0, 0] = 1.0
     n = null_space_projectors(a)
     np.testing.assert_allclose(n[0], np.eye(7))
-    assert n[1, 0, 0] == 0.0 and np.isfinite(n).all()
+    assert abs(n[1, 0, 0]) < 1e-9 and np.isfinite(n).all()
+    np.testing.assert_allclose(n[1, 1:, 1:], np.eye(6))
 
 
 def test_too_few_samples(robot, demo):

@@ -23,7 +23,7 @@ def fit_policy(
     min_weight: Annotated[float, typer.Option("--min-weight", help="Add models until every sample has a weight ≥ this.")] = 0.7,
     max_models: Annotated[int, typer.Option("--max-models", help="Upper bound on the number of local models.")] = 300,
     initial_models: Annotated[int, typer.Option("--initial-models", help="Models to start from before growing.")] = 25,
-    width: Annotated[float, typer.Option("--width", help="Receptive-field width σ in units of the data's std per joint.")] = 1.0,
+    width: Annotated[float, typer.Option("--width", help="Receptive-field width σ in units of the data's std per joint.")] = 2.0,
     exclude: Annotated[list[str] | None, typer.Option("--exclude", help="Hold this demonstration out (repeatable); evaluate uses it.")] = None,
     seed: common.Seed = 0,
     force: common.Force = False,

@@ -1,10 +1,102 @@
-"""`lwcpl benchmark` (not built yet)."""
+"""`lwcpl benchmark`: the paper's Table I, Fig. 3 and closed form vs non-convex."""
 
 from __future__ import annotations
 
-from lwcpl_cli.cli.common import not_built
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.progress import Progress
+from rich.table import Table
+
+from lwcpl_cli.cli import common
+from lwcpl_cli.errors import UsageError
 
 
-def benchmark() -> None:
-    """Not built yet."""
-    raise not_built("benchmark")
+@common.command
+def benchmark(
+    trials: Annotated[int, typer.Option("--trials", "-t", help="Trials per experiment (the paper: 100).")] = 100,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", help="Parallel processes; results do not depend on it.")] = 1,
+    parts: Annotated[str, typer.Option("--parts", help="Comma-separated: table1, noise, closed-form.")] = "table1,noise,closed-form",
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for benchmark.md, benchmark.json and fig3.png.")] = None,
+    max_models: Annotated[int, typer.Option("--max-models", help="Cap on receptive fields per fit.")] = 50,
+    sizes: Annotated[str, typer.Option("--sizes", help="closed-form: data sizes K, comma-separated.")] = "150,450,1500,3750",
+    seed: common.Seed = 0,
+    force: common.Force = False,
+    json_out: common.Json = False,
+) -> None:
+    """Reproduce Table I and Fig. 3 (LWCPL vs LWCCL vs DPL) and time the closed form."""
+    from lwcpl_cli.bench import report
+    from lwcpl_cli.bench.runner import PARTS, run_benchmark
+    from lwcpl_cli.bench.trials import TrialSettings
+
+    chosen = tuple(p.strip() for p in parts.split(",") if p.strip())
+    unknown = [p for p in chosen if p not in PARTS]
+    if unknown or not chosen:
+        raise UsageError(f"unknown --parts {', '.join(unknown) or parts!r}; expected some of {', '.join(PARTS)}")
+    if trials < 1 or jobs < 1:
+        raise UsageError(f"--trials and --jobs must be at least 1, got {trials} and {jobs}")
+    try:
+        ks = tuple(int(s) for s in sizes.split(","))
+    except ValueError:
+        raise UsageError(f"--sizes expects comma-separated integers, got {sizes!r}") from None
+    files = _outputs(out, force)
+    settings = TrialSettings(seed=seed, max_models=max_models)
+    with Progress(disable=common.state.quiet or json_out, console=common.stderr, transient=True) as bar:
+        tasks = {p: bar.add_task(p, total=trials) for p in chosen if p != "closed-form"}
+        result = run_benchmark(trials, jobs=jobs, settings=settings, parts=chosen, sizes=ks,
+                               progress=lambda p, n: bar.advance(tasks[p], n))
+    command = " ".join(["lwcpl", *sys.argv[1:]])
+    if files:
+        files["md"].write_text(report.markdown(result, command))
+        report.write_json(result, files["json"])
+        if result.noise:
+            report.plot_noise(result.noise, files["png"])
+        common.info(f"wrote {', '.join(str(f) for k, f in files.items() if k != 'png' or result.noise)}")
+    if json_out:
+        common.print_json(result.to_json() | {"raw": None})
+        return
+    _print(result)
+
+
+def _outputs(out: Path | None, force: bool) -> dict[str, Path]:
+    if out is None:
+        return {}
+    from lwcpl_cli.artifacts.hdf5 import check_output
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"md": out / "benchmark.md", "json": out / "benchmark.json", "png": out / "fig3.png"}
+    for f in files.values():
+        check_output(f, force)
+    return files
+
+
+def _print(result: object) -> None:
+    from lwcpl_cli.bench.runner import METRICS
+
+    res = result  # BenchmarkResult
+    if res.table1:  # type: ignore[attr-defined]
+        t = Table(title=f"Table I — {res.trials} trials (units 10⁻², paper in brackets)")  # type: ignore[attr-defined]
+        for col in ("method", "Nc", "regressors", *METRICS, "models"):
+            t.add_column(col, justify="left" if col in ("method", "regressors") else "right")
+        for e in sorted(res.table1, key=lambda r: (r["method"], r["nc"], r["regressors"])):  # type: ignore[attr-defined]
+            paper = e.get("paper") or {}
+            cells = [f"{100 * e[m]:.2f} ± {100 * e[m + '_std']:.2f}" + (f" [{100 * paper[m]:.2f}]" if m in paper else "") for m in METRICS]
+            t.add_row(e["method"], str(e["nc"]), e["regressors"], *cells, f"{e['models']:.0f}")
+        common.stdout.print(t)
+    if res.noise:  # type: ignore[attr-defined]
+        t = Table(title="Fig. 3 — LWCPL against noise (units 10⁻²)")
+        for col in ("noise %", "regressors", *METRICS):
+            t.add_column(col, justify="right")
+        for e in sorted(res.noise, key=lambda r: (r["regressors"], r["noise"])):  # type: ignore[attr-defined]
+            t.add_row(f"{100 * e['noise']:.0f}", e["regressors"], *[f"{100 * e[m]:.2f} ± {100 * e[m + '_std']:.2f}" for m in METRICS])
+        common.stdout.print(t)
+    if res.closed_form:  # type: ignore[attr-defined]
+        t = Table(title="closed form vs non-convex (Lin et al.)")
+        for col in ("K", "non-convex fed", "closed form", "Ñ error", "non-convex", "Ñ error ", "converged"):
+            t.add_column(col, justify="right")
+        for r in res.closed_form:  # type: ignore[attr-defined]
+            t.add_row(str(r["K"]), r["nonconvex_data"], f"{r['closed_form_s'] * 1e3:.2f} ms", f"{r['closed_form_error']:.1e}",
+                      f"{r['nonconvex_s'] * 1e3:.0f} ms", f"{r['nonconvex_error']:.1e}", f"{r['nonconvex_converged']}/{r['starts']}")
+        common.stdout.print(t)

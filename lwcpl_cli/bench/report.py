@@ -1,0 +1,90 @@
+"""The benchmark as markdown, JSON and a Fig. 3 PNG."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from lwcpl_cli.bench.runner import METRICS, BenchmarkResult
+
+
+def _pm(entry: dict[str, Any], m: str) -> str:
+    return f"{100 * entry[m]:.2f} ± {100 * entry[m + '_std']:.2f}"
+
+
+def table1_markdown(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "| method | Nc | regressors | nUPE | nCPE | nCCE | paper nUPE | paper nCPE | paper nCCE | models | coverage |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for e in sorted(rows, key=lambda r: (r["method"], r["nc"], r["regressors"])):
+        paper = e.get("paper") or {}
+        ref = [f"{100 * paper[m]:.2f}" if m in paper else "–" for m in METRICS]
+        lines.append(
+            f"| {e['method']} | {e['nc']} | {e['regressors']} | " + " | ".join(_pm(e, m) for m in METRICS)
+            + " | " + " | ".join(ref) + f" | {e['models']:.0f} | {e['coverage']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def noise_markdown(rows: list[dict[str, Any]]) -> str:
+    lines = ["| noise % | regressors | nUPE | nCPE | nCCE |", "|---|---|---|---|---|"]
+    for e in sorted(rows, key=lambda r: (r["regressors"], r["noise"])):
+        lines.append(f"| {100 * e['noise']:.0f} | {e['regressors']} | " + " | ".join(_pm(e, m) for m in METRICS) + " |")
+    return "\n".join(lines)
+
+
+def closed_form_markdown(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "| K | non-convex fed | closed form s | closed form max‖Ñ−N‖ | non-convex s (median) | non-convex max‖Ñ−N‖ (median) | converged | speed-up |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['K']} | {r['nonconvex_data']} | {r['closed_form_s'] * 1e3:.2f} ms | {r['closed_form_error']:.1e} | "
+            f"{r['nonconvex_s'] * 1e3:.0f} ms | {r['nonconvex_error']:.1e} | {r['nonconvex_converged']}/{r['starts']} | "
+            f"{r['nonconvex_s'] / max(r['closed_form_s'], 1e-12):.0f}× |"
+        )
+    return "\n".join(lines)
+
+
+def markdown(result: BenchmarkResult, command: str) -> str:
+    parts = [f"# lwcpl benchmark\n\n`{command}` — {result.trials} trials, {result.jobs} jobs, "
+             + ", ".join(f"{k} {v:.0f} s" for k, v in result.seconds.items()) + ". Units: 10⁻² (as the paper's Table I)."]
+    if result.table1:
+        parts.append("## Table I\n\n" + table1_markdown(result.table1))
+    if result.noise:
+        parts.append("## Fig. 3 (LWCPL, 12 orientations)\n\n" + noise_markdown(result.noise))
+    if result.closed_form:
+        parts.append("## Closed form vs non-convex (Lin et al.)\n\n" + closed_form_markdown(result.closed_form))
+    return "\n\n".join(parts) + "\n"
+
+
+def write_json(result: BenchmarkResult, path: Path) -> None:
+    path.write_text(json.dumps(result.to_json(), indent=2) + "\n")
+
+
+def plot_noise(rows: list[dict[str, Any]], path: Path) -> None:
+    """Fig. 3: nUPE, nCPE, nCCE (mean ± std) against the noise level."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    for reg in sorted({r["regressors"] for r in rows}):
+        sel = sorted((r for r in rows if r["regressors"] == reg), key=lambda r: r["noise"])
+        x = [100 * r["noise"] for r in sel]
+        for m, style in zip(METRICS, ("o-", "s--", "^:"), strict=True):
+            y = [100 * r[m] for r in sel]
+            err = [100 * r[m + "_std"] for r in sel]
+            ax.errorbar(x, y, yerr=err, fmt=style, capsize=3, label=f"{m} ({reg})")
+    ax.set_xlabel("noise on task and null-space parts (%)")
+    ax.set_ylabel("error (10⁻²)")
+    ax.set_title("LWCPL policy learning errors against noise (cf. paper Fig. 3)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,114 @@
+"""Run the benchmark: trials in parallel processes, then summaries beside the paper.
+
+Results depend on (seed, trial) only: each trial seeds itself (:func:`trial_seed`) and
+results are gathered in trial order, so ``--jobs`` changes the time, never the figures.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from typing import Any
+
+import numpy as np
+
+from lwcpl_cli.bench.trials import TrialSettings, noise_trial, table1_trial
+
+# Table I of the paper, units 10⁻² in the paper, stored as plain fractions.
+PAPER_TABLE1: dict[tuple[str, int, str], tuple[float, float, float]] = {
+    ("lwccl", 8, "linear"): (98.9340, 20.2400, 0.0025), ("lwccl", 8, "wiping"): (8.5383, 7.8854, 0.0116),
+    ("lwccl", 12, "linear"): (121.2230, 54.2080, 0.0017), ("lwccl", 12, "wiping"): (8.8016, 8.4910, 0.0109),
+    ("lwccl", 20, "linear"): (129.4740, 90.8640, 0.0020), ("lwccl", 20, "wiping"): (4.6645, 4.4138, 0.0092),
+    ("lwcpl", 8, "linear"): (0.3093, 0.0271, 0.0084), ("lwcpl", 8, "wiping"): (0.1519, 0.0239, 0.0135),
+    ("lwcpl", 12, "linear"): (0.3069, 0.0137, 0.0064), ("lwcpl", 12, "wiping"): (0.1428, 0.0255, 0.0127),
+    ("lwcpl", 20, "linear"): (0.3009, 0.0085, 0.0049), ("lwcpl", 20, "wiping"): (0.1131, 0.0215, 0.0111),
+}
+METRICS = ("nUPE", "nCPE", "nCCE")
+PARTS = ("table1", "noise", "closed-form")
+
+
+@dataclass
+class BenchmarkResult:
+    settings: dict[str, Any]
+    trials: int
+    jobs: int
+    seconds: dict[str, float] = field(default_factory=dict)
+    table1: list[dict[str, Any]] = field(default_factory=list)
+    noise: list[dict[str, Any]] = field(default_factory=list)
+    closed_form: list[dict[str, Any]] = field(default_factory=list)
+    raw: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def _map(fn: Callable[[int, TrialSettings], list[dict[str, Any]]], trials: int, settings: TrialSettings,
+         jobs: int, progress: Callable[[int], None] | None) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = []
+    if jobs <= 1:
+        results: Iterable[list[dict[str, Any]]] = (fn(t, settings) for t in range(trials))
+        for chunk in results:
+            rows.extend(chunk)
+            if progress:
+                progress(1)
+        return rows
+    # spawn, with one BLAS thread per worker: N processes on N cores, no oversubscription
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_init_worker) as pool:
+        for chunk in pool.map(fn, range(trials), [settings] * trials):  # map keeps trial order
+            rows.extend(chunk)
+            if progress:
+                progress(1)
+    return rows
+
+
+def summarise(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[str, Any]]:
+    """Mean ± std of the metrics over trials for each combination of ``keys``."""
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in keys), []).append(r)
+    out = []
+    for key, items in groups.items():
+        entry: dict[str, Any] = dict(zip(keys, key, strict=True))
+        entry["trials"] = len(items)
+        for m in (*METRICS, "models", "coverage"):
+            values = np.array([float(i[m]) for i in items])
+            entry[m] = float(np.mean(values))
+            entry[f"{m}_std"] = float(np.std(values))
+        if "method" in entry and "nc" in entry:
+            paper = PAPER_TABLE1.get((entry["method"], entry["nc"], entry["regressors"]))
+            entry["paper"] = dict(zip(METRICS, paper, strict=True)) if paper else None
+        out.append(entry)
+    return out
+
+
+def run_benchmark(trials: int = 100, *, jobs: int = 1, settings: TrialSettings | None = None,
+                  parts: tuple[str, ...] = PARTS, sizes: tuple[int, ...] = (150, 450, 1500, 3750),
+                  progress: Callable[[str, int], None] | None = None) -> BenchmarkResult:
+    """Table I, Fig. 3 and the closed form against the non-convex estimator."""
+    settings = settings or TrialSettings()
+    result = BenchmarkResult(settings=asdict(settings), trials=trials, jobs=jobs)
+    for part, fn, keys in (("table1", table1_trial, ("nc", "method", "regressors")),
+                           ("noise", noise_trial, ("noise", "method", "regressors"))):
+        if part not in parts:
+            continue
+        t0 = time.perf_counter()
+        rows = _map(fn, trials, settings, jobs, (lambda n, p=part: progress(p, n)) if progress else None)
+        result.seconds[part] = time.perf_counter() - t0
+        result.raw[part] = rows
+        setattr(result, part, summarise(rows, keys))
+    if "closed-form" in parts:
+        from lwcpl_cli.bench.compare import compare_estimators
+
+        t0 = time.perf_counter()
+        result.closed_form = compare_estimators(sizes, seed=settings.seed)
+        result.seconds["closed-form"] = time.perf_counter() - t0
+    return result

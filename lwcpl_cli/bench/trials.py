@@ -1,0 +1,163 @@
+"""One trial of the paper's experiments (Section V): Table I and Fig. 3.
+
+A trial draws its own surfaces, circle centres and initial configurations from
+``trial_seed(seed, trial, tag)``, so results depend on (seed, trial) only — never on which
+process ran them or in which order. Protocol (fixed before any figure was looked at):
+
+- data: :mod:`lwcpl_cli.synth.protocol` (25 initial configurations per trial, 150 points
+  each at 50 Hz, dealt out to the Nc orientations; noise-free unless Fig. 3);
+- split: ``max(1, round(0.1 Nc))`` orientations drawn at random for testing (Nc = 8: 7
+  train + 1 test, as in the paper), the rest for training;
+- constraints: the closed form (``estimate_constraint``) on each training demonstration's
+  observed u; its ns_ũ and Ñ feed LWCPL (projectors Ñ) and LWCCL (1-D projections of
+  ns_ũ); DPL regresses the raw u;
+- receptive fields: fitted once per (trial, Nc) on the training states and shared by all
+  methods ("we use the same field placement"), at most ``max_models`` models;
+- metrics: Table II against the true π, ns and N of the test orientations.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from functools import cache
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.artifacts.dataset import Dataset
+from lwcpl_cli.artifacts.truth import Truth
+from lwcpl_cli.robots import Robot, load_robot
+from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
+
+Array = NDArray[np.float64]
+METHODS = ("lwcpl", "lwccl", "dpl")
+REGRESSORS = ("linear", "wiping")
+NC_LEVELS = (8, 12, 20)
+NOISE_LEVELS = tuple(round(0.02 * i, 2) for i in range(11))  # 0 %, 2 %, ..., 20 %
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    """What every trial of one benchmark run shares."""
+
+    seed: int = 0
+    max_models: int = 50
+    min_weight: float = 0.7
+    ncs: tuple[int, ...] = NC_LEVELS
+    noise_levels: tuple[float, ...] = NOISE_LEVELS
+    noise_orientations: int = 12
+    noise_regressors: tuple[str, ...] = ("wiping",)
+    configs: int = 25
+    points: int = 150
+
+
+def trial_seed(seed: int, trial: int, tag: int) -> int:
+    return int(np.random.SeedSequence([seed, trial, tag]).generate_state(1)[0])
+
+
+@cache
+def _robot() -> Robot:
+    return load_robot("iiwa")
+
+
+def split_orientations(names: list[str], rng: np.random.Generator) -> tuple[list[str], list[str]]:
+    """(train, test): max(1, round(0.1 Nc)) test orientations drawn at random."""
+    n_test = max(1, int(round(0.1 * len(names))))
+    test = set(rng.choice(len(names), size=n_test, replace=False).tolist())
+    return [n for i, n in enumerate(names) if i not in test], [n for i, n in enumerate(names) if i in test]
+
+
+@dataclass
+class Training:
+    """Stacked training data: q, u, ns_ũ (K, n), Ñ (K, n, n), centres (K, 3), radii (K,)."""
+
+    q: Array
+    u: Array
+    ns: Array
+    N: Array
+    centre: Array
+    radius: Array
+
+
+def training_data(robot: Robot, ds: Dataset, names: list[str]) -> Training:
+    from lwcpl_cli.constraints import estimate_constraint
+
+    parts: dict[str, list[Array]] = {k: [] for k in ("q", "u", "ns", "N", "centre", "radius")}
+    for name in names:
+        d = ds.demo(name)
+        est = estimate_constraint(robot, d.q, d.u, name=name)
+        k = d.q.shape[0]
+        assert d.circle is not None
+        for key, value in (("q", d.q), ("u", d.u), ("ns", est.ns_u), ("N", est.N),
+                           ("centre", np.tile(d.circle.centre, (k, 1))), ("radius", np.full(k, d.circle.radius))):
+            parts[key].append(value)
+    return Training(**{k: np.concatenate(v) for k, v in parts.items()})
+
+
+def test_truth(truth: Truth, names: list[str]) -> dict[str, Array]:
+    ds = [truth.demos[n] for n in names]
+    out = {key: np.concatenate([getattr(d, key) for d in ds]) for key in ("q", "pi", "ns", "N")}
+    out["centre"] = np.concatenate([np.tile(d.circle_centre, (d.n_samples, 1)) for d in ds])
+    out["radius"] = np.concatenate([np.full(d.n_samples, d.circle_radius) for d in ds])
+    return out
+
+
+def score(robot: Robot, train: Training, test: dict[str, Array], methods: tuple[str, ...],
+          regressors: tuple[str, ...], settings: TrialSettings, seed: int) -> list[dict[str, Any]]:
+    """Fit every (method, regressors) on ``train`` and score it on ``test`` (Table II)."""
+    from lwcpl_cli.kinematics import tool_states
+    from lwcpl_cli.metrics import truth_metrics
+    from lwcpl_cli.policy import LocallyWeightedPolicy, fit_receptive_fields
+
+    fields = fit_receptive_fields(train.q, min_weight=settings.min_weight, max_models=settings.max_models, seed=seed)
+    coverage = fields.coverage(train.q)
+    states, test_states = tool_states(robot, train.q), tool_states(robot, test["q"])
+    rows = []
+    for reg in regressors:
+        for method in methods:
+            y = train.u if method == "dpl" else train.ns
+            policy = LocallyWeightedPolicy(robot, method=method, regressors=reg, min_weight=settings.min_weight,
+                                           max_models=settings.max_models, fields=fields, seed=seed)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # coverage below min_weight is reported, not warned per fit
+                policy.fit(train.q, y, train.N if method == "lwcpl" else None,
+                           centre=train.centre, radius=train.radius, states=states)
+            pi_hat = policy.predict(test["q"], centre=test["centre"], radius=test["radius"], states=test_states)
+            metrics = truth_metrics(test["pi"], test["ns"], test["N"], pi_hat)
+            rows.append({"method": method, "regressors": reg, **metrics, "models": fields.n_models, "coverage": coverage})
+    return rows
+
+
+def table1_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
+    """All Table I cells of one trial."""
+    robot = _robot()
+    rows = []
+    for nc in settings.ncs:
+        seed = trial_seed(settings.seed, trial, nc)
+        cfg = ProtocolConfig(orientations=nc, configs=settings.configs, points=settings.points)
+        truth = simulate_protocol(robot, cfg, seed)
+        ds = observe(truth, 0.0, seed)
+        train_names, test_names = split_orientations(list(truth.demos), np.random.default_rng(seed))
+        train = training_data(robot, ds, train_names)
+        for row in score(robot, train, test_truth(truth, test_names), METHODS, REGRESSORS, settings, seed):
+            rows.append({"trial": trial, "nc": nc, **row})
+    return rows
+
+
+def noise_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
+    """Fig. 3 for one trial: LWCPL on one rollout observed at every noise level."""
+    robot = _robot()
+    seed = trial_seed(settings.seed, trial, 1000 + settings.noise_orientations)
+    cfg = ProtocolConfig(orientations=settings.noise_orientations, configs=settings.configs, points=settings.points)
+    truth = simulate_protocol(robot, cfg, seed)
+    train_names, test_names = split_orientations(list(truth.demos), np.random.default_rng(seed))
+    test = test_truth(truth, test_names)
+    rows = []
+    for level in settings.noise_levels:
+        ds = observe(truth, level, seed)
+        train = training_data(robot, ds, train_names)
+        for row in score(robot, train, test, ("lwcpl",), settings.noise_regressors, settings, seed):
+            rows.append({"trial": trial, "noise": level, **row})
+    return rows

@@ -115,7 +115,12 @@ def diagnose_rank(
     best = int(np.argmax(gaps))
     s_auto, ratio = int(s_range[best]), float(10 ** gaps[best])
     s_used = s_given if s_given is not None else s_auto
-    return RankDiagnosis(sv, s_auto, ratio, s_used, _rank_warnings(w, s_auto, ratio, s_expected, s_given))
+    notes = _rank_warnings(w, s_auto, ratio, s_expected, s_given)
+    if s_given is None and ratio < CLEAR_GAP and s_expected is not None:
+        # noisy demonstrations blur the cut: trust the task's known dimension over a weak gap
+        s_used = s_expected
+        notes.append(f"using s = {s_expected}, the dimension of the regressors' task")
+    return RankDiagnosis(sv, s_auto, ratio, s_used, notes)
 
 
 def _rank_warnings(w: int, s_auto: int, ratio: float, s_expected: int | None, s_given: int | None) -> list[str]:

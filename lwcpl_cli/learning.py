@@ -171,3 +171,39 @@ def _interp(t: Array, tp: Array, fp: Array) -> Array:
     idx = np.clip(np.searchsorted(tp, t) - 1, 0, len(tp) - 2)
     a = ((t - tp[idx]) / (tp[idx + 1] - tp[idx]))[:, None]
     return ((1 - a) * flat[idx] + a * flat[idx + 1]).reshape((t.shape[0], *fp.shape[1:]))
+
+
+def reproduce(
+    robot: Robot,
+    policy: LocallyWeightedPolicy,
+    W: Array,
+    q0: Array,
+    *,
+    centre: Array,
+    radius: float,
+    steps: int,
+    dt: float,
+    phi_b: str = "flat",
+) -> Array:
+    """Replay π̃ under an estimated constraint: u = Ã⁺b̃ + Ñπ̃ integrated from q0, shape (steps, n).
+
+    Ã(x) = W̃_A Φ_A(x) and b̃(x) = W̃_b Φ_b(x) are evaluated at every new state, so this is
+    the closed loop the demonstration's own (estimated) task would give.
+    """
+    from lwcpl_cli.constraints import null_space_projectors
+    from lwcpl_cli.kinematics import tool_states
+    from lwcpl_cli.regressors import constraint_regressors
+
+    q = np.asarray(q0, dtype=float).reshape(1, -1).copy()
+    path = np.empty((steps, q.shape[1]))
+    w_a = 9
+    for i in range(steps):  # a closed loop: each step needs the state the last one produced
+        path[i] = q[0]
+        st = tool_states(robot, q)
+        phi_a, phi_bv = constraint_regressors(st, q, phi_b)
+        a = np.einsum("sa,kan->ksn", W[:, :w_a], phi_a)
+        b = phi_bv @ W[:, w_a:].T
+        task = np.linalg.lstsq(a[0], b[0], rcond=1e-8)[0]
+        pi = policy.predict(q, centre=centre, radius=radius, states=st)
+        q = q + dt * (task + null_space_projectors(a)[0] @ pi[0])
+    return path

@@ -1,10 +1,76 @@
-"""`lwcpl pipeline` (not built yet)."""
+"""`lwcpl pipeline LOGS... --out DIR`: the whole method, one command, one report."""
 
 from __future__ import annotations
 
-from lwcpl_cli.cli.common import not_built
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from lwcpl_cli.cli import common
+from lwcpl_cli.errors import EXIT_DATA_LOSS
+from lwcpl_cli.pipeline import STEPS, PipelineOptions, run_pipeline
 
 
-def pipeline() -> None:
-    """Not built yet."""
-    raise not_built("pipeline")
+@common.command
+def pipeline(
+    logs: Annotated[list[Path], typer.Argument(help="Logs, or folders of logs (e.g. sample_logs/).", show_default=False)],
+    out: Annotated[Path, typer.Option("--out", help="Folder for every artifact and the report.", show_default=False)],
+    holdout: Annotated[list[str] | None, typer.Option("--holdout", help="Demonstration kept out of fitting (repeatable; default: the last).")] = None,
+    truth: Annotated[Path | None, typer.Option("--truth", help="Ground truth for nUPE/nCPE/nCCE (default: truth.h5 beside the logs).")] = None,
+    phi_b: Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat or flat+quadratic.")] = "flat",
+    rank: Annotated[int | None, typer.Option("--rank", help="Constraints per demonstration (default: automatic).")] = None,
+    method: Annotated[str, typer.Option("--method", help="lwcpl, lwccl or dpl.")] = "lwcpl",
+    regressors: Annotated[str, typer.Option("--regressors", help="wiping or linear.")] = "wiping",
+    simulate: Annotated[bool, typer.Option("--simulate/--no-simulate", help="Replay the policy in PyBullet (flat unseen orientation and a cylinder).")] = True,
+    sim_duration: Annotated[float, typer.Option("--sim-duration", help="Simulated seconds per surface.")] = 8.0,
+    seed: common.Seed = 0,
+    force: common.Force = False,
+    json_out: common.Json = False,
+    quiet: common.Quiet = False,
+    verbose: common.Verbose = False,
+) -> None:
+    """Run ingest → estimate-constraints → fit-policy → evaluate → simulate and write DIR/report.md.
+
+    Example: lwcpl pipeline sample_logs/ --out runs/demo
+    """
+    common.set_verbosity(quiet, verbose)
+    opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, method=method, regressors=regressors,
+                           seed=seed, simulate=simulate, sim_duration=sim_duration, force=force)
+    columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())
+    with Progress(*columns, console=common.stderr, disable=common.state.quiet) as bar:
+        tasks = {s: bar.add_task(f"[dim]{s}", total=1, start=False) for s in STEPS}
+
+        def hook(step: str, status: str) -> None:
+            t = tasks[step]
+            if status == "start":
+                bar.start_task(t)
+                bar.update(t, description=step)
+            else:
+                bar.update(t, completed=1, description=f"[green]{step}" if status == "done" else f"[dim]{step} (skipped)")
+                bar.stop_task(t)
+
+        res = run_pipeline(logs, out, opts, hook)
+    if json_out:
+        common.print_json({"out": str(out), "files": {k: str(v) for k, v in res.files.items()}, "figures": res.figures})
+    elif not common.state.quiet:
+        _summary(res)
+    for line in res.data_loss:
+        common.warn(line)
+    if res.data_loss:
+        raise typer.Exit(EXIT_DATA_LOSS)
+
+
+def _summary(res: object) -> None:
+    figs = res.figures  # type: ignore[attr-defined]
+    t = Table(title=f"lwcpl pipeline → {res.out}/report.md")  # type: ignore[attr-defined]
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    for k, v in figs["evaluation"]["pooled"].items():
+        t.add_row(f"held out {k}", f"{v:.4g}")
+    for kind, m in figs.get("simulation", {}).items():
+        t.add_row(f"{kind}: contact / alignment", f"{100 * m['contact_fraction']:.1f} % / {m['alignment_mean_deg']:.2f}°")
+        t.add_row(f"{kind}: force / radius", f"{m['force_mean']:.2f} N / {100 * m['circle_radius']:.2f} cm")
+    common.stdout.print(t)

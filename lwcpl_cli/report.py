@@ -1,0 +1,125 @@
+"""The pipeline's report: report.md with the figures a reader checks, and its PNG plots."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lwcpl_cli.kinematics import tool_states
+from lwcpl_cli.learning import reproduce
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_spectra(path: Path, cs: Any) -> Path:
+    """Singular values of H per demonstration, with the cut at the rank used."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for d in cs.demos:
+        sv = d.estimate.singular_values
+        line = ax.semilogy(np.arange(1, sv.size + 1), np.maximum(sv, 1e-18), marker=".", lw=1, label=d.name)[0]
+        cut = sv.size - d.estimate.rank
+        ax.axvline(cut + 0.5, color=line.get_color(), lw=0.5, ls=":")
+    ax.set_xlabel("index of the singular value of H")
+    ax.set_ylabel("singular value")
+    ax.set_title("spectra of H (dotted: cut at w − s)")
+    ax.legend(fontsize=6, ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_paths(path: Path, cs: Any, policy: Any, robot: Any, names: list[str], phi_b: str, steps: int = 800) -> tuple[Path, dict[str, float]]:
+    """Demonstrated tool paths against paths reproduced by π̃ under each estimated constraint."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 4), squeeze=False)
+    errors: dict[str, float] = {}
+    for ax, name in zip(axes[0], names):
+        d = next(x for x in cs.demos if x.name == name)
+        dt = float(np.median(np.diff(d.t)))
+        k = min(steps, d.q.shape[0])
+        rep = reproduce(robot, policy, d.estimate.W, d.q[0], centre=d.circle.centre, radius=d.circle.radius,
+                        steps=k, dt=dt, phi_b=phi_b)
+        demo_p = tool_states(robot, d.q[:k]).position
+        rep_p = tool_states(robot, rep).position
+        e1, e2 = _plane_axes(d.circle.normal)
+        c = d.circle.centre
+        ax.plot((demo_p - c) @ e1 * 1e3, (demo_p - c) @ e2 * 1e3, lw=1, label="demonstrated")
+        ax.plot((rep_p - c) @ e1 * 1e3, (rep_p - c) @ e2 * 1e3, lw=1, label="reproduced")
+        r_rep = np.linalg.norm((rep_p - c) - np.outer((rep_p - c) @ d.circle.normal, d.circle.normal), axis=1)
+        errors[name] = float(np.mean(r_rep[k // 4 :]) / d.circle.radius - 1.0)
+        ax.set_aspect("equal")
+        ax.set_title(f"{name}" + (" (held out)" if name in getattr(policy, "held_out_", []) else ""))
+        ax.set_xlabel("mm in the demonstrated plane")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path, errors
+
+
+def _plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(n, a)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)
+
+
+def _table(rows: list[list[str]], head: list[str]) -> str:
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: Any, sims: dict[str, Any], holdout: list[str], phi_b: str) -> Path:
+    """Write ``out/report.md`` and its PNGs; record the figures in ``res.figures``."""
+    spectra = plot_spectra(out / "spectra.png", cs)
+    shown = [holdout[0], *[n for n in cs.names() if n not in holdout][:2]]
+    paths, radius_err = plot_paths(out / "paths.png", cs, policy, robot, shown, phi_b)
+    res.figures["reproduction_radius_error"] = radius_err
+    ev = res.figures["evaluation"]
+    lines = [
+        "# lwcpl pipeline report",
+        "",
+        f"{len(ds.demos)} demonstrations ingested; policy `{policy.method}` with `{policy.regressors}` regressors, "
+        f"{policy.n_models_} local models (coverage {policy.coverage_:.3f}); held out: {', '.join(holdout)}.",
+        "",
+        "## Constraints (closed form)",
+        "",
+        _table([[c["demo"], str(c["rank"]), str(c["s_auto"]), "; ".join(c["warnings"]) or "-"] for c in res.figures["constraints"]],
+               ["demo", "s used", "s at largest gap", "diagnostics"]),
+        "",
+        f"![singular value spectra]({spectra.name})",
+        "",
+        "## Policy errors" + (" against ground truth" if ev["truth"] else " (observed; no ground truth)"),
+        "",
+    ]
+    keys = list(ev["pooled"])
+    rows = [[n, *(f"{m[k]:.4g}" for k in keys)] for n, m in ev["per_demo"].items()]
+    rows.append(["**all evaluated**", *(f"**{ev['pooled'][k]:.4g}**" for k in keys)])
+    lines += [_table(rows, ["demo", *keys]), "", "## Demonstrated and reproduced tool paths", "",
+              "Reproduced: u = Ã⁺b̃ + Ñπ̃ integrated from the demonstration's first state under its estimated constraint.", "",
+              f"![tool paths]({paths.name})", ""]
+    for kind, r in sims.items():
+        m = r.metrics.as_dict()
+        lines += [f"## Simulation: {kind} ({r.surface.describe().get('kind', kind)})", "",
+                  _table([["contact after first contact", f"{100 * m['contact_fraction']:.2f} %"],
+                          ["alignment error mean / max", f"{m['alignment_mean_deg']:.3f}° / {m['alignment_max_deg']:.3f}°"],
+                          ["normal force", f"{m['force_mean']:.2f} ± {m['force_std']:.2f} N ({m['force_error_pct']:+.2f} %)"],
+                          ["circle radius fitted / asked", f"{100 * m['circle_radius']:.2f} / {100 * m['circle_radius_asked']:.2f} cm"],
+                          ["real-time factor", f"{m['real_time_factor']:.1f}×"]], ["figure", "value"]),
+                  "", f"![simulation {kind}](sim_{kind}.png)", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path

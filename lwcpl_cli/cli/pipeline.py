@@ -40,7 +40,7 @@ def pipeline(
     opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, method=method, regressors=regressors,
                            seed=seed, simulate=simulate, sim_duration=sim_duration, force=force)
     columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())
-    with Progress(*columns, console=common.stderr, disable=common.state.quiet) as bar:
+    with Progress(*columns, console=common.stderr, disable=common.state.quiet or not common.stderr.is_terminal) as bar:
         tasks = {s: bar.add_task(f"[dim]{s}", total=1, start=False) for s in STEPS}
 
         def hook(step: str, status: str) -> None:

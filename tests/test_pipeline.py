@@ -1,0 +1,59 @@
+"""`lwcpl pipeline sample_logs/ --out DIR` end to end, checked against the spec's thresholds."""
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from lwcpl_cli.cli.app import app
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs"
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pipeline") / "demo"
+    r = runner.invoke(app, ["pipeline", str(SAMPLE), "--out", str(out), "--sim-duration", "6", "--json"])
+    assert r.exit_code == 0, r.stderr
+    return out, json.loads(r.stdout)
+
+
+def test_every_artifact_and_the_report_are_written(run_dir):
+    out, _ = run_dir
+    for name in ("dataset.h5", "constraints.h5", "policy.h5", "report.md", "report.json", "spectra.png", "paths.png",
+                 "sim_flat.h5", "sim_flat.mcap", "sim_flat.png", "sim_cylinder.h5", "sim_cylinder.png"):
+        assert (out / name).is_file(), name
+    report = (out / "report.md").read_text()
+    assert "![singular value spectra](spectra.png)" in report and "## Simulation: cylinder" in report
+
+
+def test_report_figures_meet_the_spec(run_dir):
+    _, res = run_dir
+    figs = res["figures"]
+    assert figs["evaluation"]["demos"] == ["wipe_12"]  # held out, never fitted
+    assert all(c["rank"] == 3 for c in figs["constraints"])
+    for kind in ("flat", "cylinder"):
+        m = figs["simulation"][kind]
+        assert m["contact_fraction"] >= 0.995, kind
+        assert m["alignment_mean_deg"] <= 1.0, kind
+        assert abs(m["force_error_pct"]) <= 5.0, kind
+        assert abs(m["circle_radius_error_pct"]) <= 10.0, kind
+
+
+def test_existing_run_is_kept_without_force(run_dir):
+    out, _ = run_dir
+    before = (out / "policy.h5").read_bytes()
+    r = runner.invoke(app, ["pipeline", str(SAMPLE), "--out", str(out), "--no-simulate"])
+    assert r.exit_code == 5 and "pass --force" in r.stderr
+    assert (out / "policy.h5").read_bytes() == before
+
+
+def test_failing_step_reports_its_name_and_code(tmp_path):
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "bad.mcap").write_bytes(b"not an mcap at all")
+    r = runner.invoke(app, ["pipeline", str(tmp_path / "logs"), "--out", str(tmp_path / "run")])
+    assert r.exit_code == 2
+    assert r.stderr.startswith("lwcpl: error: pipeline step 'ingest' failed: ")
+    assert not (tmp_path / "run" / "dataset.h5").exists()

@@ -22,7 +22,7 @@ def _best_time(fn: Any, repeats: int = 5) -> tuple[float, Any]:
 
 
 def compare_estimators(sizes: tuple[int, ...], *, seed: int = 0, starts: int = 3) -> list[dict[str, Any]]:
-    """For each K: time and max ‖Ñ − N‖_F of the closed form (from raw u) and of the
+    """For each K: time (kinematics excluded) and max ‖Ñ − N‖_F of the closed form (from raw u) and of the
     non-convex fit (from the true ns_u, as Lin et al. assume; and from raw u), ``starts``
     random starts each. One surface, trajectories of the paper's protocol (shared starts)."""
     from lwcpl_cli.constraints import estimate_constraint, null_space_projectors
@@ -37,8 +37,9 @@ def compare_estimators(sizes: tuple[int, ...], *, seed: int = 0, starts: int = 3
     rows = []
     for k in sizes:
         q, u, ns, n_true = d.q[:k], d.u[:k], d.ns[:k], d.N[:k]
-        t_cf, est = _best_time(lambda q=q, u=u: estimate_constraint(robot, q, u, rank=3))
-        phi_a = tool_point_jacobian(tool_states(robot, q))
+        states = tool_states(robot, q)  # kinematics shared: both estimators timed on the same Φ_A
+        t_cf, est = _best_time(lambda q=q, u=u, st=states: estimate_constraint(robot, q, u, rank=3, states=st))
+        phi_a = tool_point_jacobian(states)
         for data_name, data in (("ns", ns), ("u", u)):
             fits = [fit_nonconvex(phi_a, data, 3, rng) for _ in range(starts)]
             errors = [projector_error(null_space_projectors(f.A), n_true) for f in fits]

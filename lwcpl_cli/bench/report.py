@@ -9,6 +9,9 @@ from typing import Any
 from lwcpl_cli.bench.runner import METRICS, BenchmarkResult
 
 
+PARTS_LABEL = {"both": "task + null space", "task": "task space", "null": "null space only"}
+
+
 def _pm(entry: dict[str, Any], m: str) -> str:
     return f"{100 * entry[m]:.2f} ± {100 * entry[m + '_std']:.2f}"
 
@@ -29,9 +32,10 @@ def table1_markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def noise_markdown(rows: list[dict[str, Any]]) -> str:
-    lines = ["| noise % | regressors | nUPE | nCPE | nCCE |", "|---|---|---|---|---|"]
-    for e in sorted(rows, key=lambda r: (r["regressors"], r["noise"])):
-        lines.append(f"| {100 * e['noise']:.0f} | {e['regressors']} | " + " | ".join(_pm(e, m) for m in METRICS) + " |")
+    lines = ["| noise on | noise % | regressors | nUPE | nCPE | nCCE | median nUPE |", "|---|---|---|---|---|---|---|"]
+    for e in sorted(rows, key=lambda r: (r["noise_parts"], r["regressors"], r["noise"])):
+        lines.append(f"| {PARTS_LABEL[e['noise_parts']]} | {100 * e['noise']:.0f} | {e['regressors']} | "
+                     + " | ".join(_pm(e, m) for m in METRICS) + f" | {100 * e['nUPE_median']:.2f} |")
     return "\n".join(lines)
 
 
@@ -72,19 +76,20 @@ def plot_noise(rows: list[dict[str, Any]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
-    for reg in sorted({r["regressors"] for r in rows}):
-        sel = sorted((r for r in rows if r["regressors"] == reg), key=lambda r: r["noise"])
+    groups = sorted({(r["noise_parts"], r["regressors"]) for r in rows})
+    fig, axes = plt.subplots(1, len(groups), figsize=(5.2 * len(groups), 4.0), dpi=110, squeeze=False)
+    for ax, (parts, reg) in zip(axes[0], groups, strict=True):
+        sel = sorted((r for r in rows if (r["noise_parts"], r["regressors"]) == (parts, reg)), key=lambda r: r["noise"])
         x = [100 * r["noise"] for r in sel]
         for m, style in zip(METRICS, ("o-", "s--", "^:"), strict=True):
-            y = [100 * r[m] for r in sel]
-            err = [100 * r[m + "_std"] for r in sel]
-            ax.errorbar(x, y, yerr=err, fmt=style, capsize=3, label=f"{m} ({reg})")
-    ax.set_xlabel("noise on task and null-space parts (%)")
-    ax.set_ylabel("error (10⁻²)")
-    ax.set_title("LWCPL policy learning errors against noise (cf. paper Fig. 3)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+            ax.plot(x, [100 * r[m] for r in sel], style, label=f"{m} mean")
+        ax.plot(x, [100 * r["nUPE_median"] for r in sel], "k.-", alpha=0.6, label="nUPE median")
+        ax.set_yscale("log")
+        ax.set_xlabel(f"noise on {PARTS_LABEL[parts]} (%)")
+        ax.set_ylabel("error (10⁻²)")
+        ax.set_title(f"LWCPL, {reg} regressors, {sel[0]['trials']} trials")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
@@ -53,14 +53,9 @@ def _init_worker() -> None:
 def _map(fn: Callable[[int, TrialSettings], list[dict[str, Any]]], trials: int, settings: TrialSettings,
          jobs: int, progress: Callable[[int], None] | None) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
-    if jobs <= 1:
-        results: Iterable[list[dict[str, Any]]] = (fn(t, settings) for t in range(trials))
-        for chunk in results:
-            rows.extend(chunk)
-            if progress:
-                progress(1)
-        return rows
-    # spawn, with one BLAS thread per worker: N processes on N cores, no oversubscription
+    # Always in spawned workers with one BLAS thread each, even for --jobs 1: the same
+    # floating-point summation order whatever N, so results are bit-identical across N
+    # (and N processes on N cores never oversubscribe).
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
     with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_init_worker) as pool:
         for chunk in pool.map(fn, range(trials), [settings] * trials):  # map keeps trial order
@@ -83,6 +78,7 @@ def summarise(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[st
             values = np.array([float(i[m]) for i in items])
             entry[m] = float(np.mean(values))
             entry[f"{m}_std"] = float(np.std(values))
+            entry[f"{m}_median"] = float(np.median(values))
         if "method" in entry and "nc" in entry:
             paper = PAPER_TABLE1.get((entry["method"], entry["nc"], entry["regressors"]))
             entry["paper"] = dict(zip(METRICS, paper, strict=True)) if paper else None
@@ -97,7 +93,7 @@ def run_benchmark(trials: int = 100, *, jobs: int = 1, settings: TrialSettings |
     settings = settings or TrialSettings()
     result = BenchmarkResult(settings=asdict(settings), trials=trials, jobs=jobs)
     for part, fn, keys in (("table1", table1_trial, ("nc", "method", "regressors")),
-                           ("noise", noise_trial, ("noise", "method", "regressors"))):
+                           ("noise", noise_trial, ("noise_parts", "noise", "method", "regressors"))):
         if part not in parts:
             continue
         t0 = time.perf_counter()

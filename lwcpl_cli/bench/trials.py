@@ -49,6 +49,8 @@ class TrialSettings:
     noise_levels: tuple[float, ...] = NOISE_LEVELS
     noise_orientations: int = 12
     noise_regressors: tuple[str, ...] = ("wiping",)
+    noise_model: str = "projected"
+    noise_parts: tuple[str, ...] = ("both", "null")
     configs: int = 25
     points: int = 150
 
@@ -147,7 +149,11 @@ def table1_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
 
 
 def noise_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
-    """Fig. 3 for one trial: LWCPL on one rollout observed at every noise level."""
+    """Fig. 3 for one trial: LWCPL on one rollout observed at every noise level.
+
+    ``noise_parts`` "both" is the paper's experiment (noise on the task and the null-space
+    parts); "null" adds it to the null-space part only, which the closed form does not see.
+    """
     robot = _robot()
     seed = trial_seed(settings.seed, trial, 1000 + settings.noise_orientations)
     cfg = ProtocolConfig(orientations=settings.noise_orientations, configs=settings.configs, points=settings.points)
@@ -155,9 +161,10 @@ def noise_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
     train_names, test_names = split_orientations(list(truth.demos), np.random.default_rng(seed))
     test = test_truth(truth, test_names)
     rows = []
-    for level in settings.noise_levels:
-        ds = observe(truth, level, seed)
-        train = training_data(robot, ds, train_names)
-        for row in score(robot, train, test, ("lwcpl",), settings.noise_regressors, settings, seed):
-            rows.append({"trial": trial, "noise": level, **row})
+    for parts in settings.noise_parts:
+        for level in settings.noise_levels:
+            ds = observe(truth, level, seed, noise_model=settings.noise_model, noise_parts=parts)
+            train = training_data(robot, ds, train_names)
+            for row in score(robot, train, test, ("lwcpl",), settings.noise_regressors, settings, seed):
+                rows.append({"trial": trial, "noise_parts": parts, "noise": level, **row})
     return rows

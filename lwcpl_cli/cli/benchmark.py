@@ -87,10 +87,11 @@ def _print(result: object) -> None:
         common.stdout.print(t)
     if res.noise:  # type: ignore[attr-defined]
         t = Table(title="Fig. 3 — LWCPL against noise (units 10⁻²)")
-        for col in ("noise %", "regressors", *METRICS):
+        for col in ("noise on", "noise %", "regressors", *METRICS):
             t.add_column(col, justify="right")
-        for e in sorted(res.noise, key=lambda r: (r["regressors"], r["noise"])):  # type: ignore[attr-defined]
-            t.add_row(f"{100 * e['noise']:.0f}", e["regressors"], *[f"{100 * e[m]:.2f} ± {100 * e[m + '_std']:.2f}" for m in METRICS])
+        for e in sorted(res.noise, key=lambda r: (r["noise_parts"], r["regressors"], r["noise"])):  # type: ignore[attr-defined]
+            t.add_row(e["noise_parts"], f"{100 * e['noise']:.0f}", e["regressors"],
+                      *[f"{100 * e[m]:.2f} ± {100 * e[m + '_std']:.2f}" for m in METRICS])
         common.stdout.print(t)
     if res.closed_form:  # type: ignore[attr-defined]
         t = Table(title="closed form vs non-convex (Lin et al.)")

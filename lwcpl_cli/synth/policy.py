@@ -16,7 +16,11 @@ This is the paper's form π = J_ρ⁺ κ + N_ρ γ' (eq. 30): J_ρ π = κ, so �
 the null space of J_ρ and γ' = π − J_ρ⁺κ is a tertiary "hold the tilt, keep the posture"
 policy. The plain J_ρ⁺ κ moves the tool point mostly by tilting the wrist, which the
 surface constraint then projects away (J_ρ N J_ρ⁺ ≈ 0.2 on the iiwa): no circles would
-reach the surface. A person wiping keeps the tool flat, and so does this policy.
+reach the surface. A person wiping keeps the tool flat, and so does this policy
+(``hold_tilt=True``, the human mode). ``hold_tilt=False`` is the literal eq. 36 policy
+π = J_ρ⁺ κ + N_ρ γ (the protocol mode, the benchmark): it lies far from every surface's
+null space, so the constraint matters (u ≠ π) as in the paper's experiment, whereas the
+tilt-holding π lies almost inside the null space of any surface the tool is aligned with.
 """
 
 from __future__ import annotations
@@ -49,9 +53,13 @@ class PolicyParams:
     posture_scale: float = 0.3
     limit_gain: float = 0.01
     home: tuple[float, ...] = field(default=HOME)
+    hold_tilt: bool = True
 
     def describe(self) -> dict[str, object]:
-        return {key: (list(v) if isinstance(v, tuple) else float(v)) for key, v in asdict(self).items()}
+        def value(v: object) -> object:
+            return list(v) if isinstance(v, tuple) else v if isinstance(v, bool) else float(v)  # type: ignore[arg-type]
+
+        return {key: value(v) for key, v in asdict(self).items()}
 
 
 def circle_centre_in_tool(states: ToolStates, centre: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -104,11 +112,11 @@ def true_policy(
     params: PolicyParams,
     speed: float | NDArray[np.float64] = 1.0,
 ) -> NDArray[np.float64]:
-    """π = J_τ⁺ [κ; 0; 0] + N_τ γ for every sample, shape (K, n), rad/s.
+    """π = J_τ⁺ [κ; 0; 0] + N_τ γ (or J_ρ⁺ κ + N_ρ γ) for every sample, shape (K, n), rad/s.
 
     centre shape (3,) or (K, 3), m; radius scalar or (K,), m; q shape (K, n), rad.
     """
-    j_tau = tilt_plane_jacobian(states)
+    j_tau = tilt_plane_jacobian(states) if params.hold_tilt else plane_jacobian(states)
     j_pinv = pinv_rows(j_tau)
     n_tau = np.eye(q.shape[1])[None] - j_pinv @ j_tau
     k = kappa(circle_centre_in_tool(states, centre), radius, params, speed)

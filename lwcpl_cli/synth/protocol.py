@@ -10,8 +10,9 @@ configurations i, i + Nc, ...), so a trial holds 25 × 150 samples whatever Nc; 
 trajectories: constraints of different orientations observed from the same starts, and
 Nc times the data and the fitting time). One demonstration per orientation holds its
 trajectories one after another (t runs on across them). Observation noise, a percentage of each
-component's RMS per joint, is added to the task and the null-space parts of u after the
-rollout, so several noise levels share one clean rollout.
+component's RMS, is added to the task and the null-space parts of u after the rollout
+(each in its own space by default, :func:`add_noise`), so several noise levels share one
+clean rollout.
 """
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ class ProtocolConfig:
     centre_offset: float = 0.03  # m, circle centre within this distance of the surface point
     config_spread: float = 0.2  # rad, initial configurations uniform in home ± spread
     layout: str = "split"  # "split" or "shared", see the module docstring
-    params: PolicyParams = field(default_factory=PolicyParams)
+    # the literal eq. 36 policy: far from each surface's null space (see synth.policy)
+    params: PolicyParams = field(default_factory=lambda: PolicyParams(hold_tilt=False))
 
     def assignment(self) -> list[NDArray[np.int64]]:
         """Indices of the initial configurations each orientation starts from."""
@@ -134,19 +136,49 @@ def _demo_truth(
     )
 
 
-def add_noise(truth: DemoTruth, level: float, rng: np.random.Generator) -> NDArray[np.float64]:
-    """Observed u: ts and ns each plus Gaussian noise of ``level`` × their per-joint RMS, shape (K, n)."""
+NOISE_MODELS = ("projected", "isotropic")
+NOISE_PARTS = ("both", "task", "null")
+
+
+def add_noise(
+    truth: DemoTruth, level: float, rng: np.random.Generator, model: str = "projected", parts: str = "both"
+) -> NDArray[np.float64]:
+    """Observed u (K, n): ts and ns each plus Gaussian noise of ``level`` × their RMS.
+
+    ``projected`` (default): the task part's noise lies in the task space (A⁺A ε) and the
+    null-space part's in the null space (N ε) — noise added to each component, which stays
+    a component of its kind; scaled so the per-joint RMS of each noise is ``level`` × the
+    per-joint RMS of its component. ``isotropic``: both noises are full joint-space
+    Gaussians, ``level`` × each joint's RMS of the component; the task noise then leaks
+    into the null space and the null-space noise breaks A u = b. ``parts`` says which
+    components get noise: both (the paper), task or null only.
+    """
+    if model not in NOISE_MODELS:
+        raise UsageError(f"unknown noise model {model!r}; expected one of {', '.join(NOISE_MODELS)}")
+    if parts not in NOISE_PARTS:
+        raise UsageError(f"unknown noise parts {parts!r}; expected one of {', '.join(NOISE_PARTS)}")
     if level == 0.0:
         return truth.u.copy()
     out = truth.u.copy()
-    for part in (truth.ts, truth.ns):
-        rms = np.sqrt(np.mean(part**2, axis=0))
-        out += level * rms * rng.standard_normal(part.shape)
+    n = truth.u.shape[1]
+    for part, proj, on in ((truth.ts, np.eye(n)[None] - truth.N, parts != "null"), (truth.ns, truth.N, parts != "task")):
+        eps = rng.standard_normal(part.shape)  # drawn even when unused: same noise whatever ``parts``
+        if not on:
+            continue
+        if model == "isotropic":
+            out += level * np.sqrt(np.mean(part**2, axis=0)) * eps
+            continue
+        rms = np.sqrt(np.mean(part**2))
+        dims = np.trace(proj, axis1=1, axis2=2)[:, None]  # s for the task space, n − s for the null space
+        out += level * rms * np.sqrt(n / dims) * np.einsum("kij,kj->ki", proj, eps)
     return out
 
 
-def observe(truth: Truth, noise: float = 0.0, seed: int = 0, names: list[str] | None = None) -> Dataset:
-    """The Dataset a learner sees: q exact, u with ``noise`` (fraction, 0.1 = 10 %)."""
+def observe(
+    truth: Truth, noise: float = 0.0, seed: int = 0, names: list[str] | None = None, noise_model: str = "projected",
+    noise_parts: str = "both",
+) -> Dataset:
+    """The Dataset a learner sees: q exact, u with ``noise`` (fraction, 0.1 = 10 %), see :func:`add_noise`."""
     rng = np.random.default_rng([seed, 0x6E6F6973])  # a stream of its own: same noise whatever else ran
     demos = []
     for name in names or list(truth.demos):
@@ -154,7 +186,7 @@ def observe(truth: Truth, noise: float = 0.0, seed: int = 0, names: list[str] | 
         circle = Circle(centre=d.circle_centre, radius=d.circle_radius, normal=d.surface_normal)
         rate = 1.0 / float(d.t[1] - d.t[0]) if d.t.size > 1 else 0.0
         demos.append(
-            Demo(name=name, t=d.t.copy(), q=d.q.copy(), u=add_noise(d, noise, rng), circle=circle,
+            Demo(name=name, t=d.t.copy(), q=d.q.copy(), u=add_noise(d, noise, rng, noise_model, noise_parts), circle=circle,
                  source="synthetic", rate_hz=rate, crop_start=float(d.t[0]), crop_end=float(d.t[-1]))
         )
     return Dataset(demos=demos, robot=dict(truth.robot), attrs={"noise": noise})

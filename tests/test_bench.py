@@ -1,0 +1,83 @@
+"""`lwcpl benchmark`: structure, LWCPL against LWCCL, independence from --jobs, non-convex."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from lwcpl_cli.bench.nonconvex import fit_nonconvex, projector_error, unit_from_angles
+from lwcpl_cli.bench.runner import PAPER_TABLE1, run_benchmark
+from lwcpl_cli.bench.trials import TrialSettings
+from lwcpl_cli.cli.app import app
+
+SMALL = TrialSettings(ncs=(8,), noise_levels=(0.0, 0.2), max_models=30)
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run_benchmark(2, jobs=1, settings=SMALL, parts=("table1", "noise"))
+
+
+def test_table1_structure(result):
+    cells = {(e["method"], e["nc"], e["regressors"]) for e in result.table1}
+    assert cells == {(m, 8, r) for m in ("lwcpl", "lwccl", "dpl") for r in ("linear", "wiping")}
+    for e in result.table1:
+        assert e["trials"] == 2
+        assert all(np.isfinite(e[m]) and e[m] >= 0 for m in ("nUPE", "nCPE", "nCCE"))
+        if e["method"] != "dpl":
+            assert e["paper"] == dict(zip(("nUPE", "nCPE", "nCCE"), PAPER_TABLE1[(e["method"], 8, e["regressors"])], strict=True))
+
+
+def test_lwcpl_beats_lwccl(result):
+    """On the projected error always; on nUPE with the linear regressors. (With the wiping
+    regressors LWCCL comes close on nUPE in this protocol: benchmarks/results/README.md.)"""
+    by = {(e["method"], e["regressors"]): e for e in result.table1}
+    assert by[("lwcpl", "linear")]["nUPE"] < by[("lwccl", "linear")]["nUPE"]
+    for reg in ("linear", "wiping"):
+        assert by[("lwcpl", reg)]["nCPE"] < by[("lwccl", reg)]["nCPE"]
+
+
+def test_noise_levels(result):
+    assert sorted((e["noise_parts"], e["noise"]) for e in result.noise) == [("both", 0.0), ("both", 0.2), ("null", 0.0), ("null", 0.2)]
+
+
+def test_results_do_not_depend_on_jobs(result):
+    parallel = run_benchmark(2, jobs=2, settings=SMALL, parts=("table1",))
+    assert parallel.raw["table1"] == result.raw["table1"]
+
+
+def test_nonconvex_recovers_the_constraint_from_null_space_data():
+    from lwcpl_cli.constraints import null_space_projectors
+    from lwcpl_cli.kinematics import tool_point_jacobian, tool_states
+    from lwcpl_cli.robots import load_robot
+    from lwcpl_cli.synth.protocol import ProtocolConfig, simulate_protocol
+
+    robot = load_robot("iiwa")
+    d = next(iter(simulate_protocol(robot, ProtocolConfig(orientations=1, configs=2), seed=1).demos.values()))
+    phi_a = tool_point_jacobian(tool_states(robot, d.q))
+    fit = fit_nonconvex(phi_a, d.ns, 3, np.random.default_rng(0))
+    assert projector_error(null_space_projectors(fit.A), d.N) < 1e-6
+    np.testing.assert_allclose(np.linalg.norm(fit.W, axis=1), 1.0)
+
+
+def test_hyperspherical_angles_give_unit_vectors():
+    v = unit_from_angles(np.random.default_rng(0).uniform(0, np.pi, size=8))
+    assert v.shape == (9,) and np.linalg.norm(v) == pytest.approx(1.0)
+
+
+def test_cli_writes_reports(tmp_path):
+    args = ["benchmark", "--trials", "1", "--parts", "closed-form", "--sizes", "150", "-o", str(tmp_path), "--json"]
+    out = CliRunner().invoke(app, args)
+    assert out.exit_code == 0, out.output
+    data = json.loads(out.stdout)
+    assert [r["nonconvex_data"] for r in data["closed_form"]] == ["ns", "u"]
+    assert (tmp_path / "benchmark.md").read_text().startswith("# lwcpl benchmark")
+    assert json.loads((tmp_path / "benchmark.json").read_text())["closed_form"]
+
+
+def test_cli_rejects_unknown_part():
+    out = CliRunner().invoke(app, ["benchmark", "--parts", "tableX"])
+    assert out.exit_code == 2 and "expected some of table1, noise, closed-form" in out.output

@@ -61,4 +61,4 @@ def test_human_demonstrations_look_like_the_paper():
         assert 5.0 < fz.mean() < 15.0  # pressing: f_z > 0 (tool on surface, tool axes)
         assert np.abs(log.wrench[~contact, 2]).max() < 0.5  # only sensor noise in the air
         np.testing.assert_allclose(np.einsum("kij,kj->ki", d.A, d.ts), d.b, atol=1e-12)
-        assert np.abs(log.position - d.q).max() < 2e-4  # encoder noise only
+        assert np.abs(log.position - d.q).max() < 1e-5  # encoder noise only

@@ -25,6 +25,8 @@ Array = NDArray[np.float64]
 
 #: a singular-value gap (ratio) below this is "no clear cut" in the diagnostics
 CLEAR_GAP = 10.0
+#: a sample whose task residual ‖W̃ H_k‖ exceeds this many medians is an outlier
+TRIM_FACTOR = 10.0
 METHODS = ("svd", "gram")
 
 
@@ -51,6 +53,11 @@ class ConstraintEstimate:
     N: Array  # (K, n, n)
     ns_u: Array  # (K, n)
     ts_u: Array  # (K, n)
+    inlier: Array | None = None  # (K,) bool: samples the estimate was computed from
+
+    @property
+    def trimmed(self) -> int:
+        return 0 if self.inlier is None else int((~self.inlier).sum())
 
     @property
     def rank(self) -> int:
@@ -190,9 +197,14 @@ def estimate_constraint(
     method: str = "svd",
     states: ToolStates | None = None,
     expected_rank: int | None = 3,
+    trim: float = 0.05,
     name: str = "demonstration",
 ) -> ConstraintEstimate:
-    """Closed-form constraint estimate of one demonstration (q, u: shape (K, n))."""
+    """Closed-form constraint estimate of one demonstration (q, u: shape (K, n)).
+
+    ``trim`` is the largest fraction of samples that may be dropped as outliers of the task
+    (0 keeps every sample); the split is still computed for every sample.
+    """
     q = np.asarray(q, dtype=float)
     u = np.asarray(u, dtype=float)
     if q.ndim == 2 and q.shape[1] != robot.nq:
@@ -206,10 +218,63 @@ def estimate_constraint(
     h_rows = h_columns(phi_a, u, phi_b_val)
     if h_rows.shape[0] < h_rows.shape[1]:
         raise EstimationError(f"{name}: {h_rows.shape[0]} samples, fewer than the {h_rows.shape[1]} regressors")
-    sv, ut = left_singular_vectors(h_rows, method)
     precision = 1e-15 if method == "svd" else 1e-8
-    diag = diagnose_rank(sv, robot.nq, expected_rank if phi_b.startswith("flat") else None, rank, precision)
-    return split_with(ut[ut.shape[0] - diag.s_used :], phi_a, phi_b_val, u, diag)
+    s_expected = expected_rank if phi_b.startswith("flat") else None
+    sv, ut = left_singular_vectors(h_rows, method)
+    diag = diagnose_rank(sv, robot.nq, s_expected, rank, precision)
+    used = np.ones(h_rows.shape[0], dtype=bool)
+    W = ut[ut.shape[0] - diag.s_used :]
+    if trim > 0:
+        keep = task_inliers(h_rows, robust_start(h_rows, W, method), trim)
+        if not keep.all() and keep.sum() >= w:
+            used = keep
+            sv, ut = left_singular_vectors(h_rows[used], method)
+            diag = diagnose_rank(sv, robot.nq, s_expected, rank, precision)
+            W = ut[ut.shape[0] - diag.s_used :]
+    est = split_with(W, phi_a, phi_b_val, u, diag)
+    est.inlier = used
+    return est
+
+
+def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array:
+    """The constraint rows, among the fit to all samples and the fits that leave out one of
+    ``blocks`` contiguous blocks, whose median task residual over all samples is least
+    (least median of squares).
+
+    A few transient samples (a touch-down, a lift-off) can tilt the fit to all data so far
+    that they no longer stand out; the fit without their block shows them.
+    """
+    k, w = h_rows.shape
+    s = W.shape[0]
+    candidates = [W]
+    if k >= 2 * blocks * w:
+        for idx in np.array_split(np.arange(k), blocks):
+            rest = np.ones(k, dtype=bool)
+            rest[idx] = False
+            ut = left_singular_vectors(h_rows[rest], method)[1]
+            candidates.append(ut[ut.shape[0] - s :])
+    scores = [float(np.median(np.linalg.norm(h_rows @ c.T, axis=1))) for c in candidates]
+    return candidates[int(np.argmin(scores))]
+
+
+def task_inliers(h_rows: Array, W: Array, max_fraction: float) -> Array:
+    """Samples whose task residual ‖W̃ H_k‖ is within TRIM_FACTOR medians, shape (K,) bool.
+
+    Real demonstrations carry a few samples the constant task cannot explain (touch-down,
+    lift-off, a smoothing window reaching out of contact); left in, they tilt the smallest
+    singular directions. At most ``max_fraction`` of the samples are dropped.
+    """
+    k = h_rows.shape[0]
+    keep = np.ones(k, dtype=bool)
+    n_max = int(max_fraction * k)
+    if n_max == 0:
+        return keep
+    r = np.linalg.norm(h_rows @ W.T, axis=1)
+    scale = float(np.sqrt(np.mean(np.einsum("kw,kw->k", h_rows, h_rows))))
+    threshold = max(TRIM_FACTOR * float(np.median(r)), 1e-9 * scale)
+    worst = np.argsort(r)[::-1][:n_max]
+    keep[worst[r[worst] > threshold]] = False
+    return keep
 
 
 def split_with(W: Array, phi_a: Array, phi_b: Array, u: Array, diag: RankDiagnosis) -> ConstraintEstimate:

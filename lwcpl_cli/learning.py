@@ -32,6 +32,7 @@ def estimate_dataset(
     rank: int | None = None,
     phi_b: str = "flat",
     method: str = "svd",
+    trim: float = 0.05,
     robot: Robot | None = None,
     progress: Progress | None = None,
 ) -> ConstraintSet:
@@ -41,7 +42,7 @@ def estimate_dataset(
     for d in ds.demos:
         if progress:
             progress(d.name)
-        est = estimate_constraint(robot, d.q, d.u, rank=rank, phi_b=phi_b, method=method, name=f"demo {d.name!r}")
+        est = estimate_constraint(robot, d.q, d.u, rank=rank, phi_b=phi_b, method=method, trim=trim, name=f"demo {d.name!r}")
         out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source))
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method)
 
@@ -69,6 +70,10 @@ def _circle_arrays(demos: Sequence[DemoConstraint]) -> tuple[Array, Array]:
     return centre, radius
 
 
+def _inliers(d: DemoConstraint) -> Array:
+    return d.estimate.inlier if d.estimate.inlier is not None else np.ones(d.q.shape[0], dtype=bool)
+
+
 @dataclass
 class FitResult:
     policy: LocallyWeightedPolicy
@@ -82,11 +87,12 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     robot = robot or robot_from_description(cs.robot, where="constraints")
     train, held = select_demos(cs.names(), exclude)
     demos = [d for d in cs.demos if d.name in train]
-    q = np.concatenate([d.q for d in demos])
+    keep = np.concatenate([_inliers(d) for d in demos])  # task outliers carry no clean null-space motion
+    q = np.concatenate([d.q for d in demos])[keep]
     method = params.get("method", "lwcpl")
-    y = np.concatenate([d.u if method == "dpl" else d.estimate.ns_u for d in demos])
-    proj = np.concatenate([d.estimate.N for d in demos]) if method == "lwcpl" else None
-    centre, radius = _circle_arrays(demos)
+    y = np.concatenate([d.u if method == "dpl" else d.estimate.ns_u for d in demos])[keep]
+    proj = np.concatenate([d.estimate.N for d in demos])[keep] if method == "lwcpl" else None
+    centre, radius = (a[keep] for a in _circle_arrays(demos))
     policy = LocallyWeightedPolicy(robot, **params).fit(q, y, proj, centre=centre, radius=radius)
     circles = {d.name: {"centre": list(map(float, d.circle.centre)), "radius": float(d.circle.radius)} for d in cs.demos if d.circle}
     return FitResult(policy, train, held, circles)

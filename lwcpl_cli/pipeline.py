@@ -36,7 +36,7 @@ class PipelineOptions:
     phi_b: str = "flat"
     rank: int | None = None
     method: str = "lwcpl"
-    regressors: str = "wiping"
+    regressors: str = "wiping-tilt"
     seed: int = 0
     simulate: bool = True
     sim_duration: float = 8.0

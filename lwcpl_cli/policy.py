@@ -190,7 +190,7 @@ class LocallyWeightedPolicy:
         robot: Robot,
         *,
         method: str = "lwcpl",
-        regressors: str = "wiping",
+        regressors: str = "wiping-tilt",
         min_weight: float = 0.7,
         initial_models: int = 25,
         max_models: int = 300,

@@ -123,7 +123,33 @@ def wiping_psi(f: PolicyFeatures) -> Array:
     return np.concatenate([psi_k, psi_g], axis=2)
 
 
-PSI: dict[str, Callable[[PolicyFeatures], Array]] = {"linear": linear_psi, "wiping": wiping_psi}
+def tilt_holding_jacobian(states: ToolStates) -> Array:
+    """J_τ = [J_ρ; x_Tᵀ J_ω; y_Tᵀ J_ω]: tool-plane translation and tilt rates, shape (K, 4, n)."""
+    tilt = np.einsum("kia,kin->kan", states.rotation[:, :, :2], states.jacobian[:, 3:, :])
+    return np.concatenate([tool_plane_jacobian(states), tilt], axis=1)
+
+
+def wiping_tilt_psi(f: PolicyFeatures) -> Array:
+    """Ψ = [J_τ⁺ [Ψ_κ; 0], N_τ Ψ_γ]: eq. 34 with the wiping done at constant tool tilt.
+
+    The literal J_ρ⁺ moves the tool point mostly by tilting the wrist, which a surface then
+    projects away; a person wiping keeps the tool flat. Same parameter count as ``wiping``.
+    """
+    k, n = f.q.shape
+    j_tau = tilt_holding_jacobian(f.states)
+    j_pinv = damped_pinv(j_tau)
+    n_tau = np.eye(n) - j_pinv @ j_tau
+    psi_k = j_pinv[:, :, :2] @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
+    phi = np.concatenate([f.q, np.ones((k, 1))], axis=1)
+    psi_g = (n_tau[:, :, None, :] * phi[:, None, :, None]).reshape(k, n, -1)
+    return np.concatenate([psi_k, psi_g], axis=2)
+
+
+PSI: dict[str, Callable[[PolicyFeatures], Array]] = {
+    "linear": linear_psi,
+    "wiping": wiping_psi,
+    "wiping-tilt": wiping_tilt_psi,
+}
 
 
 def check_psi(name: str) -> Callable[[PolicyFeatures], Array]:

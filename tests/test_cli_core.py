@@ -35,7 +35,7 @@ def chain(tmp_path_factory, robot, truth_demos):
     c, p = tmp_path / "constraints.h5", tmp_path / "policy.h5"
     r1 = run("estimate-constraints", dataset_file, "-o", c, "--json")
     assert r1.exit_code == 0, r1.stderr
-    r2 = run("fit-policy", c, "-o", p, "--exclude", "surface_08", "--json")
+    r2 = run("fit-policy", c, "-o", p, "--exclude", "surface_08", "--regressors", "wiping", "--json")
     assert r2.exit_code == 0, r2.stderr
     return c, p, json.loads(r1.stdout), json.loads(r2.stdout)
 

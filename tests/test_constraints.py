@@ -110,3 +110,20 @@ def test_nans(robot, demo):
 def test_rank_out_of_range(robot, demo):
     with pytest.raises(UsageError, match="--rank must be between 1 and 6"):
         estimate_constraint(robot, demo.q, demo.u, rank=7)
+
+
+def test_task_outliers_are_trimmed(robot, demo):
+    # a lift-off: the last 8 samples follow another task (pulled off the surface at 5 cm/s)
+    u = demo.u.copy()
+    lift = np.arange(len(u) - 8, len(u))
+    st = tool_states(robot, demo.q[lift])
+    u[lift] += np.einsum("kin,ki->kn", np.linalg.pinv(st.jacobian[:, :3, :]).transpose(0, 2, 1), np.tile(0.05 * demo.normal, (8, 1)))
+    plain = estimate_constraint(robot, demo.q, u, trim=0.0)
+    robust = estimate_constraint(robot, demo.q, u)
+    assert np.abs(plain.N - demo.N).max() > 1e-3
+    assert set(np.flatnonzero(~robust.inlier)) == set(lift)
+    assert np.abs(robust.N - demo.N).max() < 1e-9
+
+
+def test_clean_data_trims_nothing(robot, truth_demos):
+    assert all(estimate_constraint(robot, d.q, d.u).trimmed == 0 for d in truth_demos)

@@ -37,7 +37,9 @@ def learned(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     write_dataset(d / "dataset.h5", ds, provenance=provenance())
     r = _cli("estimate-constraints", d / "dataset.h5", "-o", d / "constraints.h5")
     assert r.exit_code == 0, r.output
-    r = _cli("fit-policy", d / "constraints.h5", "-o", d / "policy.h5", "--width", "2", "--max-models", "60")
+    # the protocol data follow the literal eq. 36 policy: fit them with the literal regressors
+    r = _cli("fit-policy", d / "constraints.h5", "-o", d / "policy.h5", "--width", "2", "--max-models", "60",
+             "--regressors", "wiping")
     assert r.exit_code == 0, r.output
     normals = np.array([dt.surface_normal for dt in truth.demos.values()])
     return {"dir": d, "policy": d / "policy.h5", "normals": normals, "dataset": d / "dataset.h5"}

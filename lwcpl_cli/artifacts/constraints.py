@@ -60,6 +60,8 @@ def _write_demo(g: h5py.Group, d: DemoConstraint) -> None:
               "A": e.A, "b": e.b, "N": e.N, "ns_u": e.ns_u, "ts_u": e.ts_u}
     for key in _ARRAYS:
         g.create_dataset(key, data=np.asarray(values[key], dtype=np.float64))
+    inlier = e.inlier if e.inlier is not None else np.ones(d.q.shape[0], dtype=bool)
+    g.create_dataset("inlier", data=inlier.astype(np.uint8))
     g.attrs.update(rank=e.rank, s_auto=e.diagnosis.s_auto, gap_ratio=e.diagnosis.gap_ratio, w_a=e.w_a, source=d.source)
     set_attr(g, "warnings", list(e.warnings) or "[]")
     if d.circle is not None:
@@ -91,7 +93,7 @@ def _read_demo(name: str, g: h5py.Group) -> DemoConstraint:
         warnings=list(get_attr(g, "warnings") or []),
     )
     est = ConstraintEstimate(W=arr["W"], w_a=int(get_attr(g, "w_a")), diagnosis=diag, A=arr["A"], b=arr["b"],
-                             N=arr["N"], ns_u=arr["ns_u"], ts_u=arr["ts_u"])
+                             N=arr["N"], ns_u=arr["ns_u"], ts_u=arr["ts_u"], inlier=g["inlier"][()].astype(bool))
     circle = None
     if "circle_radius" in g.attrs:
         circle = Circle(np.asarray(get_attr(g, "circle_centre"), float), float(get_attr(g, "circle_radius")),

@@ -12,6 +12,7 @@ from lwcpl_cli.artifacts.constraints import ConstraintSet, write_constraints
 from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
+from lwcpl_cli.errors import UsageError
 from lwcpl_cli.learning import estimate_dataset
 
 
@@ -22,6 +23,7 @@ def estimate_constraints(
     rank: Annotated[int | None, typer.Option("--rank", help="Number of constraints s (default: automatic, at the largest relative gap of the singular values).")] = None,
     phi_b: Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")] = "flat",
     svd: Annotated[str, typer.Option("--svd", help="svd (economy SVD of Hᵀ, accurate) or gram (eigh of H Hᵀ, faster).")] = "svd",
+    trim: Annotated[float, typer.Option("--trim", help="Largest fraction of samples dropped as task outliers (touch-down, lift-off); 0 keeps all.")] = 0.05,
     force: common.Force = False,
     json_out: common.Json = False,
     quiet: common.Quiet = False,
@@ -34,7 +36,9 @@ def estimate_constraints(
     common.set_verbosity(quiet, verbose)
     check_output(output, force)
     ds = read_dataset(dataset)
-    cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, progress=lambda n: common.detail(f"estimating {n}"))
+    if not 0.0 <= trim < 0.5:
+        raise UsageError(f"--trim must be in [0, 0.5), got {trim}")
+    cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, progress=lambda n: common.detail(f"estimating {n}"))
     write_constraints(output, cs, force=force, provenance=provenance([dataset]))
     rows = summary(cs)
     for r in rows:
@@ -56,6 +60,7 @@ def summary(cs: ConstraintSet) -> list[dict[str, Any]]:
         rows.append({
             "demo": d.name,
             "samples": int(d.q.shape[0]),
+            "trimmed": e.trimmed,
             "w": w,
             "rank": s,
             "s_auto": e.diagnosis.s_auto,
@@ -71,10 +76,10 @@ def summary(cs: ConstraintSet) -> list[dict[str, Any]]:
 
 def _table(rows: list[dict[str, Any]]) -> Table:
     t = Table(title="constraint estimates (closed form)")
-    for col in ("demo", "samples", "w", "s", "auto s", "σ above cut", "σ below cut", "σ min", "gap", "warnings"):
+    for col in ("demo", "samples", "trimmed", "w", "s", "auto s", "σ above cut", "σ below cut", "σ min", "gap", "warnings"):
         t.add_column(col, justify="left" if col in ("demo", "warnings") else "right")
     for r in rows:
-        t.add_row(r["demo"], str(r["samples"]), str(r["w"]), str(r["rank"]), str(r["s_auto"]),
+        t.add_row(r["demo"], str(r["samples"]), str(r["trimmed"]), str(r["w"]), str(r["rank"]), str(r["s_auto"]),
                   f"{r['sigma_above_cut']:.3g}", f"{r['sigma_below_cut']:.3g}", f"{r['sigma_min']:.3g}",
                   f"{r['gap_ratio']:.3g}", str(len(r["warnings"])) if r["warnings"] else "")
     return t

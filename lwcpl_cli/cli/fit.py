@@ -19,11 +19,12 @@ def fit_policy(
     constraints: Annotated[Path, typer.Argument(help="constraints.h5 from `lwcpl estimate-constraints`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="policy.h5 to write.")],
     method: Annotated[str, typer.Option("--method", help="lwcpl (default), lwccl or dpl.")] = "lwcpl",
-    regressors: Annotated[str, typer.Option("--regressors", help="wiping (eqs. 34-37, default) or linear.")] = "wiping",
+    regressors: Annotated[str, typer.Option("--regressors", help="wiping-tilt (default: eq. 34 wiping at constant tool tilt, as people wipe), wiping (eqs. 34-37 literally) or linear.")] = "wiping-tilt",
     min_weight: Annotated[float, typer.Option("--min-weight", help="Add models until every sample has a weight ≥ this.")] = 0.7,
     max_models: Annotated[int, typer.Option("--max-models", help="Upper bound on the number of local models.")] = 300,
     initial_models: Annotated[int, typer.Option("--initial-models", help="Models to start from before growing.")] = 25,
     width: Annotated[float, typer.Option("--width", help="Receptive-field width σ in units of the data's std per joint.")] = 2.0,
+    ridge: Annotated[float, typer.Option("--ridge", help="Relative ridge of each local model: directions no demonstration observes go to zero.")] = 1e-8,
     exclude: Annotated[list[str] | None, typer.Option("--exclude", help="Hold this demonstration out (repeatable); evaluate uses it.")] = None,
     seed: common.Seed = 0,
     force: common.Force = False,
@@ -40,7 +41,7 @@ def fit_policy(
     cs = read_constraints(constraints)
     res = fit_policy_step(
         cs, exclude=exclude or [], method=method, regressors=regressors, min_weight=min_weight,
-        max_models=max_models, initial_models=initial_models, width=width, seed=seed,
+        max_models=max_models, initial_models=initial_models, width=width, ridge=ridge, seed=seed,
     )
     write_policy(output, res.policy, train_demos=res.train, held_out=res.held_out, demo_circles=res.circles,
                  force=force, provenance=provenance([constraints], seed=seed))

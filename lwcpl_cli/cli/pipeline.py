@@ -23,7 +23,7 @@ def pipeline(
     phi_b: Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat or flat+quadratic.")] = "flat",
     rank: Annotated[int | None, typer.Option("--rank", help="Constraints per demonstration (default: automatic).")] = None,
     method: Annotated[str, typer.Option("--method", help="lwcpl, lwccl or dpl.")] = "lwcpl",
-    regressors: Annotated[str, typer.Option("--regressors", help="wiping or linear.")] = "wiping",
+    regressors: Annotated[str, typer.Option("--regressors", help="wiping-tilt (default), wiping or linear.")] = "wiping-tilt",
     simulate: Annotated[bool, typer.Option("--simulate/--no-simulate", help="Replay the policy in PyBullet (flat unseen orientation and a cylinder).")] = True,
     sim_duration: Annotated[float, typer.Option("--sim-duration", help="Simulated seconds per surface.")] = 8.0,
     seed: common.Seed = 0,

@@ -1,0 +1,50 @@
+import numpy as np
+
+from lwcpl_cli.kinematics import tool_states
+from lwcpl_cli.regressors import (
+    PolicyFeatures,
+    circle_in_tool_plane,
+    kappa_psi,
+    linear_psi,
+    tilt_holding_jacobian,
+    tool_plane_jacobian,
+    wiping_psi,
+    wiping_tilt_psi,
+)
+
+
+def _features(robot, k=6, seed=0):
+    q = np.random.default_rng(seed).uniform(-1, 1, (k, 7))
+    st = tool_states(robot, q)
+    centre = st.position[0] + np.array([0.03, -0.02, 0.01])
+    return PolicyFeatures(q, st, np.tile(centre, (k, 1)), np.full(k, 0.05))
+
+
+def test_linear_psi_is_the_kronecker_product(robot):
+    f = _features(robot)
+    psi = linear_psi(f)
+    c = circle_in_tool_plane(f.states, f.centre)
+    for i in range(len(f.q)):
+        phi = np.r_[f.q[i], c[i], 1.0]
+        np.testing.assert_array_equal(psi[i], np.kron(phi[None], np.eye(7)))
+
+
+def test_kappa_psi_is_tangent_and_radial(robot):
+    c = np.array([[0.03, 0.04]])
+    psi = kappa_psi(c, np.array([0.05]))
+    assert abs(psi[0, :, 0] @ c[0]) < 1e-15  # c⊥ ⟂ c
+    np.testing.assert_allclose(psi[0, :, 1], 0.0, atol=1e-15)  # on the circle: no radial pull
+
+
+def test_wiping_regressors_move_the_tool_in_its_plane(robot):
+    f = _features(robot)
+    kappa = kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
+    j_rho = tool_plane_jacobian(f.states)
+    # J_ρ J_ρ⁺ Ψ_κ = Ψ_κ (eq. 34): the first two columns realise κ in the tool plane
+    np.testing.assert_allclose(j_rho @ wiping_psi(f)[:, :, :2], kappa, atol=1e-9)
+    tilt = wiping_tilt_psi(f)
+    j_tau = tilt_holding_jacobian(f.states)
+    np.testing.assert_allclose(j_tau @ tilt[:, :, :2], np.concatenate([kappa, np.zeros_like(kappa)], axis=1), atol=1e-9)
+    # the posture block lives in the null space of J_τ (of J_ρ for the literal regressors)
+    assert np.abs(j_tau @ tilt[:, :, 2:]).max() < 1e-9
+    assert np.abs(j_rho @ wiping_psi(f)[:, :, 2:]).max() < 1e-9

@@ -37,8 +37,9 @@ def _root(
     debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks for errors.")] = False,
     version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")] = False,
 ) -> None:
-    common.set_verbosity(quiet, verbose)
-    common.state.debug = debug or common.state.debug
+    # a fresh state per invocation (tests and the pipeline run many in one process)
+    common.state.quiet, common.state.verbose = quiet, verbose
+    common.state.debug = debug or bool(common.os.environ.get("LWCPL_DEBUG"))
 
 
 def _register() -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -58,10 +59,12 @@ def main() -> None:
     floor = best(lambda: [pin.computeFrameJacobian(model, data, x, fid, pin.LOCAL_WORLD_ALIGNED) for x in qs], args.repeat)
     t_svd = best(lambda: estimate_constraint(robot, one.q, one.u), args.repeat)
     t_gram = best(lambda: estimate_constraint(robot, one.q, one.u, method="gram"), args.repeat)
+    t_plain = best(lambda: estimate_constraint(robot, one.q, one.u, trim=0.0), args.repeat)
     print(f"# estimate-constraints, one surface of K = {k1} samples (kinematics included)")
     print(f"floor (pinocchio computeFrameJacobian per sample): {k1 / floor:12,.0f} samples/s")
     print(f"closed form, economy SVD of H:                     {k1 / t_svd:12,.0f} samples/s  ({t_svd * 1e3:.2f} ms)")
     print(f"closed form, Gram eigendecomposition:              {k1 / t_gram:12,.0f} samples/s  ({t_gram * 1e3:.2f} ms)")
+    print(f"closed form, SVD without outlier trimming:         {k1 / t_plain:12,.0f} samples/s  ({t_plain * 1e3:.2f} ms)")
 
     ests = [estimate_constraint(robot, d.q, d.u) for d in demos]
     ns = np.concatenate([e.ns_u for e in ests])[: args.samples]
@@ -72,6 +75,7 @@ def main() -> None:
     fields = fit_receptive_fields(q, initial_models=args.models, max_models=args.models, seed=0)
     fields = ReceptiveFields(fields.centres, fields.widths)
     pol = LocallyWeightedPolicy(robot, fields=fields)
+    warnings.simplefilter("ignore")  # a fixed M = 100 need not reach the coverage target
     t_fit = best(lambda: pol.fit(q, ns, nproj, centre=centre, radius=radius), args.repeat)
     m, p = fields.n_models, pol.params_.shape[1]
     t_fields = best(lambda: fit_receptive_fields(q, seed=0), 1)

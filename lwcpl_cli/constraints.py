@@ -13,8 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-
-from scipy.linalg import qr
+from threadpoolctl import threadpool_limits
 
 from lwcpl_cli.errors import EstimationError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
@@ -97,8 +96,8 @@ def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Ar
     if method == "svd":
         # Hᵀ = QR, then the SVD of the w×w R: the singular values and right vectors of Hᵀ
         # without forming its K×w left factor (backward stable, like the economy SVD)
-        r = qr(h_rows, mode="r", overwrite_a=False, check_finite=False)[0]
-        _, sv, vh = np.linalg.svd(r[: h_rows.shape[1]])
+        r = np.linalg.qr(h_rows, mode="r")
+        _, sv, vh = np.linalg.svd(r)
         return sv, vh
     if method == "gram":
         evals, evecs = np.linalg.eigh(h_rows.T @ h_rows)
@@ -218,10 +217,24 @@ def estimate_constraint(
     h_rows = h_columns(phi_a, u, phi_b_val)
     if h_rows.shape[0] < h_rows.shape[1]:
         raise EstimationError(f"{name}: {h_rows.shape[0]} samples, fewer than the {h_rows.shape[1]} regressors")
+    # w×K problems are too small for threaded LAPACK: on a busy machine OpenBLAS threads
+    # spin and a 2000×19 QR takes 100 ms instead of 0.4 ms
+    with threadpool_limits(1, user_api="blas"):
+        W, diag, used = _closed_form(h_rows, robot.nq, rank, phi_b, method, expected_rank, trim)
+    est = split_with(W, phi_a, phi_b_val, u, diag)
+    est.inlier = used
+    return est
+
+
+def _closed_form(
+    h_rows: Array, n: int, rank: int | None, phi_b: str, method: str, expected_rank: int | None, trim: float
+) -> tuple[Array, RankDiagnosis, Array]:
+    """W̃, its diagnosis and the samples it was fitted to (robust to a few task outliers)."""
+    w = h_rows.shape[1]
     precision = 1e-15 if method == "svd" else 1e-8
     s_expected = expected_rank if phi_b.startswith("flat") else None
     sv, ut = left_singular_vectors(h_rows, method)
-    diag = diagnose_rank(sv, robot.nq, s_expected, rank, precision)
+    diag = diagnose_rank(sv, n, s_expected, rank, precision)
     used = np.ones(h_rows.shape[0], dtype=bool)
     W = ut[ut.shape[0] - diag.s_used :]
     if trim > 0:
@@ -229,11 +242,9 @@ def estimate_constraint(
         if not keep.all() and keep.sum() >= w:
             used = keep
             sv, ut = left_singular_vectors(h_rows[used], method)
-            diag = diagnose_rank(sv, robot.nq, s_expected, rank, precision)
+            diag = diagnose_rank(sv, n, s_expected, rank, precision)
             W = ut[ut.shape[0] - diag.s_used :]
-    est = split_with(W, phi_a, phi_b_val, u, diag)
-    est.inlier = used
-    return est
+    return W, diag, used
 
 
 def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array:

@@ -83,9 +83,13 @@ def main() -> None:
     a = np.random.default_rng(1).normal(size=(m, k))
     b = np.random.default_rng(2).normal(size=(k, tri))
     t_gemm = best(lambda: a @ b, args.repeat)
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1, user_api="blas"):
+        t_gemm1 = best(lambda: a @ b, args.repeat)
     print(f"\n# fit-policy, K = {k} samples, q = 7, M = {m} models, P = {p} wiping parameters")
     print(f"LWCPL fit (Ψ, R = ÑΨ, normal equations, {m} solves):  {t_fit:.3f} s")
-    print(f"one GEMM of the same FLOPs ({m}×{k} @ {k}×{tri}):       {t_gemm:.3f} s")
+    print(f"one GEMM of the same FLOPs ({m}×{k} @ {k}×{tri}):       {t_gemm:.3f} s threaded, {t_gemm1:.3f} s on one thread (as the fit)")
     print(f"receptive fields grown to coverage ≥ 0.7 (k-means):    {t_fields:.3f} s  -> {fit_receptive_fields(q, seed=0).n_models} models")
 
 

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.cluster.vq import kmeans2
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from threadpoolctl import threadpool_limits
 
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
@@ -143,11 +144,14 @@ def solve_local_models(r: Array, y: Array, weights: Array, *, ridge: float, chun
     w_t = np.ascontiguousarray(weights.T)
     tri = np.zeros((w_t.shape[0], iu[0].size))
     rhs = np.zeros((w_t.shape[0], p))
-    for lo in range(0, k, chunk):
-        rc = r[lo : lo + chunk]
-        g_k = np.matmul(np.swapaxes(rc, 1, 2), rc)[:, iu[0], iu[1]]
-        tri += w_t[:, lo : lo + chunk] @ g_k
-        rhs += w_t[:, lo : lo + chunk] @ np.matmul(y[lo : lo + chunk, None, :], rc)[:, 0]
+    # one BLAS thread: the thousands of tiny products spin threaded OpenBLAS, and on a busy
+    # 2-core machine even the big GEMM ran 2-3× slower threaded than on one thread (measured)
+    with threadpool_limits(1, user_api="blas"):
+        for lo in range(0, k, chunk):
+            rc = r[lo : lo + chunk]
+            g_k = np.matmul(np.swapaxes(rc, 1, 2), rc)[:, iu[0], iu[1]]
+            tri += w_t[:, lo : lo + chunk] @ g_k
+            rhs += w_t[:, lo : lo + chunk] @ np.matmul(y[lo : lo + chunk, None, :], rc)[:, 0]
     gram = np.zeros((w_t.shape[0], p, p))
     gram[:, iu[0], iu[1]] = tri
     gram[:, iu[1], iu[0]] = tri

@@ -190,11 +190,13 @@ def reproduce(
     steps: int,
     dt: float,
     phi_b: str = "flat",
+    max_speed: float = 1.5,
 ) -> Array:
     """Replay π̃ under an estimated constraint: u = Ã⁺b̃ + Ñπ̃ integrated from q0, shape (steps, n).
 
     Ã(x) = W̃_A Φ_A(x) and b̃(x) = W̃_b Φ_b(x) are evaluated at every new state, so this is
-    the closed loop the demonstration's own (estimated) task would give.
+    the closed loop the demonstration's own (estimated) task would give. Joint speeds are
+    clipped to ``max_speed`` rad/s, as a robot's would be.
     """
     from lwcpl_cli.constraints import null_space_projectors
     from lwcpl_cli.kinematics import tool_states
@@ -211,5 +213,6 @@ def reproduce(
         b = phi_bv @ W[:, w_a:].T
         task = np.linalg.lstsq(a[0], b[0], rcond=1e-8)[0]
         pi = policy.predict(q, centre=centre, radius=radius, states=st)
-        q = q + dt * (task + null_space_projectors(a)[0] @ pi[0])
+        u = task + null_space_projectors(a)[0] @ pi[0]
+        q = q + dt * u * min(1.0, max_speed / max(float(np.abs(u).max()), 1e-12))
     return path

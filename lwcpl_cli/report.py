@@ -39,7 +39,7 @@ def plot_spectra(path: Path, cs: Any) -> Path:
     return path
 
 
-def plot_paths(path: Path, cs: Any, policy: Any, robot: Any, names: list[str], phi_b: str, steps: int = 800) -> tuple[Path, dict[str, float]]:
+def plot_paths(path: Path, cs: Any, policy: Any, robot: Any, names: list[str], phi_b: str, steps: int = 600) -> tuple[Path, dict[str, float]]:
     """Demonstrated tool paths against paths reproduced by π̃ under each estimated constraint."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 4), squeeze=False)
@@ -57,7 +57,10 @@ def plot_paths(path: Path, cs: Any, policy: Any, robot: Any, names: list[str], p
         ax.plot((demo_p - c) @ e1 * 1e3, (demo_p - c) @ e2 * 1e3, lw=1, label="demonstrated")
         ax.plot((rep_p - c) @ e1 * 1e3, (rep_p - c) @ e2 * 1e3, lw=1, label="reproduced")
         r_rep = np.linalg.norm((rep_p - c) - np.outer((rep_p - c) @ d.circle.normal, d.circle.normal), axis=1)
-        errors[name] = float(np.mean(r_rep[k // 4 :]) / d.circle.radius - 1.0)
+        errors[name] = float(np.median(r_rep[k // 4 :]) / d.circle.radius - 1.0)
+        lim = 3 * d.circle.radius * 1e3  # a path that wanders off is shown leaving the frame
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
         ax.set_aspect("equal")
         ax.set_title(f"{name}" + (" (held out)" if name in getattr(policy, "held_out_", []) else ""))
         ax.set_xlabel("mm in the demonstrated plane")
@@ -109,7 +112,9 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
     rows = [[n, *(f"{m[k]:.4g}" for k in keys)] for n, m in ev["per_demo"].items()]
     rows.append(["**all evaluated**", *(f"**{ev['pooled'][k]:.4g}**" for k in keys)])
     lines += [_table(rows, ["demo", *keys]), "", "## Demonstrated and reproduced tool paths", "",
-              "Reproduced: u = Ã⁺b̃ + Ñπ̃ integrated from the demonstration's first state under its estimated constraint.", "",
+              "Reproduced: u = Ã⁺b̃ + Ñπ̃ integrated from the demonstration's first state under its estimated constraint "
+              "(kinematics only, joint speeds clipped at 1.5 rad/s). Median radius error of the reproduced path: "
+              + ", ".join(f"{n} {100 * e:+.0f} %" for n, e in radius_err.items()) + ".", "",
               f"![tool paths]({paths.name})", ""]
     for kind, r in sims.items():
         m = r.metrics.as_dict()

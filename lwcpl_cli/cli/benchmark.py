@@ -25,8 +25,14 @@ def benchmark(
     seed: common.Seed = 0,
     force: common.Force = False,
     json_out: common.Json = False,
+    quiet: common.Quiet = False,
+    verbose: common.Verbose = False,
 ) -> None:
-    """Reproduce Table I and Fig. 3 (LWCPL vs LWCCL vs DPL) and time the closed form."""
+    """Reproduce Table I and Fig. 3 (LWCPL vs LWCCL vs DPL) and time the closed form.
+
+    Example: lwcpl benchmark --trials 100 --jobs 2 -o benchmarks/results
+    """
+    common.set_verbosity(quiet, verbose)
     from lwcpl_cli.bench import report
     from lwcpl_cli.bench.runner import PARTS, run_benchmark
     from lwcpl_cli.bench.trials import TrialSettings

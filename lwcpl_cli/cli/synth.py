@@ -29,12 +29,17 @@ def synth(
     robot: common.Robot = "iiwa",
     force: common.Force = False,
     json_out: common.Json = False,
+    quiet: common.Quiet = False,
+    verbose: common.Verbose = False,
 ) -> None:
     """Generate wiping demonstrations on flat surfaces of random orientation, with ground truth.
 
     Writes one log per demonstration (human mode) or dataset.h5 (protocol mode), and
     truth.h5 for `lwcpl evaluate --truth`.
+
+    Example: lwcpl synth --out sample_logs --orientations 12 --seed 3
     """
+    common.set_verbosity(quiet, verbose)
     from lwcpl_cli.robots import load_robot
     from lwcpl_cli.synth.generate import MODES, synth_human, synth_protocol
     from lwcpl_cli.synth.human import HumanConfig

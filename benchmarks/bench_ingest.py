@@ -13,8 +13,8 @@ Figures:
   numpy, nothing kept) — the ceiling for any ingest that decodes with mcap;
 - ingest: ``lwcpl_cli.ingest.ingest_logs`` end to end (topic discovery, decode, clean,
   resample to 100 Hz, smooth, kinematics, crop, circle fit), in messages per second;
-- peak memory: max RSS of a fresh process that runs only the ingest (``resource``), next to
-  the RSS of the same process after imports.
+- peak memory: max RSS of a fresh process that runs the ingest and writes the dataset (with
+  provenance hashes), as ``lwcpl ingest`` does (``resource``), next to its RSS after imports.
 The machine is shared: figures are noisy; run twice and keep the better.
 """
 
@@ -98,7 +98,9 @@ def raw_decode(path: Path) -> tuple[int, float]:
 
 
 def _child(path: str) -> None:
-    """Run one ingest in this (fresh) process and print JSON figures."""
+    """Run one ingest, as ``lwcpl ingest`` does (dataset written), in this fresh process."""
+    from lwcpl_cli.artifacts.dataset import write_dataset
+    from lwcpl_cli.artifacts.hdf5 import provenance
     from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
     from lwcpl_cli.robots import load_robot
 
@@ -107,6 +109,9 @@ def _child(path: str) -> None:
     t = time.perf_counter()
     ds, report = ingest_logs([path], robot, IngestOptions())
     dt = time.perf_counter() - t
+    out = Path(path).with_suffix(".dataset.h5")
+    write_dataset(out, ds, force=True, provenance=provenance(inputs=[path], command="bench_ingest"))
+    out.unlink()
     r = report.demos[0]
     print(json.dumps({
         "seconds": dt, "messages": r.joint_messages + r.wrench_messages, "samples": ds.demos[0].n_samples,

@@ -3,8 +3,10 @@
 Notation: points p_i (K, 3) in metres; plane through the centroid c̄ with unit normal n
 (the singular vector of least variance); in-plane coordinates (a_i, b_i) on orthonormal
 e1, e2; the circle (centre c, radius R) minimises Σ (‖(a_i, b_i) − c‖ − R)² with
-``scipy.optimize.least_squares`` started from the algebraic (Kåsa) fit. The normal is
-oriented by the right-hand rule of the motion, so ``laps`` is positive.
+``scipy.optimize.least_squares`` started from the algebraic (Kåsa) fit, on at most
+``MAX_LS_POINTS`` evenly spaced points; residuals, RMS and laps are summed over all points
+in blocks (memory stays bounded on hour-long paths). The normal is oriented by the
+right-hand rule of the motion, so ``laps`` is positive.
 
 A path is refused (NotCircular) when it is too short, degenerate (on a line), not planar
 (RMS distance to the plane above ``max_plane_rms`` · R), not circular (RMS radial residual
@@ -12,6 +14,8 @@ above ``max_radial_rms`` · R), or covers less than ``min_laps``.
 """
 
 from __future__ import annotations
+
+from collections.abc import Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,13 +25,35 @@ from lwcpl_cli.artifacts.dataset import Circle
 from lwcpl_cli.ingest.errors import NotCircular
 
 F64 = NDArray[np.float64]
+MAX_LS_POINTS = 20_000  # the geometric refinement uses at most this many points
+BLOCK = 65_536  # rows per block when summing over a long path
 
 
 def plane_from_points(points: F64) -> tuple[F64, F64, F64]:
     """(centroid (3,), unit normal (3,), singular values (3,)) of points (K, 3)."""
+    centroid, axes, s = principal_axes(points)
+    return centroid, axes[2], s
+
+
+def principal_axes(points: F64) -> tuple[F64, F64, F64]:
+    """(centroid (3,), principal axes as rows (3, 3), singular values (3,), descending).
+
+    The SVD of the 3×3 scatter matrix of the centred points: the same axes as the thin
+    SVD of the (K, 3) points without its K×3 factor (memory per sample matters on long
+    logs); the squared conditioning is harmless for three well-scaled coordinates.
+    """
     centroid = points.mean(axis=0)
-    _, s, vt = np.linalg.svd(points - centroid, full_matrices=False)
-    return centroid, vt[2], s
+    scatter = np.zeros((3, 3))
+    for rel in _blocks(points, centroid):
+        scatter += rel.T @ rel
+    _, s2, vt = np.linalg.svd(scatter)
+    return centroid, vt, np.sqrt(np.maximum(s2, 0.0))
+
+
+def _blocks(points: F64, origin: F64, size: int = BLOCK) -> Iterator[F64]:
+    """``points - origin`` in blocks of rows (bounded temporaries on long paths)."""
+    for i in range(0, points.shape[0], size):
+        yield points[i : i + size] - origin
 
 
 def _kasa(a: F64, b: F64) -> tuple[float, float, float]:
@@ -60,12 +86,12 @@ def fit_circle(
         raise ValueError(f"expected points of shape (K, 3), got {p.shape}")
     if p.shape[0] < min_points or not np.isfinite(p).all():
         raise NotCircular(f"a circle needs at least {min_points} finite points, got {int(np.isfinite(p).all(axis=1).sum())}")
-    centroid, normal, s = plane_from_points(p)
-    if s[1] <= 1e-9 * max(s[0], 1e-300):
+    centroid, axes, s = principal_axes(p)
+    if s[1] <= 1e-6 * max(s[0], 1e-300):
         raise NotCircular("the path lies on a line (or a point): no circle to fit")
-    e1 = np.linalg.svd(p - centroid, full_matrices=False)[2][0]
+    e1, normal = axes[0], axes[2]
     e2 = np.cross(normal, e1)
-    rel = p - centroid
+    rel = p[:: max(1, p.shape[0] // MAX_LS_POINTS)] - centroid  # evenly spaced subset: as accurate, bounded memory
     a, b = rel @ e1, rel @ e2
     ca, cb, radius = _geometric(a, b, _kasa(a, b))
     return _checked(p, centroid, normal, e1, e2, (ca, cb, radius), (max_plane_rms, max_radial_rms, min_laps))
@@ -76,10 +102,18 @@ def _checked(
 ) -> Circle:
     ca, cb, radius = fit
     max_plane_rms, max_radial_rms, min_laps = limits
-    rel = p - centroid
-    a, b, h = rel @ e1 - ca, rel @ e2 - cb, rel @ normal
-    radial = np.hypot(a, b) - radius
-    plane_rms, radial_rms = float(np.sqrt(np.mean(h * h))), float(np.sqrt(np.mean(radial * radial)))
+    sum_h2 = sum_r2 = turn = 0.0
+    last: float | None = None
+    for rel in _blocks(p, centroid):
+        a, b, h = rel @ e1 - ca, rel @ e2 - cb, rel @ normal
+        radial = np.hypot(a, b) - radius
+        sum_h2, sum_r2 = sum_h2 + float(h @ h), sum_r2 + float(radial @ radial)
+        angle = np.arctan2(b, a)
+        step = np.diff(angle if last is None else np.concatenate([[last], angle]))
+        turn += float(np.sum((step + np.pi) % (2 * np.pi) - np.pi))  # wrapped steps: the unwrapped turn
+        last = float(angle[-1])
+    k = p.shape[0]
+    plane_rms, radial_rms = float(np.sqrt(sum_h2 / k)), float(np.sqrt(sum_r2 / k))
     if plane_rms > max_plane_rms * radius:
         raise NotCircular(
             f"the path is not planar: RMS distance to the best plane is {1e3 * plane_rms:.1f} mm, "
@@ -90,14 +124,13 @@ def _checked(
             f"the path is not circular: RMS radial residual {1e3 * radial_rms:.1f} mm is "
             f"{100 * radial_rms / radius:.0f} % of the radius {1e3 * radius:.1f} mm (limit {100 * max_radial_rms:.0f} %)"
         )
-    turn = float(np.sum(np.diff(np.unwrap(np.arctan2(b, a)))))
     if turn < 0:  # orient the normal by the motion (right-hand rule)
         normal, turn = -normal, -turn
     laps = turn / (2 * np.pi)
     if laps < min_laps:
         raise NotCircular(f"the path covers only {laps:.2f} laps of its circle (at least {min_laps:g} needed)")
     centre = centroid + ca * e1 + cb * e2
-    rms = float(np.sqrt(np.mean(h * h + radial * radial)))
+    rms = float(np.sqrt((sum_h2 + sum_r2) / k))
     return Circle(centre=centre, radius=radius, normal=normal, rms=rms, laps=laps)
 
 
@@ -133,8 +166,8 @@ def drifting_lap_radii(points: F64, rate_hz: float, max_period_s: float = 5.0) -
     Returns (radii (L,), period_s).
     """
     p = np.asarray(points, dtype=np.float64)
-    c, n, _ = plane_from_points(p)
-    e1 = np.linalg.svd(p - c, full_matrices=False)[2][0]
+    c, axes, _ = principal_axes(p)
+    n, e1 = axes[2], axes[0]
     ab = np.column_stack([(p - c) @ e1, (p - c) @ np.cross(n, e1)])
     spec = np.abs(np.fft.rfft(ab - ab.mean(axis=0), axis=0)).sum(axis=1)
     freqs = np.fft.rfftfreq(p.shape[0], 1.0 / rate_hz)

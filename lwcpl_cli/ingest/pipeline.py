@@ -252,15 +252,15 @@ def _finish_streams(source: LogSource, joints: JointSamples, wrench: WrenchSampl
 
 
 def _aligned(s: Streams) -> tuple[NDArray[np.int64], F64, F64 | None]:
+    """Grid indices, q and wrench on the grid points both streams cover (views, no copies)."""
     idx, q = s.joints.index, s.joints.values
     if s.wrench is None:
         return idx, q, None
     lo, hi = max(idx[0], s.wrench.index[0]), min(idx[-1], s.wrench.index[-1])
     if hi < lo:
         return idx, q, None
-    jm = (idx >= lo) & (idx <= hi)
-    wm = (s.wrench.index >= lo) & (s.wrench.index <= hi)
-    return idx[jm], q[jm], s.wrench.values[wm]
+    j0, w0, n = int(lo - idx[0]), int(lo - s.wrench.index[0]), int(hi - lo + 1)  # both grids are contiguous
+    return idx[j0 : j0 + n], q[j0 : j0 + n], s.wrench.values[w0 : w0 + n]
 
 
 def _demos_from_streams(s: Streams, robot: Robot, opts: IngestOptions, report: DemoReport, path: Path) -> list[tuple[Demo, DemoReport]]:
@@ -270,6 +270,8 @@ def _demos_from_streams(s: Streams, robot: Robot, opts: IngestOptions, report: D
         report.warnings.append("the wrench does not overlap the joint states in time: ignored")
     t = (idx * s.period_ns - s.t0_ns) / 1e9
     q, u = smooth(q_raw, opts.rate_hz, opts.smooth_s, opts.polyorder)
+    del q_raw
+    s.joints = Resampled(s.joints.index[:0], s.joints.values[:0])  # let the raw grid go: memory is per sample
     report.rate_hz, report.resampled = opts.rate_hz, int(q.shape[0])
     report.duration_s = float(t[-1])
     points = tool_positions(robot, q)

@@ -68,8 +68,7 @@ class StreamResampler:
         self._carry_t = np.full(self.n, np.iinfo(np.int64).min)  # last final entry per column
         self._carry_v = np.full(self.n, np.nan)
         self._next_index: int | None = None
-        self._out_i: list[I64] = []
-        self._out_v: list[F64] = []
+        self._out = _Growing(self.n)
         self._last_arrival: int | None = None
         self.first_ns: int | None = None
 
@@ -111,9 +110,7 @@ class StreamResampler:
         """Finalise everything pending; the stream's grid indices and values."""
         if self._newest is not None:
             self._finalise(self._newest)
-        if not self._out_i:
-            return Resampled(np.empty(0, dtype=np.int64), np.empty((0, self.n)))
-        return Resampled(np.concatenate(self._out_i), np.concatenate(self._out_v))
+        return self._out.result()
 
     # ------------------------------------------------------------ finalising
 
@@ -166,6 +163,30 @@ class StreamResampler:
             out[:, j] = np.interp(gt, xj, ys[j])
             if xj.size > 1:
                 self.counts.max_gap_s = max(self.counts.max_gap_s, float(np.diff(xj).max()) / 1e9)
-        self._out_i.append(grid)
-        self._out_v.append(out)
+        self._out.append(grid, out)
         self._next_index = last + 1
+
+
+class _Growing:
+    """Output arrays grown in place (``ndarray.resize`` → realloc, which large allocations
+    do by remapping pages): no concatenation at the end, so no second copy of the output."""
+
+    def __init__(self, n: int) -> None:
+        self.index = np.empty(0, dtype=np.int64)
+        self.values = np.empty((0, n))
+        self.size = 0
+
+    def append(self, index: I64, values: F64) -> None:
+        end = self.size + index.size
+        if end > self.index.shape[0]:
+            cap = max(end, self.index.shape[0] + max(self.index.shape[0] // 8, 65_536))  # overshoot <= 1/8
+            self.index.resize(cap, refcheck=False)
+            self.values.resize((cap, self.values.shape[1]), refcheck=False)
+        self.index[self.size : end] = index
+        self.values[self.size : end] = values
+        self.size = end
+
+    def result(self) -> Resampled:
+        self.index.resize(self.size, refcheck=False)
+        self.values.resize((self.size, self.values.shape[1]), refcheck=False)
+        return Resampled(self.index, self.values)

@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, Circle
+from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, Circle, read_circle, write_circle
 from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
 from lwcpl_cli.constraints import ConstraintEstimate, RankDiagnosis
 
@@ -65,9 +65,7 @@ def _write_demo(g: h5py.Group, d: DemoConstraint) -> None:
     g.attrs.update(rank=e.rank, s_auto=e.diagnosis.s_auto, gap_ratio=e.diagnosis.gap_ratio, w_a=e.w_a, source=d.source)
     set_attr(g, "warnings", list(e.warnings) or "[]")
     if d.circle is not None:
-        set_attr(g, "circle_centre", list(map(float, d.circle.centre)))
-        g.attrs["circle_radius"] = float(d.circle.radius)
-        set_attr(g, "circle_normal", list(map(float, d.circle.normal)))
+        write_circle(g, d.circle)
 
 
 def read_constraints(path: PathLike) -> ConstraintSet:
@@ -94,8 +92,4 @@ def _read_demo(name: str, g: h5py.Group) -> DemoConstraint:
     )
     est = ConstraintEstimate(W=arr["W"], w_a=int(get_attr(g, "w_a")), diagnosis=diag, A=arr["A"], b=arr["b"],
                              N=arr["N"], ns_u=arr["ns_u"], ts_u=arr["ts_u"], inlier=g["inlier"][()].astype(bool))
-    circle = None
-    if "circle_radius" in g.attrs:
-        circle = Circle(np.asarray(get_attr(g, "circle_centre"), float), float(get_attr(g, "circle_radius")),
-                        np.asarray(get_attr(g, "circle_normal"), float))
-    return DemoConstraint(name, arr["t"], arr["q"], arr["u"], est, circle, str(get_attr(g, "source", "")))
+    return DemoConstraint(name, arr["t"], arr["q"], arr["u"], est, read_circle(g), str(get_attr(g, "source", "")))

@@ -85,12 +85,28 @@ def _write_demo(g: h5py.Group, d: Demo) -> None:
     for key in ("source", "source_sha256", "rate_hz", "crop_start", "crop_end"):
         g.attrs[key] = getattr(d, key)
     if d.circle is not None:
-        c = d.circle
-        set_attr(g, "circle_centre", list(map(float, c.centre)))
-        g.attrs["circle_radius"] = float(c.radius)
-        set_attr(g, "circle_normal", list(map(float, c.normal)))
-        g.attrs["circle_rms"] = float(c.rms)
-        g.attrs["circle_laps"] = float(c.laps)
+        write_circle(g, d.circle)
+
+
+def write_circle(g: h5py.Group, c: Circle) -> None:
+    """The circle as ``circle_*`` attributes of a demonstration's group."""
+    set_attr(g, "circle_centre", list(map(float, c.centre)))
+    g.attrs["circle_radius"] = float(c.radius)
+    set_attr(g, "circle_normal", list(map(float, c.normal)))
+    g.attrs["circle_rms"] = float(c.rms)
+    g.attrs["circle_laps"] = float(c.laps)
+
+
+def read_circle(g: h5py.Group) -> Circle | None:
+    if "circle_radius" not in g.attrs:
+        return None
+    return Circle(
+        centre=np.asarray(get_attr(g, "circle_centre"), dtype=float),
+        radius=float(get_attr(g, "circle_radius")),
+        normal=np.asarray(get_attr(g, "circle_normal"), dtype=float),
+        rms=float(get_attr(g, "circle_rms", 0.0)),
+        laps=float(get_attr(g, "circle_laps", 0.0)),
+    )
 
 
 def read_dataset(path: PathLike) -> Dataset:
@@ -102,15 +118,7 @@ def read_dataset(path: PathLike) -> Dataset:
 
 
 def _read_demo(name: str, g: h5py.Group) -> Demo:
-    circle = None
-    if "circle_radius" in g.attrs:
-        circle = Circle(
-            centre=np.asarray(get_attr(g, "circle_centre"), dtype=float),
-            radius=float(get_attr(g, "circle_radius")),
-            normal=np.asarray(get_attr(g, "circle_normal"), dtype=float),
-            rms=float(get_attr(g, "circle_rms", 0.0)),
-            laps=float(get_attr(g, "circle_laps", 0.0)),
-        )
+    circle = read_circle(g)
     return Demo(
         name=name,
         t=g["t"][()],

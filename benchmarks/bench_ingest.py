@@ -16,6 +16,11 @@ Figures:
 - peak memory: max RSS of a fresh process that runs the ingest and writes the dataset (with
   provenance hashes), as ``lwcpl ingest`` does (``resource``), next to its RSS after imports.
 The machine is shared: figures are noisy; run twice and keep the better.
+
+Measured here (2 shared cores, 2026-12-12), ``--size-mb 1024``: 1024.8 MB, 15.68 M messages;
+raw decode 46,753 msgs/s; ingest 37,308 msgs/s (80 % of raw decode); peak RSS 440 MB
+(167 MB of it imports: numpy, scipy, pinocchio, mcap, rosbags), 784,000 samples at 100 Hz.
+Default 50 MB: ≈ 80 % of raw decode, ≈ 200 MB peak, under a minute.
 """
 
 from __future__ import annotations

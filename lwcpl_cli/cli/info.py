@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from lwcpl_cli.cli.common import Json, command, print_json, stdout, warn
+from lwcpl_cli.cli.common import Json, Quiet, Verbose, command, print_json, set_verbosity, state, stdout, warn
 from lwcpl_cli.errors import EXIT_DATA_LOSS
 from lwcpl_cli.logs.summary import LogSummary, summarize
 
@@ -17,12 +17,16 @@ LogArg = Annotated[Path, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag d
 
 
 @command
-def info(log: LogArg, json: Json = False) -> None:
-    """Topics, types, encodings, counts, duration, rates and joint names of a log."""
+def info(log: LogArg, json: Json = False, quiet: Quiet = False, verbose: Verbose = False) -> None:
+    """Topics, types, encodings, counts, duration, rates and joint names of a log.
+
+    Example: lwcpl info sample_logs/wipe_01.mcap --json
+    """
+    set_verbosity(quiet, verbose)
     summary = summarize(log)
     if json:
         print_json(summary.as_dict())
-    else:
+    elif not state.quiet:
         _print(summary)
     for w in summary.warnings:
         warn(w)

@@ -11,7 +11,23 @@ from rich.table import Table
 
 from lwcpl_cli.artifacts.dataset import write_dataset
 from lwcpl_cli.artifacts.hdf5 import check_output, provenance
-from lwcpl_cli.cli.common import Force, Json, Robot, TipFrame, ToolOffset, Urdf, command, print_json, state, stderr, stdout, warn
+from lwcpl_cli.cli.common import (
+    Force,
+    Json,
+    Quiet,
+    Robot,
+    TipFrame,
+    ToolOffset,
+    Urdf,
+    Verbose,
+    command,
+    print_json,
+    set_verbosity,
+    state,
+    stderr,
+    stdout,
+    warn,
+)
 from lwcpl_cli.errors import EXIT_DATA_LOSS
 from lwcpl_cli.ingest.pipeline import IngestOptions, IngestReport, ingest_logs
 from lwcpl_cli.robots import load_robot
@@ -42,8 +58,14 @@ def ingest(
     min_laps: Annotated[float, typer.Option("--min-laps", help="Refuse a circle fit on fewer laps than this.")] = 0.5,
     force: Force = False,
     json: Json = False,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ) -> None:
-    """Read joint states (and wrenches), clean, resample, smooth, differentiate, crop, fit circles."""
+    """Read joint states (and wrenches), clean, resample, smooth, differentiate, crop, fit circles.
+
+    Example: lwcpl ingest sample_logs/*.mcap -o dataset.h5
+    """
+    set_verbosity(quiet, verbose)
     out = check_output(output, force)
     model = load_robot(None if urdf else robot, urdf=urdf, tip_frame=tip_frame, tool_offset=(0.0, 0.0, tool_offset))
     opts = IngestOptions(
@@ -56,7 +78,7 @@ def ingest(
     write_dataset(out, ds, force=force, provenance=provenance(inputs=[p for p in logs if p.is_file()]))
     if json:
         print_json({"output": str(out), "demos": [d.as_dict() for d in report.demos]})
-    else:
+    elif not state.quiet:
         _print(report, out)
     _warnings(report)
 

@@ -51,11 +51,15 @@ class ReceptiveFields:
     def n_models(self) -> int:
         return int(self.centres.shape[0])
 
-    def weights(self, q: Array) -> Array:
-        """w_m(x_k), shape (K, M), the Mahalanobis distances expanded into two GEMMs."""
+    def distances(self, q: Array) -> Array:
+        """Squared Mahalanobis distances to every centre, shape (K, M), expanded into two GEMMs."""
         inv2 = 1.0 / self.widths**2
         d2 = (q * q) @ inv2.T - 2.0 * q @ (self.centres * inv2).T + np.sum(self.centres**2 * inv2, axis=1)
-        return np.exp(-0.5 * np.maximum(d2, 0.0))
+        return np.maximum(d2, 0.0)
+
+    def weights(self, q: Array) -> Array:
+        """w_m(x_k), shape (K, M)."""
+        return np.exp(-0.5 * self.distances(q))
 
     def coverage(self, q: Array) -> float:
         """The smallest, over samples, of the largest weight any model gives it."""
@@ -291,7 +295,7 @@ class LocallyWeightedPolicy:
         # far from every centre the normalised mix is 0/0: fall back to the nearest model
         far = total[:, 0] < 1e-300
         if far.any():
-            w[far] = np.eye(w.shape[1])[np.argmax(np.log(np.maximum(w[far], 1e-320)), axis=1)]
+            w[far] = np.eye(w.shape[1])[np.argmin(self.fields_.distances(q[far]), axis=1)]
             total = w.sum(axis=1, keepdims=True)
         mix = (w / total) @ self.params_
         return np.einsum("knp,kp->kn", psi, mix)

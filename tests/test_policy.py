@@ -111,3 +111,15 @@ def test_parameters_are_checked_by_fit(robot, train, kw, msg):
 def test_lwcpl_needs_projectors(robot, train):
     with pytest.raises(UsageError, match="method lwcpl needs the null-space projectors"):
         LocallyWeightedPolicy(robot).fit(train["q"], train["ns"], None, centre=train["centre"], radius=train["radius"])
+
+
+def test_far_from_every_field_uses_the_nearest_model(robot, train):
+    p = _fit(robot, train)
+    far = train["q"][:1] + 50.0  # every weight underflows to zero
+    assert p.fields_.weights(far).max() == 0.0
+    nearest = int(np.argmin(p.fields_.distances(far)))
+    only = LocallyWeightedPolicy(robot, regressors="wiping")
+    only.fields_ = ReceptiveFields(p.fields_.centres[nearest : nearest + 1], p.fields_.widths[nearest : nearest + 1])
+    only.params_ = p.params_[nearest : nearest + 1]
+    c, r = train["centre"][:1], train["radius"][:1]
+    np.testing.assert_allclose(p.predict(far, centre=c, radius=r), only.predict(far, centre=c, radius=r))

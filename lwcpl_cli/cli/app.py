@@ -50,7 +50,7 @@ def _register() -> None:
     app.command("ingest")(ingest.ingest)
     app.command("estimate-constraints")(estimate.estimate_constraints)
     app.command("fit-policy")(fit.fit_policy)
-    app.command("fit", hidden=True, help="Alias of fit-policy.")(fit.fit_policy)
+    app.command("fit", help="Alias of fit-policy.")(fit.fit_policy)
     app.command("evaluate")(evaluate.evaluate)
     app.command("simulate")(simulate.simulate)
     app.command("synth")(synth.synth)

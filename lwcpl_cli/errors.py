@@ -98,7 +98,3 @@ class GateFailed(LwcplError):
     """A quality threshold was exceeded."""
 
     exit_code = EXIT_GATE
-
-
-class DataLossWarning(UserWarning):
-    """Part of an input was unreadable; the rest was used."""

@@ -108,7 +108,3 @@ def command(fn: F) -> F:
 
 def _show_warning(message: Warning | str, category: type[Warning], *_: Any, **__: Any) -> None:
     warn(str(message))
-
-
-def not_built(name: str) -> typer.Exit:
-    return fail(f"`lwcpl {name}` is not built yet", 2)

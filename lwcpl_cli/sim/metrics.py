@@ -27,16 +27,16 @@ class FittedCircle:
 
 
 def fit_circle(points: Array) -> FittedCircle:
-    """Least-squares circle through ``points`` (K, 3): best plane by SVD, then Kåsa fit in it."""
-    mean = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - mean, full_matrices=False)
-    e1, e2, normal = vt[0], vt[1], vt[2]
-    xy = np.column_stack([(points - mean) @ e1, (points - mean) @ e2])
-    a = np.column_stack([2 * xy, np.ones(len(xy))])
-    sol, *_ = np.linalg.lstsq(a, (xy**2).sum(axis=1), rcond=None)
-    radius = float(np.sqrt(max(sol[2] + sol[0] ** 2 + sol[1] ** 2, 0.0)))
-    resid = np.linalg.norm(xy - sol[:2], axis=1) - radius
-    return FittedCircle(mean + sol[0] * e1 + sol[1] * e2, radius, normal, float(np.sqrt(np.mean(resid**2))))
+    """The circle of a simulated tool path (K, 3): ingest's fit (plane by SVD, then geometric
+    least squares), without its refusals — a run reports whatever path it made."""
+    from lwcpl_cli.ingest.errors import NotCircular
+    from lwcpl_cli.ingest.circle import fit_circle as fit_path
+
+    try:
+        c = fit_path(points, max_plane_rms=np.inf, max_radial_rms=np.inf, min_laps=-np.inf, min_points=3)
+    except NotCircular:
+        return FittedCircle(np.full(3, np.nan), np.nan, np.full(3, np.nan), np.nan)
+    return FittedCircle(c.centre, c.radius, c.normal, c.rms)
 
 
 def alignment_error_deg(rotation: Array, position: Array, surface: Surface) -> Array:

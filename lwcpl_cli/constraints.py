@@ -262,7 +262,9 @@ def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array
         for idx in np.array_split(np.arange(k), blocks):
             rest = np.ones(k, dtype=bool)
             rest[idx] = False
-            ut = left_singular_vectors(h_rows[rest], method)[1]
+            # through the Gram matrix: a candidate only has to rank the samples, and the
+            # refit on the inliers uses ``method``
+            ut = left_singular_vectors(h_rows[rest], "gram")[1]
             candidates.append(ut[ut.shape[0] - s :])
     scores = [float(np.median(np.linalg.norm(h_rows @ c.T, axis=1))) for c in candidates]
     return candidates[int(np.argmin(scores))]

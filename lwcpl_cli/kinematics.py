@@ -59,17 +59,14 @@ def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
     if n != robot.nq:
         raise ValueError(f"expected q with {robot.nq} columns, got {n}")
     model, data, fid = robot.model, robot.new_data(), robot.tool_frame_id
-    pos = np.empty((k, 3))
-    rot = np.empty((k, 3, 3))
+    pose = np.empty((k, 4, 4))
     jac = np.empty((k, 6, n))
     frame = pin.LOCAL_WORLD_ALIGNED
     oMf = data.oMf  # type: ignore[attr-defined]
     for i in range(k):  # pinocchio has no batched API; each call is ~1 µs of C++
         jac[i] = pin.computeFrameJacobian(model, data, q[i], fid, frame)
-        m = oMf[fid]
-        pos[i] = m.translation
-        rot[i] = m.rotation
-    return ToolStates(pos, rot, jac)
+        pose[i] = oMf[fid].homogeneous  # one copy instead of two (translation, rotation)
+    return ToolStates(np.ascontiguousarray(pose[:, :3, 3]), np.ascontiguousarray(pose[:, :3, :3]), jac)
 
 
 def tool_point_jacobian(states: ToolStates) -> NDArray[np.float64]:

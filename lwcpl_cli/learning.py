@@ -169,14 +169,8 @@ def truth_at(truth: Any, d: DemoConstraint) -> dict[str, Array]:
         return {"pi": tr.pi, "ns": tr.ns, "N": tr.N}
     if d.t[0] < tr.t[0] - 1e-6 or d.t[-1] > tr.t[-1] + 1e-6:
         raise UsageError(f"demo {d.name!r} spans {d.t[0]:.3f}-{d.t[-1]:.3f} s, outside its truth ({tr.t[0]:.3f}-{tr.t[-1]:.3f} s)")
-    return {k: _interp(d.t, tr.t, getattr(tr, k)) for k in ("pi", "ns", "N")}
-
-
-def _interp(t: Array, tp: Array, fp: Array) -> Array:
-    flat = fp.reshape(fp.shape[0], -1)
-    idx = np.clip(np.searchsorted(tp, t) - 1, 0, len(tp) - 2)
-    a = ((t - tp[idx]) / (tp[idx + 1] - tp[idx]))[:, None]
-    return ((1 - a) * flat[idx] + a * flat[idx + 1]).reshape((t.shape[0], *fp.shape[1:]))
+    at = tr.at(d.t)
+    return {k: at[k] for k in ("pi", "ns", "N")}
 
 
 def reproduce(
@@ -204,11 +198,11 @@ def reproduce(
 
     q = np.asarray(q0, dtype=float).reshape(1, -1).copy()
     path = np.empty((steps, q.shape[1]))
-    w_a = 9
     for i in range(steps):  # a closed loop: each step needs the state the last one produced
         path[i] = q[0]
         st = tool_states(robot, q)
         phi_a, phi_bv = constraint_regressors(st, q, phi_b)
+        w_a = phi_a.shape[1]
         a = np.einsum("sa,kan->ksn", W[:, :w_a], phi_a)
         b = phi_bv @ W[:, w_a:].T
         task = np.linalg.lstsq(a[0], b[0], rcond=1e-8)[0]

@@ -9,6 +9,7 @@ import numpy as np
 
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.learning import reproduce
+from lwcpl_cli.sim.plot import surface_axes
 
 
 def _pyplot() -> Any:
@@ -52,7 +53,7 @@ def plot_paths(path: Path, cs: Any, policy: Any, robot: Any, names: list[str], p
                         steps=k, dt=dt, phi_b=phi_b)
         demo_p = tool_states(robot, d.q[:k]).position
         rep_p = tool_states(robot, rep).position
-        e1, e2 = _plane_axes(d.circle.normal)
+        e1, e2 = surface_axes(np.asarray(d.circle.normal, float) / np.linalg.norm(d.circle.normal))
         c = d.circle.centre
         ax.plot((demo_p - c) @ e1 * 1e3, (demo_p - c) @ e2 * 1e3, lw=1, label="demonstrated")
         ax.plot((rep_p - c) @ e1 * 1e3, (rep_p - c) @ e2 * 1e3, lw=1, label="reproduced")
@@ -69,14 +70,6 @@ def plot_paths(path: Path, cs: Any, policy: Any, robot: Any, names: list[str], p
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path, errors
-
-
-def _plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = np.asarray(normal, float) / np.linalg.norm(normal)
-    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(n, a)
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(n, e1)
 
 
 def _table(rows: list[list[str]], head: list[str]) -> str:

@@ -14,7 +14,7 @@ every array) and the derived arrays consistent to rounding.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import h5py
@@ -78,17 +78,7 @@ class DemoTruth:
         """The same demonstration restricted to samples ``index``."""
         arrays = {key: getattr(self, key)[index] for key in ("t", *PER_SAMPLE)}
         contact = None if self.in_contact is None else self.in_contact[index]
-        return DemoTruth(
-            **arrays,
-            surface_normal=self.surface_normal,
-            surface_point=self.surface_point,
-            circle_centre=self.circle_centre,
-            circle_radius=self.circle_radius,
-            in_contact=contact,
-            roll=self.roll,
-            pitch=self.pitch,
-            log=self.log,
-        )
+        return replace(self, **arrays, in_contact=contact)
 
 
 @dataclass

@@ -248,22 +248,21 @@ def _write_bag(path: Path, streams: list[Stream], compression: str) -> None:
     w = Writer(path)
     if comp != "none":
         w.set_compression(Writer.CompressionFormat[comp.upper()])
-    w.open()
-    try:
-        conns = [w.add_connection(s.topic, s.typename, typestore=ros.typestore(1)) for s in streams]
-        for i, row, t in _merged(streams):
-            w.write(conns[i], t, _payload(streams[i], row))
-    finally:
-        w.close()
+    _fill_rosbags(w, streams, ros_version=1)
 
 
 def _write_rosbag2(path: Path, streams: list[Stream], storage: str) -> None:
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     w = Writer(path, version=9, storage_plugin=StoragePlugin[storage])
+    _fill_rosbags(w, streams, ros_version=2)
+
+
+def _fill_rosbags(w: Any, streams: list[Stream], ros_version: int) -> None:
+    """Write every stream's messages, merged in time, through a rosbags writer (ROS 1 or 2)."""
     w.open()
     try:
-        conns = [w.add_connection(s.topic, s.typename, typestore=ros.typestore(2)) for s in streams]
+        conns = [w.add_connection(s.topic, s.typename, typestore=ros.typestore(ros_version)) for s in streams]
         for i, row, t in _merged(streams):
             w.write(conns[i], t, _payload(streams[i], row))
     finally:

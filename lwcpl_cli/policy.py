@@ -30,6 +30,9 @@ from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
 METHODS = ("lwcpl", "lwccl", "dpl")
+#: a state whose largest receptive-field weight is below this is ≈3 widths from every
+#: centre (exp(−½·3.03²)): π̃ there is extrapolated beyond the demonstrations
+FAR_WEIGHT = 0.01
 
 
 @dataclass(frozen=True)
@@ -61,9 +64,13 @@ class ReceptiveFields:
         """w_m(x_k), shape (K, M)."""
         return np.exp(-0.5 * self.distances(q))
 
+    def support(self, q: Array) -> Array:
+        """The largest weight any model gives each sample, shape (K,)."""
+        return self.weights(np.atleast_2d(q)).max(axis=1)
+
     def coverage(self, q: Array) -> float:
         """The smallest, over samples, of the largest weight any model gives it."""
-        return float(self.weights(q).max(axis=1).min())
+        return float(self.support(q).min())
 
 
 def fit_receptive_fields(

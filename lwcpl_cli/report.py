@@ -9,6 +9,7 @@ import numpy as np
 
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.learning import reproduce
+from lwcpl_cli.policy import FAR_WEIGHT
 from lwcpl_cli.sim.plot import surface_axes
 
 
@@ -40,11 +41,18 @@ def plot_spectra(path: Path, cs: Any) -> Path:
     return path
 
 
-def plot_paths(path: Path, cs: Any, policy: Any, robot: Any, names: list[str], phi_b: str, steps: int = 600) -> tuple[Path, dict[str, float]]:
-    """Demonstrated tool paths against paths reproduced by π̃ under each estimated constraint."""
+def plot_paths(
+    path: Path, cs: Any, policy: Any, robot: Any, names: list[str], phi_b: str, steps: int = 600
+) -> tuple[Path, dict[str, float], dict[str, float | None]]:
+    """Demonstrated tool paths against paths reproduced by π̃ under each estimated constraint.
+
+    Returns the PNG, each path's median radius error (fraction) and the time (s) at which the
+    reproduction left the policy's receptive fields (None if it never did).
+    """
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 4), squeeze=False)
     errors: dict[str, float] = {}
+    left: dict[str, float | None] = {}
     for ax, name in zip(axes[0], names):
         d = next(x for x in cs.demos if x.name == name)
         dt = float(np.median(np.diff(d.t)))
@@ -59,17 +67,33 @@ def plot_paths(path: Path, cs: Any, policy: Any, robot: Any, names: list[str], p
         ax.plot((rep_p - c) @ e1 * 1e3, (rep_p - c) @ e2 * 1e3, lw=1, label="reproduced")
         r_rep = np.linalg.norm((rep_p - c) - np.outer((rep_p - c) @ d.circle.normal, d.circle.normal), axis=1)
         errors[name] = float(np.median(r_rep[k // 4 :]) / d.circle.radius - 1.0)
+        far = np.flatnonzero(policy.fields_.support(rep) < FAR_WEIGHT)
+        left[name] = float(far[0] * dt) if far.size else None
+        if far.size:
+            x = rep_p[far[0]] - c
+            ax.plot([x @ e1 * 1e3], [x @ e2 * 1e3], "kx", label="left the receptive fields")
         lim = 3 * d.circle.radius * 1e3  # a path that wanders off is shown leaving the frame
         ax.set_xlim(-lim, lim)
         ax.set_ylim(-lim, lim)
         ax.set_aspect("equal")
         ax.set_title(f"{name}" + (" (held out)" if name in getattr(policy, "held_out_", []) else ""))
         ax.set_xlabel("mm in the demonstrated plane")
-    axes[0][0].legend(fontsize=7)
+    for ax in axes[0]:
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return path, errors
+    return path, errors, left
+
+
+def _left_note(left: dict[str, float | None]) -> str:
+    gone = {n: t for n, t in left.items() if t is not None}
+    if not gone:
+        return ""
+    where = ", ".join(f"{n} after {t:.1f} s" for n, t in gone.items())
+    return (f" Left the policy's receptive fields (largest weight < {FAR_WEIGHT:g}, ≈3 widths from every centre): "
+            f"{where}; from there π̃ is extrapolated beyond the demonstrations and the path is not to be trusted "
+            "(the demonstrations do not cover that orientation's postures well enough).")
 
 
 def _table(rows: list[list[str]], head: list[str]) -> str:
@@ -82,8 +106,9 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
     """Write ``out/report.md`` and its PNGs; record the figures in ``res.figures``."""
     spectra = plot_spectra(out / "spectra.png", cs)
     shown = [holdout[0], *[n for n in cs.names() if n not in holdout][:2]]
-    paths, radius_err = plot_paths(out / "paths.png", cs, policy, robot, shown, phi_b)
+    paths, radius_err, left = plot_paths(out / "paths.png", cs, policy, robot, shown, phi_b)
     res.figures["reproduction_radius_error"] = radius_err
+    res.figures["reproduction_left_fields_s"] = left
     ev = res.figures["evaluation"]
     lines = [
         "# lwcpl pipeline report",
@@ -107,7 +132,7 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
     lines += [_table(rows, ["demo", *keys]), "", "## Demonstrated and reproduced tool paths", "",
               "Reproduced: u = Ã⁺b̃ + Ñπ̃ integrated from the demonstration's first state under its estimated constraint "
               "(kinematics only, joint speeds clipped at 1.5 rad/s). Median radius error of the reproduced path: "
-              + ", ".join(f"{n} {100 * e:+.0f} %" for n, e in radius_err.items()) + ".", "",
+              + ", ".join(f"{n} {100 * e:+.0f} %" for n, e in radius_err.items()) + "." + _left_note(left), "",
               f"![tool paths]({paths.name})", ""]
     for kind, r in sims.items():
         m = r.metrics.as_dict()
@@ -116,6 +141,7 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
                           ["alignment error mean / max", f"{m['alignment_mean_deg']:.3f}° / {m['alignment_max_deg']:.3f}°"],
                           ["normal force", f"{m['force_mean']:.2f} ± {m['force_std']:.2f} N ({m['force_error_pct']:+.2f} %)"],
                           ["circle radius fitted / asked", f"{100 * m['circle_radius']:.2f} / {100 * m['circle_radius_asked']:.2f} cm"],
+                          ["inside the policy's receptive fields", f"{100 * m['in_fields_fraction']:.1f} % of the steps"],
                           ["real-time factor", f"{m['real_time_factor']:.1f}×"]], ["figure", "value"]),
                   "", f"![simulation {kind}](sim_{kind}.png)", ""]
     path = out / "report.md"

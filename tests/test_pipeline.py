@@ -57,3 +57,18 @@ def test_failing_step_reports_its_name_and_code(tmp_path):
     assert r.exit_code == 2
     assert r.stderr.startswith("lwcpl: error: pipeline step 'ingest' failed: ")
     assert not (tmp_path / "run" / "dataset.h5").exists()
+
+
+def test_report_says_where_a_reproduction_leaves_the_receptive_fields(run_dir):
+    out, res = run_dir
+    left = res["figures"]["reproduction_left_fields_s"]
+    assert set(left) == {"wipe_12", "wipe_01", "wipe_02"}
+    assert left["wipe_01"] is None and left["wipe_02"] is None  # training demonstrations stay inside
+    report = (out / "report.md").read_text()
+    for name, t in left.items():
+        if t is not None:
+            assert f"{name} after {t:.1f} s" in report
+        else:
+            assert f"{name} after" not in report
+    for kind in ("flat", "cylinder"):
+        assert 0.0 <= res["figures"]["simulation"][kind]["in_fields_fraction"] <= 1.0

@@ -123,3 +123,15 @@ def test_far_from_every_field_uses_the_nearest_model(robot, train):
     only.params_ = p.params_[nearest : nearest + 1]
     c, r = train["centre"][:1], train["radius"][:1]
     np.testing.assert_allclose(p.predict(far, centre=c, radius=r), only.predict(far, centre=c, radius=r))
+
+
+def test_support_is_the_largest_weight_and_far_weight_is_three_widths():
+    from lwcpl_cli.policy import FAR_WEIGHT
+
+    fields = ReceptiveFields(np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[1.0, 2.0], [1.0, 2.0]]))
+    q = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 2.0 * 3.0349], [5.0, 40.0]])
+    s = fields.support(q)
+    assert s[:2] == pytest.approx([1.0, 1.0])
+    assert s[2] == pytest.approx(FAR_WEIGHT, rel=1e-3)  # 3.03 widths along the wide dimension
+    assert s[3] < 1e-80 and s.shape == (4,)
+    assert fields.coverage(q) == s.min()

@@ -216,3 +216,20 @@ def test_policy_of_another_robot_is_refused(learned: dict, tmp_path: Path) -> No
         load_sim_policy(p)
     r = _cli("simulate", p, "--duration", "0.5")
     assert r.exit_code == 4 and "learned for robot 'panda'" in r.stderr
+
+
+def test_replay_far_from_the_receptive_fields_is_reported(learned: dict) -> None:
+    from lwcpl_cli.policy import ReceptiveFields
+    from lwcpl_cli.sim.replay import build_config
+    from lwcpl_cli.sim.run import simulate
+
+    policy, robot = load_sim_policy(learned["policy"])
+    opts = ReplayOptions(roll=UNSEEN[0], pitch=UNSEEN[1], duration=1.0)
+    config = build_config(opts, policy, robot)
+    inside = simulate(robot, policy, config).metrics.in_fields_fraction
+    assert 0.0 < inside <= 1.0
+    f = policy.fields_
+    policy.fields_ = ReceptiveFields(f.centres + 10 * f.widths, f.widths)  # every centre 10 widths away
+    with pytest.warns(UserWarning, match=r"100.0 % of the steps after first contact were far from every receptive field"):
+        res = simulate(robot, policy, config)
+    assert res.metrics.in_fields_fraction == 0.0

@@ -243,3 +243,25 @@ def test_simulation_artifact_is_validated(tmp_path: Path) -> None:
         f.attrs["schema_version"] = 99
     with pytest.raises(ArtifactError, match="schema_version 99"):
         read_simulation(tmp_path / "s.h5")
+
+
+def test_fraction_inside_the_receptive_fields_counts_steps_after_first_contact() -> None:
+    from lwcpl_cli.sim.metrics import compute_metrics
+
+    s = make_surface("flat", np.zeros(3), [0, 0, 1])
+    k = 40
+    rot = np.tile(np.diag([1.0, -1.0, -1.0]), (k, 1, 1))  # tool z pointing down onto the surface
+    ang = np.linspace(0, 4 * np.pi, k)
+    pos = np.stack([0.05 * np.cos(ang), 0.05 * np.sin(ang), np.zeros(k)], axis=1)
+    rec = {"t": np.arange(k) * 0.1, "position": pos, "rotation": rot, "wrench": np.tile([0, 0, 10.0, 0, 0, 0], (k, 1)),
+           "contact": np.ones(k, bool)}
+    support = np.where(np.arange(k) < 30, 0.5, 1e-3)  # the last 10 steps are far from every field
+    kw = dict(first=10, force_target=10.0, centre=np.zeros(3), radius=0.05, settle_s=0.0, wall_seconds=1.0)
+    assert compute_metrics(rec, s, support=support, **kw).in_fields_fraction == pytest.approx(20 / 30)
+    assert np.isnan(compute_metrics(rec, s, **kw).in_fields_fraction)  # a policy without fields
+
+
+def test_stand_in_policy_has_no_fields_to_leave() -> None:
+    s = make_surface("flat", tool_states(ROBOT, Q_HOME[None]).position[0], [0, 0, 1])
+    res = simulate(ROBOT, CirclePolicy(ROBOT, Q_HOME), SimulationConfig(surface=s, duration=0.5))
+    assert np.isnan(res.metrics.in_fields_fraction)

@@ -129,6 +129,7 @@ def _report(result: Any, written: list[Path], json_out: bool) -> None:
         ("normal force", f"{m['force_mean']:.3f} ± {m['force_std']:.3f} N (target {m['force_target']:g}, {m['force_error_pct']:+.2f} %)"),
         ("circle radius fitted / asked", f"{100 * m['circle_radius']:.2f} / {100 * m['circle_radius_asked']:.2f} cm ({m['circle_radius_error_pct']:+.1f} %)"),
         ("circle centre offset", f"{1000 * m['circle_centre_offset']:.1f} mm"),
+        ("inside the policy's receptive fields", f"{100 * m['in_fields_fraction']:.1f} % of the steps"),
         ("real-time factor", f"{m['real_time_factor']:.1f}× ({m['steps']} steps in {m['wall_seconds']:.2f} s)"),
     ]
     for name, value in rows:

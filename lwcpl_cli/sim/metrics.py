@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.policy import FAR_WEIGHT
 from lwcpl_cli.sim.surfaces import Surface
 
 Array = NDArray[np.float64]
@@ -68,6 +69,9 @@ class Metrics:
     wall_seconds: float
     real_time_factor: float
     settle_s: float
+    # steps after first contact inside the policy's receptive fields (largest weight ≥
+    # policy.FAR_WEIGHT); NaN for a policy without fields
+    in_fields_fraction: float = float("nan")
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -115,8 +119,11 @@ def compute_metrics(
     radius: float,
     settle_s: float,
     wall_seconds: float,
+    support: Array | None = None,
 ) -> Metrics:
     """Metrics of record ``rec`` (keys t, position, rotation, wrench, contact) after step ``first``.
+
+    ``support`` (K,) is the policy's largest receptive-field weight at each step, if it has fields.
 
     Contact is judged over every step after first contact; force and alignment over the steps
     after ``settle_s`` more seconds; the circle over the second half of the in-contact time.
@@ -150,6 +157,7 @@ def compute_metrics(
         wall_seconds=float(wall_seconds),
         real_time_factor=float(sim_s / wall_seconds) if wall_seconds > 0 else float("inf"),
         settle_s=float(settle_s),
+        in_fields_fraction=float("nan") if support is None else float(np.mean(support[after] >= FAR_WEIGHT)),
     )
 
 

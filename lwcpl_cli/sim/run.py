@@ -152,10 +152,16 @@ def simulate(
         wall = time.perf_counter() - wall
     if loop.first < 0:
         raise _never_reached(config, rec)
-    result = _result(robot, config, rec, loop, wall)
+    result = _result(robot, config, rec, loop, wall, policy)
     if result.metrics.contact_fraction < 0.995:
         warnings.warn(
             f"the tool lost contact in {100 * (1 - result.metrics.contact_fraction):.1f} % of the steps after first contact",
+            stacklevel=2,
+        )
+    if result.metrics.in_fields_fraction < 1.0:
+        warnings.warn(
+            f"{100 * (1 - result.metrics.in_fields_fraction):.1f} % of the steps after first contact were far from every "
+            "receptive field of the policy (weight < 0.01): π̃ was extrapolated beyond the demonstrations there",
             stacklevel=2,
         )
     return result
@@ -221,11 +227,15 @@ def _never_reached(config: SimulationConfig, rec: _Recorder) -> SimulationError:
     )
 
 
-def _result(robot: Robot, config: SimulationConfig, rec: _Recorder, loop: _Loop, wall: float) -> SimulationResult:
+def _result(
+    robot: Robot, config: SimulationConfig, rec: _Recorder, loop: _Loop, wall: float, policy: NullSpacePolicy | None
+) -> SimulationResult:
     arrays = {"t": rec.t, "position": rec.position, "rotation": rec.rotation, "wrench": rec.wrench, "contact": rec.points > 0}
+    fields = getattr(policy, "fields_", None)
     metrics = compute_metrics(
         arrays, config.surface, first=loop.first, force_target=config.controller.force_target,
         centre=loop.centre, radius=loop.radius, settle_s=config.settle_s, wall_seconds=wall,
+        support=None if fields is None else fields.support(rec.q),
     )
     return SimulationResult(
         t=rec.t, q=rec.q, u=rec.u, position=rec.position, rotation=rec.rotation, wrench=rec.wrench,

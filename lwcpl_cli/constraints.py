@@ -9,7 +9,7 @@ W̃ is known only up to an invertible s × s mixing; Ñ does not depend on it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +26,11 @@ Array = NDArray[np.float64]
 CLEAR_GAP = 10.0
 #: a sample whose task residual ‖W̃ H_k‖ exceeds this many medians is an outlier
 TRIM_FACTOR = 10.0
+#: two halves of a demonstration whose Ñ differ by more than this (largest entry) do not
+#: determine the constraint
+STABLE = 0.1
+#: σ_min/σ_max of W̃_A below this: a row of W̃ hardly involves Φ_A u
+WEAK_ROW = 0.05
 METHODS = ("svd", "gram")
 
 
@@ -38,6 +43,13 @@ class RankDiagnosis:
     gap_ratio: float  # σ_{w-s} / σ_{w-s+1} at the automatic cut
     s_used: int
     warnings: list[str] = field(default_factory=list)
+    # largest |Ñ_a − Ñ_b| between the estimates from two interleaved halves of the samples
+    # (None: too few samples to split); a ground-truth-free check that the data fix Ñ
+    stability: float | None = None
+    # σ_min/σ_max of W̃_A (rows of W̃ orthonormal): near 0 when a "constraint" row is a
+    # relation among the Φ_b regressors alone, which no action has to satisfy
+    w_a_ratio: float | None = None
+    notes: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -221,6 +233,11 @@ def estimate_constraint(
     # spin and a 2000×19 QR takes 100 ms instead of 0.4 ms
     with threadpool_limits(1, user_api="blas"):
         W, diag, used = _closed_form(h_rows, robot.nq, rank, phi_b, method, expected_rank, trim)
+        # by the SVD even with --svd gram: the Gram matrix's squared conditioning blurs the
+        # halves of noisy data (measured: twice the false alarms on the benchmark protocol)
+        stability = split_half_stability(h_rows[used], phi_a[used], diag.s_used, "svd")
+    sv_a = np.linalg.svd(W[:, : phi_a.shape[1]], compute_uv=False)
+    diag = judge_stability(diag, stability, float(sv_a[-1] / max(sv_a[0], 1e-300)))
     est = split_with(W, phi_a, phi_b_val, u, diag)
     est.inlier = used
     return est
@@ -245,6 +262,63 @@ def _closed_form(
             diag = diagnose_rank(sv, n, s_expected, rank, precision)
             W = ut[ut.shape[0] - diag.s_used :]
     return W, diag, used
+
+
+def split_half_stability(h_rows: Array, phi_a: Array, s: int, method: str = "svd", blocks: int = 16, probes: int = 100) -> float | None:
+    """Largest |Ñ_a − Ñ_b| over up to ``probes`` samples, Ñ_a and Ñ_b estimated from the even
+    and the odd of ``blocks`` contiguous blocks of the samples (None when a half would hold
+    fewer than 2w samples).
+
+    Each half spans the whole demonstration, so both see the same kinds of motion; if the
+    data determine the constraint the two agree to the noise, if not (no spectral gap above
+    the noise) they pick different near-null directions of H.
+    """
+    k, w = h_rows.shape
+    if k < 4 * w:
+        return None
+    half = (np.arange(k) * blocks // k) % 2 == 0
+    probe = np.linspace(0, k - 1, min(probes, k)).astype(int)
+    w_a = phi_a.shape[1]
+    projectors = []
+    for rows in (half, ~half):
+        ut = left_singular_vectors(h_rows[rows], method)[1]
+        W = np.linalg.qr(ut[ut.shape[0] - s :].T)[0].T
+        projectors.append(null_space_projectors(np.einsum("sa,kan->ksn", W[:, :w_a], phi_a[probe])))
+    return float(np.abs(projectors[0] - projectors[1]).max())
+
+
+def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_ratio: float | None = None) -> RankDiagnosis:
+    """Warn when the halves disagree or a row hardly involves Φ_A u; otherwise a weak
+    spectral gap is only a note.
+
+    The two checks catch different failures: noise that fills the gap makes the halves pick
+    different directions; a noise-free relation among the Φ_b columns is picked by both.
+    """
+    warnings_, notes = list(diag.warnings), list(diag.notes)
+    weak_row = w_a_ratio is not None and w_a_ratio < WEAK_ROW
+    if weak_row:
+        warnings_.append(
+            f"a constraint row hardly involves the actions (σ_min/σ_max of W̃_A = {w_a_ratio:.2g}): it is a relation "
+            "among the Φ_b regressors, not a constraint on the motion, and Ñ is wrong; smooth u (ingest --smooth), "
+            "record a demonstration that leaves and re-enters the task, or give --rank"
+        )
+    if stability is None:
+        return replace(diag, warnings=warnings_, w_a_ratio=w_a_ratio)
+    if stability > STABLE:
+        warnings_.append(
+            f"Ñ is poorly determined: two interleaved halves of the demonstration give null-space projectors that "
+            f"differ by up to {stability:.2g}; smooth u (ingest --smooth), record a longer demonstration that leaves "
+            "and re-enters the task, or check the regressors"
+        )
+    elif diag.gap_ratio < CLEAR_GAP and not weak_row:
+        # the spectrum alone would alarm; the data still fix Ñ, so say so without a warning
+        weak = [m for m in warnings_ if m.startswith("no clear gap") or m.startswith("using s =")]
+        warnings_ = [m for m in warnings_ if m not in weak]
+        notes.append(
+            f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}), "
+            f"but two interleaved halves of the demonstration agree on Ñ to {stability:.2g}; s = {diag.s_used}"
+        )
+    return replace(diag, warnings=warnings_, notes=notes, stability=stability, w_a_ratio=w_a_ratio)
 
 
 def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array:

@@ -112,7 +112,9 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
     res.files.update(files)
     res.figures["evaluation"] = {"demos": ev.demos, "pooled": ev.pooled, "per_demo": ev.per_demo, "truth": str(truth_path) if truth_path else None}
     res.figures["constraints"] = [
-        {"demo": d.name, "rank": d.estimate.rank, "s_auto": d.estimate.diagnosis.s_auto, "warnings": d.estimate.warnings}
+        {"demo": d.name, "rank": d.estimate.rank, "s_auto": d.estimate.diagnosis.s_auto,
+         "gap_ratio": d.estimate.diagnosis.gap_ratio, "stability": d.estimate.diagnosis.stability,
+         "warnings": d.estimate.warnings, "notes": d.estimate.diagnosis.notes}
         for d in cs.demos
     ]
     sims: dict[str, Any] = {}

@@ -118,8 +118,14 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
         "",
         "## Constraints (closed form)",
         "",
-        _table([[c["demo"], str(c["rank"]), str(c["s_auto"]), "; ".join(c["warnings"]) or "-"] for c in res.figures["constraints"]],
-               ["demo", "s used", "s at largest gap", "diagnostics"]),
+        _table([[c["demo"], str(c["rank"]), str(c["s_auto"]), f"{c['gap_ratio']:.3g}",
+                 "–" if c["stability"] is None else f"{c['stability']:.2g}",
+                 "; ".join(f"**{w}**" for w in c["warnings"]) or "-"] for c in res.figures["constraints"]],
+               ["demo", "s used", "s at largest gap", "gap ratio", "halves ΔÑ", "warnings"]),
+        "",
+        "halves ΔÑ: the largest difference between the Ñ estimated from two interleaved halves of the demonstration's "
+        "samples, a check that needs no ground truth; above 0.1 the demonstration does not determine its constraint. "
+        "A gap ratio below 10 with agreeing halves is noisy but sufficient data.",
         "",
         f"![singular value spectra]({spectra.name})",
         "",
@@ -141,7 +147,7 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
                           ["alignment error mean / max", f"{m['alignment_mean_deg']:.3f}° / {m['alignment_max_deg']:.3f}°"],
                           ["normal force", f"{m['force_mean']:.2f} ± {m['force_std']:.2f} N ({m['force_error_pct']:+.2f} %)"],
                           ["circle radius fitted / asked", f"{100 * m['circle_radius']:.2f} / {100 * m['circle_radius_asked']:.2f} cm"],
-                          ["inside the policy's receptive fields", f"{100 * m['in_fields_fraction']:.1f} % of the steps"],
+                          ["inside the policy's receptive fields", "–" if m["in_fields_fraction"] is None else f"{100 * m['in_fields_fraction']:.1f} % of the steps"],
                           ["real-time factor", f"{m['real_time_factor']:.1f}×"]], ["figure", "value"]),
                   "", f"![simulation {kind}](sim_{kind}.png)", ""]
     path = out / "report.md"

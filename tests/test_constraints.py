@@ -127,3 +127,42 @@ def test_task_outliers_are_trimmed(robot, demo):
 
 def test_clean_data_trims_nothing(robot, truth_demos):
     assert all(estimate_constraint(robot, d.q, d.u).trimmed == 0 for d in truth_demos)
+
+
+def test_halves_agree_and_every_row_involves_the_actions_on_clean_data(robot, truth_demos):
+    for d in truth_demos:
+        diag = estimate_constraint(robot, d.q, d.u).diagnosis
+        assert diag.stability is not None and diag.stability < 1e-8
+        assert diag.w_a_ratio is not None and diag.w_a_ratio > 0.5
+
+
+def test_task_noise_that_breaks_n_is_flagged_without_ground_truth(robot):
+    # the benchmark protocol's data under 2 % task-space noise: the closed form loses Ñ
+    # (benchmarks/results/README.md); the estimate must say so from the data alone
+    from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
+
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=4, configs=8), seed=5)
+    ds = observe(truth, 0.02, seed=5, noise_parts="task")
+    for name, t in truth.demos.items():
+        d = ds.demo(name)
+        est = estimate_constraint(robot, d.q, d.u)
+        assert np.abs(est.N - t.N).max() > 0.1, name  # genuinely broken
+        assert any(w.startswith(("Ñ is poorly determined", "a constraint row hardly involves")) for w in est.warnings), name
+
+
+def test_a_weak_gap_with_agreeing_halves_is_a_note_not_a_warning():
+    from lwcpl_cli.constraints import RankDiagnosis, diagnose_rank, judge_stability
+
+    sv = np.array([10.0, 5.0, 3.0, 2.0, 1.0, 0.5, 0.2, 0.1])  # no ratio ≥ 10 anywhere
+    diag = diagnose_rank(sv, 7, 3, None)
+    assert any(w.startswith("no clear gap") for w in diag.warnings)
+    calm = judge_stability(diag, 0.004, 0.8)
+    assert calm.warnings == [] and calm.stability == 0.004
+    assert calm.notes == [f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = "
+                          f"{diag.s_auto}), but two interleaved halves of the demonstration agree on Ñ to 0.004; s = 3"]
+    loud = judge_stability(diag, 0.6, 0.8)
+    assert loud.notes == [] and loud.warnings[-1].startswith(
+        "Ñ is poorly determined: two interleaved halves of the demonstration give null-space projectors that differ by up to 0.6")
+    weak = judge_stability(RankDiagnosis(sv, 3, 100.0, 3), 0.0, 0.01)
+    assert len(weak.warnings) == 1 and weak.warnings[0].startswith("a constraint row hardly involves the actions")
+    assert judge_stability(RankDiagnosis(sv, 3, 100.0, 3), None, 0.9).warnings == []

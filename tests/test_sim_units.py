@@ -258,10 +258,10 @@ def test_fraction_inside_the_receptive_fields_counts_steps_after_first_contact()
     support = np.where(np.arange(k) < 30, 0.5, 1e-3)  # the last 10 steps are far from every field
     kw = dict(first=10, force_target=10.0, centre=np.zeros(3), radius=0.05, settle_s=0.0, wall_seconds=1.0)
     assert compute_metrics(rec, s, support=support, **kw).in_fields_fraction == pytest.approx(20 / 30)
-    assert np.isnan(compute_metrics(rec, s, **kw).in_fields_fraction)  # a policy without fields
+    assert compute_metrics(rec, s, **kw).in_fields_fraction is None  # a policy without fields
 
 
 def test_stand_in_policy_has_no_fields_to_leave() -> None:
     s = make_surface("flat", tool_states(ROBOT, Q_HOME[None]).position[0], [0, 0, 1])
     res = simulate(ROBOT, CirclePolicy(ROBOT, Q_HOME), SimulationConfig(surface=s, duration=0.5))
-    assert np.isnan(res.metrics.in_fields_fraction)
+    assert res.metrics.in_fields_fraction is None

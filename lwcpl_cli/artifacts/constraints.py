@@ -64,6 +64,10 @@ def _write_demo(g: h5py.Group, d: DemoConstraint) -> None:
     g.create_dataset("inlier", data=inlier.astype(np.uint8))
     g.attrs.update(rank=e.rank, s_auto=e.diagnosis.s_auto, gap_ratio=e.diagnosis.gap_ratio, w_a=e.w_a, source=d.source)
     set_attr(g, "warnings", list(e.warnings) or "[]")
+    set_attr(g, "notes", list(e.diagnosis.notes) or "[]")
+    for key in ("stability", "w_a_ratio"):
+        value = getattr(e.diagnosis, key)
+        g.attrs[key] = float("nan") if value is None else float(value)
     if d.circle is not None:
         write_circle(g, d.circle)
 
@@ -89,7 +93,15 @@ def _read_demo(name: str, g: h5py.Group) -> DemoConstraint:
         gap_ratio=float(get_attr(g, "gap_ratio")),
         s_used=int(get_attr(g, "rank")),
         warnings=list(get_attr(g, "warnings") or []),
+        stability=_optional_float(get_attr(g, "stability")),
+        w_a_ratio=_optional_float(get_attr(g, "w_a_ratio")),
+        notes=list(get_attr(g, "notes") or []),
     )
     est = ConstraintEstimate(W=arr["W"], w_a=int(get_attr(g, "w_a")), diagnosis=diag, A=arr["A"], b=arr["b"],
                              N=arr["N"], ns_u=arr["ns_u"], ts_u=arr["ts_u"], inlier=g["inlier"][()].astype(bool))
     return DemoConstraint(name, arr["t"], arr["q"], arr["u"], est, read_circle(g), str(get_attr(g, "source", "")))
+
+
+def _optional_float(value: Any) -> float | None:
+    """An attribute written as NaN for "not computed" (or absent, in older artifacts)."""
+    return None if value is None or not np.isfinite(float(value)) else float(value)

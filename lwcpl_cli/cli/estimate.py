@@ -44,6 +44,8 @@ def estimate_constraints(
     for r in rows:
         for w in r["warnings"]:
             common.warn(f"{r['demo']}: {w}")
+        for n in r["notes"]:
+            common.detail(f"{r['demo']}: {n}")
     if json_out:
         common.print_json({"output": str(output), "demos": rows})
     elif not common.state.quiet:
@@ -69,17 +71,24 @@ def summary(cs: ConstraintSet) -> list[dict[str, Any]]:
             "sigma_below_cut": float(sv[w - s]),
             "sigma_min": float(sv[-1]),
             "singular_values": sv.tolist(),
+            "stability": e.diagnosis.stability,
+            "w_a_ratio": e.diagnosis.w_a_ratio,
             "warnings": list(e.warnings),
+            "notes": list(e.diagnosis.notes),
         })
     return rows
 
 
 def _table(rows: list[dict[str, Any]]) -> Table:
     t = Table(title="constraint estimates (closed form)")
-    for col in ("demo", "samples", "trimmed", "w", "s", "auto s", "σ above cut", "σ below cut", "σ min", "gap", "warnings"):
+    for col in ("demo", "samples", "trimmed", "w", "s", "auto s", "σ above cut", "σ below cut", "σ min", "gap",
+                "halves ΔÑ", "warnings"):
         t.add_column(col, justify="left" if col in ("demo", "warnings") else "right")
     for r in rows:
+        stab = "–" if r["stability"] is None else f"{r['stability']:.2g}"
         t.add_row(r["demo"], str(r["samples"]), str(r["trimmed"]), str(r["w"]), str(r["rank"]), str(r["s_auto"]),
                   f"{r['sigma_above_cut']:.3g}", f"{r['sigma_below_cut']:.3g}", f"{r['sigma_min']:.3g}",
-                  f"{r['gap_ratio']:.3g}", str(len(r["warnings"])) if r["warnings"] else "")
+                  f"{r['gap_ratio']:.3g}", stab, str(len(r["warnings"])) if r["warnings"] else "")
+    t.caption = ("halves ΔÑ: largest |Ñ| difference between the estimates from two interleaved halves of the "
+                 "samples; above 0.1 the demonstration does not determine its constraint")
     return t

@@ -111,6 +111,10 @@ def _run(policy: Path, opts: Any) -> Any:
     return res
 
 
+def _share(fraction: float | None) -> str:
+    return "– (the policy has no receptive fields)" if fraction is None else f"{100 * fraction:.1f} % of the steps"
+
+
 def _report(result: Any, written: list[Path], json_out: bool) -> None:
     m = result.metrics.as_dict()
     if json_out:
@@ -129,7 +133,7 @@ def _report(result: Any, written: list[Path], json_out: bool) -> None:
         ("normal force", f"{m['force_mean']:.3f} ± {m['force_std']:.3f} N (target {m['force_target']:g}, {m['force_error_pct']:+.2f} %)"),
         ("circle radius fitted / asked", f"{100 * m['circle_radius']:.2f} / {100 * m['circle_radius_asked']:.2f} cm ({m['circle_radius_error_pct']:+.1f} %)"),
         ("circle centre offset", f"{1000 * m['circle_centre_offset']:.1f} mm"),
-        ("inside the policy's receptive fields", f"{100 * m['in_fields_fraction']:.1f} % of the steps"),
+        ("inside the policy's receptive fields", _share(m['in_fields_fraction'])),
         ("real-time factor", f"{m['real_time_factor']:.1f}× ({m['steps']} steps in {m['wall_seconds']:.2f} s)"),
     ]
     for name, value in rows:

@@ -70,8 +70,8 @@ class Metrics:
     real_time_factor: float
     settle_s: float
     # steps after first contact inside the policy's receptive fields (largest weight ≥
-    # policy.FAR_WEIGHT); NaN for a policy without fields
-    in_fields_fraction: float = float("nan")
+    # policy.FAR_WEIGHT); None for a policy without fields
+    in_fields_fraction: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -157,7 +157,7 @@ def compute_metrics(
         wall_seconds=float(wall_seconds),
         real_time_factor=float(sim_s / wall_seconds) if wall_seconds > 0 else float("inf"),
         settle_s=float(settle_s),
-        in_fields_fraction=float("nan") if support is None else float(np.mean(support[after] >= FAR_WEIGHT)),
+        in_fields_fraction=None if support is None else float(np.mean(support[after] >= FAR_WEIGHT)),
     )
 
 

@@ -158,9 +158,12 @@ def simulate(
             f"the tool lost contact in {100 * (1 - result.metrics.contact_fraction):.1f} % of the steps after first contact",
             stacklevel=2,
         )
-    if result.metrics.in_fields_fraction < 1.0:
+    # a replay partly outside the fields is common on new surfaces (the force task holds the
+    # tool, the table shows the share); mostly outside, the policy is not the demonstrated one
+    inside = result.metrics.in_fields_fraction
+    if inside is not None and inside < 0.5:
         warnings.warn(
-            f"{100 * (1 - result.metrics.in_fields_fraction):.1f} % of the steps after first contact were far from every "
+            f"{100 * (1 - inside):.1f} % of the steps after first contact were far from every "
             "receptive field of the policy (weight < 0.01): π̃ was extrapolated beyond the demonstrations there",
             stacklevel=2,
         )

@@ -22,6 +22,10 @@ Prints, on the benchmark's own protocol (lwcpl_cli.synth.protocol, same trial se
    sample_logs mode: 15-17 s of contact with alignment corrections throughout), on the
    contact samples 0.5 s clear of touch-down and lift-off, at the same task noise.
 
+5. the ground-truth-free checks of every estimate (split-half ΔÑ > 0.1, or a row of W̃ with
+   no Φ_A part) against the truth: on the Fig. 3 protocol at 0–20 % task noise, and on
+   sample_logs ingested with and without the Savitzky–Golay smoothing.
+
 Nothing here is timed; it takes about a minute.
 """
 
@@ -163,6 +167,47 @@ def task_noise_human(robot, trials: int, seed: int) -> None:
     print()
 
 
+FLAGS = ("Ñ is poorly determined", "a constraint row hardly involves")
+
+
+def _tally(pairs: list[tuple[bool, bool]]) -> str:
+    bad = sum(b for b, _ in pairs)
+    caught = sum(b and f for b, f in pairs)
+    alarms = sum(f and not b for b, f in pairs)
+    return f"{bad} broken (max‖Ñ−N‖ > 0.1), {caught} of them flagged; {len(pairs) - bad} good, {alarms} of them flagged"
+
+
+def checks_against_truth(robot, trials: int, seed: int) -> None:
+    from pathlib import Path
+
+    from lwcpl_cli.artifacts.truth import read_truth
+    from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+
+    print("5. ground-truth-free checks (split-half ΔÑ, Φ_A share of W̃'s rows) against the truth")
+    pairs = []
+    for trial in range(min(trials, 3)):
+        s = T.trial_seed(seed, trial, 1012)
+        truth = simulate_protocol(robot, ProtocolConfig(orientations=12), s)
+        for level in (0.0, 0.0001, 0.001, 0.02, 0.2):
+            ds = observe(truth, level, s, noise_parts="task")
+            for name, d in truth.demos.items():
+                obs = ds.demo(name)
+                est = estimate_constraint(robot, obs.q, obs.u)
+                pairs.append((np.abs(est.N - d.N).max() > 0.1, any(w.startswith(FLAGS) for w in est.warnings)))
+    print(f"   protocol, task noise 0-20 %: {_tally(pairs)}")
+    logs = Path(__file__).resolve().parents[1] / "sample_logs"
+    truth = read_truth(logs / "truth.h5")
+    for smooth in (0.15, 0.0):
+        ds, _ = ingest_logs(sorted(logs.glob("*.mcap")), robot, IngestOptions(smooth_s=smooth))
+        pairs = []
+        for d in ds.demos:
+            est = estimate_constraint(robot, d.q, d.u)
+            err = np.abs(est.N - truth.demos[d.name].at(d.t)["N"]).max()
+            pairs.append((err > 0.1, any(w.startswith(FLAGS) for w in est.warnings)))
+        print(f"   sample_logs, ingest --smooth {smooth:g}: {_tally(pairs)}")
+    print()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=5)
@@ -173,6 +218,7 @@ def main() -> None:
     lwccl_solvers(robot, args.trials, args.seed, T.TrialSettings())
     task_noise_protocol(robot, args.trials, args.seed)
     task_noise_human(robot, args.trials, args.seed)
+    checks_against_truth(robot, args.trials, args.seed)
 
 
 if __name__ == "__main__":

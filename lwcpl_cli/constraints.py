@@ -209,12 +209,15 @@ def estimate_constraint(
     states: ToolStates | None = None,
     expected_rank: int | None = 3,
     trim: float = 0.05,
+    check: bool = True,
     name: str = "demonstration",
 ) -> ConstraintEstimate:
     """Closed-form constraint estimate of one demonstration (q, u: shape (K, n)).
 
     ``trim`` is the largest fraction of samples that may be dropped as outliers of the task
-    (0 keeps every sample); the split is still computed for every sample.
+    (0 keeps every sample); the split is still computed for every sample. ``check`` runs the
+    ground-truth-free checks (split-half stability, Φ_A share of W̃'s rows; ≈1 ms at K = 2000);
+    ``trim=0, check=False`` is the paper's bare closed form.
     """
     q = np.asarray(q, dtype=float)
     u = np.asarray(u, dtype=float)
@@ -235,9 +238,10 @@ def estimate_constraint(
         W, diag, used = _closed_form(h_rows, robot.nq, rank, phi_b, method, expected_rank, trim)
         # by the SVD even with --svd gram: the Gram matrix's squared conditioning blurs the
         # halves of noisy data (measured: twice the false alarms on the benchmark protocol)
-        stability = split_half_stability(h_rows[used], phi_a[used], diag.s_used, "svd")
-    sv_a = np.linalg.svd(W[:, : phi_a.shape[1]], compute_uv=False)
-    diag = judge_stability(diag, stability, float(sv_a[-1] / max(sv_a[0], 1e-300)))
+        stability = split_half_stability(h_rows[used], phi_a[used], diag.s_used, "svd") if check else None
+    if check:
+        sv_a = np.linalg.svd(W[:, : phi_a.shape[1]], compute_uv=False)
+        diag = judge_stability(diag, stability, float(sv_a[-1] / max(sv_a[0], 1e-300)))
     est = split_with(W, phi_a, phi_b_val, u, diag)
     est.inlier = used
     return est

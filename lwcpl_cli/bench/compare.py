@@ -38,8 +38,10 @@ def compare_estimators(sizes: tuple[int, ...], *, seed: int = 0, starts: int = 3
     for k in sizes:
         q, u, ns, n_true = d.q[:k], d.u[:k], d.ns[:k], d.N[:k]
         states = tool_states(robot, q)  # kinematics shared: both estimators timed on the same Φ_A
-        # the paper's closed form: one SVD of H (no outlier trimming, which the tool adds by default)
-        t_cf, est = _best_time(lambda q=q, u=u, st=states: estimate_constraint(robot, q, u, rank=3, states=st, trim=0.0))
+        # the paper's closed form: one SVD of H (no outlier trimming and no self-checks, which
+        # the tool adds by default)
+        t_cf, est = _best_time(lambda q=q, u=u, st=states: estimate_constraint(robot, q, u, rank=3, states=st, trim=0.0,
+                                                                                 check=False))
         phi_a = tool_point_jacobian(states)
         for data_name, data in (("ns", ns), ("u", u)):
             fits = [fit_nonconvex(phi_a, data, 3, rng) for _ in range(starts)]

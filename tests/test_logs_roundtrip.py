@@ -74,3 +74,19 @@ def test_header_time_source_uses_the_stamps(tmp_path: Path, reference) -> None: 
     assert by_header.q.shape == by_log.q.shape
     assert not np.allclose(by_header.q, by_log.q, atol=1e-9)  # the jitter changed the samples
     np.testing.assert_allclose(by_header.q, by_log.q, atol=2e-3)
+
+
+@pytest.mark.parametrize("fmt", ALL)
+def test_every_format_reads_the_same_time_window(tmp_path: Path, fmt: str) -> None:
+    # the window is handed to the reader (indexed MCAP and bags skip what lies outside)
+    log = demo_log()
+    path = write_log(tmp_path / "log", log, format=fmt)
+    start_s, end_s = 2.0, 7.0
+    ds, report = ingest_logs([path], iiwa(), IngestOptions(start=start_s, end=end_s, crop=False, circle=False))
+    t0 = int(log.t_ns[0])
+    inside = (log.t_ns >= t0 + 2_000_000_000) & (log.t_ns < t0 + 7_000_000_000)
+    assert report.demos[0].joint_messages == int(inside.sum())
+    w_inside = (log.wrench_t_ns >= t0 + 2_000_000_000) & (log.wrench_t_ns < t0 + 7_000_000_000)
+    assert report.demos[0].wrench_messages == int(w_inside.sum())
+    d = ds.demos[0]
+    assert d.t[0] >= 0.0 and d.t[-1] - d.t[0] <= end_s - start_s

@@ -189,7 +189,9 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     header = opts.time_source == "header"
     joints = JointSamples(robot.joint_names, StreamResampler(robot.nq, period, window, "joint states"), use_header=header)
     wrench = WrenchSamples(StreamResampler(6, period, window, "wrench"), use_header=header) if wt else None
-    total = sum(c.count for c in source.channels() if c.topic in (jt, wt))
+    # with a time window the share of the messages it holds is not known up front
+    windowed = opts.start is not None or opts.end is not None
+    total = 0 if windowed else sum(c.count for c in source.channels() if c.topic in (jt, wt))
     _pump(source, [t for t in (jt, wt) if t], jt, joints, wrench, opts, report, progress, total)
     if report.joint_messages == 0:
         raise EmptyLog(f"no joint-state messages on {jt} in the chosen time window", path=report.source)
@@ -206,19 +208,21 @@ def _window(opts: IngestOptions, first_ns: int) -> tuple[int | None, int | None]
     return bound(opts.start), bound(opts.end)
 
 
+def _first_log_ns(source: LogSource, topics: list[str]) -> int:
+    """Log time of the first message on ``topics`` (the origin of relative --start/--end)."""
+    for m in source.iter_messages(topics, decode=False):
+        return m.log_ns
+    return 0  # no messages at all: the caller reports the empty log
+
+
 def _pump(
     source: LogSource, topics: list[str], jt: str, joints: JointSamples, wrench: WrenchSamples | None,
     opts: IngestOptions, report: DemoReport, progress: Progress | None, total: int,
 ) -> None:
-    lo = hi = None
-    first: int | None = None
+    lo, hi = _window(opts, _first_log_ns(source, topics)) if (opts.start is not None or opts.end is not None) else (None, None)
     n_j = n_w = 0
-    for m in source.iter_messages(topics):
-        if first is None:
-            first = m.log_ns
-            lo, hi = _window(opts, first)
-        if (lo is not None and m.log_ns < lo) or (hi is not None and m.log_ns >= hi):
-            continue
+    # the window goes to the reader: an indexed MCAP or a bag reads only the chunks it overlaps
+    for m in source.iter_messages(topics, lo, hi):
         if m.topic == jt:
             joints.add(m.log_ns, m.msg)
             n_j += 1

@@ -128,7 +128,7 @@ class McapSource:
         self._fh.seek(0)
         reader = SeekingReader(self._fh, validate_crcs=False)
         try:
-            yield from reader.iter_messages(topics=topics, start_time=start_ns, end_time=end_ns)
+            yield from reader.iter_messages(topics=topics, starting_at=start_ns, ending_before=end_ns)
         except _READ_ERRORS as exc:  # a damaged chunk in an indexed file: keep what came before
             self.loss = DataLoss(reason=f"damaged ({type(exc).__name__}: {exc})", bytes_intact=0, bytes_total=self.size)
 

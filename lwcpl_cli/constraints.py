@@ -29,8 +29,9 @@ TRIM_FACTOR = 10.0
 #: two halves of a demonstration whose Ñ differ by more than this (largest entry) do not
 #: determine the constraint
 STABLE = 0.1
-#: σ_min/σ_max of W̃_A below this: a row of W̃ hardly involves Φ_A u
-WEAK_ROW = 0.05
+#: σ_min of W̃_A (rows of W̃ orthonormal) below this: some constraint row hardly involves
+#: Φ_A u (the flat task's true rows have 1/√(1 + Kp²) = 0.196 at Kp = 5)
+WEAK_ROW = 0.02
 METHODS = ("svd", "gram")
 
 
@@ -46,9 +47,9 @@ class RankDiagnosis:
     # largest |Ñ_a − Ñ_b| between the estimates from two interleaved halves of the samples
     # (None: too few samples to split); a ground-truth-free check that the data fix Ñ
     stability: float | None = None
-    # σ_min/σ_max of W̃_A (rows of W̃ orthonormal): near 0 when a "constraint" row is a
-    # relation among the Φ_b regressors alone, which no action has to satisfy
-    w_a_ratio: float | None = None
+    # σ_min of W̃_A, W̃'s rows orthonormal: near 0 when a "constraint" row is a relation
+    # among the Φ_b regressors alone, which no action has to satisfy
+    w_a_min: float | None = None
     notes: list[str] = field(default_factory=list)
 
 
@@ -239,9 +240,8 @@ def estimate_constraint(
         # by the SVD even with --svd gram: the Gram matrix's squared conditioning blurs the
         # halves of noisy data (measured: twice the false alarms on the benchmark protocol)
         stability = split_half_stability(h_rows[used], phi_a[used], diag.s_used, "svd") if check else None
-    if check:
-        sv_a = np.linalg.svd(W[:, : phi_a.shape[1]], compute_uv=False)
-        diag = judge_stability(diag, stability, float(sv_a[-1] / max(sv_a[0], 1e-300)))
+    if check:  # W̃'s rows are right singular vectors: orthonormal
+        diag = judge_stability(diag, stability, float(np.linalg.svd(W[:, : phi_a.shape[1]], compute_uv=False)[-1]))
     est = split_with(W, phi_a, phi_b_val, u, diag)
     est.inlier = used
     return est
@@ -291,7 +291,7 @@ def split_half_stability(h_rows: Array, phi_a: Array, s: int, method: str = "svd
     return float(np.abs(projectors[0] - projectors[1]).max())
 
 
-def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_ratio: float | None = None) -> RankDiagnosis:
+def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float | None = None) -> RankDiagnosis:
     """Warn when the halves disagree or a row hardly involves Φ_A u; otherwise a weak
     spectral gap is only a note.
 
@@ -299,15 +299,15 @@ def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_ratio: flo
     different directions; a noise-free relation among the Φ_b columns is picked by both.
     """
     warnings_, notes = list(diag.warnings), list(diag.notes)
-    weak_row = w_a_ratio is not None and w_a_ratio < WEAK_ROW
+    weak_row = w_a_min is not None and w_a_min < WEAK_ROW
     if weak_row:
         warnings_.append(
-            f"a constraint row hardly involves the actions (σ_min/σ_max of W̃_A = {w_a_ratio:.2g}): it is a relation "
+            f"a constraint row hardly involves the actions (σ_min of W̃_A = {w_a_min:.2g}, rows orthonormal): it is a relation "
             "among the Φ_b regressors, not a constraint on the motion, and Ñ is wrong; smooth u (ingest --smooth), "
             "record a demonstration that leaves and re-enters the task, or give --rank"
         )
     if stability is None:
-        return replace(diag, warnings=warnings_, w_a_ratio=w_a_ratio)
+        return replace(diag, warnings=warnings_, w_a_min=w_a_min)
     if stability > STABLE:
         warnings_.append(
             f"Ñ is poorly determined: two interleaved halves of the demonstration give null-space projectors that "
@@ -322,7 +322,7 @@ def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_ratio: flo
             f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}), "
             f"but two interleaved halves of the demonstration agree on Ñ to {stability:.2g}; s = {diag.s_used}"
         )
-    return replace(diag, warnings=warnings_, notes=notes, stability=stability, w_a_ratio=w_a_ratio)
+    return replace(diag, warnings=warnings_, notes=notes, stability=stability, w_a_min=w_a_min)
 
 
 def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array:

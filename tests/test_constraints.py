@@ -133,7 +133,7 @@ def test_halves_agree_and_every_row_involves_the_actions_on_clean_data(robot, tr
     for d in truth_demos:
         diag = estimate_constraint(robot, d.q, d.u).diagnosis
         assert diag.stability is not None and diag.stability < 1e-8
-        assert diag.w_a_ratio is not None and diag.w_a_ratio > 0.5
+        assert diag.w_a_min is not None and diag.w_a_min > 0.1  # 1/√(1 + Kp²) = 0.196 for the flat task
 
 
 def test_task_noise_that_breaks_n_is_flagged_without_ground_truth(robot):
@@ -156,13 +156,13 @@ def test_a_weak_gap_with_agreeing_halves_is_a_note_not_a_warning():
     sv = np.array([10.0, 5.0, 3.0, 2.0, 1.0, 0.5, 0.2, 0.1])  # no ratio ≥ 10 anywhere
     diag = diagnose_rank(sv, 7, 3, None)
     assert any(w.startswith("no clear gap") for w in diag.warnings)
-    calm = judge_stability(diag, 0.004, 0.8)
+    calm = judge_stability(diag, 0.004, 0.19)
     assert calm.warnings == [] and calm.stability == 0.004
     assert calm.notes == [f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = "
                           f"{diag.s_auto}), but two interleaved halves of the demonstration agree on Ñ to 0.004; s = 3"]
-    loud = judge_stability(diag, 0.6, 0.8)
+    loud = judge_stability(diag, 0.6, 0.19)
     assert loud.notes == [] and loud.warnings[-1].startswith(
         "Ñ is poorly determined: two interleaved halves of the demonstration give null-space projectors that differ by up to 0.6")
-    weak = judge_stability(RankDiagnosis(sv, 3, 100.0, 3), 0.0, 0.01)
+    weak = judge_stability(RankDiagnosis(sv, 3, 100.0, 3), 0.0, 0.005)
     assert len(weak.warnings) == 1 and weak.warnings[0].startswith("a constraint row hardly involves the actions")
-    assert judge_stability(RankDiagnosis(sv, 3, 100.0, 3), None, 0.9).warnings == []
+    assert judge_stability(RankDiagnosis(sv, 3, 100.0, 3), None, 0.19).warnings == []

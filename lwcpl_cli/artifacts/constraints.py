@@ -65,7 +65,7 @@ def _write_demo(g: h5py.Group, d: DemoConstraint) -> None:
     g.attrs.update(rank=e.rank, s_auto=e.diagnosis.s_auto, gap_ratio=e.diagnosis.gap_ratio, w_a=e.w_a, source=d.source)
     set_attr(g, "warnings", list(e.warnings) or "[]")
     set_attr(g, "notes", list(e.diagnosis.notes) or "[]")
-    for key in ("stability", "w_a_ratio"):
+    for key in ("stability", "w_a_min"):
         value = getattr(e.diagnosis, key)
         g.attrs[key] = float("nan") if value is None else float(value)
     if d.circle is not None:
@@ -94,7 +94,7 @@ def _read_demo(name: str, g: h5py.Group) -> DemoConstraint:
         s_used=int(get_attr(g, "rank")),
         warnings=list(get_attr(g, "warnings") or []),
         stability=_optional_float(get_attr(g, "stability")),
-        w_a_ratio=_optional_float(get_attr(g, "w_a_ratio")),
+        w_a_min=_optional_float(get_attr(g, "w_a_min")),
         notes=list(get_attr(g, "notes") or []),
     )
     est = ConstraintEstimate(W=arr["W"], w_a=int(get_attr(g, "w_a")), diagnosis=diag, A=arr["A"], b=arr["b"],

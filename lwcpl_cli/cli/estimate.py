@@ -72,7 +72,7 @@ def summary(cs: ConstraintSet) -> list[dict[str, Any]]:
             "sigma_min": float(sv[-1]),
             "singular_values": sv.tolist(),
             "stability": e.diagnosis.stability,
-            "w_a_ratio": e.diagnosis.w_a_ratio,
+            "w_a_min": e.diagnosis.w_a_min,
             "warnings": list(e.warnings),
             "notes": list(e.diagnosis.notes),
         })

@@ -251,21 +251,34 @@ def _closed_form(
     h_rows: Array, n: int, rank: int | None, phi_b: str, method: str, expected_rank: int | None, trim: float
 ) -> tuple[Array, RankDiagnosis, Array]:
     """W̃, its diagnosis and the samples it was fitted to (robust to a few task outliers)."""
-    w = h_rows.shape[1]
     precision = 1e-15 if method == "svd" else 1e-8
     s_expected = expected_rank if phi_b.startswith("flat") else None
     sv, ut = left_singular_vectors(h_rows, method)
     diag = diagnose_rank(sv, n, s_expected, rank, precision)
+    fit = _trimmed(h_rows, ut[ut.shape[0] - diag.s_used :], diag, n, s_expected, rank, method, precision, trim)
+    if trim > 0 and rank is None and s_expected is not None and diag.s_auto != s_expected:
+        # a touch-down that breaks one constraint row can hide it (s = 2 with a clear gap):
+        # trimmed at the task's own dimension, the expected structure may come back
+        alt = _trimmed(h_rows, ut[ut.shape[0] - s_expected :], diag, n, s_expected, rank, method, precision, trim)
+        if alt[1].s_auto == s_expected and alt[1].gap_ratio >= CLEAR_GAP:
+            return alt
+    return fit
+
+
+def _trimmed(
+    h_rows: Array, W: Array, diag: RankDiagnosis, n: int, s_expected: int | None, rank: int | None, method: str,
+    precision: float, trim: float,
+) -> tuple[Array, RankDiagnosis, Array]:
+    """Drop the task outliers of the fit ``W`` (at most ``trim``) and refit, or keep the fit."""
     used = np.ones(h_rows.shape[0], dtype=bool)
-    W = ut[ut.shape[0] - diag.s_used :]
-    if trim > 0:
-        keep = task_inliers(h_rows, robust_start(h_rows, W, method), trim)
-        if not keep.all() and keep.sum() >= w:
-            used = keep
-            sv, ut = left_singular_vectors(h_rows[used], method)
-            diag = diagnose_rank(sv, n, s_expected, rank, precision)
-            W = ut[ut.shape[0] - diag.s_used :]
-    return W, diag, used
+    if trim <= 0:
+        return W, diag, used
+    keep = task_inliers(h_rows, robust_start(h_rows, W, method), trim)
+    if keep.all() or keep.sum() < h_rows.shape[1]:
+        return W, diag, used
+    sv, ut = left_singular_vectors(h_rows[keep], method)
+    diag = diagnose_rank(sv, n, s_expected, rank, precision)
+    return ut[ut.shape[0] - diag.s_used :], diag, keep
 
 
 def split_half_stability(h_rows: Array, phi_a: Array, s: int, method: str = "svd", blocks: int = 16, probes: int = 100) -> float | None:

@@ -166,3 +166,20 @@ def test_a_weak_gap_with_agreeing_halves_is_a_note_not_a_warning():
     weak = judge_stability(RankDiagnosis(sv, 3, 100.0, 3), 0.0, 0.005)
     assert len(weak.warnings) == 1 and weak.warnings[0].startswith("a constraint row hardly involves the actions")
     assert judge_stability(RankDiagnosis(sv, 3, 100.0, 3), None, 0.19).warnings == []
+
+
+def test_touch_down_that_hides_a_constraint_row_is_trimmed(robot):
+    # human-mode contact samples from the very first one: the touch-down breaks one row of
+    # the flat task, the spectrum shows s = 2 with a clear gap, and a fit at s = 2 has no
+    # outliers to trim; trimmed at the task's s = 3 the structure comes back
+    from lwcpl_cli.synth.human import HumanConfig, simulate_human
+
+    d = simulate_human(robot, HumanConfig(orientations=1), 0)[0].truth
+    idx = np.flatnonzero(d.in_contact)
+    keep = slice(idx[0], idx[-1])
+    untrimmed = estimate_constraint(robot, d.q[keep], d.u[keep], trim=0.0)
+    assert untrimmed.diagnosis.s_auto == 2 and np.abs(untrimmed.N - d.N[keep]).max() > 0.1
+    est = estimate_constraint(robot, d.q[keep], d.u[keep])
+    assert est.rank == 3 and 1 <= est.trimmed <= 5
+    assert np.abs(est.N - d.N[keep]).max() < 1e-9
+    assert est.warnings == []

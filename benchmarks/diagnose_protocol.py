@@ -167,9 +167,6 @@ def task_noise_human(robot, trials: int, seed: int) -> None:
     print()
 
 
-FLAGS = ("Ñ is poorly determined", "a constraint row hardly involves")
-
-
 def _tally(pairs: list[tuple[bool, bool]]) -> str:
     bad = sum(b for b, _ in pairs)
     caught = sum(b and f for b, f in pairs)
@@ -193,7 +190,7 @@ def checks_against_truth(robot, trials: int, seed: int) -> None:
             for name, d in truth.demos.items():
                 obs = ds.demo(name)
                 est = estimate_constraint(robot, obs.q, obs.u)
-                pairs.append((np.abs(est.N - d.N).max() > 0.1, any(w.startswith(FLAGS) for w in est.warnings)))
+                pairs.append((np.abs(est.N - d.N).max() > 0.1, est.diagnosis.undetermined))
     print(f"   protocol, task noise 0-20 %: {_tally(pairs)}")
     logs = Path(__file__).resolve().parents[1] / "sample_logs"
     truth = read_truth(logs / "truth.h5")
@@ -203,7 +200,7 @@ def checks_against_truth(robot, trials: int, seed: int) -> None:
         for d in ds.demos:
             est = estimate_constraint(robot, d.q, d.u)
             err = np.abs(est.N - truth.demos[d.name].at(d.t)["N"]).max()
-            pairs.append((err > 0.1, any(w.startswith(FLAGS) for w in est.warnings)))
+            pairs.append((err > 0.1, est.diagnosis.undetermined))
         print(f"   sample_logs, ingest --smooth {smooth:g}: {_tally(pairs)}")
     print()
 

@@ -52,6 +52,13 @@ class RankDiagnosis:
     w_a_min: float | None = None
     notes: list[str] = field(default_factory=list)
 
+    @property
+    def undetermined(self) -> bool:
+        """The checks say the data do not fix Ñ (halves disagree, or a row without Φ_A part)."""
+        return (self.stability is not None and self.stability > STABLE) or (
+            self.w_a_min is not None and self.w_a_min < WEAK_ROW
+        )
+
 
 @dataclass
 class ConstraintEstimate:

@@ -147,6 +147,7 @@ def test_task_noise_that_breaks_n_is_flagged_without_ground_truth(robot):
         d = ds.demo(name)
         est = estimate_constraint(robot, d.q, d.u)
         assert np.abs(est.N - t.N).max() > 0.1, name  # genuinely broken
+        assert est.diagnosis.undetermined, name
         assert any(w.startswith(("Ñ is poorly determined", "a constraint row hardly involves")) for w in est.warnings), name
 
 

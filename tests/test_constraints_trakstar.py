@@ -24,8 +24,9 @@ def load(name: str) -> PointDemo:
     return ingest_points(data[:, 0].astype(np.int64), data[:, 1:4], rate_hz=50.0, name=name)
 
 
-def point_constraint(d: PointDemo, phi_b: np.ndarray) -> tuple[np.ndarray, list[str]]:
-    """The unit normal of the one-row closed-form constraint, and the checks' warnings."""
+def point_constraint(d: PointDemo, phi_b: np.ndarray) -> tuple[np.ndarray, list[str], bool]:
+    """The unit normal of the one-row closed-form constraint, the warnings, and whether the
+    checks call it undetermined."""
     k = d.demo.q.shape[0]
     phi_a = np.ascontiguousarray(np.broadcast_to(np.eye(3), (k, 3, 3)))
     h = h_columns(phi_a, d.demo.u, phi_b)
@@ -33,7 +34,7 @@ def point_constraint(d: PointDemo, phi_b: np.ndarray) -> tuple[np.ndarray, list[
     w = ut[-1:]
     diag = judge_stability(diagnose_rank(sv, 3, None, 1), split_half_stability(h, phi_a, 1),
                            float(np.linalg.svd(w[:, :3], compute_uv=False)[-1]))
-    return w[0, :3] / max(np.linalg.norm(w[0, :3]), 1e-300), diag.warnings
+    return w[0, :3] / max(np.linalg.norm(w[0, :3]), 1e-300), diag.warnings, diag.undetermined
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -42,9 +43,9 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
 
 def test_plane_normal_is_recovered_from_the_fingertip_velocities() -> None:
     d = load("planer_circle.csv")
-    n, warnings = point_constraint(d, np.ones((d.demo.q.shape[0], 1)))  # nᵀṗ = const
+    n, warnings, undetermined = point_constraint(d, np.ones((d.demo.q.shape[0], 1)))  # nᵀṗ = const
     assert angle_deg(n, d.normal) < 6.0
-    assert not any(w.startswith(FLAGS) for w in warnings)
+    assert not undetermined and not any(w.startswith(FLAGS) for w in warnings)
 
 
 def test_a_relation_among_the_positions_is_caught() -> None:
@@ -52,7 +53,8 @@ def test_a_relation_among_the_positions_is_caught() -> None:
     # that no velocity has to satisfy; the closed form's smallest direction is that relation
     d = load("planer_circle.csv")
     k = d.demo.q.shape[0]
-    n, warnings = point_constraint(d, np.concatenate([d.demo.q, np.ones((k, 1))], axis=1))
+    n, warnings, undetermined = point_constraint(d, np.concatenate([d.demo.q, np.ones((k, 1))], axis=1))
+    assert undetermined
     assert angle_deg(n, d.normal) > 30.0
     assert any(w.startswith("a constraint row hardly involves the actions") for w in warnings)
     assert any(w.startswith("Ñ is poorly determined") for w in warnings)
@@ -60,5 +62,5 @@ def test_a_relation_among_the_positions_is_caught() -> None:
 
 def test_a_curved_surface_is_not_one_constant_constraint() -> None:
     d = load("curve_circle.csv")
-    _, warnings = point_constraint(d, np.ones((d.demo.q.shape[0], 1)))
-    assert any(w.startswith("Ñ is poorly determined") for w in warnings)
+    _, warnings, undetermined = point_constraint(d, np.ones((d.demo.q.shape[0], 1)))
+    assert undetermined and any(w.startswith("Ñ is poorly determined") for w in warnings)

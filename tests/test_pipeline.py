@@ -72,3 +72,17 @@ def test_report_says_where_a_reproduction_leaves_the_receptive_fields(run_dir):
             assert f"{name} after" not in report
     for kind in ("flat", "cylinder"):
         assert 0.0 <= res["figures"]["simulation"][kind]["in_fields_fraction"] <= 1.0
+
+
+def test_the_readme_python_block_runs_on_the_pipeline_output(run_dir):
+    import re
+
+    import numpy as np
+
+    out, _ = run_dir
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = re.search(r"## From Python.*?```python\n(.*?)```", readme, re.S).group(1)
+    scope: dict = {}
+    exec(block.replace('"runs/demo/', f'"{out}/'), scope)  # noqa: S102 - the README's own example
+    assert scope["pi"].shape == (5, 7) and np.isfinite(scope["pi"]).all()
+    assert scope["inside"].all() and scope["N"].shape[1:] == (7, 7)

@@ -328,16 +328,23 @@ def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float
         )
     if stability is None:
         return replace(diag, warnings=warnings_, w_a_min=w_a_min)
+    # the weak-gap messages of diagnose_rank are folded into the verdict below: one line
+    weak_gap = diag.gap_ratio < CLEAR_GAP
+    if weak_gap:
+        warnings_ = [m for m in warnings_ if not (m.startswith("no clear gap") or m.startswith("using s ="))]
     if stability > STABLE:
+        gap = (f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}; "
+               f"s = {diag.s_used} used) and " if weak_gap else "")
         warnings_.append(
-            f"Ñ is poorly determined: two interleaved halves of the demonstration give null-space projectors that "
-            f"differ by up to {stability:.2g}; smooth u (ingest --smooth), record a longer demonstration that leaves "
-            "and re-enters the task, or check the regressors"
+            f"Ñ is poorly determined: {gap}two interleaved halves of the demonstration give null-space projectors "
+            f"that differ by up to {stability:.2g}; smooth u (ingest --smooth), record a longer demonstration that "
+            "leaves and re-enters the task, or check the regressors"
         )
-    elif diag.gap_ratio < CLEAR_GAP and not weak_row:
+    elif weak_gap and weak_row:
+        warnings_.append(f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = "
+                         f"{diag.s_auto}); s = {diag.s_used} used")
+    elif weak_gap:
         # the spectrum alone would alarm; the data still fix Ñ, so say so without a warning
-        weak = [m for m in warnings_ if m.startswith("no clear gap") or m.startswith("using s =")]
-        warnings_ = [m for m in warnings_ if m not in weak]
         notes.append(
             f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}), "
             f"but two interleaved halves of the demonstration agree on Ñ to {stability:.2g}; s = {diag.s_used}"

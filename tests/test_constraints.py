@@ -161,9 +161,11 @@ def test_a_weak_gap_with_agreeing_halves_is_a_note_not_a_warning():
     assert calm.warnings == [] and calm.stability == 0.004
     assert calm.notes == [f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = "
                           f"{diag.s_auto}), but two interleaved halves of the demonstration agree on Ñ to 0.004; s = 3"]
-    loud = judge_stability(diag, 0.6, 0.19)
-    assert loud.notes == [] and loud.warnings[-1].startswith(
-        "Ñ is poorly determined: two interleaved halves of the demonstration give null-space projectors that differ by up to 0.6")
+    loud = judge_stability(diag, 0.6, 0.19)  # one line that says both
+    assert loud.notes == [] and len(loud.warnings) == 1 and loud.warnings[0].startswith(
+        f"Ñ is poorly determined: no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at "
+        f"s = {diag.s_auto}; s = 3 used) and two interleaved halves of the demonstration give null-space projectors "
+        "that differ by up to 0.6; smooth u")
     weak = judge_stability(RankDiagnosis(sv, 3, 100.0, 3), 0.0, 0.005)
     assert len(weak.warnings) == 1 and weak.warnings[0].startswith("a constraint row hardly involves the actions")
     assert judge_stability(RankDiagnosis(sv, 3, 100.0, 3), None, 0.19).warnings == []

@@ -10,7 +10,7 @@ Prints, on the benchmark's own protocol (lwcpl_cli.synth.protocol, same trial se
 2. LWCCL with our solver (relative ridge 1e-8) against the reference toolbox's
    (mhoward3210/ccl learn_lwccl.m: eigen-pseudo-inverse, eigenvalues ≤ 1e-6 dropped), with
    LWCPL beside it, on the Nc = 8 trials — whether the solver explains the paper's LWCCL
-   figures;
+   figures; and linear LWCPL against the ridge of its local models (2b);
 3. the closed form under task-space noise: median max‖Ñ − N‖ over the 12 demonstrations of
    Fig. 3's trials at 0–2 % noise, and ‖W̃_A‖ of the rows it picks (a true constraint row
    has ‖W_A‖ = 1/√(1 + Kp²) = 0.196; a row with ‖W_A‖ ≈ 0 is a relation among the
@@ -100,6 +100,30 @@ def lwccl_solvers(robot, trials: int, seed: int, settings: T.TrialSettings) -> N
                 policy_module._solve_normal_equations = solve
     for (reg, method, solver), v in sorted(cells.items()):
         print(f"   {reg:7s} {method:6s} {solver:14s} mean {np.mean(v):8.3f}  median {np.median(v):8.3f}")
+    print()
+
+
+def ridge_sweep(robot, trials: int, seed: int, settings: T.TrialSettings) -> None:
+    print("2b. linear LWCPL held-out nUPE (units 1), Nc = 8, against the relative ridge of the local models")
+    ridges = (1e-8, 1e-5, 1e-3, 1e-2, 1e-1, 1.0)
+    cells: dict[float, list[float]] = {r: [] for r in ridges}
+    for trial in range(trials):
+        s = T.trial_seed(seed, trial, 8)
+        truth = simulate_protocol(robot, ProtocolConfig(orientations=8), s)
+        train_names, test_names = T.split_orientations(list(truth.demos), np.random.default_rng(s))
+        train, test = T.training_data(robot, observe(truth, 0.0, s), train_names), T.test_truth(truth, test_names)
+        fields = policy_module.fit_receptive_fields(train.q, min_weight=settings.min_weight,
+                                                    max_models=settings.max_models, seed=s)
+        states, test_states = tool_states(robot, train.q), tool_states(robot, test["q"])
+        for r in ridges:
+            pol = policy_module.LocallyWeightedPolicy(robot, regressors="linear", fields=fields, ridge=r)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                pol.fit(train.q, train.ns, train.N, centre=train.centre, radius=train.radius, states=states)
+            pi_hat = pol.predict(test["q"], centre=test["centre"], radius=test["radius"], states=test_states)
+            cells[r].append(truth_metrics(test["pi"], test["ns"], test["N"], pi_hat)["nUPE"])
+    for r, v in cells.items():
+        print(f"   ridge {r:7.0e}  mean {np.mean(v):7.3f}  median {np.median(v):7.3f}")
     print()
 
 
@@ -213,6 +237,7 @@ def main() -> None:
     robot = T._robot()
     row_space_share(robot, args.trials, args.seed)
     lwccl_solvers(robot, args.trials, args.seed, T.TrialSettings())
+    ridge_sweep(robot, args.trials, args.seed, T.TrialSettings())
     task_noise_protocol(robot, args.trials, args.seed)
     task_noise_human(robot, args.trials, args.seed)
     checks_against_truth(robot, args.trials, args.seed)

@@ -186,3 +186,10 @@ def test_touch_down_that_hides_a_constraint_row_is_trimmed(robot):
     assert est.rank == 3 and 1 <= est.trimmed <= 5
     assert np.abs(est.N - d.N[keep]).max() < 1e-9
     assert est.warnings == []
+
+
+def test_too_few_samples_to_split_skip_the_halves_check(robot, demo):
+    k = 3 * 19  # enough for the closed form (≥ w), too few for two halves of ≥ 2w
+    est = estimate_constraint(robot, demo.q[:k], demo.u[:k], trim=0.0)
+    assert est.diagnosis.stability is None and est.diagnosis.w_a_min == pytest.approx(0.196, abs=0.05)
+    assert not est.diagnosis.undetermined and np.abs(est.N - demo.N[:k]).max() < 1e-6

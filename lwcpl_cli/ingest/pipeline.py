@@ -60,6 +60,10 @@ class IngestOptions:
     reorder_window_s: float = 1.0
     min_samples: int = 20
 
+    @property
+    def windowed(self) -> bool:
+        return self.start is not None or self.end is not None
+
     def check(self) -> IngestOptions:
         if self.time_source not in TIME_SOURCES:
             raise UsageError(f"--time-source {self.time_source!r}: expected one of {', '.join(TIME_SOURCES)}")
@@ -190,8 +194,7 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     joints = JointSamples(robot.joint_names, StreamResampler(robot.nq, period, window, "joint states"), use_header=header)
     wrench = WrenchSamples(StreamResampler(6, period, window, "wrench"), use_header=header) if wt else None
     # with a time window the share of the messages it holds is not known up front
-    windowed = opts.start is not None or opts.end is not None
-    total = 0 if windowed else sum(c.count for c in source.channels() if c.topic in (jt, wt))
+    total = 0 if opts.windowed else sum(c.count for c in source.channels() if c.topic in (jt, wt))
     _pump(source, [t for t in (jt, wt) if t], jt, joints, wrench, opts, report, progress, total)
     if report.joint_messages == 0:
         raise EmptyLog(f"no joint-state messages on {jt} in the chosen time window", path=report.source)
@@ -219,7 +222,7 @@ def _pump(
     source: LogSource, topics: list[str], jt: str, joints: JointSamples, wrench: WrenchSamples | None,
     opts: IngestOptions, report: DemoReport, progress: Progress | None, total: int,
 ) -> None:
-    lo, hi = _window(opts, _first_log_ns(source, topics)) if (opts.start is not None or opts.end is not None) else (None, None)
+    lo, hi = _window(opts, _first_log_ns(source, topics)) if opts.windowed else (None, None)
     n_j = n_w = 0
     # the window goes to the reader: an indexed MCAP or a bag reads only the chunks it overlaps
     for m in source.iter_messages(topics, lo, hi):

@@ -87,9 +87,17 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     robot = robot or robot_from_description(cs.robot, where="constraints")
     train, held = select_demos(cs.names(), exclude)
     demos = [d for d in cs.demos if d.name in train]
+    method = params.get("method", "lwcpl")
+    undetermined = [d.name for d in demos if d.estimate.diagnosis.undetermined]
+    if undetermined and method != "dpl":
+        warnings.warn(
+            f"{len(undetermined)} of {len(demos)} training demonstrations have a constraint their data do not determine "
+            f"({', '.join(undetermined)}: see estimate-constraints); their projections are learned from anyway — "
+            "re-ingest with smoothing or leave them out with --exclude",
+            stacklevel=2,
+        )
     keep = np.concatenate([_inliers(d) for d in demos])  # task outliers carry no clean null-space motion
     q = np.concatenate([d.q for d in demos])[keep]
-    method = params.get("method", "lwcpl")
     y = np.concatenate([d.u if method == "dpl" else d.estimate.ns_u for d in demos])[keep]
     proj = np.concatenate([d.estimate.N for d in demos])[keep] if method == "lwcpl" else None
     centre, radius = (a[keep] for a in _circle_arrays(demos))

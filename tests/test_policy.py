@@ -1,3 +1,4 @@
+import warnings
 import numpy as np
 import pytest
 
@@ -135,3 +136,18 @@ def test_support_is_the_largest_weight_and_far_weight_is_three_widths():
     assert s[2] == pytest.approx(FAR_WEIGHT, rel=1e-3)  # 3.03 widths along the wide dimension
     assert s[3] < 1e-80 and s.shape == (4,)
     assert fields.coverage(q) == s.min()
+
+
+def test_fitting_on_undetermined_constraints_warns(robot):
+    from lwcpl_cli.learning import estimate_dataset, fit_policy
+    from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
+
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=4, configs=8), seed=5)
+    cs = estimate_dataset(observe(truth, 0.02, seed=5, noise_parts="task"), robot=robot)
+    assert all(d.estimate.diagnosis.undetermined for d in cs.demos)
+    with pytest.warns(UserWarning, match=r"4 of 4 training demonstrations have a constraint their data do not determine \(orient_00"):
+        fit_policy(cs, robot=robot, regressors="wiping", max_models=200)
+    clean = estimate_dataset(observe(truth, 0.0, seed=5), robot=robot)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        fit_policy(clean, robot=robot, regressors="wiping", max_models=200)

@@ -26,7 +26,7 @@ Prints, on the benchmark's own protocol (lwcpl_cli.synth.protocol, same trial se
    no Φ_A part) against the truth: on the Fig. 3 protocol at 0–20 % task noise, and on
    sample_logs ingested with and without the Savitzky–Golay smoothing.
 
-Nothing here is timed; it takes about a minute.
+Nothing here is timed; it takes about half a minute.
 """
 
 from __future__ import annotations

@@ -53,11 +53,17 @@ class RankDiagnosis:
     notes: list[str] = field(default_factory=list)
 
     @property
+    def halves_disagree(self) -> bool:
+        return self.stability is not None and self.stability > STABLE
+
+    @property
+    def weak_row(self) -> bool:
+        return self.w_a_min is not None and self.w_a_min < WEAK_ROW
+
+    @property
     def undetermined(self) -> bool:
         """The checks say the data do not fix Ñ (halves disagree, or a row without Φ_A part)."""
-        return (self.stability is not None and self.stability > STABLE) or (
-            self.w_a_min is not None and self.w_a_min < WEAK_ROW
-        )
+        return self.halves_disagree or self.weak_row
 
 
 @dataclass
@@ -318,21 +324,21 @@ def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float
     The two checks catch different failures: noise that fills the gap makes the halves pick
     different directions; a noise-free relation among the Φ_b columns is picked by both.
     """
+    checked = replace(diag, stability=stability, w_a_min=w_a_min)
     warnings_, notes = list(diag.warnings), list(diag.notes)
-    weak_row = w_a_min is not None and w_a_min < WEAK_ROW
-    if weak_row:
+    if checked.weak_row:
         warnings_.append(
             f"a constraint row hardly involves the actions (σ_min of W̃_A = {w_a_min:.2g}, rows orthonormal): it is a relation "
             "among the Φ_b regressors, not a constraint on the motion, and Ñ is wrong; smooth u (ingest --smooth), "
             "record a demonstration that leaves and re-enters the task, or give --rank"
         )
     if stability is None:
-        return replace(diag, warnings=warnings_, w_a_min=w_a_min)
+        return replace(checked, warnings=warnings_)
     # the weak-gap messages of diagnose_rank are folded into the verdict below: one line
     weak_gap = diag.gap_ratio < CLEAR_GAP
     if weak_gap:
         warnings_ = [m for m in warnings_ if not (m.startswith("no clear gap") or m.startswith("using s ="))]
-    if stability > STABLE:
+    if checked.halves_disagree:
         gap = (f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}; "
                f"s = {diag.s_used} used) and " if weak_gap else "")
         warnings_.append(
@@ -340,7 +346,7 @@ def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float
             f"that differ by up to {stability:.2g}; smooth u (ingest --smooth), record a longer demonstration that "
             "leaves and re-enters the task, or check the regressors"
         )
-    elif weak_gap and weak_row:
+    elif weak_gap and checked.weak_row:
         warnings_.append(f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = "
                          f"{diag.s_auto}); s = {diag.s_used} used")
     elif weak_gap:
@@ -349,7 +355,7 @@ def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float
             f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}), "
             f"but two interleaved halves of the demonstration agree on Ñ to {stability:.2g}; s = {diag.s_used}"
         )
-    return replace(diag, warnings=warnings_, notes=notes, stability=stability, w_a_min=w_a_min)
+    return replace(checked, warnings=warnings_, notes=notes)
 
 
 def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array:

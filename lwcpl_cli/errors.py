@@ -7,13 +7,16 @@ code meaning
 ==== =====================================================================
 0    success
 1    a quality gate failed (``evaluate --max-*``, simulation thresholds)
-2    usage error or bad input (missing file, not a log, no joint topic, ...)
+2    usage error or bad input (missing file, not a log, no joint topic, an output that is an
+     input or a folder, an output that cannot be written: no space left, ...)
 3    completed with data loss (truncated log read as far as it goes)
 4    invalid artifact (not HDF5, wrong schema, wrong or missing schema_version)
 5    output exists (pass ``--force`` to overwrite)
 6    data cannot support the estimate (too few samples, zero actions, NaNs)
 7    simulation failed (surface never reached, contact lost, unstable)
 70   internal error (a bug: rerun with ``--debug`` for the traceback)
+130  interrupted by SIGINT (Ctrl-C); the temporary file of an unfinished write is removed
+143  terminated by SIGTERM; likewise
 ==== =====================================================================
 """
 
@@ -28,6 +31,8 @@ EXIT_OUTPUT_EXISTS = 5
 EXIT_DATA = 6
 EXIT_SIMULATION = 7
 EXIT_INTERNAL = 70
+EXIT_SIGINT = 130
+EXIT_SIGTERM = 143
 
 
 class LwcplError(Exception):
@@ -98,3 +103,26 @@ class GateFailed(LwcplError):
     """A quality threshold was exceeded."""
 
     exit_code = EXIT_GATE
+
+
+class OutputError(LwcplError):
+    """An output that cannot be written: no space left, a read-only folder, a folder in its place."""
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM: unwind (removing temporary files), then exit 128 + the signal number.
+
+    A BaseException, like KeyboardInterrupt, so that no ``except Exception`` swallows it.
+    """
+
+    def __init__(self, signum: int, message: str = "") -> None:
+        import signal
+
+        self.signum = int(signum)
+        self.exit_code = 128 + self.signum
+        self.name = signal.Signals(self.signum).name
+        self.message = message or f"interrupted by {self.name}"
+        super().__init__(self.message)
+
+    def __str__(self) -> str:
+        return self.message

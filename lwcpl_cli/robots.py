@@ -42,15 +42,18 @@ class RobotSpec:
     urdf: Path
     tip_frame: str
     arm_joints: tuple[str, ...] | None = None  # None: every actuated joint of the URDF
+    ref: str | None = None  # built-in robots: the URDF relative to its package, as artifacts record it
 
 
 def known_robots() -> dict[str, RobotSpec]:
     erd = _example_robot_data()
     panda_joints = tuple(f"panda_joint{i}" for i in range(1, 8))
     return {
-        "iiwa": RobotSpec("iiwa", _pybullet_data() / "kuka_iiwa" / "model.urdf", "lbr_iiwa_link_7"),
+        "iiwa": RobotSpec("iiwa", _pybullet_data() / "kuka_iiwa" / "model.urdf", "lbr_iiwa_link_7",
+                          ref="pybullet_data/kuka_iiwa/model.urdf"),
         "panda": RobotSpec(
-            "panda", erd / "panda_description" / "urdf" / "panda.urdf", "panda_link8", panda_joints
+            "panda", erd / "panda_description" / "urdf" / "panda.urdf", "panda_link8", panda_joints,
+            ref="example-robot-data/panda_description/urdf/panda.urdf",
         ),
     }
 
@@ -69,6 +72,7 @@ class Robot:
     joint_names: tuple[str, ...] = ()
     lower: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
     upper: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
+    urdf_ref: str = ""  # what artifacts record: package-relative for built-in robots, the path otherwise
 
     @property
     def nq(self) -> int:
@@ -82,7 +86,7 @@ class Robot:
         """What artifacts record about the robot."""
         return {
             "robot": self.name,
-            "urdf": str(self.urdf),
+            "urdf": self.urdf_ref or str(self.urdf),
             "urdf_sha256": self.urdf_sha256,
             "tip_frame": self.tip_frame,
             "tool_offset": [float(v) for v in self.tool_offset],
@@ -126,6 +130,7 @@ def load_robot(
         joint_names=names,
         lower=np.array(model.lowerPositionLimit, dtype=float),
         upper=np.array(model.upperPositionLimit, dtype=float),
+        urdf_ref=spec.ref or str(spec.urdf),
     )
 
 
@@ -139,7 +144,7 @@ def _resolve_spec(name: str | None, urdf: object, tip_frame: str | None) -> Robo
     if name not in robots:
         raise UsageError(f"unknown robot {name!r}; expected one of {', '.join(robots)} or --urdf PATH")
     spec = robots[name]
-    return RobotSpec(spec.name, spec.urdf, tip_frame or spec.tip_frame, spec.arm_joints)
+    return RobotSpec(spec.name, spec.urdf, tip_frame or spec.tip_frame, spec.arm_joints, spec.ref)
 
 
 def _reduce_to_arm(pin: object, model: object, spec: RobotSpec) -> object:
@@ -164,25 +169,59 @@ def _add_tool_frame(pin: object, model: object, spec: RobotSpec, offset: NDArray
 
 
 def robot_from_description(desc: dict[str, object], where: str = "artifact") -> Robot:
-    """Load the robot an artifact was made for (see :meth:`Robot.describe`), checking its URDF."""
+    """Load the robot an artifact was made for (see :meth:`Robot.describe`), checking who it is.
+
+    A robot is its name plus its URDF's sha256. Built-in robots (``iiwa``, ``panda``) record
+    their URDF relative to its package (``pybullet_data/kuka_iiwa/model.urdf``); an artifact
+    that names another robot than the built-in URDF it records, a URDF that is not the one
+    installed, or joints that differ, is refused (ArtifactError, exit 4).
+    """
     from lwcpl_cli.errors import ArtifactError
 
-    name = str(desc.get("robot"))
-    urdf = None if name in known_robots() else desc.get("urdf")
-    try:
-        robot = load_robot(
-            name,
-            urdf=urdf,  # type: ignore[arg-type]
-            tip_frame=str(desc["tip_frame"]),
-            tool_offset=np.asarray(desc["tool_offset"], dtype=float),
-        )
-    except UsageError as exc:
-        raise ArtifactError(f"{where}: cannot load its robot {name!r}: {exc}") from exc
-    if desc.get("urdf_sha256") and desc["urdf_sha256"] != robot.urdf_sha256:
+    name, urdf = desc.get("robot"), desc.get("urdf")
+    if not isinstance(name, str) or not name:
+        raise ArtifactError(f"{where}: its robot name {name!r} is not a name", path=where)
+    builtin = known_robots()
+    by_ref = next((s for s in builtin.values() if urdf == s.ref), None)
+    legacy = next((s for s in builtin.values() if isinstance(urdf, str) and urdf and Path(urdf) == s.urdf), None)
+    spec = by_ref or legacy
+    if spec is not None and name != spec.name and not (legacy is not None and name == Path(str(urdf)).stem):
         raise ArtifactError(
-            f"{where} was made for a different {name} URDF (sha256 {str(desc['urdf_sha256'])[:12]}…, "
-            f"installed {robot.urdf_sha256[:12]}…); re-create it for this robot"
+            f"{where} claims robot {name!r} but records the URDF of the built-in robot {spec.name!r}; "
+            "re-create it for this robot", path=where,
         )
-    if desc.get("joint_names") and list(desc["joint_names"]) != list(robot.joint_names):  # type: ignore[call-overload]
-        raise ArtifactError(f"{where}: its joint names do not match the {name} model")
+    if not urdf and name not in builtin:
+        raise ArtifactError(f"{where}: unknown robot {name!r} and no URDF recorded; built-in robots are "
+                            f"{', '.join(builtin)}", path=where)
+    builtin_load = (spec is not None and name == spec.name) or (not urdf and name in builtin)
+    try:
+        tip_frame = str(desc["tip_frame"])
+        offset = np.asarray(desc["tool_offset"], dtype=float)
+        if offset.shape != (3,) or not np.isfinite(offset).all():
+            raise ValueError(f"tool offset {desc['tool_offset']!r} is not 3 finite numbers")
+    except (KeyError, ValueError, TypeError) as exc:
+        raise ArtifactError(f"{where}: its robot description is damaged: {exc}", path=where) from None
+    try:
+        robot = load_robot(name, urdf=None if builtin_load else urdf,  # type: ignore[arg-type]
+                           tip_frame=tip_frame, tool_offset=offset)
+        if builtin_load and legacy is not None and not by_ref and _joints_differ(desc, robot) and Path(str(urdf)).is_file():
+            # a URDF given with --urdf that happens to be a built-in's file: every joint of it
+            robot = load_robot(name, urdf=urdf, tip_frame=tip_frame, tool_offset=offset)  # type: ignore[arg-type]
+    except UsageError as exc:
+        raise ArtifactError(f"{where}: cannot load its robot {name!r}: {exc}", path=where) from exc
+    if desc.get("urdf_sha256") != robot.urdf_sha256:
+        raise ArtifactError(
+            f"{where} was made for a different {name} URDF (sha256 {str(desc.get('urdf_sha256'))[:12]}…, "
+            f"installed {robot.urdf_sha256[:12]}…); re-create it for this robot", path=where,
+        )
+    if _joints_differ(desc, robot):
+        raise ArtifactError(
+            f"{where}: its joint names {desc.get('joint_names')!r} do not match the {name} model's "
+            f"{list(robot.joint_names)!r}", path=where,
+        )
     return robot
+
+
+def _joints_differ(desc: dict[str, object], robot: Robot) -> bool:
+    names = desc.get("joint_names")
+    return not isinstance(names, list | tuple) or list(names) != list(robot.joint_names)

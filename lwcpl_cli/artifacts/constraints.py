@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, Circle, read_circle, write_circle
-from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, open_artifact, set_attr, write_artifact
 from lwcpl_cli.constraints import ConstraintEstimate, RankDiagnosis
 
 KIND = "constraints"
@@ -86,6 +86,7 @@ def read_constraints(path: PathLike) -> ConstraintSet:
 
 
 def _read_demo(name: str, g: h5py.Group) -> DemoConstraint:
+    check_finite(g, _ARRAYS)
     arr = {k: g[k][()] for k in _ARRAYS}
     diag = RankDiagnosis(
         singular_values=arr["singular_values"],

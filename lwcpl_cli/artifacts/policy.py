@@ -7,7 +7,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, open_artifact, write_artifact
+from lwcpl_cli.errors import ArtifactError, LwcplError
 from lwcpl_cli.policy import LocallyWeightedPolicy, ReceptiveFields
 from lwcpl_cli.robots import robot_from_description
 
@@ -49,13 +50,22 @@ def write_policy(
 
 def read_policy(path: PathLike) -> LocallyWeightedPolicy:
     """A fitted policy, with its robot loaded and checked against the installed URDF."""
+    where = str(path)
     with open_artifact(path, KIND) as f:
         attrs = {k: get_attr(f, k) for k in f.attrs}
+        check_finite(f["model"], ("centres", "widths", "params"), where)
         centres, widths, params = (f["model"][k][()] for k in ("centres", "widths", "params"))
-    robot = robot_from_description(attrs, where=str(path))
-    policy = LocallyWeightedPolicy(robot, **{k: attrs[k] for k in _PARAMS})
+    robot = robot_from_description(attrs, where=where)
+    try:
+        policy = LocallyWeightedPolicy(robot, **{k: attrs[k] for k in _PARAMS})
+        policy._check_params()
+    except LwcplError as exc:
+        raise ArtifactError(f"{where}: {exc}", path=where) from None
+    if (np.asarray(widths) <= 0).any():
+        raise ArtifactError(f"{where}: /model/widths holds widths ≤ 0; the artifact is damaged: re-create it", path=where)
     policy.fields_ = ReceptiveFields(np.asarray(centres), np.asarray(widths))
     policy.params_ = np.asarray(params)
+    _check_param_count(policy, where)
     policy.coverage_ = float(attrs["coverage"])
     policy.n_models_ = int(attrs["n_models"])
     policy.n_samples_ = int(attrs["n_samples"])
@@ -66,3 +76,16 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
     policy.robot_ = {k: attrs[k] for k in _ROBOT}
     policy.attrs_ = attrs
     return policy
+
+
+def _check_param_count(policy: LocallyWeightedPolicy, where: str) -> None:
+    """Each local model has as many parameters as the regressors have columns (else exit 4)."""
+    q0 = policy.fields_.centres[:1]
+    psi = policy._psi(q0, np.zeros(3), 0.05, None, None)
+    want, got = int(psi.shape[-1]), int(policy.params_.shape[1])
+    if want != got:
+        raise ArtifactError(
+            f"{where}: /model/params has {got} parameters per local model; {policy.regressors} regressors "
+            f"for {policy.robot.nq} joints have {want}: the artifact is damaged or from another lwcpl",
+            path=where,
+        )

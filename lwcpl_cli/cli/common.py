@@ -2,20 +2,28 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
+import math
 import os
+import signal
 import sys
+import threading
 import traceback
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import numpy as np
 import typer
 from rich.console import Console
+from typer import _click as click
+from typer._click.globals import get_current_context
+from typer.core import TyperGroup
 
-from lwcpl_cli.errors import EXIT_INTERNAL, LwcplError
+from lwcpl_cli.errors import EXIT_INTERNAL, EXIT_SIGINT, EXIT_USAGE, Interrupted, LwcplError, UsageError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -74,21 +82,86 @@ def _jsonable(obj: Any) -> Any:
         return obj.tolist()
     if isinstance(obj, np.generic):
         return obj.item()
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
     raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
+def json_safe(obj: Any) -> Any:
+    """``obj`` with every NaN or infinite number as ``null``: JSON has no NaN (RFC 8259)."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def json_text(obj: Any, indent: int | None = 2) -> str:
+    """Strict JSON (non-finite numbers as null), never the ``NaN`` token."""
+    return json.dumps(json_safe(obj), indent=indent, default=_jsonable, allow_nan=False)
+
+
 def print_json(obj: Any) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2, default=_jsonable) + "\n")
+    sys.stdout.write(json_text(obj) + "\n")
+
+
+# names of the parameters that are outputs; every other path parameter is an input
+OUTPUT_PARAMS = ("output", "out", "mcap", "plot")
+
+
+def _param_flags() -> dict[str, str]:
+    ctx = get_current_context(silent=True)
+    if ctx is None:
+        return {}
+    return {p.name: (p.opts[0] if p.opts else p.name) for p in ctx.command.params if p.name}
+
+
+def check_options(kwargs: dict[str, Any]) -> None:
+    """Checks every command gets: finite numbers, and no output that is an input or another output."""
+    flags = _param_flags()
+    for name, value in kwargs.items():
+        values = value if isinstance(value, list | tuple) else [value]
+        for v in values:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise UsageError(f"{flags.get(name, '--' + name.replace('_', '-'))} must be a finite number, got {v}")
+    outputs = {n: Path(v) for n, v in kwargs.items() if n in OUTPUT_PARAMS and isinstance(v, Path)}
+    inputs: list[Path] = []
+    for n, v in kwargs.items():
+        if n in OUTPUT_PARAMS:
+            continue
+        inputs.extend(p for p in (v if isinstance(v, list | tuple) else [v]) if isinstance(p, Path))
+    from lwcpl_cli.artifacts.hdf5 import same_file
+
+    seen: list[tuple[str, Path]] = []
+    for n, out in outputs.items():
+        same = same_file(out, inputs)
+        if same is not None and not out.is_dir():
+            raise UsageError(f"output {out} ({flags.get(n, n)}) is the input {same}; name another output file")
+        for m, other in seen:
+            if out.resolve() == other.resolve():
+                raise UsageError(f"{flags.get(n, n)} and {flags.get(m, m)} name the same file {out}")
+        seen.append((n, out))
 
 
 def command(fn: F) -> F:
-    """Turn lwcpl errors into one stderr line and their exit code; bugs into exit 70."""
+    """Turn lwcpl errors into one stderr line and their exit code; bugs into exit 70.
+
+    SIGTERM unwinds like Ctrl-C (temporary files are removed by the writers' ``finally``) and
+    exits 143; SIGINT exits 130.
+    """
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _sigterm_raises():
             warnings.showwarning = _show_warning
             try:
+                check_options(kwargs)
                 return fn(*args, **kwargs)
             except (typer.Exit, typer.Abort):
                 raise
@@ -96,14 +169,70 @@ def command(fn: F) -> F:
                 if state.debug:
                     traceback.print_exc()
                 raise fail(str(exc), exc.exit_code) from None
+            except Interrupted as exc:
+                raise fail(str(exc), exc.exit_code) from None
             except KeyboardInterrupt:
-                raise fail("interrupted", 130) from None
+                raise fail("interrupted by SIGINT", EXIT_SIGINT) from None
             except Exception as exc:  # a bug: say so, keep the traceback behind --debug
                 if state.debug:
                     traceback.print_exc()
-                raise fail(f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for details)", EXIT_INTERNAL) from None
+                raise fail(f"internal error: {type(exc).__name__}: {_one_line(str(exc))} (rerun with --debug for details)", EXIT_INTERNAL) from None
 
     return wrapper  # type: ignore[return-value]
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+@contextlib.contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """While a command runs, SIGTERM raises Interrupted (so ``finally`` blocks clean up)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise Interrupted(signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class Group(TyperGroup):
+    """The root command: click's usage errors (bad option value, unknown option, missing
+    argument, a Path check) become one ``lwcpl: error: ...`` line and exit 2, like every
+    other error; this is the one place besides :func:`command` where errors become codes."""
+
+    def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
+             standalone_mode: bool = True, **extra: Any) -> Any:
+        try:
+            rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var, standalone_mode=False, **extra)
+        except click.exceptions.UsageError as exc:
+            code = _usage_line(exc)
+        except click.exceptions.ClickException as exc:  # FileError and friends
+            typer.echo(f"lwcpl: error: {_one_line(exc.format_message())}", err=True)
+            code = EXIT_USAGE
+        except click.exceptions.Abort:
+            typer.echo("lwcpl: error: interrupted by SIGINT", err=True)
+            code = EXIT_SIGINT
+        else:
+            code = rv if isinstance(rv, int) else 0
+        if not standalone_mode:
+            return code
+        sys.exit(code)
+
+
+def _usage_line(exc: click.exceptions.UsageError) -> int:
+    message = _one_line(exc.format_message()).rstrip(".")
+    message = message[:1].lower() + message[1:]
+    ctx = exc.ctx
+    hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+    typer.echo(f"lwcpl: error: {message}{hint}", err=True)
+    return EXIT_USAGE
 
 
 def _show_warning(message: Warning | str, category: type[Warning], *_: Any, **__: Any) -> None:

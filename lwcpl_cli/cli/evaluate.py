@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 from rich.table import Table
 
@@ -15,6 +17,7 @@ from lwcpl_cli.artifacts.policy import read_policy
 from lwcpl_cli.cli import common
 from lwcpl_cli.errors import ArtifactError, GateFailed, UsageError
 from lwcpl_cli.learning import Evaluation, estimate_dataset, evaluate_policy
+from lwcpl_cli.robots import robot_from_description
 
 GATES = {"nUPE": "--max-nupe", "nCPE": "--max-ncpe", "nCCE": "--max-ncce", "obs_nCPE": "--max-obs-ncpe"}
 
@@ -43,15 +46,44 @@ def evaluate(
         raise UsageError("--max-nupe/--max-ncpe/--max-ncce need --truth; without ground truth use --max-obs-ncpe")
     pol = read_policy(policy)
     cs = _load_data(data)
+    check_same_robot(pol.robot_, cs.robot, str(policy), str(data))
     tr = _load_truth(truth) if truth is not None else None
     ev = evaluate_policy(pol, cs, truth=tr, which=demos)
-    failed = {k: (ev.pooled[k], lim) for k, lim in limits.items() if lim is not None and ev.pooled[k] > lim}
+    # any metric that is not a finite number fails every gate (NaN > limit is false)
+    bad = [k for k, v in ev.pooled.items() if not math.isfinite(v)]
+    failed = {k: (ev.pooled[k], lim) for k, lim in limits.items() if lim is not None and (bad or ev.pooled[k] > lim)}
     if json_out:
         common.print_json(_as_json(ev, limits, failed))
     elif not common.state.quiet:
         common.stdout.print(_table(ev))
     if failed:
-        raise GateFailed("; ".join(f"{k} = {v:.4g} exceeds {GATES[k]} {lim:g}" for k, (v, lim) in failed.items()))
+        raise GateFailed("; ".join(_gate_text(k, v, lim, bad) for k, (v, lim) in failed.items()))
+
+
+def _gate_text(key: str, value: float, limit: float, bad: list[str]) -> str:
+    if not math.isfinite(value):
+        return f"{key} is {value} (not a finite number), which fails {GATES[key]} {limit:g}"
+    if value <= limit:
+        return f"{key} = {value:.4g} is within {GATES[key]} {limit:g}, but {', '.join(bad)} is not a finite number"
+    return f"{key} = {value:.4g} exceeds {GATES[key]} {limit:g}"
+
+
+ROBOT_KEYS = ("robot", "urdf_sha256", "tip_frame", "joint_names")
+
+
+def check_same_robot(policy_robot: dict[str, Any], data_robot: dict[str, Any], policy: str, data: str) -> None:
+    """ArtifactError (exit 4) unless the policy was learned for the robot of the demonstrations."""
+    for key in ROBOT_KEYS:
+        a, b = policy_robot.get(key), data_robot.get(key)
+        a, b = (list(a) if isinstance(a, list | tuple) else a), (list(b) if isinstance(b, list | tuple) else b)
+        if a != b:
+            what = {"urdf_sha256": "URDF sha256", "tip_frame": "tip frame", "joint_names": "joints"}.get(key, key)
+            raise ArtifactError(f"{policy} was learned for {what} {a!r}, but {data} holds demonstrations of "
+                                f"{what} {b!r}; evaluate a policy on demonstrations of its own robot")
+    offsets = [np.asarray(r.get("tool_offset", (0.0, 0.0, 0.0)), float).reshape(-1) for r in (policy_robot, data_robot)]
+    if offsets[0].shape != offsets[1].shape or not np.allclose(*offsets, atol=1e-9):
+        raise ArtifactError(f"{policy} was learned with tool offset {offsets[0].tolist()} m, but {data} has "
+                            f"{offsets[1].tolist()} m; evaluate a policy on demonstrations of its own tool")
 
 
 def _load_data(path: Path) -> ConstraintSet:
@@ -59,7 +91,8 @@ def _load_data(path: Path) -> ConstraintSet:
     if kind == "lwcpl.constraints":
         return read_constraints(path)
     if kind == "lwcpl.dataset":
-        return estimate_dataset(read_dataset(path))
+        ds = read_dataset(path)
+        return estimate_dataset(ds, robot=robot_from_description(ds.robot, where=str(path)))
     raise ArtifactError(f"{path} is {'a ' + kind if kind else 'not an lwcpl'} artifact; expected constraints.h5 or dataset.h5")
 
 

@@ -12,6 +12,7 @@ from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.artifacts.policy import write_policy
 from lwcpl_cli.cli import common
 from lwcpl_cli.learning import fit_policy as fit_policy_step
+from lwcpl_cli.robots import robot_from_description
 
 
 @common.command
@@ -37,10 +38,11 @@ def fit_policy(
     Example: lwcpl fit-policy constraints.h5 -o policy.h5 --exclude demo_07
     """
     common.set_verbosity(quiet, verbose)
-    check_output(output, force)
+    check_output(output, force, inputs=[constraints])
     cs = read_constraints(constraints)
+    robot = robot_from_description(cs.robot, where=str(constraints))
     res = fit_policy_step(
-        cs, exclude=exclude or [], method=method, regressors=regressors, min_weight=min_weight,
+        cs, exclude=exclude or [], robot=robot, method=method, regressors=regressors, min_weight=min_weight,
         max_models=max_models, initial_models=initial_models, width=width, ridge=ridge, seed=seed,
     )
     write_policy(output, res.policy, train_demos=res.train, held_out=res.held_out, demo_circles=res.circles,

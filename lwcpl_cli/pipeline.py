@@ -1,12 +1,18 @@
 """The whole method in one call: ingest → estimate-constraints → fit-policy → evaluate → simulate.
 
-Every step writes its artifact into the output folder, exactly as the separate commands
-would, and a failing step stops the run with that step's error (and exit code).
+Every step writes its artifact, exactly as the separate commands would, into a temporary
+folder inside the output folder; a completed run moves them into the output folder, and a
+failing step stops the run with that step's error (and exit code) and leaves the output
+folder as it was.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import shutil
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +24,7 @@ from lwcpl_cli.artifacts.constraints import write_constraints
 from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
 from lwcpl_cli.artifacts.hdf5 import provenance
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
-from lwcpl_cli.errors import LwcplError, UsageError
+from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
 from lwcpl_cli.learning import estimate_dataset, evaluate_policy, fit_policy
 from lwcpl_cli.robots import Robot, load_robot
 
@@ -83,34 +89,131 @@ def default_truth(inputs: Sequence[Path]) -> Path | None:
     return None
 
 
-def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook: StepHook | None = None) -> PipelineResult:
-    """Run every step into folder ``out``; ``hook(step, "start"|"done"|"skip")`` reports progress."""
-    hook = hook or (lambda step, status: None)
-    out.mkdir(parents=True, exist_ok=True)
-    res = PipelineResult(out)
-    files = {k: out / v for k, v in (("dataset", "dataset.h5"), ("constraints", "constraints.h5"), ("policy", "policy.h5"))}
-    existing = [f.name for f in (*files.values(), out / "report.md") if f.exists()]
-    if existing and not opts.force:
-        from lwcpl_cli.errors import OutputExists
+def truth_gap(truth: Any, cs: Any) -> str | None:
+    """Why ``truth`` does not cover every demonstration of ``cs`` (None when it does)."""
+    from lwcpl_cli.learning import truth_at
 
+    for d in cs.demos:
+        try:
+            truth_at(truth, d)
+        except LwcplError as exc:
+            return str(exc)
+    return None
+
+
+STAGE_PREFIX = ".lwcpl-pipeline."
+RUN_FILES = ("dataset.h5", "constraints.h5", "policy.h5", "report.md")
+
+
+def _stage_dir(out: Path) -> Path:
+    """A fresh folder inside ``out`` where this run writes; stale ones of killed runs are removed."""
+    from lwcpl_cli.artifacts.hdf5 import _pid_alive
+
+    for old in out.glob(f"{STAGE_PREFIX}*.tmp"):
+        pid = old.name[len(STAGE_PREFIX):-4]
+        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+            shutil.rmtree(old, ignore_errors=True)
+            warnings.warn(f"removed {old}, the unfinished output of an earlier pipeline run that was killed", stacklevel=3)
+    stage = out / f"{STAGE_PREFIX}{os.getpid()}.tmp"
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir()
+    return stage
+
+
+def _check_out(out: Path, inputs: Sequence[Path], truth: Path | None, force: bool) -> bool:
+    """Refuse an --out that is a file, or that holds a run (without --force); True if it was created."""
+    from lwcpl_cli.artifacts.hdf5 import same_file
+    from lwcpl_cli.errors import OutputError, OutputExists
+
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out} is a file; name a folder for the run's artifacts", path=str(out))
+    existing = [name for name in RUN_FILES if (out / name).exists()]
+    for name in ("dataset.h5", "constraints.h5", "policy.h5", "report.md", "report.json"):
+        same = same_file(out / name, [*inputs, *([truth] if truth is not None else [])])
+        if same is not None:
+            raise OutputError(f"the run would overwrite its input {same} ({out / name}); choose another --out")
+    if existing and not force:
         raise OutputExists(f"{out} already holds a run ({', '.join(existing)}); pass --force to overwrite it", path=str(out))
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create --out {out}: {exc.strerror}", path=str(out)) from exc
+    return created
+
+
+def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook: StepHook | None = None) -> PipelineResult:
+    """Run every step into folder ``out``; ``hook(step, "start"|"done"|"skip")`` reports progress.
+
+    The steps write into a temporary folder inside ``out``; only a run that completes moves its
+    files into ``out`` (replacing those of an earlier run with ``force``), so a failed or
+    interrupted run leaves ``out`` as it was.
+    """
+    created = _check_out(out, inputs, opts.truth, opts.force)
+    stage = _stage_dir(out)
+    try:
+        res = _run(inputs, out, stage, opts, hook or (lambda step, status: None))
+        for f in sorted(stage.iterdir()):
+            os.replace(f, out / f.name)
+        res.files = {k: out / v.name for k, v in res.files.items()}
+        return res
+    except BaseException as exc:
+        left = "" if not created else " (and removed the folder it created)"
+        if isinstance(exc, LwcplError):
+            exc.message = f"{exc.message}; nothing was written to {out}{left}"
+        elif isinstance(exc, Interrupted):
+            exc.message = f"{exc.message}; nothing was written to {out}{left}"
+        raise
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()  # only when empty: the run failed before moving anything in
+
+
+def _final_provenance(staged: Sequence[Path], out: Path, seed: int | None = None) -> dict[str, Any]:
+    """Provenance naming the run's files where they will be (``out``), hashed where they are now."""
+    prov = provenance(staged, seed=seed)
+    files = json.loads(prov["inputs"])
+    for f in files:
+        f["path"] = str(out / Path(f["path"]).name)
+    prov["inputs"] = json.dumps(files)
+    return prov
+
+
+def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, hook: StepHook) -> PipelineResult:
+    res = PipelineResult(out)
+    files = {k: stage / v for k, v in (("dataset", "dataset.h5"), ("constraints", "constraints.h5"), ("policy", "policy.h5"))}
     robot = load_robot("iiwa")
     logs = expand_logs(inputs)
-    truth_path = opts.truth if opts.truth is not None else default_truth(inputs)
+    truth_path = opts.truth
+    default = default_truth(inputs) if truth_path is None else None
 
     ds = _step("ingest", hook, lambda: _ingest(logs, robot, files["dataset"], res, opts))
-    cs = _step("estimate-constraints", hook, lambda: _estimate(ds, robot, files["constraints"], opts))
+    cs = _step("estimate-constraints", hook, lambda: _estimate(ds, robot, files["constraints"], opts, out))
     holdout = list(opts.holdout) if opts.holdout else [cs.names()[-1]]
-    _step("fit-policy", hook, lambda: _fit(cs, robot, holdout, files["policy"], opts))
+    _step("fit-policy", hook, lambda: _fit(cs, robot, holdout, files["policy"], opts, out))
     policy = read_policy(files["policy"])
     truth = None
-    if truth_path is not None:
-        from lwcpl_cli.artifacts.truth import read_truth
+    from lwcpl_cli.artifacts.truth import read_truth
 
-        truth = read_truth(truth_path)
+    if truth_path is not None:
+        truth = _step("evaluate", lambda *a: None, lambda: read_truth(truth_path))
+    elif default is not None:
+        # a truth.h5 found beside the logs is used only when it covers every demonstration
+        try:
+            truth = read_truth(default)
+            why = truth_gap(truth, cs)
+        except LwcplError as exc:
+            why = str(exc)
+        if why is not None:
+            warnings.warn(f"not using {default} as ground truth: {why}; evaluating without it", stacklevel=2)
+            truth = None
+        else:
+            truth_path = default
     ev = _step("evaluate", hook, lambda: evaluate_policy(policy, cs, truth=truth))
     res.files.update(files)
-    res.figures["evaluation"] = {"demos": ev.demos, "pooled": ev.pooled, "per_demo": ev.per_demo, "truth": str(truth_path) if truth_path else None}
+    res.figures["evaluation"] = {"demos": ev.demos, "pooled": ev.pooled, "per_demo": ev.per_demo, "truth": str(truth_path) if truth is not None else None}
     res.figures["constraints"] = [
         {"demo": d.name, "rank": d.estimate.rank, "s_auto": d.estimate.diagnosis.s_auto,
          "gap_ratio": d.estimate.diagnosis.gap_ratio, "stability": d.estimate.diagnosis.stability,
@@ -123,17 +226,32 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
         if not opts.simulate:
             hook(step, "skip")
             continue
-        sims[kind] = _step(step, hook, lambda k=kind: _simulate(k, files["policy"], cs, holdout, out, opts, res))
+        sims[kind] = _step(step, hook, lambda k=kind: _simulate(k, files["policy"], cs, holdout, stage, opts, res, out))
     res.figures["simulation"] = {k: v.metrics.as_dict() for k, v in sims.items()}
 
     def _report() -> None:
         from lwcpl_cli.report import write_report
 
-        write_report(out, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
+        write_report(stage, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
 
     _step("report", hook, _report)
-    (out / "report.json").write_text(json.dumps(res.figures, indent=2, default=_plain))
+    (stage / "report.json").write_text(json.dumps(_finite(res.figures), indent=2, default=_plain, allow_nan=False))
     return res
+
+
+def _finite(obj: Any) -> Any:
+    """JSON has no NaN: non-finite numbers become null."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _finite(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
 
 
 def _plain(obj: Any) -> Any:
@@ -168,16 +286,16 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
     return ds
 
 
-def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions) -> Any:
+def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path) -> Any:
     cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, robot=robot)
-    write_constraints(path, cs, force=opts.force, provenance=provenance([path.parent / "dataset.h5"]))
+    write_constraints(path, cs, force=opts.force, provenance=_final_provenance([path.parent / "dataset.h5"], out))
     return cs
 
 
-def _fit(cs: Any, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions) -> None:
+def _fit(cs: Any, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions, out: Path) -> None:
     fit = fit_policy(cs, exclude=holdout, robot=robot, method=opts.method, regressors=opts.regressors, seed=opts.seed)
     write_policy(path, fit.policy, train_demos=fit.train, held_out=fit.held_out, demo_circles=fit.circles,
-                 force=opts.force, provenance=provenance([path.parent / "constraints.h5"], seed=opts.seed))
+                 force=opts.force, provenance=_final_provenance([path.parent / "constraints.h5"], out, seed=opts.seed))
 
 
 def _unseen_normal(cs: Any, holdout: list[str]) -> tuple[float, float, float]:
@@ -188,7 +306,8 @@ def _unseen_normal(cs: Any, holdout: list[str]) -> tuple[float, float, float]:
     return tuple(float(v) for v in n / np.linalg.norm(n))  # type: ignore[return-value]
 
 
-def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], out: Path, opts: PipelineOptions, res: PipelineResult) -> Any:
+def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], stage: Path, opts: PipelineOptions,
+              res: PipelineResult, out: Path) -> Any:
     from lwcpl_cli.sim.replay import ReplayOptions, replay, write_outputs
 
     if kind == "flat":
@@ -196,8 +315,8 @@ def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], out: Pa
     else:
         ro = ReplayOptions(surface="cylinder", radius=opts.cylinder_radius, duration=opts.sim_duration, seed=opts.seed)
     result, robot = replay(policy_path, ro)
-    paths = {"sim": out / f"sim_{kind}.h5", "mcap": out / f"sim_{kind}.mcap", "plot": out / f"sim_{kind}.png"}
+    paths = {"sim": stage / f"sim_{kind}.h5", "mcap": stage / f"sim_{kind}.mcap", "plot": stage / f"sim_{kind}.png"}
     write_outputs(result, robot, output=paths["sim"], mcap=paths["mcap"], plot=paths["plot"], force=opts.force,
-                  provenance=provenance([policy_path], seed=opts.seed), policy_name=policy_path.name)
+                  provenance=_final_provenance([policy_path], out, seed=opts.seed), policy_name=policy_path.name)
     res.files.update({f"sim_{kind}_{k}": v for k, v in paths.items()})
     return result

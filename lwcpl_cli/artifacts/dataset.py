@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,6 +42,11 @@ class Demo:
     rate_hz: float = 0.0
     crop_start: float = 0.0
     crop_end: float = 0.0
+    segment: NDArray[np.int32] | None = None  # (K,) contact segment of each sample (gaps lie between)
+    gaps: list[tuple[float, float]] = field(default_factory=list)  # recording gaps of the log, s
+    velocity_source: str = ""  # "log" or "positions" (ingest), "" when not recorded
+    velocity_agreement: float | None = None  # ‖u_log − q̇‖ / ‖q̇‖ when the log had velocities
+    data_loss: dict[str, Any] | None = None  # what the source log lost (ingest's loss record)
 
     @property
     def n_samples(self) -> int:
@@ -84,6 +90,14 @@ def _write_demo(g: h5py.Group, d: Demo) -> None:
         g.create_dataset("wrench", data=np.asarray(d.wrench, dtype=np.float64))
     for key in ("source", "source_sha256", "rate_hz", "crop_start", "crop_end"):
         g.attrs[key] = getattr(d, key)
+    if d.segment is not None:
+        g.create_dataset("segment", data=np.asarray(d.segment, dtype=np.int32))
+    g.attrs["gaps"] = json.dumps([list(map(float, gap)) for gap in d.gaps])
+    if d.velocity_source:
+        g.attrs["velocity_source"] = d.velocity_source
+        g.attrs["velocity_agreement"] = float("nan") if d.velocity_agreement is None else float(d.velocity_agreement)
+    if d.data_loss is not None:
+        set_attr(g, "data_loss", d.data_loss)
     if d.circle is not None:
         write_circle(g, d.circle)
 
@@ -131,4 +145,20 @@ def _read_demo(name: str, g: h5py.Group) -> Demo:
         rate_hz=float(get_attr(g, "rate_hz", 0.0)),
         crop_start=float(get_attr(g, "crop_start", 0.0)),
         crop_end=float(get_attr(g, "crop_end", 0.0)),
+        segment=g["segment"][()] if "segment" in g else None,
+        gaps=[(float(a), float(b)) for a, b in get_attr(g, "gaps", [])],
+        velocity_source=str(get_attr(g, "velocity_source", "")),
+        velocity_agreement=_optional_float(get_attr(g, "velocity_agreement", None)),
+        data_loss=get_attr(g, "data_loss", None),
     )
+
+
+def _optional_float(v: Any) -> float | None:
+    return None if v is None or not np.isfinite(float(v)) else float(v)
+
+
+def describe_loss(d: Demo) -> str:
+    """'demo X comes from a damaged log (...)' or '' for an intact one: for errors about it."""
+    if not d.data_loss:
+        return ""
+    return f"demo {d.name!r} comes from a damaged log ({d.data_loss.get('message', 'data lost')})"

@@ -49,13 +49,16 @@ def ingest(
     urdf: Urdf = None,
     tip_frame: TipFrame = None,
     tool_offset: ToolOffset = 0.10,
-    rate: Annotated[float, typer.Option("--rate", help="Uniform resampling rate, Hz.")] = 100.0,
+    rate: Annotated[float | None, typer.Option("--rate", help="Uniform resampling rate, Hz (default: the log's own median rate, at most 100 Hz; above the log's rate it upsamples, with a warning; at least 10 Hz).", show_default=False)] = None,
     smooth: Annotated[float, typer.Option("--smooth", help="Savitzky–Golay window, seconds (0: none).")] = 0.15,
     contact_force: Annotated[float | None, typer.Option("--contact-force", help="Contact when f_z exceeds this, N (default: automatic).")] = None,
     crop: Annotated[bool, typer.Option("--crop/--no-crop", help="Crop to the in-contact moving part.")] = True,
     circle: Annotated[bool, typer.Option("--circle/--no-circle", help="Fit (and require) a circular tool path.")] = True,
     split: Annotated[bool, typer.Option("--split", help="One demonstration per constant-constraint segment (windowed SVD) instead of per log.")] = False,
     min_laps: Annotated[float, typer.Option("--min-laps", help="Refuse a circle fit on fewer laps than this.")] = 0.5,
+    segments: Annotated[str, typer.Option("--segments", help="Contact segments kept per log (the log is cut at recording gaps): all, or the longest.")] = "all",
+    velocity: Annotated[str, typer.Option("--velocity", help="u from: auto (the log's velocities when they agree with the derivative of the positions), positions, or log.")] = "auto",
+    keep_going: Annotated[bool, typer.Option("--keep-going", help="Skip logs that fail (listed in a summary and --json), write the rest, exit 3.")] = False,
     force: Force = False,
     json: Json = False,
     quiet: Quiet = False,
@@ -71,13 +74,14 @@ def ingest(
     opts = IngestOptions(
         joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
         rate_hz=rate, smooth_s=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
+        segments=segments, velocity=velocity, keep_going=keep_going,
     ).check()
     with _progress() as bar:
         task = bar.add_task("reading", total=None)
         ds, report = ingest_logs(logs, model, opts, progress=lambda n, total: bar.update(task, completed=n, total=total or None))
     write_dataset(out, ds, force=force, provenance=provenance(inputs=[p for p in logs if p.is_file()]))
     if json:
-        print_json({"output": str(out), "demos": [d.as_dict() for d in report.demos]})
+        print_json({"output": str(out), "demos": [d.as_dict() for d in report.demos], "failed": [f.as_dict() for f in report.failures]})
     elif not state.quiet:
         _print(report, out)
     _warnings(report)
@@ -99,22 +103,29 @@ def _warnings(report: IngestReport) -> None:
             warn(f"{d.source}: joints not in the robot model dropped: {', '.join(d.extra_joints)}")
         for w in d.warnings:
             warn(f"{d.source}: {w}")
+    for f in report.failures:
+        warn(f"skipped (exit {f.exit_code}): {f.error}")
+    if report.failures:
+        warn(f"--keep-going: {len(report.failures)} of {len(report.failures) + len({d.source for d in report.demos})} logs failed and were skipped")
     if report.data_loss:
         for line in report.data_loss:
             warn(line)
+    if report.data_loss or report.failures:
         raise typer.Exit(EXIT_DATA_LOSS)
 
 
 def _print(report: IngestReport, out: Path) -> None:
     table = Table(show_edge=False)
-    for col in ("demo", "msgs", "dropped", "samples", "crop s", "radius mm", "rms mm", "laps"):
+    for col in ("demo", "msgs", "dropped", "Hz", "gaps", "samples", "segments", "crop s", "u from", "radius mm", "rms mm", "laps"):
         table.add_column(col, overflow="fold")
     for d in report.demos:
         c = d.circle
         dropped = d.clean.non_finite + d.clean.duplicates + d.malformed
         crop = f"{d.crop_start_s:.2f}–{d.crop_end_s:.2f} {d.crop.method}" if d.crop else "-"
+        agree = f" ({100 * d.velocity_agreement:.1f} %)" if d.velocity_agreement is not None else ""
         table.add_row(
-            d.name, str(d.joint_messages), str(dropped), str(d.crop.n_samples if d.crop else d.resampled), crop,
+            d.name, str(d.joint_messages), str(dropped), f"{d.rate_hz:.0f}/{d.log_rate_hz:.0f}", str(len(d.gaps)),
+            str(d.kept_samples or d.resampled), str(len(d.segments)), crop, d.velocity_source + agree,
             f"{1e3 * c.radius:.1f}" if c else "-", f"{1e3 * c.rms:.2f}" if c else "-", f"{c.laps:.2f}" if c else "-",
         )
     stdout.print(table)

@@ -79,8 +79,13 @@ def fit_circle(
     max_radial_rms: float = 0.2,
     min_laps: float = 0.5,
     min_points: int = 10,
+    segment: NDArray[np.integer] | None = None,
 ) -> Circle:
-    """Fit a circle to ``points`` (K, 3); raise NotCircular with the reason when it is not one."""
+    """Fit a circle to ``points`` (K, 3); raise NotCircular with the reason when it is not one.
+
+    segment : (K,) index of the gap-free piece each point belongs to, or None (one piece);
+    laps are summed within pieces, never across the jump between two of them.
+    """
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"expected points of shape (K, 3), got {p.shape}")
@@ -94,26 +99,33 @@ def fit_circle(
     rel = p[:: max(1, p.shape[0] // MAX_LS_POINTS)] - centroid  # evenly spaced subset: as accurate, bounded memory
     a, b = rel @ e1, rel @ e2
     ca, cb, radius = _geometric(a, b, _kasa(a, b))
-    return _checked(p, centroid, normal, e1, e2, (ca, cb, radius), (max_plane_rms, max_radial_rms, min_laps))
+    return _checked(p, centroid, normal, e1, e2, (ca, cb, radius), (max_plane_rms, max_radial_rms, min_laps), segment)
 
 
 def _checked(
-    p: F64, centroid: F64, normal: F64, e1: F64, e2: F64, fit: tuple[float, float, float], limits: tuple[float, float, float]
+    p: F64, centroid: F64, normal: F64, e1: F64, e2: F64, fit: tuple[float, float, float], limits: tuple[float, float, float],
+    segment: NDArray[np.integer] | None = None,
 ) -> Circle:
     ca, cb, radius = fit
     max_plane_rms, max_radial_rms, min_laps = limits
     sum_h2 = sum_r2 = turn = 0.0
     last: float | None = None
-    for rel in _blocks(p, centroid):
+    for i, rel in zip(range(0, p.shape[0], BLOCK), _blocks(p, centroid), strict=True):
         a, b, h = rel @ e1 - ca, rel @ e2 - cb, rel @ normal
         radial = np.hypot(a, b) - radius
         sum_h2, sum_r2 = sum_h2 + float(h @ h), sum_r2 + float(radial @ radial)
         angle = np.arctan2(b, a)
         step = np.diff(angle if last is None else np.concatenate([[last], angle]))
-        turn += float(np.sum((step + np.pi) % (2 * np.pi) - np.pi))  # wrapped steps: the unwrapped turn
+        wrapped = (step + np.pi) % (2 * np.pi) - np.pi  # wrapped steps: the unwrapped turn
+        if segment is not None:  # no step across the jump between two pieces
+            seg = segment[max(i - 1, 0) : i + rel.shape[0]]
+            wrapped = wrapped[np.diff(seg) == 0]
+        turn += float(np.sum(wrapped))
         last = float(angle[-1])
     k = p.shape[0]
     plane_rms, radial_rms = float(np.sqrt(sum_h2 / k)), float(np.sqrt(sum_r2 / k))
+    if radius < 1e-3:
+        raise NotCircular(f"the path circles no more than {1e3 * radius:.2f} mm: no circle to fit")
     if plane_rms > max_plane_rms * radius:
         raise NotCircular(
             f"the path is not planar: RMS distance to the best plane is {1e3 * plane_rms:.1f} mm, "

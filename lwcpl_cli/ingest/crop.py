@@ -4,8 +4,11 @@ With a wrench: in contact while the normal force f_z (tool pressing on the surfa
 exceeds a threshold (default a quarter of its 95th percentile, at least ``min_force`` N).
 Without: moving (tool speed above a fraction of its typical speed) and near the plane fitted
 robustly to the moving samples (within 3 robust σ of it, at least ``min_plane_tol`` m).
-Either way short interruptions are bridged (``bridge_s``), the longest run is kept, and
-its slow ends are trimmed. Points p are (K, 3) tool positions in metres, sampled uniformly.
+Either way short interruptions are bridged (``bridge_s``) and the slow ends of a run are
+trimmed. :func:`crop_by_force` / :func:`crop_by_motion` keep the longest run;
+:func:`contact_crops` keeps every run of a stream cut into gap-free segments (bridging never
+crosses a segment boundary). Points p are (K, 3) tool positions in metres, sampled
+uniformly within a segment.
 """
 
 from __future__ import annotations
@@ -86,25 +89,24 @@ def _trim_slow(start: int, stop: int, spd: F64, fraction: float) -> tuple[int, i
     return start + int(fast[0]), start + int(fast[-1]) + 1
 
 
-def crop_by_force(fz: F64, spd: F64, rate_hz: float, *, threshold: float | None = None, min_force: float = 0.5, bridge_s: float = 0.2) -> Crop:
-    """Crop to the longest run with f_z above ``threshold`` N (auto when None)."""
+def force_contact(fz: F64, *, threshold: float | None = None, min_force: float = 0.5) -> tuple[BoolA, float]:
+    """In-contact mask (f_z above the threshold) and the threshold, N (auto when None)."""
     fz = np.asarray(fz, dtype=np.float64)
     thr = threshold if threshold is not None else max(min_force, 0.25 * float(np.percentile(fz, 95)))
-    run = longest_run(fz > thr, int(bridge_s * rate_hz))
-    if run is None or run[1] - run[0] < 3:
+    mask = fz > thr
+    if mask.sum() < 3:
         raise NoContact(
             f"no contact: the normal force f_z never exceeds {thr:.2f} N (max {fz.max():.2f} N); "
-            "check the wrench topic (f_z > 0 when pressing, in tool axes) or set --contact-force"
+            "check the wrench topic (f_z > 0 when pressing, in tool axes), set --contact-force, or keep every sample with --no-crop"
         )
-    start, stop = _trim_slow(*run, spd, 0.2)
-    return Crop(start, stop, "force", thr)
+    return mask, thr
 
 
-def crop_by_motion(points: F64, spd: F64, rate_hz: float, *, moving: float = 0.25, min_plane_tol: float = 0.002, bridge_s: float = 0.5) -> Crop:
-    """Crop to the longest run that moves and stays near the fitted plane."""
+def motion_contact(points: F64, spd: F64, *, moving: float = 0.25, min_plane_tol: float = 0.002) -> tuple[BoolA, float, float]:
+    """Mask of samples that move and stay near the plane fitted to them; speed threshold m/s, plane tolerance m."""
     typical = float(np.percentile(spd, 75))
     if typical <= 0:
-        raise NoContact("no motion: the tool never moves")
+        raise NoContact("no motion: the tool never moves; keep every sample with --no-crop")
     vthr = moving * typical
     mask = spd > vthr
     tol = min_plane_tol
@@ -115,8 +117,46 @@ def crop_by_motion(points: F64, spd: F64, rate_hz: float, *, moving: float = 0.2
         h = (points - c) @ n
         tol = max(3.0 * 1.4826 * float(np.median(np.abs(h[mask]))), min_plane_tol)
         mask = (spd > vthr) & (np.abs(h) < tol)
+    if mask.sum() < 3:
+        raise NoContact("no in-contact motion found: the tool never moves near a common plane; keep every sample with --no-crop")
+    return mask, vthr, tol
+
+
+def crop_by_force(fz: F64, spd: F64, rate_hz: float, *, threshold: float | None = None, min_force: float = 0.5, bridge_s: float = 0.2) -> Crop:
+    """Crop to the longest run with f_z above ``threshold`` N (auto when None)."""
+    mask, thr = force_contact(fz, threshold=threshold, min_force=min_force)
     run = longest_run(mask, int(bridge_s * rate_hz))
-    if run is None or run[1] - run[0] < 3:
-        raise NoContact("no in-contact motion found: the tool never moves near a common plane")
+    assert run is not None  # force_contact raises when nothing is in contact
+    start, stop = _trim_slow(*run, spd, 0.2)
+    return Crop(start, stop, "force", thr)
+
+
+def crop_by_motion(points: F64, spd: F64, rate_hz: float, *, moving: float = 0.25, min_plane_tol: float = 0.002, bridge_s: float = 0.5) -> Crop:
+    """Crop to the longest run that moves and stays near the fitted plane."""
+    mask, vthr, tol = motion_contact(points, spd, moving=moving, min_plane_tol=min_plane_tol)
+    run = longest_run(mask, int(bridge_s * rate_hz))
+    assert run is not None
     start, stop = _trim_slow(*run, spd, 0.2)
     return Crop(start, stop, "motion", vthr, tol)
+
+
+def contact_crops(
+    mask: BoolA, spd: F64, bounds: list[tuple[int, int]], bridge: int, min_len: int, template: Crop,
+) -> list[Crop]:
+    """Every bridged True run of ``mask`` inside each segment ``bounds[i] = (a, b)``, slow ends
+    trimmed, at least ``min_len`` samples after trimming; in time order, ``template``'s method."""
+    out = []
+    for a, b in bounds:  # segments, not samples
+        m = np.concatenate([[False], mask[a:b], [False]])
+        edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+        runs: list[list[int]] = []
+        for s, e in zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True):
+            if runs and s - runs[-1][1] <= bridge:
+                runs[-1][1] = e
+            else:
+                runs.append([s, e])
+        for s, e in runs:
+            start, stop = _trim_slow(a + s, a + e, spd, 0.2)
+            if stop - start >= min_len:
+                out.append(Crop(start, stop, template.method, template.threshold, template.plane_tol))
+    return out

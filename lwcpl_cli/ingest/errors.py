@@ -1,8 +1,8 @@
-"""Errors of ingest numerics (exit 6: the data cannot support the result)."""
+"""Errors of ingest numerics (exit 6: the data cannot support the result; TooSparse: exit 2)."""
 
 from __future__ import annotations
 
-from lwcpl_cli.errors import EstimationError
+from lwcpl_cli.errors import EstimationError, LogError
 
 
 class NotCircular(EstimationError):
@@ -11,3 +11,11 @@ class NotCircular(EstimationError):
 
 class NoContact(EstimationError):
     """No in-contact moving part was found to crop to."""
+
+
+class RobotAtRest(EstimationError):
+    """The joints do not move beyond encoder noise: no action to learn a constraint from."""
+
+
+class TooSparse(LogError):
+    """The joint states arrive too rarely to smooth, differentiate and crop (exit 2)."""

@@ -7,11 +7,33 @@ messages through name-keyed accumulation, cleaning and resampling onto a uniform
 q and u = q̇; crop to the in-contact moving part (:mod:`~lwcpl_cli.ingest.crop`); fit the
 tool path's circle (:mod:`~lwcpl_cli.ingest.circle`). Everything dropped, cropped or lost
 is recorded in the returned :class:`IngestReport`.
+
+Real logs (never invent data):
+
+- **Rate.** The grid rate is the log's median joint-state message rate, at most 100 Hz
+  (``MAX_AUTO_RATE_HZ``), estimated from its first ``RATE_PROBE`` messages; ``--rate``
+  above the log's own rate upsamples with a warning; a log below ``MIN_RATE_HZ`` (10 Hz) is
+  refused (TooSparse, exit 2): a 5-sample Savitzky–Golay window would span more than 0.5 s,
+  longer than a touch-down, and a 4 s wiping lap would have fewer than 40 points.
+- **Gaps.** An interval between messages longer than max(5 message periods, 0.1 s) is a gap:
+  no grid point is made inside it, the stream is cut into gap-free segments there, and
+  smoothing, differentiation, speed and cropping run per segment. With ``segments="all"``
+  every contact run of every segment is kept in the log's one demonstration (a ``segment``
+  index per sample); ``"longest"`` keeps only the longest run.
+- **Rest.** A robot whose joints span less than ``REST_RANGE_RAD`` (1e-3 rad, 0.5–99.5th
+  percentile, worst joint) does not move: encoder noise (≈1e-5 rad) is no demonstration
+  (RobotAtRest, exit 6).
+- **Velocity.** ``velocity="auto"`` uses the messages' own velocities when every kept
+  sample has one and they agree with the derivative of the positions (relative RMS
+  difference ≤ ``VELOCITY_AGREEMENT``), else differentiates; ``"log"`` insists on them,
+  ``"positions"`` never reads them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -24,9 +46,9 @@ from scipy.signal import savgol_filter
 from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
 from lwcpl_cli.errors import LwcplError, UsageError
 from lwcpl_cli.ingest.circle import fit_circle
-from lwcpl_cli.ingest.crop import Crop, crop_by_force, crop_by_motion, odd_window, speed
-from lwcpl_cli.ingest.errors import NoContact
-from lwcpl_cli.ingest.resample import CleanCounts, Resampled, StreamResampler
+from lwcpl_cli.ingest.crop import Crop, contact_crops, force_contact, motion_contact, odd_window, speed
+from lwcpl_cli.ingest.errors import NoContact, NotCircular, RobotAtRest, TooSparse
+from lwcpl_cli.ingest.resample import CleanCounts, Resampled, StreamResampler, merge_intervals
 from lwcpl_cli.ingest.samples import JointSamples, WrenchSamples
 from lwcpl_cli.ingest.segment import split_segments
 from lwcpl_cli.logs.errors import BadSamples, EmptyLog
@@ -38,6 +60,15 @@ F64 = NDArray[np.float64]
 TIME_SOURCES = ("log", "header")
 ABSOLUTE_NS = 1e12  # --start/--end at or above this are absolute ns, below seconds from the start
 Progress = Callable[[int, int], None]
+SEGMENTS = ("all", "longest")
+VELOCITIES = ("auto", "positions", "log")
+MIN_RATE_HZ = 10.0  # sparser joint states are refused
+MAX_AUTO_RATE_HZ = 100.0  # the default grid: the log's own rate, at most this
+RATE_PROBE = 2000  # messages read (undecoded) to estimate the log's rate before resampling
+GAP_PERIODS, MIN_GAP_S = 5, 0.1  # a gap: longer than max(5 message periods, 0.1 s)
+REST_RANGE_RAD = 1e-3  # joints spanning less than this (worst joint) do not move
+VELOCITY_AGREEMENT = 0.1  # log velocities are used when ‖u_log − q̇‖ / ‖q̇‖ is at most this
+MIN_RUN_S = 1.0  # with segments="all", shorter contact runs than this (besides the longest) are dropped
 
 
 @dataclass
@@ -49,7 +80,7 @@ class IngestOptions:
     start: float | None = None
     end: float | None = None
     time_source: str = "log"
-    rate_hz: float = 100.0
+    rate_hz: float | None = None  # None: the log's own median rate, at most MAX_AUTO_RATE_HZ
     smooth_s: float = 0.15
     polyorder: int = 3
     crop: bool = True
@@ -59,6 +90,9 @@ class IngestOptions:
     min_laps: float = 0.5
     reorder_window_s: float = 1.0
     min_samples: int = 20
+    segments: str = "all"
+    velocity: str = "auto"
+    keep_going: bool = False
 
     @property
     def windowed(self) -> bool:
@@ -67,12 +101,16 @@ class IngestOptions:
     def check(self) -> IngestOptions:
         if self.time_source not in TIME_SOURCES:
             raise UsageError(f"--time-source {self.time_source!r}: expected one of {', '.join(TIME_SOURCES)}")
-        if not self.rate_hz > 0:
-            raise UsageError(f"--rate must be > 0 Hz, got {self.rate_hz}")
+        if self.rate_hz is not None and not (math.isfinite(self.rate_hz) and self.rate_hz >= MIN_RATE_HZ):
+            raise UsageError(f"--rate must be at least {MIN_RATE_HZ:g} Hz, got {self.rate_hz}")
         if self.start is not None and self.end is not None and self.end <= self.start:
             raise UsageError(f"--end ({self.end}) must be after --start ({self.start})")
-        if self.smooth_s < 0 or self.polyorder < 1:
-            raise UsageError("smoothing window must be >= 0 s and polyorder >= 1")
+        if not (math.isfinite(self.smooth_s) and self.smooth_s >= 0) or self.polyorder < 1:
+            raise UsageError(f"--smooth must be a finite window >= 0 s, got {self.smooth_s}")
+        if self.segments not in SEGMENTS:
+            raise UsageError(f"--segments {self.segments!r}: expected one of {', '.join(SEGMENTS)}")
+        if self.velocity not in VELOCITIES:
+            raise UsageError(f"--velocity {self.velocity!r}: expected one of {', '.join(VELOCITIES)}")
         return self
 
 
@@ -91,14 +129,26 @@ class DemoReport:
     malformed: int = 0
     no_robot_joints: int = 0
     extra_joints: list[str] = field(default_factory=list)
+    log_rate_hz: float = 0.0
     rate_hz: float = 0.0
     resampled: int = 0
+    gap_s: float = 0.0
+    gaps: list[tuple[float, float]] = field(default_factory=list)
+    segments: list[tuple[float, float, int]] = field(default_factory=list)
+    dropped_runs: int = 0
     crop: Crop | None = None
     crop_start_s: float = 0.0
     crop_end_s: float = 0.0
+    kept_samples: int = 0
     duration_s: float = 0.0
+    joint_range: float = 0.0
+    rms_u: float = 0.0
+    velocity_source: str = "positions"
+    velocity_agreement: float | None = None
+    velocity_noise: tuple[float, float] | None = None  # estimated noise RMS of (log velocities, derivative of q), rad/s
     circle: Circle | None = None
     data_loss: str | None = None
+    loss: dict[str, Any] | None = None
     warnings: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -110,23 +160,46 @@ class DemoReport:
             "non_finite": self.clean.non_finite, "duplicates": self.clean.duplicates,
             "reordered": self.clean.reordered, "malformed": self.malformed,
             "no_robot_joints": self.no_robot_joints, "extra_joints": self.extra_joints,
-            "max_gap_s": self.clean.max_gap_s, "rate_hz": self.rate_hz, "resampled": self.resampled,
+            "max_gap_s": self.clean.max_gap_s, "log_rate_hz": self.log_rate_hz, "rate_hz": self.rate_hz, "resampled": self.resampled,
+            "gap_threshold_s": self.gap_s,
+            "gaps": [{"start_s": a, "end_s": b, "length_s": b - a} for a, b in self.gaps],
+            "segments": [{"start_s": a, "end_s": b, "samples": n} for a, b, n in self.segments],
+            "dropped_runs": self.dropped_runs,
             "crop": None if self.crop is None else {
                 "method": self.crop.method, "start_s": self.crop_start_s, "end_s": self.crop_end_s,
-                "samples": self.crop.n_samples, "threshold": self.crop.threshold, "plane_tol": self.crop.plane_tol,
+                "samples": self.kept_samples, "threshold": self.crop.threshold, "plane_tol": self.crop.plane_tol,
                 "cut_before_s": self.crop_start_s, "cut_after_s": max(self.duration_s - self.crop_end_s, 0.0),
             },
             "duration_s": self.duration_s,
+            "motion": {"joint_range_rad": self.joint_range, "rms_u_rad_s": self.rms_u},
+            "velocity": {
+                "source": self.velocity_source, "agreement": self.velocity_agreement,
+                "noise_log_rad_s": None if self.velocity_noise is None else self.velocity_noise[0],
+                "noise_positions_rad_s": None if self.velocity_noise is None else self.velocity_noise[1],
+            },
             "circle": None if c is None else {
                 "centre": c.centre.tolist(), "radius": c.radius, "normal": c.normal.tolist(), "rms": c.rms, "laps": c.laps,
             },
-            "data_loss": self.data_loss, "warnings": self.warnings,
+            "data_loss": self.data_loss, "loss": self.loss, "warnings": self.warnings,
         }
+
+
+@dataclass
+class Failure:
+    """A log that could not be ingested (``keep_going``): its error and exit code."""
+
+    source: str
+    error: str
+    exit_code: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"source": self.source, "error": self.error, "exit_code": self.exit_code}
 
 
 @dataclass
 class IngestReport:
     demos: list[DemoReport]
+    failures: list[Failure] = field(default_factory=list)
 
     @property
     def data_loss(self) -> list[str]:
@@ -135,24 +208,41 @@ class IngestReport:
 
 @dataclass
 class Streams:
-    """Resampled joint (and wrench) streams of one log on one grid."""
+    """Resampled joint (and wrench, and logged velocity) streams of one log on one grid."""
 
     joints: Resampled
     wrench: Resampled | None
     t0_ns: int
     period_ns: int
+    velocity: Resampled | None = None
 
 
 def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOptions | None = None, progress: Progress | None = None) -> tuple[Dataset, IngestReport]:
-    """Ingest each log as one demonstration; return the Dataset and the report."""
+    """Ingest each log as one demonstration; return the Dataset and the report.
+
+    With ``keep_going`` a log that fails is recorded in ``report.failures`` and the others
+    are ingested; when every log fails, the first error is raised.
+    """
     opts = (options or IngestOptions()).check()
-    demos, reports = [], []
+    demos, reports, failures, first = [], [], [], None
     for path, name in zip(paths, _demo_names(paths), strict=True):
-        for demo, report in ingest_log(path, robot, opts, name=name, progress=progress):
+        try:
+            got = ingest_log(path, robot, opts, name=name, progress=progress)
+        except LwcplError as exc:
+            if not opts.keep_going:
+                raise
+            failures.append(Failure(str(path), exc.message, exc.exit_code))
+            first = first or exc
+            continue
+        for demo, report in got:
             demos.append(demo)
             reports.append(report)
+    if not demos and first is not None:
+        if len(failures) > 1:
+            first.message += f" (and {len(failures) - 1} other logs failed: nothing to write)"
+        raise first
     ds = Dataset(demos=demos, robot=robot.describe(), attrs={})
-    return ds, IngestReport(reports)
+    return ds, IngestReport(reports, failures)
 
 
 def _demo_names(paths: Sequence[str | Path]) -> list[str]:
@@ -175,7 +265,9 @@ def ingest_log(path: str | Path, robot: Robot, opts: IngestOptions, *, name: str
             report.container = source.container
             streams = read_streams(source, robot, opts, report, progress)
         return _demos_from_streams(streams, robot, opts, report, Path(path))
-    except LwcplError as exc:  # say which log, once
+    except LwcplError as exc:  # say which log, once, and first what it lost
+        if report.data_loss and report.data_loss not in exc.message:
+            exc.message = f"{report.data_loss}; then: {exc.message}"
         if str(path) not in exc.message:
             exc.message = f"{path}: {exc.message}"
         raise
@@ -188,18 +280,65 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     wt = choose_topic(source, shapes, WRENCH, opts.wrench_topic, "--wrench-topic")
     assert jt is not None  # choose_topic raises for a missing joint topic
     report.joint_topic, report.wrench_topic = jt, wt
-    period = int(round(1e9 / opts.rate_hz))
+    topics = [t for t in (jt, wt) if t]
+    lo, hi = _window(opts, _first_log_ns(source, topics)) if opts.windowed else (None, None)
+    msg_period = message_period_ns(source, jt, lo, hi)
+    period = int(round(1e9 / _choose_rate(msg_period, opts, report)))
+    gap = int(max(GAP_PERIODS * (msg_period or period), MIN_GAP_S * 1e9))
+    report.gap_s = gap / 1e9
     window = int(opts.reorder_window_s * 1e9)
     header = opts.time_source == "header"
-    joints = JointSamples(robot.joint_names, StreamResampler(robot.nq, period, window, "joint states"), use_header=header)
-    wrench = WrenchSamples(StreamResampler(6, period, window, "wrench"), use_header=header) if wt else None
+    velocity = StreamResampler(robot.nq, period, window, "velocities", gap_ns=gap) if opts.velocity != "positions" else None
+    joints = JointSamples(robot.joint_names, StreamResampler(robot.nq, period, window, "joint states", gap_ns=gap), use_header=header, velocity=velocity)
+    wrench = None
+    if wt:
+        w_gap = int(max(GAP_PERIODS * (message_period_ns(source, wt, lo, hi) or period), gap))
+        wrench = WrenchSamples(StreamResampler(6, period, window, "wrench", gap_ns=w_gap), use_header=header)
     # with a time window the share of the messages it holds is not known up front
     total = 0 if opts.windowed else sum(c.count for c in source.channels() if c.topic in (jt, wt))
-    _pump(source, [t for t in (jt, wt) if t], jt, joints, wrench, opts, report, progress, total)
+    _pump(source, topics, jt, joints, wrench, (lo, hi), report, progress, total)
     if report.joint_messages == 0:
         raise EmptyLog(f"no joint-state messages on {jt} in the chosen time window", path=report.source)
     joints.check_names(robot.name, jt)
     return _finish_streams(source, joints, wrench, report, period)
+
+
+def message_period_ns(source: LogSource, topic: str, lo: int | None = None, hi: int | None = None, probe: int = RATE_PROBE) -> float | None:
+    """Median interval between the first ``probe`` messages on ``topic`` (log time, ns), or None."""
+    t = []
+    for m in source.iter_messages([topic], lo, hi, decode=False):
+        t.append(m.log_ns)
+        if len(t) >= probe:
+            break
+    dt = np.diff(np.sort(np.asarray(t, dtype=np.int64)))
+    dt = dt[dt > 0]
+    return float(np.median(dt)) if dt.size else None
+
+
+def _choose_rate(msg_period_ns: float | None, opts: IngestOptions, report: DemoReport) -> float:
+    """The grid rate: the log's own (at most MAX_AUTO_RATE_HZ) or --rate; refuse a sparse log."""
+    if msg_period_ns is None:  # fewer than two messages: the sample count check says so later
+        report.rate_hz = opts.rate_hz or MAX_AUTO_RATE_HZ
+        return report.rate_hz
+    log_rate = 1e9 / msg_period_ns
+    report.log_rate_hz = log_rate
+    if log_rate < MIN_RATE_HZ:
+        raise TooSparse(
+            f"the joint states on {report.joint_topic} arrive at {log_rate:.3g} Hz (median interval {msg_period_ns / 1e9:.3g} s), "
+            f"below the {MIN_RATE_HZ:g} Hz floor: too sparse to smooth, differentiate and crop without inventing samples; "
+            f"record the joint states at {MIN_RATE_HZ:g} Hz or more",
+            path=report.source,
+        )
+    if opts.rate_hz is None:
+        report.rate_hz = min(MAX_AUTO_RATE_HZ, log_rate)
+    else:
+        report.rate_hz = opts.rate_hz
+        if opts.rate_hz > 1.05 * log_rate:
+            report.warnings.append(
+                f"--rate {opts.rate_hz:g} Hz upsamples joint states logged at {log_rate:.1f} Hz: "
+                f"{100 * (1 - log_rate / opts.rate_hz):.0f} % of the samples are interpolated between messages"
+            )
+    return report.rate_hz
 
 
 def _window(opts: IngestOptions, first_ns: int) -> tuple[int | None, int | None]:
@@ -220,9 +359,9 @@ def _first_log_ns(source: LogSource, topics: list[str]) -> int:
 
 def _pump(
     source: LogSource, topics: list[str], jt: str, joints: JointSamples, wrench: WrenchSamples | None,
-    opts: IngestOptions, report: DemoReport, progress: Progress | None, total: int,
+    bounds: tuple[int | None, int | None], report: DemoReport, progress: Progress | None, total: int,
 ) -> None:
-    lo, hi = _window(opts, _first_log_ns(source, topics)) if opts.windowed else (None, None)
+    lo, hi = bounds
     n_j = n_w = 0
     # the window goes to the reader: an indexed MCAP or a bag reads only the chunks it overlaps
     for m in source.iter_messages(topics, lo, hi):
@@ -241,33 +380,94 @@ def _pump(
 
 
 def _finish_streams(source: LogSource, joints: JointSamples, wrench: WrenchSamples | None, report: DemoReport, period: int) -> Streams:
-    loss = source.loss
-    report.data_loss = loss.describe(report.joint_messages + report.wrench_messages) if loss else None
-    mismatch = getattr(source, "mismatch", None)
-    if mismatch is not None and mismatch():
-        report.warnings.append("metadata.yaml counts differ from the storage: " + "; ".join(mismatch()))
     report.malformed, report.no_robot_joints = joints.malformed, joints.no_robot_joints
     report.extra_joints = sorted(joints.extra_joints)
     jr = joints.resampler
     j = jr.finish()
     report.clean = jr.counts
+    loss = source.loss
+    if loss:
+        report.data_loss = loss.describe(report.joint_messages + report.wrench_messages)
+        report.loss = loss_record(loss, report, jr)
+    mismatch = getattr(source, "mismatch", None)
+    if mismatch is not None and mismatch():
+        report.warnings.append("metadata.yaml counts differ from the storage: " + "; ".join(mismatch()))
+    full = jr.median_period_ns
+    if full is not None and report.log_rate_hz and 1e9 / full < 0.95 * report.log_rate_hz:
+        report.warnings.append(
+            f"the joint states arrive at {1e9 / full:.1f} Hz over the whole log, {report.log_rate_hz:.1f} Hz over its first "
+            f"{RATE_PROBE} messages: the rate was chosen from those; pass --rate to choose it"
+        )
+    if full is not None:
+        report.log_rate_hz = 1e9 / full
     w = wrench.resampler.finish() if wrench is not None else None
     if w is not None and w.index.size == 0:
         w = None
+    v = joints.velocity.finish() if joints.velocity is not None else None
     assert jr.first_ns is not None
-    return Streams(j, w, jr.first_ns, period)
+    return Streams(j, w, jr.first_ns, period, v if v is not None and v.index.size else None)
+
+
+def loss_record(loss: Any, report: DemoReport, jr: StreamResampler) -> dict[str, Any]:
+    """What a damaged log lost, for the dataset: bytes, messages, time spans (s from the first sample)."""
+    origin = getattr(loss, "origin_ns", None) or jr.first_ns or 0
+    spans = [
+        [(d.start_ns - origin) / 1e9, (d.end_ns - origin) / 1e9]
+        for d in getattr(loss, "damaged", []) if getattr(d, "start_ns", None) is not None and getattr(d, "end_ns", None) is not None
+    ]
+    lost = getattr(loss, "messages_lost", None)
+    newest = jr.newest_ns
+    return {
+        "message": report.data_loss,
+        "bytes_lost": int(loss.bytes_damaged), "bytes_total": int(loss.bytes_total),
+        "messages_read": report.joint_messages + report.wrench_messages,
+        "messages_salvaged": int(getattr(loss, "messages_salvaged", 0) or 0),
+        "messages_lost": None if lost is None else int(lost),
+        "lost_spans_s": spans,
+        "read_until_s": None if newest is None or jr.first_ns is None else (newest - jr.first_ns) / 1e9,
+    }
 
 
 def _aligned(s: Streams) -> tuple[NDArray[np.int64], F64, F64 | None]:
-    """Grid indices, q and wrench on the grid points both streams cover (views, no copies)."""
+    """Grid indices, q and wrench on the grid points both streams cover (views when both grids are gap-free)."""
     idx, q = s.joints.index, s.joints.values
     if s.wrench is None:
         return idx, q, None
-    lo, hi = max(idx[0], s.wrench.index[0]), min(idx[-1], s.wrench.index[-1])
-    if hi < lo:
+    widx = s.wrench.index
+    if _contiguous(idx) and _contiguous(widx):
+        lo, hi = max(idx[0], widx[0]), min(idx[-1], widx[-1])
+        if hi < lo:
+            return idx, q, None
+        j0, w0, n = int(lo - idx[0]), int(lo - widx[0]), int(hi - lo + 1)
+        return idx[j0 : j0 + n], q[j0 : j0 + n], s.wrench.values[w0 : w0 + n]
+    common, ji, wi = np.intersect1d(idx, widx, assume_unique=True, return_indices=True)
+    if common.size == 0:
         return idx, q, None
-    j0, w0, n = int(lo - idx[0]), int(lo - s.wrench.index[0]), int(hi - lo + 1)  # both grids are contiguous
-    return idx[j0 : j0 + n], q[j0 : j0 + n], s.wrench.values[w0 : w0 + n]
+    return common, q[ji], s.wrench.values[wi]
+
+
+def _contiguous(idx: NDArray[np.int64]) -> bool:
+    return idx.size == 0 or int(idx[-1] - idx[0]) + 1 == idx.size
+
+
+def _pieces(idx: NDArray[np.int64]) -> list[tuple[int, int]]:
+    """(start, stop) rows of the gap-free pieces of a grid index (it jumps at gaps)."""
+    cuts = (np.flatnonzero(np.diff(idx) > 1) + 1).tolist()
+    return list(zip([0, *cuts], [*cuts, idx.size], strict=True))
+
+
+@dataclass
+class Samples:
+    """One log's samples after gap splitting: t (K,), q, u (K, n), wrench (K, 6) or None,
+    tool points (K, 3), tool speed (K,), and the rows (start, stop) of each gap-free piece."""
+
+    t: F64
+    q: F64
+    u: F64
+    wrench: F64 | None
+    points: F64
+    speed: F64
+    pieces: list[tuple[int, int]]
 
 
 def _demos_from_streams(s: Streams, robot: Robot, opts: IngestOptions, report: DemoReport, path: Path) -> list[tuple[Demo, DemoReport]]:
@@ -275,44 +475,231 @@ def _demos_from_streams(s: Streams, robot: Robot, opts: IngestOptions, report: D
     _check_enough(q_raw.shape[0], opts, report)
     if s.wrench is not None and w is None:
         report.warnings.append("the wrench does not overlap the joint states in time: ignored")
-    t = (idx * s.period_ns - s.t0_ns) / 1e9
-    q, u = smooth(q_raw, opts.rate_hz, opts.smooth_s, opts.polyorder)
+    smp = _samples(s, idx, q_raw, w, robot, opts, report)
     del q_raw
     s.joints = Resampled(s.joints.index[:0], s.joints.values[:0])  # let the raw grid go: memory is per sample
-    report.rate_hz, report.resampled = opts.rate_hz, int(q.shape[0])
-    report.duration_s = float(t[-1])
-    points = tool_positions(robot, q)
-    spd = speed(points, opts.rate_hz)
-    crops = _crops(points, spd, w, opts, report)
+    report.joint_range, report.rms_u = motion_figures(smp.q, smp.u)
+    check_moves(report.joint_range, report.rms_u, "")
     sha = sha256_log(path)
     out = []
-    for k, crop in enumerate(crops):
+    for k, crops in enumerate(_crops(smp, w is not None, opts, report)):
         rep = replace(report, name=f"{report.name}_{k + 1:02d}", warnings=list(report.warnings)) if opts.split else report
-        _check_enough(crop.n_samples, opts, rep, after_crop=True)
-        rep.crop, rep.crop_start_s, rep.crop_end_s = crop, float(t[crop.start]), float(t[crop.stop - 1])
-        sl = slice(crop.start, crop.stop)
-        rep.circle = fit_circle(points[sl], min_laps=opts.min_laps) if opts.circle else None
-        demo = Demo(
-            name=rep.name, t=t[sl], q=q[sl], u=u[sl], wrench=None if w is None else w[sl], circle=rep.circle,
-            source=str(path), source_sha256=sha, rate_hz=opts.rate_hz, crop_start=rep.crop_start_s, crop_end=rep.crop_end_s,
-        )
-        out.append((demo, rep))
+        out.append((_demo(smp, crops, opts, rep, path, sha), rep))
     return out
 
 
-def _crops(points: F64, spd: F64, w: F64 | None, opts: IngestOptions, report: DemoReport) -> list[Crop]:
-    if not opts.crop:
-        return [Crop(0, points.shape[0], "none")]
-    if not opts.split:
-        return [_crop(points, spd, w, opts)]
-    if w is not None:
-        contact = w[:, 2] > (opts.contact_force if opts.contact_force is not None else max(0.5, 0.25 * float(np.percentile(w[:, 2], 95))))
+def _samples(s: Streams, idx: NDArray[np.int64], q_raw: F64, w: F64 | None, robot: Robot, opts: IngestOptions, report: DemoReport) -> Samples:
+    """Cut at gaps, smooth and differentiate each gap-free piece, choose the velocity source."""
+    rate = report.rate_hz
+    _note_gaps(s, report)
+    shortest = max(opts.min_samples, opts.polyorder + 2)
+    pieces = [(a, b) for a, b in _pieces(idx) if b - a >= shortest]
+    dropped = len(_pieces(idx)) - len(pieces)
+    if dropped:
+        report.warnings.append(f"{dropped} gap-free pieces shorter than {shortest} samples dropped")
+    if not pieces:
+        raise BadSamples(
+            f"no gap-free stretch of at least {shortest} samples: the joint states have {len(report.gaps)} gaps "
+            f"longer than {report.gap_s:g} s", path=report.source,
+        )
+    window_s = _window_s(opts, rate, report)
+    rows = np.concatenate([np.arange(a, b) for a, b in pieces]) if len(pieces) > 1 or pieces[0] != (0, idx.size) else None
+    k = idx.size if rows is None else rows.size
+    q, u = np.empty((k, robot.nq)), np.empty((k, robot.nq))
+    new_pieces, o = [], 0
+    for a, b in pieces:  # pieces, not samples: nothing is smoothed or differentiated across a gap
+        q[o : o + b - a], u[o : o + b - a] = smooth(q_raw[a:b], rate, window_s, opts.polyorder)
+        new_pieces.append((o, o + b - a))
+        o += b - a
+    gi = idx if rows is None else idx[rows]
+    t = (gi * s.period_ns - s.t0_ns) / 1e9
+    report.resampled = k
+    report.duration_s = float(t[-1])
+    u = _velocity(s, gi, u, q_raw if rows is None else q_raw[rows], new_pieces, rate, window_s, opts, report)
+    points = tool_positions(robot, q)
+    spd = np.concatenate([speed(points[a:b], rate) for a, b in new_pieces])
+    wk = None if w is None else (w if rows is None else w[rows])
+    return Samples(t, q, u, wk, points, spd, new_pieces)
+
+
+def _note_gaps(s: Streams, report: DemoReport) -> None:
+    gaps = merge_intervals(list(s.joints.gaps) + (list(s.wrench.gaps) if s.wrench is not None else []))
+    report.gaps = [((a - s.t0_ns) / 1e9, (b - s.t0_ns) / 1e9) for a, b in gaps]
+    if gaps:
+        longest = max(report.gaps, key=lambda g: g[1] - g[0])
+        report.warnings.append(
+            f"{len(gaps)} recording gap{'s' if len(gaps) > 1 else ''} longer than {report.gap_s:g} s "
+            f"(longest {longest[1] - longest[0]:.2f} s at {longest[0]:.2f} s): nothing is interpolated across "
+            f"{'them' if len(gaps) > 1 else 'it'}; the log is cut into {len(gaps) + 1} pieces there"
+        )
+
+
+def _window_s(opts: IngestOptions, rate: float, report: DemoReport) -> float:
+    """The smoothing window, widened to polyorder + 2 samples when the rate is low."""
+    if opts.smooth_s == 0 or round(opts.smooth_s * rate) >= opts.polyorder + 2:
+        return opts.smooth_s
+    wider = (opts.polyorder + 2) / rate
+    report.warnings.append(
+        f"--smooth {opts.smooth_s:g} s is {opts.smooth_s * rate:.1f} samples at {rate:.1f} Hz: "
+        f"widened to {opts.polyorder + 2} samples ({wider:.2f} s) for the order-{opts.polyorder} Savitzky–Golay filter"
+    )
+    return wider
+
+
+def _velocity(s: Streams, gi: NDArray[np.int64], u_pos: F64, q_raw_rows: F64, pieces: list[tuple[int, int]], rate: float, window_s: float, opts: IngestOptions, report: DemoReport) -> F64:
+    """u: the logged velocities (smoothed like q), else the derivative of q.
+
+    ``auto`` takes the log's when they agree with the derivative (‖u_log − q̇‖ / ‖q̇‖ ≤
+    VELOCITY_AGREEMENT: same units, sign, no lag) and their estimated noise after smoothing is
+    not above the derivative's (agreement alone cannot tell which of two close signals is the
+    better one: a driver's noisy velocities beside clean encoders, or clean velocities beside
+    a sparse, noisy position stream)."""
+    if opts.velocity == "positions":
+        return u_pos
+    v = s.velocity
+    at = np.searchsorted(v.index, gi) if v is not None else None
+    covered = v is not None and at is not None and bool(np.all(at < v.index.size)) and bool(np.array_equal(v.index[np.minimum(at, v.index.size - 1)], gi))
+    if not covered:
+        why = "the log has no velocities" if v is None else "the log's velocities do not cover every sample"
+        if opts.velocity == "log":
+            raise UsageError(f"--velocity log: {why} on {report.joint_topic}; use --velocity positions", path=report.source)
+        report.velocity_source = "positions"
+        if v is not None:
+            report.warnings.append(f"{why}: velocities differentiated from the positions")
+        return u_pos
+    assert v is not None and at is not None
+    raw = v.values[at]
+    u_log = np.empty_like(u_pos)
+    for a, b in pieces:
+        u_log[a:b] = smooth(raw[a:b], rate, window_s, opts.polyorder)[0]
+    scale = float(np.linalg.norm(u_pos))
+    agreement = float(np.linalg.norm(u_log - u_pos) / scale) if scale > 0 else math.inf
+    report.velocity_agreement = agreement
+    noise_log, noise_pos = velocity_noise(raw, q_raw_rows, pieces, rate, window_s, opts.polyorder)
+    report.velocity_noise = (noise_log, noise_pos)
+    if opts.velocity == "log":
+        report.velocity_source = "log"
+        if agreement > VELOCITY_AGREEMENT:
+            report.warnings.append(
+                f"--velocity log: the log's velocities differ from the derivative of the positions by {100 * agreement:.1f} % (RMS): used as asked"
+            )
+        return u_log
+    if agreement <= VELOCITY_AGREEMENT and noise_log <= noise_pos:
+        report.velocity_source = "log"
+        return u_log
+    report.velocity_source = "positions"
+    if agreement > VELOCITY_AGREEMENT:
+        report.warnings.append(
+            f"the log's velocities differ from the derivative of the positions by {100 * agreement:.1f} % (RMS, more than "
+            f"{100 * VELOCITY_AGREEMENT:g} %): differentiated the positions instead (--velocity log to use them anyway)"
+        )
+    return u_pos
+
+
+def velocity_noise(v: F64, q: F64, pieces: list[tuple[int, int]], rate: float, window_s: float, polyorder: int) -> tuple[float, float]:
+    """Estimated white-noise RMS (rad/s, summed over joints) of the smoothed log velocities and of
+    the Savitzky–Golay derivative of the positions: σ per joint from 4th differences within
+    pieces (1.4826 · median|Δ⁴x| / √70, blind to smooth motion), times the filter's gain."""
+    from scipy.signal import savgol_coeffs
+
+    wl = odd_window(window_s * rate, min(b - a for a, b in pieces))
+    if wl <= polyorder:
+        gain_v, gain_d = 1.0, float(np.sqrt(2.0)) * rate / 2.0  # no smoothing; central difference
     else:
-        contact = spd > 0.25 * float(np.percentile(spd, 75))
-    crops = split_segments(points, contact, spd, opts.rate_hz)
+        gain_v = float(np.linalg.norm(savgol_coeffs(wl, polyorder)))
+        gain_d = float(np.linalg.norm(savgol_coeffs(wl, polyorder, deriv=1, delta=1.0 / rate)))
+    return gain_v * _noise_rms(v, pieces), gain_d * _noise_rms(q, pieces)
+
+
+def _noise_rms(x: F64, pieces: list[tuple[int, int]], most: int = 200_000) -> float:
+    d = np.concatenate([np.diff(x[a : min(b, a + most)], 4, axis=0) for a, b in pieces if b - a > 4])
+    sigma = 1.4826 * np.median(np.abs(d), axis=0) / np.sqrt(70.0)
+    return float(np.sqrt(np.sum(sigma**2)))
+
+
+def motion_figures(q: F64, u: F64) -> tuple[float, float]:
+    """(largest joint range over the 0.5–99.5th percentiles, rad; RMS ‖u‖, rad/s)."""
+    lo, hi = np.percentile(q, [0.5, 99.5], axis=0)
+    return float(np.max(hi - lo)), float(np.sqrt(np.mean(np.sum(u * u, axis=1))))
+
+
+def check_moves(joint_range: float, rms_u: float, where: str) -> None:
+    """Raise RobotAtRest when no joint moves beyond ``REST_RANGE_RAD``."""
+    if joint_range >= REST_RANGE_RAD:
+        return
+    raise RobotAtRest(
+        f"the robot does not move{where}: the joints span at most {joint_range:.2g} rad (worst joint, 0.5–99.5th percentile; "
+        f"at least {REST_RANGE_RAD:g} rad needed) and RMS |u| is {rms_u:.2g} rad/s: encoder noise, not a demonstration; "
+        "record the robot while it wipes, or choose the moving part with --start/--end"
+    )
+
+
+def _crops(smp: Samples, has_wrench: bool, opts: IngestOptions, report: DemoReport) -> list[list[Crop]]:
+    """The crops of each demonstration (one list per demonstration), in sample rows."""
+    rate = report.rate_hz
+    if not opts.crop:
+        return [[Crop(a, b, "none") for a, b in smp.pieces]]
+    if has_wrench:
+        assert smp.wrench is not None
+        mask, thr = force_contact(smp.wrench[:, 2], threshold=opts.contact_force)
+        template, bridge = Crop(0, 0, "force", thr), int(0.2 * rate)
+    else:
+        mask, vthr, tol = motion_contact(smp.points, smp.speed)
+        template, bridge = Crop(0, 0, "motion", vthr, tol), int(0.5 * rate)
+    if opts.split:
+        return _split(smp, mask, has_wrench, rate, report)
+    runs = contact_crops(mask, smp.speed, smp.pieces, bridge, 3, template)
+    if not runs:
+        raise NoContact("no in-contact run of at least 3 samples; keep every sample with --no-crop")
+    longest = max(runs, key=lambda c: c.n_samples)
+    shortest = max(opts.min_samples, int(MIN_RUN_S * rate))
+    keep = [longest] if opts.segments == "longest" else [c for c in runs if c is longest or c.n_samples >= shortest]
+    keep = [c for c in keep if c is longest or motion_figures(smp.q[c.start : c.stop], smp.u[c.start : c.stop])[0] >= REST_RANGE_RAD]
+    report.dropped_runs = len(runs) - len(keep)
+    return [keep]
+
+
+def _split(smp: Samples, mask: NDArray[np.bool_], has_wrench: bool, rate: float, report: DemoReport) -> list[list[Crop]]:
+    contact = mask if has_wrench else smp.speed > 0.25 * float(np.percentile(smp.speed, 75))
+    crops = []
+    for a, b in smp.pieces:
+        crops += [Crop(a + c.start, a + c.stop, c.method) for c in split_segments(smp.points[a:b], contact[a:b], smp.speed[a:b], rate)]
     if not crops:
         raise NoContact(f"--split found no constant-constraint segment of at least 3 s in {report.source}")
-    return crops
+    return [[c] for c in crops]
+
+
+def _demo(smp: Samples, crops: list[Crop], opts: IngestOptions, rep: DemoReport, path: Path, sha: str) -> Demo:
+    """One demonstration from its crops (views for one crop, copies for several)."""
+    n = sum(c.n_samples for c in crops)
+    _check_enough(n, opts, rep, after_crop=True)
+    first, last = crops[0], crops[-1]
+    rep.crop = Crop(first.start, last.stop, first.method, first.threshold, first.plane_tol)
+    rep.crop_start_s, rep.crop_end_s, rep.kept_samples = float(smp.t[first.start]), float(smp.t[last.stop - 1]), n
+    rep.segments = [(float(smp.t[c.start]), float(smp.t[c.stop - 1]), c.n_samples) for c in crops]
+    sel: slice | NDArray[np.intp] = slice(first.start, first.stop) if len(crops) == 1 else np.concatenate([np.arange(c.start, c.stop) for c in crops])
+    segment = np.repeat(np.arange(len(crops), dtype=np.int32), [c.n_samples for c in crops])
+    q, u = smp.q[sel], smp.u[sel]
+    if opts.crop:
+        check_moves(*motion_figures(q, u), " in the in-contact part")
+    rep.circle = _circle(smp.points[sel], segment, opts) if opts.circle else None
+    return Demo(
+        name=rep.name, t=smp.t[sel], q=q, u=u, wrench=None if smp.wrench is None else smp.wrench[sel], circle=rep.circle,
+        source=str(path), source_sha256=sha, rate_hz=rep.rate_hz, crop_start=rep.crop_start_s, crop_end=rep.crop_end_s,
+        segment=segment, gaps=list(rep.gaps), velocity_source=rep.velocity_source, velocity_agreement=rep.velocity_agreement,
+        data_loss=rep.loss,
+    )
+
+
+def _circle(points: F64, segment: NDArray[np.int32], opts: IngestOptions) -> Circle:
+    try:
+        return fit_circle(points, min_laps=opts.min_laps, segment=segment)
+    except NotCircular as exc:
+        exc.message += (
+            "; if the demonstrations are not circles (lines, letters, free wiping), ingest with --no-circle "
+            "(and fit with --regressors linear)"
+        )
+        raise
 
 
 def _check_enough(k: int, opts: IngestOptions, report: DemoReport, after_crop: bool = False) -> None:
@@ -345,12 +732,6 @@ def tool_positions(robot: Robot, q: F64, block: int = 20_000) -> F64:
     from lwcpl_cli.kinematics import tool_states
 
     return np.concatenate([tool_states(robot, q[i : i + block]).position for i in range(0, q.shape[0], block)])
-
-
-def _crop(points: F64, spd: F64, w: F64 | None, opts: IngestOptions) -> Crop:
-    if w is not None:
-        return crop_by_force(w[:, 2], spd, opts.rate_hz, threshold=opts.contact_force)
-    return crop_by_motion(points, spd, opts.rate_hz)
 
 
 def sha256_log(path: Path) -> str:

@@ -11,6 +11,12 @@ keep the first entry (rows counted); final entries are interpolated linearly ont
 ``k · period_ns`` (absolute nanoseconds, so different streams share one grid) up to the
 newest time every column has reached. Memory: the output grid plus one block plus the
 reorder window, whatever the log's length.
+
+Gaps: with ``gap_ns`` set, every interval between consecutive samples of a column longer
+than ``gap_ns`` is recorded (``gaps``, merged over columns, as (last before, first after)
+ns) and no grid point strictly inside it is emitted: nothing is interpolated across a gap,
+and the output index jumps there (ingest cuts the stream into segments at the jumps). The message intervals (row times) go into a log-binned histogram
+(1 % bins) for the stream's median message period (``median_period_ns``).
 """
 
 from __future__ import annotations
@@ -40,10 +46,40 @@ class CleanCounts:
 
 @dataclass
 class Resampled:
-    """Output of a stream: grid indices (G,) (time = index · period_ns) and values (G, n)."""
+    """Output of a stream: grid indices (G,) (time = index · period_ns, increasing, with jumps
+    at gaps) and values (G, n); ``gaps`` the (last sample before, first after) ns of each."""
 
     index: I64
     values: F64
+    gaps: list[tuple[int, int]] = field(default_factory=list)
+
+
+def invented(index: I64, period_ns: int, gaps: list[tuple[int, int]]) -> B:
+    """Grid points (index · period_ns) strictly inside a gap (a, b): interpolated, not measured."""
+    out = np.zeros(index.shape[0], dtype=bool)
+    if not gaps or index.size == 0:
+        return out
+    g = np.asarray(gaps, dtype=np.int64)
+    first = -(-(g[:, 0] + 1) // period_ns)  # first grid index after a
+    last = (g[:, 1] - 1) // period_ns  # last grid index before b
+    for a, b in zip((first - index[0]).tolist(), (last - index[0]).tolist(), strict=True):  # gaps, not samples
+        if b >= a:
+            out[max(a, 0) : max(b + 1, 0)] = True
+    return out
+
+
+def merge_intervals(intervals: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Union of (start, end) intervals, sorted."""
+    out: list[tuple[int, int]] = []
+    for a, b in sorted(intervals):
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
+
+
+LOG_BIN = np.log(1.01)
 
 
 @dataclass
@@ -58,6 +94,7 @@ class StreamResampler:
     reorder_window_ns: int = 1_000_000_000
     label: str = "joint states"
     counts: CleanCounts = field(default_factory=CleanCounts)
+    gap_ns: int | None = None
 
     def __post_init__(self) -> None:
         self._t = np.empty(0, dtype=np.int64)
@@ -70,6 +107,9 @@ class StreamResampler:
         self._next_index: int | None = None
         self._out = _Growing(self.n)
         self._last_arrival: int | None = None
+        self._last_final: int | None = None  # newest final row time (message intervals)
+        self._hist = np.zeros(0, dtype=np.int64)  # message intervals, log bins of 1 %
+        self._gaps: list[tuple[int, int]] = []
         self.first_ns: int | None = None
 
     # ------------------------------------------------------------ input
@@ -110,7 +150,35 @@ class StreamResampler:
         """Finalise everything pending; the stream's grid indices and values."""
         if self._newest is not None:
             self._finalise(self._newest)
-        return self._out.result()
+        out = self._out.result()
+        out.gaps = merge_intervals(self._gaps)
+        return out
+
+    @property
+    def newest_ns(self) -> int | None:
+        """The latest sample time seen, ns."""
+        return self._newest
+
+    @property
+    def median_period_ns(self) -> float | None:
+        """Median interval between consecutive (final, distinct) message times, ns (≈1 %)."""
+        total = int(self._hist.sum())
+        if total == 0:
+            return None
+        k = int(np.searchsorted(np.cumsum(self._hist), (total + 1) / 2))
+        return float(np.exp(k * LOG_BIN))
+
+    def _count_intervals(self, t: I64) -> None:
+        tt = t if self._last_final is None else np.concatenate([[self._last_final], t])
+        dt = np.diff(tt)
+        dt = dt[dt > 0]
+        self._last_final = int(t[-1])
+        if dt.size:
+            bins = np.rint(np.log(dt.astype(np.float64)) / LOG_BIN).astype(np.int64)
+            counts = np.bincount(bins)
+            if counts.size > self._hist.size:
+                self._hist = np.concatenate([self._hist, np.zeros(counts.size - self._hist.size, dtype=np.int64)])
+            self._hist[: counts.size] += counts
 
     # ------------------------------------------------------------ finalising
 
@@ -121,6 +189,7 @@ class StreamResampler:
         t, v, c = self._t[:k], self._v[:k], self._c[:k]
         self._t, self._v, self._c = self._t[k:], self._v[k:], self._c[k:]
         c = self._drop_duplicates(t, c)
+        self._count_intervals(t)
         self._emit(t, v, c)
         self._final_until = until
 
@@ -150,21 +219,36 @@ class StreamResampler:
                 self._carry_t[j], self._carry_v[j] = t[rows[-1]], v[rows[-1], j]
         if any(e is None for e in ends):
             return  # some column has no sample yet: wait (its carry stays unset)
+        gaps = self._note_gaps(xs)
         starts = max(int(x[0]) for x in xs)
         first = -(-starts // self.period_ns) if self._next_index is None else self._next_index
         last = min(int(e) for e in ends) // self.period_ns  # type: ignore[arg-type]
         if last < first:
             return
         grid = np.arange(first, last + 1, dtype=np.int64)
+        if gaps:  # no grid point inside a gap: nothing is interpolated across it
+            grid = grid[~invented(grid, self.period_ns, gaps)]
         gt = (grid * self.period_ns - ref).astype(np.float64)
         out = np.empty((grid.size, self.n))
         for j in range(self.n):
             xj = (xs[j] - ref).astype(np.float64)
             out[:, j] = np.interp(gt, xj, ys[j])
-            if xj.size > 1:
-                self.counts.max_gap_s = max(self.counts.max_gap_s, float(np.diff(xj).max()) / 1e9)
         self._out.append(grid, out)
         self._next_index = last + 1
+
+    def _note_gaps(self, xs: list[I64]) -> list[tuple[int, int]]:
+        """Record the largest interval and every interval longer than ``gap_ns``; this block's gaps."""
+        found: list[tuple[int, int]] = []
+        for x in xs:
+            if x.size < 2:
+                continue
+            dx = np.diff(x)
+            self.counts.max_gap_s = max(self.counts.max_gap_s, float(dx.max()) / 1e9)
+            if self.gap_ns is not None:
+                found.extend((int(x[i]), int(x[i + 1])) for i in np.flatnonzero(dx > self.gap_ns).tolist())
+        found = merge_intervals(found)
+        self._gaps.extend(found)
+        return found
 
 
 class _Growing:

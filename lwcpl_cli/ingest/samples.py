@@ -38,6 +38,7 @@ class JointSamples:
     joint_names: tuple[str, ...]
     resampler: StreamResampler
     use_header: bool = False
+    velocity: StreamResampler | None = None  # also collect the messages' velocities (same grid)
     block: int = BLOCK
     malformed: int = 0
     no_robot_joints: int = 0
@@ -53,6 +54,7 @@ class JointSamples:
         self._t: list[int] = []
         self._k: list[int] = []
         self._p: list[Sequence[float]] = []
+        self._v: list[Sequence[float]] = []
         self.seen = np.zeros(len(self.joint_names), dtype=bool)
 
     def add(self, log_ns: int, msg: Any) -> None:
@@ -70,6 +72,9 @@ class JointSamples:
         self._t.append(t)
         self._k.append(key)
         self._p.append(get(msg, "position"))
+        if self.velocity is not None:
+            v = get(msg, "velocity")
+            self._v.append(() if v is None else v)
         if len(self._t) >= self.block:
             self.flush()
 
@@ -92,11 +97,33 @@ class JointSamples:
         values = np.zeros((t.size, len(self.joint_names)))
         carried = np.zeros(values.shape, dtype=bool)
         keep = np.ones(t.size, dtype=bool)
-        for key in np.unique(keys):
-            rows = np.flatnonzero(keys == key)
-            self._fill(self._map_list[key], rows, values, carried, keep)
-        self._t, self._k, self._p = [], [], []
+        groups = [(self._map_list[key], np.flatnonzero(keys == key)) for key in np.unique(keys)]
+        for m, rows in groups:
+            self._fill(m, rows, values, carried, keep)
+        if self.velocity is not None:
+            self._push_velocity(t, keep, groups)
+        self._t, self._k, self._p, self._v = [], [], [], []
         self.resampler.push(t[keep], values[keep], carried[keep])
+
+    def _push_velocity(self, t: NDArray[np.int64], keep: NDArray[np.bool_], groups: list[tuple[NameMap, NDArray[np.intp]]]) -> None:
+        """The velocities of the kept messages whose velocity array has one entry per name."""
+        assert self.velocity is not None
+        values = np.zeros((t.size, len(self.joint_names)))
+        carried = np.zeros(values.shape, dtype=bool)
+        for m, rows in groups:
+            width = len(m.src) + len(m.extra)
+            good = rows[keep[rows]]
+            good = good[np.fromiter((len(self._v[r]) == width for r in good), dtype=bool, count=good.size)]
+            if m.dst.size == 0 or good.size == 0:
+                continue
+            try:
+                block = np.asarray([self._v[r] for r in good], dtype=np.float64).reshape(good.size, width)
+            except (TypeError, ValueError):
+                block = np.asarray([_floats(self._v[r], width) for r in good]).reshape(good.size, width)
+            values[np.ix_(good, m.dst)] = block[:, m.src]
+            carried[np.ix_(good, m.dst)] = True
+        has = carried.any(axis=1)
+        self.velocity.push(t[has], values[has], carried[has])
 
     def _fill(self, m: NameMap, rows: NDArray[np.intp], values: NDArray[np.float64], carried: NDArray[np.bool_], keep: NDArray[np.bool_]) -> None:
         width = len(m.src) + len(m.extra)

@@ -8,14 +8,20 @@ the files and gives counts, which are cross-checked (:attr:`Rosbag2Dir.mismatch`
 
 from __future__ import annotations
 
+import shutil
 import sqlite3
+import tempfile
+import urllib.parse
+import zlib
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from lwcpl_cli.logs.decoders import DecodeTally
 from lwcpl_cli.logs.errors import NotALog
 from lwcpl_cli.logs.mcap_source import McapSource
 from lwcpl_cli.logs.model import ChannelInfo, DataLoss, RawMessage
+from lwcpl_cli.logs.reader import require_regular_file
 from lwcpl_cli.logs.ros import typestore
 
 
@@ -32,7 +38,8 @@ class Ros1BagSource:
         from rosbags.rosbag1 import Reader, ReaderError
         from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 
-        self.path, self.loss = path, None
+        self.path = path
+        self.tally = DecodeTally()
         self._reader = Reader(path)
         try:
             self._reader.open()
@@ -59,27 +66,99 @@ class Ros1BagSource:
         conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
         if not conns:
             return
+        tally, failing = self.tally, set()
         for c, t, raw in self._reader.messages(connections=conns, start=start_ns, stop=end_ns):
-            yield RawMessage(c.topic, t, self._store.deserialize_ros1(raw, c.msgtype) if decode else raw)
+            if not decode:
+                yield RawMessage(c.topic, t, raw)
+                continue
+            try:
+                msg = self._store.deserialize_ros1(raw, c.msgtype)
+            except Exception as exc:  # noqa: BLE001 (one bad message is counted, not fatal)
+                tally.failure(c.topic, (c.id, t, zlib.crc32(raw)), exc)
+                failing.add(c.topic)
+                continue
+            if c.topic not in tally.decoded:
+                tally.decoded.add(c.topic)
+            yield RawMessage(c.topic, t, msg)
+        tally.check_broken(failing)
+
+    @property
+    def loss(self) -> DataLoss | None:
+        lost = self.tally.lost()
+        if not lost:
+            return None
+        return DataLoss(bytes_total=self.path.stat().st_size, undecodable=lost, undecodable_error=self.tally.error())
+
+
+def sqlite_uri(path: Path) -> str:
+    """A read-only SQLite URI for ``path`` that never creates or changes a file beside it.
+
+    ``mode=ro`` alone is not enough: a WAL-mode database (rosbag2 writes them) opened
+    read-only still creates ``-shm`` and ``-wal`` files. ``immutable=1`` makes SQLite read
+    the file as it is, with no locks and no side files, which is right unless a ``-wal``
+    beside it holds committed data (a bag being recorded, or a recorder that was killed):
+    then the WAL must be read through its ``-shm`` index, so that case gets ``mode=ro``
+    only, and only when the ``-shm`` exists already (the recorder made it); otherwise
+    :class:`Db3Source` reads a private copy. rosbags itself opens with ``immutable=1``
+    (``rosbags.rosbag2.storage_sqlite3``), which ignores such a WAL.
+    """
+    quoted = urllib.parse.quote(str(path.resolve()))
+    return f"file:{quoted}?mode=ro" + ("" if _live_wal(path) else "&immutable=1")
+
+
+def _live_wal(path: Path) -> bool:
+    wal = path.with_name(path.name + "-wal")
+    return wal.is_file() and wal.stat().st_size > 0
 
 
 class Db3Source:
-    """A rosbag2 sqlite3 storage file, read with sqlite3 and deserialised with rosbags."""
+    """A rosbag2 sqlite3 storage file, read with sqlite3 (read-only) and deserialised with rosbags.
+
+    Messages come in insertion order (the order they were recorded), not sorted by
+    timestamp, so that a clock jump backwards reaches the order check as it does in MCAP.
+    """
 
     container = "ros2 bag (sqlite3)"
 
     def __init__(self, path: Path) -> None:
-        self.path, self.loss = path, None
+        self.path = path
+        self.tally = DecodeTally()
+        self._tmp: tempfile.TemporaryDirectory[str] | None = None
         try:
-            self._db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+            self._db = self._connect(path)
             rows = self._db.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
         except sqlite3.DatabaseError as exc:
+            self.close()
             raise NotALog(f"not a rosbag2 sqlite3 file: {path} ({exc})", path=str(path)) from exc
         self._topics = {r[0]: (r[1], r[2], r[3]) for r in rows}
         self._stores: dict[str, Any] = {}
 
+    def _connect(self, path: Path) -> sqlite3.Connection:
+        shm = path.with_name(path.name + "-shm")
+        if _live_wal(path) and not shm.exists():
+            # committed data in a WAL without its index: SQLite would create the -shm beside
+            # the user's file; read a private copy of the database and its WAL instead
+            self._tmp = tempfile.TemporaryDirectory(prefix="lwcpl-db3-")
+            copy = Path(self._tmp.name) / path.name
+            shutil.copyfile(path, copy)
+            shutil.copyfile(path.with_name(path.name + "-wal"), copy.with_name(copy.name + "-wal"))
+            path = copy
+        return sqlite3.connect(sqlite_uri(path), uri=True)
+
+    @property
+    def loss(self) -> DataLoss | None:
+        lost = self.tally.lost()
+        if not lost:
+            return None
+        return DataLoss(bytes_total=self.path.stat().st_size, undecodable=lost, undecodable_error=self.tally.error())
+
     def close(self) -> None:
-        self._db.close()
+        db = getattr(self, "_db", None)
+        if db is not None:
+            db.close()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
 
     def channels(self) -> list[ChannelInfo]:
         counts = dict(self._db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall())
@@ -91,15 +170,28 @@ class Db3Source:
         ids = [i for i, (name, _, _) in self._topics.items() if topics is None or name in topics]
         if not ids:
             return
-        sql = f"SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({','.join('?' * len(ids))})"
+        sql = f"SELECT id, topic_id, timestamp, data FROM messages WHERE topic_id IN ({','.join('?' * len(ids))})"
         args: list[int] = list(ids)
         if start_ns is not None:
             sql, args = sql + " AND timestamp >= ?", [*args, start_ns]
         if end_ns is not None:
             sql, args = sql + " AND timestamp < ?", [*args, end_ns]
-        for tid, ts, data in self._db.execute(sql + " ORDER BY timestamp, id", args):
+        tally, failing = self.tally, set()
+        for mid, tid, ts, data in self._db.execute(sql + " ORDER BY id", args):
             name, typ, _ = self._topics[tid]
-            yield RawMessage(name, int(ts), self._store(typ).deserialize_cdr(data, typ) if decode else data)
+            if not decode:
+                yield RawMessage(name, int(ts), data)
+                continue
+            try:
+                msg = self._store(typ).deserialize_cdr(data, typ)
+            except Exception as exc:  # noqa: BLE001 (one bad message is counted, not fatal)
+                tally.failure(name, mid, exc)
+                failing.add(name)
+                continue
+            if name not in tally.decoded:
+                tally.decoded.add(name)
+            yield RawMessage(name, int(ts), msg)
+        tally.check_broken(failing)
 
     def _store(self, typename: str) -> Any:
         """The typestore for ``typename``: embedded definition when it parses, else ROS 2 Humble."""
@@ -146,6 +238,8 @@ class Rosbag2Dir:
         missing = [f.name for f in files if not f.exists()]
         if not files or missing:
             raise NotALog(f"rosbag2 directory {path} lists missing storage files: {', '.join(missing) or '(none listed)'}", path=str(path))
+        for f in files:
+            require_regular_file(f)
         self.parts: list[McapSource | Db3Source] = [McapSource(f) if self.storage == "mcap" else Db3Source(f) for f in files]
         self.meta_counts = {
             t["topic_metadata"]["name"]: int(t.get("message_count", 0)) for t in meta.get("topics_with_message_count", [])

@@ -21,7 +21,7 @@ from typing import Any
 from mcap.decoder import DecoderFactory
 from mcap.records import Schema
 
-from lwcpl_cli.logs.errors import UnsupportedEncoding
+from lwcpl_cli.logs.errors import UndecodableMessages, UnsupportedEncoding
 
 Decoder = Callable[[bytes], Any]
 SUPPORTED_ENCODINGS = ("cdr", "ros1", "json", "protobuf")
@@ -72,6 +72,45 @@ class DecoderTable:
         if dec is None:
             raise UnsupportedEncoding(f"no {message_encoding} decoder for schema {schema.name if schema else '(none)'!r}")
         return dec
+
+
+class DecodeTally:
+    """Per-message decoding failures of one log: counted and skipped, not fatal.
+
+    A topic none of whose first :attr:`LIMIT` messages decodes is broken as a whole (a wrong
+    schema, another encoding): that raises :class:`UndecodableMessages` and is not counted as
+    data loss. Failures are keyed by the message's place in the file, so reading the log
+    several times (topic discovery, then the data) counts each message once.
+    """
+
+    LIMIT = 16
+
+    def __init__(self) -> None:
+        self.failed: dict[str, set[Any]] = {}
+        self.first_error: dict[str, str] = {}
+        self.decoded: set[str] = set()
+
+    def failure(self, topic: str, key: Any, exc: BaseException) -> None:
+        """Record that the message at ``key`` on ``topic`` did not decode; raise if the topic is broken."""
+        keys = self.failed.setdefault(topic, set())
+        keys.add(key)
+        self.first_error.setdefault(topic, f"{type(exc).__name__}: {exc}"[:200])
+        if topic not in self.decoded and len(keys) >= self.LIMIT:
+            raise UndecodableMessages(f"the first {len(keys)} messages on {topic} do not decode ({self.first_error[topic]})")
+
+    def check_broken(self, topics: set[str]) -> None:
+        """After a complete pass: a topic of ``topics`` none of whose messages decoded is broken."""
+        for t in sorted(topics):
+            if t not in self.decoded and self.failed.get(t):
+                raise UndecodableMessages(f"none of the {len(self.failed[t])} messages on {t} decodes ({self.first_error[t]})")
+
+    def lost(self) -> dict[str, int]:
+        """{topic: undecodable messages} for topics that otherwise decode."""
+        return {t: len(k) for t, k in self.failed.items() if t in self.decoded and k}
+
+    def error(self) -> str:
+        lost = self.lost()
+        return next((f"{t}: {self.first_error[t]}" for t in sorted(lost)), "")
 
 
 # ---------------------------------------------------------------- shape-based access

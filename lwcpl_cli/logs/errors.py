@@ -6,6 +6,7 @@ class                code when
 LogNotFound          2    the log path does not exist
 NotALog              2    the file is not MCAP, ROS 1 bag or ROS 2 bag
 UnsupportedEncoding  2    a channel's message encoding has no decoder
+UndecodableMessages  2    a topic's first messages all fail to decode (single failures are counted)
 EmptyLog             2    the log (or the chosen topic / time window) holds no messages
 NoJointTopic         2    no JointState-shaped topic (the message lists the topics)
 AmbiguousTopic       2    several candidate topics and none chosen
@@ -32,6 +33,10 @@ class NotALog(LogError):
 
 class UnsupportedEncoding(LogError):
     """A channel uses a message encoding with no decoder."""
+
+
+class UndecodableMessages(LogError):
+    """Every one of a topic's first messages fails to decode: the topic, not a message, is broken."""
 
 
 class EmptyLog(LogError):

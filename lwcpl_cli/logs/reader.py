@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import stat
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Protocol
@@ -57,6 +58,7 @@ def backend_for(path: Path) -> type:
         if (path / "metadata.yaml").is_file():
             return Rosbag2Dir
         raise NotALog(f"{path} is a directory without metadata.yaml; expected a ROS 2 bag directory or a log file", path=str(path))
+    require_regular_file(path)
     with open(path, "rb") as fh:
         head = fh.read(16)
     if head.startswith(MAGIC):
@@ -69,6 +71,20 @@ def backend_for(path: Path) -> type:
     if MAGIC.startswith(head) and head:
         what = "an MCAP file cut off inside its magic"
     raise NotALog(f"not a log: {path} is {what}; expected MCAP, a ROS 1 .bag, or a ROS 2 bag (directory or .db3)", path=str(path))
+
+
+_KINDS = {stat.S_IFIFO: "a FIFO (named pipe)", stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device", stat.S_IFSOCK: "a socket"}
+
+
+def require_regular_file(path: Path) -> None:
+    """Refuse a FIFO, device or socket at once (opening one would block or never end); NotALog."""
+    mode = path.stat().st_mode
+    if not stat.S_ISREG(mode):
+        what = _KINDS.get(stat.S_IFMT(mode), "not a regular file")
+        raise NotALog(
+            f"not a log: {path} is {what}; a log must be a regular file (MCAP, ROS 1 .bag, .db3) or a ROS 2 bag directory",
+            path=str(path),
+        )
 
 
 @contextlib.contextmanager

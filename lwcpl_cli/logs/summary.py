@@ -78,10 +78,17 @@ def _summarize(source: LogSource) -> LogSummary:
     )
     loss = source.loss
     summary.data_loss = loss.describe(summary.messages) if loss else None
+    summary.warnings.extend(source_warnings(source))
     mismatch = getattr(source, "mismatch", None)
     if mismatch is not None and mismatch():
         summary.warnings.append("metadata.yaml counts differ from the storage (storage counts shown): " + "; ".join(mismatch()))
     return summary
+
+
+def source_warnings(source: LogSource) -> list[str]:
+    """Findings of the reader that lose no data (a damaged MCAP summary), for every storage part."""
+    parts = getattr(source, "parts", [source])
+    return [f"{getattr(p, 'path', source.path)}: {w}" for p in parts for w in getattr(p, "warnings", [])]
 
 
 def _scan_times(source: LogSource) -> dict[str, tuple[int, int, int]]:

@@ -10,6 +10,7 @@ W̃ is known only up to an invertible s × s mixing; Ñ does not depend on it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -79,6 +80,14 @@ class ConstraintEstimate:
     ns_u: Array  # (K, n)
     ts_u: Array  # (K, n)
     inlier: Array | None = None  # (K,) bool: samples the estimate was computed from
+    # which model gave W ("closed-form", "surface", or "none": rank 0) and why it was kept;
+    # ``surface`` holds the surface model's fit (lwcpl_cli.surface_model.SurfaceEstimate) and
+    # ``checks`` the ground-truth-free checks of both models (lwcpl_cli.constraint_models)
+    model: str = "closed-form"
+    choice: str = ""
+    surface: Any = None
+    checks: dict[str, Any] = field(default_factory=dict)
+    closed_form_W: Array | None = None  # the closed form's W̃ when another model was kept
 
     @property
     def trimmed(self) -> int:

@@ -143,8 +143,13 @@ def test_fitting_on_undetermined_constraints_warns(robot):
     from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 
     truth = simulate_protocol(robot, ProtocolConfig(orientations=4, configs=8), seed=5)
-    cs = estimate_dataset(observe(truth, 0.02, seed=5, noise_parts="task"), robot=robot)
+    noisy = observe(truth, 0.02, seed=5, noise_parts="task")
+    cs = estimate_dataset(noisy, robot=robot, model="closed-form")
     assert all(d.estimate.diagnosis.undetermined for d in cs.demos)
+    # the surface model determines the same data (2 % task noise): no warning
+    surface = estimate_dataset(noisy, robot=robot, model="surface")
+    assert not any(d.estimate.diagnosis.undetermined for d in surface.demos)
+    assert max(float(np.abs(d.estimate.N - truth.demos[d.name].N).max()) for d in surface.demos) < 1e-2
     with pytest.warns(UserWarning, match=r"4 of 4 training demonstrations have a constraint their data do not determine \(orient_00"):
         fit_policy(cs, robot=robot, regressors="wiping", max_models=200)
     clean = estimate_dataset(observe(truth, 0.0, seed=5), robot=robot)

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, Circle, read_circle, write_circle
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, open_artifact, set_attr, write_artifact
 from lwcpl_cli.constraints import ConstraintEstimate, RankDiagnosis
+from lwcpl_cli.surface_model import SurfaceEstimate, SurfaceFit
 
 KIND = "constraints"
 _ARRAYS = ("t", "q", "u", "singular_values", "W", "A", "b", "N", "ns_u", "ts_u")
@@ -36,6 +37,7 @@ class ConstraintSet:
     robot: dict[str, Any]
     phi_b: str = "flat"
     svd_method: str = "svd"
+    model: str = "auto"  # the model asked for; each estimate says which one it kept
     attrs: dict[str, Any] = field(default_factory=dict)
 
     def names(self) -> list[str]:
@@ -44,7 +46,7 @@ class ConstraintSet:
 
 def write_constraints(path: PathLike, cs: ConstraintSet, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
     attrs = {**(provenance or {}), **{k: cs.robot[k] for k in ROBOT_ATTRS if k in cs.robot}}
-    attrs.update(phi_a="tool", phi_b=cs.phi_b, svd_method=cs.svd_method)
+    attrs.update(phi_a="tool", phi_b=cs.phi_b, svd_method=cs.svd_method, model=cs.model)
 
     def fill(f: h5py.File) -> None:
         demos = f.create_group("demos", track_order=True)
@@ -70,6 +72,36 @@ def _write_demo(g: h5py.Group, d: DemoConstraint) -> None:
         g.attrs[key] = float("nan") if value is None else float(value)
     if d.circle is not None:
         write_circle(g, d.circle)
+    _write_model(g, e)
+
+
+def _write_model(g: h5py.Group, e: ConstraintEstimate) -> None:
+    """Which model gave W and why; the surface model's normal, offset, b family, gains and
+    residual; the closed form's W̃ when it was not kept; both models' checks."""
+    g.attrs.update(model=e.model, choice=e.choice)
+    set_attr(g, "checks", _json_safe(e.checks) or {})
+    surf = e.surface
+    nan3 = np.full(3, np.nan)
+    g.attrs["surface_normal"] = nan3 if surf is None else np.asarray(surf.normal, float)
+    g.attrs["surface_offset"] = np.nan if surf is None else float(surf.offset)
+    g.attrs["surface_family"] = "" if surf is None else surf.family
+    g.attrs["surface_residual"] = np.nan if surf is None else float(surf.fit.residual)
+    g.attrs["surface_contrast"] = np.nan if surf is None else float(surf.contrast)
+    if surf is not None:
+        g.create_dataset("surface_coef", data=np.asarray(surf.fit.coef, dtype=np.float64))
+    if e.closed_form_W is not None:
+        g.create_dataset("W_closed_form", data=np.asarray(e.closed_form_W, dtype=np.float64))
+
+
+def _json_safe(value: Any) -> Any:
+    """Non-finite floats become None (JSON has no NaN or inf)."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float | np.floating):
+        return float(value) if np.isfinite(value) else None
+    return value
 
 
 def read_constraints(path: PathLike) -> ConstraintSet:
@@ -81,6 +113,7 @@ def read_constraints(path: PathLike) -> ConstraintSet:
             robot=robot,
             phi_b=str(get_attr(f, "phi_b")),
             svd_method=str(get_attr(f, "svd_method")),
+            model=str(get_attr(f, "model")),
             attrs={k: get_attr(f, k) for k in f.attrs},
         )
 
@@ -100,7 +133,23 @@ def _read_demo(name: str, g: h5py.Group) -> DemoConstraint:
     )
     est = ConstraintEstimate(W=arr["W"], w_a=int(get_attr(g, "w_a")), diagnosis=diag, A=arr["A"], b=arr["b"],
                              N=arr["N"], ns_u=arr["ns_u"], ts_u=arr["ts_u"], inlier=g["inlier"][()].astype(bool))
+    _read_model(g, est)
     return DemoConstraint(name, arr["t"], arr["q"], arr["u"], est, read_circle(g), str(get_attr(g, "source", "")))
+
+
+def _read_model(g: h5py.Group, est: ConstraintEstimate) -> None:
+    est.model = str(get_attr(g, "model"))
+    est.choice = str(get_attr(g, "choice", ""))
+    est.checks = dict(get_attr(g, "checks") or {})
+    if "W_closed_form" in g:
+        est.closed_form_W = g["W_closed_form"][()]
+    family = str(get_attr(g, "surface_family", ""))
+    if family:
+        check_finite(g, ["surface_coef"])
+        fit = SurfaceFit(family, np.asarray(g.attrs["surface_normal"], float), g["surface_coef"][()],
+                         float(get_attr(g, "surface_residual")), est.W)
+        est.surface = SurfaceEstimate(fit, {family: fit}, float(get_attr(g, "surface_offset")),
+                                      float(get_attr(g, "surface_contrast")), est.choice, est.inlier)
 
 
 def _optional_float(value: Any) -> float | None:

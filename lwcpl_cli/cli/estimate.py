@@ -13,14 +13,17 @@ from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.learning import estimate_dataset
+from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 
 
 @common.command
 def estimate_constraints(
     dataset: Annotated[Path, typer.Argument(help="dataset.h5 written by `lwcpl ingest` or `lwcpl synth`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="constraints.h5 to write.")],
-    rank: Annotated[int | None, typer.Option("--rank", help="Number of constraints s (default: automatic, at the largest relative gap of the singular values).")] = None,
+    rank: Annotated[int | None, typer.Option("--rank", help="Number of constraints s (default: automatic, at the largest relative gap of the singular values; 0: no constraint).")] = None,
+    model: common.ConstraintModel = "auto",
     phi_b: Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")] = "flat",
     svd: Annotated[str, typer.Option("--svd", help="svd (economy SVD of Hᵀ, accurate) or gram (eigh of H Hᵀ, faster).")] = "svd",
     trim: Annotated[float, typer.Option("--trim", help="Largest fraction of samples dropped as task outliers (touch-down, lift-off); 0 keeps all.")] = 0.05,
@@ -29,16 +32,18 @@ def estimate_constraints(
     quiet: common.Quiet = False,
     verbose: common.Verbose = False,
 ) -> None:
-    """Estimate each demonstration's constraint A(x)u = b(x) in closed form (SVD of H) and split every action into task and null-space parts.
+    """Estimate each demonstration's constraint A(x)u = b(x) — by the closed form (SVD of H), by eq. 25's surface model, or the better of the two — and split every action into task and null-space parts.
 
-    Example: lwcpl estimate-constraints dataset.h5 -o constraints.h5
+    Example: lwcpl estimate-constraints dataset.h5 -o constraints.h5 --model auto
     """
     common.set_verbosity(quiet, verbose)
     check_output(output, force)
     ds = read_dataset(dataset)
     if not 0.0 <= trim < 0.5:
         raise UsageError(f"--trim must be in [0, 0.5), got {trim}")
-    cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, progress=lambda n: common.detail(f"estimating {n}"))
+    check_model(model)
+    cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model,
+                          progress=lambda n: common.detail(f"estimating {n}"))
     write_constraints(output, cs, force=force, provenance=provenance([dataset]))
     rows = summary(cs)
     for r in rows:
@@ -59,20 +64,33 @@ def summary(cs: ConstraintSet) -> list[dict[str, Any]]:
         e = d.estimate
         sv = e.singular_values
         w, s = len(sv), e.rank
+        surf = e.surface
+        normal = None if surf is None else surf.normal
+        if normal is None and e.model == "closed-form":
+            normal = normal_from_w_a(e.W)
+        circle = None if d.circle is None else d.circle.normal
         rows.append({
             "demo": d.name,
             "samples": int(d.q.shape[0]),
             "trimmed": e.trimmed,
+            "model": e.model,
+            "choice": e.choice,
             "w": w,
             "rank": s,
             "s_auto": e.diagnosis.s_auto,
             "gap_ratio": e.diagnosis.gap_ratio,
             "sigma_above_cut": float(sv[w - s - 1]),
-            "sigma_below_cut": float(sv[w - s]),
+            "sigma_below_cut": float(sv[w - s]) if s > 0 else None,
             "sigma_min": float(sv[-1]),
             "singular_values": sv.tolist(),
             "stability": e.diagnosis.stability,
             "w_a_min": e.diagnosis.w_a_min,
+            "normal": None if normal is None else [float(x) for x in normal],
+            "surface_family": None if surf is None else surf.family,
+            "surface_offset": None if surf is None else float(surf.offset),
+            "circle_normal": None if circle is None else [float(x) for x in circle],
+            "normal_vs_circle_deg": None if normal is None or circle is None else angle_deg(normal, circle),
+            "checks": e.checks,
             "warnings": list(e.warnings),
             "notes": list(e.diagnosis.notes),
         })
@@ -80,15 +98,18 @@ def summary(cs: ConstraintSet) -> list[dict[str, Any]]:
 
 
 def _table(rows: list[dict[str, Any]]) -> Table:
-    t = Table(title="constraint estimates (closed form)")
-    for col in ("demo", "samples", "trimmed", "w", "s", "auto s", "σ above cut", "σ below cut", "σ min", "gap",
-                "halves ΔÑ", "warnings"):
-        t.add_column(col, justify="left" if col in ("demo", "warnings") else "right")
+    t = Table(title="constraint estimates")
+    for col in ("demo", "samples", "trimmed", "model", "b family", "s", "gap", "halves ΔÑ", "normal", "∠ circle",
+                "warnings"):
+        t.add_column(col, justify="left" if col in ("demo", "model", "b family", "normal", "warnings") else "right")
     for r in rows:
         stab = "–" if r["stability"] is None else f"{r['stability']:.2g}"
-        t.add_row(r["demo"], str(r["samples"]), str(r["trimmed"]), str(r["w"]), str(r["rank"]), str(r["s_auto"]),
-                  f"{r['sigma_above_cut']:.3g}", f"{r['sigma_below_cut']:.3g}", f"{r['sigma_min']:.3g}",
-                  f"{r['gap_ratio']:.3g}", stab, str(len(r["warnings"])) if r["warnings"] else "")
-    t.caption = ("halves ΔÑ: largest |Ñ| difference between the estimates from two interleaved halves of the "
-                 "samples; above 0.1 the demonstration does not determine its constraint")
+        normal = "–" if r["normal"] is None else "[" + ", ".join(f"{x:+.3f}" for x in r["normal"]) + "]"
+        angle = "–" if r["normal_vs_circle_deg"] is None else f"{r['normal_vs_circle_deg']:.2f}°"
+        t.add_row(r["demo"], str(r["samples"]), str(r["trimmed"]), r["model"], r["surface_family"] or "–", str(r["rank"]),
+                  f"{r['gap_ratio']:.3g}", stab, normal, angle, str(len(r["warnings"])) if r["warnings"] else "")
+    t.caption = ("model: the one kept (auto keeps the closed form only when the surface model (eq. 25) predicts held-out "
+                 "samples clearly worse; none: no constraint). halves ΔÑ: largest |Ñ| difference between the estimates "
+                 "from two interleaved halves of the samples (above 0.1 the demonstration does not determine its "
+                 "constraint). ∠ circle: the estimated normal against the ingest circle's plane normal")
     return t

@@ -1,0 +1,311 @@
+"""One demonstration's constraint by the closed form, by the surface model, or by the better of the two.
+
+- ``closed-form``: the paper's SVD of H (:func:`lwcpl_cli.constraints.estimate_constraint`).
+- ``surface``: eq. 25 fitted directly (:mod:`lwcpl_cli.surface_model`), the b family chosen by
+  split-half agreement: among the families whose two interleaved halves give normals within
+  1°, the one with the lower residual (``full`` when it is stable: the families are nested);
+  with the same outlier trimming as the closed form.
+- ``auto`` (default): both, then the one whose constraint rows predict held-out samples
+  better (two-fold cross-validation over interleaved halves, rows scaled so that their Φ_A
+  parts are orthonormal, i.e. the residual A u − b in the units of the actions). The
+  closed form is kept when the surface model's held-out residual is more than
+  ``CLEARLY_WORSE`` times the closed form's: the data do not follow eq. 25 (a curved
+  surface, another task), and a warning says so.
+
+"No constraint": when the closed form's spectrum has no gap (``FREE_GAP``) and no normal explains
+the motion (the kept normal's residual is more than ``FREE_CONTRAST`` of a typical
+direction's), the answer is rank 0, Ñ = I.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
+
+from lwcpl_cli.constraints import (
+    ConstraintEstimate,
+    RankDiagnosis,
+    check_samples,
+    estimate_constraint,
+    left_singular_vectors,
+    null_space_projectors,
+    split_with,
+    task_inliers,
+)
+from lwcpl_cli.errors import UsageError
+from lwcpl_cli.kinematics import ToolStates, tool_states
+from lwcpl_cli.regressors import constraint_regressors, h_columns
+from lwcpl_cli.robots import Robot
+from lwcpl_cli.surface_model import (
+    FAMILIES,
+    SurfaceEstimate,
+    SurfaceFit,
+    HALVES_DEG,
+    angle_deg,
+    family_contrast,
+    fit_family,
+    normal_from_w_a,
+    r_factor,
+    row_weights,
+)
+
+Array = NDArray[np.float64]
+
+MODELS = ("auto", "closed-form", "surface")
+#: the surface model's held-out residual above this many times the closed form's: the data
+#: do not follow eq. 25
+CLEARLY_WORSE = 3.0
+#: no constraint when the kept normal's residual is above FREE_CONTRAST of a typical
+#: direction's (square root of the ratio) and H's spectrum has no gap above FREE_GAP.
+#: Measured (benchmarks/bench_estimators.py): free motion (10 random smooth joint paths)
+#: contrast 0.66-0.94, gap 1.35-1.82; the benchmark protocol at 0-20 % noise contrast
+#: ≤ 0.68, gap ≥ 3.3; human-mode sample_logs contrast ≤ 0.17
+FREE_CONTRAST = 0.5
+FREE_GAP = 2.5
+_BLOCKS = 16
+
+
+def check_model(model: str) -> str:
+    if model not in MODELS:
+        raise UsageError(f"unknown constraint model {model!r}; expected one of {', '.join(MODELS)}")
+    return model
+
+
+def estimate(
+    robot: Robot,
+    q: Array,
+    u: Array,
+    *,
+    model: str = "auto",
+    rank: int | None = None,
+    phi_b: str = "flat",
+    method: str = "svd",
+    states: ToolStates | None = None,
+    trim: float = 0.05,
+    circle_normal: Array | None = None,
+    name: str = "demonstration",
+) -> ConstraintEstimate:
+    """The constraint of one demonstration (q, u: shape (K, n)) by ``model`` (see the module docstring).
+
+    ``rank`` 0 forces "no constraint"; any other given rank than 3 needs the closed form.
+    ``circle_normal`` (3,), the ingest circle's plane, is one more start for the surface fit.
+    """
+    check_model(model)
+    q = np.asarray(q, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if rank is not None and not 0 <= rank < robot.nq:
+        raise UsageError(f"--rank must be between 0 and {robot.nq - 1} (s < n), got {rank}")
+    if rank not in (None, 0, 3) and model == "surface":
+        raise UsageError(f"--model surface fits the flat task's 3 constraints; --rank {rank} needs --model closed-form")
+    states = states if states is not None else tool_states(robot, q)
+    cf = estimate_constraint(robot, q, u, rank=rank if rank else None, phi_b=phi_b, method=method, states=states,
+                             trim=trim, name=name)
+    cf.model = "closed-form"
+    if rank == 0:
+        return no_constraint(cf, u, "--rank 0 was given")
+    if model == "closed-form" or (rank not in (None, 3)):
+        return _with_choice(cf, "closed-form", "--model closed-form" if model == "closed-form" else f"--rank {rank}")
+    phi_a, phi_b_val = constraint_regressors(states, q, phi_b)
+    check_samples(q, u, phi_a.shape[1] + phi_b_val.shape[1], name)
+    h_rows = h_columns(phi_a, u, phi_b_val)
+    starts = [s for s in (normal_from_w_a(cf.W), states.z_axis.mean(axis=0), circle_normal) if s is not None]
+    with threadpool_limits(1, user_api="blas"):
+        surf = fit_surface(h_rows, phi_a, trim, starts)
+        ratio = cv_ratio(h_rows, surf, cf)
+    cf_normal = normal_from_w_a(cf.W)
+    checks: dict[str, Any] = {
+        "closed-form": {"halves_dN": cf.diagnosis.stability, "w_a_min": cf.diagnosis.w_a_min,
+                        "normal": None if cf_normal is None else cf_normal.tolist()},
+        "surface": {"halves_dN": surf.fit.halves_dN, "halves_deg": surf.fit.halves_deg, "w_a_min": _w_a_min(surf.fit.W),
+                    "family": surf.family, "normal": surf.normal.tolist(), "residual": surf.fit.residual,
+                    **{f"{f}_halves_deg": surf.fits[f].halves_deg for f in FAMILIES}},
+        "cv_ratio": ratio,
+        "contrast": surf.contrast,
+        "gap_ratio": cf.diagnosis.gap_ratio,
+    }
+    if rank is None and cf.diagnosis.gap_ratio < FREE_GAP and surf.contrast > FREE_CONTRAST:
+        est = no_constraint(cf, u, f"no gap in the spectrum of H (largest ratio {cf.diagnosis.gap_ratio:.3g} < {FREE_GAP}) and "
+                                   f"no normal explains the motion (its residual is {surf.contrast:.2f} of a typical "
+                                   f"direction's, > {FREE_CONTRAST})")
+        est.checks, est.surface = checks, surf
+        return est
+    if model == "surface":
+        est = surface_estimate(surf, phi_a, phi_b_val, u, cf.diagnosis, cf.W)
+        return _with_choice(est, "surface", "--model surface", checks)
+    if ratio is not None and ratio > CLEARLY_WORSE:
+        cf.diagnosis.warnings.append(
+            f"the data do not follow the flat-surface model (eq. 25): its held-out residual is {ratio:.3g}× the closed "
+            "form's; keeping the closed form (a curved surface or another task?)"
+        )
+        return _with_choice(cf, "closed-form", f"surface model's held-out residual {ratio:.3g}× the closed form's", checks)
+    est = surface_estimate(surf, phi_a, phi_b_val, u, cf.diagnosis, cf.W)
+    why = "held-out residual " + ("n/a" if ratio is None else f"{ratio:.3g}× the closed form's")
+    return _with_choice(est, "surface", f"{why}; {surf.reason}", checks)
+
+
+def _with_choice(est: ConstraintEstimate, model: str, reason: str, checks: dict[str, Any] | None = None) -> ConstraintEstimate:
+    est.model, est.choice = model, reason
+    if checks is not None:
+        est.checks = checks
+    return est
+
+
+def _w_a_min(W: Array) -> float:
+    q_w = np.linalg.qr(W.T)[0].T
+    return float(np.linalg.svd(q_w[:, :9], compute_uv=False)[-1])
+
+
+# --- the surface fit with trimming and halves ----------------------------------------------
+
+
+def _blocks(k: int, blocks: int = _BLOCKS) -> Array:
+    return (np.arange(k) * blocks) // k
+
+
+def fit_surface(h_rows: Array, phi_a: Array, trim: float, starts: list[Array]) -> SurfaceEstimate:
+    """Both families on their trimmed samples; on the samples both keep, their two interleaved
+    halves (agreement of the normals) and the two-fold held-out residual; the family kept."""
+    k = h_rows.shape[0]
+    r_all = r_factor(h_rows)
+    weights = row_weights(r_all)
+    fits: dict[str, SurfaceFit] = {}
+    inliers: dict[str, Array] = {}
+    full0 = fit_family(r_all, k, "full", weights)
+    for family in FAMILIES:
+        first = full0 if family == "full" else fit_family(r_all, k, family, weights, [*starts, full0.normal])
+        keep = _trim(h_rows, first, family, weights, trim)
+        fits[family] = first if keep.all() else fit_family(r_factor(h_rows[keep]), int(keep.sum()), family, weights,
+                                                           [first.normal, *starts], grid=0)
+        inliers[family] = keep
+    common = inliers["restricted"] & inliers["full"]
+    held_out = {f: _halves(h_rows[common], phi_a[common], fits[f], weights) for f in FAMILIES}
+    stable = [f for f in FAMILIES if fits[f].stable]
+    if stable:
+        chosen = min(stable, key=lambda f: held_out[f])
+        reason = (f"b family {chosen}: its halves agree on the normal to {fits[chosen].halves_deg:.2g}°"
+                  + (f" and its held-out residual is the lower of {', '.join(stable)}" if len(stable) > 1 else ""))
+    else:
+        # neither is determined: eq. 25's own task, the one with the least freedom for the noise
+        chosen = "restricted"
+        reason = f"b family restricted: no family's halves agree within {HALVES_DEG:g}°"
+    fit = fits[chosen]
+    keep = inliers[chosen]
+    pos = -h_rows[keep, 9:12]  # t_T (the Φ_b columns of H hold −Φ_b)
+    offset = float(np.median(pos @ fit.normal))
+    r_keep = r_factor(h_rows[keep])
+    return SurfaceEstimate(fit, fits, offset, family_contrast(r_keep, weights, chosen, fit.normal), reason, keep)
+
+
+def _sample_residuals(h_rows: Array, fit: SurfaceFit, weights: Array) -> Array:
+    return np.linalg.norm(h_rows @ (fit.W * weights[:, None]).T, axis=1)
+
+
+def _trim(h_rows: Array, fit: SurfaceFit, family: str, weights: Array, trim: float) -> Array:
+    """Task outliers of the most robust of the fits to all samples and to all but one of 8
+    blocks (least median residual), as the closed form does; at most ``trim``."""
+    k, w = h_rows.shape
+    keep = np.ones(k, dtype=bool)
+    if trim <= 0:
+        return keep
+    candidates = [fit]
+    if k >= 16 * w:
+        block = (np.arange(k) * 8) // k
+        for j in range(8):
+            rest = block != j
+            candidates.append(fit_family(r_factor(h_rows[rest]), int(rest.sum()), family, weights, [fit.normal], grid=0))
+    best = min(candidates, key=lambda c: float(np.median(_sample_residuals(h_rows, c, weights))))
+    keep = task_inliers(h_rows, best.W * weights[:, None], trim)
+    return keep if keep.sum() >= w else np.ones(k, dtype=bool)
+
+
+def _halves(h_rows: Array, phi_a: Array, fit: SurfaceFit, weights: Array, probes: int = 100) -> float:
+    """Fit ``fit``'s family to two interleaved halves: store the angle between their normals
+    and their largest ΔÑ on ``fit``; return the held-out residual (each half's fit on the
+    other half, summed squares, row-weighted)."""
+    k, w = h_rows.shape
+    if k < 4 * w:
+        return np.inf
+    half = _blocks(k) % 2 == 0
+    folds = [fit_family(r_factor(h_rows[rows]), int(rows.sum()), fit.family, weights, [fit.normal])
+             for rows in (half, ~half)]
+    probe = np.linspace(0, k - 1, min(probes, k)).astype(int)
+    proj = [null_space_projectors(surface_a(phi_a[probe], f.normal)) for f in folds]
+    fit.halves_deg = angle_deg(folds[0].normal, folds[1].normal)
+    fit.halves_dN = float(np.abs(proj[0] - proj[1]).max())
+    return sum(float(np.sum(_sample_residuals(h_rows[~rows], f, weights) ** 2)) for f, rows in zip(folds, (half, ~half)))
+
+
+def surface_a(phi_a: Array, n: Array) -> Array:
+    """A(x) = [nᵀ∂t_T/∂q; nᵀ∂x_T/∂q; nᵀ∂y_T/∂q] from Φ_A (K, 9, q), shape (K, 3, q)."""
+    return np.einsum("krin,i->krn", phi_a.reshape(phi_a.shape[0], 3, 3, -1), n)
+
+
+def surface_estimate(surf: SurfaceEstimate, phi_a: Array, phi_b: Array, u: Array, cf_diag: RankDiagnosis,
+                     cf_W: Array | None = None) -> ConstraintEstimate:
+    """The split of u by the surface model, with the closed form's spectrum kept for reference."""
+    fit = surf.fit
+    warnings_ = []
+    if fit.halves_dN is not None and fit.halves_dN > 0.1:
+        warnings_.append(
+            f"Ñ is poorly determined by the surface model too: two interleaved halves give normals {fit.halves_deg:.2g}° "
+            f"apart (ΔÑ up to {fit.halves_dN:.2g}); smooth u (ingest --smooth) or record a longer demonstration"
+        )
+    notes = [f"surface model: normal {np.array2string(fit.normal, precision=4)}, b family {fit.family}, {surf.reason}"]
+    diag = replace(cf_diag, s_used=3, warnings=warnings_, notes=notes, stability=fit.halves_dN, w_a_min=None)
+    est = split_with(fit.W, phi_a, phi_b, u, diag)
+    est.inlier = surf.inlier
+    est.surface = surf
+    est.closed_form_W = cf_W
+    return est
+
+
+# --- auto: held-out residuals ------------------------------------------------------------
+
+
+def _action_rows(W: Array) -> Array:
+    """W scaled so that its Φ_A part has orthonormal rows: W H is then A u − b in action units."""
+    w_a = W[:, :9]
+    vals, vecs = np.linalg.eigh(w_a @ w_a.T)
+    if vals.min() <= 1e-12 * max(vals.max(), 1e-300):
+        return W * np.inf  # a row without Φ_A part: no bound on its action residual
+    return (vecs / np.sqrt(vals)) @ vecs.T @ W
+
+
+def cv_ratio(h_rows: Array, surf: SurfaceEstimate, cf: ConstraintEstimate) -> float | None:
+    """Held-out residual of the surface model over the closed form's, two folds of interleaved
+    halves on the samples both keep (None when too few samples or the closed form has rank 0)."""
+    keep = surf.inlier & (cf.inlier if cf.inlier is not None else True)
+    h = h_rows[keep]
+    k, w = h.shape
+    s = 3
+    if k < 4 * w:
+        return None
+    half = _blocks(k) % 2 == 0
+    weights = row_weights(r_factor(h))
+    err = {"surface": 0.0, "closed-form": 0.0}
+    for train, test in ((half, ~half), (~half, half)):
+        ut = left_singular_vectors(h[train])[1]
+        W_cf = ut[ut.shape[0] - s :]
+        W_s = fit_family(r_factor(h[train]), int(train.sum()), surf.family, weights, [surf.normal], grid=0).W
+        err["closed-form"] += float(np.sum((h[test] @ _action_rows(W_cf).T) ** 2))
+        err["surface"] += float(np.sum((h[test] @ _action_rows(W_s).T) ** 2))
+    if err["closed-form"] <= 0:
+        return 1.0 if err["surface"] <= 0 else float("inf")
+    return float(np.sqrt(err["surface"] / err["closed-form"]))
+
+
+def no_constraint(cf: ConstraintEstimate, u: Array, why: str) -> ConstraintEstimate:
+    """Rank 0: Ñ = I, ns_ũ = u, ts_ũ = 0."""
+    k, n = u.shape
+    w = cf.W.shape[1]
+    diag = replace(cf.diagnosis, s_used=0, stability=None, w_a_min=None,
+                   warnings=[f"no constraint: {why}; the demonstration is free motion (rank 0, Ñ = I)"], notes=[])
+    est = ConstraintEstimate(W=np.zeros((0, w)), w_a=cf.w_a, diagnosis=diag, A=np.zeros((k, 0, n)), b=np.zeros((k, 0)),
+                             N=np.broadcast_to(np.eye(n), (k, n, n)).copy(), ns_u=u.copy(), ts_u=np.zeros_like(u),
+                             inlier=np.ones(k, dtype=bool))
+    est.model, est.choice, est.closed_form_W = "none", why, cf.W
+    return est

@@ -1,0 +1,291 @@
+"""The paper's flat-surface model (eq. 25) fitted directly: A(x) from the unit normal n alone.
+
+e(x) = [n·(t_T − p); n·x_T; n·y_T] gives A(x) = [nᵀ∂t_T/∂q; nᵀ∂x_T/∂q; nᵀ∂y_T/∂q]: two free
+parameters, where the closed form's relaxation (eqs. 8-13) leaves W̃ 48 and noise in the
+task directions uses that freedom. For a fixed n the task b is linear in its parameters,
+so they come out by linear least squares (variable projection) and only n is searched:
+
+- ``full``: b = W_b Φ_b(x), the paper's Φ_b (any set of :mod:`lwcpl_cli.regressors`). The
+  residual is then a quadratic form in n, and n is the eigenvector of its smallest
+  eigenvalue: closed form, no search.
+- ``restricted``: eq. 25's own task, b = −K e + c with one gain and one offset per row (K
+  diagonal; c absorbs a held tilt and the surface offset n·p): row r of b regressed on
+  [e_r(n), 1]. Nested in ``full`` (n·t_T is a combination of t_T's columns) but with 6
+  parameters instead of 30:
+  it resists noise that the full family fits; it is biased when the demonstrator's target
+  depends on the pose. n is found by Levenberg-Marquardt on the sphere from
+  several starts (the full family's n, the closed form's, the mean tool axis, the ingest
+  circle's plane, and the best points of a coarse grid).
+
+Everything is computed from R of H = QR (w × w), not from the K samples: for any
+combination c of H's columns ‖H c‖ = ‖R c‖, so each evaluation costs O(w²) whatever K.
+
+The W of a fit is laid out as the closed form's W̃ (rows [e_r ⊗ n, β_r], so that
+W H_k = A(x_k) u_k − b(x_k)), and the split of :func:`lwcpl_cli.constraints.split_with`
+applies unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+FAMILIES = ("restricted", "full")
+#: two halves of the samples whose normals differ by more than this (degrees) do not
+#: determine the family's normal
+HALVES_DEG = 1.0
+#: columns of H: Φ_A u is [∂t_T/∂q u; ∂x_T/∂q u; ∂y_T/∂q u] (3 blocks of 3), then −Φ_b
+#: whose first 10 columns are [t_T; x_T; y_T; 1]
+_W_A = 9
+_GRID = 96
+
+
+@dataclass
+class SurfaceFit:
+    """One family's fit of eq. 25 to one demonstration (or part of one)."""
+
+    family: str
+    normal: Array  # (3,), unit; sign fixed: its largest entry is positive
+    coef: Array  # (3, p) b parameters: restricted p = 2 (b_r = coef_r · [e_r, 1]); full p = w_b
+    residual: float  # RMS of the row-weighted residual A u − b over the samples fitted
+    W: Array  # (3, w) in the closed form's layout (W H_k = A u_k − b_k)
+    halves_deg: float | None = None  # angle between the normals of two interleaved halves
+    halves_dN: float | None = None  # largest |Ñ_a − Ñ_b| of those halves at probe samples
+
+    @property
+    def stable(self) -> bool:
+        return self.halves_deg is not None and self.halves_deg <= HALVES_DEG
+
+
+@dataclass
+class SurfaceEstimate:
+    """The surface model of one demonstration: the family kept and why, and both fits."""
+
+    fit: SurfaceFit
+    fits: dict[str, SurfaceFit]
+    offset: float  # d̂ = median n̂·t_T over the samples fitted (the tool point's plane), m
+    contrast: float  # √(cost at n̂ / median cost over directions): ≪ 1 when one normal explains the motion
+    reason: str
+    inlier: Array  # (K,) bool
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def normal(self) -> Array:
+        return self.fit.normal
+
+    @property
+    def family(self) -> str:
+        return self.fit.family
+
+
+# --- the geometry of one fit, on R ---------------------------------------------------------
+
+
+def r_factor(h_rows: Array) -> Array:
+    """R (w × w) of Hᵀ = QR: ‖Hᵀ c‖ = ‖R c‖ for every c."""
+    return np.linalg.qr(h_rows, mode="r")
+
+
+def row_weights(r: Array) -> Array:
+    """1/‖Φ_A,r u‖ for the three task rows (m/s for the distance row, rad/s for the tilt rows),
+    so that each row's residual is relative to its own motion."""
+    norms = np.array([np.linalg.norm(r[:, 3 * i : 3 * i + 3]) for i in range(3)])
+    return 1.0 / np.maximum(norms, 1e-300)
+
+
+class RestrictedProblem:
+    """The restricted family on R: row r of b is β_r e_r(n) + c_r, so row r's residual is
+    A_r(n)u projected off span{e_r(n), 1}. The constant column is projected out once; what is
+    left per row is y_r = G_r n and a_r = B_r n with G_r, B_r (w, 3): each evaluation is a
+    few small matrix-vector products, batched over any leading axes of n."""
+
+    def __init__(self, r: Array, weights: Array) -> None:
+        c = r[:, _W_A + 9]
+        self.c_norm = float(np.linalg.norm(c))
+        self.c_hat = c / max(self.c_norm, 1e-300)
+        blocks = np.stack([r[:, 3 * i : 3 * i + 3] for i in range(3)])  # (3, w, 3) A_r(n)u = G_r n
+        regs = np.stack([r[:, _W_A + 3 * i : _W_A + 3 * i + 3] for i in range(3)])  # e_r(n) (as −Φ_b)
+        self.g, self.b = blocks, regs
+        self.gp = blocks - self.c_hat[None, :, None] * np.einsum("w,rwi->ri", self.c_hat, blocks)[:, None, :]
+        self.bp = regs - self.c_hat[None, :, None] * np.einsum("w,rwi->ri", self.c_hat, regs)[:, None, :]
+        self.weights = weights
+
+    def _parts(self, n: Array) -> tuple[Array, Array, Array]:
+        y = np.einsum("rwi,...i->...rw", self.gp, n)
+        a = np.einsum("rwi,...i->...rw", self.bp, n)
+        beta = np.einsum("...rw,...rw->...r", a, y) / np.maximum(np.einsum("...rw,...rw->...r", a, a), 1e-300)
+        return y, a, beta
+
+    def residual(self, n: Array) -> Array:
+        """Weighted residuals at unit normals n (..., 3) -> (..., 3, w)."""
+        y, a, beta = self._parts(n)
+        return (y - beta[..., None] * a) * self.weights[:, None]
+
+    def cost(self, n: Array) -> Array:
+        return np.sum(self.residual(n) ** 2, axis=(-2, -1))
+
+    def coefficients(self, n: Array) -> Array:
+        """(3, 2): b_r = coef_r · [e_r(n), 1] with e = [n·t_T, n·x_T, n·y_T]."""
+        _, _, beta = self._parts(n)
+        y = np.einsum("rwi,i->rw", self.g, n)
+        a = np.einsum("rwi,i->rw", self.b, n)
+        const = (y - beta[:, None] * a) @ self.c_hat / max(self.c_norm, 1e-300)
+        return -np.stack([beta, const], axis=1)  # R holds −Φ_b
+
+
+def full_cost(r: Array, weights: Array, n: Array) -> Array:
+    """The full family's residual at unit normals n (..., 3)."""
+    return np.einsum("...i,ij,...j->...", n, full_form(r, weights), n)
+
+
+def family_contrast(r: Array, weights: Array, family: str, n: Array) -> float:
+    """√(cost at n / median cost over the hemisphere): ≪ 1 when the normal n explains the
+    motion far better than a typical direction; ≈ 1 for free motion."""
+    grid = fibonacci_hemisphere()
+    cost = full_cost if family == "full" else (lambda r_, w_, m: RestrictedProblem(r_, w_).cost(m))
+    at, typical = float(cost(r, weights, n)), float(np.median(cost(r, weights, grid)))
+    return float(np.sqrt(max(at, 0.0) / max(typical, 1e-300)))
+
+
+def full_form(r: Array, weights: Array) -> Array:
+    """The full family's residual as nᵀ M n: M (3, 3)."""
+    q, _ = np.linalg.qr(r[:, _W_A:])
+    m = np.zeros((3, 3))
+    for i in range(3):
+        g = r[:, 3 * i : 3 * i + 3]
+        g = g - q @ (q.T @ g)
+        m += weights[i] ** 2 * g.T @ g
+    return m
+
+
+def _canonical(n: Array) -> Array:
+    n = n / np.linalg.norm(n)
+    return n if n[np.argmax(np.abs(n))] > 0 else -n
+
+
+def fibonacci_hemisphere(count: int = _GRID) -> Array:
+    """``count`` nearly uniform unit vectors with z ≥ 0 (n and −n give the same A up to sign), (count, 3)."""
+    i = np.arange(count) + 0.5
+    z = 1.0 - i / count
+    phi = np.pi * (1.0 + 5**0.5) * i
+    rho = np.sqrt(1.0 - z**2)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+
+
+def _cross(a: Array, b: Array) -> Array:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _tangent(n: Array) -> tuple[Array, Array]:
+    """Two unit vectors spanning the plane orthogonal to the unit vector n."""
+    e1 = _cross(n, np.eye(3)[int(np.argmin(np.abs(n)))])
+    e1 /= np.sqrt(e1 @ e1)
+    return e1, _cross(n, e1)
+
+
+def _polish(problem: RestrictedProblem, n0: Array, iterations: int = 60) -> tuple[Array, float]:
+    """Levenberg-Marquardt on the sphere from n0: each step in the tangent plane of the current
+    n, the Jacobian by forward differences in one batched evaluation (a MINPACK call per
+    start costs 30× more in Python overhead for this 2-parameter problem)."""
+    n = np.asarray(n0, float) / np.linalg.norm(n0)
+    res = problem.residual(n).ravel()
+    cost, lam, h = float(res @ res), 1e-3, 1e-7
+    for _ in range(iterations):
+        e1, e2 = _tangent(n)
+        probe = n + h * np.stack([e1, e2])
+        jac = (problem.residual(probe / np.linalg.norm(probe, axis=1, keepdims=True)).reshape(2, -1) - res) / h
+        grad, hess = jac @ res, jac @ jac.T
+        while True:
+            step = np.linalg.solve(hess + lam * np.diag(np.diag(hess) + 1e-300), -grad)
+            trial = n + step[0] * e1 + step[1] * e2
+            trial /= np.linalg.norm(trial)
+            res_t = problem.residual(trial).ravel()
+            cost_t = float(res_t @ res_t)
+            if cost_t <= cost or lam > 1e12:
+                break
+            lam *= 10.0
+        if cost_t > cost:
+            break
+        converged = np.linalg.norm(step) < 1e-14 or cost - cost_t <= 1e-15 * cost
+        n, res, cost, lam = trial, res_t, cost_t, max(lam / 10.0, 1e-12)
+        if converged:
+            break
+    return n, cost
+
+
+def fit_full(r: Array, weights: Array) -> Array:
+    """The full family's normal: the eigenvector of nᵀ M n's smallest eigenvalue."""
+    _, vec = np.linalg.eigh(full_form(r, weights))
+    return _canonical(vec[:, 0])
+
+
+def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int = 3) -> Array:
+    """The restricted family's normal from the given starts and the best ``grid`` points of a
+    coarse grid on the hemisphere (0: the starts alone)."""
+    problem = RestrictedProblem(r, weights)
+    candidates = [np.asarray(s, float) / np.linalg.norm(s) for s in starts]
+    if grid:
+        points = fibonacci_hemisphere()
+        candidates += list(points[np.argsort(problem.cost(points))[:grid]])
+    best, best_cost = candidates[0], np.inf
+    for c in candidates:
+        n, value = _polish(problem, c)
+        if value < best_cost:
+            best, best_cost = n, value
+    return _canonical(best)
+
+
+def coefficients(r: Array, n: Array, family: str, weights: Array) -> Array:
+    """The b parameters for normal n: b_r = coef_r · [e_r, 1] with e = [n·t_T, n·x_T, n·y_T]
+    (restricted, (3, 2)) or b = coef · Φ_b (full, (3, w_b)); least squares in R."""
+    if family == "restricted":
+        return RestrictedProblem(r, weights).coefficients(n)
+    y = _targets(r, n)
+    return -np.linalg.lstsq(r[:, _W_A:], y.T, rcond=None)[0].T  # R holds −Φ_b
+
+
+def _targets(r: Array, n: Array) -> Array:
+    """A(n) u of the three rows in R coordinates, (..., 3, w)."""
+    return np.stack([np.einsum("wi,...i->...w", r[:, 3 * i : 3 * i + 3], n) for i in range(3)], axis=-2)
+
+
+def structured_w(n: Array, coef: Array, family: str, w: int) -> Array:
+    """W (3, w) with W H_k = A(x_k)u_k − b(x_k): rows [e_r ⊗ n, β_r] (β on the −Φ_b columns)."""
+    out = np.zeros((3, w))
+    for i in range(3):
+        out[i, 3 * i : 3 * i + 3] = n
+        if family == "restricted":
+            out[i, _W_A + 3 * i : _W_A + 3 * i + 3] = coef[i, 0] * n
+            out[i, _W_A + 9] = coef[i, 1]
+        else:
+            out[i, _W_A:] = coef[i]
+    return out
+
+
+def fit_family(r: Array, k: int, family: str, weights: Array, starts: Sequence[Array] = (), grid: int = 3) -> SurfaceFit:
+    """One family's fit on R (of the ``k`` samples R was made of)."""
+    n = fit_full(r, weights) if family == "full" else fit_restricted(r, weights, starts, grid)
+    coef = coefficients(r, n, family, weights)
+    W = structured_w(n, coef, family, r.shape[1])
+    resid = float(np.linalg.norm((W * weights[:, None]) @ r.T) / np.sqrt(3 * max(k, 1)))
+    return SurfaceFit(family, n, coef, resid, W)
+
+
+def angle_deg(a: Array, b: Array) -> float:
+    """Angle between two normals, sign-invariant (n and −n are the same surface), degrees."""
+    c = abs(float(np.dot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return float(np.degrees(np.arccos(min(1.0, c))))
+
+
+def normal_from_w_a(W: Array) -> Array | None:
+    """The normal a closed-form W̃ implies: rows of W̃_A are (α, β, γ) ⊗ n mixed; n is the
+    top right singular vector of the rows reshaped to (3s, 3). None for rank 0."""
+    if W.shape[0] == 0:
+        return None
+    blocks = W[:, :_W_A].reshape(-1, 3)
+    return _canonical(np.linalg.svd(blocks)[2][0])

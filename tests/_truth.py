@@ -59,10 +59,17 @@ def true_policy(states, q, centre, radius, omega=2.0, k_r=2.0, q0=HOME, k_p=0.5)
     return np.einsum("kna,ka->kn", jp, kappa) + np.einsum("kij,kj->ki", n_rho, gamma)
 
 
-def surface_demo(robot, roll, pitch, rng, n_traj=3, steps=150, dt=0.02, kp=5.0, spread=0.25, radius=0.05):
-    """One flat surface through the home tool point, tilted by roll/pitch."""
+def surface_demo(robot, roll, pitch, rng, n_traj=3, steps=150, dt=0.02, kp=5.0, spread=0.25, radius=0.05,
+                 distance_normal=None):
+    """One flat surface through the home tool point, tilted by roll/pitch.
+
+    ``distance_normal`` (3,): keep the tool's distance along this direction instead of the
+    surface normal (a task of the closed form's family that is not eq. 25's: the tool is
+    aligned with one normal and slides on a plane of another).
+    """
     home = tool_states(robot, HOME[None])
     normal = rot_rp(roll, pitch) @ np.array([0.0, 0.0, 1.0])
+    dist_n = normal if distance_normal is None else np.asarray(distance_normal, float) / np.linalg.norm(distance_normal)
     point = home.position[0] - 0.0 * normal
     centre = point + 0.06 * (home.rotation[0][:, 0] - normal * (normal @ home.rotation[0][:, 0]))
     q = HOME + rng.uniform(-spread, spread, size=(n_traj, 7))
@@ -73,8 +80,8 @@ def surface_demo(robot, roll, pitch, rng, n_traj=3, steps=150, dt=0.02, kp=5.0, 
         x, y = st.rotation[:, :, 0], st.rotation[:, :, 1]
         dx = np.cross(jw, x[:, :, None], axis=1)
         dy = np.cross(jw, y[:, :, None], axis=1)
-        a = np.stack([normal @ jv, normal @ dx, normal @ dy], axis=1)
-        e = np.stack([(st.position - point) @ normal, x @ normal, y @ normal], axis=1)
+        a = np.stack([dist_n @ jv, normal @ dx, normal @ dy], axis=1)
+        e = np.stack([(st.position - point) @ dist_n, x @ normal, y @ normal], axis=1)
         b = -kp * e
         ap = _pinv(a)
         n_proj = np.eye(7) - ap @ a
@@ -87,3 +94,17 @@ def surface_demo(robot, roll, pitch, rng, n_traj=3, steps=150, dt=0.02, kp=5.0, 
         q = q + dt * u
     arr = {k: np.concatenate(np.swapaxes(np.array(v), 0, 1), axis=0) for k, v in out.items()}
     return TruthDemo(**arr, normal=normal, centre=centre, radius=radius)
+
+
+def free_motion(seed, samples=2000, rate=100.0, noise=1e-3, q0=HOME):
+    """Free motion: each joint a sum of three random sinusoids (0.05-0.3 rad, 0.05-0.4 Hz), u
+    its exact derivative plus white noise of ``noise`` rad/s. No constraint holds."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(samples) / rate
+    amp = rng.uniform(0.05, 0.3, (3, 7))
+    omega = rng.uniform(0.2, 1.5, (3, 7)) * 2 * np.pi / 4
+    phase = rng.uniform(0, 2 * np.pi, (3, 7))
+    arg = omega[:, None, :] * t[None, :, None] + phase[:, None, :]
+    q = q0 + np.einsum("mj,mkj->kj", amp, np.sin(arg))
+    u = np.einsum("mj,mkj->kj", amp * omega, np.cos(arg))
+    return q, u + noise * rng.standard_normal(u.shape)

@@ -1,0 +1,180 @@
+"""The surface model (eq. 25 fitted directly), the model choice of `auto`, and "no constraint"."""
+
+import json
+
+import numpy as np
+import pytest
+from _truth import free_motion, rot_rp, surface_demo
+from typer.testing import CliRunner
+
+from lwcpl_cli.artifacts.constraints import read_constraints, write_constraints
+from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo, write_dataset
+from lwcpl_cli.cli.app import app
+from lwcpl_cli.constraint_models import estimate
+from lwcpl_cli.constraints import split_with
+from lwcpl_cli.errors import UsageError
+from lwcpl_cli.kinematics import tool_states
+from lwcpl_cli.learning import estimate_dataset
+from lwcpl_cli.regressors import constraint_regressors, h_columns
+from lwcpl_cli.surface_model import angle_deg
+from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
+from lwcpl_cli.synth.surface import task_jacobian
+
+PROV = {"command": "test", "inputs": "[]", "seed": 0, "lwcpl_version": "test"}
+
+
+@pytest.fixture(scope="module")
+def protocol_truth(robot):
+    return simulate_protocol(robot, ProtocolConfig(orientations=4, configs=8), seed=3)
+
+
+@pytest.mark.parametrize("model", ["surface", "auto"])
+def test_noise_free_surface_model_is_exact(robot, truth_demos, model):
+    for d in truth_demos:
+        est = estimate(robot, d.q, d.u, model=model)
+        assert est.model == "surface" and est.rank == 3 and est.warnings == []
+        assert np.abs(est.N - d.N).max() < 1e-9
+        assert np.abs(est.ns_u - d.ns).max() < 1e-9
+        assert angle_deg(est.surface.normal, d.normal) < 1e-7
+
+
+def test_surface_rows_are_eq25_for_the_estimated_normal(robot, truth_demos):
+    """Ã from the stored W equals A(n̂) computed independently (synth.surface), up to row scale."""
+    d = truth_demos[3]
+    est = estimate(robot, d.q, d.u, model="surface")
+    states = tool_states(robot, d.q)
+    a_indep = task_jacobian(states, est.surface.normal)
+    w_a = est.surface.fit.W[:, :9]
+    phi_a, phi_b = constraint_regressors(states, d.q)
+    a_ours = np.einsum("sa,kan->ksn", w_a, phi_a)
+    np.testing.assert_allclose(a_ours, a_indep, atol=1e-12)
+    # W H_k = A u_k − b_k with b the restricted family's b_r = k_r e_r + c_r
+    h = h_columns(phi_a, d.u, phi_b)
+    np.testing.assert_allclose(h @ est.surface.fit.W.T, 0.0, atol=1e-10)
+
+
+def test_restricted_gains_are_the_true_task_gains(robot, truth_demos):
+    """The data follow b = −Kp e with Kp = 5 and e = [n·(t − p), n·x, n·y]: the restricted
+    family's gains are −5 and its offsets 5 n·p, 0, 0."""
+    d = truth_demos[1]
+    est = estimate(robot, d.q, d.u, model="surface")
+    surf = est.surface
+    assert surf.family == "restricted"
+    coef = surf.fit.coef  # b_r = coef_r0 e_r(n̂) + coef_r1; the gain does not depend on the sign of n̂
+    np.testing.assert_allclose(coef[:, 0], -5.0, atol=1e-9)
+    point = tool_states(robot, np.array([[0.0, 0.7, 0.0, -1.4, 0.0, 1.0, 0.0]])).position[0]  # p of _truth
+    np.testing.assert_allclose(coef[0, 1], 5.0 * float(surf.normal @ point), atol=1e-9)
+    np.testing.assert_allclose(coef[1:, 1], 0.0, atol=1e-9)
+    assert surf.offset == pytest.approx(float(surf.normal @ point), abs=0.02)  # the tool point's plane
+
+
+def test_projector_is_symmetric_idempotent_and_invariant_to_mixing(robot, truth_demos):
+    d = truth_demos[0]
+    est = estimate(robot, d.q, d.u, model="surface")
+    n = est.N
+    np.testing.assert_allclose(n, np.swapaxes(n, 1, 2), atol=1e-12)
+    np.testing.assert_allclose(n @ n, n, atol=1e-12)
+    phi_a, phi_b = constraint_regressors(tool_states(robot, d.q), d.q)
+    mix = np.random.default_rng(1).normal(size=(3, 3)) * np.array([1e-3, 1.0, 1e3])
+    np.testing.assert_allclose(split_with(mix @ est.W, phi_a, phi_b, d.u, est.diagnosis).N, n, atol=1e-9)
+
+
+def test_surface_model_survives_task_noise_that_breaks_the_closed_form(robot, protocol_truth):
+    """20 % noise on ts and ns (the benchmark's noise model): the closed form loses Ñ, the surface model keeps it."""
+    ds = observe(protocol_truth, 0.2, seed=3)
+    cf = [float(np.abs(estimate(robot, d.q, d.u, model="closed-form").N - protocol_truth.demos[d.name].N).max())
+          for d in ds.demos]
+    auto = [estimate(robot, d.q, d.u) for d in ds.demos]
+    err = [float(np.abs(e.N - protocol_truth.demos[d.name].N).max()) for e, d in zip(auto, ds.demos)]
+    assert np.median(cf) > 0.1
+    assert np.median(err) < 1e-2
+    assert all(e.model == "surface" for e in auto)
+
+
+def test_auto_keeps_the_closed_form_when_the_data_are_not_eq25(robot):
+    """The tool is aligned with one normal and keeps its distance along another (30° apart):
+    a task in the closed form's span, not in eq. 25's. auto keeps the exact closed form and says why."""
+    rng = np.random.default_rng(4)
+    d = surface_demo(robot, 0.2, -0.1, rng, n_traj=4, distance_normal=rot_rp(0.2 + 0.5, -0.1) @ np.array([0, 0, 1.0]))
+    est = estimate(robot, d.q, d.u)
+    assert est.model == "closed-form"
+    assert np.abs(est.N - d.N).max() < 1e-9
+    assert any("do not follow the flat-surface model" in w for w in est.warnings)
+    assert est.checks["cv_ratio"] > 3.0
+    forced = estimate(robot, d.q, d.u, model="surface")
+    assert np.abs(forced.N - d.N).max() > 0.01  # the surface model cannot represent it
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_free_motion_is_no_constraint(robot, seed):
+    q, u = free_motion(seed)
+    est = estimate(robot, q, u)
+    assert est.rank == 0 and est.model == "none"
+    np.testing.assert_array_equal(est.N, np.broadcast_to(np.eye(7), est.N.shape))
+    np.testing.assert_array_equal(est.ns_u, u)
+    assert est.A.shape == (len(q), 0, 7)
+    assert len(est.warnings) == 1 and est.warnings[0].startswith("no constraint: no gap in the spectrum of H")
+
+
+def test_rank_zero_given_and_rank_checks(robot, truth_demos):
+    d = truth_demos[0]
+    est = estimate(robot, d.q, d.u, rank=0)
+    assert est.rank == 0 and est.warnings == ["no constraint: --rank 0 was given; the demonstration is free motion (rank 0, Ñ = I)"]
+    with pytest.raises(UsageError, match=r"^--model surface fits the flat task's 3 constraints; --rank 2 needs --model closed-form$"):
+        estimate(robot, d.q, d.u, rank=2, model="surface")
+    with pytest.raises(UsageError, match=r"^unknown constraint model 'svd'; expected one of auto, closed-form, surface$"):
+        estimate(robot, d.q, d.u, model="svd")
+    assert estimate(robot, d.q, d.u, rank=2).model == "closed-form"
+
+
+def _dataset(robot, demos):
+    out = []
+    for i, (q, u, circle) in enumerate(demos):
+        t = np.arange(len(q)) * 0.02
+        out.append(Demo(name=f"d{i}", t=t, q=q, u=u, circle=circle, source="synthetic", rate_hz=50.0))
+    return Dataset(demos=out, robot=robot.describe())
+
+
+def test_artifact_round_trip_keeps_model_normal_and_rank_zero(robot, truth_demos, tmp_path):
+    d = truth_demos[0]
+    q0, u0 = free_motion(5)
+    circle = Circle(centre=d.centre, radius=d.radius, normal=d.normal)
+    cs = estimate_dataset(_dataset(robot, [(d.q, d.u, circle), (q0, u0, None)]), robot=robot)
+    path = tmp_path / "cs.h5"
+    write_constraints(path, cs, provenance=PROV)
+    back = read_constraints(path)
+    assert back.model == "auto"
+    for a, b in zip(cs.demos, back.demos):
+        ea, eb = a.estimate, b.estimate
+        assert (ea.model, ea.rank, ea.choice) == (eb.model, eb.rank, eb.choice)
+        np.testing.assert_array_equal(ea.N, eb.N)
+        np.testing.assert_array_equal(ea.W, eb.W)
+        assert json.dumps(eb.checks, allow_nan=False)  # stored checks are valid JSON
+    s_a, s_b = cs.demos[0].estimate.surface, back.demos[0].estimate.surface
+    np.testing.assert_array_equal(s_a.normal, s_b.normal)
+    np.testing.assert_array_equal(s_a.fit.coef, s_b.fit.coef)
+    assert (s_a.family, s_a.offset) == (s_b.family, s_b.offset)
+    assert back.demos[0].estimate.closed_form_W.shape == (3, 19)
+    assert back.demos[1].estimate.rank == 0 and back.demos[1].estimate.W.shape == (0, 19)
+
+
+def test_cli_model_option_json_and_errors(robot, truth_demos, tmp_path):
+    d = truth_demos[2]
+    circle = Circle(centre=d.centre, radius=d.radius, normal=d.normal)
+    ds_path = tmp_path / "ds.h5"
+    write_dataset(ds_path, _dataset(robot, [(d.q, d.u, circle)]), provenance=PROV)
+    runner = CliRunner()
+    res = runner.invoke(app, ["estimate-constraints", str(ds_path), "-o", str(tmp_path / "cs.h5"), "--json"])
+    assert res.exit_code == 0, res.output
+    row = json.loads(res.stdout)["demos"][0]
+    assert row["model"] == "surface" and row["surface_family"] == "restricted"
+    assert row["normal_vs_circle_deg"] < 1e-6
+    res = runner.invoke(app, ["estimate-constraints", str(ds_path), "-o", str(tmp_path / "x.h5"), "--model", "svd"])
+    assert res.exit_code == 2
+    assert res.stderr.strip() == "lwcpl: error: unknown constraint model 'svd'; expected one of auto, closed-form, surface"
+    assert not (tmp_path / "x.h5").exists()
+    res = runner.invoke(app, ["estimate-constraints", str(ds_path), "-o", str(tmp_path / "y.h5"), "--model", "surface",
+                              "--rank", "1"])
+    assert res.exit_code == 2 and "needs --model closed-form" in res.stderr
+    res = runner.invoke(app, ["estimate-constraints", str(ds_path), "-o", str(tmp_path / "z.h5"), "--rank", "0", "--json"])
+    assert res.exit_code == 0 and json.loads(res.stdout)["demos"][0]["rank"] == 0

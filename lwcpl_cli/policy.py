@@ -25,7 +25,7 @@ from threadpoolctl import threadpool_limits
 
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import PolicyFeatures, check_psi
+from lwcpl_cli.regressors import CIRCLE_FREE, PolicyFeatures, check_psi
 from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
@@ -279,6 +279,8 @@ class LocallyWeightedPolicy:
         return self
 
     def _psi(self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None) -> Array:
+        if self.regressors in CIRCLE_FREE and centre is None and context is None:
+            centre = np.zeros(3)  # not used by these regressors
         centre_a, radius_a = _context_arrays(q.shape[0], centre, radius, context)
         states = states if states is not None else tool_states(self.robot, q)
         return check_psi(self.regressors)(PolicyFeatures(q, states, centre_a, radius_a))

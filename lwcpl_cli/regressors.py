@@ -9,6 +9,7 @@ Notation: K samples, n joints, x = q. Tool frame from :mod:`lwcpl_cli.kinematics
 - ρ plane: J_ρ = [x_Tᵀ ∂t_T/∂q; y_Tᵀ ∂t_T/∂q], shape (K, 2, n)         (eq. 31)
 - c_ρ = [x_Tᵀ (c − t_T), y_Tᵀ (c − t_T)], the circle centre in the tool plane, (K, 2)
 - linear Ψ = [xᵀ c_ρᵀ 1] ⊗ I_n, wiping Ψ = [J_ρ⁺ Ψ_κ, N_ρ Ψ_γ]         (eqs. 34-37)
+- linear-no-circle Ψ = [xᵀ 1] ⊗ I_n: no circle context (lines, letters, free motion)
 """
 
 from __future__ import annotations
@@ -102,6 +103,13 @@ def linear_psi(f: PolicyFeatures) -> Array:
     return np.einsum("kp,ij->kipj", phi, np.eye(n)).reshape(k, n, -1)
 
 
+def linear_no_circle_psi(f: PolicyFeatures) -> Array:
+    """Ψ = [xᵀ 1] ⊗ I_n, shape (K, n, n(n+1)): the linear regressors without a circle centre."""
+    k, n = f.q.shape
+    phi = np.concatenate([f.q, np.ones((k, 1))], axis=1)
+    return np.einsum("kp,ij->kipj", phi, np.eye(n)).reshape(k, n, -1)
+
+
 def kappa_psi(c_rho: Array, radius: Array) -> Array:
     """Ψ_κ of eq. 36: [c⊥_ρ, c_ρ (1 − r/‖c_ρ‖)], shape (K, 2, 2)."""
     norm = np.maximum(np.linalg.norm(c_rho, axis=1), 1e-9)
@@ -147,9 +155,12 @@ def wiping_tilt_psi(f: PolicyFeatures) -> Array:
 
 PSI: dict[str, Callable[[PolicyFeatures], Array]] = {
     "linear": linear_psi,
+    "linear-no-circle": linear_no_circle_psi,
     "wiping": wiping_psi,
     "wiping-tilt": wiping_tilt_psi,
 }
+#: regressors that use no circle context (centre, radius)
+CIRCLE_FREE = frozenset({"linear-no-circle"})
 
 
 def check_psi(name: str) -> Callable[[PolicyFeatures], Array]:

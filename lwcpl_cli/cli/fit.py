@@ -20,7 +20,7 @@ def fit_policy(
     constraints: Annotated[Path, typer.Argument(help="constraints.h5 from `lwcpl estimate-constraints`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="policy.h5 to write.")],
     method: Annotated[str, typer.Option("--method", help="lwcpl (default), lwccl or dpl.")] = "lwcpl",
-    regressors: Annotated[str, typer.Option("--regressors", help="wiping-tilt (default: eq. 34 wiping at constant tool tilt, as people wipe), wiping (eqs. 34-37 literally) or linear.")] = "wiping-tilt",
+    regressors: Annotated[str, typer.Option("--regressors", help="wiping-tilt (default: eq. 34 wiping at constant tool tilt, as people wipe), wiping (eqs. 34-37 literally) or linear ([xᵀ c_ρᵀ 1] ⊗ I; [xᵀ 1] ⊗ I for data ingested with --no-circle).")] = "wiping-tilt",
     min_weight: Annotated[float, typer.Option("--min-weight", help="Add models until every sample has a weight ≥ this.")] = 0.7,
     max_models: Annotated[int, typer.Option("--max-models", help="Upper bound on the number of local models.")] = 300,
     initial_models: Annotated[int, typer.Option("--initial-models", help="Models to start from before growing.")] = 25,
@@ -48,13 +48,13 @@ def fit_policy(
     write_policy(output, res.policy, train_demos=res.train, held_out=res.held_out, demo_circles=res.circles,
                  force=force, provenance=provenance([constraints], seed=seed))
     p = res.policy
-    out = {"output": str(output), "method": method, "regressors": regressors, "models": p.n_models_,
+    out = {"output": str(output), "method": method, "regressors": p.regressors, "models": p.n_models_,
            "coverage": p.coverage_, "samples": p.n_samples_, "train": res.train, "held_out": res.held_out}
     if json_out:
         common.print_json(out)
     else:
         common.info(
-            f"{method} policy with {regressors} regressors: {p.n_models_} local models, coverage {p.coverage_:.3f} "
+            f"{method} policy with {p.regressors} regressors: {p.n_models_} local models, coverage {p.coverage_:.3f} "
             f"(min weight {min_weight}), {p.n_samples_} samples from {len(res.train)} demonstrations"
             + (f"; held out: {', '.join(res.held_out)}" if res.held_out else "")
         )

@@ -15,11 +15,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
-from lwcpl_cli.artifacts.dataset import Dataset
+from lwcpl_cli.artifacts.dataset import Dataset, describe_loss
 from lwcpl_cli.constraints import estimate_constraint
-from lwcpl_cli.errors import EstimationError, UsageError
+from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
 from lwcpl_cli.policy import LocallyWeightedPolicy
+from lwcpl_cli.regressors import CIRCLE_FREE
 from lwcpl_cli.robots import Robot, robot_from_description
 
 Array = NDArray[np.float64]
@@ -42,7 +43,12 @@ def estimate_dataset(
     for d in ds.demos:
         if progress:
             progress(d.name)
-        est = estimate_constraint(robot, d.q, d.u, rank=rank, phi_b=phi_b, method=method, trim=trim, name=f"demo {d.name!r}")
+        try:
+            est = estimate_constraint(robot, d.q, d.u, rank=rank, phi_b=phi_b, method=method, trim=trim, name=f"demo {d.name!r}")
+        except LwcplError as exc:  # a damaged source log is said first
+            if (loss := describe_loss(d)) and loss not in exc.message:
+                exc.message = f"{loss}; {exc.message}"
+            raise
         out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source))
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method)
 
@@ -58,12 +64,14 @@ def select_demos(names: Sequence[str], exclude: Sequence[str]) -> tuple[list[str
     return train, [n for n in names if n in exclude]
 
 
-def _circle_arrays(demos: Sequence[DemoConstraint]) -> tuple[Array, Array]:
+def _circle_arrays(demos: Sequence[DemoConstraint], regressors: str = "wiping-tilt") -> tuple[Array | None, Array | None]:
+    if regressors in CIRCLE_FREE:
+        return None, None
     missing = [d.name for d in demos if d.circle is None]
     if missing:
         raise EstimationError(
-            f"demonstrations {', '.join(missing)} have no fitted circle (centre, radius), which the policy "
-            "regressors need; re-run ingest"
+            f"demonstrations {', '.join(missing)} have no fitted circle (ingested with --no-circle?), which the {regressors} "
+            "regressors need (circle centre and radius): fit with --regressors linear, or ingest circular wipes without --no-circle"
         )
     centre = np.concatenate([np.tile(d.circle.centre, (len(d.q), 1)) for d in demos])  # type: ignore[union-attr]
     radius = np.concatenate([np.full(len(d.q), d.circle.radius) for d in demos])  # type: ignore[union-attr]
@@ -96,14 +104,28 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
             "re-ingest with smoothing or leave them out with --exclude",
             stacklevel=2,
         )
+    params["regressors"] = _regressors_for(demos, params.get("regressors", "wiping-tilt"))
     keep = np.concatenate([_inliers(d) for d in demos])  # task outliers carry no clean null-space motion
     q = np.concatenate([d.q for d in demos])[keep]
     y = np.concatenate([d.u if method == "dpl" else d.estimate.ns_u for d in demos])[keep]
     proj = np.concatenate([d.estimate.N for d in demos])[keep] if method == "lwcpl" else None
-    centre, radius = (a[keep] for a in _circle_arrays(demos))
+    centre, radius = (None if a is None else a[keep] for a in _circle_arrays(demos, params["regressors"]))
     policy = LocallyWeightedPolicy(robot, **params).fit(q, y, proj, centre=centre, radius=radius)
     circles = {d.name: {"centre": list(map(float, d.circle.centre)), "radius": float(d.circle.radius)} for d in cs.demos if d.circle}
     return FitResult(policy, train, held, circles)
+
+
+def _regressors_for(demos: Sequence[DemoConstraint], regressors: str) -> str:
+    """``linear`` without circles becomes ``linear-no-circle`` ([xᵀ 1] ⊗ I), with a warning."""
+    missing = [d.name for d in demos if d.circle is None]
+    if not missing or regressors != "linear":
+        return regressors
+    warnings.warn(
+        f"{len(missing)} of {len(demos)} training demonstrations have no fitted circle: --regressors linear uses "
+        "Ψ = (xᵀ, 1) ⊗ I without the circle centre c_ρ (stored as linear-no-circle)",
+        stacklevel=3,
+    )
+    return "linear-no-circle"
 
 
 @dataclass
@@ -148,7 +170,7 @@ def evaluate_policy(
     ev = Evaluation(names, on_training_data=on_train, truth_used=truth is not None)
     pooled: dict[str, list[Array]] = {k: [] for k in ("pi", "ns", "N", "ns_hat", "N_hat", "pi_hat")}
     for d in (cs.demos[cs.names().index(n)] for n in names):
-        centre, radius = _circle_arrays([d])
+        centre, radius = _circle_arrays([d], policy.regressors)
         pi_hat = policy.predict(d.q, centre=centre, radius=radius)
         m = observed_metrics(d.estimate.ns_u, d.estimate.N, pi_hat)
         parts = {"ns_hat": d.estimate.ns_u, "N_hat": d.estimate.N, "pi_hat": pi_hat}

@@ -150,6 +150,10 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
                           ["inside the policy's receptive fields", "–" if m["in_fields_fraction"] is None else f"{100 * m['in_fields_fraction']:.1f} % of the steps"],
                           ["real-time factor", f"{m['real_time_factor']:.1f}×"]], ["figure", "value"]),
                   "", f"![simulation {kind}](sim_{kind}.png)", ""]
+        if f"sim_{kind}_gif" in res.files:
+            lines += [f"![the {kind} replay (PyBullet, CPU renderer)]({res.files[f'sim_{kind}_gif'].name})", ""]
+        elif kind == "flat" and res.figures.get("gif_skipped"):
+            lines += [f"No GIF of the replay: {res.figures['gif_skipped']}.", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

@@ -139,7 +139,9 @@ def _check_mcap(path: Path, k: int, rec: object) -> None:
         for schema, channel, _, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             last[schema.name] = msg
-    assert counts == {"/joint_states": k, "/ft_sensor/wrench": k, "/tool_pose": k}
+    for topic in ("/joint_states", "/ft_sensor/wrench", "/tool_pose", "/tf", "/alignment_error"):
+        assert counts[topic] == k, topic  # per step; the scene's other topics: tests/test_sim_scene.py
+    assert {"/tf_static", "/robot_description", "/surface", "/tool_path", "/contact_force"} <= set(counts)
     js = last["sensor_msgs/msg/JointState"]
     assert list(js.position) == pytest.approx(rec.run["q"][-1].tolist())  # type: ignore[attr-defined]
     ws = last["geometry_msgs/msg/WrenchStamped"]

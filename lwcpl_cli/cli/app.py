@@ -45,7 +45,7 @@ def _root(
 
 def _register() -> None:
     # imported here so that `lwcpl --help` stays fast and each module owns its command
-    from lwcpl_cli.cli import benchmark, estimate, evaluate, fit, info, ingest, pipeline, simulate, synth
+    from lwcpl_cli.cli import benchmark, estimate, evaluate, fit, info, ingest, pipeline, simulate, synth, view
 
     app.command("info")(info.info)
     app.command("ingest")(ingest.ingest)
@@ -57,6 +57,7 @@ def _register() -> None:
     app.command("synth")(synth.synth)
     app.command("benchmark")(benchmark.benchmark)
     app.command("pipeline")(pipeline.pipeline)
+    app.command("view")(view.view)
 
 
 _register()

@@ -53,6 +53,9 @@ def simulate(
     output: Annotated[Path | None, typer.Option("--output", "-o", help="Simulation artifact (HDF5) to write.")] = None,
     mcap: Annotated[Path | None, typer.Option("--mcap", help="MCAP of the run (JointState, WrenchStamped, PoseStamped).")] = None,
     plot: Annotated[Path | None, typer.Option("--plot", help="PNG: tool path, normal force, alignment error.")] = None,
+    video: Annotated[Path | None, typer.Option("--video", help="Video of the replay, .mp4 or .gif (CPU renderer; needs the 'video' extra: pip install 'lwcpl[video]').")] = None,
+    video_fps: Annotated[float, typer.Option("--video-fps", help="Video frames per simulated second.")] = 15.0,
+    video_size: Annotated[str, typer.Option("--video-size", help="Video frame size WIDTHxHEIGHT, even numbers.")] = "320x240",
     check: Annotated[bool, typer.Option("--check", help="Gate on the issue's figures: contact ≥ 99.5 %, alignment ≤ 1°, force ±5 %, radius ±10 %.")] = False,
     min_contact: Annotated[float | None, typer.Option("--min-contact", help="Exit 1 if the contact fraction after first contact is below this (0-1).")] = None,
     max_alignment: Annotated[float | None, typer.Option("--max-alignment", help="Exit 1 if the mean alignment error exceeds this many degrees.")] = None,
@@ -69,15 +72,26 @@ def simulate(
 
     Example: lwcpl simulate policy.h5 --surface cylinder --radius 0.4 -o sim.h5 --mcap sim.mcap --plot sim.png
 
+    --mcap writes a Foxglove scene (robot, TF tree, surface, tool path, force arrow; layout in
+    docs/foxglove-layout.json); --video sim.mp4 or sim.gif renders the replay without a display.
+
     Exit codes: 1 a gate (--check, --max-*, --min-*) failed (outputs are written), 4 not a policy
     of the iiwa, 7 the simulation failed (surface never reached, start pose out of reach, unstable).
     """
     from lwcpl_cli.sim.replay import ReplayOptions, write_outputs
+    from lwcpl_cli.sim.video import VideoOptions, check_video, parse_size
 
     common.set_verbosity(quiet, verbose)
-    for out in (output, mcap, plot):
-        if out is not None:
-            check_output(out, force)
+    outputs = [p for p in (output, mcap, plot, video) if p is not None]
+    if len({p.resolve() for p in outputs}) < len(outputs):
+        raise UsageError("-o, --mcap, --plot and --video must name different files")
+    for out in outputs:
+        check_output(out, force, inputs=[policy])
+    video_opts = None
+    if video is not None:
+        width, height = parse_size(video_size)
+        video_opts = VideoOptions(fps=video_fps, width=width, height=height)
+        check_video(video, video_opts)
     opts = ReplayOptions(
         surface=surface, normal=parse_vector(normal, "--normal"), roll=roll, pitch=pitch, radius=radius,
         axis=parse_vector(axis, "--axis"), apex=parse_vector(apex, "--apex"), duration=duration,
@@ -87,8 +101,8 @@ def simulate(
     )
     opts.check()
     result, robot = _run(policy, opts)
-    written = write_outputs(result, robot, output=output, mcap=mcap, plot=plot, force=force,
-                            provenance=provenance([policy], seed=seed), policy_name=policy.name)
+    written = write_outputs(result, robot, output=output, mcap=mcap, plot=plot, video=video, video_options=video_opts,
+                            force=force, provenance=provenance([policy], seed=seed), policy_name=policy.name)
     _report(result, written, json_out)
     gates = {**(ISSUE_GATES if check else {})}
     given = {"min_contact": min_contact, "max_alignment": max_alignment, "max_force_error": max_force_error,

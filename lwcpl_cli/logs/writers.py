@@ -19,6 +19,10 @@ wrench the tool exerts on the surface, about the tool point, in tool axes; f_z >
 Log time is ``t_ns``; the header stamp is ``header_ns`` (or ``t_ns``). Messages of all
 topics are written in log-time order. The output appears atomically (written beside the
 target, then renamed) and an existing one is replaced only with ``force``.
+
+:func:`write_ros2_mcap` writes any ready ROS 2 streams (the simulation and demonstration
+scenes of :mod:`lwcpl_cli.sim.scene`), whose per-sample messages :class:`Layout` fills with
+numpy.
 """
 
 from __future__ import annotations
@@ -218,7 +222,10 @@ def _payload(s: Stream, row: int) -> bytes:
     return p.tobytes() if isinstance(p, np.ndarray) else p
 
 
-def _write_mcap(path: Path, streams: list[Stream], encoding: str, profile: str, compression: str) -> None:
+def _write_mcap(
+    path: Path, streams: list[Stream], encoding: str, profile: str, compression: str,
+    metadata: dict[str, dict[str, str]] | None = None,
+) -> None:
     from mcap.writer import CompressionType, Writer
 
     if compression not in MCAP_COMPRESSION:
@@ -226,17 +233,110 @@ def _write_mcap(path: Path, streams: list[Stream], encoding: str, profile: str, 
     with open(path, "wb") as fh:
         w = Writer(fh, compression=CompressionType[compression.upper()])
         w.start(profile=profile, library="lwcpl")
-        channels = []
+        channels, schemas = [], {}
         for s in streams:
-            sch_enc, sch_data = _schema_data(encoding, s.typename)
-            name = s.typename.replace("/msg/", "/") if encoding == "ros1" else s.typename  # ROS 1 names
-            sid = w.register_schema(name=name, encoding=sch_enc, data=sch_data)
-            channels.append(w.register_channel(topic=s.topic, message_encoding=encoding, schema_id=sid))
+            if s.typename not in schemas:  # one schema record per type, shared by its topics
+                sch_enc, sch_data = _schema_data(encoding, s.typename)
+                name = s.typename.replace("/msg/", "/") if encoding == "ros1" else s.typename  # ROS 1 names
+                schemas[s.typename] = w.register_schema(name=name, encoding=sch_enc, data=sch_data)
+            channels.append(w.register_channel(topic=s.topic, message_encoding=encoding, schema_id=schemas[s.typename]))
         seq = [0] * len(streams)
         for i, row, t in _merged(streams):
             w.add_message(channel_id=channels[i], log_time=t, publish_time=t, sequence=seq[i], data=_payload(streams[i], row))
             seq[i] += 1
+        for name, record in (metadata or {}).items():
+            w.add_metadata(name, record)
         w.finish()
+
+
+def write_ros2_mcap(
+    path: PathLike,
+    streams: list[Stream],
+    *,
+    force: bool = False,
+    compression: str = "zstd",
+    metadata: dict[str, dict[str, str]] | None = None,
+) -> Path:
+    """Write ready ROS 2 CDR ``streams`` (see :class:`Layout`) as one MCAP, merged in log time.
+
+    Messages of equal log time keep the order of ``streams``. ``metadata`` maps record
+    names to string dictionaries (MCAP metadata records). The file appears atomically; an
+    existing one is replaced only with ``force`` (OutputExists otherwise).
+    """
+    from lwcpl_cli.artifacts.hdf5 import atomic_path, check_output
+
+    out = check_output(path, force)
+    with atomic_path(out, force) as tmp:
+        _write_mcap(tmp, streams, "cdr", "ros2", compression, metadata)
+    return out
+
+
+# ---------------------------------------------------------------- fixed-layout ROS 2 messages
+
+STAMP_SEC, STAMP_NSEC = 0x5A6B7C0D, 0x6B7C0D1E  # the sentinel stamp of every header in a layout
+
+
+def sentinels(n: int, block: int) -> NDArray[np.float64]:
+    """``n`` float64 values unique to ``block`` (< 1000), to mark where a block sits in a layout."""
+    return 500_000.0 + 1000.0 * block + np.arange(n, dtype=np.float64) + 0.123456789
+
+
+def ros2_stamp() -> Any:
+    """The sentinel ``builtin_interfaces/msg/Time`` to put into every header of a layout message."""
+    return ros.typestore(2).types["builtin_interfaces/msg/Time"](sec=STAMP_SEC, nanosec=STAMP_NSEC)
+
+
+def serialize_ros2(msg: Any, typename: str) -> bytes:
+    """One rosbags message object as ROS 2 CDR bytes."""
+    return bytes(ros.typestore(2).serialize_cdr(msg, typename))
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The byte layout of a ROS 2 message whose size is the same in every message of a stream.
+
+    Build it from one message holding :func:`ros2_stamp` in every header and the
+    :func:`sentinels` of each float64 block (:func:`ros2_layout`); :meth:`fill` then writes K
+    messages as a (K, L) byte matrix with numpy, as :mod:`lwcpl_cli.logs.ros` does for
+    JointState, but with any number of headers (a TFMessage has one per transform).
+    """
+
+    data: bytes
+    stamps: tuple[int, ...]  # byte offset of each header stamp (int32 sec, uint32 nanosec)
+    blocks: tuple[int, ...]  # byte offset of each float64 block
+
+    def fill(self, stamp_ns: NDArray[np.int64], blocks: Sequence[NDArray[np.float64]]) -> NDArray[np.uint8]:
+        """stamp_ns (K,) ns for every header; blocks: one (K, m_i) array per float64 block."""
+        k = int(np.shape(stamp_ns)[0])
+        out = np.tile(np.frombuffer(self.data, dtype=np.uint8), (k, 1))
+        sec, nsec = np.divmod(np.asarray(stamp_ns, dtype=np.int64), 1_000_000_000)
+        stamp = np.empty((k, 2), dtype="<u4")
+        stamp[:, 0], stamp[:, 1] = sec, nsec
+        raw = stamp.view(np.uint8).reshape(k, 8)
+        for offset in self.stamps:
+            out[:, offset : offset + 8] = raw
+        for offset, block in zip(self.blocks, blocks, strict=True):
+            b = np.ascontiguousarray(np.asarray(block, dtype="<f8").reshape(k, -1)).view(np.uint8)
+            out[:, offset : offset + b.shape[1]] = b
+        return out
+
+
+def ros2_layout(msg: Any, typename: str, blocks: Sequence[NDArray[np.float64]]) -> Layout:
+    """The layout of ``msg`` (built with :func:`ros2_stamp` and the sentinel ``blocks``)."""
+    data = serialize_ros2(msg, typename)
+    pattern = STAMP_SEC.to_bytes(4, "little") + STAMP_NSEC.to_bytes(4, "little")
+    stamps, at = [], data.find(pattern)
+    while at >= 0:
+        stamps.append(at)
+        at = data.find(pattern, at + 8)
+    offsets = []
+    for b in blocks:
+        key = np.asarray(b, dtype="<f8").tobytes()
+        at = data.find(key)
+        if at < 0 or data.find(key, at + 1) >= 0:
+            raise RuntimeError(f"{typename} layout: a float block is not contiguous or not unique")  # a bug, not input
+        offsets.append(at)
+    return Layout(data, tuple(stamps), tuple(offsets))
 
 
 def _write_bag(path: Path, streams: list[Stream], compression: str) -> None:

@@ -142,20 +142,40 @@ def write_outputs(
     force: bool,
     provenance: dict[str, Any],
     policy_name: str,
+    video: Path | None = None,
+    video_options: Any = None,
 ) -> list[Path]:
-    """Write the artifact, the MCAP and the PNG that were asked for; returns their paths."""
+    """Write the artifact, the MCAP, the PNG and the video that were asked for; returns their paths.
+
+    Each file appears atomically; when one fails, the files this call created before it are
+    removed again, so a failed command leaves no partial set of new outputs behind.
+    """
     from lwcpl_cli.artifacts.simulation import write_simulation
     from lwcpl_cli.sim.plot import plot_run
     from lwcpl_cli.sim.recording import write_mcap
 
-    written = []
+    jobs: list[tuple[Path, Callable[[], Any]]] = []
     if output is not None:
-        write_simulation(output, result.to_record(robot, policy_name), force=force, provenance=provenance)
-        written.append(output)
+        jobs.append((output, lambda: write_simulation(output, result.to_record(robot, policy_name), force=force,
+                                                      provenance=provenance)))
     if mcap is not None:
         meta = {"metrics": json.dumps(result.metrics.as_dict()), "surface": json.dumps(result.surface.describe())}
-        written.append(write_mcap(mcap, result.t, result.joint_names, result.q, result.u, result.wrench,
-                                  result.position, result.quaternion, force=force, metadata=meta))
+        jobs.append((mcap, lambda: write_mcap(mcap, result, robot, force=force, metadata=meta)))
     if plot is not None:
-        written.append(plot_run(plot, result, force=force, title=f"lwcpl simulate {policy_name}"))
+        jobs.append((plot, lambda: plot_run(plot, result, force=force, title=f"lwcpl simulate {policy_name}")))
+    if video is not None:
+        from lwcpl_cli.sim.video import write_video
+
+        jobs.append((video, lambda: write_video(video, result, robot, video_options, force=force)))
+    new = [p for p, _ in jobs if not p.exists()]
+    written: list[Path] = []
+    try:
+        for path, job in jobs:
+            job()
+            written.append(path)
+    except BaseException:
+        for p in written:
+            if p in new:
+                p.unlink(missing_ok=True)
+        raise
     return written

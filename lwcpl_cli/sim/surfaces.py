@@ -19,6 +19,7 @@ from lwcpl_cli.errors import UsageError
 
 SURFACE_KINDS = ("flat", "cylinder", "sphere")
 _PLATE_HALF = (0.3, 0.3, 0.05)  # half extents of the flat plate, m
+_CYLINDER_LENGTH = 1.2  # m
 
 
 def unit(v: NDArray[np.float64] | list[float] | tuple[float, ...], what: str = "vector") -> NDArray[np.float64]:
@@ -50,6 +51,18 @@ def quaternion_from_z(z: NDArray[np.float64]) -> tuple[float, float, float, floa
     half = 0.5 * np.arctan2(s, c)
     xyz = axis / s * np.sin(half)
     return (float(xyz[0]), float(xyz[1]), float(xyz[2]), float(np.cos(half)))
+
+
+@dataclass(frozen=True)
+class Primitive:
+    """A solid placed in the world: ``shape`` box / cylinder / sphere, centre (3,) m,
+    orientation (x, y, z, w) turning world z onto the solid's z (a cylinder's axis), full
+    extents (3,) m along its own axes (a cylinder's: 2R, 2R, length)."""
+
+    shape: str
+    position: NDArray[np.float64]
+    orientation: tuple[float, float, float, float]
+    size: tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -100,21 +113,26 @@ class Surface:
             "axis": [float(v) for v in self.axis],
         }
 
+    def primitive(self) -> Primitive:
+        """The solid that stands for the surface in PyBullet (and in the Foxglove scene)."""
+        if self.kind == "flat":
+            size = tuple(2.0 * h for h in _PLATE_HALF)
+            return Primitive("box", self.apex - _PLATE_HALF[2] * self.normal, quaternion_from_z(self.normal), size)
+        d = 2.0 * self.radius
+        if self.kind == "cylinder":
+            return Primitive("cylinder", self.centre, quaternion_from_z(self.axis), (d, d, _CYLINDER_LENGTH))
+        return Primitive("sphere", self.centre, (0.0, 0.0, 0.0, 1.0), (d, d, d))
+
     def create(self, pb: Any, client: int) -> int:
         """Add the surface to PyBullet as a fixed body; returns its body id."""
-        shape, pos, orn = self._shape(pb, client)
-        return int(pb.createMultiBody(0.0, shape, -1, pos, orn, physicsClientId=client))
-
-    def _shape(self, pb: Any, client: int) -> tuple[int, list[float], tuple[float, ...]]:
-        if self.kind == "flat":
-            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=_PLATE_HALF, physicsClientId=client)
-            pos = self.apex - _PLATE_HALF[2] * self.normal
-            return shape, list(pos), quaternion_from_z(self.normal)
-        if self.kind == "cylinder":
-            shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=self.radius, height=1.2, physicsClientId=client)
-            return shape, list(self.centre), quaternion_from_z(self.axis)
-        shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=self.radius, physicsClientId=client)
-        return shape, list(self.centre), (0.0, 0.0, 0.0, 1.0)
+        prim = self.primitive()
+        if prim.shape == "box":
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[s / 2 for s in prim.size], physicsClientId=client)
+        elif prim.shape == "cylinder":
+            shape = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=self.radius, height=prim.size[2], physicsClientId=client)
+        else:
+            shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=self.radius, physicsClientId=client)
+        return int(pb.createMultiBody(0.0, shape, -1, list(prim.position), prim.orientation, physicsClientId=client))
 
 
 def make_surface(

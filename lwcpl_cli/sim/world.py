@@ -82,9 +82,18 @@ def tool_urdf(robot: Robot, sponge: SpongeSpec) -> str:
         for c in sponge.centres(robot.tool_offset)
     )
     z = robot.tool_offset[2]
+    # visuals only (videos and viewers; no physics): a holder down to the pad, and the pad as
+    # one yellow disc around its spheres
+    pad_r, pad_h = 2 * sponge.spacing + sponge.sphere_radius, 2 * sponge.sphere_radius
+    length = max(z - 0.04 - pad_h, 0.01)
     holder = (
-        f'<visual><origin xyz="0 0 {z / 2 + 0.02:.4f}"/><geometry><cylinder radius="0.03" '
-        f'length="{max(z - 0.04, 0.01):.4f}"/></geometry></visual>'
+        f'<visual><origin xyz="0 0 {0.04 + length / 2:.4f}"/><geometry><cylinder radius="0.03" '
+        f'length="{length:.4f}"/></geometry></visual>'
+    )
+    holder += (
+        f'<visual><origin xyz="{robot.tool_offset[0]:.6f} {robot.tool_offset[1]:.6f} {z - pad_h / 2:.6f}"/>'
+        f'<geometry><cylinder radius="{pad_r:.4f}" length="{pad_h:.4f}"/></geometry>'
+        '<material name="lwcpl_sponge"><color rgba="0.95 0.78 0.2 1"/></material></visual>'
     )
     link = (
         f'<link name="{PAD_LINK}"><inertial><origin xyz="0 0 {z:.4f}"/><mass value="0.05"/>'

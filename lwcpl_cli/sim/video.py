@@ -1,0 +1,188 @@
+"""`lwcpl simulate --video sim.mp4|sim.gif`: the replay rendered on the CPU, no display needed.
+
+After the run, the recorded joint positions are replayed frame by frame in a fresh PyBullet
+DIRECT client with the same robot, sponge and surface, and rendered by PyBullet's TINY
+renderer (``getCameraImage``); the tool path is left behind as small orange dots and a line
+of text gives the time, the normal force and the alignment error. The camera looks at the
+circle centre from above the surface, from the side away from the robot's base, with the
+surface normal up.
+
+Writing needs the optional extra ``video`` (``pip install 'lwcpl[video]'``): imageio (GIF,
+through Pillow) and imageio-ffmpeg (MP4, H.264, with its own ffmpeg binary). The file
+appears atomically, like every lwcpl output.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lwcpl_cli.errors import UsageError
+
+Array = NDArray[np.float64]
+SUFFIXES = (".mp4", ".gif")
+INSTALL_HINT = "pip install 'lwcpl[video]'"
+SURFACE_RGBA = (0.62, 0.70, 0.80, 1.0)
+TRAIL_RGBA = (1.0, 0.45, 0.0, 1.0)
+CAMERA_ELEVATION, CAMERA_AZIMUTH = 35.0, 40.0  # degrees above the surface, from the base-to-target direction
+
+
+@dataclass(frozen=True)
+class VideoOptions:
+    """Frame rate (frames per simulated second), frame size in pixels, camera distance (m)."""
+
+    fps: float = 15.0
+    width: int = 320
+    height: int = 240
+    distance: float = 0.6
+    trail: bool = True
+    caption: bool = True
+
+    def check(self) -> None:
+        if not (np.isfinite(self.fps) and 1.0 <= self.fps <= 60.0):
+            raise UsageError(f"expected --video-fps in [1, 60], got {self.fps:g}")
+        for name, v in (("width", self.width), ("height", self.height)):
+            if not (64 <= v <= 1920) or v % 2:
+                raise UsageError(f"expected an even video {name} in [64, 1920] pixels, got {v}")
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"320x240"`` as (width, height); a UsageError otherwise."""
+    w, sep, h = text.lower().partition("x")
+    try:
+        size = (int(w), int(h))
+    except ValueError:
+        size = (0, 0)
+    if not sep or min(size) <= 0:
+        raise UsageError(f"--video-size expects WIDTHxHEIGHT like 320x240, got {text!r}")
+    return size
+
+
+def _missing(suffix: str) -> list[str]:
+    need = ["imageio"] + (["imageio_ffmpeg"] if suffix == ".mp4" else [])
+    return [m.replace("_", "-") for m in need if importlib.util.find_spec(m) is None]
+
+
+def video_available(suffix: str) -> bool:
+    """Whether the packages that write ``suffix`` (.mp4 or .gif) are installed."""
+    return not _missing(suffix.lower())
+
+
+def check_video(path: str | os.PathLike[str], opts: VideoOptions | None = None) -> None:
+    """Refuse, before any simulation, a video that cannot be written: suffix, options, imageio."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in SUFFIXES:
+        raise UsageError(f"--video writes .mp4 or .gif, got {Path(path).name!r}")
+    (opts or VideoOptions()).check()
+    missing = _missing(suffix)
+    if missing:
+        raise UsageError(f"--video needs {' and '.join(missing)}, not installed: {INSTALL_HINT}")
+
+
+def frame_indices(t: Array, fps: float) -> NDArray[np.intp]:
+    """The sample shown in each frame: one every 1/fps s from t[0] through t[-1]."""
+    n = int(np.floor((t[-1] - t[0]) * fps + 1e-9)) + 1
+    ticks = t[0] + np.arange(n) / fps
+    return np.clip(np.searchsorted(t, ticks - 1e-9), 0, len(t) - 1)
+
+
+def camera(surface: Any, target: Array, distance: float, lift: float = 0.0) -> tuple[Array, Array, Array]:
+    """(eye, look-at point, up): looking at ``target`` lifted ``lift`` m off the surface, from
+    above the surface and beyond the target as seen from the robot's base; up = the normal."""
+    n = surface.normals_at(np.asarray(target, float)[None])[0]
+    target = np.asarray(target, float) + lift * n
+    away = np.array([target[0], target[1], 0.0])
+    away = away - (away @ n) * n
+    if np.linalg.norm(away) < 1e-6:
+        away = np.array([1.0, 0.0, 0.0]) - n[0] * n
+    away /= np.linalg.norm(away)
+    side = np.cross(n, away)
+    elevation, azimuth = np.radians(CAMERA_ELEVATION), np.radians(CAMERA_AZIMUTH)
+    look = np.sin(elevation) * n + np.cos(elevation) * (np.cos(azimuth) * away + np.sin(azimuth) * side)
+    return target + distance * look, target, n
+
+
+def render_frames(robot: Any, result: Any, opts: VideoOptions) -> Iterator[NDArray[np.uint8]]:
+    """(height, width, 3) RGB frames of ``result`` (a SimulationResult of ``robot``)."""
+    from lwcpl_cli.sim.metrics import alignment_error_deg
+    from lwcpl_cli.sim.world import World
+
+    target = result.centre if np.all(np.isfinite(result.centre)) else result.surface.apex
+    eye, look_at, up = camera(result.surface, target, opts.distance, lift=0.04)
+    align = alignment_error_deg(result.rotation, result.position, result.surface)
+    with World(robot, result.surface, dt=result.config.dt, sponge=result.config.sponge) as world:
+        pb, c = world.pb, world.client
+        pb.changeVisualShape(world.surface_body, -1, rgbaColor=SURFACE_RGBA, physicsClientId=c)
+        view = pb.computeViewMatrix(list(map(float, eye)), list(map(float, look_at)), list(map(float, up)), physicsClientId=c)
+        proj = pb.computeProjectionMatrixFOV(45.0, opts.width / opts.height, 0.02, 5.0, physicsClientId=c)
+        dot = pb.createVisualShape(pb.GEOM_SPHERE, radius=0.0025, rgbaColor=TRAIL_RGBA, physicsClientId=c)
+        for k in frame_indices(result.t, opts.fps):
+            world.reset(result.q[k])
+            if opts.trail and result.contact[k]:  # on the surface, not where the pressed pad puts the tool point
+                p = result.position[k]
+                p = p - (float(result.surface.distance(p[None])[0]) - 0.001) * result.surface.normals_at(p[None])[0]
+                pb.createMultiBody(0.0, -1, dot, list(map(float, p)), physicsClientId=c)
+            img = pb.getCameraImage(opts.width, opts.height, view, proj, renderer=pb.ER_TINY_RENDERER,
+                                    flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=c)
+            rgb = np.reshape(np.asarray(img[2], dtype=np.uint8), (opts.height, opts.width, 4))[:, :, :3]
+            if opts.caption:
+                rgb = _caption(rgb, f"t {result.t[k]:4.1f} s   f_z {result.wrench[k, 2]:5.2f} N   align {align[k]:4.2f} deg")
+            yield np.ascontiguousarray(rgb)
+
+
+def _caption(rgb: NDArray[np.uint8], text: str) -> NDArray[np.uint8]:
+    from PIL import Image, ImageDraw
+
+    im = Image.fromarray(rgb)
+    draw = ImageDraw.Draw(im)
+    draw.rectangle((0, 0, im.width, 14), fill=(255, 255, 255))
+    draw.text((4, 2), text, fill=(20, 20, 20))
+    return np.asarray(im)
+
+
+def write_video(
+    path: str | os.PathLike[str], result: Any, robot: Any, opts: VideoOptions | None = None, *, force: bool = False
+) -> Path:
+    """Render ``result`` and write it as MP4 (H.264) or GIF at ``path``; returns the path."""
+    from lwcpl_cli.artifacts.hdf5 import atomic_path, check_output
+
+    opts = opts or VideoOptions()
+    check_video(path, opts)
+    out = check_output(path, force)
+    frames = render_frames(robot, result, opts)
+    with atomic_path(out, force) as tmp:
+        if out.suffix.lower() == ".mp4":
+            _write_mp4(tmp, frames, opts)
+        else:
+            _write_gif(tmp, frames, opts)
+    return out
+
+
+def _write_mp4(tmp: Path, frames: Iterator[NDArray[np.uint8]], opts: VideoOptions) -> None:
+    import imageio_ffmpeg
+
+    writer = imageio_ffmpeg.write_frames(
+        str(tmp), (opts.width, opts.height), fps=opts.fps, codec="libx264", quality=7, macro_block_size=2,
+        ffmpeg_log_level="error", output_params=["-f", "mp4"],  # the temporary name has no .mp4 to go by
+    )
+    writer.send(None)
+    try:
+        for frame in frames:
+            writer.send(frame)
+    finally:
+        writer.close()
+
+
+def _write_gif(tmp: Path, frames: Iterator[NDArray[np.uint8]], opts: VideoOptions) -> None:
+    import imageio.v3 as iio
+
+    with iio.imopen(tmp, "w", extension=".gif", plugin="pillow") as f:
+        for frame in frames:
+            f.write(frame, duration=int(round(1000.0 / opts.fps)), loop=0)

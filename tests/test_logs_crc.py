@@ -240,7 +240,7 @@ def test_truncation_wording(tmp_path: Path, logs) -> None:  # type: ignore[no-un
     got, src = raw_messages(cut)
     assert len(got) == 1000 and src.loss is not None
     text = src.loss.describe(1000)
-    assert "the last 0" not in text and "at a record boundary but without its data-end record" in text
+    assert "the last 0" not in text and "at a record boundary, but was never finished (no data-end record or index)" in text
     # after the data-end record: every message is there, nothing is lost
     cut.write_bytes(data[: data_end + recs[-1][2]])
     got, src = raw_messages(cut)

@@ -17,6 +17,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from lwcpl_cli.logs.bag_salvage import Ros1Salvage
 from lwcpl_cli.logs.decoders import DecodeTally
 from lwcpl_cli.logs.errors import NotALog
 from lwcpl_cli.logs.mcap_source import McapSource
@@ -29,7 +30,10 @@ class Ros1BagSource:
     """A ROS 1 bag (v2.0; any chunk compression rosbags reads: none, bz2, lz4), any file name.
 
     Types come from the definitions stored in the bag's connections (rosbags' AnyReader
-    would do the same but decides ROS 1 vs 2 by the ``.bag`` suffix).
+    would do the same but decides ROS 1 vs 2 by the ``.bag`` suffix). A bag rosbags cannot
+    open through its index (cut short, a ``.bag.active`` left by a killed recorder, a damaged
+    index) is read record by record as far as it goes (:mod:`~lwcpl_cli.logs.bag_salvage`),
+    and :attr:`loss` says what was lost.
     """
 
     container = "ros1 bag"
@@ -40,54 +44,97 @@ class Ros1BagSource:
 
         self.path = path
         self.tally = DecodeTally()
+        self._salvage: Ros1Salvage | None = None
+        self._counts: dict[int, int] | None = None
         self._reader = Reader(path)
         try:
-            self._reader.open()
+            try:
+                self._reader.open()
+                defs = [(c.msgdef.data, c.msgtype) for c in self._reader.connections]
+            except ReaderError as exc:
+                if not _salvageable(exc):
+                    raise
+                self._salvage = Ros1Salvage(path)  # nothing readable: "holds no messages" with the loss
+                self.container = "ros1 bag (no usable index: read record by record)"
+                defs = [(c.msgdef, c.msgtype) for c in self._salvage.connections.values()]
             types: dict[str, Any] = {}
-            for c in self._reader.connections:
-                types.update(get_types_from_msg(c.msgdef.data, c.msgtype))
+            for msgdef, msgtype in defs:
+                types.update(get_types_from_msg(msgdef, msgtype))
             self._store = get_typestore(Stores.EMPTY)
             self._store.register(types)
         except (ReaderError, TypesysError, OSError, ValueError) as exc:
             raise NotALog(f"cannot read ROS 1 bag {path}: {exc}", path=str(path)) from exc
 
     def close(self) -> None:
-        self._reader.close()
+        if self._salvage is None:
+            self._reader.close()
 
     def channels(self) -> list[ChannelInfo]:
         counts: dict[tuple[str, str], int] = {}
-        for c in self._reader.connections:
-            counts[(c.topic, c.msgtype)] = counts.get((c.topic, c.msgtype), 0) + c.msgcount
+        for topic, msgtype, n in self._connection_counts():
+            counts[(topic, msgtype)] = counts.get((topic, msgtype), 0) + n
         return [ChannelInfo(t, typ, "ros1", n, "ros1msg") for (t, typ), n in counts.items()]
+
+    def _connection_counts(self) -> list[tuple[str, str, int]]:
+        if self._salvage is None:
+            return [(c.topic, c.msgtype, c.msgcount) for c in self._reader.connections]
+        if self._counts is None:
+            self._counts = {}
+            for c, _, _ in self._salvage.messages():
+                self._counts[c.id] = self._counts.get(c.id, 0) + 1
+        return [(c.topic, c.msgtype, self._counts.get(c.id, 0)) for c in self._salvage.connections.values()]
+
+    def _raw(self, topics: Sequence[str] | None, start_ns: int | None, end_ns: int | None) -> Iterator[tuple[int, str, str, int, bytes]]:
+        """(connection id, topic, type, time ns, serialized message) of the wanted messages."""
+        if self._salvage is None:
+            conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
+            if conns:
+                for c, t, raw in self._reader.messages(connections=conns, start=start_ns, stop=end_ns):
+                    yield c.id, c.topic, c.msgtype, t, raw
+            return
+        wanted = set(topics) if topics is not None else None
+        for c, t, raw in self._salvage.messages():
+            if (wanted is None or c.topic in wanted) and (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns):
+                yield c.id, c.topic, c.msgtype, t, raw
 
     def iter_messages(
         self, topics: Sequence[str] | None = None, start_ns: int | None = None, end_ns: int | None = None, decode: bool = True
     ) -> Iterator[RawMessage]:
-        conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
-        if not conns:
-            return
         tally, failing = self.tally, set()
-        for c, t, raw in self._reader.messages(connections=conns, start=start_ns, stop=end_ns):
+        for cid, topic, msgtype, t, raw in self._raw(topics, start_ns, end_ns):
             if not decode:
-                yield RawMessage(c.topic, t, raw)
+                yield RawMessage(topic, t, raw)
                 continue
             try:
-                msg = self._store.deserialize_ros1(raw, c.msgtype)
+                msg = self._store.deserialize_ros1(raw, msgtype)
             except Exception as exc:  # noqa: BLE001 (one bad message is counted, not fatal)
-                tally.failure(c.topic, (c.id, t, zlib.crc32(raw)), exc)
-                failing.add(c.topic)
+                tally.failure(topic, (cid, t, zlib.crc32(raw)), exc)
+                failing.add(topic)
                 continue
-            if c.topic not in tally.decoded:
-                tally.decoded.add(c.topic)
-            yield RawMessage(c.topic, t, msg)
+            if topic not in tally.decoded:
+                tally.decoded.add(topic)
+            yield RawMessage(topic, t, msg)
         tally.check_broken(failing)
 
     @property
     def loss(self) -> DataLoss | None:
         lost = self.tally.lost()
-        if not lost:
+        cut = self._salvage.cut if self._salvage is not None else None
+        orphans = self._salvage.orphans if self._salvage is not None else 0
+        if not (lost or cut or orphans):
             return None
-        return DataLoss(bytes_total=self.path.stat().st_size, undecodable=lost, undecodable_error=self.tally.error())
+        loss = DataLoss(bytes_total=self.path.stat().st_size, undecodable=lost, undecodable_error=self.tally.error())
+        if cut is not None:
+            loss.bytes_intact, loss.cut_reason, loss.messages_salvaged = cut.offset, cut.reason, cut.salvaged
+        if orphans:
+            loss.notes.append(f"{orphans} messages of connections whose definition was in a damaged part are lost")
+        return loss
+
+
+def _salvageable(exc: Exception) -> bool:
+    """A bag rosbags refuses for its index (not for its version, magic or encryption)."""
+    text = str(exc)
+    return not any(w in text for w in ("magic", "version", "encryption", "empty", "Could not open"))
 
 
 def sqlite_uri(path: Path) -> str:

@@ -130,7 +130,7 @@ class DataLoss:
                     "whatever they held after that point is lost"
                 )
             else:
-                parts.append("the file ends there, at a record boundary but without its data-end record: whatever was recorded after that is missing")
+                parts.append("the file ends there, at a record boundary, but was never finished (no data-end record or index): whatever was recorded after that is missing")
         head = f"log {self.cut_reason} after byte {self.bytes_intact}" if self.bytes_intact is not None else "log damaged"
         return f"{head}: " + "; ".join(parts)
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from lwcpl_cli.logs.bag_salvage import Ros1Salvage
-from lwcpl_cli.logs.decoders import DecodeTally
+from lwcpl_cli.logs.decoders import DecodeTally, joint_source_adapter
 from lwcpl_cli.logs.errors import NotALog
 from lwcpl_cli.logs.mcap_source import McapSource
 from lwcpl_cli.logs.model import ChannelInfo, DataLoss, RawMessage
@@ -62,6 +62,7 @@ class Ros1BagSource:
                 types.update(get_types_from_msg(msgdef, msgtype))
             self._store = get_typestore(Stores.EMPTY)
             self._store.register(types)
+            self._adapters = {t: a for _, t in defs if (a := joint_source_adapter(t)) is not None}
         except (ReaderError, TypesysError, OSError, ValueError) as exc:
             raise NotALog(f"cannot read ROS 1 bag {path}: {exc}", path=str(path)) from exc
 
@@ -107,6 +108,8 @@ class Ros1BagSource:
                 continue
             try:
                 msg = self._store.deserialize_ros1(raw, msgtype)
+                if msgtype in self._adapters:
+                    msg = self._adapters[msgtype](msg)
             except Exception as exc:  # noqa: BLE001 (one bad message is counted, not fatal)
                 tally.failure(topic, (cid, t, zlib.crc32(raw)), exc)
                 failing.add(topic)
@@ -231,6 +234,9 @@ class Db3Source:
                 continue
             try:
                 msg = self._store(typ).deserialize_cdr(data, typ)
+                adapt = joint_source_adapter(typ)
+                if adapt is not None:
+                    msg = adapt(msg)
             except Exception as exc:  # noqa: BLE001 (one bad message is counted, not fatal)
                 tally.failure(name, mid, exc)
                 failing.add(name)

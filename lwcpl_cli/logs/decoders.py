@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from mcap.decoder import DecoderFactory
@@ -71,7 +72,64 @@ class DecoderTable:
             raise UnsupportedEncoding(f"cannot build a {message_encoding} decoder for schema {name!r}: {exc}") from exc
         if dec is None:
             raise UnsupportedEncoding(f"no {message_encoding} decoder for schema {schema.name if schema else '(none)'!r}")
-        return dec
+        return adapted(dec, schema.name) if schema is not None else dec
+
+
+@dataclass(frozen=True)
+class JointStateView:
+    """A message of another type seen as a sensor_msgs/JointState (what ingest reads)."""
+
+    header: Any
+    name: Sequence[str]
+    position: Sequence[float]
+    velocity: Sequence[float]
+    effort: Sequence[float]
+    __msgtype__: str = "sensor_msgs/msg/JointState"
+
+
+JOINT_SOURCE_TYPES = ("JointTrajectoryControllerState",)  # read as joint states (besides JointState itself)
+
+
+def _controller_state(msg: Any) -> JointStateView:
+    """control_msgs/JointTrajectoryControllerState: joint_names + the measured point.
+
+    The measured point is ``feedback`` (ROS 2 control_msgs ≥ 3) or ``actual`` (ROS 1, and
+    ROS 2 before 3; kept beside ``feedback`` in later versions), whichever has positions.
+    """
+    names = _or_empty(field(msg, "joint_names"))
+    point = None
+    for key in ("feedback", "actual"):
+        cand = field(msg, key)
+        if cand is not None and len(_or_empty(field(cand, "positions"))) > 0:
+            point = cand
+            break
+    if point is None:
+        return JointStateView(field(msg, "header"), names, (), (), ())
+    return JointStateView(
+        field(msg, "header"), names, field(point, "positions"), _or_empty(field(point, "velocities")), _or_empty(field(point, "effort"))
+    )
+
+
+def _or_empty(x: Any) -> Any:
+    return () if x is None else x
+
+
+def joint_source_adapter(typename: str) -> Callable[[Any], Any] | None:
+    """A function that turns a decoded message of ``typename`` into a JointState view, or None.
+
+    ``typename`` in any spelling: ``control_msgs/msg/X``, ``control_msgs/X`` or a JSON
+    schema's title.
+    """
+    if typename.rsplit("/", 1)[-1] == "JointTrajectoryControllerState":
+        return _controller_state
+    return None
+
+
+def adapted(decoder: Decoder, typename: str) -> Decoder:
+    adapt = joint_source_adapter(typename)
+    if adapt is None:
+        return decoder
+    return lambda data: adapt(decoder(data))
 
 
 class DecodeTally:

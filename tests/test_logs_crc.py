@@ -272,3 +272,24 @@ def test_clock_jump_backwards_same_verdict_with_and_without_summary(tmp_path: Pa
         results.append((r.exit_code, r.stderr.replace(str(path), "LOG")))
     assert results[0] == results[1]
     assert results[0][0] == 6 and "backwards" in results[0][1], results[0]
+
+
+def test_clock_jump_backwards_in_a_db3_reads_in_recorded_order(tmp_path: Path) -> None:
+    """rosbag2 sqlite3 storage: insertion order (as recorded), not sorted by timestamp."""
+    from rosbags.rosbag2 import StoragePlugin, Writer as Rosbag2Writer
+
+    t = _jump_times()
+    log = demo_log(wrench=False)
+    bag = tmp_path / "jump_db3"
+    w = Rosbag2Writer(bag, version=9, storage_plugin=StoragePlugin.SQLITE3)
+    w.open()
+    conn = w.add_connection("/joint_states", ros.JOINT_STATE, typestore=ros.typestore(2))
+    for ti, row in zip(t.tolist(), log.position.tolist(), strict=True):
+        w.write(conn, ti, _cdr(row, ti))
+    w.close()
+    with open_log(bag) as src:
+        assert [m.log_ns for m in src.iter_messages(decode=False)] == t.tolist()
+    mcap = write_mcap(tmp_path / "jump.mcap", t_ns=t)
+    codes = [runner.invoke(app, ["ingest", str(p), "-o", str(tmp_path / f"{p.stem}.h5"), "--no-crop", "--no-circle"]) for p in (bag, mcap)]
+    assert codes[0].exit_code == codes[1].exit_code == 6, [c.output for c in codes]
+    assert "backwards" in codes[0].stderr

@@ -194,13 +194,16 @@ def robot_from_description(desc: dict[str, object], where: str = "artifact") -> 
         raise ArtifactError(f"{where}: unknown robot {name!r} and no URDF recorded; built-in robots are "
                             f"{', '.join(builtin)}", path=where)
     builtin_load = (spec is not None and name == spec.name) or (not urdf and name in builtin)
+    if "tip_frame" not in desc or "tool_offset" not in desc:
+        raise ArtifactError(f"{where}: its robot description lacks the tip frame or the tool offset", path=where)
+    tip_frame = str(desc["tip_frame"])
     try:
-        tip_frame = str(desc["tip_frame"])
         offset = np.asarray(desc["tool_offset"], dtype=float)
-        if offset.shape != (3,) or not np.isfinite(offset).all():
-            raise ValueError(f"tool offset {desc['tool_offset']!r} is not 3 finite numbers")
-    except (KeyError, ValueError, TypeError) as exc:
-        raise ArtifactError(f"{where}: its robot description is damaged: {exc}", path=where) from None
+    except (ValueError, TypeError):
+        offset = np.zeros(0)
+    if offset.shape != (3,) or not np.isfinite(offset).all():
+        raise ArtifactError(f"{where}: its tool offset {desc['tool_offset']!r} is not 3 finite numbers (metres)",
+                            path=where)
     try:
         robot = load_robot(name, urdf=None if builtin_load else urdf,  # type: ignore[arg-type]
                            tip_frame=tip_frame, tool_offset=offset)

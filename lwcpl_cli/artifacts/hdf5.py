@@ -287,7 +287,10 @@ def write_artifact(
     out = check_output(path, force, inputs=_provenance_paths(attrs.get("inputs")))
     schema = load_schema(kind)
     with atomic_path(out, force) as tmp:
-        with h5py.File(tmp, "w", track_order=True) as f:
+        # built in memory (HDF5's core driver) and written with plain writes: HDF5 reports a
+        # failed write (a full disk) only while flushing in a destructor, where h5py prints
+        # and ignores it (and it crashed the process), so no HDF5 call touches the disk
+        with h5py.File(tmp, "w", driver="core", backing_store=False, track_order=True) as f:
             f.attrs["schema"] = schema["schema"]
             f.attrs["schema_version"] = schema["schema_version"]
             # provenance is part of every artifact, even when a caller passes none
@@ -295,7 +298,22 @@ def write_artifact(
                 set_attr(f, key, value)
             fill(f)
             validate(f, kind, str(out))
+            f.flush()
+            image = f.id.get_file_image()
+        write_bytes(tmp, image)
     return out
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to the existing file ``path`` and sync it (OSError on a full disk)."""
+    fd = os.open(path, os.O_WRONLY | os.O_TRUNC)
+    try:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view):]
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _provenance_paths(inputs: Any) -> list[str]:
@@ -348,8 +366,15 @@ def open_artifact(path: PathLike, kind: str) -> Iterator[h5py.File]:
     except OSError as exc:
         raise ArtifactError(f"cannot open {p}: {exc}", path=str(p)) from exc
     with f:
-        validate(f, kind, str(p))
-        yield f
+        try:
+            validate(f, kind, str(p))
+            yield f
+        except (OSError, RuntimeError, KeyError, TypeError) as exc:  # h5py on a damaged file
+            raise ArtifactError(f"cannot read {p}: it is damaged ({_one_line(exc)}); re-create it", path=str(p)) from exc
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:200] or type(exc).__name__
 
 
 def validate(f: h5py.File, kind: str, where: str) -> None:
@@ -447,6 +472,9 @@ def artifact_kind(path: PathLike) -> str | None:
         raise ArtifactNotFound(f"file not found: {p}", path=str(p))
     if not h5py.is_hdf5(p):
         return None
-    with h5py.File(p, "r") as f:
-        value = get_attr(f, "schema")
+    try:
+        with h5py.File(p, "r") as f:
+            value = get_attr(f, "schema")
+    except (OSError, RuntimeError) as exc:
+        raise ArtifactError(f"cannot open {p}: {_one_line(exc)}", path=str(p)) from exc
     return str(value) if value is not None else None

@@ -48,6 +48,7 @@ Robot = Annotated[str, typer.Option("--robot", help="Robot model: iiwa or panda 
 Urdf = Annotated[str | None, typer.Option("--urdf", help="URDF of another robot (needs --tip-frame).")]
 TipFrame = Annotated[str | None, typer.Option("--tip-frame", help="Frame that carries the tool (with --urdf).")]
 ToolOffset = Annotated[float, typer.Option("--tool-offset", help="Tool point along the tip frame's z axis, metres.")]
+ConstraintModel = Annotated[str, typer.Option("--model", help="Constraint model: auto (both, keep the better; default), closed-form (the paper's SVD of H) or surface (eq. 25 fitted directly: the normal and a b family).")]
 
 
 def set_verbosity(quiet: bool = False, verbose: bool = False) -> None:
@@ -210,7 +211,11 @@ class Group(TyperGroup):
     def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
              standalone_mode: bool = True, **extra: Any) -> Any:
         try:
-            rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var, standalone_mode=False, **extra)
+            with _sigterm_raises():
+                rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var, standalone_mode=False, **extra)
+        except Interrupted as exc:  # outside a command's body (parsing, exiting)
+            typer.echo(f"lwcpl: error: {exc}", err=True)
+            code = exc.exit_code
         except click.exceptions.UsageError as exc:
             code = _usage_line(exc)
         except click.exceptions.ClickException as exc:  # FileError and friends

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -45,8 +46,7 @@ def evaluate(
     if truth is None and any(limits[k] is not None for k in ("nUPE", "nCPE", "nCCE")):
         raise UsageError("--max-nupe/--max-ncpe/--max-ncce need --truth; without ground truth use --max-obs-ncpe")
     pol = read_policy(policy)
-    cs = _load_data(data)
-    check_same_robot(pol.robot_, cs.robot, str(policy), str(data))
+    cs = _load_data(data, lambda robot: check_same_robot(pol.robot_, robot, str(policy), str(data)))
     tr = _load_truth(truth) if truth is not None else None
     ev = evaluate_policy(pol, cs, truth=tr, which=demos)
     # any metric that is not a finite number fails every gate (NaN > limit is false)
@@ -86,12 +86,15 @@ def check_same_robot(policy_robot: dict[str, Any], data_robot: dict[str, Any], p
                             f"{offsets[1].tolist()} m; evaluate a policy on demonstrations of its own tool")
 
 
-def _load_data(path: Path) -> ConstraintSet:
+def _load_data(path: Path, check_robot: Callable[[dict[str, Any]], None]) -> ConstraintSet:
     kind = artifact_kind(path)
     if kind == "lwcpl.constraints":
-        return read_constraints(path)
+        cs = read_constraints(path)
+        check_robot(cs.robot)
+        return cs
     if kind == "lwcpl.dataset":
         ds = read_dataset(path)
+        check_robot(ds.robot)  # before the estimate, which would take the robot as given
         return estimate_dataset(ds, robot=robot_from_description(ds.robot, where=str(path)))
     raise ArtifactError(f"{path} is {'a ' + kind if kind else 'not an lwcpl'} artifact; expected constraints.h5 or dataset.h5")
 

@@ -293,3 +293,27 @@ def test_clock_jump_backwards_in_a_db3_reads_in_recorded_order(tmp_path: Path) -
     codes = [runner.invoke(app, ["ingest", str(p), "-o", str(tmp_path / f"{p.stem}.h5"), "--no-crop", "--no-circle"]) for p in (bag, mcap)]
     assert codes[0].exit_code == codes[1].exit_code == 6, [c.output for c in codes]
     assert "backwards" in codes[0].stderr
+
+
+def test_attachments_in_a_summaryless_file_are_passed_over_with_the_crc_kept(tmp_path: Path) -> None:
+    path = tmp_path / "att.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=20_000, enable_data_crcs=True, index_types=IndexType.NONE, repeat_channels=False,
+                   repeat_schemas=False, use_statistics=False, use_summary_offsets=False)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema(ros.JOINT_STATE, "ros2msg", ros.msgdef(ros.JOINT_STATE, 2)[0].encode())
+        cid = w.register_channel("/joint_states", "cdr", sid)
+        log = demo_log(wrench=False)
+        for i, (ti, row) in enumerate(zip(log.t_ns.tolist(), log.position.tolist(), strict=True)):
+            w.add_message(cid, ti, _cdr(row, ti), ti, sequence=i)
+            if i == 500:
+                w.add_attachment(ti, ti, "calib.bin", "application/octet-stream", bytes(range(256)) * 8000)
+        w.finish()
+    got, src = raw_messages(path)
+    assert not src.indexed and len(got) == 1000 and src.loss is None
+    bad = tmp_path / "bad.mcap"
+    data = path.read_bytes()
+    at = data.index(bytes(range(256)) * 4) + 1000
+    bad.write_bytes(data[:at] + bytes([data[at] ^ 1]) + data[at + 1 :])  # a flipped bit in the attachment
+    got, src = raw_messages(bad)
+    assert len(got) == 1000 and src.loss is not None and "fails its CRC although every chunk passes" in src.loss.describe(1000)

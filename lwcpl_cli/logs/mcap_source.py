@@ -81,6 +81,9 @@ class McapSource:
         self._origin: int | None = None
         if self.summary is not None and self.summary.statistics is not None and self.summary.statistics.message_count:
             self._origin = self.summary.statistics.message_start_time
+        elif self.indexed:
+            assert self.summary is not None
+            self._origin = min(ci.message_start_time for ci in self.summary.chunk_indexes)
 
     def close(self) -> None:
         self._fh.close()
@@ -369,6 +372,10 @@ class McapSource:
             if opcode == 0:
                 self._cut = self._cut or (pos, "damaged (an invalid record header)", 0)
                 return
+            if opcode not in (_CHUNK, _MESSAGE, _SCHEMA, _CHANNEL):  # attachments, indexes, metadata: no data
+                crc = self._skip(head, length, crc)
+                pos += 9 + length
+                continue
             body = fh.read(length)
             if self.validate_crcs:
                 crc = zlib.crc32(body, zlib.crc32(head, crc))
@@ -392,6 +399,18 @@ class McapSource:
                 self._cut = self._cut or (pos, f"damaged (a malformed {'schema' if opcode == _SCHEMA else 'channel'} record)", 0)
                 return
             pos += 9 + length
+
+    def _skip(self, head: bytes, length: int, crc: int) -> int:
+        """Pass over a record that holds no messages (read in blocks only to keep the CRC)."""
+        if not self.validate_crcs:
+            self._fh.seek(length, os.SEEK_CUR)
+            return crc
+        crc = zlib.crc32(head, crc)
+        while length > 0:
+            block = self._fh.read(min(length, 1 << 20))
+            crc = zlib.crc32(block, crc)
+            length -= len(block)
+        return crc
 
     def _check_data_section(self, raw: bytes, crc: int, pos: int, skipped_chunk: bool) -> None:
         if len(raw) < 4:

@@ -2,10 +2,11 @@
 
 After the run, the recorded joint positions are replayed frame by frame in a fresh PyBullet
 DIRECT client with the same robot, sponge and surface, and rendered by PyBullet's TINY
-renderer (``getCameraImage``); the tool path is left behind as small orange dots and a line
-of text gives the time, the normal force and the alignment error. The camera looks at the
-circle centre from above the surface, from the side away from the robot's base, with the
-surface normal up.
+renderer (``getCameraImage``); the tool path is left behind as orange dots (12.5 a second of
+contact, whatever the frame rate) and a line of text gives the time, the normal force and
+the alignment error. The camera looks at the circle centre from 50° above the surface and
+110° round from the base-to-centre direction (beside the arm, which hides the pad from
+behind and from above), with the surface normal up.
 
 Writing needs the optional extra ``video`` (``pip install 'lwcpl[video]'``): imageio (GIF,
 through Pillow) and imageio-ffmpeg (MP4, H.264, with its own ffmpeg binary). The file
@@ -31,7 +32,8 @@ SUFFIXES = (".mp4", ".gif")
 INSTALL_HINT = "pip install 'lwcpl[video]'"
 SURFACE_RGBA = (0.62, 0.70, 0.80, 1.0)
 TRAIL_RGBA = (1.0, 0.45, 0.0, 1.0)
-CAMERA_ELEVATION, CAMERA_AZIMUTH = 35.0, 40.0  # degrees above the surface, from the base-to-target direction
+CAMERA_ELEVATION, CAMERA_AZIMUTH = 50.0, 110.0  # degrees above the surface, from the base-to-target direction
+TRAIL_HZ = 12.5  # dots a second of the tool path, whatever the frame rate
 
 
 @dataclass(frozen=True)
@@ -41,7 +43,7 @@ class VideoOptions:
     fps: float = 15.0
     width: int = 320
     height: int = 240
-    distance: float = 0.6
+    distance: float = 0.75
     trail: bool = True
     caption: bool = True
 
@@ -123,12 +125,17 @@ def render_frames(robot: Any, result: Any, opts: VideoOptions) -> Iterator[NDArr
         view = pb.computeViewMatrix(list(map(float, eye)), list(map(float, look_at)), list(map(float, up)), physicsClientId=c)
         proj = pb.computeProjectionMatrixFOV(45.0, opts.width / opts.height, 0.02, 5.0, physicsClientId=c)
         dot = pb.createVisualShape(pb.GEOM_SPHERE, radius=0.0025, rgbaColor=TRAIL_RGBA, physicsClientId=c)
+        trail = frame_indices(result.t, TRAIL_HZ)
+        trail = trail[result.contact[trail]]
+        # on the surface, not where the pressed pad puts the tool point
+        dots = result.position[trail] - (result.surface.distance(result.position[trail]) - 0.001)[:, None] \
+            * result.surface.normals_at(result.position[trail])
+        shown = 0
         for k in frame_indices(result.t, opts.fps):
             world.reset(result.q[k])
-            if opts.trail and result.contact[k]:  # on the surface, not where the pressed pad puts the tool point
-                p = result.position[k]
-                p = p - (float(result.surface.distance(p[None])[0]) - 0.001) * result.surface.normals_at(p[None])[0]
-                pb.createMultiBody(0.0, -1, dot, list(map(float, p)), physicsClientId=c)
+            while opts.trail and shown < len(trail) and trail[shown] <= k:
+                pb.createMultiBody(0.0, -1, dot, list(map(float, dots[shown])), physicsClientId=c)
+                shown += 1
             img = pb.getCameraImage(opts.width, opts.height, view, proj, renderer=pb.ER_TINY_RENDERER,
                                     flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=c)
             rgb = np.reshape(np.asarray(img[2], dtype=np.uint8), (opts.height, opts.width, 4))[:, :, :3]

@@ -155,9 +155,9 @@ def wiping_tilt_psi(f: PolicyFeatures) -> Array:
 
 PSI: dict[str, Callable[[PolicyFeatures], Array]] = {
     "linear": linear_psi,
-    "linear-no-circle": linear_no_circle_psi,
     "wiping": wiping_psi,
     "wiping-tilt": wiping_tilt_psi,
+    "linear-no-circle": linear_no_circle_psi,
 }
 #: regressors that use no circle context (centre, radius)
 CIRCLE_FREE = frozenset({"linear-no-circle"})

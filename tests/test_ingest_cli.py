@@ -116,6 +116,12 @@ def test_all_nan(tmp_path: Path) -> None:
     _bad(tmp_path, write_log(tmp_path / "nan.mcap", log), 6, "hold NaN or inf")
 
 
+def test_all_nan_with_a_wrench(tmp_path: Path) -> None:
+    log = demo_log(wrench=True)
+    log.position[:] = np.nan
+    _bad(tmp_path, write_log(tmp_path / "nan.mcap", log), 6, "hold NaN or inf")
+
+
 def test_some_nan_are_dropped_with_a_warning(tmp_path: Path) -> None:
     log = demo_log()
     log.position[::50, 3] = np.nan

@@ -431,7 +431,7 @@ def loss_record(loss: Any, report: DemoReport, jr: StreamResampler) -> dict[str,
 def _aligned(s: Streams) -> tuple[NDArray[np.int64], F64, F64 | None]:
     """Grid indices, q and wrench on the grid points both streams cover (views when both grids are gap-free)."""
     idx, q = s.joints.index, s.joints.values
-    if s.wrench is None:
+    if s.wrench is None or idx.size == 0:  # no joint sample at all: the sample count says why
         return idx, q, None
     widx = s.wrench.index
     if _contiguous(idx) and _contiguous(widx):

@@ -61,4 +61,11 @@ def test_human_demonstrations_look_like_the_paper():
         assert 5.0 < fz.mean() < 15.0  # pressing: f_z > 0 (tool on surface, tool axes)
         assert np.abs(log.wrench[~contact, 2]).max() < 0.5  # only sensor noise in the air
         np.testing.assert_allclose(np.einsum("kij,kj->ki", d.A, d.ts), d.b, atol=1e-12)
-        assert np.abs(log.position - d.q).max() < 1e-5  # encoder noise only
+        # the stated sensor model: 1e-5 rad of white encoder noise on the positions; the
+        # velocity is the driver's filtered difference: 3.7 ms late, ≈2.5e-3 rad/s of noise
+        noise = log.position - d.q
+        assert 0.8e-5 < noise.std() < 1.2e-5 and np.abs(noise).max() < 7e-5
+        lagged = np.stack([np.interp(d.t - 1 / (2 * np.pi * 50) - 5e-4, d.t, d.u[:, j]) for j in range(7)], axis=1)
+        v_noise = log.velocity - lagged
+        assert 1.5e-3 < v_noise.std() < 4e-3
+        assert np.abs(v_noise.mean(axis=0)).max() < 1e-3  # no bias beyond the lag

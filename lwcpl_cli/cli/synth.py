@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -15,7 +16,8 @@ from lwcpl_cli.errors import UsageError
 @common.command
 def synth(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder (created if missing).")],
-    mode: Annotated[str, typer.Option("--mode", help="human: MCAP logs at 100 Hz, as a person demonstrates; protocol: the paper's Section V data as dataset.h5.")] = "human",
+    mode: Annotated[str, typer.Option("--mode", help="human: MCAP logs (100 Hz by default), as a person demonstrates; protocol: the paper's Section V data as dataset.h5.")] = "human",
+    rate: Annotated[float, typer.Option("--rate", help="human: JointState rate, Hz (the driver samples its encoders at 1 kHz).")] = 100.0,
     orientations: Annotated[int, typer.Option("--orientations", "-n", help="Surface orientations (one demonstration each).")] = 12,
     max_tilt: Annotated[float, typer.Option("--max-tilt", help="Largest surface roll and pitch, degrees.")] = 30.0,
     radius: Annotated[float, typer.Option("--radius", help="Wiping circle radius, metres.")] = 0.05,
@@ -49,10 +51,12 @@ def synth(
         raise UsageError(f"unknown --mode {mode!r}; expected one of {', '.join(MODES)}")
     if orientations < 1:
         raise UsageError(f"--orientations must be at least 1, got {orientations}")
+    if not (math.isfinite(rate) and 10.0 <= rate <= 1000.0):
+        raise UsageError(f"--rate must be between 10 and 1000 Hz, got {rate}")
     model = load_robot(robot)
     common.info(f"synth: {orientations} {mode} demonstrations, seed {seed} → {out}")
     if mode == "human":
-        hcfg = HumanConfig(orientations=orientations, max_tilt_deg=max_tilt, radius=radius)
+        hcfg = HumanConfig(orientations=orientations, max_tilt_deg=max_tilt, radius=radius, rate_hz=rate)
         result = synth_human(out, model, hcfg, seed=seed, format=log_format, compression=compression, force=force)
     else:
         pcfg = ProtocolConfig(orientations=orientations, configs=configs, points=points, layout=layout,

@@ -24,7 +24,7 @@ def read_joint_log(path: str | os.PathLike[str], joint_topic: str | None = None,
         jt = choose_topic(source, shapes, JOINT, joint_topic, "--joint-topic")
         wt = choose_topic(source, shapes, WRENCH, wrench_topic, "--wrench-topic")
         names: list[str] = []
-        t, h, rows, wt_ns, wrows = [], [], [], [], []
+        t, h, rows, vrows, wt_ns, wrows = [], [], [], [], [], []
         frame = "lwcpl_tool"
         for m in source.iter_messages([x for x in (jt, wt) if x]):
             if m.topic == jt:
@@ -32,6 +32,10 @@ def read_joint_log(path: str | os.PathLike[str], joint_topic: str | None = None,
                 names = names or msg_names
                 pos = dict(zip(msg_names, map(float, field(m.msg, "position")), strict=False))
                 rows.append([pos.get(n, np.nan) for n in names])
+                raw = field(m.msg, "velocity")
+                values = [] if raw is None else list(map(float, raw))
+                vel = dict(zip(msg_names, values, strict=False)) if len(values) == len(msg_names) else {}
+                vrows.append([vel.get(n, np.nan) for n in names])
                 t.append(m.log_ns)
                 stamp = stamp_ns(m.msg)
                 h.append(m.log_ns if stamp is None else stamp)
@@ -43,6 +47,9 @@ def read_joint_log(path: str | os.PathLike[str], joint_topic: str | None = None,
     return JointLog(
         tuple(names), np.asarray(t, dtype=np.int64), np.asarray(rows, dtype=np.float64).reshape(len(t), len(names)),
         header_ns=np.asarray(h, dtype=np.int64),
+        # velocities when the log has them (NaN where a message had none)
+        velocity=(np.asarray(vrows, dtype=np.float64).reshape(len(t), len(names))
+                  if vrows and np.isfinite(np.asarray(vrows, dtype=np.float64)).any() else None),
         wrench_t_ns=np.asarray(wt_ns, dtype=np.int64) if wt else None,
         wrench=np.asarray(wrows, dtype=np.float64).reshape(-1, 6) if wt else None,
         wrench_frame=frame, joint_topic=str(jt), wrench_topic=wt or "/ft_sensor/wrench",

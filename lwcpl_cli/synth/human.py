@@ -19,8 +19,10 @@ Each demonstration, one per surface orientation, 100 Hz, ≈2000 samples (≈20 
    still in contact after the step are the only in-contact samples off the model).
 
 Motion: u = A⁺b + Nπ with b = −Kp (e − e*(t)), e* the phase's targets, integrated with RK4
-so that the logged positions differentiate back to u. Recorded: joint positions and
-velocities with sensor noise, and the wrench of :mod:`lwcpl_cli.synth.contact` with noise.
+so that the logged positions differentiate back to u. Recorded: joint positions with 1e-5 rad
+of encoder noise, velocities as a driver publishes them (its own filtered finite difference:
+noisy and lagging, :func:`driver_signals`), and the wrench of :mod:`lwcpl_cli.synth.contact`
+with noise.
 The truth (A, b, N, π, ts, ns at the true states) keeps the demonstrator's actual targets.
 """
 
@@ -68,8 +70,14 @@ class HumanConfig:
     radius: float = 0.05
     centre_offset: float = 0.005  # m, how far from the circle's rim the tool comes down
     start_spread: float = 0.08  # rad around home
-    joint_noise: float = 1e-6  # rad, encoder noise (the iiwa's are fine: the closed form needs it)
-    velocity_noise: float = 1e-3  # rad/s
+    # sensor model, stated before any estimator was run on it (issue 17): the driver samples
+    # its encoders at ``driver_rate_hz`` with ``joint_noise`` of white noise (≈1e-5 rad: what
+    # real JointState logs of robots at rest show), publishes positions at ``rate_hz``, and
+    # publishes as velocity its own estimate: the backward difference of its encoder
+    # positions, low-passed (first order, ``velocity_cutoff_hz``) — noisy and lagging.
+    joint_noise: float = 1e-5  # rad
+    driver_rate_hz: float = 1000.0
+    velocity_cutoff_hz: float = 50.0
     force_noise: float = 0.05  # N
     torque_noise: float = 0.002  # N·m
     # sensor resolutions (powers of two, as encoder counts and ADC steps are): they are
@@ -279,11 +287,12 @@ def _demo(
     scale = np.array([cfg.force_noise] * 3 + [cfg.torque_noise] * 3)
     step = np.array([cfg.force_resolution] * 3 + [cfg.torque_resolution] * 3)
     t_ns = START_NS + i * 60_000_000_000 + np.round(t * 1e9).astype(np.int64)
+    position, velocity = driver_signals(t, q, u, cfg, rng)
     log = JointLog(
         joint_names=tuple(robot.joint_names),
         t_ns=t_ns,
-        position=quantise(q + cfg.joint_noise * rng.standard_normal(q.shape), cfg.joint_resolution),
-        velocity=quantise(u + cfg.velocity_noise * rng.standard_normal(u.shape), cfg.velocity_resolution),
+        position=quantise(position, cfg.joint_resolution),
+        velocity=quantise(velocity, cfg.velocity_resolution),
         wrench_t_ns=t_ns.copy(),
         wrench=quantise(wrench + scale * rng.standard_normal(wrench.shape), step),
         wrench_frame="lwcpl_tool",
@@ -295,6 +304,28 @@ def _demo(
         log=f"{demo_name(i)}.mcap",
     )
     return HumanDemo(demo_name(i), log, truth)
+
+
+def driver_signals(t: Array, q: Array, u: Array, cfg: HumanConfig, rng: np.random.Generator) -> tuple[Array, Array]:
+    """Positions and velocities a driver publishes at times ``t`` (K,) for the true q, u (K, n).
+
+    The driver reads its encoders at ``cfg.driver_rate_hz`` (white noise ``cfg.joint_noise``),
+    publishes the reading as position, and as velocity the backward difference of its readings
+    low-passed (first order, ``cfg.velocity_cutoff_hz``): the true velocity delayed by the
+    filter's time constant plus half a driver period, plus the filtered difference noise
+    (≈2.5e-3 rad/s RMS at 1 kHz, 50 Hz, 1e-5 rad: measured, the differenced noise is mostly high frequency).
+    """
+    from scipy.signal import lfilter
+
+    dt = 1.0 / cfg.driver_rate_hz
+    tau = 1.0 / (2.0 * np.pi * cfg.velocity_cutoff_hz)
+    alpha = dt / (tau + dt)
+    steps = int(np.ceil((t[-1] - t[0]) / dt)) + 2
+    encoder = cfg.joint_noise * rng.standard_normal((steps, u.shape[1]))
+    noise = lfilter([alpha], [1.0, alpha - 1.0], np.diff(encoder, axis=0) / dt, axis=0)
+    at = np.minimum(np.round((t - t[0]) / dt).astype(int), noise.shape[0] - 1)
+    lagged = np.stack([np.interp(t - tau - 0.5 * dt, t, u[:, j]) for j in range(u.shape[1])], axis=1)
+    return q + encoder[at + 1], lagged + noise[at]
 
 
 def human_truth(robot: Robot, demos: list[HumanDemo], cfg: HumanConfig) -> Truth:

@@ -5,7 +5,8 @@
 Prints, in one run:
 - closed-form estimation samples/s (FK + Jacobians + Φ + SVD of H + Ñ + split) beside the
   floor: pinocchio's computeFrameJacobian alone, called once per sample;
-- the SVD vs Gram variants of the closed form;
+- the SVD vs Gram variants of the closed form, and the surface model (eq. 25 fitted
+  directly, which also runs the closed form for a start) and auto (both, compared);
 - fit-policy time (receptive fields given, the WLS of every local model) for K samples,
   q = 7, M models, wiping regressors, beside one GEMM of the same FLOPs (M·K·P(P+1)/2·2).
 """
@@ -24,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from _truth import surface_demo  # noqa: E402
 
+from lwcpl_cli.constraint_models import estimate  # noqa: E402
 from lwcpl_cli.constraints import estimate_constraint  # noqa: E402
 from lwcpl_cli.policy import LocallyWeightedPolicy, ReceptiveFields, fit_receptive_fields  # noqa: E402
 from lwcpl_cli.robots import load_robot  # noqa: E402
@@ -65,6 +67,10 @@ def main() -> None:
     print(f"closed form, economy SVD of H:                     {k1 / t_svd:12,.0f} samples/s  ({t_svd * 1e3:.2f} ms)")
     print(f"closed form, Gram eigendecomposition:              {k1 / t_gram:12,.0f} samples/s  ({t_gram * 1e3:.2f} ms)")
     print(f"closed form, SVD without outlier trimming:         {k1 / t_plain:12,.0f} samples/s  ({t_plain * 1e3:.2f} ms)")
+    t_surface = best(lambda: estimate(robot, one.q, one.u, model="surface"), args.repeat)
+    t_auto = best(lambda: estimate(robot, one.q, one.u, model="auto"), args.repeat)
+    print(f"surface model (eq. 25 fitted; closed form included): {k1 / t_surface:12,.0f} samples/s  ({t_surface * 1e3:.2f} ms)")
+    print(f"auto (both, held-out comparison):                  {k1 / t_auto:12,.0f} samples/s  ({t_auto * 1e3:.2f} ms)")
 
     ests = [estimate_constraint(robot, d.q, d.u) for d in demos]
     ns = np.concatenate([e.ns_u for e in ests])[: args.samples]

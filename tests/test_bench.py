@@ -22,8 +22,9 @@ def result():
 
 
 def test_table1_structure(result):
-    cells = {(e["method"], e["nc"], e["regressors"]) for e in result.table1}
-    assert cells == {(m, 8, r) for m in ("lwcpl", "lwccl", "dpl") for r in ("linear", "wiping")}
+    cells = {(e["method"], e["nc"], e["regressors"], e["estimator"]) for e in result.table1}
+    assert cells == {(m, 8, r, est) for m in ("lwcpl", "lwccl", "dpl") for r in ("linear", "wiping")
+                     for est in ("closed-form", "auto")}
     for e in result.table1:
         assert e["trials"] == 2
         assert all(np.isfinite(e[m]) and e[m] >= 0 for m in ("nUPE", "nCPE", "nCCE"))
@@ -34,14 +35,25 @@ def test_table1_structure(result):
 def test_lwcpl_beats_lwccl(result):
     """On the projected error always; on nUPE with the linear regressors. (With the wiping
     regressors LWCCL comes close on nUPE in this protocol: benchmarks/results/README.md.)"""
-    by = {(e["method"], e["regressors"]): e for e in result.table1}
+    by = {(e["method"], e["regressors"]): e for e in result.table1 if e["estimator"] == "closed-form"}
     assert by[("lwcpl", "linear")]["nUPE"] < by[("lwccl", "linear")]["nUPE"]
     for reg in ("linear", "wiping"):
         assert by[("lwcpl", reg)]["nCPE"] < by[("lwccl", reg)]["nCPE"]
 
 
 def test_noise_levels(result):
-    assert sorted((e["noise_parts"], e["noise"]) for e in result.noise) == [("both", 0.0), ("both", 0.2), ("null", 0.0), ("null", 0.2)]
+    assert sorted((e["noise_parts"], e["noise"], e["estimator"]) for e in result.noise) == [
+        (p, n, est) for p in ("both", "null") for n in (0.0, 0.2) for est in ("auto", "closed-form")]
+
+
+def test_fig3_task_noise_breaks_the_closed_form_not_auto(result):
+    """20 % noise on ts and ns: the closed form's Ñ is lost, auto's is kept (median over
+    training demonstrations and trials), and auto's nUPE stays near its noise-free value."""
+    by = {(e["noise_parts"], e["noise"], e["estimator"]): e for e in result.noise}
+    assert by[("both", 0.2, "closed-form")]["N_error_median_median"] > 0.1
+    assert by[("both", 0.2, "auto")]["N_error_median_median"] < 1e-2
+    assert by[("both", 0.0, "auto")]["N_error_median_median"] < 1e-9
+    assert by[("both", 0.2, "auto")]["nUPE"] < by[("both", 0.2, "closed-form")]["nUPE"]
 
 
 def test_results_do_not_depend_on_jobs(result):

@@ -18,24 +18,28 @@ def _pm(entry: dict[str, Any], m: str) -> str:
 
 def table1_markdown(rows: list[dict[str, Any]]) -> str:
     lines = [
-        "| method | Nc | regressors | nUPE | nCPE | nCCE | paper nUPE | paper nCPE | paper nCCE | models | coverage |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| method | Nc | regressors | estimator | nUPE | nCPE | nCCE | median nUPE | paper nUPE | paper nCPE | paper nCCE | models | coverage |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for e in sorted(rows, key=lambda r: (r["method"], r["nc"], r["regressors"])):
+    for e in sorted(rows, key=lambda r: (r["method"], r["nc"], r["regressors"], r.get("estimator", ""))):
         paper = e.get("paper") or {}
         ref = [f"{100 * paper[m]:.2f}" if m in paper else "–" for m in METRICS]
         lines.append(
-            f"| {e['method']} | {e['nc']} | {e['regressors']} | " + " | ".join(_pm(e, m) for m in METRICS)
-            + " | " + " | ".join(ref) + f" | {e['models']:.0f} | {e['coverage']:.2f} |"
+            f"| {e['method']} | {e['nc']} | {e['regressors']} | {e.get('estimator', 'closed-form')} | "
+            + " | ".join(_pm(e, m) for m in METRICS) + f" | {100 * e['nUPE_median']:.2f} | "
+            + " | ".join(ref) + f" | {e['models']:.0f} | {e['coverage']:.2f} |"
         )
     return "\n".join(lines)
 
 
 def noise_markdown(rows: list[dict[str, Any]]) -> str:
-    lines = ["| noise on | noise % | regressors | nUPE | nCPE | nCCE | median nUPE |", "|---|---|---|---|---|---|---|"]
-    for e in sorted(rows, key=lambda r: (r["noise_parts"], r["regressors"], r["noise"])):
+    lines = ["| noise on | noise % | regressors | estimator | nUPE | nCPE | nCCE | median nUPE | median max‖Ñ−N‖ |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for e in sorted(rows, key=lambda r: (r["noise_parts"], r["regressors"], r.get("estimator", ""), r["noise"])):
+        err = f"{e['N_error_median_median']:.2g}" if "N_error_median_median" in e else "–"
         lines.append(f"| {PARTS_LABEL[e['noise_parts']]} | {100 * e['noise']:.0f} | {e['regressors']} | "
-                     + " | ".join(_pm(e, m) for m in METRICS) + f" | {100 * e['nUPE_median']:.2f} |")
+                     f"{e.get('estimator', 'closed-form')} | " + " | ".join(_pm(e, m) for m in METRICS)
+                     + f" | {100 * e['nUPE_median']:.2f} | {err} |")
     return "\n".join(lines)
 
 
@@ -59,7 +63,7 @@ def markdown(result: BenchmarkResult, command: str) -> str:
     if result.table1:
         parts.append("## Table I\n\n" + table1_markdown(result.table1))
     if result.noise:
-        parts.append("## Fig. 3 (LWCPL, 12 orientations)\n\n" + noise_markdown(result.noise))
+        parts.append("## Fig. 3 (LWCPL, 12 orientations; both estimators)\n\n" + noise_markdown(result.noise))
     if result.closed_form:
         parts.append("## Closed form vs non-convex (Lin et al.)\n\n" + closed_form_markdown(result.closed_form))
     return "\n\n".join(parts) + "\n"
@@ -77,13 +81,18 @@ def plot_noise(rows: list[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     groups = sorted({(r["noise_parts"], r["regressors"]) for r in rows})
-    fig, axes = plt.subplots(1, len(groups), figsize=(5.2 * len(groups), 4.0), dpi=110, squeeze=False)
+    estimators = sorted({r.get("estimator", "closed-form") for r in rows}, key=lambda e: e != "closed-form")
+    colours = dict(zip(estimators, ("tab:red", "tab:blue", "tab:green"), strict=False))
+    fig, axes = plt.subplots(1, len(groups), figsize=(5.6 * len(groups), 4.2), dpi=110, squeeze=False)
     for ax, (parts, reg) in zip(axes[0], groups, strict=True):
-        sel = sorted((r for r in rows if (r["noise_parts"], r["regressors"]) == (parts, reg)), key=lambda r: r["noise"])
-        x = [100 * r["noise"] for r in sel]
-        for m, style in zip(METRICS, ("o-", "s--", "^:"), strict=True):
-            ax.plot(x, [100 * r[m] for r in sel], style, label=f"{m} mean")
-        ax.plot(x, [100 * r["nUPE_median"] for r in sel], "k.-", alpha=0.6, label="nUPE median")
+        for est in estimators:
+            sel = sorted((r for r in rows if (r["noise_parts"], r["regressors"]) == (parts, reg)
+                          and r.get("estimator", "closed-form") == est), key=lambda r: r["noise"])
+            if not sel:
+                continue
+            x = [100 * r["noise"] for r in sel]
+            for m, style in zip(METRICS, ("o-", "s--", "^:"), strict=True):
+                ax.plot(x, [100 * r[m] for r in sel], style, color=colours[est], label=f"{m} mean, {est}")
         ax.set_yscale("log")
         ax.set_xlabel(f"noise on {PARTS_LABEL[parts]} (%)")
         ax.set_ylabel("error (10⁻²)")

@@ -74,7 +74,9 @@ def summarise(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[st
     for key, items in groups.items():
         entry: dict[str, Any] = dict(zip(keys, key, strict=True))
         entry["trials"] = len(items)
-        for m in (*METRICS, "models", "coverage"):
+        for m in (*METRICS, "models", "coverage", "N_error_median"):
+            if m not in items[0]:
+                continue
             values = np.array([float(i[m]) for i in items])
             entry[m] = float(np.mean(values))
             entry[f"{m}_std"] = float(np.std(values))
@@ -92,8 +94,8 @@ def run_benchmark(trials: int = 100, *, jobs: int = 1, settings: TrialSettings |
     """Table I, Fig. 3 and the closed form against the non-convex estimator."""
     settings = settings or TrialSettings()
     result = BenchmarkResult(settings=asdict(settings), trials=trials, jobs=jobs)
-    for part, fn, keys in (("table1", table1_trial, ("nc", "method", "regressors")),
-                           ("noise", noise_trial, ("noise_parts", "noise", "method", "regressors"))):
+    for part, fn, keys in (("table1", table1_trial, ("estimator", "nc", "method", "regressors")),
+                           ("noise", noise_trial, ("estimator", "noise_parts", "noise", "method", "regressors"))):
         if part not in parts:
             continue
         t0 = time.perf_counter()

@@ -8,8 +8,9 @@ process ran them or in which order. Protocol (fixed before any figure was looked
   each at 50 Hz, dealt out to the Nc orientations; noise-free unless Fig. 3);
 - split: ``max(1, round(0.1 Nc))`` orientations drawn at random for testing (Nc = 8: 7
   train + 1 test, as in the paper), the rest for training;
-- constraints: the closed form (``estimate_constraint``) on each training demonstration's
-  observed u; its ns_ũ and Ñ feed LWCPL (projectors Ñ) and LWCCL (1-D projections of
+- constraints: the closed form (``estimate_constraint``, the paper's) and, side by side, the
+  other ``estimators`` (``auto`` by default: :mod:`lwcpl_cli.constraint_models`) on each
+  training demonstration's observed u; its ns_ũ and Ñ feed LWCPL (projectors Ñ) and LWCCL (1-D projections of
   ns_ũ); DPL regresses the raw u;
 - receptive fields: fitted once per (trial, Nc) on the training states and shared by all
   methods ("we use the same field placement"), at most ``max_models`` models;
@@ -53,6 +54,9 @@ class TrialSettings:
     noise_parts: tuple[str, ...] = ("both", "null")
     configs: int = 25
     points: int = 150
+    # constraint estimators scored side by side: the paper's closed form and any of
+    # lwcpl_cli.constraint_models.MODELS (auto, surface)
+    estimators: tuple[str, ...] = ("closed-form", "auto")
 
 
 def trial_seed(seed: int, trial: int, tag: int) -> int:
@@ -83,13 +87,17 @@ class Training:
     radius: Array
 
 
-def training_data(robot: Robot, ds: Dataset, names: list[str]) -> Training:
+def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = "closed-form") -> Training:
+    from lwcpl_cli.constraint_models import estimate
     from lwcpl_cli.constraints import estimate_constraint
 
     parts: dict[str, list[Array]] = {k: [] for k in ("q", "u", "ns", "N", "centre", "radius")}
     for name in names:
         d = ds.demo(name)
-        est = estimate_constraint(robot, d.q, d.u, check=False, name=name)  # the diagnostics are not scored
+        if estimator == "closed-form":  # the paper's: the diagnostics are not scored
+            est = estimate_constraint(robot, d.q, d.u, check=False, name=name)
+        else:
+            est = estimate(robot, d.q, d.u, model=estimator, circle_normal=d.circle.normal if d.circle else None, name=name)
         k = d.q.shape[0]
         assert d.circle is not None
         for key, value in (("q", d.q), ("u", d.u), ("ns", est.ns_u), ("N", est.N),
@@ -142,9 +150,10 @@ def table1_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
         truth = simulate_protocol(robot, cfg, seed)
         ds = observe(truth, 0.0, seed)
         train_names, test_names = split_orientations(list(truth.demos), np.random.default_rng(seed))
-        train = training_data(robot, ds, train_names)
-        for row in score(robot, train, test_truth(truth, test_names), METHODS, REGRESSORS, settings, seed):
-            rows.append({"trial": trial, "nc": nc, **row})
+        for estimator in settings.estimators:
+            train = training_data(robot, ds, train_names, estimator)
+            for row in score(robot, train, test_truth(truth, test_names), METHODS, REGRESSORS, settings, seed):
+                rows.append({"trial": trial, "nc": nc, "estimator": estimator, **row})
     return rows
 
 
@@ -164,7 +173,21 @@ def noise_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
     for parts in settings.noise_parts:
         for level in settings.noise_levels:
             ds = observe(truth, level, seed, noise_model=settings.noise_model, noise_parts=parts)
-            train = training_data(robot, ds, train_names)
-            for row in score(robot, train, test, ("lwcpl",), settings.noise_regressors, settings, seed):
-                rows.append({"trial": trial, "noise_parts": parts, "noise": level, **row})
+            for estimator in settings.estimators:
+                train = training_data(robot, ds, train_names, estimator)
+                err = float(np.median([np.abs(train.N[i] - truth_n).max() for i, truth_n in
+                                       _truth_n(truth, train_names, train)]))
+                for row in score(robot, train, test, ("lwcpl",), settings.noise_regressors, settings, seed):
+                    rows.append({"trial": trial, "noise_parts": parts, "noise": level, "estimator": estimator,
+                                 "N_error_median": err, **row})
     return rows
+
+
+def _truth_n(truth: Truth, names: list[str], train: Training) -> list[tuple[slice, Array]]:
+    """(rows of ``train``, true Ñ) per training demonstration, in the order they were stacked."""
+    out, start = [], 0
+    for name in names:
+        d = truth.demos[name]
+        out.append((slice(start, start + d.n_samples), d.N))
+        start += d.n_samples
+    return out

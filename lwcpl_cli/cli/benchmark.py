@@ -22,6 +22,7 @@ def benchmark(
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for benchmark.md, benchmark.json and fig3.png.")] = None,
     max_models: Annotated[int, typer.Option("--max-models", help="Cap on receptive fields per fit.")] = 50,
     sizes: Annotated[str, typer.Option("--sizes", help="closed-form: data sizes K, comma-separated.")] = "150,450,1500,3750",
+    estimators: Annotated[str, typer.Option("--estimators", help="Constraint estimators scored side by side in Table I and Fig. 3, comma-separated: closed-form, auto, surface.")] = "closed-form,auto",
     seed: common.Seed = 0,
     force: common.Force = False,
     json_out: common.Json = False,
@@ -47,8 +48,14 @@ def benchmark(
         ks = tuple(int(s) for s in sizes.split(","))
     except ValueError:
         raise UsageError(f"--sizes expects comma-separated integers, got {sizes!r}") from None
+    from lwcpl_cli.constraint_models import MODELS
+
+    chosen_est = tuple(e.strip() for e in estimators.split(",") if e.strip())
+    bad = [e for e in chosen_est if e not in MODELS]
+    if bad or not chosen_est:
+        raise UsageError(f"unknown --estimators {', '.join(bad) or estimators!r}; expected some of {', '.join(MODELS)}")
     files = _outputs(out, force)
-    settings = TrialSettings(seed=seed, max_models=max_models)
+    settings = TrialSettings(seed=seed, max_models=max_models, estimators=chosen_est)
     with Progress(disable=common.state.quiet or json_out, console=common.stderr, transient=True) as bar:
         tasks = {p: bar.add_task(p, total=trials) for p in chosen if p != "closed-form"}
         result = run_benchmark(trials, jobs=jobs, settings=settings, parts=chosen, sizes=ks,

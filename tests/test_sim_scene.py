@@ -213,15 +213,17 @@ def test_tool_path_grows_and_the_force_arrow_is_at_the_contact(run: dict) -> Non
 
 
 def test_video_frames_and_size(run: dict) -> None:
-    import imageio.v3 as iio
+    from PIL import Image, ImageSequence
 
-    frames = iio.imread(run["gif"], index=None)
-    assert frames.shape[:3] == (10, 120, 160)  # 1 s at 10 fps: t = 0, 0.1, …, 0.9
-    assert frames.std() > 10  # a picture, not a blank frame
+    with Image.open(run["gif"]) as im:
+        frames = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(im)]
+        assert im.info["duration"] == 100 and im.info["loop"] == 0
+    assert len(frames) == 10 and frames[0].shape == (120, 160, 3)  # 1 s at 10 fps: t = 0, 0.1, …, 0.9
+    assert np.std(frames[-1]) > 10  # a picture, not a blank frame
 
 
 def test_mp4_video_frames_and_size(robot: object, tmp_path: Path) -> None:
-    import imageio.v2 as iio2
+    import imageio_ffmpeg
 
     from lwcpl_cli.sim.run import SimulationConfig, simulate
     from lwcpl_cli.sim.video import VideoOptions, write_video
@@ -229,19 +231,23 @@ def test_mp4_video_frames_and_size(robot: object, tmp_path: Path) -> None:
     surface = make_surface("flat", [0.62, 0.0, 0.2])
     result = simulate(robot, None, SimulationConfig(surface=surface, duration=0.5))  # type: ignore[arg-type]
     out = write_video(tmp_path / "v.mp4", result, robot, VideoOptions(fps=12, width=128, height=96))
-    reader = iio2.get_reader(out)
-    assert reader.count_frames() == 6 and reader.get_meta_data()["size"] == (128, 96)
+    reader = imageio_ffmpeg.read_frames(str(out))
+    meta = next(reader)
+    frames = [np.frombuffer(f, np.uint8).reshape(96, 128, 3) for f in reader]
+    assert len(frames) == 6 and tuple(meta["size"]) == (128, 96) and meta["fps"] == 12  # t = 0, 1/12, …, 5/12
+    assert meta["codec"].startswith("h264") and np.std(frames[-1]) > 10
     assert [p.name for p in tmp_path.iterdir()] == ["v.mp4"]
 
 
-def test_video_without_imageio_fails_with_an_install_hint(policy: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_mp4_without_the_video_extra_fails_with_an_install_hint(policy: Path, tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     import importlib.util
 
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name.startswith("imageio") else real(name, *a))
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "imageio_ffmpeg" else real(name, *a))
     r = _cli("simulate", policy, "--duration", "0.5", "--video", tmp_path / "v.mp4", "--mcap", tmp_path / "v.mcap")
     assert r.exit_code == 2
-    assert r.output.strip().splitlines() == ["lwcpl: error: --video needs imageio and imageio-ffmpeg, not installed: "
+    assert r.output.strip().splitlines() == ["lwcpl: error: --video MP4 needs imageio-ffmpeg, not installed: "
                                              "pip install 'lwcpl[video]'"]
     assert list(tmp_path.iterdir()) == []
 

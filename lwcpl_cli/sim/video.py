@@ -2,15 +2,15 @@
 
 After the run, the recorded joint positions are replayed frame by frame in a fresh PyBullet
 DIRECT client with the same robot, sponge and surface, and rendered by PyBullet's TINY
-renderer (``getCameraImage``); the tool path is left behind as orange dots (12.5 a second of
-contact, whatever the frame rate) and a line of text gives the time, the normal force and
-the alignment error. The camera looks at the circle centre from 50° above the surface and
+renderer (``getCameraImage``). The tool path so far (25 points a second of contact, 1 mm
+above the surface) is drawn over each frame where the depth buffer shows nothing in front of
+it, and a line of text gives the time, the normal force and the alignment error. The camera looks at the circle centre from 50° above the surface and
 110° round from the base-to-centre direction (beside the arm, which hides the pad from
 behind and from above), with the surface normal up.
 
-Writing needs the optional extra ``video`` (``pip install 'lwcpl[video]'``): imageio (GIF,
-through Pillow) and imageio-ffmpeg (MP4, H.264, with its own ffmpeg binary). The file
-appears atomically, like every lwcpl output.
+MP4 (H.264) is written by imageio-ffmpeg, which ships its own ffmpeg binary: the optional
+extra ``video`` (``pip install 'lwcpl[video]'``); GIF by Pillow (installed with matplotlib),
+frames quantised by its fast octree. The file appears atomically, like every lwcpl output.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ INSTALL_HINT = "pip install 'lwcpl[video]'"
 SURFACE_RGBA = (0.62, 0.70, 0.80, 1.0)
 TRAIL_RGBA = (1.0, 0.45, 0.0, 1.0)
 CAMERA_ELEVATION, CAMERA_AZIMUTH = 50.0, 110.0  # degrees above the surface, from the base-to-target direction
-TRAIL_HZ = 12.5  # dots a second of the tool path, whatever the frame rate
+TRAIL_HZ = 25.0  # points a second of the drawn tool path, whatever the frame rate
 
 
 @dataclass(frozen=True)
@@ -68,8 +68,8 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def _missing(suffix: str) -> list[str]:
-    need = ["imageio"] + (["imageio_ffmpeg"] if suffix == ".mp4" else [])
-    return [m.replace("_", "-") for m in need if importlib.util.find_spec(m) is None]
+    need = {".mp4": ("imageio_ffmpeg", "imageio-ffmpeg"), ".gif": ("PIL", "Pillow")}[suffix]
+    return [] if importlib.util.find_spec(need[0]) is not None else [need[1]]
 
 
 def video_available(suffix: str) -> bool:
@@ -85,7 +85,7 @@ def check_video(path: str | os.PathLike[str], opts: VideoOptions | None = None) 
     (opts or VideoOptions()).check()
     missing = _missing(suffix)
     if missing:
-        raise UsageError(f"--video needs {' and '.join(missing)}, not installed: {INSTALL_HINT}")
+        raise UsageError(f"--video {suffix[1:].upper()} needs {' and '.join(missing)}, not installed: {INSTALL_HINT}")
 
 
 def frame_indices(t: Array, fps: float) -> NDArray[np.intp]:
@@ -111,6 +111,9 @@ def camera(surface: Any, target: Array, distance: float, lift: float = 0.0) -> t
     return target + distance * look, target, n
 
 
+NEAR, FAR = 0.02, 5.0  # m, camera clipping planes
+
+
 def render_frames(robot: Any, result: Any, opts: VideoOptions) -> Iterator[NDArray[np.uint8]]:
     """(height, width, 3) RGB frames of ``result`` (a SimulationResult of ``robot``)."""
     from lwcpl_cli.sim.metrics import alignment_error_deg
@@ -119,38 +122,64 @@ def render_frames(robot: Any, result: Any, opts: VideoOptions) -> Iterator[NDArr
     target = result.centre if np.all(np.isfinite(result.centre)) else result.surface.apex
     eye, look_at, up = camera(result.surface, target, opts.distance, lift=0.04)
     align = alignment_error_deg(result.rotation, result.position, result.surface)
+    trail = frame_indices(result.t, TRAIL_HZ)
+    trail = trail[result.contact[trail]]
+    # on the surface (1 mm above it), not where the pressed pad puts the tool point
+    pts = result.position[trail]
+    pts = pts - (result.surface.distance(pts) - 0.001)[:, None] * result.surface.normals_at(pts)
     with World(robot, result.surface, dt=result.config.dt, sponge=result.config.sponge) as world:
         pb, c = world.pb, world.client
         pb.changeVisualShape(world.surface_body, -1, rgbaColor=SURFACE_RGBA, physicsClientId=c)
         view = pb.computeViewMatrix(list(map(float, eye)), list(map(float, look_at)), list(map(float, up)), physicsClientId=c)
-        proj = pb.computeProjectionMatrixFOV(45.0, opts.width / opts.height, 0.02, 5.0, physicsClientId=c)
-        dot = pb.createVisualShape(pb.GEOM_SPHERE, radius=0.0025, rgbaColor=TRAIL_RGBA, physicsClientId=c)
-        trail = frame_indices(result.t, TRAIL_HZ)
-        trail = trail[result.contact[trail]]
-        # on the surface, not where the pressed pad puts the tool point
-        dots = result.position[trail] - (result.surface.distance(result.position[trail]) - 0.001)[:, None] \
-            * result.surface.normals_at(result.position[trail])
-        shown = 0
+        proj = pb.computeProjectionMatrixFOV(45.0, opts.width / opts.height, NEAR, FAR, physicsClientId=c)
+        pix, depth = _project(pts, view, proj, opts.width, opts.height)
         for k in frame_indices(result.t, opts.fps):
             world.reset(result.q[k])
-            while opts.trail and shown < len(trail) and trail[shown] <= k:
-                pb.createMultiBody(0.0, -1, dot, list(map(float, dots[shown])), physicsClientId=c)
-                shown += 1
             img = pb.getCameraImage(opts.width, opts.height, view, proj, renderer=pb.ER_TINY_RENDERER,
                                     flags=pb.ER_NO_SEGMENTATION_MASK, physicsClientId=c)
             rgb = np.reshape(np.asarray(img[2], dtype=np.uint8), (opts.height, opts.width, 4))[:, :, :3]
-            if opts.caption:
-                rgb = _caption(rgb, f"t {result.t[k]:4.1f} s   f_z {result.wrench[k, 2]:5.2f} N   align {align[k]:4.2f} deg")
+            shown = int(np.searchsorted(trail, k, side="right"))
+            if (opts.trail and shown > 1) or opts.caption:
+                zbuf = np.reshape(np.asarray(img[3], dtype=float), (opts.height, opts.width))
+                caption = f"t {result.t[k]:4.1f} s   f_z {result.wrench[k, 2]:5.2f} N   align {align[k]:4.2f} deg"
+                rgb = _overlay(rgb, pix[:shown] if opts.trail else pix[:0], depth[:shown], zbuf,
+                               caption if opts.caption else "")
             yield np.ascontiguousarray(rgb)
 
 
-def _caption(rgb: NDArray[np.uint8], text: str) -> NDArray[np.uint8]:
+def _linear_depth(z: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Distance along the view axis (m) of a depth-buffer value in [0, 1]."""
+    return FAR * NEAR / (FAR - (FAR - NEAR) * z)
+
+
+def _project(points: Array, view: Any, proj: Any, width: int, height: int) -> tuple[Array, Array]:
+    """Pixel coordinates (K, 2) and view depth (K,) m of world points, PyBullet's camera matrices."""
+    v = np.asarray(view, float).reshape(4, 4).T  # PyBullet's matrices are column-major
+    p = np.asarray(proj, float).reshape(4, 4).T
+    clip = (p @ v @ np.c_[points, np.ones(len(points))].T).T
+    ndc = clip[:, :3] / clip[:, 3:4]
+    pix = np.c_[(ndc[:, 0] + 1) / 2 * width, (1 - ndc[:, 1]) / 2 * height]
+    return pix, _linear_depth((ndc[:, 2] + 1) / 2)
+
+
+def _overlay(rgb: NDArray[np.uint8], pix: Array, depth: Array, zbuf: Array, caption: str) -> NDArray[np.uint8]:
+    """Draw the tool path where nothing hides it (depth test, 5 mm) and the caption line."""
     from PIL import Image, ImageDraw
 
     im = Image.fromarray(rgb)
     draw = ImageDraw.Draw(im)
-    draw.rectangle((0, 0, im.width, 14), fill=(255, 255, 255))
-    draw.text((4, 2), text, fill=(20, 20, 20))
+    if len(pix) > 1:
+        h, w = zbuf.shape
+        ij = np.round(pix).astype(int)
+        inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+        seen = np.zeros(len(pix), dtype=bool)
+        seen[inside] = depth[inside] <= _linear_depth(zbuf[ij[inside, 1], ij[inside, 0]]) + 0.005
+        colour = tuple(int(255 * c) for c in TRAIL_RGBA[:3])
+        for a in np.flatnonzero(seen[:-1] & seen[1:]):
+            draw.line([tuple(pix[a]), tuple(pix[a + 1])], fill=colour, width=2)
+    if caption:
+        draw.rectangle((0, 0, im.width, 14), fill=(255, 255, 255))
+        draw.text((4, 2), caption, fill=(20, 20, 20))
     return np.asarray(im)
 
 
@@ -188,8 +217,11 @@ def _write_mp4(tmp: Path, frames: Iterator[NDArray[np.uint8]], opts: VideoOption
 
 
 def _write_gif(tmp: Path, frames: Iterator[NDArray[np.uint8]], opts: VideoOptions) -> None:
-    import imageio.v3 as iio
+    from PIL import Image
 
-    with iio.imopen(tmp, "w", extension=".gif", plugin="pillow") as f:
-        for frame in frames:
-            f.write(frame, duration=int(round(1000.0 / opts.fps)), loop=0)
+    # Pillow's own RGB → palette conversion took 0.65 s for 64 frames of 240×180, the fast
+    # octree quantiser 0.10 s, and the file is half the size
+    quantised = (Image.fromarray(f).quantize(colors=256, method=Image.Quantize.FASTOCTREE) for f in frames)
+    first = next(quantised)
+    first.save(tmp, format="GIF", save_all=True, append_images=quantised, duration=int(round(1000.0 / opts.fps)),
+               loop=0, optimize=False)

@@ -53,7 +53,7 @@ def simulate(
     output: Annotated[Path | None, typer.Option("--output", "-o", help="Simulation artifact (HDF5) to write.")] = None,
     mcap: Annotated[Path | None, typer.Option("--mcap", help="MCAP of the run (JointState, WrenchStamped, PoseStamped).")] = None,
     plot: Annotated[Path | None, typer.Option("--plot", help="PNG: tool path, normal force, alignment error.")] = None,
-    video: Annotated[Path | None, typer.Option("--video", help="Video of the replay, .mp4 or .gif (CPU renderer; needs the 'video' extra: pip install 'lwcpl[video]').")] = None,
+    video: Annotated[Path | None, typer.Option("--video", help="Video of the replay, .mp4 or .gif (CPU renderer, no display; .mp4 needs the 'video' extra: pip install 'lwcpl[video]').")] = None,
     video_fps: Annotated[float, typer.Option("--video-fps", help="Video frames per simulated second.")] = 15.0,
     video_size: Annotated[str, typer.Option("--video-size", help="Video frame size WIDTHxHEIGHT, even numbers.")] = "320x240",
     check: Annotated[bool, typer.Option("--check", help="Gate on the issue's figures: contact ≥ 99.5 %, alignment ≤ 1°, force ±5 %, radius ±10 %.")] = False,

@@ -157,6 +157,14 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
             os.replace(f, out / f.name)
         res.files = {k: out / v.name for k, v in res.files.items()}
         return res
+    except OSError as exc:  # the report, its plots or report.json on a full disk
+        from lwcpl_cli.artifacts.hdf5 import _write_error
+
+        err = _write_error(out, exc)
+        if err is None:
+            raise
+        err.message = f"{err.message.replace('; nothing was written', '')}; nothing was written to {out}"
+        raise err from exc
     except BaseException as exc:
         left = "" if not created else " (and removed the folder it created)"
         if isinstance(exc, LwcplError):

@@ -14,5 +14,6 @@ Notation (paper eqs. 38-39, SIM_NOTES.md):
 Modules: :mod:`.surfaces` (flat, cylinder, sphere), :mod:`.world` (PyBullet),
 :mod:`.controller` (eqs. 38-39), :mod:`.policies` (learned and stand-in null-space policies),
 :mod:`.tool` (per-step kinematics, start pose), :mod:`.run` (the loop), :mod:`.metrics`,
-:mod:`.recording` (MCAP), :mod:`.plot`, :mod:`.replay` (what `lwcpl simulate` calls).
+:mod:`.recording` (the MCAP, a Foxglove scene built by :mod:`.scene`), :mod:`.video` (``--video``),
+:mod:`.plot`, :mod:`.replay` (what `lwcpl simulate` calls).
 """

@@ -29,9 +29,7 @@ from threadpoolctl import threadpool_limits
 from lwcpl_cli.constraints import (
     ConstraintEstimate,
     RankDiagnosis,
-    check_samples,
     estimate_constraint,
-    left_singular_vectors,
     null_space_projectors,
     split_with,
     task_inliers,
@@ -102,15 +100,15 @@ def estimate(
     if rank not in (None, 0, 3) and model == "surface":
         raise UsageError(f"--model surface fits the flat task's 3 constraints; --rank {rank} needs --model closed-form")
     states = states if states is not None else tool_states(robot, q)
-    cf = estimate_constraint(robot, q, u, rank=rank if rank else None, phi_b=phi_b, method=method, states=states,
-                             trim=trim, name=name)
+    phi_a, phi_b_val = constraint_regressors(states, q, phi_b)
+    only_cf = model == "closed-form" or rank not in (None, 0, 3)
+    cf = estimate_constraint(robot, q, u, rank=rank if rank else None, phi_b=phi_b, method=method, trim=trim,
+                             name=name, regressors=(phi_a, phi_b_val), split=only_cf)
     cf.model = "closed-form"
     if rank == 0:
         return no_constraint(cf, u, "--rank 0 was given")
-    if model == "closed-form" or (rank not in (None, 3)):
+    if only_cf:
         return _with_choice(cf, "closed-form", "--model closed-form" if model == "closed-form" else f"--rank {rank}")
-    phi_a, phi_b_val = constraint_regressors(states, q, phi_b)
-    check_samples(q, u, phi_a.shape[1] + phi_b_val.shape[1], name)
     h_rows = h_columns(phi_a, u, phi_b_val)
     starts = [s for s in (normal_from_w_a(cf.W), states.z_axis.mean(axis=0), circle_normal) if s is not None]
     with threadpool_limits(1, user_api="blas"):
@@ -141,10 +139,18 @@ def estimate(
             f"the data do not follow the flat-surface model (eq. 25): its held-out residual is {ratio:.3g}× the closed "
             "form's; keeping the closed form (a curved surface or another task?)"
         )
-        return _with_choice(cf, "closed-form", f"surface model's held-out residual {ratio:.3g}× the closed form's", checks)
+        kept = _split(cf, phi_a, phi_b_val, u)
+        return _with_choice(kept, "closed-form", f"surface model's held-out residual {ratio:.3g}× the closed form's", checks)
     est = surface_estimate(surf, phi_a, phi_b_val, u, cf.diagnosis, cf.W)
     why = "held-out residual " + ("n/a" if ratio is None else f"{ratio:.3g}× the closed form's")
     return _with_choice(est, "surface", f"{why}; {surf.reason}", checks)
+
+
+def _split(cf: ConstraintEstimate, phi_a: Array, phi_b: Array, u: Array) -> ConstraintEstimate:
+    """The closed form's split of u, computed once it is kept."""
+    est = split_with(cf.W, phi_a, phi_b, u, cf.diagnosis)
+    est.inlier, est.model = cf.inlier, cf.model
+    return est
 
 
 def _with_choice(est: ConstraintEstimate, model: str, reason: str, checks: dict[str, Any] | None = None) -> ConstraintEstimate:
@@ -175,14 +181,16 @@ def fit_surface(h_rows: Array, phi_a: Array, trim: float, starts: list[Array]) -
     fits: dict[str, SurfaceFit] = {}
     inliers: dict[str, Array] = {}
     full0 = fit_family(r_all, k, "full", weights)
+    leave_out = _leave_one_block_out(h_rows) if trim > 0 else []
     for family in FAMILIES:
         first = full0 if family == "full" else fit_family(r_all, k, family, weights, [*starts, full0.normal])
-        keep = _trim(h_rows, first, family, weights, trim)
+        keep = _trim(h_rows, first, family, weights, trim, leave_out)
         fits[family] = first if keep.all() else fit_family(r_factor(h_rows[keep]), int(keep.sum()), family, weights,
                                                            [first.normal, *starts], grid=0)
         inliers[family] = keep
     common = inliers["restricted"] & inliers["full"]
-    held_out = {f: _halves(h_rows[common], phi_a[common], fits[f], weights) for f in FAMILIES}
+    halves = _half_factors(h_rows[common])
+    held_out = {f: _halves(h_rows[common], phi_a[common], fits[f], weights, halves) for f in FAMILIES}
     stable = [f for f in FAMILIES if fits[f].stable]
     if stable:
         chosen = min(stable, key=lambda f: held_out[f])
@@ -196,15 +204,34 @@ def fit_surface(h_rows: Array, phi_a: Array, trim: float, starts: list[Array]) -
     keep = inliers[chosen]
     pos = -h_rows[keep, 9:12]  # t_T (the Φ_b columns of H hold −Φ_b)
     offset = float(np.median(pos @ fit.normal))
-    r_keep = r_factor(h_rows[keep])
+    r_keep = r_all if keep.all() else r_factor(h_rows[keep])
     return SurfaceEstimate(fit, fits, offset, family_contrast(r_keep, weights, chosen, fit.normal), reason, keep)
+
+
+def _leave_one_block_out(h_rows: Array, blocks: int = 8) -> list[Array]:
+    """R of the samples without each of ``blocks`` contiguous blocks, from the blocks' own R
+    (a QR of 7 stacked w × w factors instead of one of 7/8 of the samples)."""
+    k, w = h_rows.shape
+    if k < 16 * w:
+        return []
+    parts = [r_factor(h_rows[idx]) for idx in np.array_split(np.arange(k), blocks)]
+    return [r_factor(np.vstack([p for i, p in enumerate(parts) if i != j])) for j in range(blocks)]
+
+
+def _half_factors(h_rows: Array) -> tuple[Array, Array, Array] | None:
+    """(mask of the first half, R of each) for two interleaved halves of 16 blocks."""
+    k, w = h_rows.shape
+    if k < 4 * w:
+        return None
+    half = _blocks(k) % 2 == 0
+    return half, r_factor(h_rows[half]), r_factor(h_rows[~half])
 
 
 def _sample_residuals(h_rows: Array, fit: SurfaceFit, weights: Array) -> Array:
     return np.linalg.norm(h_rows @ (fit.W * weights[:, None]).T, axis=1)
 
 
-def _trim(h_rows: Array, fit: SurfaceFit, family: str, weights: Array, trim: float) -> Array:
+def _trim(h_rows: Array, fit: SurfaceFit, family: str, weights: Array, trim: float, leave_out: list[Array]) -> Array:
     """Task outliers of the most robust of the fits to all samples and to all but one of 8
     blocks (least median residual), as the closed form does; at most ``trim``."""
     k, w = h_rows.shape
@@ -212,31 +239,29 @@ def _trim(h_rows: Array, fit: SurfaceFit, family: str, weights: Array, trim: flo
     if trim <= 0:
         return keep
     candidates = [fit]
-    if k >= 16 * w:
-        block = (np.arange(k) * 8) // k
-        for j in range(8):
-            rest = block != j
-            candidates.append(fit_family(r_factor(h_rows[rest]), int(rest.sum()), family, weights, [fit.normal], grid=0))
+    for r in leave_out:
+        candidates.append(fit_family(r, k - k // 8, family, weights, [fit.normal], grid=0))
     best = min(candidates, key=lambda c: float(np.median(_sample_residuals(h_rows, c, weights))))
     keep = task_inliers(h_rows, best.W * weights[:, None], trim)
     return keep if keep.sum() >= w else np.ones(k, dtype=bool)
 
 
-def _halves(h_rows: Array, phi_a: Array, fit: SurfaceFit, weights: Array, probes: int = 100) -> float:
+def _halves(h_rows: Array, phi_a: Array, fit: SurfaceFit, weights: Array,
+            halves: tuple[Array, Array, Array] | None, probes: int = 100) -> float:
     """Fit ``fit``'s family to two interleaved halves: store the angle between their normals
     and their largest ΔÑ on ``fit``; return the held-out residual (each half's fit on the
     other half, summed squares, row-weighted)."""
-    k, w = h_rows.shape
-    if k < 4 * w:
+    if halves is None:
         return np.inf
-    half = _blocks(k) % 2 == 0
-    folds = [fit_family(r_factor(h_rows[rows]), int(rows.sum()), fit.family, weights, [fit.normal])
-             for rows in (half, ~half)]
+    k = h_rows.shape[0]
+    half, r_a, r_b = halves
+    folds = [fit_family(r, int(rows.sum()), fit.family, weights, [fit.normal]) for r, rows in ((r_a, half), (r_b, ~half))]
     probe = np.linspace(0, k - 1, min(probes, k)).astype(int)
     proj = [null_space_projectors(surface_a(phi_a[probe], f.normal)) for f in folds]
     fit.halves_deg = angle_deg(folds[0].normal, folds[1].normal)
     fit.halves_dN = float(np.abs(proj[0] - proj[1]).max())
-    return sum(float(np.sum(_sample_residuals(h_rows[~rows], f, weights) ** 2)) for f, rows in zip(folds, (half, ~half)))
+    # each fold's rows on the other half: ‖W R_other‖ = ‖W H_otherᵀ‖
+    return sum(float(np.sum(((f.W * weights[:, None]) @ r.T) ** 2)) for f, r in zip(folds, (r_b, r_a)))
 
 
 def surface_a(phi_a: Array, n: Array) -> Array:
@@ -285,14 +310,15 @@ def cv_ratio(h_rows: Array, surf: SurfaceEstimate, cf: ConstraintEstimate) -> fl
     if k < 4 * w:
         return None
     half = _blocks(k) % 2 == 0
-    weights = row_weights(r_factor(h))
+    factors = {True: r_factor(h[half]), False: r_factor(h[~half])}
+    weights = row_weights(r_factor(np.vstack(list(factors.values()))))
     err = {"surface": 0.0, "closed-form": 0.0}
-    for train, test in ((half, ~half), (~half, half)):
-        ut = left_singular_vectors(h[train])[1]
-        W_cf = ut[ut.shape[0] - s :]
-        W_s = fit_family(r_factor(h[train]), int(train.sum()), surf.family, weights, [surf.normal], grid=0).W
-        err["closed-form"] += float(np.sum((h[test] @ _action_rows(W_cf).T) ** 2))
-        err["surface"] += float(np.sum((h[test] @ _action_rows(W_s).T) ** 2))
+    for side in (True, False):
+        r_train, r_test = factors[side], factors[not side]
+        W_cf = np.linalg.svd(r_train)[2][-s:]  # the closed form's last s right singular vectors
+        W_s = fit_family(r_train, int((half == side).sum()), surf.family, weights, [surf.normal], grid=0).W
+        err["closed-form"] += float(np.sum((_action_rows(W_cf) @ r_test.T) ** 2))
+        err["surface"] += float(np.sum((_action_rows(W_s) @ r_test.T) ** 2))
     if err["closed-form"] <= 0:
         return 1.0 if err["surface"] <= 0 else float("inf")
     return float(np.sqrt(err["surface"] / err["closed-form"]))

@@ -201,7 +201,7 @@ def null_space_projectors(a: Array, damping: float = 1e-15) -> Array:
     lam = damping * np.einsum("kss->k", gram) / s + 1e-30
     gram = gram + lam[:, None, None] * np.eye(s)
     inv = _small_inverse(gram)
-    return np.eye(n) - np.einsum("ksi,kst,ktj->kij", a, inv, a, optimize=True)
+    return np.eye(n) - np.swapaxes(a, 1, 2) @ (inv @ a)  # batched matmul: BLAS-free, no einsum path search
 
 
 def _small_inverse(g: Array) -> Array:
@@ -234,8 +234,14 @@ def estimate_constraint(
     trim: float = 0.05,
     check: bool = True,
     name: str = "demonstration",
+    regressors: tuple[Array, Array] | None = None,
+    split: bool = True,
 ) -> ConstraintEstimate:
     """Closed-form constraint estimate of one demonstration (q, u: shape (K, n)).
+
+    ``regressors``: Φ_A (K, 9, n) and Φ_b (K, w_b) when the caller has them already.
+    ``split=False`` returns W̃ and its diagnosis only (A, b, N and the split empty, K = 0):
+    for a caller that may not keep this estimate (:func:`lwcpl_cli.constraint_models.estimate`).
 
     ``trim`` is the largest fraction of samples that may be dropped as outliers of the task
     (0 keeps every sample); the split is still computed for every sample. ``check`` runs the
@@ -248,8 +254,10 @@ def estimate_constraint(
         raise EstimationError(f"{name}: q has {q.shape[1]} joints, the robot {robot.name} has {robot.nq}")
     if rank is not None and not 1 <= rank < robot.nq:
         raise UsageError(f"--rank must be between 1 and {robot.nq - 1} (s < n), got {rank}")
-    states = states if states is not None else tool_states(robot, q)
-    phi_a, phi_b_val = constraint_regressors(states, q, phi_b)
+    if regressors is None:
+        states = states if states is not None else tool_states(robot, q)
+        regressors = constraint_regressors(states, q, phi_b)
+    phi_a, phi_b_val = regressors
     w = phi_a.shape[1] + phi_b_val.shape[1]
     check_samples(q, u, w, name)
     h_rows = h_columns(phi_a, u, phi_b_val)
@@ -264,7 +272,13 @@ def estimate_constraint(
         stability = split_half_stability(h_rows[used], phi_a[used], diag.s_used, "svd") if check else None
     if check:  # W̃'s rows are right singular vectors: orthonormal
         diag = judge_stability(diag, stability, float(np.linalg.svd(W[:, : phi_a.shape[1]], compute_uv=False)[-1]))
-    est = split_with(W, phi_a, phi_b_val, u, diag)
+    if not split:
+        w_a, n = phi_a.shape[1], u.shape[1]
+        W = np.linalg.qr(W.T)[0].T
+        est = ConstraintEstimate(W=W, w_a=w_a, diagnosis=diag, A=np.zeros((0, W.shape[0], n)), b=np.zeros((0, W.shape[0])),
+                                 N=np.zeros((0, n, n)), ns_u=np.zeros((0, n)), ts_u=np.zeros((0, n)))
+    else:
+        est = split_with(W, phi_a, phi_b_val, u, diag)
     est.inlier = used
     return est
 

@@ -116,9 +116,11 @@ class RestrictedProblem:
         self.weights = weights
 
     def _parts(self, n: Array) -> tuple[Array, Array, Array]:
-        y = np.einsum("rwi,...i->...rw", self.gp, n)
-        a = np.einsum("rwi,...i->...rw", self.bp, n)
-        beta = np.einsum("...rw,...rw->...r", a, y) / np.maximum(np.einsum("...rw,...rw->...r", a, a), 1e-300)
+        if n.ndim == 1:  # the hot path of the polish: plain matrix-vector products
+            y, a = self.gp @ n, self.bp @ n
+        else:
+            y, a = np.moveaxis(self.gp @ n.T, -1, 0), np.moveaxis(self.bp @ n.T, -1, 0)
+        beta = (a * y).sum(axis=-1) / np.maximum((a * a).sum(axis=-1), 1e-300)
         return y, a, beta
 
     def residual(self, n: Array) -> Array:

@@ -2,7 +2,13 @@
 
 The tool frame is the tip frame moved by ``tool_offset`` (metres, in tip axes); it is part
 of the model and recorded in every artifact so that a policy is only replayed on the robot
-it was learned on.
+it was learned on. Named robots: the KUKA iiwa of pybullet_data and the 6- and 7-DOF arms
+of example-robot-data (:func:`known_robots`), each reduced to its arm joints. A URDF given
+with ``urdf`` is reduced to the joints on the chain from its root to the tip frame; every
+other joint (fingers, jaws, a torso, a head, wheels) is locked at its neutral value and
+listed in ``Robot.locked_joints``. Default tool offset: 0.10 m along the tip's z axis for
+named robots (the sponge holder on the flange), 0 for a URDF (the tip frame the user names
+is the tool point).
 """
 
 from __future__ import annotations
@@ -18,7 +24,8 @@ from numpy.typing import NDArray
 
 from lwcpl_cli.errors import UsageError
 
-DEFAULT_TOOL_OFFSET = (0.0, 0.0, 0.10)
+DEFAULT_TOOL_OFFSET = (0.0, 0.0, 0.10)  # named robots
+URDF_TOOL_OFFSET = (0.0, 0.0, 0.0)  # --urdf: the tip frame is the tool point
 TOOL_FRAME = "lwcpl_tool"
 
 
@@ -46,15 +53,23 @@ class RobotSpec:
 
 
 def known_robots() -> dict[str, RobotSpec]:
+    """The named robots: the iiwa of pybullet_data and the arms of example-robot-data."""
     erd = _example_robot_data()
-    panda_joints = tuple(f"panda_joint{i}" for i in range(1, 8))
+
+    def erd_spec(name: str, rel: str, tip: str, joints: tuple[str, ...] | None = None) -> RobotSpec:
+        return RobotSpec(name, erd / rel, tip, joints, ref=f"example-robot-data/{rel}")
+
     return {
         "iiwa": RobotSpec("iiwa", _pybullet_data() / "kuka_iiwa" / "model.urdf", "lbr_iiwa_link_7",
                           ref="pybullet_data/kuka_iiwa/model.urdf"),
-        "panda": RobotSpec(
-            "panda", erd / "panda_description" / "urdf" / "panda.urdf", "panda_link8", panda_joints,
-            ref="example-robot-data/panda_description/urdf/panda.urdf",
-        ),
+        "panda": erd_spec("panda", "panda_description/urdf/panda.urdf", "panda_link8", tuple(f"panda_joint{i}" for i in range(1, 8))),
+        "kinova": erd_spec("kinova", "kinova_description/robots/kinova.urdf", "j2s6s200_end_effector",
+                           tuple(f"j2s6s200_joint_{i}" for i in range(1, 7))),
+        "tiago": erd_spec("tiago", "tiago_description/robots/tiago_no_hand.urdf", "arm_tool_link", tuple(f"arm_{i}_joint" for i in range(1, 8))),
+        "ur5": erd_spec("ur5", "ur_description/urdf/ur5_robot.urdf", "tool0"),
+        "ur10": erd_spec("ur10", "ur_description/urdf/ur10_robot.urdf", "tool0"),
+        "xarm7": erd_spec("xarm7", "xarm_description/urdf/xarm7.urdf", "link_eef"),
+        "z1": erd_spec("z1", "z1_description/urdf/z1.urdf", "link06", tuple(f"joint{i}" for i in range(1, 7))),
     }
 
 
@@ -73,6 +88,13 @@ class Robot:
     lower: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
     upper: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
     urdf_ref: str = ""  # what artifacts record: package-relative for built-in robots, the path otherwise
+    locked_joints: tuple[str, ...] = ()  # joints of the URDF held at their neutral value
+
+    def summary(self) -> str:
+        """One line: name, joints, tip frame, tool offset, locked joints."""
+        off = ", ".join(f"{v:g}" for v in self.tool_offset)
+        locked = f"; locked: {', '.join(self.locked_joints)}" if self.locked_joints else ""
+        return f"robot {self.name}: {self.nq} joints ({', '.join(self.joint_names)}), tip frame {self.tip_frame}, tool offset ({off}) m{locked}"
 
     @property
     def nq(self) -> int:
@@ -103,9 +125,13 @@ def load_robot(
     *,
     urdf: str | os.PathLike[str] | None = None,
     tip_frame: str | None = None,
-    tool_offset: tuple[float, float, float] | NDArray[np.float64] = DEFAULT_TOOL_OFFSET,
+    tool_offset: tuple[float, float, float] | NDArray[np.float64] | None = None,
 ) -> Robot:
-    """Load a robot by name (``iiwa``, ``panda``) or from ``urdf`` + ``tip_frame``."""
+    """Load a robot by name (see :func:`known_robots`) or from ``urdf`` + ``tip_frame``.
+
+    tool_offset : metres in tip axes; None for the default (0.10 m along z for named robots,
+    0 for a URDF).
+    """
     import pinocchio as pin
 
     spec = _resolve_spec(name, urdf, tip_frame)
@@ -115,7 +141,16 @@ def load_robot(
         model = pin.buildModelFromUrdf(str(spec.urdf))
     except Exception as exc:  # pinocchio raises bare RuntimeError/ValueError on bad URDFs
         raise UsageError(f"cannot parse URDF {spec.urdf}: {exc}", path=str(spec.urdf)) from exc
+    if model.nq != model.nv:  # continuous joints are (cos, sin) pairs in pinocchio: read them as revolute
+        model = pin.buildModelFromXML(spec.urdf.read_text().replace('type="continuous"', 'type="revolute"'))
+    _check_tip(model, spec)
+    full = tuple(model.names[1:])
     model = _reduce_to_arm(pin, model, spec)
+    if model.nq != model.nv:
+        raise UsageError(f"{spec.urdf.name}: a joint on the chain to {spec.tip_frame} is multi-DOF "
+                         f"(nq {model.nq} ≠ nv {model.nv}); lwcpl needs revolute or prismatic joints")
+    if tool_offset is None:
+        tool_offset = URDF_TOOL_OFFSET if urdf is not None else DEFAULT_TOOL_OFFSET
     offset = np.asarray(tool_offset, dtype=float).reshape(3)
     frame_id = _add_tool_frame(pin, model, spec, offset)
     names = tuple(model.names[1:])
@@ -131,6 +166,7 @@ def load_robot(
         lower=np.array(model.lowerPositionLimit, dtype=float),
         upper=np.array(model.upperPositionLimit, dtype=float),
         urdf_ref=spec.ref or str(spec.urdf),
+        locked_joints=tuple(n for n in full if n not in names),
     )
 
 
@@ -147,10 +183,25 @@ def _resolve_spec(name: str | None, urdf: object, tip_frame: str | None) -> Robo
     return RobotSpec(spec.name, spec.urdf, tip_frame or spec.tip_frame, spec.arm_joints, spec.ref)
 
 
+def chain_joints(model: object, tip_frame: str) -> tuple[str, ...]:
+    """Joints from the root to ``tip_frame``'s parent joint, root first."""
+    j = model.frames[model.getFrameId(tip_frame)].parentJoint  # type: ignore[attr-defined]
+    chain = []
+    while j > 0:
+        chain.append(model.names[j])  # type: ignore[attr-defined]
+        j = model.parents[j]  # type: ignore[attr-defined]
+    return tuple(reversed(chain))
+
+
+def _check_tip(model: object, spec: RobotSpec) -> None:
+    if not model.existFrame(spec.tip_frame):  # type: ignore[attr-defined]
+        frames = [f.name for f in model.frames]  # type: ignore[attr-defined]
+        raise UsageError(f"tip frame {spec.tip_frame!r} not in {spec.urdf.name}; frames are {', '.join(frames)}")
+
+
 def _reduce_to_arm(pin: object, model: object, spec: RobotSpec) -> object:
-    if spec.arm_joints is None:
-        return model
-    lock = [model.getJointId(n) for n in model.names[1:] if n not in spec.arm_joints]  # type: ignore[attr-defined]
+    keep = spec.arm_joints if spec.arm_joints is not None else chain_joints(model, spec.tip_frame)
+    lock = [model.getJointId(n) for n in model.names[1:] if n not in keep]  # type: ignore[attr-defined]
     if not lock:
         return model
     q0 = pin.neutral(model)  # type: ignore[attr-defined]
@@ -158,9 +209,7 @@ def _reduce_to_arm(pin: object, model: object, spec: RobotSpec) -> object:
 
 
 def _add_tool_frame(pin: object, model: object, spec: RobotSpec, offset: NDArray[np.float64]) -> int:
-    if not model.existFrame(spec.tip_frame):  # type: ignore[attr-defined]
-        frames = [f.name for f in model.frames]  # type: ignore[attr-defined]
-        raise UsageError(f"tip frame {spec.tip_frame!r} not in {spec.urdf.name}; frames are {', '.join(frames)}")
+    _check_tip(model, spec)
     tip = model.getFrameId(spec.tip_frame)  # type: ignore[attr-defined]
     parent = model.frames[tip]  # type: ignore[attr-defined]
     placement = parent.placement * pin.SE3(np.eye(3), offset)  # type: ignore[attr-defined]

@@ -242,7 +242,7 @@ def test_urdf_with_tip_frame(tmp_path: Path) -> None:
     from lwcpl_cli.robots import known_robots
 
     urdf = known_robots()["panda"].urdf
-    log = demo_log(wrench=False)  # a URDF model keeps every joint, the fingers too
+    log = demo_log(wrench=False)  # a URDF model keeps the chain to the tip frame: the fingers are locked
     log.joint_names = tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_finger_joint1", "panda_finger_joint2")
     log.position = np.hstack([log.position, np.full((log.position.shape[0], 2), 0.02)])
     src = write_log(tmp_path / "p.mcap", log)
@@ -250,5 +250,5 @@ def test_urdf_with_tip_frame(tmp_path: Path) -> None:
     r = run("ingest", str(src), "-o", str(out), "--urdf", str(urdf), "--tip-frame", "panda_link8", "--no-crop", "--no-circle")
     assert r.exit_code == 0, r.output
     ds = read_dataset(out)
-    assert ds.robot["tip_frame"] == "panda_link8" and len(ds.joint_names) == 9
+    assert ds.robot["tip_frame"] == "panda_link8" and len(ds.joint_names) == 7
     one_line_error(run("ingest", str(src), "-o", str(out), "--force", "--urdf", str(urdf)), 2, "--tip-frame")

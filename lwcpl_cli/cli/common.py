@@ -44,7 +44,7 @@ Json = Annotated[bool, typer.Option("--json", help="Print results as JSON on std
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors.")]
 Verbose = Annotated[bool, typer.Option("--verbose", "-v", help="Print more detail.")]
 Seed = Annotated[int, typer.Option("--seed", help="Random seed; same inputs and seed give the same artifacts.")]
-Robot = Annotated[str, typer.Option("--robot", help="Robot model: iiwa or panda (or use --urdf).")]
+Robot = Annotated[str, typer.Option("--robot", help="Robot model: iiwa, panda, kinova, tiago, ur5, ur10, xarm7 or z1 (`lwcpl info --robots`), or use --urdf.")]
 Urdf = Annotated[str | None, typer.Option("--urdf", help="URDF of another robot (needs --tip-frame).")]
 TipFrame = Annotated[str | None, typer.Option("--tip-frame", help="Frame that carries the tool (with --urdf).")]
 ToolOffset = Annotated[float, typer.Option("--tool-offset", help="Tool point along the tip frame's z axis, metres.")]

@@ -1,4 +1,5 @@
-"""`lwcpl info LOG`: what a log holds (like `mcap info`, but it decodes, and reads rosbags)."""
+"""`lwcpl info LOG`: what a log holds (like `mcap info`, but it decodes, and reads rosbags);
+`lwcpl info --robots`: the named robot models."""
 
 from __future__ import annotations
 
@@ -10,19 +11,25 @@ import typer
 from rich.table import Table
 
 from lwcpl_cli.cli.common import Json, Quiet, Verbose, command, print_json, set_verbosity, state, stdout, warn
-from lwcpl_cli.errors import EXIT_DATA_LOSS
+from lwcpl_cli.errors import EXIT_DATA_LOSS, UsageError
 from lwcpl_cli.logs.summary import LogSummary, summarize
 
-LogArg = Annotated[Path, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or .db3.", show_default=False)]
+LogArg = Annotated[Path | None, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or .db3.", show_default=False)]
+Robots = Annotated[bool, typer.Option("--robots", help="List the named robots (--robot NAME): joints, tip frame, tool offset, URDF.")]
 
 
 @command
-def info(log: LogArg, json: Json = False, quiet: Quiet = False, verbose: Verbose = False) -> None:
+def info(log: LogArg = None, robots: Robots = False, json: Json = False, quiet: Quiet = False, verbose: Verbose = False) -> None:
     """Topics, types, encodings, counts, duration, rates and joint names of a log.
 
-    Example: lwcpl info sample_logs/wipe_01.mcap --json
+    Example: lwcpl info sample_logs/wipe_01.mcap --json   (or: lwcpl info --robots)
     """
     set_verbosity(quiet, verbose)
+    if robots:
+        _robots(json)
+        return
+    if log is None:
+        raise UsageError("missing argument LOG: lwcpl info needs a log (or --robots for the robot models)")
     summary = summarize(log)
     if json:
         print_json(summary.as_dict())
@@ -33,6 +40,22 @@ def info(log: LogArg, json: Json = False, quiet: Quiet = False, verbose: Verbose
     if summary.data_loss:
         warn(summary.data_loss)
         raise typer.Exit(EXIT_DATA_LOSS)
+
+
+def _robots(json: bool) -> None:
+    from lwcpl_cli.robots import known_robots, load_robot
+
+    models = [load_robot(name) for name in known_robots()]
+    rows = [{**r.describe(), "dof": r.nq, "locked_joints": list(r.locked_joints)} for r in models]
+    if json:
+        print_json({"robots": rows})
+        return
+    table = Table(show_edge=False)
+    for col in ("robot", "dof", "tip frame", "tool offset m", "joints", "locked"):
+        table.add_column(col, overflow="fold")
+    for r in models:
+        table.add_row(r.name, str(r.nq), r.tip_frame, ", ".join(f"{v:g}" for v in r.tool_offset), ", ".join(r.joint_names), ", ".join(r.locked_joints) or "-")
+    stdout.print(table)
 
 
 def _stamp(ns: int | None) -> str:

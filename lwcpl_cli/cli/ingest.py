@@ -17,7 +17,6 @@ from lwcpl_cli.cli.common import (
     Quiet,
     Robot,
     TipFrame,
-    ToolOffset,
     Urdf,
     Verbose,
     command,
@@ -48,7 +47,8 @@ def ingest(
     robot: Robot = "iiwa",
     urdf: Urdf = None,
     tip_frame: TipFrame = None,
-    tool_offset: ToolOffset = 0.10,
+    tool_offset: Annotated[float | None, typer.Option("--tool-offset", help="Tool point along the tip frame's z axis, metres (default: 0.10 for a named robot, 0 with --urdf).", show_default=False)] = None,
+    joint_map: Annotated[str | None, typer.Option("--joint-map", help="Rename log joints: old=new,... (a key may be a prefix: fr3_=panda_).", show_default=False)] = None,
     rate: Annotated[float | None, typer.Option("--rate", help="Uniform resampling rate, Hz (default: the log's own median rate, at most 100 Hz; above the log's rate it upsamples, with a warning; at least 10 Hz).", show_default=False)] = None,
     smooth: Annotated[float, typer.Option("--smooth", help="Savitzky–Golay window, seconds (0: none).")] = 0.15,
     contact_force: Annotated[float | None, typer.Option("--contact-force", help="Contact when f_z exceeds this, N (default: automatic).")] = None,
@@ -70,20 +70,23 @@ def ingest(
     """
     set_verbosity(quiet, verbose)
     out = check_output(output, force)
-    model = load_robot(None if urdf else robot, urdf=urdf, tip_frame=tip_frame, tool_offset=(0.0, 0.0, tool_offset))
+    model = load_robot(None if urdf else robot, urdf=urdf, tip_frame=tip_frame,
+                       tool_offset=None if tool_offset is None else (0.0, 0.0, tool_offset))
     opts = IngestOptions(
         joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
         rate_hz=rate, smooth_s=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
-        segments=segments, velocity=velocity, keep_going=keep_going,
+        segments=segments, velocity=velocity, keep_going=keep_going, joint_map=joint_map,
     ).check()
     with _progress() as bar:
         task = bar.add_task("reading", total=None)
         ds, report = ingest_logs(logs, model, opts, progress=lambda n, total: bar.update(task, completed=n, total=total or None))
     write_dataset(out, ds, force=force, provenance=provenance(inputs=[p for p in logs if p.is_file()]))
     if json:
-        print_json({"output": str(out), "demos": [d.as_dict() for d in report.demos], "failed": [f.as_dict() for f in report.failures]})
+        robot_json = {**model.describe(), "locked_joints": list(model.locked_joints)}
+        print_json({"output": str(out), "robot": robot_json, "demos": [d.as_dict() for d in report.demos], "failed": [f.as_dict() for f in report.failures]})
     elif not state.quiet:
         _print(report, out)
+        stdout.print(model.summary(), highlight=False)
     _warnings(report)
 
 

@@ -49,7 +49,7 @@ from lwcpl_cli.ingest.circle import fit_circle
 from lwcpl_cli.ingest.crop import Crop, contact_crops, force_contact, motion_contact, odd_window, speed
 from lwcpl_cli.ingest.errors import NoContact, NotCircular, RobotAtRest, TooSparse
 from lwcpl_cli.ingest.resample import CleanCounts, Resampled, StreamResampler, merge_intervals
-from lwcpl_cli.ingest.samples import JointSamples, WrenchSamples
+from lwcpl_cli.ingest.samples import JointMap, JointSamples, WrenchSamples
 from lwcpl_cli.ingest.segment import split_segments
 from lwcpl_cli.logs.errors import BadSamples, EmptyLog
 from lwcpl_cli.logs.reader import LogSource, open_log
@@ -93,6 +93,7 @@ class IngestOptions:
     segments: str = "all"
     velocity: str = "auto"
     keep_going: bool = False
+    joint_map: str | None = None  # --joint-map old=new,... (see JointMap)
 
     @property
     def windowed(self) -> bool:
@@ -111,6 +112,8 @@ class IngestOptions:
             raise UsageError(f"--segments {self.segments!r}: expected one of {', '.join(SEGMENTS)}")
         if self.velocity not in VELOCITIES:
             raise UsageError(f"--velocity {self.velocity!r}: expected one of {', '.join(VELOCITIES)}")
+        if self.joint_map is not None:
+            JointMap.parse(self.joint_map)
         return self
 
 
@@ -289,7 +292,9 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     window = int(opts.reorder_window_s * 1e9)
     header = opts.time_source == "header"
     velocity = StreamResampler(robot.nq, period, window, "velocities", gap_ns=gap) if opts.velocity != "positions" else None
-    joints = JointSamples(robot.joint_names, StreamResampler(robot.nq, period, window, "joint states", gap_ns=gap), use_header=header, velocity=velocity)
+    rename = JointMap.parse(opts.joint_map) if opts.joint_map else None
+    joints = JointSamples(robot.joint_names, StreamResampler(robot.nq, period, window, "joint states", gap_ns=gap),
+                          use_header=header, velocity=velocity, rename=rename)
     wrench = None
     if wt:
         w_gap = int(max(GAP_PERIODS * (message_period_ns(source, wt, lo, hi) or period), gap))
@@ -300,6 +305,8 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     if report.joint_messages == 0:
         raise EmptyLog(f"no joint-state messages on {jt} in the chosen time window", path=report.source)
     joints.check_names(robot.name, jt)
+    if rename is not None and rename.unused:
+        report.warnings.append(f"--joint-map: {', '.join(rename.unused)} matched no joint on {jt}")
     return _finish_streams(source, joints, wrench, report, period)
 
 

@@ -17,9 +17,46 @@ from numpy.typing import NDArray
 from lwcpl_cli.ingest.resample import StreamResampler
 from lwcpl_cli.logs.decoders import field as get
 from lwcpl_cli.logs.decoders import stamp_ns, wrench_part, wrench_values
+from lwcpl_cli.errors import UsageError
 from lwcpl_cli.logs.errors import JointMismatch
 
 BLOCK = 8192
+
+
+@dataclass
+class JointMap:
+    """``--joint-map``: log joint names → robot joint names.
+
+    ``old=new`` renames the joint ``old``; a key that is not a whole joint name of the log
+    acts as a prefix (``fr3_=panda_`` turns ``fr3_joint1`` into ``panda_joint1``); the longest
+    matching prefix wins. ``used`` records the keys that matched.
+    """
+
+    pairs: dict[str, str]
+    used: set[str] = field(default_factory=set)
+
+    @classmethod
+    def parse(cls, text: str) -> JointMap:
+        pairs: dict[str, str] = {}
+        for entry in (e.strip() for e in text.split(",")):
+            old, sep, new = entry.partition("=")
+            if not entry or not sep or not old.strip() or not new.strip():
+                raise UsageError(f"--joint-map {text!r}: expected old=new[,old=new...] (a key may be a prefix: fr3_=panda_), got {entry!r}")
+            pairs[old.strip()] = new.strip()
+        return cls(pairs)
+
+    def __call__(self, name: str) -> str:
+        if name in self.pairs:
+            self.used.add(name)
+            return self.pairs[name]
+        for old in sorted((k for k in self.pairs if name.startswith(k)), key=len, reverse=True)[:1]:
+            self.used.add(old)
+            return self.pairs[old] + name[len(old):]
+        return name
+
+    @property
+    def unused(self) -> list[str]:
+        return [k for k in self.pairs if k not in self.used]
 
 
 @dataclass
@@ -39,6 +76,7 @@ class JointSamples:
     resampler: StreamResampler
     use_header: bool = False
     velocity: StreamResampler | None = None  # also collect the messages' velocities (same grid)
+    rename: JointMap | None = None  # --joint-map, applied to the log's names
     block: int = BLOCK
     malformed: int = 0
     no_robot_joints: int = 0
@@ -78,7 +116,8 @@ class JointSamples:
         if len(self._t) >= self.block:
             self.flush()
 
-    def _new_map(self, names: tuple[str, ...]) -> int:
+    def _new_map(self, log_names: tuple[str, ...]) -> int:
+        names = tuple(map(self.rename, log_names)) if self.rename is not None else log_names
         src = [i for i, n in enumerate(names) if n in self._index]
         dst = [self._index[names[i]] for i in src]
         extra = tuple(n for n in names if n not in self._index)
@@ -86,8 +125,8 @@ class JointSamples:
         self.log_names.update(names)
         self.seen[dst] = True
         self._map_list.append(NameMap(np.asarray(src, dtype=np.intp), np.asarray(dst, dtype=np.intp), extra))
-        self._maps[names] = len(self._map_list) - 1
-        return self._maps[names]
+        self._maps[log_names] = len(self._map_list) - 1
+        return self._maps[log_names]
 
     def flush(self) -> None:
         if not self._t:
@@ -154,7 +193,8 @@ class JointSamples:
         got = ", ".join(sorted(self.log_names)) or "none"
         raise JointMismatch(
             f"joint names on {topic} do not match robot {robot_name}: missing {', '.join(missing)}; "
-            f"the log has {got}; choose the robot with --robot or --urdf"
+            f"the log has {got}; choose the robot with --robot or --urdf, or rename joints with --joint-map old=new "
+            "(a key may be a prefix: fr3_=panda_)"
         )
 
 

@@ -387,10 +387,10 @@ CASES: list[Case] = [
     Case("log-is-a-folder", lambda w, c: ["info", _folder(w / "folder")], 2, "folder"),
     Case("log-truncated-info", lambda w, c: ["info", cut(c.cp("logs/wipe_01.mcap", w), 0.6)], 3, "truncated"),
     Case("log-truncated-ingest-nothing-left", lambda w, c: ["ingest", cut(c.cp("logs/wipe_01.mcap", w), 0.1), "-o", w / "o.h5"], 2, "wipe_01.mcap"),
-    Case("all-nan-joints-with-wrench", with_files("nan_joints.mcap", tail=lambda w, c, f: ["ingest", f[0], "-o", w / "o.h5"]), 6, "nan_joints.mcap",
-         xfail="IndexError in lwcpl_cli/ingest/pipeline.py _aligned (the ingest engineer's file)"),
-    Case("log-zstd-chunk-flipped", lambda w, c: ["ingest", flip_middle(c.cp("logs/wipe_01.mcap", w)), "-o", w / "o.h5"], 3, "wipe_01.mcap",
-         xfail="item 2 (MCAP CRCs) belongs to the logs engineer"),
+    Case("all-nan-joints-with-wrench", with_files("nan_joints.mcap", tail=lambda w, c, f: ["ingest", f[0], "-o", w / "o.h5"]), 6, "nan_joints.mcap"),
+    # the synth logs hold one zstd chunk: info reads around it (exit 3), ingest finds no joint states left (exit 2)
+    Case("log-zstd-chunk-flipped-info", lambda w, c: ["info", flip_middle(c.cp("logs/wipe_01.mcap", w))], 3, "skipped the chunk at byte"),
+    Case("log-zstd-chunk-flipped-ingest", lambda w, c: ["ingest", flip_middle(c.cp("logs/wipe_01.mcap", w)), "-o", w / "o.h5"], 2, "does not decompress"),
 ]
 
 

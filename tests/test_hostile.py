@@ -652,3 +652,28 @@ def test_failed_pipeline_with_force_keeps_the_earlier_run(corpus: Corpus, tmp_pa
     after = snapshot(tmp_path)
     after.pop("t.h5")
     assert after == before
+
+
+# --------------------------------------------------------------------------- item 9: the option parser's own checks
+
+
+def test_a_typer_path_check_is_one_line_too(tmp_path: Path) -> None:
+    """Click's checks (here a Path that must exist) go through the one place that maps errors."""
+    import typer
+
+    from lwcpl_cli.cli import common
+
+    tiny = typer.Typer(cls=common.Group)
+
+    @tiny.command()
+    def read(log: Path = typer.Argument(..., exists=True, dir_okay=False)) -> None:  # noqa: B008
+        pass
+
+    @tiny.command()
+    def other() -> None:
+        pass
+
+    r = runner.invoke(tiny, ["read", str(tmp_path / "missing.mcap")])
+    check_error(r.exit_code, r.stdout, r.stderr, 2, "missing.mcap")
+    r = runner.invoke(tiny, ["read", str(tmp_path)])
+    check_error(r.exit_code, r.stdout, r.stderr, 2, "is a directory")

@@ -216,12 +216,16 @@ class Group(TyperGroup):
         except Interrupted as exc:  # outside a command's body (parsing, exiting)
             typer.echo(f"lwcpl: error: {exc}", err=True)
             code = exc.exit_code
+        except click.exceptions.NoArgsIsHelpError as exc:  # `lwcpl` alone: the help (already printed)
+            if exc.format_message().strip():
+                typer.echo(exc.format_message(), err=True)
+            code = EXIT_USAGE
         except click.exceptions.UsageError as exc:
             code = _usage_line(exc)
         except click.exceptions.ClickException as exc:  # FileError and friends
             typer.echo(f"lwcpl: error: {_one_line(exc.format_message())}", err=True)
             code = EXIT_USAGE
-        except click.exceptions.Abort:
+        except typer.Abort:
             typer.echo("lwcpl: error: interrupted by SIGINT", err=True)
             code = EXIT_SIGINT
         else:

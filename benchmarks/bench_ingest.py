@@ -21,6 +21,13 @@ Measured here (2 shared cores, 2026-12-12), ``--size-mb 1024``: 1024.8 MB, 15.68
 raw decode 46,753 msgs/s; ingest 37,308 msgs/s (80 % of raw decode); peak RSS 440 MB
 (167 MB of it imports: numpy, scipy, pinocchio, mcap, rosbags), 784,000 samples at 100 Hz.
 Default 50 MB: ≈ 80 % of raw decode, ≈ 200 MB peak, under a minute.
+
+CRC checks (on by default, ``lwcpl_cli.logs.mcap_source.VALIDATE_CRCS``): both raw decodes
+(``validate_crcs`` on / off) and both ingests run interleaved, ``--repeat`` times, best kept.
+Measured 2026-12-16, busy machine (load ≈ 4 on 2 cores), default 50 MB, ``--repeat 3``: raw
+decode 35,361 msgs/s with CRCs validated; ingest 32,935 msgs/s with CRC checks, 32,287
+without (93 % / 91 % of that raw decode; 88 % in an earlier ``--repeat 2`` run); the CRC
+work alone 0.16 s (``zlib.crc32`` over 178 MB of decompressed chunks), 0.7 % of the ingest.
 """
 
 from __future__ import annotations
@@ -90,24 +97,58 @@ def write_big_log(path: Path, size_mb: float, rate_hz: float, compression: str) 
     return n_msgs
 
 
-def raw_decode(path: Path) -> tuple[int, float]:
+def raw_decode(path: Path, validate_crcs: bool = True) -> tuple[int, float]:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     t = time.perf_counter()
     n = 0
     with open(path, "rb") as fh:
-        for _ in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        for _ in make_reader(fh, validate_crcs=validate_crcs, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             n += 1
     return n, time.perf_counter() - t
 
 
-def _child(path: str) -> None:
+def crc_seconds(path: Path) -> tuple[float, int]:
+    """Seconds zlib.crc32 takes over the decompressed records of every chunk, and their bytes."""
+    import zlib
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import make_reader
+    from mcap.records import Chunk
+    from mcap.stream_reader import get_chunk_data_stream
+
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        datas = []
+        total, nbytes = 0.0, 0
+        for ci in summary.chunk_indexes if summary else []:
+            fh.seek(ci.chunk_start_offset + 9)
+            stream, _ = get_chunk_data_stream(Chunk.read(ReadDataStream(fh)))
+            datas.append(stream.read(ci.uncompressed_size))
+            nbytes += len(datas[-1])
+            if len(datas) >= 64:
+                t = time.perf_counter()
+                for d in datas:
+                    zlib.crc32(d)
+                total += time.perf_counter() - t
+                datas = []
+        t = time.perf_counter()
+        for d in datas:
+            zlib.crc32(d)
+        return total + time.perf_counter() - t, nbytes
+
+
+def _child(path: str, crc: bool = True) -> None:
     """Run one ingest, as ``lwcpl ingest`` does (dataset written), in this fresh process."""
     from lwcpl_cli.artifacts.dataset import write_dataset
     from lwcpl_cli.artifacts.hdf5 import provenance
     from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+    from lwcpl_cli.logs import mcap_source
     from lwcpl_cli.robots import load_robot
+
+    mcap_source.VALIDATE_CRCS = crc
 
     robot = load_robot("iiwa")
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -132,10 +173,12 @@ def main() -> None:
     ap.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
     ap.add_argument("--log", type=Path, help="use this log instead of generating one")
     ap.add_argument("--keep", action="store_true", help="keep the generated log")
+    ap.add_argument("--repeat", type=int, default=1, help="run every measurement this many times and keep the best")
     ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--child-no-crc", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        _child(args.child)
+        _child(args.child, crc=not args.child_no_crc)
         return
     tmp = Path(tempfile.mkdtemp(prefix="lwcpl-bench-"))
     path = args.log or tmp / "big.mcap"
@@ -144,15 +187,35 @@ def main() -> None:
             t = time.perf_counter()
             n = write_big_log(path, args.size_mb, args.rate, args.compression)
             print(f"wrote {path}: {path.stat().st_size / 1e6:.1f} MB, {n} messages in {time.perf_counter() - t:.1f} s")
-        n_raw, t_raw = raw_decode(path)
-        print(f"raw mcap decode      : {n_raw} msgs in {t_raw:6.1f} s = {n_raw / t_raw:9.0f} msgs/s")
-        out = subprocess.run([sys.executable, __file__, "--child", str(path)], capture_output=True, text=True, check=True)
-        fig = json.loads(out.stdout.strip().splitlines()[-1])
-        rate = fig["messages"] / fig["seconds"]
-        print(f"lwcpl ingest         : {fig['messages']} msgs in {fig['seconds']:6.1f} s = {rate:9.0f} msgs/s "
-              f"({100 * rate / (n_raw / t_raw):.0f} % of raw decode)")
+        # CRC checks on and off are interleaved run by run, so that a busy machine slows both alike
+        raw_runs: dict[bool, list[tuple[int, float]]] = {True: [], False: []}
+        child_runs: dict[bool, list[dict]] = {True: [], False: []}
+        for _ in range(args.repeat):
+            for crc in (True, False):
+                raw_runs[crc].append(raw_decode(path, crc))
+            for crc in (True, False):
+                cmd = [sys.executable, __file__, "--child", str(path)] + ([] if crc else ["--child-no-crc"])
+                out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+                child_runs[crc].append(json.loads(out.stdout.strip().splitlines()[-1]))
+        raw = {}
+        for crc in (True, False):
+            n_raw, t_raw = min(raw_runs[crc], key=lambda r: r[1])
+            raw[crc] = n_raw / t_raw
+            print(f"raw mcap decode, CRCs {'checked' if crc else 'ignored'} : {n_raw} msgs in {t_raw:6.1f} s = {raw[crc]:9.0f} msgs/s")
+        figs = {}
+        for crc in (True, False):
+            fig = figs[crc] = min(child_runs[crc], key=lambda f: f["seconds"])
+            rate = fig["messages"] / fig["seconds"]
+            print(f"lwcpl ingest, CRCs {'checked' if crc else 'ignored'}    : {fig['messages']} msgs in {fig['seconds']:6.1f} s = {rate:9.0f} msgs/s "
+                  f"({100 * rate / raw[True]:.0f} % of the raw decode with CRCs checked, {100 * rate / raw[False]:.0f} % of it without)")
+        secs, nbytes = crc_seconds(path)
+        print(f"CRC work alone       : {secs:.2f} s of zlib.crc32 over the {nbytes / 1e6:.0f} MB of decompressed chunk records, "
+              f"{100 * secs / figs[True]['seconds']:.1f} % of the ingest with CRCs checked")
+        on, off = (figs[c]["messages"] / figs[c]["seconds"] for c in (True, False))
+        print(f"CRC checks cost      : ingest at {100 * on / off:.0f} % of its speed without them")
+        fig = figs[True]
         print(f"peak memory (ingest) : {fig['peak_rss_mb']:.0f} MB max RSS ({fig['rss_after_imports_mb']:.0f} MB after imports), "
-              f"{fig['samples']} samples kept at 100 Hz, circle radius {fig['radius_mm']:.1f} mm")
+              f"{fig['samples']} samples kept, circle radius {fig['radius_mm']:.1f} mm")
     finally:
         if not args.keep and args.log is None:
             path.unlink(missing_ok=True)

@@ -677,3 +677,15 @@ def test_a_typer_path_check_is_one_line_too(tmp_path: Path) -> None:
     check_error(r.exit_code, r.stdout, r.stderr, 2, "missing.mcap")
     r = runner.invoke(tiny, ["read", str(tmp_path)])
     check_error(r.exit_code, r.stdout, r.stderr, 2, "is a directory")
+
+
+def test_an_ignored_sigint_stays_ignored_during_a_write(corpus: Corpus, tmp_path: Path) -> None:
+    """A background job (`lwcpl ... &` in a script) ignores SIGINT: the write must not stop on one."""
+    ds = corpus.cp("ds.h5", tmp_path)
+
+    def ignore_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    r = _lwcpl(["estimate-constraints", ds, "-o", tmp_path / "o.h5", "-q"], signal_at=("SIGINT", 2), preexec=ignore_sigint)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds.h5", "o.h5"]

@@ -189,7 +189,7 @@ def _one_line(text: str) -> str:
 @contextlib.contextmanager
 def _sigterm_raises() -> Iterator[None]:
     """While a command runs, SIGTERM raises Interrupted (so ``finally`` blocks clean up)."""
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGTERM) is signal.SIG_IGN:
         yield
         return
 

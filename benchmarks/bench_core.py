@@ -31,12 +31,15 @@ from lwcpl_cli.policy import LocallyWeightedPolicy, ReceptiveFields, fit_recepti
 from lwcpl_cli.robots import load_robot  # noqa: E402
 
 
+CLOCK = time.perf_counter
+
+
 def best(fn, repeat):
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(CLOCK() - t0)
     return min(times)
 
 
@@ -45,7 +48,10 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=24000)
     ap.add_argument("--models", type=int, default=100)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--cpu", action="store_true", help="time with the process's CPU clock (a busy machine)")
     args = ap.parse_args()
+    global CLOCK
+    CLOCK = time.process_time if args.cpu else time.perf_counter
     import pinocchio as pin
 
     robot = load_robot("iiwa")

@@ -2,9 +2,9 @@
 
 - ``closed-form``: the paper's SVD of H (:func:`lwcpl_cli.constraints.estimate_constraint`).
 - ``surface``: eq. 25 fitted directly (:mod:`lwcpl_cli.surface_model`), the b family chosen by
-  split-half agreement: among the families whose two interleaved halves give normals within
-  1°, the one with the lower residual (``full`` when it is stable: the families are nested);
-  with the same outlier trimming as the closed form.
+  two-fold cross-validation over interleaved halves (the family whose fit to one half predicts
+  the other half better), with the same outlier trimming as the closed form; the halves also
+  give the ground-truth-free check (the angle between their normals, their ΔÑ).
 - ``auto`` (default): both, then the one whose constraint rows predict held-out samples
   better (two-fold cross-validation over interleaved halves, rows scaled so that their Φ_A
   parts are orthonormal, i.e. the residual A u − b in the units of the actions). The
@@ -42,7 +42,6 @@ from lwcpl_cli.surface_model import (
     FAMILIES,
     SurfaceEstimate,
     SurfaceFit,
-    HALVES_DEG,
     angle_deg,
     family_contrast,
     fit_family,
@@ -65,6 +64,11 @@ CLEARLY_WORSE = 3.0
 FREE_CONTRAST = 0.5
 FREE_GAP = 2.5
 _BLOCKS = 16
+#: grid points (besides the whole-data normal) each half's fit starts from: 0, a local check
+#: of the whole-data optimum (the whole-data fit itself is multi-start); with grid starts,
+#: half the data often finds another basin where all the data do not (measured: most of the
+#: false alarms at 15-20 % protocol noise)
+HALVES_GRID = 0
 
 
 def check_model(model: str) -> str:
@@ -191,15 +195,16 @@ def fit_surface(h_rows: Array, phi_a: Array, trim: float, starts: list[Array]) -
     common = inliers["restricted"] & inliers["full"]
     halves = _half_factors(h_rows[common])
     held_out = {f: _halves(h_rows[common], phi_a[common], fits[f], weights, halves) for f in FAMILIES}
-    stable = [f for f in FAMILIES if fits[f].stable]
-    if stable:
-        chosen = min(stable, key=lambda f: held_out[f])
-        reason = (f"b family {chosen}: its halves agree on the normal to {fits[chosen].halves_deg:.2g}°"
-                  + (f" and its held-out residual is the lower of {', '.join(stable)}" if len(stable) > 1 else ""))
-    else:
-        # neither is determined: eq. 25's own task, the one with the least freedom for the noise
-        chosen = "restricted"
-        reason = f"b family restricted: no family's halves agree within {HALVES_DEG:g}°"
+    for f in FAMILIES:
+        fits[f].held_out = held_out[f]
+    # the family whose fits to one half predict the other half best: by orders of magnitude on
+    # the data measured (benchmarks/bench_estimators.py), where an F-test or the in-sample
+    # residual picks the wrong one under heteroscedastic noise
+    chosen = min(FAMILIES, key=lambda f: (held_out[f], f != "restricted"))
+    other = next(f for f in FAMILIES if f != chosen)
+    agree = fits[chosen].halves_deg
+    reason = (f"b family {chosen}: held-out residual {held_out[chosen]:.3g} against {held_out[other]:.3g} ({other})"
+              + ("" if agree is None else f"; its halves agree on the normal to {agree:.2g}°"))
     fit = fits[chosen]
     keep = inliers[chosen]
     pos = -h_rows[keep, 9:12]  # t_T (the Φ_b columns of H hold −Φ_b)
@@ -255,7 +260,8 @@ def _halves(h_rows: Array, phi_a: Array, fit: SurfaceFit, weights: Array,
         return np.inf
     k = h_rows.shape[0]
     half, r_a, r_b = halves
-    folds = [fit_family(r, int(rows.sum()), fit.family, weights, [fit.normal]) for r, rows in ((r_a, half), (r_b, ~half))]
+    folds = [fit_family(r, int(rows.sum()), fit.family, weights, [fit.normal], grid=HALVES_GRID)
+             for r, rows in ((r_a, half), (r_b, ~half))]
     probe = np.linspace(0, k - 1, min(probes, k)).astype(int)
     proj = [null_space_projectors(surface_a(phi_a[probe], f.normal)) for f in folds]
     fit.halves_deg = angle_deg(folds[0].normal, folds[1].normal)

@@ -56,6 +56,7 @@ class SurfaceFit:
     W: Array  # (3, w) in the closed form's layout (W H_k = A u_k − b_k)
     halves_deg: float | None = None  # angle between the normals of two interleaved halves
     halves_dN: float | None = None  # largest |Ñ_a − Ñ_b| of those halves at probe samples
+    held_out: float | None = None  # two-fold held-out residual (row-weighted sum of squares)
 
     @property
     def stable(self) -> bool:
@@ -132,6 +133,141 @@ class RestrictedProblem:
         return np.sum(self.residual(n) ** 2, axis=(-2, -1))
 
     def coefficients(self, n: Array) -> Array:
+        """(3, 2): b_r = coef_r · [e_r(n), 1] with e = [n·t_T, n·x_T, n·y_T]."""
+        _, _, beta = self._parts(n)
+        y = np.einsum("rwi,i->rw", self.g, n)
+        a = np.einsum("rwi,i->rw", self.b, n)
+        const = (y - beta[:, None] * a) @ self.c_hat / max(self.c_norm, 1e-300)
+        return -np.stack([beta, const], axis=1)  # R holds −Φ_b
+
+
+def full_cost(r: Array, weights: Array, n: Array) -> Array:
+    """The full family's residual at unit normals n (..., 3)."""
+    return np.einsum("...i,ij,...j->...", n, full_form(r, weights), n)
+
+
+def family_contrast(r: Array, weights: Array, family: str, n: Array) -> float:
+    """√(cost at n / median cost over the hemisphere): ≪ 1 when the normal n explains the
+    motion far better than a typical direction; ≈ 1 for free motion."""
+    grid = fibonacci_hemisphere()
+    cost = full_cost if family == "full" else (lambda r_, w_, m: RestrictedProblem(r_, w_).cost(m))
+    at, typical = float(cost(r, weights, n)), float(np.median(cost(r, weights, grid)))
+    return float(np.sqrt(max(at, 0.0) / max(typical, 1e-300)))
+
+
+def full_form(r: Array, weights: Array) -> Array:
+    """The full family's residual as nᵀ M n: M (3, 3)."""
+    q, _ = np.linalg.qr(r[:, _W_A:])
+    m = np.zeros((3, 3))
+    for i in range(3):
+        g = r[:, 3 * i : 3 * i + 3]
+        g = g - q @ (q.T @ g)
+        m += weights[i] ** 2 * g.T @ g
+    return m
+
+
+def _canonical(n: Array) -> Array:
+    n = n / np.linalg.norm(n)
+    return n if n[np.argmax(np.abs(n))] > 0 else -n
+
+
+def fibonacci_hemisphere(count: int = _GRID) -> Array:
+    """``count`` nearly uniform unit vectors with z ≥ 0 (n and −n give the same A up to sign), (count, 3)."""
+    i = np.arange(count) + 0.5
+    z = 1.0 - i / count
+    phi = np.pi * (1.0 + 5**0.5) * i
+    rho = np.sqrt(1.0 - z**2)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+
+
+def _cross(a: Array, b: Array) -> Array:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _tangent(n: Array) -> tuple[Array, Array]:
+    """Two unit vectors spanning the plane orthogonal to the unit vector n."""
+    e1 = _cross(n, np.eye(3)[int(np.argmin(np.abs(n)))])
+    e1 /= np.sqrt(e1 @ e1)
+    return e1, _cross(n, e1)
+
+
+def _polish(problem: RestrictedProblem, n0: Array, iterations: int = 60) -> tuple[Array, float]:
+    """Levenberg-Marquardt on the sphere from n0: each step in the tangent plane of the current
+    n, the Jacobian by forward differences in one batched evaluation (a MINPACK call per
+    start costs 30× more in Python overhead for this 2-parameter problem)."""
+    n = np.asarray(n0, float) / np.linalg.norm(n0)
+    res = problem.residual(n).ravel()
+    cost, lam, h = float(res @ res), 1e-3, 1e-7
+    for _ in range(iterations):
+        e1, e2 = _tangent(n)
+        probe = n + h * np.stack([e1, e2])
+        jac = (problem.residual(probe / np.linalg.norm(probe, axis=1, keepdims=True)).reshape(2, -1) - res) / h
+        grad, hess = jac @ res, jac @ jac.T
+        while True:
+            step = np.linalg.solve(hess + lam * np.diag(np.diag(hess) + 1e-300), -grad)
+            trial = n + step[0] * e1 + step[1] * e2
+            trial /= np.linalg.norm(trial)
+            res_t = problem.residual(trial).ravel()
+            cost_t = float(res_t @ res_t)
+            if cost_t <= cost or lam > 1e12:
+                break
+            lam *= 10.0
+        if cost_t > cost:
+            break
+        converged = np.linalg.norm(step) < 1e-14 or cost - cost_t <= 1e-15 * cost
+        n, res, cost, lam = trial, res_t, cost_t, max(lam / 10.0, 1e-12)
+        if converged:
+            break
+    return n, cost
+
+
+def fit_full(r: Array, weights: Array) -> Array:
+    """The full family's normal: the eigenvector of nᵀ M n's smallest eigenvalue."""
+    _, vec = np.linalg.eigh(full_form(r, weights))
+    return _canonical(vec[:, 0])
+
+
+def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int = 3) -> Array:
+    """The restricted family's normal from the given starts and the best ``grid`` points of a
+    coarse grid on the hemisphere (0: the starts alone).
+
+    A start within ``_SAME_DEG`` of a normal already reached is not polished again, and a grid
+    point only when its cost is within ``_GRID_MARGIN`` of the best so far (another basin that
+    could be deeper): on clear data one polish, on ambiguous data every basin.
+    """
+    problem = RestrictedProblem(r, weights)
+    best, best_cost = None, np.inf
+    reached: list[Array] = []
+
+    def polish(c: Array) -> None:
+        nonlocal best, best_cost
+        c = c / np.linalg.norm(c)
+        if any(angle_deg(c, m) < _SAME_DEG for m in reached):
+            return
+        n, value = _polish(problem, c)
+        reached.append(n)
+        if value < best_cost:
+            best, best_cost = n, value
+
+    for s in starts:
+        polish(np.asarray(s, float))
+    if grid:
+        points = fibonacci_hemisphere()
+        cost = problem.cost(points)
+        for i in np.argsort(cost)[:grid]:
+            if best is None or cost[i] <= _GRID_MARGIN * best_cost:
+                polish(points[i])
+    assert best is not None
+    return _canonical(best)
+
+
+#: starts closer than this to a normal already reached are not polished again, degrees
+_SAME_DEG = 2.0
+#: a grid point is polished when its cost is at most this many times the best polished cost
+_GRID_MARGIN = 3.0
+
+
+def coefficients(self, n: Array) -> Array:
         """(3, 2): b_r = coef_r · [e_r(n), 1] with e = [n·t_T, n·x_T, n·y_T]."""
         _, _, beta = self._parts(n)
         y = np.einsum("rwi,i->rw", self.g, n)

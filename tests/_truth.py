@@ -60,12 +60,14 @@ def true_policy(states, q, centre, radius, omega=2.0, k_r=2.0, q0=HOME, k_p=0.5)
 
 
 def surface_demo(robot, roll, pitch, rng, n_traj=3, steps=150, dt=0.02, kp=5.0, spread=0.25, radius=0.05,
-                 distance_normal=None):
+                 distance_normal=None, sphere_radius=None):
     """One flat surface through the home tool point, tilted by roll/pitch.
 
     ``distance_normal`` (3,): keep the tool's distance along this direction instead of the
     surface normal (a task of the closed form's family that is not eq. 25's: the tool is
-    aligned with one normal and slides on a plane of another).
+    aligned with one normal and slides on a plane of another). ``sphere_radius`` (m): a
+    sphere touching that plane at the home tool point instead of the plane (a curved surface:
+    the normal follows the tool, n = (t_T − c)/‖t_T − c‖, e = [‖t_T − c‖ − R, n·x_T, n·y_T]).
     """
     home = tool_states(robot, HOME[None])
     normal = rot_rp(roll, pitch) @ np.array([0.0, 0.0, 1.0])
@@ -80,8 +82,18 @@ def surface_demo(robot, roll, pitch, rng, n_traj=3, steps=150, dt=0.02, kp=5.0, 
         x, y = st.rotation[:, :, 0], st.rotation[:, :, 1]
         dx = np.cross(jw, x[:, :, None], axis=1)
         dy = np.cross(jw, y[:, :, None], axis=1)
-        a = np.stack([dist_n @ jv, normal @ dx, normal @ dy], axis=1)
-        e = np.stack([(st.position - point) @ dist_n, x @ normal, y @ normal], axis=1)
+        if sphere_radius is None:
+            a = np.stack([dist_n @ jv, normal @ dx, normal @ dy], axis=1)
+            e = np.stack([(st.position - point) @ dist_n, x @ normal, y @ normal], axis=1)
+        else:
+            rel = st.position - (point - sphere_radius * normal)
+            rho = np.linalg.norm(rel, axis=1)
+            n_k = rel / rho[:, None]
+            dn = (np.eye(3) - n_k[:, :, None] * n_k[:, None, :]) @ jv / rho[:, None, None]  # ∂n/∂q
+            a = np.stack([np.einsum("ki,kin->kn", n_k, jv),
+                          np.einsum("ki,kin->kn", n_k, dx) + np.einsum("ki,kin->kn", x, dn),
+                          np.einsum("ki,kin->kn", n_k, dy) + np.einsum("ki,kin->kn", y, dn)], axis=1)
+            e = np.stack([rho - sphere_radius, np.sum(x * n_k, axis=1), np.sum(y * n_k, axis=1)], axis=1)
         b = -kp * e
         ap = _pinv(a)
         n_proj = np.eye(7) - ap @ a

@@ -282,6 +282,33 @@ def test_a_failing_output_removes_the_ones_written_before(robot: object, tmp_pat
     assert list(tmp_path.iterdir()) == []
 
 
+def test_tf_tree_is_the_urdf_tree_for_a_reduced_model() -> None:
+    """The Panda's locked fingers (pinocchio's reduced model) hang from panda_hand, as in its URDF."""
+    import xml.etree.ElementTree as ET
+
+    from lwcpl_cli.kinematics import tool_states
+    from lwcpl_cli.sim.scene import edge_transforms, tf_edges
+
+    panda = load_robot("panda")
+    edges = tf_edges(panda)
+    urdf = {j.find("child").get("link"): j.find("parent").get("link") for j in ET.parse(panda.urdf).iter("joint")}
+    for e in edges:
+        assert e.parent == (panda.tip_frame if e.child == "lwcpl_tool" else urdf.get(e.child, "world")), e
+    assert {e.child for e in edges if not e.per_step} >= {"panda_link0", "panda_leftfinger", "panda_rightfinger"}
+    q = np.random.default_rng(1).uniform(panda.lower, panda.upper, (4, panda.nq))
+    rel, tree = edge_transforms(panda, q, edges), {e.child: (e.parent, i) for i, e in enumerate(edges)}
+    want = tool_states(panda, q)
+    for k in range(len(q)):
+        frame, pose = "lwcpl_tool", np.eye(4)
+        while frame != "world":
+            parent, i = tree[frame]
+            m = np.eye(4)
+            m[:3, :3], m[:3, 3] = Rotation.from_quat(rel[k, i, 3:]).as_matrix(), rel[k, i, :3]
+            pose, frame = m @ pose, parent
+        assert np.abs(pose[:3, 3] - want.position[k]).max() < 1e-12
+        assert np.abs(pose[:3, :3] - want.rotation[k]).max() < 1e-12
+
+
 def test_layout_shows_topics_the_mcap_has(run: dict) -> None:
     layout = json.loads(LAYOUT.read_text())
     panels = layout["configById"]

@@ -96,22 +96,31 @@ class Edge:
     per_step: bool  # on /tf (a moving joint in between, or the tool frame); /tf_static otherwise
 
 
+def _urdf_parents(robot: Robot) -> dict[str, str]:
+    """child link → parent link of every joint of the robot's URDF."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(robot.urdf.read_text())
+    return {j.find("child").get("link"): j.find("parent").get("link")  # type: ignore[union-attr]
+            for j in root.iter("joint") if j.find("child") is not None and j.find("parent") is not None}
+
+
 def tf_edges(robot: Robot) -> list[Edge]:
-    """Every link (URDF body frame) and the tool frame of the model, under its parent link."""
+    """Every link (URDF body frame) of the model under its URDF parent link, and the tool frame
+    under the tip; a link without a parent hangs from ``world``."""
     import pinocchio as pin
 
-    frames = robot.model.frames  # type: ignore[attr-defined]
-    body = pin.FrameType.BODY
+    model = robot.model
+    frames = model.frames  # type: ignore[attr-defined]
+    parents = _urdf_parents(robot)
     edges = []
     for fid, f in enumerate(frames):
-        if fid == 0 or (f.type != body and fid != robot.tool_frame_id):
+        if fid == 0 or (f.type != pin.FrameType.BODY and fid != robot.tool_frame_id):
             continue
-        p = f.parentFrame
-        while p != 0 and frames[p].type != body:
-            p = frames[p].parentFrame
+        name = robot.tip_frame if fid == robot.tool_frame_id else parents.get(f.name)
+        p = model.getFrameId(name) if name is not None and model.existFrame(name) else 0  # type: ignore[attr-defined]
         moving = f.parentJoint != (frames[p].parentJoint if p else 0)
-        parent = frames[p].name if p else WORLD_FRAME
-        edges.append(Edge(parent, f.name, p, fid, moving or fid == robot.tool_frame_id))
+        edges.append(Edge(frames[p].name if p else WORLD_FRAME, f.name, p, fid, moving or fid == robot.tool_frame_id))
     return edges
 
 
@@ -384,6 +393,7 @@ def _view_streams(motion: Motion, t: Array, ns: NDArray[np.int64]) -> list[Strea
     view = _every(t, VIEW_HZ)
     path_idx = _every(t, PATH_HZ)
     pos = np.asarray(motion.position, float)
+    view = view[view > path_idx[0]]  # a line strip needs two points
     paths = []
     for k in view:
         pts = pos[np.r_[path_idx[path_idx < k], k]]

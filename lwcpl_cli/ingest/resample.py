@@ -15,8 +15,9 @@ reorder window, whatever the log's length.
 Gaps: with ``gap_ns`` set, every interval between consecutive samples of a column longer
 than ``gap_ns`` is recorded (``gaps``, merged over columns, as (last before, first after)
 ns) and no grid point strictly inside it is emitted: nothing is interpolated across a gap,
-and the output index jumps there (ingest cuts the stream into segments at the jumps). The message intervals (row times) go into a log-binned histogram
-(1 % bins) for the stream's median message period (``median_period_ns``).
+and the output index jumps there (ingest cuts the stream into segments at the jumps).
+The message intervals (row times) go into a log-binned histogram (0.1 % bins) for the
+stream's median message period (``median_period_ns``).
 """
 
 from __future__ import annotations
@@ -79,7 +80,7 @@ def merge_intervals(intervals: list[tuple[int, int]]) -> list[tuple[int, int]]:
     return out
 
 
-LOG_BIN = np.log(1.01)
+LOG_BIN = np.log(1.001)
 
 
 @dataclass
@@ -108,7 +109,7 @@ class StreamResampler:
         self._out = _Growing(self.n)
         self._last_arrival: int | None = None
         self._last_final: int | None = None  # newest final row time (message intervals)
-        self._hist = np.zeros(0, dtype=np.int64)  # message intervals, log bins of 1 %
+        self._hist = np.zeros(0, dtype=np.int64)  # message intervals, log bins of 0.1 %
         self._gaps: list[tuple[int, int]] = []
         self.first_ns: int | None = None
 
@@ -161,7 +162,7 @@ class StreamResampler:
 
     @property
     def median_period_ns(self) -> float | None:
-        """Median interval between consecutive (final, distinct) message times, ns (≈1 %)."""
+        """Median interval between consecutive (final, distinct) message times, ns (±0.05 %)."""
         total = int(self._hist.sum())
         if total == 0:
             return None

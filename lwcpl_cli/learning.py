@@ -16,7 +16,8 @@ from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
 from lwcpl_cli.artifacts.dataset import Dataset, describe_loss
-from lwcpl_cli.constraints import estimate_constraint
+from lwcpl_cli.constraint_models import check_model, estimate
+from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
 from lwcpl_cli.policy import LocallyWeightedPolicy
@@ -34,23 +35,68 @@ def estimate_dataset(
     phi_b: str = "flat",
     method: str = "svd",
     trim: float = 0.05,
+    model: str = "auto",
     robot: Robot | None = None,
     progress: Progress | None = None,
 ) -> ConstraintSet:
-    """Estimate the constraint of every demonstration of ``ds`` (one constraint each)."""
+    """Estimate the constraint of every demonstration of ``ds`` (one constraint each) with
+    ``model`` (auto, closed-form or surface; see :mod:`lwcpl_cli.constraint_models`)."""
+    check_model(model)
     robot = robot or robot_from_description(ds.robot, where="dataset")
     out = []
     for d in ds.demos:
         if progress:
             progress(d.name)
+        normal = None if d.circle is None else d.circle.normal
         try:
-            est = estimate_constraint(robot, d.q, d.u, rank=rank, phi_b=phi_b, method=method, trim=trim, name=f"demo {d.name!r}")
+            est = estimate(robot, d.q, d.u, model=model, rank=rank, phi_b=phi_b, method=method, trim=trim,
+                           circle_normal=normal, name=f"demo {d.name!r}")
         except LwcplError as exc:  # a damaged source log is said first
             if (loss := describe_loss(d)) and loss not in exc.message:
                 exc.message = f"{loss}; {exc.message}"
             raise
         out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source))
-    return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method)
+    return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)
+
+
+def summarise_constraints(cs: ConstraintSet) -> list[dict[str, Any]]:
+    """One row per demonstration: the model kept, rank, spectrum, checks, normal and its angle to the circle's plane."""
+    rows = []
+    for d in cs.demos:
+        e = d.estimate
+        sv = e.singular_values
+        w, s = len(sv), e.rank
+        surf = e.surface
+        normal = None if surf is None else surf.normal
+        if normal is None and e.model == "closed-form":
+            normal = normal_from_w_a(e.W)
+        circle = None if d.circle is None else d.circle.normal
+        rows.append({
+            "demo": d.name,
+            "samples": int(d.q.shape[0]),
+            "trimmed": e.trimmed,
+            "model": e.model,
+            "choice": e.choice,
+            "w": w,
+            "rank": s,
+            "s_auto": e.diagnosis.s_auto,
+            "gap_ratio": e.diagnosis.gap_ratio,
+            "sigma_above_cut": float(sv[w - s - 1]),
+            "sigma_below_cut": float(sv[w - s]) if s > 0 else None,
+            "sigma_min": float(sv[-1]),
+            "singular_values": sv.tolist(),
+            "stability": e.diagnosis.stability,
+            "w_a_min": e.diagnosis.w_a_min,
+            "normal": None if normal is None else [float(x) for x in normal],
+            "surface_family": None if surf is None else surf.family,
+            "surface_offset": None if surf is None else float(surf.offset),
+            "circle_normal": None if circle is None else [float(x) for x in circle],
+            "normal_vs_circle_deg": None if normal is None or circle is None else angle_deg(normal, circle),
+            "checks": e.checks,
+            "warnings": list(e.warnings),
+            "notes": list(e.diagnosis.notes),
+        })
+    return rows
 
 
 def select_demos(names: Sequence[str], exclude: Sequence[str]) -> tuple[list[str], list[str]]:
@@ -102,6 +148,13 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
             f"{len(undetermined)} of {len(demos)} training demonstrations have a constraint their data do not determine "
             f"({', '.join(undetermined)}: see estimate-constraints); their projections are learned from anyway — "
             "re-ingest with smoothing or leave them out with --exclude",
+            stacklevel=2,
+        )
+    free = [d.name for d in demos if d.estimate.rank == 0]
+    if free and method != "dpl":
+        warnings.warn(
+            f"{len(free)} of {len(demos)} training demonstrations have no constraint ({', '.join(free)}: rank 0, Ñ = I); "
+            "their actions are learned as the unconstrained policy itself",
             stacklevel=2,
         )
     params["regressors"] = _regressors_for(demos, params.get("regressors", "wiping-tilt"))

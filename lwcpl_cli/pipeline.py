@@ -25,12 +25,13 @@ from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
 from lwcpl_cli.artifacts.hdf5 import provenance
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
-from lwcpl_cli.learning import estimate_dataset, evaluate_policy, fit_policy
+from lwcpl_cli.learning import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
 from lwcpl_cli.robots import Robot, load_robot
 
 LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 STEPS = ("ingest", "estimate-constraints", "fit-policy", "evaluate", "simulate flat", "simulate cylinder", "report")
 StepHook = Callable[[str, str], None]
+GIF = {"fps": 8.0, "width": 240, "height": 180}  # the report's GIF of the held-out replay
 
 
 @dataclass
@@ -41,12 +42,14 @@ class PipelineOptions:
     truth: Path | None = None  # default: truth.h5 beside the logs, if there is one
     phi_b: str = "flat"
     rank: int | None = None
+    model: str = "auto"  # constraint model: auto, closed-form or surface
     method: str = "lwcpl"
     regressors: str = "wiping-tilt"
     seed: int = 0
     simulate: bool = True
     sim_duration: float = 8.0
     cylinder_radius: float = 0.4
+    gif: bool = True  # a GIF of the held-out (flat) replay in the report (Pillow; ≈1 s)
     force: bool = False
 
 
@@ -223,10 +226,9 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     res.files.update(files)
     res.figures["evaluation"] = {"demos": ev.demos, "pooled": ev.pooled, "per_demo": ev.per_demo, "truth": str(truth_path) if truth is not None else None}
     res.figures["constraints"] = [
-        {"demo": d.name, "rank": d.estimate.rank, "s_auto": d.estimate.diagnosis.s_auto,
-         "gap_ratio": d.estimate.diagnosis.gap_ratio, "stability": d.estimate.diagnosis.stability,
-         "warnings": d.estimate.warnings, "notes": d.estimate.diagnosis.notes}
-        for d in cs.demos
+        {k: r[k] for k in ("demo", "rank", "s_auto", "gap_ratio", "stability", "warnings", "notes", "model", "choice",
+                           "surface_family", "normal", "normal_vs_circle_deg")}
+        for r in summarise_constraints(cs)
     ]
     sims: dict[str, Any] = {}
     for kind in ("flat", "cylinder"):
@@ -295,7 +297,7 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
 
 
 def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path) -> Any:
-    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, robot=robot)
+    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, robot=robot)
     write_constraints(path, cs, force=opts.force, provenance=_final_provenance([path.parent / "dataset.h5"], out))
     return cs
 
@@ -324,7 +326,17 @@ def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], stage: 
         ro = ReplayOptions(surface="cylinder", radius=opts.cylinder_radius, duration=opts.sim_duration, seed=opts.seed)
     result, robot = replay(policy_path, ro)
     paths = {"sim": stage / f"sim_{kind}.h5", "mcap": stage / f"sim_{kind}.mcap", "plot": stage / f"sim_{kind}.png"}
-    write_outputs(result, robot, output=paths["sim"], mcap=paths["mcap"], plot=paths["plot"], force=opts.force,
+    video, video_opts = None, None
+    if kind == "flat" and opts.gif:
+        from lwcpl_cli.sim.video import VideoOptions, video_available
+
+        if video_available(".gif"):
+            video, video_opts = stage / "sim_flat.gif", VideoOptions(**GIF)
+            paths["gif"] = video
+        else:
+            res.figures["gif_skipped"] = "Pillow is not installed"
+    write_outputs(result, robot, output=paths["sim"], mcap=paths["mcap"], plot=paths["plot"], video=video,
+                  video_options=video_opts, force=opts.force,
                   provenance=_final_provenance([policy_path], out, seed=opts.seed), policy_name=policy_path.name)
     res.files.update({f"sim_{kind}_{k}": v for k, v in paths.items()})
     return result

@@ -116,16 +116,21 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
         f"{len(ds.demos)} demonstrations ingested; policy `{policy.method}` with `{policy.regressors}` regressors, "
         f"{policy.n_models_} local models (coverage {policy.coverage_:.3f}); held out: {', '.join(holdout)}.",
         "",
-        "## Constraints (closed form)",
+        "## Constraints",
         "",
-        _table([[c["demo"], str(c["rank"]), str(c["s_auto"]), f"{c['gap_ratio']:.3g}",
+        _table([[c["demo"], c["model"], c["surface_family"] or "–", str(c["rank"]), f"{c['gap_ratio']:.3g}",
                  "–" if c["stability"] is None else f"{c['stability']:.2g}",
+                 "–" if c["normal"] is None else "(" + ", ".join(f"{x:+.3f}" for x in c["normal"]) + ")",
+                 "–" if c["normal_vs_circle_deg"] is None else f"{c['normal_vs_circle_deg']:.2f}°",
                  "; ".join(f"**{w}**" for w in c["warnings"]) or "-"] for c in res.figures["constraints"]],
-               ["demo", "s used", "s at largest gap", "gap ratio", "halves ΔÑ", "warnings"]),
+               ["demo", "model", "b family", "s", "gap ratio (closed form)", "halves ΔÑ", "normal", "∠ circle plane",
+                "warnings"]),
         "",
-        "halves ΔÑ: the largest difference between the Ñ estimated from two interleaved halves of the demonstration's "
-        "samples, a check that needs no ground truth; above 0.1 the demonstration does not determine its constraint. "
-        "A gap ratio below 10 with agreeing halves is noisy but sufficient data.",
+        "model: the estimator kept (`auto`: the surface model of eq. 25 unless its held-out residual is over 3× the "
+        "closed form's; none: no constraint). halves ΔÑ: the largest difference between the Ñ estimated from two "
+        "interleaved halves of the demonstration's samples, a check that needs no ground truth; above 0.1 the "
+        "demonstration does not determine its constraint. ∠ circle plane: the estimated normal against the plane of "
+        "the circle ingest fitted, a free cross-check.",
         "",
         f"![singular value spectra]({spectra.name})",
         "",

@@ -8,14 +8,13 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from lwcpl_cli.artifacts.constraints import ConstraintSet, write_constraints
+from lwcpl_cli.artifacts.constraints import write_constraints
 from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.constraint_models import check_model
-from lwcpl_cli.learning import estimate_dataset
-from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
+from lwcpl_cli.learning import estimate_dataset, summarise_constraints
 
 
 @common.command
@@ -45,7 +44,7 @@ def estimate_constraints(
     cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model,
                           progress=lambda n: common.detail(f"estimating {n}"))
     write_constraints(output, cs, force=force, provenance=provenance([dataset]))
-    rows = summary(cs)
+    rows = summarise_constraints(cs)
     for r in rows:
         for w in r["warnings"]:
             common.warn(f"{r['demo']}: {w}")
@@ -56,45 +55,6 @@ def estimate_constraints(
     elif not common.state.quiet:
         common.stdout.print(_table(rows))
         common.info(f"wrote {output}")
-
-
-def summary(cs: ConstraintSet) -> list[dict[str, Any]]:
-    rows = []
-    for d in cs.demos:
-        e = d.estimate
-        sv = e.singular_values
-        w, s = len(sv), e.rank
-        surf = e.surface
-        normal = None if surf is None else surf.normal
-        if normal is None and e.model == "closed-form":
-            normal = normal_from_w_a(e.W)
-        circle = None if d.circle is None else d.circle.normal
-        rows.append({
-            "demo": d.name,
-            "samples": int(d.q.shape[0]),
-            "trimmed": e.trimmed,
-            "model": e.model,
-            "choice": e.choice,
-            "w": w,
-            "rank": s,
-            "s_auto": e.diagnosis.s_auto,
-            "gap_ratio": e.diagnosis.gap_ratio,
-            "sigma_above_cut": float(sv[w - s - 1]),
-            "sigma_below_cut": float(sv[w - s]) if s > 0 else None,
-            "sigma_min": float(sv[-1]),
-            "singular_values": sv.tolist(),
-            "stability": e.diagnosis.stability,
-            "w_a_min": e.diagnosis.w_a_min,
-            "normal": None if normal is None else [float(x) for x in normal],
-            "surface_family": None if surf is None else surf.family,
-            "surface_offset": None if surf is None else float(surf.offset),
-            "circle_normal": None if circle is None else [float(x) for x in circle],
-            "normal_vs_circle_deg": None if normal is None or circle is None else angle_deg(normal, circle),
-            "checks": e.checks,
-            "warnings": list(e.warnings),
-            "notes": list(e.diagnosis.notes),
-        })
-    return rows
 
 
 def _table(rows: list[dict[str, Any]]) -> Table:

@@ -21,11 +21,13 @@ def pipeline(
     holdout: Annotated[list[str] | None, typer.Option("--holdout", help="Demonstration kept out of fitting (repeatable; default: the last).")] = None,
     truth: Annotated[Path | None, typer.Option("--truth", help="Ground truth for nUPE/nCPE/nCCE (default: truth.h5 beside the logs).")] = None,
     phi_b: Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat or flat+quadratic.")] = "flat",
-    rank: Annotated[int | None, typer.Option("--rank", help="Constraints per demonstration (default: automatic).")] = None,
+    rank: Annotated[int | None, typer.Option("--rank", help="Constraints per demonstration (default: automatic; 0: none).")] = None,
+    model: common.ConstraintModel = "auto",
     method: Annotated[str, typer.Option("--method", help="lwcpl, lwccl or dpl.")] = "lwcpl",
     regressors: Annotated[str, typer.Option("--regressors", help="wiping-tilt (default), wiping or linear.")] = "wiping-tilt",
     simulate: Annotated[bool, typer.Option("--simulate/--no-simulate", help="Replay the policy in PyBullet (flat unseen orientation and a cylinder).")] = True,
     sim_duration: Annotated[float, typer.Option("--sim-duration", help="Simulated seconds per surface.")] = 8.0,
+    gif: Annotated[bool, typer.Option("--gif/--no-gif", help="Render the held-out replay as sim_flat.gif for the report (≈1 s).")] = True,
     seed: common.Seed = 0,
     force: common.Force = False,
     json_out: common.Json = False,
@@ -37,8 +39,8 @@ def pipeline(
     Example: lwcpl pipeline sample_logs/ --out runs/demo
     """
     common.set_verbosity(quiet, verbose)
-    opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, method=method, regressors=regressors,
-                           seed=seed, simulate=simulate, sim_duration=sim_duration, force=force)
+    opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, method=method, regressors=regressors,
+                           seed=seed, simulate=simulate, sim_duration=sim_duration, gif=gif, force=force)
     columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())
     with Progress(*columns, console=common.stderr, disable=common.state.quiet or not common.stderr.is_terminal) as bar:
         tasks = {s: bar.add_task(f"[dim]{s}", total=1, start=False) for s in STEPS}

@@ -130,3 +130,22 @@ def test_small_reordering_is_sorted_and_a_clock_jump_raises() -> None:
     jump[300:] -= 2_000_000_000
     with pytest.raises(TimeWentBackwards, match="backwards by 1.990 s at sample 300"):
         _run([(jump, _signal(jump), np.ones((500, 3), bool))])
+
+
+def test_resampler_makes_no_grid_point_inside_a_gap_in_any_block_split() -> None:
+    from lwcpl_cli.ingest.resample import StreamResampler
+
+    period = 10_000_000
+    t = (np.r_[np.arange(0, 100), np.arange(150, 300)] * period + 3_000_000 + 10**18).astype(np.int64)  # 0.5 s without messages
+    v, c = _signal(t), np.ones((t.size, 3), bool)
+    for parts in (1, 7, 250):
+        rs = StreamResampler(3, period, gap_ns=100_000_000)
+        for p in np.array_split(np.arange(t.size), parts):
+            rs.push(t[p], v[p], c[p])
+        out = rs.finish()
+        assert out.gaps == [(int(t[99]), int(t[100]))]
+        g = out.index * period
+        assert not np.any((g > t[99]) & (g < t[100]))  # nothing invented inside
+        assert np.count_nonzero(np.diff(out.index) > 1) == 1 and out.index.size == 99 + 149  # every other grid point is kept
+        np.testing.assert_allclose(out.values, _signal(g), atol=2e-4)
+        assert rs.median_period_ns == pytest.approx(period, rel=1e-3)

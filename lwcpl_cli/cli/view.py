@@ -24,9 +24,9 @@ def view(
 
     Example: lwcpl view dataset.h5 -o demo.mcap --demo wipe_03
 
-    From a constraints artifact the estimated constraint's normal is drawn too when the
-    artifact records one (a demo's `normal`, or the surface model's `surface_normal`). Exit codes: 2 no such demonstration, 4 not a dataset or
-    constraints artifact, 5 the output exists.
+    From a constraints artifact the estimated constraint's normal is drawn too when the artifact records one (a demo's `normal`, or the surface model's `surface_normal`).
+
+    Exit codes: 2 no such demonstration, 4 not a dataset or constraints artifact, 5 the output exists.
     """
     from lwcpl_cli.view import write_demo_mcap
 

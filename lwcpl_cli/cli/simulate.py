@@ -72,8 +72,7 @@ def simulate(
 
     Example: lwcpl simulate policy.h5 --surface cylinder --radius 0.4 -o sim.h5 --mcap sim.mcap --plot sim.png
 
-    --mcap writes a Foxglove scene (robot, TF tree, surface, tool path, force arrow; layout in
-    docs/foxglove-layout.json); --video sim.mp4 or sim.gif renders the replay without a display.
+    --mcap writes a Foxglove scene (robot, TF tree, surface, tool path, force arrow; layout in docs/foxglove-layout.json); --video sim.mp4 or sim.gif renders the replay without a display.
 
     Exit codes: 1 a gate (--check, --max-*, --min-*) failed (outputs are written), 4 not a policy
     of the iiwa, 7 the simulation failed (surface never reached, start pose out of reach, unstable).

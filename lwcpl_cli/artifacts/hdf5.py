@@ -237,16 +237,24 @@ def atomic_path(out: Path, force: bool = False) -> Iterator[Path]:
         break
     try:
         with _DeferSignals() as held:
+
+            def interrupted() -> Interrupted:
+                return Interrupted(held.received or signal.SIGINT, f"interrupted by {signal.Signals(held.received).name} "
+                                   f"while writing {out}; its temporary file was removed and {out} was not written")
+
             try:
                 yield tmp
-            except (OSError, RuntimeError) as exc:
-                err = _write_error(out, exc)
+            except Interrupted:
+                raise
+            except BaseException as exc:
+                if held.received is not None:  # asked to stop: that is what happened, whatever failed after
+                    raise interrupted() from exc
+                err = _write_error(out, exc) if isinstance(exc, OSError | RuntimeError) else None
                 if err is None:
                     raise
                 raise err from exc
             if held.received is not None:
-                raise Interrupted(held.received, f"interrupted by {signal.Signals(held.received).name} while writing "
-                                  f"{out}; its temporary file was removed and {out} was not written")
+                raise interrupted()
             _publish(tmp, out, force)
     finally:
         with contextlib.suppress(FileNotFoundError):
@@ -287,11 +295,12 @@ def write_artifact(
     attrs = attrs or {}
     out = check_output(path, force, inputs=_provenance_paths(attrs.get("inputs")))
     schema = load_schema(kind)
-    with atomic_path(out, force) as tmp:
-        # built in memory (HDF5's core driver) and written with plain writes: HDF5 reports a
-        # failed write (a full disk) only while flushing in a destructor, where h5py prints
-        # and ignores it (and it crashed the process), so no HDF5 call touches the disk
-        with h5py.File(tmp, "w", driver="core", backing_store=False, track_order=True) as f:
+    with atomic_path(out, force) as tmp, open(tmp, "r+b") as fh:
+        # HDF5 reports a failed write (a full disk) while flushing in a destructor, where h5py
+        # prints and ignores it (and the process crashed): so HDF5 writes through a file object
+        # that keeps the first OSError for us and reports success to HDF5 (the file is discarded)
+        guard = _GuardedFile(fh)
+        with h5py.File(guard, "w", track_order=True) as f:
             f.attrs["schema"] = schema["schema"]
             f.attrs["schema_version"] = schema["schema_version"]
             # provenance is part of every artifact, even when a caller passes none
@@ -299,22 +308,61 @@ def write_artifact(
                 set_attr(f, key, value)
             fill(f)
             validate(f, kind, str(out))
-            f.flush()
-            image = f.id.get_file_image()
-        write_bytes(tmp, image)
+        guard.sync()
     return out
 
 
-def write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to the existing file ``path`` and sync it (OSError on a full disk)."""
-    fd = os.open(path, os.O_WRONLY | os.O_TRUNC)
-    try:
-        view = memoryview(data)
-        while view:
-            view = view[os.write(fd, view):]
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+class _GuardedFile:
+    """A binary file for h5py's file-object driver that records write errors instead of raising them."""
+
+    def __init__(self, fh: Any) -> None:
+        self.fh = fh
+        self.error: OSError | None = None
+
+    def write(self, data: Any) -> int:
+        n = memoryview(data).nbytes
+        if self.error is None:
+            try:
+                self.fh.write(data)
+            except OSError as exc:
+                self.error = exc
+        return n
+
+    def read(self, size: int = -1) -> bytes:
+        return self.fh.read(size)  # type: ignore[no-any-return]
+
+    def readinto(self, buffer: Any) -> int:
+        return self.fh.readinto(buffer)  # type: ignore[no-any-return]
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self.fh.seek(offset, whence)  # type: ignore[no-any-return]
+
+    def tell(self) -> int:
+        return self.fh.tell()  # type: ignore[no-any-return]
+
+    def truncate(self, size: int | None = None) -> int:
+        try:
+            return self.fh.truncate(size)  # type: ignore[no-any-return]
+        except OSError as exc:
+            self.error = self.error or exc
+            return size or 0
+
+    def flush(self) -> None:
+        try:
+            self.fh.flush()
+        except OSError as exc:
+            self.error = self.error or exc
+
+    def sync(self) -> None:
+        """Flush and fsync; raise the first write error (OSError) if there was one."""
+        self.flush()
+        if self.error is None:
+            try:
+                os.fsync(self.fh.fileno())
+            except OSError as exc:
+                self.error = exc
+        if self.error is not None:
+            raise self.error
 
 
 def _provenance_paths(inputs: Any) -> list[str]:

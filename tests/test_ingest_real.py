@@ -367,6 +367,10 @@ def test_data_loss_is_stored_per_demonstration(tmp_path: Path) -> None:
     assert 0 < loss["read_until_s"] < (demo_log().t_ns[-1] - T0) / 1e9
     intact = run("ingest", str(full), "-o", str(tmp_path / "ok.h5"))
     assert intact.exit_code == 0 and read_dataset(tmp_path / "ok.h5").demos[0].data_loss is None
+    shown = run("info", str(out), "--json")  # info on the dataset says it too
+    assert shown.exit_code == 0, shown.output
+    assert json.loads(shown.stdout)["demos"][0]["data_loss"] == loss and "cut comes from a damaged log" in shown.stderr
+    assert json.loads(run("info", str(tmp_path / "ok.h5"), "--json").stdout)["demos"][0]["data_loss"] is None
 
 
 def test_a_later_error_on_a_damaged_log_says_the_loss_first(tmp_path: Path) -> None:

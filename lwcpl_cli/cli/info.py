@@ -1,4 +1,5 @@
 """`lwcpl info LOG`: what a log holds (like `mcap info`, but it decodes, and reads rosbags);
+`lwcpl info dataset.h5`: the demonstrations of a dataset, with their gaps and data loss;
 `lwcpl info --robots`: the named robot models."""
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ def info(log: LogArg = None, robots: Robots = False, json: Json = False, quiet: 
         return
     if log is None:
         raise UsageError("missing argument LOG: lwcpl info needs a log (or --robots for the robot models)")
+    if log.is_file() and _is_dataset(log):
+        _dataset(log, json)
+        return
     summary = summarize(log)
     if json:
         print_json(summary.as_dict())
@@ -40,6 +44,46 @@ def info(log: LogArg = None, robots: Robots = False, json: Json = False, quiet: 
     if summary.data_loss:
         warn(summary.data_loss)
         raise typer.Exit(EXIT_DATA_LOSS)
+
+
+def _is_dataset(path: Path) -> bool:
+    from lwcpl_cli.artifacts.hdf5 import artifact_kind
+
+    with open(path, "rb") as fh:
+        if fh.read(8) != b"\x89HDF\r\n\x1a\n":
+            return False
+    return artifact_kind(path) == "lwcpl.dataset"
+
+
+def _dataset(path: Path, json: bool) -> None:
+    """A dataset artifact: per demonstration its samples, segments, gaps, u source and data loss."""
+    from lwcpl_cli.artifacts.dataset import read_dataset
+
+    ds = read_dataset(path)
+    rows = [{
+        "name": d.name, "source": d.source, "samples": d.n_samples, "rate_hz": d.rate_hz,
+        "segments": 1 if d.segment is None or d.segment.size == 0 else int(d.segment.max()) + 1,
+        "gaps": [list(g) for g in d.gaps], "velocity_source": d.velocity_source, "velocity_agreement": d.velocity_agreement,
+        "circle_radius": None if d.circle is None else d.circle.radius, "data_loss": d.data_loss,
+    } for d in ds.demos]
+    if json:
+        print_json({"path": str(path), "robot": ds.robot.get("robot"), "demos": rows})
+        return
+    stdout.print(f"[bold]{path}[/bold]  (lwcpl dataset, robot {ds.robot.get('robot')}, {len(rows)} demonstrations)", highlight=False)
+    table = Table(show_edge=False)
+    for col in ("demo", "samples", "Hz", "segments", "gaps", "u from", "radius mm", "data loss"):
+        table.add_column(col, overflow="fold")
+    for r in rows:
+        loss = r["data_loss"]
+        table.add_row(
+            r["name"], str(r["samples"]), f"{r['rate_hz']:.0f}", str(r["segments"]), str(len(r["gaps"])), r["velocity_source"] or "-",
+            "-" if r["circle_radius"] is None else f"{1e3 * r['circle_radius']:.1f}",
+            "-" if not loss else f"{loss.get('bytes_lost', '?')} bytes lost, {loss.get('messages_read', '?')} messages read",
+        )
+    stdout.print(table)
+    for r in rows:
+        if r["data_loss"]:
+            warn(f"{r['name']} comes from a damaged log: {r['data_loss'].get('message', '')}")
 
 
 def _robots(json: bool) -> None:

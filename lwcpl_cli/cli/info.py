@@ -66,6 +66,9 @@ def _dataset(path: Path, json: bool) -> None:
         "gaps": [list(g) for g in d.gaps], "velocity_source": d.velocity_source, "velocity_agreement": d.velocity_agreement,
         "circle_radius": None if d.circle is None else d.circle.radius, "data_loss": d.data_loss,
     } for d in ds.demos]
+    for r in rows:
+        if r["data_loss"]:
+            warn(f"{r['name']} comes from a damaged log: {r['data_loss'].get('message', '')}")
     if json:
         print_json({"path": str(path), "robot": ds.robot.get("robot"), "demos": rows})
         return
@@ -81,9 +84,6 @@ def _dataset(path: Path, json: bool) -> None:
             "-" if not loss else f"{loss.get('bytes_lost', '?')} bytes lost, {loss.get('messages_read', '?')} messages read",
         )
     stdout.print(table)
-    for r in rows:
-        if r["data_loss"]:
-            warn(f"{r['name']} comes from a damaged log: {r['data_loss'].get('message', '')}")
 
 
 def _robots(json: bool) -> None:

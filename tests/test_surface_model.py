@@ -178,3 +178,32 @@ def test_cli_model_option_json_and_errors(robot, truth_demos, tmp_path):
     assert res.exit_code == 2 and "needs --model closed-form" in res.stderr
     res = runner.invoke(app, ["estimate-constraints", str(ds_path), "-o", str(tmp_path / "z.h5"), "--rank", "0", "--json"])
     assert res.exit_code == 0 and json.loads(res.stdout)["demos"][0]["rank"] == 0
+
+
+def test_fit_says_what_it_does_with_free_motion(robot, truth_demos):
+    """A rank-0 demonstration is learned as unconstrained data, and fit says so."""
+    from lwcpl_cli.learning import fit_policy
+
+    d = truth_demos[0]
+    q0, u0 = free_motion(6, samples=600, rate=50.0)
+    circle = Circle(centre=d.centre, radius=d.radius, normal=d.normal)
+    cs = estimate_dataset(_dataset(robot, [(d.q, d.u, circle), (q0, u0, circle)]), robot=robot)
+    assert [x.estimate.rank for x in cs.demos] == [3, 0]
+    with pytest.warns(UserWarning, match=r"1 of 2 training demonstrations have no constraint \(d1: rank 0, Ñ = I\); "
+                                         r"their actions are learned as the unconstrained policy itself"):
+        fit_policy(cs, robot=robot, regressors="linear", width=3.0, max_models=60)
+
+
+def test_pipeline_model_option(tmp_path):
+    """`pipeline --model closed-form` is the paper's estimator on every demonstration."""
+    from pathlib import Path
+
+    logs = Path(__file__).resolve().parents[1] / "sample_logs"
+    res = CliRunner().invoke(app, ["-q", "pipeline", *map(str, sorted(logs.glob("wipe_0[1-3].mcap"))), "--out",
+                                   str(tmp_path / "run"), "--model", "closed-form", "--no-simulate", "--no-gif"])
+    assert res.exit_code == 0, res.output
+    cs = read_constraints(tmp_path / "run" / "constraints.h5")
+    assert cs.model == "closed-form" and {d.estimate.model for d in cs.demos} == {"closed-form"}
+    res = CliRunner().invoke(app, ["pipeline", str(logs), "--out", str(tmp_path / "bad"), "--model", "pca"])
+    assert res.exit_code == 2 and "unknown constraint model 'pca'" in res.stderr
+    assert not (tmp_path / "bad").exists()

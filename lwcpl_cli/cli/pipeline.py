@@ -10,6 +10,7 @@ from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from lwcpl_cli.cli import common
+from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.errors import EXIT_DATA_LOSS
 from lwcpl_cli.pipeline import STEPS, PipelineOptions, run_pipeline
 
@@ -39,6 +40,7 @@ def pipeline(
     Example: lwcpl pipeline sample_logs/ --out runs/demo
     """
     common.set_verbosity(quiet, verbose)
+    check_model(model)  # before any work or folder
     opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, method=method, regressors=regressors,
                            seed=seed, simulate=simulate, sim_duration=sim_duration, gif=gif, force=force)
     columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())

@@ -426,3 +426,15 @@ def test_fit_without_circles(tmp_path: Path) -> None:
     assert json.loads(r.stdout)["regressors"] == "linear-no-circle" and "(xᵀ, 1) ⊗ I" in r.stderr
     error_line(run("fit", str(tmp_path / "cs.h5"), "-o", str(tmp_path / "q.h5")), 6, "no fitted circle", "--regressors linear")
     error_line(run("fit", str(tmp_path / "cs.h5"), "-o", str(tmp_path / "q.h5"), "--regressors", "wiping"), 6, "--regressors linear")
+
+
+def test_log_velocities_follow_the_joint_names_of_each_message(tmp_path: Path) -> None:
+    log, exact = _velocity_log(50.0, "exact")
+    order = [6, 2, 0, 5, 3, 1, 4]  # another joint order, and a gripper joint the robot lacks
+    grip = np.full((log.position.shape[0], 1), 0.03)
+    shuffled = JointLog(tuple(NAMES[i] for i in order) + ("gripper_joint",), log.t_ns,
+                        np.hstack([log.position[:, order], grip]), velocity=np.hstack([log.velocity[:, order], 0 * grip]))  # type: ignore[index]
+    ds, rep = ingest_logs([write_log(tmp_path / "s.mcap", shuffled)], iiwa(), IngestOptions(crop=False, circle=False))
+    d = ds.demos[0]
+    assert rep.demos[0].velocity_source == "log" and rep.demos[0].extra_joints == ["gripper_joint"]
+    np.testing.assert_allclose(d.u, exact(d.t), atol=2e-3)  # type: ignore[operator]

@@ -27,6 +27,11 @@ def test_every_artifact_and_the_report_are_written(run_dir):
         assert (out / name).is_file(), name
     report = (out / "report.md").read_text()
     assert "![singular value spectra](spectra.png)" in report and "## Simulation: cylinder" in report
+    from PIL import Image
+
+    with Image.open(out / "sim_flat.gif") as gif:  # the held-out replay, embedded in the report
+        assert gif.size == (240, 180) and gif.n_frames == 48  # 6 s at 8 fps: t = 0, 0.125, …, 5.875
+    assert "](sim_flat.gif)" in report
 
 
 def test_report_figures_meet_the_spec(run_dir):

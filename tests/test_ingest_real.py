@@ -438,3 +438,12 @@ def test_log_velocities_follow_the_joint_names_of_each_message(tmp_path: Path) -
     d = ds.demos[0]
     assert rep.demos[0].velocity_source == "log" and rep.demos[0].extra_joints == ["gripper_joint"]
     np.testing.assert_allclose(d.u, exact(d.t), atol=2e-3)  # type: ignore[operator]
+
+
+def test_a_sub_millimetre_circle_is_refused_with_the_way_out(tmp_path: Path) -> None:
+    th = np.linspace(0, 4 * np.pi, 800, endpoint=False)
+    path = CENTRE + 0.0008 * np.column_stack([np.cos(th), np.sin(th), np.zeros_like(th)])  # r = 0.8 mm, 2 laps
+    q = ik(path) + np.random.default_rng(6).normal(scale=1e-5, size=(800, 7))
+    t = T0 + np.arange(800, dtype=np.int64) * 10_000_000
+    log = write_log(tmp_path / "tiny.mcap", JointLog(NAMES, t, q))
+    one_line_error(run("ingest", str(log), "-o", str(tmp_path / "ds.h5"), "--no-crop"), 6, "circles no more than 0.80 mm", "--no-circle")

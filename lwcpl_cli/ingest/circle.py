@@ -124,8 +124,6 @@ def _checked(
         last = float(angle[-1])
     k = p.shape[0]
     plane_rms, radial_rms = float(np.sqrt(sum_h2 / k)), float(np.sqrt(sum_r2 / k))
-    if radius < 1e-3:
-        raise NotCircular(f"the path circles no more than {1e3 * radius:.2f} mm: no circle to fit")
     if plane_rms > max_plane_rms * radius:
         raise NotCircular(
             f"the path is not planar: RMS distance to the best plane is {1e3 * plane_rms:.1f} mm, "

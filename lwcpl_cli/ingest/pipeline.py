@@ -68,6 +68,7 @@ RATE_PROBE = 2000  # messages read (undecoded) to estimate the log's rate before
 GAP_PERIODS, MIN_GAP_S = 5, 0.1  # a gap: longer than max(5 message periods, 0.1 s)
 REST_RANGE_RAD = 1e-3  # joints spanning less than this (worst joint) do not move
 VELOCITY_AGREEMENT = 0.1  # log velocities are used when ‖u_log − q̇‖ / ‖q̇‖ is at most this
+MIN_RADIUS_M = 1e-3  # a wiping circle smaller than this is no circle (refused, with the way out)
 MIN_RUN_S = 1.0  # with segments="all", shorter contact runs than this (besides the longest) are dropped
 
 
@@ -700,7 +701,10 @@ def _demo(smp: Samples, crops: list[Crop], opts: IngestOptions, rep: DemoReport,
 
 def _circle(points: F64, segment: NDArray[np.int32], opts: IngestOptions) -> Circle:
     try:
-        return fit_circle(points, min_laps=opts.min_laps, segment=segment)
+        circle = fit_circle(points, min_laps=opts.min_laps, segment=segment)
+        if circle.radius < MIN_RADIUS_M:
+            raise NotCircular(f"the tool path circles no more than {1e3 * circle.radius:.2f} mm (at least {1e3 * MIN_RADIUS_M:g} mm needed)")
+        return circle
     except NotCircular as exc:
         exc.message += (
             "; if the demonstrations are not circles (lines, letters, free wiping), ingest with --no-circle "

@@ -1,6 +1,6 @@
 """Speed of `lwcpl simulate` at 240 Hz physics: steps per second and real-time factor.
 
-    python benchmarks/bench_sim.py [--policy policy.h5] [--seconds 10] [--repeats 3] [--json out.json]
+    python benchmarks/bench_sim.py [--policy policy.h5] [--seconds 10] [--repeats 3] [--json out.json] [--outputs-only]
 
 Without --policy a policy is learned first (synthetic flat-surface demonstrations →
 estimate → fit, the same library calls as `lwcpl synth | estimate-constraints | fit-policy`).
@@ -102,9 +102,9 @@ def outputs(robot: Any, policy: Any, config: Any, folder: Path, repeats: int) ->
     from lwcpl_cli.sim.recording import write_mcap
     from lwcpl_cli.sim.video import VideoOptions, video_available, write_video
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = simulate(robot, policy, config)
-    run_s = time.perf_counter() - t0
+    run_s, run_cpu = time.perf_counter() - t0, time.process_time() - c0
     jobs = {
         "simulate alone (no output)": lambda p: None,
         "three-topic MCAP (before)": lambda p: old_mcap(p.with_suffix(".mcap"), result),
@@ -118,17 +118,19 @@ def outputs(robot: Any, policy: Any, config: Any, folder: Path, repeats: int) ->
     seconds = float(result.t[-1] + config.dt)
     out = {}
     for name, job in jobs.items():
-        times = []
+        times, cpu = [], []
         for i in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             job(folder / f"out{i}")
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         s = statistics.median(times)
         size = sum(f.stat().st_size for f in folder.glob("out0.*")) if name != "simulate alone (no output)" else 0
-        out[name] = {"seconds": s, "real_time_factor": seconds / (run_s + s), "bytes": size}
+        out[name] = {"seconds": s, "cpu_seconds": statistics.median(cpu), "real_time_factor": seconds / (run_s + s),
+                     "bytes": size}
         for f in folder.glob("out*"):
             f.unlink()
-    out["simulate alone (no output)"]["seconds"] = run_s
+    out["simulate alone (no output)"].update(seconds=run_s, cpu_seconds=run_cpu)
     return out
 
 
@@ -138,6 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--outputs-only", action="store_true", help="only the table of outputs (--mcap, --video)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         path = args.policy or learn_policy(Path(tmp))
@@ -152,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
             "loop, learned policy, cylinder R=0.4": lambda: loop(robot, policy, cyl),
         }
         results = {}
-        for name, fn in cases.items():
+        for name, fn in ({} if args.outputs_only else cases).items():
             rates = [fn() for _ in range(args.repeats)]
             results[name] = {"steps_per_s": statistics.median(rates), "real_time_factor": statistics.median(rates) * DT,
                              "min_steps_per_s": min(rates), "max_steps_per_s": max(rates)}
@@ -160,9 +163,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'case':40s} {'steps/s':>9s} {'× real time':>12s}   (240 Hz, median of {args.repeats} × {args.seconds:g} s)")
     for name, r in results.items():
         print(f"{name:40s} {r['steps_per_s']:9.0f} {r['real_time_factor']:12.1f}")
-    print(f"\n{'output of one flat run':40s} {'seconds':>9s} {'× real time':>12s} {'MB':>6s}   (run + output; median of {args.repeats})")
+    print(f"\n{'output of one flat run':40s} {'seconds':>9s} {'CPU s':>7s} {'× real time':>12s} {'MB':>6s}"
+          f"   (run + output; median of {args.repeats})")
     for name, r in written.items():
-        print(f"{name:40s} {r['seconds']:9.2f} {r['real_time_factor']:12.1f} {r['bytes'] / 1e6:6.2f}")
+        print(f"{name:40s} {r['seconds']:9.2f} {r['cpu_seconds']:7.2f} {r['real_time_factor']:12.1f} {r['bytes'] / 1e6:6.2f}")
     if args.json:
         args.json.write_text(json.dumps({"dt": DT, "seconds": args.seconds, "repeats": args.repeats, "cases": results,
                                          "outputs": written}, indent=2))

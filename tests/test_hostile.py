@@ -343,6 +343,11 @@ CASES: list[Case] = [
     Case("output-folder-missing-fit", with_files("cs.h5", tail=lambda w, c, f: ["fit-policy", f[0], "-o", w / "nope" / "p.h5"]), 2, "does not exist"),
     Case("pipeline-out-is-file", with_files("logs", "ds.h5", tail=lambda w, c, f: ["pipeline", f[0], "--out", f[1]]), 2, "is a file"),
     Case("output-exists", _existing, 5, "--force"),
+    Case("synth-out-is-file", with_files("ds.h5", tail=lambda w, c, f: ["synth", "--out", f[0], "-n", "1"]), 2, "is a file"),
+    Case("benchmark-out-is-file", with_files("ds.h5", tail=lambda w, c, f: ["benchmark", "--out", f[0], "--trials", "1"]), 2, "is a file"),
+    Case("view-output-is-input", with_files("cs.h5", tail=lambda w, c, f: ["view", f[0], "-o", f[0], "--force"]), 2, "is the input"),
+    Case("view-output-folder-missing", with_files("cs.h5", tail=lambda w, c, f: ["view", f[0], "-o", w / "nope" / "v.mcap"]), 2, "nope"),
+    Case("benchmark-trials-not-int", lambda w, c: ["benchmark", "--trials", "abc"], 2, "'--trials'"),
     # --- items 1, 8, smaller points: broken policies exit 4
     Case("policy-params-nan", pol(setitem("model/params", (0, 0), np.nan)), 4, "non-finite"),
     Case("policy-params-all-nan-gate", pol(lambda f: recreate(f, "model/params", np.full(f["model/params"].shape, np.nan)), "--max-obs-ncpe", "0.5", "--json"), 4, "non-finite"),

@@ -132,6 +132,9 @@ def check_options(kwargs: dict[str, Any]) -> None:
             if isinstance(v, float) and not math.isfinite(v):
                 raise UsageError(f"{flags.get(name, '--' + name.replace('_', '-'))} must be a finite number, got {v}")
     outputs = {n: Path(v) for n, v in kwargs.items() if n in OUTPUT_PARAMS and isinstance(v, Path)}
+    folder = outputs.get("out")  # --out is a folder in every command (pipeline, synth, benchmark)
+    if folder is not None and folder.exists() and not folder.is_dir():
+        raise UsageError(f"{flags.get('out', '--out')} {folder} is a file; name a folder for the outputs")
     inputs: list[Path] = []
     for n, v in kwargs.items():
         if n in OUTPUT_PARAMS:

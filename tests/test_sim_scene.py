@@ -239,6 +239,23 @@ def test_mp4_video_frames_and_size(robot: object, tmp_path: Path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == ["v.mp4"]
 
 
+def test_video_draws_the_tool_path_where_it_is_seen(robot: object) -> None:
+    from lwcpl_cli.sim.policies import CirclePolicy
+    from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, simulate
+    from lwcpl_cli.sim.video import TRAIL_RGBA, VideoOptions, render_frames
+
+    surface = make_surface("flat", [0.62, 0.0, 0.2])
+    result = simulate(robot, CirclePolicy(robot, Q_HOME), SimulationConfig(surface=surface, duration=2.0))  # type: ignore[arg-type]
+    opts = dict(fps=2, width=320, height=240, caption=False)
+    with_path, without = (list(render_frames(robot, result, VideoOptions(trail=t, **opts)))[-1] for t in (True, False))  # type: ignore[arg-type]
+    changed = np.any(with_path != without, axis=-1)
+    orange = np.array([int(255 * c) for c in TRAIL_RGBA[:3]])
+    assert 30 < changed.sum() < 0.05 * changed.size  # a line, not a smear
+    assert np.abs(with_path[changed].astype(int) - orange).max() <= 1  # only the path's colour was drawn
+    ys, xs = np.nonzero(changed)
+    assert abs(xs.mean() - 160) < 80 and abs(ys.mean() - 120) < 80
+
+
 def test_mp4_without_the_video_extra_fails_with_an_install_hint(policy: Path, tmp_path: Path,
                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     import importlib.util

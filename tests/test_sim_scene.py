@@ -326,6 +326,17 @@ def test_tf_tree_is_the_urdf_tree_for_a_reduced_model() -> None:
         assert np.abs(pose[:3, :3] - want.rotation[k]).max() < 1e-12
 
 
+def test_same_run_gives_the_same_mcap(robot: object, tmp_path: Path) -> None:
+    from lwcpl_cli.sim.replay import write_outputs
+    from lwcpl_cli.sim.run import SimulationConfig, simulate
+
+    config = SimulationConfig(surface=make_surface("sphere", [0.62, 0.0, 0.2], radius=0.3), duration=0.4)
+    for name in ("a.mcap", "b.mcap"):
+        write_outputs(simulate(robot, None, config), robot, output=None, mcap=tmp_path / name, plot=None,  # type: ignore[arg-type]
+                      force=False, provenance=provenance(), policy_name="none")
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+
+
 def test_layout_shows_topics_the_mcap_has(run: dict) -> None:
     layout = json.loads(LAYOUT.read_text())
     panels = layout["configById"]

@@ -159,7 +159,8 @@ def write_outputs(
         jobs.append((output, lambda: write_simulation(output, result.to_record(robot, policy_name), force=force,
                                                       provenance=provenance)))
     if mcap is not None:
-        meta = {"metrics": json.dumps(result.metrics.as_dict()), "surface": json.dumps(result.surface.describe())}
+        # without wall-clock timing, so that the same inputs and seed give the same MCAP
+        meta = {"metrics": json.dumps(result.metrics.reproducible()), "surface": json.dumps(result.surface.describe())}
         jobs.append((mcap, lambda: write_mcap(mcap, result, robot, force=force, metadata=meta)))
     if plot is not None:
         jobs.append((plot, lambda: plot_run(plot, result, force=force, title=f"lwcpl simulate {policy_name}")))

@@ -46,6 +46,7 @@ class Ros1BagSource:
         self.tally = DecodeTally()
         self._salvage: Ros1Salvage | None = None
         self._counts: dict[int, int] | None = None
+        self._stopped: dict[tuple[int | None, int | None], str] = {}  # damage met while reading, by window
         self._reader = Reader(path)
         try:
             try:
@@ -89,9 +90,17 @@ class Ros1BagSource:
         """(connection id, topic, type, time ns, serialized message) of the wanted messages."""
         if self._salvage is None:
             conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
-            if conns:
+            if not conns:
+                return
+            last: int | None = None
+            try:
                 for c, t, raw in self._reader.messages(connections=conns, start=start_ns, stop=end_ns):
+                    last = t
                     yield c.id, c.topic, c.msgtype, t, raw
+            except Exception as exc:  # noqa: BLE001 (a damaged chunk in an indexed bag: keep what came before)
+                where = f"after log time {(last - self._reader.start_time) / 1e9:.3f} s" if last is not None else "at its first chunk"
+                self._stopped.setdefault((start_ns, end_ns), f"reading stopped {where}: a chunk is damaged ({type(exc).__name__}: {exc}); "
+                                         "the messages after it are lost")
             return
         wanted = set(topics) if topics is not None else None
         for c, t, raw in self._salvage.messages():
@@ -124,9 +133,10 @@ class Ros1BagSource:
         lost = self.tally.lost()
         cut = self._salvage.cut if self._salvage is not None else None
         orphans = self._salvage.orphans if self._salvage is not None else 0
-        if not (lost or cut or orphans):
+        if not (lost or cut or orphans or self._stopped):
             return None
-        loss = DataLoss(bytes_total=self.path.stat().st_size, undecodable=lost, undecodable_error=self.tally.error())
+        loss = DataLoss(bytes_total=self.path.stat().st_size, undecodable=lost, undecodable_error=self.tally.error(),
+                        notes=sorted(set(self._stopped.values())))
         if cut is not None:
             loss.bytes_intact, loss.cut_reason, loss.messages_salvaged = cut.offset, cut.reason, cut.salvaged
         if orphans:
@@ -173,13 +183,16 @@ class Db3Source:
     def __init__(self, path: Path) -> None:
         self.path = path
         self.tally = DecodeTally()
+        self._stopped: set[str] = set()
+        self._bad_rows: set[int] = set()
         self._tmp: tempfile.TemporaryDirectory[str] | None = None
         try:
             self._db = self._connect(path)
             rows = self._db.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
         except sqlite3.DatabaseError as exc:
             self.close()
-            raise NotALog(f"not a rosbag2 sqlite3 file: {path} ({exc})", path=str(path)) from exc
+            what = "damaged or truncated" if "malformed" in str(exc) else "not a"
+            raise NotALog(f"{what} rosbag2 sqlite3 file: {path} ({exc})", path=str(path)) from exc
         self._topics = {r[0]: (r[1], r[2], r[3]) for r in rows}
         self._stores: dict[str, Any] = {}
 
@@ -193,14 +206,19 @@ class Db3Source:
             shutil.copyfile(path, copy)
             shutil.copyfile(path.with_name(path.name + "-wal"), copy.with_name(copy.name + "-wal"))
             path = copy
-        return sqlite3.connect(sqlite_uri(path), uri=True)
+        db = sqlite3.connect(sqlite_uri(path), uri=True)
+        db.text_factory = lambda b: b.decode("utf-8", "replace")  # damaged text is read, not fatal
+        return db
 
     @property
     def loss(self) -> DataLoss | None:
         lost = self.tally.lost()
-        if not lost:
+        notes = sorted(self._stopped)
+        if self._bad_rows:
+            notes.append(f"skipped {len(self._bad_rows)} damaged message rows (unknown topic id, or a time or payload of the wrong type)")
+        if not (lost or notes):
             return None
-        return DataLoss(bytes_total=self.path.stat().st_size, undecodable=lost, undecodable_error=self.tally.error())
+        return DataLoss(bytes_total=self.path.stat().st_size, undecodable=lost, undecodable_error=self.tally.error(), notes=notes)
 
     def close(self) -> None:
         db = getattr(self, "_db", None)
@@ -211,7 +229,10 @@ class Db3Source:
             self._tmp = None
 
     def channels(self) -> list[ChannelInfo]:
-        counts = dict(self._db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall())
+        try:
+            counts = dict(self._db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall())
+        except sqlite3.DatabaseError as exc:
+            raise NotALog(f"damaged rosbag2 sqlite3 file: {self.path} ({exc})", path=str(self.path)) from exc
         return [ChannelInfo(name, typ, fmt, counts.get(i, 0), "ros2msg") for i, (name, typ, fmt) in self._topics.items()]
 
     def iter_messages(
@@ -220,14 +241,20 @@ class Db3Source:
         ids = [i for i, (name, _, _) in self._topics.items() if topics is None or name in topics]
         if not ids:
             return
-        sql = f"SELECT id, topic_id, timestamp, data FROM messages WHERE topic_id IN ({','.join('?' * len(ids))})"
-        args: list[int] = list(ids)
+        # every topic: no topic filter, so that rows of a damaged topic id are seen (and counted)
+        sql = "SELECT id, topic_id, timestamp, data FROM messages WHERE 1"
+        args: list[int] = []
+        if topics is not None:
+            sql, args = sql + f" AND topic_id IN ({','.join('?' * len(ids))})", list(ids)
         if start_ns is not None:
             sql, args = sql + " AND timestamp >= ?", [*args, start_ns]
         if end_ns is not None:
             sql, args = sql + " AND timestamp < ?", [*args, end_ns]
         tally, failing = self.tally, set()
-        for mid, tid, ts, data in self._db.execute(sql + " ORDER BY id", args):
+        for mid, tid, ts, data in self._rows(sql + " ORDER BY id", args):
+            if tid not in self._topics or not isinstance(ts, int) or not isinstance(data, bytes):
+                self._bad_rows.add(mid)
+                continue
             name, typ, _ = self._topics[tid]
             if not decode:
                 yield RawMessage(name, int(ts), data)
@@ -245,6 +272,17 @@ class Db3Source:
                 tally.decoded.add(name)
             yield RawMessage(name, int(ts), msg)
         tally.check_broken(failing)
+
+    def _rows(self, sql: str, args: list[int]) -> Iterator[tuple[Any, ...]]:
+        """The rows of ``sql``; a damaged page stops the read with a note instead of an exception."""
+        last = None
+        try:
+            for row in self._db.execute(sql, args):
+                last = row[0]
+                yield row
+        except sqlite3.DatabaseError as exc:
+            where = f"after message id {last}" if last is not None else "before the first message"
+            self._stopped.add(f"reading stopped {where}: the database is damaged ({exc}); the messages after it are lost")
 
     def _store(self, typename: str) -> Any:
         """The typestore for ``typename``: embedded definition when it parses, else ROS 2 Humble."""

@@ -44,6 +44,7 @@ _HEAD = struct.Struct("<BQ")  # opcode, record length
 _MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, uncompressed crc, compression length
 _FOOTER_LEN = 9 + 8 + 8 + 4
+_MAX_NS = 1 << 63  # a log time at or beyond this (year 2262) is damage in a chunk without CRC
 _PARSE_ERRORS = (McapError, struct.error, EOFError, ValueError, UnicodeDecodeError, IndexError, OverflowError)
 _READ_ERRORS = (*_PARSE_ERRORS, OSError, RuntimeError)
 
@@ -78,6 +79,7 @@ class McapSource:
         self._damage: dict[int, Damage] = {}  # by offset: a chunk read twice is lost once
         self._cut: tuple[int, str, int] | None = None  # (bytes intact, reason, messages salvaged)
         self._orphans: dict[int, set[Any]] = {}  # channel id -> offsets of messages of an unknown channel
+        self._bad_times: set[Any] = set()  # messages with an impossible log time
         self._origin: int | None = None
         if self.summary is not None and self.summary.statistics is not None and self.summary.statistics.message_count:
             self._origin = self.summary.statistics.message_start_time
@@ -140,6 +142,9 @@ class McapSource:
             ids = ", ".join(str(c) for c in sorted(self._orphans))
             notes.append(f"{orphans} messages of channel{'s' if len(self._orphans) > 1 else ''} {ids} are lost: "
                          "the channel's definition was in a damaged part")
+        if self._bad_times:
+            notes.append(f"skipped {len(self._bad_times)} messages with an impossible log time (at or after 2262): "
+                         "damaged bytes in a chunk that carries no CRC")
         if not (self._damage or self._cut or undecodable or notes):
             return None
         loss = DataLoss(
@@ -252,9 +257,11 @@ class McapSource:
 
     def _indexed_chunk(self, ci: ChunkIndex) -> bytes | None:
         """The decompressed records of the chunk ``ci`` points to, or None (damage recorded)."""
-        self._fh.seek(ci.chunk_start_offset)
-        raw = self._fh.read(ci.chunk_length)
         try:
+            if ci.chunk_start_offset + ci.chunk_length > self.size:
+                raise _Damaged("the index points past the end of the file")
+            self._fh.seek(ci.chunk_start_offset)
+            raw = self._fh.read(ci.chunk_length)
             if len(raw) < ci.chunk_length:
                 raise _Damaged("the file ends inside it")
             opcode, length = _HEAD.unpack_from(raw)
@@ -275,7 +282,7 @@ class McapSource:
                 if opcode != _MESSAGE_INDEX:
                     return None
                 total += nbytes // 16
-        except (struct.error, OSError):
+        except (struct.error, OSError, OverflowError, ValueError):
             return None
         return total if ci.message_index_offsets else None
 
@@ -315,7 +322,10 @@ class McapSource:
                     self._malformed_chunk(chunk_offset, pos)
                     return
                 cid, _, log_ns, _ = msg(data, pos + 9)
-                yield cid, log_ns, data[pos + 31 : end], (chunk_offset, idx)
+                if log_ns >= _MAX_NS:
+                    self._bad_times.add((chunk_offset, idx))
+                else:
+                    yield cid, log_ns, data[pos + 31 : end], (chunk_offset, idx)
                 idx += 1
             elif opcode in (_SCHEMA, _CHANNEL) and not self._register(opcode, data[pos + 9 : end]):
                 self._malformed_chunk(chunk_offset, pos)
@@ -393,8 +403,11 @@ class McapSource:
                 except struct.error:
                     self._cut = self._cut or (pos, "damaged (a malformed message record)", 0)
                     return
-                self._seen_time(log_ns)
-                yield cid, log_ns, body[22:], (pos, 0)
+                if log_ns >= _MAX_NS:
+                    self._bad_times.add((pos, 0))
+                else:
+                    self._seen_time(log_ns)
+                    yield cid, log_ns, body[22:], (pos, 0)
             elif opcode in (_SCHEMA, _CHANNEL) and not self._register(opcode, body):
                 self._cut = self._cut or (pos, f"damaged (a malformed {'schema' if opcode == _SCHEMA else 'channel'} record)", 0)
                 return

@@ -12,6 +12,11 @@ directory with ``metadata.yaml``       :class:`~lwcpl_cli.logs.bag_source.Rosbag
 Every source has ``container``, ``path``, ``channels()``, ``iter_messages(topics, start_ns,
 end_ns, decode)``, ``loss`` (a DataLoss after a damaged read) and
 ``close()``; ``open_log`` is also a context manager.
+
+Every backend opens its files for reading only (MCAP and ROS 1 bags ``rb``; rosbag2
+sqlite3 through an immutable read-only URI, :func:`~lwcpl_cli.logs.bag_source.sqlite_uri`),
+and a FIFO, device or socket is refused (NotALog, exit 2) before anything opens it: opening
+a FIFO would block until a writer comes, and a log is read more than once.
 """
 
 from __future__ import annotations

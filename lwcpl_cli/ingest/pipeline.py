@@ -20,37 +20,38 @@ Real logs (never invent data):
   smoothing, differentiation, speed and cropping run per segment. With ``segments="all"``
   every contact run of every segment is kept in the log's one demonstration (a ``segment``
   index per sample); ``"longest"`` keeps only the longest run.
-- **Rest.** A robot whose joints span less than ``REST_RANGE_RAD`` (1e-3 rad, 0.5–99.5th
-  percentile, worst joint) does not move: encoder noise (≈1e-5 rad) is no demonstration
-  (RobotAtRest, exit 6).
+- **Rest.** A robot whose joints do not move beyond encoder noise is refused
+  (:mod:`~lwcpl_cli.ingest.motion`, RobotAtRest, exit 6), on the whole log and on the
+  cropped part.
 - **Velocity.** ``velocity="auto"`` uses the messages' own velocities when every kept
-  sample has one and they agree with the derivative of the positions (relative RMS
-  difference ≤ ``VELOCITY_AGREEMENT``), else differentiates; ``"log"`` insists on them,
-  ``"positions"`` never reads them.
+  sample has one, they agree with the derivative of the positions and are not noisier
+  (:mod:`~lwcpl_cli.ingest.velocity`); ``"log"`` insists on them, ``"positions"`` never
+  reads them.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import savgol_filter
 
 from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
 from lwcpl_cli.errors import LwcplError, UsageError
 from lwcpl_cli.ingest.circle import fit_circle
-from lwcpl_cli.ingest.crop import Crop, contact_crops, force_contact, motion_contact, odd_window, speed
-from lwcpl_cli.ingest.errors import NoContact, NotCircular, RobotAtRest, TooSparse
-from lwcpl_cli.ingest.resample import CleanCounts, Resampled, StreamResampler, merge_intervals
+from lwcpl_cli.ingest.crop import Crop, contact_crops, force_contact, motion_contact, speed
+from lwcpl_cli.ingest.errors import NoContact, NotCircular, TooSparse
+from lwcpl_cli.ingest.motion import check_moves, motion_figures, moves
+from lwcpl_cli.ingest.report import DemoReport, Failure, IngestReport
+from lwcpl_cli.ingest.resample import Resampled, StreamResampler, merge_intervals
 from lwcpl_cli.ingest.samples import JointMap, JointSamples, WrenchSamples
 from lwcpl_cli.ingest.segment import split_segments
+from lwcpl_cli.ingest.velocity import VELOCITIES, choose_velocity, smooth
 from lwcpl_cli.logs.errors import BadSamples, EmptyLog
 from lwcpl_cli.logs.reader import LogSource, open_log
 from lwcpl_cli.logs.topics import JOINT, WRENCH, choose_topic, topic_shapes
@@ -61,13 +62,10 @@ TIME_SOURCES = ("log", "header")
 ABSOLUTE_NS = 1e12  # --start/--end at or above this are absolute ns, below seconds from the start
 Progress = Callable[[int, int], None]
 SEGMENTS = ("all", "longest")
-VELOCITIES = ("auto", "positions", "log")
 MIN_RATE_HZ = 10.0  # sparser joint states are refused
 MAX_AUTO_RATE_HZ = 100.0  # the default grid: the log's own rate, at most this
 RATE_PROBE = 2000  # messages read (undecoded) to estimate the log's rate before resampling
 GAP_PERIODS, MIN_GAP_S = 5, 0.1  # a gap: longer than max(5 message periods, 0.1 s)
-REST_RANGE_RAD = 1e-3  # joints spanning less than this (worst joint) do not move
-VELOCITY_AGREEMENT = 0.1  # log velocities are used when ‖u_log − q̇‖ / ‖q̇‖ is at most this
 MIN_RADIUS_M = 1e-3  # a wiping circle smaller than this is no circle (refused, with the way out)
 MIN_RUN_S = 1.0  # with segments="all", shorter contact runs than this (besides the longest) are dropped
 
@@ -116,98 +114,6 @@ class IngestOptions:
         if self.joint_map is not None:
             JointMap.parse(self.joint_map)
         return self
-
-
-@dataclass
-class DemoReport:
-    """What happened to one log."""
-
-    name: str
-    source: str
-    container: str = ""
-    joint_topic: str = ""
-    wrench_topic: str | None = None
-    joint_messages: int = 0
-    wrench_messages: int = 0
-    clean: CleanCounts = field(default_factory=CleanCounts)
-    malformed: int = 0
-    no_robot_joints: int = 0
-    extra_joints: list[str] = field(default_factory=list)
-    log_rate_hz: float = 0.0
-    rate_hz: float = 0.0
-    resampled: int = 0
-    gap_s: float = 0.0
-    gaps: list[tuple[float, float]] = field(default_factory=list)
-    segments: list[tuple[float, float, int]] = field(default_factory=list)
-    dropped_runs: int = 0
-    crop: Crop | None = None
-    crop_start_s: float = 0.0
-    crop_end_s: float = 0.0
-    kept_samples: int = 0
-    duration_s: float = 0.0
-    joint_range: float = 0.0
-    rms_u: float = 0.0
-    velocity_source: str = "positions"
-    velocity_agreement: float | None = None
-    velocity_noise: tuple[float, float] | None = None  # estimated noise RMS of (log velocities, derivative of q), rad/s
-    circle: Circle | None = None
-    data_loss: str | None = None
-    loss: dict[str, Any] | None = None
-    warnings: list[str] = field(default_factory=list)
-
-    def as_dict(self) -> dict[str, Any]:
-        c = self.circle
-        return {
-            "name": self.name, "source": self.source, "container": self.container,
-            "joint_topic": self.joint_topic, "wrench_topic": self.wrench_topic,
-            "joint_messages": self.joint_messages, "wrench_messages": self.wrench_messages,
-            "non_finite": self.clean.non_finite, "duplicates": self.clean.duplicates,
-            "reordered": self.clean.reordered, "malformed": self.malformed,
-            "no_robot_joints": self.no_robot_joints, "extra_joints": self.extra_joints,
-            "max_gap_s": self.clean.max_gap_s, "log_rate_hz": self.log_rate_hz, "rate_hz": self.rate_hz, "resampled": self.resampled,
-            "gap_threshold_s": self.gap_s,
-            "gaps": [{"start_s": a, "end_s": b, "length_s": b - a} for a, b in self.gaps],
-            "segments": [{"start_s": a, "end_s": b, "samples": n} for a, b, n in self.segments],
-            "dropped_runs": self.dropped_runs,
-            "crop": None if self.crop is None else {
-                "method": self.crop.method, "start_s": self.crop_start_s, "end_s": self.crop_end_s,
-                "samples": self.kept_samples, "threshold": self.crop.threshold, "plane_tol": self.crop.plane_tol,
-                "cut_before_s": self.crop_start_s, "cut_after_s": max(self.duration_s - self.crop_end_s, 0.0),
-            },
-            "duration_s": self.duration_s,
-            "motion": {"joint_range_rad": self.joint_range, "rms_u_rad_s": self.rms_u},
-            "velocity": {
-                "source": self.velocity_source, "agreement": self.velocity_agreement,
-                "noise_log_rad_s": None if self.velocity_noise is None else self.velocity_noise[0],
-                "noise_positions_rad_s": None if self.velocity_noise is None else self.velocity_noise[1],
-            },
-            "circle": None if c is None else {
-                "centre": c.centre.tolist(), "radius": c.radius, "normal": c.normal.tolist(), "rms": c.rms, "laps": c.laps,
-            },
-            "data_loss": self.data_loss, "loss": self.loss, "warnings": self.warnings,
-        }
-
-
-@dataclass
-class Failure:
-    """A log that could not be ingested (``keep_going``): its error and exit code."""
-
-    source: str
-    error: str
-    exit_code: int
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"source": self.source, "error": self.error, "exit_code": self.exit_code}
-
-
-@dataclass
-class IngestReport:
-    demos: list[DemoReport]
-    failures: list[Failure] = field(default_factory=list)
-
-    @property
-    def data_loss(self) -> list[str]:
-        return [f"{d.source}: {d.data_loss}" for d in self.demos if d.data_loss]
 
 
 @dataclass
@@ -554,92 +460,29 @@ def _window_s(opts: IngestOptions, rate: float, report: DemoReport) -> float:
     return wider
 
 
-def _velocity(s: Streams, gi: NDArray[np.int64], u_pos: F64, q_raw_rows: F64, pieces: list[tuple[int, int]], rate: float, window_s: float, opts: IngestOptions, report: DemoReport) -> F64:
-    """u: the logged velocities (smoothed like q), else the derivative of q.
-
-    ``auto`` takes the log's when they agree with the derivative (‖u_log − q̇‖ / ‖q̇‖ ≤
-    VELOCITY_AGREEMENT: same units, sign, no lag) and their estimated noise after smoothing is
-    not above the derivative's (agreement alone cannot tell which of two close signals is the
-    better one: a driver's noisy velocities beside clean encoders, or clean velocities beside
-    a sparse, noisy position stream)."""
-    if opts.velocity == "positions":
-        return u_pos
-    v = s.velocity
-    at = np.searchsorted(v.index, gi) if v is not None else None
-    covered = v is not None and at is not None and bool(np.all(at < v.index.size)) and bool(np.array_equal(v.index[np.minimum(at, v.index.size - 1)], gi))
-    if not covered:
-        why = "the log has no velocities" if v is None else "the log's velocities do not cover every sample"
-        if opts.velocity == "log":
-            raise UsageError(f"--velocity log: {why} on {report.joint_topic}; use --velocity positions", path=report.source)
-        report.velocity_source = "positions"
-        if v is not None:
-            report.warnings.append(f"{why}: velocities differentiated from the positions")
-        return u_pos
-    assert v is not None and at is not None
-    raw = v.values[at]
-    u_log = np.empty_like(u_pos)
-    for a, b in pieces:
-        u_log[a:b] = smooth(raw[a:b], rate, window_s, opts.polyorder)[0]
-    scale = float(np.linalg.norm(u_pos))
-    agreement = float(np.linalg.norm(u_log - u_pos) / scale) if scale > 0 else math.inf
-    report.velocity_agreement = agreement
-    noise_log, noise_pos = velocity_noise(raw, q_raw_rows, pieces, rate, window_s, opts.polyorder)
-    report.velocity_noise = (noise_log, noise_pos)
-    if opts.velocity == "log":
-        report.velocity_source = "log"
-        if agreement > VELOCITY_AGREEMENT:
-            report.warnings.append(
-                f"--velocity log: the log's velocities differ from the derivative of the positions by {100 * agreement:.1f} % (RMS): used as asked"
-            )
-        return u_log
-    if agreement <= VELOCITY_AGREEMENT and noise_log <= noise_pos:
-        report.velocity_source = "log"
-        return u_log
-    report.velocity_source = "positions"
-    if agreement > VELOCITY_AGREEMENT:
-        report.warnings.append(
-            f"the log's velocities differ from the derivative of the positions by {100 * agreement:.1f} % (RMS, more than "
-            f"{100 * VELOCITY_AGREEMENT:g} %): differentiated the positions instead (--velocity log to use them anyway)"
-        )
-    return u_pos
+def _velocity(s: Streams, gi: NDArray[np.int64], u_pos: F64, q_rows: F64, pieces: list[tuple[int, int]], rate: float, window_s: float, opts: IngestOptions, report: DemoReport) -> F64:
+    """u from the log's velocities or the positions (:func:`~lwcpl_cli.ingest.velocity.choose_velocity`)."""
+    v, missing = None, ""
+    if opts.velocity != "positions":
+        v, missing = _log_velocity(s.velocity, gi)
+    try:
+        u, choice = choose_velocity(opts.velocity, v, u_pos, q_rows, pieces, rate, window_s, opts.polyorder, missing=missing)
+    except UsageError as exc:
+        exc.message += f" ({report.joint_topic})"
+        raise
+    report.velocity_source, report.velocity_agreement, report.velocity_noise = choice.source, choice.agreement, choice.noise
+    report.warnings += choice.warnings
+    return u
 
 
-def velocity_noise(v: F64, q: F64, pieces: list[tuple[int, int]], rate: float, window_s: float, polyorder: int) -> tuple[float, float]:
-    """Estimated white-noise RMS (rad/s, summed over joints) of the smoothed log velocities and of
-    the Savitzky–Golay derivative of the positions: σ per joint from 4th differences within
-    pieces (1.4826 · median|Δ⁴x| / √70, blind to smooth motion), times the filter's gain."""
-    from scipy.signal import savgol_coeffs
-
-    wl = odd_window(window_s * rate, min(b - a for a, b in pieces))
-    if wl <= polyorder:
-        gain_v, gain_d = 1.0, float(np.sqrt(2.0)) * rate / 2.0  # no smoothing; central difference
-    else:
-        gain_v = float(np.linalg.norm(savgol_coeffs(wl, polyorder)))
-        gain_d = float(np.linalg.norm(savgol_coeffs(wl, polyorder, deriv=1, delta=1.0 / rate)))
-    return gain_v * _noise_rms(v, pieces), gain_d * _noise_rms(q, pieces)
-
-
-def _noise_rms(x: F64, pieces: list[tuple[int, int]], most: int = 200_000) -> float:
-    d = np.concatenate([np.diff(x[a : min(b, a + most)], 4, axis=0) for a, b in pieces if b - a > 4])
-    sigma = 1.4826 * np.median(np.abs(d), axis=0) / np.sqrt(70.0)
-    return float(np.sqrt(np.sum(sigma**2)))
-
-
-def motion_figures(q: F64, u: F64) -> tuple[float, float]:
-    """(largest joint range over the 0.5–99.5th percentiles, rad; RMS ‖u‖, rad/s)."""
-    lo, hi = np.percentile(q, [0.5, 99.5], axis=0)
-    return float(np.max(hi - lo)), float(np.sqrt(np.mean(np.sum(u * u, axis=1))))
-
-
-def check_moves(joint_range: float, rms_u: float, where: str) -> None:
-    """Raise RobotAtRest when no joint moves beyond ``REST_RANGE_RAD``."""
-    if joint_range >= REST_RANGE_RAD:
-        return
-    raise RobotAtRest(
-        f"the robot does not move{where}: the joints span at most {joint_range:.2g} rad (worst joint, 0.5–99.5th percentile; "
-        f"at least {REST_RANGE_RAD:g} rad needed) and RMS |u| is {rms_u:.2g} rad/s: encoder noise, not a demonstration; "
-        "record the robot while it wipes, or choose the moving part with --start/--end"
-    )
+def _log_velocity(v: Resampled | None, gi: NDArray[np.int64]) -> tuple[F64 | None, str]:
+    """The logged velocities at grid indices ``gi``, or None and why not."""
+    if v is None:
+        return None, "the log has no velocities"
+    at = np.minimum(np.searchsorted(v.index, gi), v.index.size - 1)
+    if not np.array_equal(v.index[at], gi):
+        return None, "the log's velocities do not cover every sample"
+    return v.values[at], ""
 
 
 def _crops(smp: Samples, has_wrench: bool, opts: IngestOptions, report: DemoReport) -> list[list[Crop]]:
@@ -662,7 +505,7 @@ def _crops(smp: Samples, has_wrench: bool, opts: IngestOptions, report: DemoRepo
     longest = max(runs, key=lambda c: c.n_samples)
     shortest = max(opts.min_samples, int(MIN_RUN_S * rate))
     keep = [longest] if opts.segments == "longest" else [c for c in runs if c is longest or c.n_samples >= shortest]
-    keep = [c for c in keep if c is longest or motion_figures(smp.q[c.start : c.stop], smp.u[c.start : c.stop])[0] >= REST_RANGE_RAD]
+    keep = [c for c in keep if c is longest or moves(smp.q[c.start : c.stop], smp.u[c.start : c.stop])]
     report.dropped_runs = len(runs) - len(keep)
     return [keep]
 
@@ -726,16 +569,6 @@ def _check_enough(k: int, opts: IngestOptions, report: DemoReport, after_crop: b
         "use a longer log or a wider --start/--end",
         path=report.source,
     )
-
-
-def smooth(q: F64, rate_hz: float, window_s: float, polyorder: int) -> tuple[F64, F64]:
-    """Savitzky–Golay smoothed q and its derivative u = q̇, each (K, n); window in s."""
-    wl = odd_window(window_s * rate_hz, q.shape[0])
-    if wl <= polyorder:
-        return q.copy(), np.gradient(q, 1.0 / rate_hz, axis=0)
-    qs = savgol_filter(q, wl, polyorder, axis=0, mode="interp")
-    u = savgol_filter(q, wl, polyorder, deriv=1, delta=1.0 / rate_hz, axis=0, mode="interp")
-    return qs, u
 
 
 def tool_positions(robot: Robot, q: F64, block: int = 20_000) -> F64:

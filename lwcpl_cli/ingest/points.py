@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.dataset import Demo
 from lwcpl_cli.ingest.circle import drifting_lap_radii, flatness, plane_from_points
 from lwcpl_cli.ingest.crop import Crop, crop_by_motion, speed, spikes
-from lwcpl_cli.ingest.pipeline import smooth
+from lwcpl_cli.ingest.velocity import smooth
 from lwcpl_cli.ingest.resample import CleanCounts, StreamResampler
 
 F64 = NDArray[np.float64]

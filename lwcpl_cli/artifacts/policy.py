@@ -55,6 +55,7 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
         attrs = {k: get_attr(f, k) for k in f.attrs}
         check_finite(f["model"], ("centres", "widths", "params"), where)
         centres, widths, params = (f["model"][k][()] for k in ("centres", "widths", "params"))
+    _check_attr_types(attrs, where)
     robot = robot_from_description(attrs, where=where)
     try:
         policy = LocallyWeightedPolicy(robot, **{k: attrs[k] for k in _PARAMS})
@@ -71,8 +72,7 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
     policy.n_samples_ = int(attrs["n_samples"])
     policy.train_demos_ = list(attrs.get("train_demos") or [])
     policy.held_out_ = list(attrs.get("held_out") or [])
-    circles = attrs.get("demo_circles") or {}
-    policy.demo_circles_ = {k: (np.asarray(v["centre"], float), float(v["radius"])) for k, v in circles.items()}
+    policy.demo_circles_ = _circles(attrs.get("demo_circles") or {}, where)
     policy.robot_ = {k: attrs[k] for k in _ROBOT}
     policy.attrs_ = attrs
     return policy
@@ -89,3 +89,44 @@ def _check_param_count(policy: LocallyWeightedPolicy, where: str) -> None:
             f"for {policy.robot.nq} joints have {want}: the artifact is damaged or from another lwcpl",
             path=where,
         )
+
+
+_NUMBERS = {"min_weight": float, "width": float, "ridge": float, "coverage": float, "seed": int, "n_models": int,
+            "n_samples": int}
+
+
+def _check_attr_types(attrs: dict[str, Any], where: str) -> None:
+    """The policy's own attributes have the types its schema gives (exit 4 otherwise)."""
+    for key, kind in _NUMBERS.items():
+        value = attrs.get(key)
+        ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+        if ok and kind is int:
+            ok = float(value).is_integer()
+        if ok and key != "coverage":
+            ok = bool(np.isfinite(float(value)))
+        if not ok:
+            raise ArtifactError(f"{where}: attribute {key!r} is {value!r}, not {'an integer' if kind is int else 'a number'}",
+                                path=where)
+        attrs[key] = kind(value)
+    for key in ("method", "regressors"):
+        if not isinstance(attrs.get(key), str):
+            raise ArtifactError(f"{where}: attribute {key!r} is {attrs.get(key)!r}, not a name", path=where)
+    for key in ("train_demos", "held_out"):
+        value = attrs.get(key)
+        if value is not None and not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+            raise ArtifactError(f"{where}: attribute {key!r} is {value!r}, not a list of demonstration names", path=where)
+
+
+def _circles(value: Any, where: str) -> dict[str, tuple[np.ndarray, float]]:
+    """``demo_circles``: {demo: {centre: [x, y, z], radius: r}}, checked."""
+    out = {}
+    try:
+        for name, c in dict(value).items():
+            centre, radius = np.asarray(c["centre"], float), float(c["radius"])
+            if centre.shape != (3,) or not (np.isfinite(centre).all() and np.isfinite(radius)):
+                raise ValueError(name)
+            out[str(name)] = (centre, radius)
+    except (TypeError, ValueError, KeyError, IndexError):
+        raise ArtifactError(f"{where}: attribute 'demo_circles' is not {{demo: {{centre: [x, y, z], radius: r}}}}: "
+                            f"{str(value)[:80]!r}", path=where) from None
+    return out

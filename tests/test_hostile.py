@@ -384,6 +384,8 @@ CASES: list[Case] = [
     Case("constraints-of-another-robot", cons(panda_attrs, cmd="evaluate"), 4, "learned for robot 'iiwa'"),
     Case("constraints-truncated", lambda w, c: ["fit-policy", cut(c.cp("cs.h5", w, "c.h5"), 0.6), "-o", w / "o.h5"], 4, "c.h5"),
     Case("constraints-no-schema", cons(attr("schema", None)), 4, "no 'schema' attribute"),
+    Case("constraints-rank-text", cons(lambda f: f["demos/surface_00"].attrs.__setitem__("rank", "abc")), 4, "c.h5"),
+    Case("dataset-rate-text", data(lambda f: f["demos/surface_00"].attrs.__setitem__("rate_hz", "fast")), 4, "d.h5"),
     Case("dataset-q-wrong-width", data(every_demo(narrow("q", "u"))), 4, "n = 7 joints"),
     Case("dataset-schema-version-text", data(attr("schema_version", "abc")), 4, "schema_version"),
     Case("dataset-of-another-robot", data(panda_attrs, cmd="evaluate"), 4, "learned for robot 'iiwa'"),

@@ -30,7 +30,7 @@ import h5py
 import numpy as np
 
 from lwcpl_cli import __version__
-from lwcpl_cli.errors import ArtifactError, ArtifactNotFound, Interrupted, OutputError, OutputExists
+from lwcpl_cli.errors import ArtifactError, ArtifactNotFound, Interrupted, LwcplError, OutputError, OutputExists
 
 PathLike = str | os.PathLike[str]
 
@@ -418,7 +418,9 @@ def open_artifact(path: PathLike, kind: str) -> Iterator[h5py.File]:
         try:
             validate(f, kind, str(p))
             yield f
-        except (OSError, RuntimeError, KeyError, TypeError) as exc:  # h5py on a damaged file
+        except LwcplError:
+            raise
+        except (OSError, RuntimeError, KeyError, TypeError, ValueError) as exc:  # h5py on a damaged file, bad attributes
             raise ArtifactError(f"cannot read {p}: it is damaged ({_one_line(exc)}); re-create it", path=str(p)) from exc
 
 

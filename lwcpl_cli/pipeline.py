@@ -156,8 +156,10 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
     stage = _stage_dir(out)
     try:
         res = _run(inputs, out, stage, opts, hook or (lambda step, status: None))
-        for f in sorted(stage.iterdir()):
+        written = sorted(stage.iterdir())
+        for f in written:
             os.replace(f, out / f.name)
+        _remove_stale_outputs(out, {f.name for f in written})
         res.files = {k: out / v.name for k, v in res.files.items()}
         return res
     except OSError as exc:  # the report, its plots or report.json on a full disk
@@ -180,6 +182,20 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
         if created:
             with contextlib.suppress(OSError):
                 out.rmdir()  # only when empty: the run failed before moving anything in
+
+
+RUN_OUTPUTS = ("dataset.h5", "constraints.h5", "policy.h5", "report.md", "report.json", "spectra.png", "paths.png",
+               "sim_flat.*", "sim_cylinder.*")
+
+
+def _remove_stale_outputs(out: Path, written: set[str]) -> None:
+    """After a --force run: the earlier run's outputs this one did not write (e.g. its sim_* files
+    when this run had --no-simulate) are removed, so that --out holds one run."""
+    for pattern in RUN_OUTPUTS:
+        for old in out.glob(pattern):
+            if old.is_file() and old.name not in written:
+                old.unlink()
+                warnings.warn(f"removed {old}, an output of the earlier run that this run did not write", stacklevel=3)
 
 
 def _final_provenance(staged: Sequence[Path], out: Path, seed: int | None = None) -> dict[str, Any]:

@@ -701,3 +701,14 @@ def test_an_ignored_sigint_stays_ignored_during_a_write(corpus: Corpus, tmp_path
     r = _lwcpl(["estimate-constraints", ds, "-o", tmp_path / "o.h5", "-q"], signal_at=("SIGINT", 2), preexec=ignore_sigint)
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds.h5", "o.h5"]
+
+
+def test_forced_run_replaces_the_whole_earlier_run(corpus: Corpus, tmp_path: Path) -> None:
+    """--force over a run with simulation files, without simulation: no stale sim_* is left beside the new report."""
+    logs = corpus.cp("logs", tmp_path)
+    run_dir = tmp_path / "run"
+    assert run("pipeline", logs, "--out", run_dir, "--no-simulate", "-q").exit_code == 0
+    (run_dir / "sim_flat.h5").write_text("an earlier run's simulation")
+    r = run("pipeline", logs, "--out", run_dir, "--no-simulate", "--force")
+    assert r.exit_code == 0, r.stderr
+    assert not (run_dir / "sim_flat.h5").exists() and "removed" in r.stderr

@@ -23,11 +23,13 @@ raw decode 46,753 msgs/s; ingest 37,308 msgs/s (80 % of raw decode); peak RSS 44
 Default 50 MB: ≈ 80 % of raw decode, ≈ 200 MB peak, under a minute.
 
 CRC checks (on by default, ``lwcpl_cli.logs.mcap_source.VALIDATE_CRCS``): both raw decodes
-(``validate_crcs`` on / off) and both ingests run interleaved, ``--repeat`` times, best kept.
-Measured 2026-12-16, busy machine (load ≈ 4 on 2 cores), default 50 MB, ``--repeat 3``: raw
-decode 35,361 msgs/s with CRCs validated; ingest 32,935 msgs/s with CRC checks, 32,287
-without (93 % / 91 % of that raw decode; 88 % in an earlier ``--repeat 2`` run); the CRC
-work alone 0.16 s (``zlib.crc32`` over 178 MB of decompressed chunks), 0.7 % of the ingest.
+(``validate_crcs`` on / off) and both ingests run interleaved, ``--repeat`` times, best kept,
+by wall clock and by CPU seconds (steadier when the machine is shared). Measured 2026-12-16
+with the machine busy (load 4–7 on 2 cores; wall-clock ratios swung 73–230 % between runs):
+``--size-mb 25 --repeat 2``: CPU seconds raw decode 8.3 (CRCs validated) / 8.4 (not), ingest
+7.5 with CRC checks / 7.2 without, i.e. ingest at 111 % of the CRC-validated raw decode; the
+CRC work alone 0.09 s over 90 MB of decompressed chunks (0.6 %). Default 50 MB, ``--repeat 3``:
+ingest 32,935 msgs/s with the checks, 93 % of the raw decode with CRCs validated (35,361).
 """
 
 from __future__ import annotations
@@ -101,12 +103,16 @@ def raw_decode(path: Path, validate_crcs: bool = True) -> tuple[int, float]:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     n = 0
     with open(path, "rb") as fh:
         for _ in make_reader(fh, validate_crcs=validate_crcs, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             n += 1
+    RAW_CPU[validate_crcs] = min(RAW_CPU.get(validate_crcs, float("inf")), time.process_time() - c)
     return n, time.perf_counter() - t
+
+
+RAW_CPU: dict[bool, float] = {}  # best CPU seconds of the raw decode, by validate_crcs
 
 
 def crc_seconds(path: Path) -> tuple[float, int]:
@@ -152,15 +158,15 @@ def _child(path: str, crc: bool = True) -> None:
 
     robot = load_robot("iiwa")
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     ds, report = ingest_logs([path], robot, IngestOptions())
-    dt = time.perf_counter() - t
+    dt, cpu = time.perf_counter() - t, time.process_time() - c
     out = Path(path).with_suffix(".dataset.h5")
     write_dataset(out, ds, force=True, provenance=provenance(inputs=[path], command="bench_ingest"))
     out.unlink()
     r = report.demos[0]
     print(json.dumps({
-        "seconds": dt, "messages": r.joint_messages + r.wrench_messages, "samples": ds.demos[0].n_samples,
+        "seconds": dt, "cpu_seconds": cpu, "messages": r.joint_messages + r.wrench_messages, "samples": ds.demos[0].n_samples,
         "rss_after_imports_mb": base, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "radius_mm": 1e3 * r.circle.radius if r.circle else None,
     }))
@@ -208,6 +214,10 @@ def main() -> None:
             rate = fig["messages"] / fig["seconds"]
             print(f"lwcpl ingest, CRCs {'checked' if crc else 'ignored'}    : {fig['messages']} msgs in {fig['seconds']:6.1f} s = {rate:9.0f} msgs/s "
                   f"({100 * rate / raw[True]:.0f} % of the raw decode with CRCs checked, {100 * rate / raw[False]:.0f} % of it without)")
+        cpu = {c: min(f["cpu_seconds"] for f in child_runs[c]) for c in (True, False)}
+        print(f"by CPU seconds       : raw decode {RAW_CPU[True]:.1f} s with CRCs, {RAW_CPU[False]:.1f} s without; "
+              f"ingest {cpu[True]:.1f} s with, {cpu[False]:.1f} s without: ingest at "
+              f"{100 * RAW_CPU[True] / cpu[True]:.0f} % of the CRC-validated raw decode's speed (less noisy on a shared machine)")
         secs, nbytes = crc_seconds(path)
         print(f"CRC work alone       : {secs:.2f} s of zlib.crc32 over the {nbytes / 1e6:.0f} MB of decompressed chunk records, "
               f"{100 * secs / figs[True]['seconds']:.1f} % of the ingest with CRCs checked")

@@ -207,3 +207,15 @@ def test_pipeline_model_option(tmp_path):
     res = CliRunner().invoke(app, ["pipeline", str(logs), "--out", str(tmp_path / "bad"), "--model", "pca"])
     assert res.exit_code == 2 and "unknown constraint model 'pca'" in res.stderr
     assert not (tmp_path / "bad").exists()
+
+
+def test_estimate_names_the_dataset_when_its_robot_is_wrong(robot, truth_demos, tmp_path):
+    d = truth_demos[0]
+    ds = _dataset(robot, [(d.q, d.u, None)])
+    ds.robot = {**ds.robot, "robot": "r2d2"}
+    path = tmp_path / "ds.h5"
+    write_dataset(path, ds, provenance=PROV)
+    res = CliRunner().invoke(app, ["estimate-constraints", str(path), "-o", str(tmp_path / "cs.h5")])
+    assert res.exit_code == 4
+    assert res.stderr.startswith(f"lwcpl: error: {path}") and len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "cs.h5").exists()

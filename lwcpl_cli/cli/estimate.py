@@ -15,6 +15,7 @@ from lwcpl_cli.cli import common
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.learning import estimate_dataset, summarise_constraints
+from lwcpl_cli.robots import robot_from_description
 
 
 @common.command
@@ -41,7 +42,8 @@ def estimate_constraints(
     if not 0.0 <= trim < 0.5:
         raise UsageError(f"--trim must be in [0, 0.5), got {trim}")
     check_model(model)
-    cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model,
+    robot = robot_from_description(ds.robot, where=str(dataset))
+    cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,
                           progress=lambda n: common.detail(f"estimating {n}"))
     write_constraints(output, cs, force=force, provenance=provenance([dataset]))
     rows = summarise_constraints(cs)

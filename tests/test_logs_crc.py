@@ -209,6 +209,8 @@ def test_a_damaged_summary_is_read_by_streaming_without_loss(tmp_path: Path, log
     got, src = raw_messages(bad)
     assert not src.indexed and got == ref and src.loss is None
     assert any("summary section fails its CRC" in w for w in src.warnings)
+    r = runner.invoke(app, ["info", str(bad)])  # nothing is lost: exit 0, with the warning
+    assert r.exit_code == 0 and "the summary section fails its CRC (the index is damaged, not the data)" in r.stderr, r.output
 
 
 def test_data_section_crc_catches_damage_outside_chunks(tmp_path: Path) -> None:

@@ -319,3 +319,21 @@ def test_attachments_in_a_summaryless_file_are_passed_over_with_the_crc_kept(tmp
     bad.write_bytes(data[:at] + bytes([data[at] ^ 1]) + data[at + 1 :])  # a flipped bit in the attachment
     got, src = raw_messages(bad)
     assert len(got) == 1000 and src.loss is not None and "fails its CRC although every chunk passes" in src.loss.describe(1000)
+
+
+def test_ingest_says_when_it_read_a_damaged_summary_by_streaming(tmp_path: Path) -> None:
+    """ingest warns as info does: the data are read in full (exit 0), the index was damaged."""
+    good = Path(__file__).resolve().parents[1] / "sample_logs" / "wipe_01.mcap"
+    data = good.read_bytes()
+    data_end = next(off + ln for op, off, ln in records(data) if op == 0x0F)
+    bad = tmp_path / "wipe_01.mcap"
+    bad.write_bytes(xor(data, data_end + 40, 2))
+    r = runner.invoke(app, ["ingest", str(bad), "-o", str(tmp_path / "ds.h5")])
+    assert r.exit_code == 0, r.output
+    assert "the summary section fails its CRC (the index is damaged, not the data)" in r.stderr
+    ref = runner.invoke(app, ["ingest", str(good), "-o", str(tmp_path / "ref.h5")])
+    assert ref.exit_code == 0
+    from lwcpl_cli.artifacts.dataset import read_dataset
+
+    a, b = read_dataset(tmp_path / "ds.h5").demos[0], read_dataset(tmp_path / "ref.h5").demos[0]
+    np.testing.assert_array_equal(a.q, b.q)

@@ -54,6 +54,7 @@ from lwcpl_cli.ingest.segment import split_segments
 from lwcpl_cli.ingest.velocity import VELOCITIES, choose_velocity, smooth
 from lwcpl_cli.logs.errors import BadSamples, EmptyLog
 from lwcpl_cli.logs.reader import LogSource, open_log
+from lwcpl_cli.logs.summary import source_warnings
 from lwcpl_cli.logs.topics import JOINT, WRENCH, choose_topic, topic_shapes
 from lwcpl_cli.robots import Robot
 
@@ -303,6 +304,7 @@ def _finish_streams(source: LogSource, joints: JointSamples, wrench: WrenchSampl
     if loss:
         report.data_loss = loss.describe(report.joint_messages + report.wrench_messages)
         report.loss = loss_record(loss, report, jr)
+    report.warnings += source_warnings(source)  # a damaged MCAP summary: read in full, but said
     mismatch = getattr(source, "mismatch", None)
     if mismatch is not None and mismatch():
         report.warnings.append("metadata.yaml counts differ from the storage: " + "; ".join(mismatch()))

@@ -190,8 +190,9 @@ def test_non_circular_path_is_refused_with_the_reason(tmp_path: Path) -> None:
 
 def test_bad_options(tmp_path: Path, good_log: Path) -> None:
     _bad(tmp_path, good_log, 2, "--time-source 'wall'", "--time-source", "wall")
-    _bad(tmp_path, good_log, 2, "--rate must be at least 10 Hz, got 0", "--rate", "0")
-    _bad(tmp_path, good_log, 2, "--rate must be at least 10 Hz, got 5", "--rate", "5")
+    _bad(tmp_path, good_log, 2, "--rate must be between 10 and 10000 Hz, got 0", "--rate", "0")
+    _bad(tmp_path, good_log, 2, "--rate must be between 10 and 10000 Hz, got 1000000000.0", "--rate", "1e9")
+    _bad(tmp_path, good_log, 2, "--rate must be between 10 and 10000 Hz, got 5", "--rate", "5")
     _bad(tmp_path, good_log, 2, "--smooth must be a finite", "--smooth", "nan")
     _bad(tmp_path, good_log, 2, "--segments 'some'", "--segments", "some")
     _bad(tmp_path, good_log, 2, "--velocity 'guess'", "--velocity", "guess")

@@ -64,6 +64,7 @@ ABSOLUTE_NS = 1e12  # --start/--end at or above this are absolute ns, below seco
 Progress = Callable[[int, int], None]
 SEGMENTS = ("all", "longest")
 MIN_RATE_HZ = 10.0  # sparser joint states are refused
+MAX_RATE_HZ = 10_000.0  # no joint-state driver publishes faster; a typo in --rate would fill memory
 MAX_AUTO_RATE_HZ = 100.0  # the default grid: the log's own rate, at most this
 RATE_PROBE = 2000  # messages read (undecoded) to estimate the log's rate before resampling
 GAP_PERIODS, MIN_GAP_S = 5, 0.1  # a gap: longer than max(5 message periods, 0.1 s)
@@ -102,8 +103,8 @@ class IngestOptions:
     def check(self) -> IngestOptions:
         if self.time_source not in TIME_SOURCES:
             raise UsageError(f"--time-source {self.time_source!r}: expected one of {', '.join(TIME_SOURCES)}")
-        if self.rate_hz is not None and not (math.isfinite(self.rate_hz) and self.rate_hz >= MIN_RATE_HZ):
-            raise UsageError(f"--rate must be at least {MIN_RATE_HZ:g} Hz, got {self.rate_hz}")
+        if self.rate_hz is not None and not (math.isfinite(self.rate_hz) and MIN_RATE_HZ <= self.rate_hz <= MAX_RATE_HZ):
+            raise UsageError(f"--rate must be between {MIN_RATE_HZ:g} and {MAX_RATE_HZ:g} Hz, got {self.rate_hz}")
         if self.start is not None and self.end is not None and self.end <= self.start:
             raise UsageError(f"--end ({self.end}) must be after --start ({self.start})")
         if not (math.isfinite(self.smooth_s) and self.smooth_s >= 0) or self.polyorder < 1:

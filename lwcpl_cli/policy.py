@@ -33,6 +33,14 @@ METHODS = ("lwcpl", "lwccl", "dpl")
 #: a state whose largest receptive-field weight is below this is ≈3 widths from every
 #: centre (exp(−½·3.03²)): π̃ there is extrapolated beyond the demonstrations
 FAR_WEIGHT = 0.01
+#: what the ridge of each local model pulls its parameters towards
+RIDGE_TARGETS = ("zero", "global")
+#: relative ridge of the global model (all samples, weight 1)
+GLOBAL_RIDGE = 1e-8
+#: default ridge on the posture gains (Ψ's columns that multiply q), rad² per unit of weight:
+#: chosen by leave-one-orientation-out kinematic replays of sample_logs' 11 training
+#: orientations (benchmarks/bench_generalise.py, issue 12), never on the held-out one
+SLOPE_RIDGE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -142,14 +150,22 @@ def projection_targets(method: str, y: Array, projectors: Array | None) -> Array
     return None
 
 
-def solve_local_models(r: Array, y: Array, weights: Array, *, ridge: float, chunk: int = 2048) -> Array:
+def solve_local_models(
+    r: Array, y: Array, weights: Array, *, ridge: float, chunk: int = 2048, target: Array | None = None
+) -> Array:
     """b_m for every model by weighted least squares (eq. 21), shape (M, P).
 
     ``r`` stacks R_k = P_k Ψ_k, shape (K, n, P); ``weights`` is (K, M). The normal equations
     of all models at once are one GEMM, [Rᵀ W_m R]_m = Wᵀ G with G_k = R_kᵀ R_k (its upper
     triangle, P(P+1)/2 entries a sample), accumulated over chunks of samples so that memory
-    stays bounded.
+    stays bounded. The ridge pulls each b_m towards ``target`` (P,) — zero when None.
     """
+    gram, rhs = normal_equations(r, y, weights, chunk=chunk)
+    return _solve_normal_equations(gram, rhs, ridge, target)
+
+
+def normal_equations(r: Array, y: Array, weights: Array, *, chunk: int = 2048) -> tuple[Array, Array]:
+    """[Rᵀ W_m R]_m (M, P, P) and [Rᵀ W_m y]_m (M, P) of every model (see solve_local_models)."""
     k, n, p = r.shape
     iu = np.triu_indices(p)
     w_t = np.ascontiguousarray(weights.T)
@@ -166,15 +182,25 @@ def solve_local_models(r: Array, y: Array, weights: Array, *, ridge: float, chun
     gram = np.zeros((w_t.shape[0], p, p))
     gram[:, iu[0], iu[1]] = tri
     gram[:, iu[1], iu[0]] = tri
-    return _solve_normal_equations(gram, rhs, ridge)
+    return gram, rhs
 
 
-def _solve_normal_equations(gram: Array, rhs: Array, ridge: float) -> Array:
+def _solve_normal_equations(
+    gram: Array, rhs: Array, ridge: float, target: Array | None = None, *, slope: Array | None = None,
+) -> Array:
+    """Solve (G_m + λ_m I + diag(s_m)) b_m = r_m + (λ_m + s_m) target; ``slope`` (M, P) is the
+    absolute penalty s_m on each parameter (the posture-gain ridge), zero when None."""
     m, p = rhs.shape
     diag = np.einsum("mpp->mp", gram)
-    # relative ridge: parameters the local data cannot see go to zero instead of to noise
+    # relative ridge: parameters the local data cannot see go to the target (zero, or the
+    # global model) instead of to noise
     lam = ridge * (diag.sum(axis=1) / p + 1e-12)
     gram[:, np.arange(p), np.arange(p)] += lam[:, None]
+    if slope is not None:
+        gram[:, np.arange(p), np.arange(p)] += slope
+    if target is not None:  # both ridges pull towards the target (the global model)
+        pull = lam[:, None] if slope is None else lam[:, None] + slope
+        rhs = rhs + pull * np.asarray(target, dtype=float)[None, :]
     params = np.empty((m, p))
     for i in range(m):  # M small dense solves
         try:
@@ -182,6 +208,20 @@ def _solve_normal_equations(gram: Array, rhs: Array, ridge: float) -> Array:
         except LinAlgError:
             params[i] = np.linalg.lstsq(gram[i], rhs[i], rcond=None)[0]
     return params
+
+
+def slope_columns(regressors: str, n: int) -> Array:
+    """Which of Ψ's columns multiply a joint position (the posture gains), a boolean mask (P,).
+
+    ``wiping`` / ``wiping-tilt``: Ψ = [Ψ_κ (2), (φᵀ ⊗ N) with φ = (q, 1)] → columns 2 … 2 + n²;
+    ``linear`` / ``linear-no-circle``: Ψ = φᵀ ⊗ I with φ = (q, [c_ρ,] 1) → columns 0 … n².
+    """
+    p = {"wiping": 2 + n * (n + 1), "wiping-tilt": 2 + n * (n + 1), "linear": n * (n + 3),
+         "linear-no-circle": n * (n + 1)}[regressors]
+    start = 2 if regressors.startswith("wiping") else 0
+    mask = np.zeros(p, dtype=bool)
+    mask[start : start + n * n] = True
+    return mask
 
 
 def _context_arrays(k: int, centre: Any, radius: Any, context: WipingContext | None) -> tuple[Array, Array]:
@@ -213,6 +253,9 @@ class LocallyWeightedPolicy:
         ridge: float = 1e-8,
         seed: int = 0,
         fields: ReceptiveFields | None = None,
+        prior_weight: float = 0.0,
+        ridge_target: str = "zero",
+        slope_ridge: float = SLOPE_RIDGE,
     ) -> None:
         self.robot = robot
         self.method = method
@@ -224,6 +267,9 @@ class LocallyWeightedPolicy:
         self.ridge = ridge
         self.seed = seed
         self.fields = fields
+        self.prior_weight = prior_weight
+        self.ridge_target = ridge_target
+        self.slope_ridge = slope_ridge
 
     def _check_params(self) -> None:
         if self.method not in METHODS:
@@ -235,6 +281,19 @@ class LocallyWeightedPolicy:
             raise UsageError("--max-models and the initial model count must be at least 1")
         if self.width <= 0:
             raise UsageError(f"--width must be positive, got {self.width}")
+        if not (math.isfinite(self.prior_weight) and self.prior_weight >= 0):
+            raise UsageError(f"--prior-weight must be ≥ 0, got {self.prior_weight}")
+        if self.ridge_target not in RIDGE_TARGETS:
+            raise UsageError(f"unknown --ridge-target {self.ridge_target!r}; expected one of {', '.join(RIDGE_TARGETS)}")
+        if not (math.isfinite(self.ridge) and self.ridge >= 0):
+            raise UsageError(f"--ridge must be ≥ 0, got {self.ridge}")
+        if not (math.isfinite(self.slope_ridge) and self.slope_ridge >= 0):
+            raise UsageError(f"--slope-ridge must be ≥ 0, got {self.slope_ridge}")
+
+    @property
+    def uses_global(self) -> bool:
+        """Whether a global model (all samples, weight 1) is fitted: as the prior or the ridge target."""
+        return self.prior_weight > 0 or self.ridge_target == "global"
 
     def fit(
         self,
@@ -268,7 +327,22 @@ class LocallyWeightedPolicy:
         self.fields_ = fields
         self.coverage_ = float(weights.max(axis=1).min())
         self.n_models_ = fields.n_models
-        self.params_ = solve_local_models(r, y, weights, ridge=self.ridge)
+        w_all = np.hstack([weights, np.ones((q.shape[0], 1))]) if self.uses_global else weights
+        gram, rhs = normal_equations(r, y, w_all)  # one GEMM for the local models and the global one
+        # posture-gain ridge: slope_ridge (rad²) per unit of a model's weight, so a gain of g 1/s
+        # costs as much as a velocity error of g·√slope_ridge rad/s on each of its samples
+        slope = None
+        if self.slope_ridge > 0:
+            slope = self.slope_ridge * w_all.sum(axis=0)[:, None] * slope_columns(self.regressors, q.shape[1])[None, :]
+        m = weights.shape[1]
+        if self.uses_global:
+            self.global_params_ = _solve_normal_equations(gram[m:], rhs[m:], GLOBAL_RIDGE,
+                                                          slope=None if slope is None else slope[m:])[0]
+        else:
+            self.global_params_ = None
+        target = self.global_params_ if self.ridge_target == "global" else None
+        self.params_ = _solve_normal_equations(gram[:m], rhs[:m], self.ridge, target,
+                                               slope=None if slope is None else slope[:m])
         self.n_samples_ = int(q.shape[0])
         if self.coverage_ < self.min_weight:
             warnings.warn(
@@ -300,6 +374,12 @@ class LocallyWeightedPolicy:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         psi = self._psi(q, centre, radius, context, states)
         w = self.fields_.weights(q)
+        g = getattr(self, "global_params_", None)
+        if g is not None and self.prior_weight > 0:
+            # the global model takes part in the normalised mix with the constant weight
+            # prior_weight (LWPR's default model): far from every field π̃ becomes it
+            mix = (w @ self.params_ + self.prior_weight * g[None, :]) / (w.sum(axis=1, keepdims=True) + self.prior_weight)
+            return np.einsum("knp,kp->kn", psi, mix)
         total = w.sum(axis=1, keepdims=True)
         # far from every centre the normalised mix is 0/0: fall back to the nearest model
         far = total[:, 0] < 1e-300

@@ -63,7 +63,7 @@ def test_policy_round_trip_predicts_the_same(artifacts, truth_demos):
 def test_provenance_records_inputs(artifacts):
     root, *_ = artifacts
     with h5py.File(root / "policy.h5") as f:
-        assert f.attrs["schema"] == "lwcpl.policy" and f.attrs["schema_version"] == 1
+        assert f.attrs["schema"] == "lwcpl.policy" and f.attrs["schema_version"] == 2
         assert "constraints.h5" in f.attrs["inputs"] and len(f.attrs["inputs"]) > 64
         assert f.attrs["seed"] == 0
 
@@ -84,7 +84,7 @@ def test_wrong_kind(artifacts):
 def test_missing_and_old_schema_version(tmp_path, artifacts):
     root, *_ = artifacts
     for edit, msg in ((lambda f: f.attrs.__delitem__("schema_version"), "has no schema_version"),
-                      (lambda f: f.attrs.__setitem__("schema_version", 0), "has schema_version 0, this lwcpl reads 1")):
+                      (lambda f: f.attrs.__setitem__("schema_version", 0), "has schema_version 0, this lwcpl reads 2")):
         p = tmp_path / "p.h5"
         p.write_bytes((root / "policy.h5").read_bytes())
         with h5py.File(p, "a") as f:

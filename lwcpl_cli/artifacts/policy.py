@@ -14,7 +14,7 @@ from lwcpl_cli.robots import robot_from_description
 
 KIND = "policy"
 _ROBOT = ("robot", "urdf", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
-_PARAMS = ("method", "regressors", "min_weight", "width", "ridge", "seed")
+_PARAMS = ("method", "regressors", "min_weight", "width", "ridge", "seed", "slope_ridge", "prior_weight", "ridge_target")
 
 
 def write_policy(
@@ -44,6 +44,8 @@ def write_policy(
         g.create_dataset("centres", data=policy.fields_.centres)
         g.create_dataset("widths", data=policy.fields_.widths)
         g.create_dataset("params", data=policy.params_)
+        if getattr(policy, "global_params_", None) is not None:
+            g.create_dataset("global_params", data=policy.global_params_)
 
     write_artifact(path, KIND, fill, force=force, attrs=attrs)
 
@@ -53,8 +55,9 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
     where = str(path)
     with open_artifact(path, KIND) as f:
         attrs = {k: get_attr(f, k) for k in f.attrs}
-        check_finite(f["model"], ("centres", "widths", "params"), where)
+        check_finite(f["model"], ("centres", "widths", "params", "global_params"), where)
         centres, widths, params = (f["model"][k][()] for k in ("centres", "widths", "params"))
+        global_params = f["model"]["global_params"][()] if "global_params" in f["model"] else None
     _check_attr_types(attrs, where)
     robot = robot_from_description(attrs, where=where)
     try:
@@ -66,6 +69,13 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
         raise ArtifactError(f"{where}: /model/widths holds widths ≤ 0; the artifact is damaged: re-create it", path=where)
     policy.fields_ = ReceptiveFields(np.asarray(centres), np.asarray(widths))
     policy.params_ = np.asarray(params)
+    policy.global_params_ = None if global_params is None else np.asarray(global_params)
+    if policy.uses_global and policy.global_params_ is None:
+        raise ArtifactError(
+            f"{where}: the policy uses a global model (prior_weight {policy.prior_weight:g}, ridge_target "
+            f"{policy.ridge_target}) but /model/global_params is missing; the artifact is damaged: re-create it",
+            path=where,
+        )
     _check_param_count(policy, where)
     policy.coverage_ = float(attrs["coverage"])
     policy.n_models_ = int(attrs["n_models"])

@@ -1,0 +1,313 @@
+"""Issue 12: does the learned policy stay on the demonstrated postures of an unseen orientation?
+
+    python benchmarks/bench_generalise.py [--variants before,default,...] [--trials 10] [--table1-trials 10]
+                                          [--parts sample,protocol,table1] [--constraints runs/demo/constraints.h5]
+
+For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VARIANTS) it prints:
+
+1. ``sample``: the pipeline's kinematic reproduction on sample_logs (ingested and estimated as
+   `lwcpl pipeline` does, or read from ``--constraints``): the policy fitted without wipe_12
+   is replayed, u = Ã⁺b̃ + Ñπ̃ from the demonstration's first state for 600 steps at its 100 Hz
+   under its estimated constraint (lwcpl_cli.learning.reproduce, as report.md does); the
+   median radius error over the last three quarters and the share of the replay inside the
+   receptive fields (largest weight ≥ FAR_WEIGHT = 0.01), for the held-out wipe_12 and the
+   training demos wipe_01, wipe_02 shown in the report; the held-out nUPE against
+   sample_logs/truth.h5. Then the selection criterion, which never sees wipe_12:
+   leave-one-orientation-out over the 11 training orientations (fit on 10, replay the 11th):
+   how many stay within ±10 % radius and inside the fields for the whole replay, and the
+   median |radius error|. The true policy (sample_logs' generator) replayed the same way is
+   printed once as the reference: the replay itself is not exact.
+2. ``protocol``: ``--trials`` benchmark-protocol trials at Nc = 8 (the benchmark's own data,
+   trial seeds and split: 7 training orientations, 1 held out), LWCPL with wiping regressors,
+   constraints by the closed form (noise-free data); the held-out orientation replayed
+   kinematically for 600 steps (12 s) at 50 Hz from its first sample under its estimated
+   constraint: how many of the trials stay within ±10 % of r = 5 cm (median radius error,
+   last three quarters), within 10 % of the true policy's replay from the same start (median
+   |r − r_true| / r; the true π itself does not reach its circle in most of these replays,
+   see the reference line) and inside the fields.
+3. ``table1``: Table I at Nc = 8 on ``--table1-trials`` trials (the benchmark's trials 0 …,
+   same data, fields shared by the methods as in `lwcpl benchmark`): nUPE mean / median
+   and nCPE mean of LWCPL wiping and linear, and LWCCL / DPL beside them (units 10⁻²).
+
+Settings are chosen on part 1's leave-one-orientation-out figure only; the held-out figures
+are printed for the record. Timings are process time (the machine may be busy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from lwcpl_cli.bench import trials as T  # noqa: E402
+from lwcpl_cli.constraints import estimate_constraint  # noqa: E402
+from lwcpl_cli.kinematics import tool_states  # noqa: E402
+from lwcpl_cli.learning import estimate_dataset, fit_policy, reproduce, truth_at  # noqa: E402
+from lwcpl_cli.metrics import truth_metrics  # noqa: E402
+from lwcpl_cli.policy import FAR_WEIGHT, LocallyWeightedPolicy, fit_receptive_fields  # noqa: E402
+from lwcpl_cli.robots import load_robot  # noqa: E402
+from lwcpl_cli.synth.policy import true_policy  # noqa: E402
+from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+BEFORE = {"slope_ridge": 0.0, "prior_weight": 0.0, "ridge_target": "zero", "ridge": 1e-8, "width": 2.0, "min_weight": 0.7}
+#: name -> LocallyWeightedPolicy parameters ("default" is whatever the library's defaults are)
+VARIANTS: dict[str, dict[str, Any]] = {
+    "before": BEFORE,
+    "default": {},
+    "prior 0.01": {**BEFORE, "prior_weight": 0.01},
+    "global only": {**BEFORE, "prior_weight": 1e6},
+    "ridge→global 1e-2": {**BEFORE, "ridge_target": "global", "ridge": 1e-2},
+    "ridge 1e-3": {**BEFORE, "ridge": 1e-3},
+    "ridge 1e-1": {**BEFORE, "ridge": 1e-1},
+    "width 1.5": {**BEFORE, "width": 1.5},
+    "width 3": {**BEFORE, "width": 3.0},
+    "min weight 0.9": {**BEFORE, "min_weight": 0.9},
+    "slope 1e-6": {**BEFORE, "slope_ridge": 1e-6},
+    "slope 1e-5": {**BEFORE, "slope_ridge": 1e-5},
+    "slope 1e-4": {**BEFORE, "slope_ridge": 1e-4},
+    "slope 1e-3": {**BEFORE, "slope_ridge": 1e-3},
+    "slope 1e-5 + prior 0.01": {**BEFORE, "slope_ridge": 1e-5, "prior_weight": 0.01},
+    "slope 1e-5 + ridge→global 1e-2": {**BEFORE, "slope_ridge": 1e-5, "ridge_target": "global", "ridge": 1e-2},
+    # both ridges of each local model pull towards the global model, whose posture gains are pulled to zero
+    "slope 1e-6 → global": {**BEFORE, "slope_ridge": 1e-6, "ridge_target": "global"},
+    "slope 1e-5 → global": {**BEFORE, "slope_ridge": 1e-5, "ridge_target": "global"},
+    "slope 1e-4 → global": {**BEFORE, "slope_ridge": 1e-4, "ridge_target": "global"},
+}
+FIELD_KEYS = ("width", "min_weight")
+STEPS = 600  # protocol replays: 12 s at 50 Hz  # parameters that change the receptive fields
+
+
+class TruePolicy:
+    """The generator's π, with the predict() signature of a learned policy (a reference replay)."""
+
+    def __init__(self, robot: Any, params: Any, fields: Any) -> None:
+        self.robot, self.params, self.fields_ = robot, params, fields
+
+    def predict(self, q: Any, context: Any = None, *, centre: Any = None, radius: Any = None, states: Any = None) -> Any:
+        q = np.atleast_2d(q)
+        st = states if states is not None else tool_states(self.robot, q)
+        return true_policy(st, q, centre, radius, self.robot.lower, self.robot.upper, self.params)
+
+
+def replay_figures(robot: Any, policy: Any, W: Any, q0: Any, centre: Any, normal: Any, radius: float, steps: int,
+                   dt: float, phi_b: str = "flat", radii: bool = False) -> Any:
+    """(median radius error over the last three quarters, share of the replay inside the fields[, radii])."""
+    rep = reproduce(robot, policy, W, q0, centre=centre, radius=radius, steps=steps, dt=dt, phi_b=phi_b)
+    p = tool_states(robot, rep).position - centre
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    r = np.linalg.norm(p - np.outer(p @ n, n), axis=1)
+    out = (float(np.median(r[steps // 4 :]) / radius - 1.0), float(np.mean(policy.fields_.support(rep) >= FAR_WEIGHT)))
+    return (*out, r) if radii else out
+
+
+# --- part 1: sample_logs ---------------------------------------------------------------
+
+
+def sample_constraints(robot: Any, path: str | None) -> Any:
+    if path:
+        from lwcpl_cli.artifacts.constraints import read_constraints
+
+        return read_constraints(path)
+    from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+
+    logs = sorted((ROOT / "sample_logs").glob("*.mcap"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds, _ = ingest_logs(logs, robot, IngestOptions())
+        return estimate_dataset(ds, robot=robot)
+
+
+def _demo_replay(robot: Any, policy: Any, cs: Any, name: str) -> tuple[float, float]:
+    d = next(x for x in cs.demos if x.name == name)
+    dt = float(np.median(np.diff(d.t)))
+    k = min(600, d.q.shape[0])
+    return replay_figures(robot, policy, d.estimate.W, d.q[0], d.circle.centre, d.circle.normal, d.circle.radius, k, dt,
+                          cs.phi_b)
+
+
+def _fit(cs: Any, robot: Any, exclude: list[str], params: dict[str, Any]) -> Any:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fit_policy(cs, exclude=exclude, robot=robot, **params).policy
+
+
+def part_sample(robot: Any, cs: Any, variants: list[str], loo: bool) -> None:
+    from lwcpl_cli.artifacts.truth import read_truth
+    from lwcpl_cli.synth.human import HumanConfig
+
+    truth = read_truth(ROOT / "sample_logs" / "truth.h5")
+    held, shown = "wipe_12", ("wipe_01", "wipe_02")
+    train = [n for n in cs.names() if n != held]
+    print("\n## 1. sample_logs: kinematic reproduction (policy fitted without wipe_12)\n")
+    ref = TruePolicy(robot, HumanConfig().params, _fit(cs, robot, [held], {}).fields_)
+    figs = [_demo_replay(robot, ref, cs, n) for n in (held, *shown)]
+    print("reference, the true π replayed alike: " + ", ".join(f"{n} {100 * e:+.1f} %" for n, (e, _) in zip((held, *shown), figs)))
+    if loo:
+        errs = [_demo_replay(robot, ref, cs, n)[0] for n in train]
+        print(f"reference LOO: {sum(abs(e) <= 0.1 for e in errs)}/{len(errs)} within ±10 %, median |error| "
+              f"{100 * np.median(np.abs(errs)):.1f} %")
+    print("\n| variant | wipe_12 radius error | wipe_12 inside fields | wipe_12 nUPE | wipe_01 / wipe_02 radius error "
+          "| LOO (11 training orientations): within ±10 % / inside all replay / both / median abs error | CPU s |")
+    print("|---|---|---|---|---|---|---|")
+    for v in variants:
+        t0 = time.process_time()
+        params = VARIANTS[v]
+        pol = _fit(cs, robot, [held], params)
+        e12, in12 = _demo_replay(robot, pol, cs, held)
+        d12 = next(x for x in cs.demos if x.name == held)
+        m = truth_metrics(**_truth_args(truth, d12, pol))
+        tr = [_demo_replay(robot, pol, cs, n)[0] for n in shown]
+        loo_s = "–"
+        if loo:
+            res = [_demo_replay(robot, _fit(cs, robot, [held, j], params), cs, j) for j in train]
+            within = sum(abs(e) <= 0.1 for e, _ in res)
+            inside = sum(i >= 1.0 for _, i in res)
+            both = sum(abs(e) <= 0.1 and i >= 1.0 for e, i in res)
+            loo_s = (f"{within}/{len(res)} / {inside}/{len(res)} / **{both}/{len(res)}** / "
+                     f"{100 * np.median([abs(e) for e, _ in res]):.1f} %")
+        print(f"| {v} | {100 * e12:+.1f} % | {100 * in12:.0f} % | {m['nUPE']:.4f} | "
+              f"{100 * tr[0]:+.1f} % / {100 * tr[1]:+.1f} % | {loo_s} | {time.process_time() - t0:.0f} |", flush=True)
+
+
+def _truth_args(truth: Any, d: Any, pol: Any) -> dict[str, Any]:
+    t = truth_at(truth, d)
+    pi_hat = pol.predict(d.q, centre=d.circle.centre, radius=d.circle.radius)
+    return {"pi": t["pi"], "ns": t["ns"], "projectors": t["N"], "pi_hat": pi_hat}
+
+
+# --- parts 2 and 3: the benchmark protocol -----------------------------------------------
+
+
+def protocol_trial(robot: Any, trial: int, nc: int = 8) -> dict[str, Any]:
+    """The benchmark's Table I data of one trial at ``nc`` (same seeds, same split)."""
+    seed = T.trial_seed(0, trial, nc)
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=nc), seed)
+    ds = observe(truth, 0.0, seed)
+    train_names, test_names = T.split_orientations(list(truth.demos), np.random.default_rng(seed))
+    train = T.training_data(robot, ds, train_names, "closed-form")
+    return {"seed": seed, "truth": truth, "ds": ds, "train": train, "states": tool_states(robot, train.q),
+            "test": T.test_truth(truth, test_names), "test_names": test_names}
+
+
+def _policy(robot: Any, method: str, reg: str, params: dict[str, Any], fields: Any, seed: int, tr: Any, states: Any) -> Any:
+    kw = {k: v for k, v in params.items() if k not in FIELD_KEYS}
+    pol = LocallyWeightedPolicy(robot, method=method, regressors=reg, max_models=50, fields=fields, seed=seed, **kw)
+    y = tr.u if method == "dpl" else tr.ns
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return pol.fit(tr.q, y, tr.N if method == "lwcpl" else None, centre=tr.centre, radius=tr.radius, states=states)
+
+
+def _fields(params: dict[str, Any], q: Any, seed: int) -> Any:
+    return fit_receptive_fields(q, min_weight=params.get("min_weight", 0.7), width=params.get("width", 2.0),
+                                max_models=50, seed=seed)
+
+
+def part_protocol(robot: Any, data: list[dict[str, Any]], variants: list[str]) -> None:
+    print(f"\n## 2. benchmark protocol, Nc = 8, {len(data)} trials: the held-out orientation replayed kinematically\n")
+    replays = []
+    for d in data:
+        name = d["test_names"][0]
+        demo = d["ds"].demo(name)
+        est = estimate_constraint(robot, demo.q, demo.u, check=False, name=name)
+        replays.append((demo, est.W))
+    ref = [replay_figures(robot, TruePolicy(robot, ProtocolConfig().params, _fields({}, d["train"].q, d["seed"])), W,
+                          demo.q[0], demo.circle.centre, demo.circle.normal, demo.circle.radius, STEPS, 0.02, radii=True)
+           for d, (demo, W) in zip(data, replays)]
+    print(f"reference, the true π replayed alike: {sum(abs(e) <= 0.1 for e, _, _ in ref)}/{len(ref)} within ±10 % "
+          f"(errors {' '.join(f'{100 * e:+.0f}' for e, _, _ in ref)} %): the protocol's literal eq. 36 policy moves the "
+          "tool point mostly by tilting the wrist, which the surface projects away, so from a start a few cm off its "
+          "circle it does not reach it in the replay; hence also the distance to the true π's replay")
+    print("\n| variant | within ±10 % radius | within 10 % of the true π's replay (median abs(r − r_true) / r) "
+          "| inside the fields for the whole replay | radius errors (%) | CPU s |")
+    print("|---|---|---|---|---|---|")
+    for v in variants:
+        t0 = time.process_time()
+        params = VARIANTS[v]
+        errs, ins, rel = [], [], []
+        for d, (demo, W) in zip(data, replays):
+            tr = d["train"]
+            pol = _policy(robot, "lwcpl", "wiping", params, _fields(params, tr.q, d["seed"]), d["seed"], tr, d["states"])
+            e, i, r = replay_figures(robot, pol, W, demo.q[0], demo.circle.centre, demo.circle.normal, demo.circle.radius,
+                                     STEPS, 0.02, radii=True)
+            errs.append(e)
+            ins.append(i)
+            rel.append(float(np.median(np.abs(r - ref[len(rel)][2])[STEPS // 4 :])) / demo.circle.radius)
+        print(f"| {v} | {sum(abs(e) <= 0.1 for e in errs)}/{len(errs)} | {sum(x <= 0.1 for x in rel)}/{len(rel)} | "
+              f"{sum(i >= 1.0 for i in ins)}/{len(ins)} | "
+              f"{' '.join(f'{100 * e:+.0f}' for e in errs)} | {time.process_time() - t0:.0f} |", flush=True)
+
+
+def part_table1(robot: Any, data: list[dict[str, Any]], variants: list[str], baselines: bool) -> None:
+    print(f"\n## 3. Table I subset: Nc = 8, trials 0–{len(data) - 1} (units 10⁻²; benchmark's 100-trial figures in "
+          "benchmarks/results/benchmark.md)\n")
+    print("| variant | method | regressors | nUPE mean | nUPE median | nCPE mean | nCCE mean | CPU s |")
+    print("|---|---|---|---|---|---|---|---|")
+    methods = ("lwcpl", "lwccl", "dpl") if baselines else ("lwcpl",)
+    for v in variants:
+        params = VARIANTS[v]
+        for reg in ("wiping", "linear"):
+            for method in methods:
+                t0 = time.process_time()
+                rows = []
+                for d in data:
+                    tr, test = d["train"], d["test"]
+                    fields = _fields(params, tr.q, d["seed"])
+                    pol = _policy(robot, method, reg, params, fields, d["seed"], tr, d["states"])
+                    pi_hat = pol.predict(test["q"], centre=test["centre"], radius=test["radius"])
+                    rows.append(truth_metrics(test["pi"], test["ns"], test["N"], pi_hat))
+                u = {k: np.array([r[k] for r in rows]) * 100 for k in ("nUPE", "nCPE", "nCCE")}
+                print(f"| {v} | {method} | {reg} | {u['nUPE'].mean():.2f} | {np.median(u['nUPE']):.2f} | "
+                      f"{u['nCPE'].mean():.2f} | {u['nCCE'].mean():.3f} | {time.process_time() - t0:.0f} |", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variants", default="before,default", help=f"comma list of: {', '.join(VARIANTS)}; or all")
+    ap.add_argument("--parts", default="sample,protocol,table1")
+    ap.add_argument("--trials", type=int, default=10, help="protocol trials replayed (part 2)")
+    ap.add_argument("--table1-trials", type=int, default=10, help="Table I trials (part 3)")
+    ap.add_argument("--baselines", action="store_true", help="part 3: LWCCL and DPL too")
+    ap.add_argument("--no-loo", action="store_true", help="part 1 without the leave-one-orientation-out selection figure")
+    ap.add_argument("--constraints", help="sample_logs' constraints.h5 from a pipeline run (default: ingest and estimate)")
+    args = ap.parse_args(argv)
+    variants = list(VARIANTS) if args.variants == "all" else [v.strip() for v in args.variants.split(",")]
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        ap.error(f"unknown variants {unknown}; known: {', '.join(VARIANTS)}")
+    parts = args.parts.split(",")
+    robot = load_robot("iiwa")
+    t0 = time.process_time()
+    print(f"# bench_generalise: variants {', '.join(variants)}; library defaults: "
+          + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
+    if "sample" in parts:
+        part_sample(robot, sample_constraints(robot, args.constraints), variants, not args.no_loo)
+    n = max(args.trials if "protocol" in parts else 0, args.table1_trials if "table1" in parts else 0)
+    data = [protocol_trial(robot, t) for t in range(n)]
+    if "protocol" in parts:
+        part_protocol(robot, data[: args.trials], variants)
+    if "table1" in parts:
+        part_table1(robot, data[: args.table1_trials], variants, args.baselines)
+    print(f"\n{time.process_time() - t0:.0f} s of CPU in all")
+    return 0
+
+
+def _defaults() -> dict[str, Any]:
+    import inspect
+
+    sig = inspect.signature(LocallyWeightedPolicy.__init__)
+    keys = ("width", "min_weight", "ridge", "ridge_target", "prior_weight", "slope_ridge")
+    return {k: sig.parameters[k].default for k in keys if k in sig.parameters}
+
+
+if __name__ == "__main__":
+    sys.exit(main())

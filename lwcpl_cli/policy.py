@@ -37,10 +37,12 @@ FAR_WEIGHT = 0.01
 RIDGE_TARGETS = ("zero", "global")
 #: relative ridge of the global model (all samples, weight 1)
 GLOBAL_RIDGE = 1e-8
-#: default ridge on the posture gains (Ψ's columns that multiply q), rad² per unit of weight:
+#: default ridge on the posture gains (Ψ's columns that multiply q), rad² per unit of weight,
+#: pulling each local model's gains towards the global model's (and those towards zero):
 #: chosen by leave-one-orientation-out kinematic replays of sample_logs' 11 training
-#: orientations (benchmarks/bench_generalise.py, issue 12), never on the held-out one
-SLOPE_RIDGE = 1e-4
+#: orientations among the settings that pass the test suite (benchmarks/bench_generalise.py,
+#: benchmarks/results/README.md, issue 12), never on the held-out one
+SLOPE_RIDGE = 1e-5
 
 
 @dataclass(frozen=True)
@@ -254,7 +256,7 @@ class LocallyWeightedPolicy:
         seed: int = 0,
         fields: ReceptiveFields | None = None,
         prior_weight: float = 0.0,
-        ridge_target: str = "zero",
+        ridge_target: str = "global",
         slope_ridge: float = SLOPE_RIDGE,
     ) -> None:
         self.robot = robot

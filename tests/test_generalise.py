@@ -140,13 +140,16 @@ def test_policy_artifact_round_trip_is_exact_with_the_global_model(tmp_path, rob
         read_policy(path)
 
 
-def test_default_policy_artifact_has_no_global_model(tmp_path, robot, human):
-    pol = _fit(human, robot, "wipe_08")
+@pytest.mark.parametrize("kw", [{}, {"ridge_target": "zero", "slope_ridge": 0.0}])
+def test_policy_artifact_round_trip_with_and_without_a_global_model(tmp_path, robot, human, kw):
+    pol = _fit(human, robot, "wipe_08", **kw)
     path = tmp_path / "p.h5"
     write_policy(path, pol, train_demos=[], held_out=[], demo_circles={},
                  provenance={"command": "test", "inputs": "[]", "seed": 0, "lwcpl_version": "test"})
     back = read_policy(path)
-    assert back.global_params_ is None and back.slope_ridge == pol.slope_ridge
+    assert (back.global_params_ is None) == bool(kw) and back.slope_ridge == pol.slope_ridge
+    if not kw:  # the defaults fit a global model (the posture gains' ridge target)
+        np.testing.assert_array_equal(back.global_params_, pol.global_params_)
     np.testing.assert_array_equal(back.predict(human.demos[0].q[:20], centre=human.demos[0].circle.centre, radius=0.05),
                                   pol.predict(human.demos[0].q[:20], centre=human.demos[0].circle.centre, radius=0.05))
 

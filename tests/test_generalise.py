@@ -134,6 +134,12 @@ def test_policy_artifact_round_trip_is_exact_with_the_global_model(tmp_path, rob
                                   back.predict(q, centre=d.circle.centre, radius=d.circle.radius))
     import h5py
 
+    with h5py.File(path, "a") as f:  # a global model that does not fit the regressors
+        g = f["model/global_params"][()]
+        del f["model/global_params"]
+        f["model/global_params"] = g[:-1]
+    with pytest.raises(ArtifactError, match="global_params has 57 parameters; wiping-tilt regressors for 7 joints have 58"):
+        read_policy(path)
     with h5py.File(path, "a") as f:  # a policy that needs its global model but lost it
         del f["model/global_params"]
     with pytest.raises(ArtifactError, match="global_params is missing"):

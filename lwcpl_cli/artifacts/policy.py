@@ -99,10 +99,18 @@ def _check_param_count(policy: LocallyWeightedPolicy, where: str) -> None:
             f"for {policy.robot.nq} joints have {want}: the artifact is damaged or from another lwcpl",
             path=where,
         )
+    g = policy.global_params_
+    if g is not None and (g.ndim != 1 or int(g.shape[0]) != want):
+        raise ArtifactError(
+            f"{where}: /model/global_params has {int(g.shape[0]) if g.ndim == 1 else g.shape} parameters; "
+            f"{policy.regressors} regressors for {policy.robot.nq} joints have {want}: the artifact is damaged "
+            "or from another lwcpl",
+            path=where,
+        )
 
 
 _NUMBERS = {"min_weight": float, "width": float, "ridge": float, "coverage": float, "seed": int, "n_models": int,
-            "n_samples": int}
+            "n_samples": int, "slope_ridge": float, "prior_weight": float}
 
 
 def _check_attr_types(attrs: dict[str, Any], where: str) -> None:
@@ -118,7 +126,7 @@ def _check_attr_types(attrs: dict[str, Any], where: str) -> None:
             raise ArtifactError(f"{where}: attribute {key!r} is {value!r}, not {'an integer' if kind is int else 'a number'}",
                                 path=where)
         attrs[key] = kind(value)
-    for key in ("method", "regressors"):
+    for key in ("method", "regressors", "ridge_target"):
         if not isinstance(attrs.get(key), str):
             raise ArtifactError(f"{where}: attribute {key!r} is {attrs.get(key)!r}, not a name", path=where)
     for key in ("train_demos", "held_out"):

@@ -116,6 +116,7 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
         f"{len(ds.demos)} demonstrations ingested; policy `{policy.method}` with `{policy.regressors}` regressors, "
         f"{policy.n_models_} local models (coverage {policy.coverage_:.3f}); held out: {', '.join(holdout)}.",
         "",
+        *(["## Data loss", "", *[f"- **{line}**" for line in res.data_loss], ""] if res.data_loss else []),
         "## Constraints",
         "",
         _table([[c["demo"], c["model"], c["surface_family"] or "–", str(c["rank"]), f"{c['gap_ratio']:.3g}",

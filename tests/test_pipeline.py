@@ -91,3 +91,16 @@ def test_the_readme_python_block_runs_on_the_pipeline_output(run_dir):
     exec(block.replace('"runs/demo/', f'"{out}/'), scope)  # noqa: S102 - the README's own example
     assert scope["pi"].shape == (5, 7) and np.isfinite(scope["pi"]).all()
     assert scope["inside"].all() and scope["N"].shape[1:] == (7, 7)
+
+
+def test_the_report_says_which_demonstration_came_from_a_damaged_log(tmp_path):
+    """A log cut at 90 %: the pipeline completes with exit 3 and report.md lists the loss."""
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for name in ("wipe_01", "wipe_02", "wipe_03"):
+        data = (SAMPLE / f"{name}.mcap").read_bytes()
+        (logs / f"{name}.mcap").write_bytes(data[: int(0.9 * len(data))] if name == "wipe_01" else data)
+    res = CliRunner().invoke(app, ["-q", "pipeline", str(logs), "--out", str(tmp_path / "run"), "--no-simulate", "--no-gif"])
+    assert res.exit_code == 3, res.output
+    report = (tmp_path / "run" / "report.md").read_text()
+    assert "## Data loss" in report and "wipe_01" in report.split("## Data loss")[1].split("##")[0]

@@ -169,6 +169,11 @@ def test_cli_model_option_json_and_errors(robot, truth_demos, tmp_path):
     row = json.loads(res.stdout)["demos"][0]
     assert row["model"] == "surface" and row["surface_family"] == "restricted"
     assert row["normal_vs_circle_deg"] < 1e-6
+    # piped (not a terminal), the table is not cut to 80 columns: every column of the row is whole
+    res = runner.invoke(app, ["estimate-constraints", str(ds_path), "-o", str(tmp_path / "t.h5")])
+    assert res.exit_code == 0
+    line = next(x for x in res.stdout.splitlines() if "d0" in x)
+    assert "surface" in line and "restricted" in line and "0.00°" in line and "…" not in line
     res = runner.invoke(app, ["estimate-constraints", str(ds_path), "-o", str(tmp_path / "x.h5"), "--model", "svd"])
     assert res.exit_code == 2
     assert res.stderr.strip() == "lwcpl: error: unknown constraint model 'svd'; expected one of auto, closed-form, surface"

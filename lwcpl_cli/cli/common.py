@@ -27,8 +27,18 @@ from lwcpl_cli.errors import EXIT_INTERNAL, EXIT_SIGINT, EXIT_USAGE, Interrupted
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-stdout = Console(soft_wrap=True)
-stderr = Console(stderr=True, soft_wrap=True)
+def _console(stderr: bool = False) -> Console:
+    """A rich console; when the stream is not a terminal (a pipe, a CI log) and COLUMNS is not
+    set, tables get the width they need instead of being cut to 80 columns."""
+    console = Console(stderr=stderr, soft_wrap=True)
+    if not console.is_terminal and "COLUMNS" not in os.environ:
+        console = Console(stderr=stderr, soft_wrap=True, width=_PIPE_WIDTH)
+    return console
+
+
+_PIPE_WIDTH = 4096
+stdout = _console()
+stderr = _console(stderr=True)
 
 
 class State:

@@ -108,16 +108,23 @@ def _stamp(ns: int | None) -> str:
     return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).isoformat(timespec="milliseconds")
 
 
+def _offset(ns: int | None, start: int | None) -> str:
+    """Seconds from the log's start (a topic stamped at log time 0 shows a large negative offset)."""
+    return "-" if ns is None or start is None else f"{(ns - start) / 1e9:.3f}"
+
+
 def _print(s: LogSummary) -> None:
     stdout.print(f"[bold]{s.path}[/bold]  ({s.container})", highlight=False)
     stdout.print(f"messages: {s.messages}   duration: {s.duration_s:.3f} s   start: {_stamp(s.start_ns)}   end: {_stamp(s.end_ns)}", highlight=False)
     table = Table(show_edge=False)
-    for col, justify in (("topic", "left"), ("type", "left"), ("encoding", "left"), ("count", "right"), ("rate Hz", "right"), ("shape", "left")):
+    for col, justify in (("topic", "left"), ("type", "left"), ("encoding", "left"), ("count", "right"), ("rate Hz", "right"),
+                         ("start s", "right"), ("end s", "right"), ("shape", "left")):
         table.add_column(col, justify=justify, overflow="fold")  # type: ignore[arg-type]
     for t in s.topics:
         shape = t.shape or (f"[red]undecodable[/red]: {t.error}" if t.error else "")
         rate = f"{t.rate_hz:.1f}" if t.rate_hz else "-"
-        table.add_row(t.topic, t.type, t.encoding, str(t.count), rate, shape)
+        table.add_row(t.topic, t.type, t.encoding, str(t.count), rate, _offset(t.first_ns, s.start_ns),
+                      _offset(t.last_ns, s.start_ns), shape)
     stdout.print(table)
     for t in s.topics:
         if t.joint_names:

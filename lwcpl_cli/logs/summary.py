@@ -70,12 +70,18 @@ def _summarize(source: LogSource) -> LogSummary:
         rate = (n - 1) / ((hi - lo) / 1e9) if n > 1 and hi is not None and lo is not None and hi > lo else None
         names = _joint_names(source, c.topic) if s.shape == JOINT else []
         topics.append(TopicSummary(c.topic, c.type, c.encoding, n, lo, hi, rate, s.shape, names, s.error))
-    firsts = [t.first_ns for t in topics if t.first_ns is not None]
+    at_zero = _at_log_time_zero(topics)
+    firsts = [t.first_ns for t in topics if t.first_ns is not None and t not in at_zero]
     lasts = [t.last_ns for t in topics if t.last_ns is not None]
     summary = LogSummary(
         str(source.path), source.container, sum(t.count for t in topics),
         min(firsts) if firsts else None, max(lasts) if lasts else None, topics,
     )
+    for t in at_zero:
+        summary.warnings.append(
+            f"{t.topic}: its first message has log time 0 (1970-01-01; a recorder that logs latched messages at time "
+            "0?) while the log runs at wall-clock times; start and duration leave it out"
+        )
     loss = source.loss
     summary.data_loss = loss.describe(summary.messages) if loss else None
     summary.warnings.extend(source_warnings(source))
@@ -83,6 +89,20 @@ def _summarize(source: LogSource) -> LogSummary:
     if mismatch is not None and mismatch():
         summary.warnings.append("metadata.yaml counts differ from the storage (storage counts shown): " + "; ".join(mismatch()))
     return summary
+
+
+#: a log time below this (the first day after the epoch) beside ones above WALL_CLOCK_NS is a
+#: message stamped 0 by its recorder, not a recording that started in 1970
+ZERO_TIME_NS = 86_400 * 10**9
+WALL_CLOCK_NS = 365 * 86_400 * 10**9
+
+
+def _at_log_time_zero(topics: list[TopicSummary]) -> list[TopicSummary]:
+    lasts = [t.last_ns for t in topics if t.last_ns is not None]
+    if not lasts or max(lasts) < WALL_CLOCK_NS:
+        return []
+    zero = [t for t in topics if t.first_ns is not None and t.first_ns < ZERO_TIME_NS]
+    return zero if len(zero) < len(topics) else []
 
 
 def source_warnings(source: LogSource) -> list[str]:

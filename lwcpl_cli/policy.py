@@ -7,6 +7,13 @@ Each b_m minimises Σ_k w_m(x_k) ‖y_k − P_k Ψ(x_k) b_m‖² by weighted lea
 - ``lwccl``: y = ns_ũ, P_k = ns_ũ ns_ũᵀ / ‖ns_ũ‖², the 1-D projection (Howard et al.);
 - ``dpl``:   y = u (raw), P_k = I (direct policy learning).
 
+Regularisation (issue 12): each b_m also pays λ_m ‖b_m − b_0‖² (relative ``ridge``) and
+``slope_ridge`` · Σ_k w_m(x_k) · ‖G_m − G_0‖² on its posture gains G (the columns of Ψ that
+multiply q), where b_0 is a global model fitted the same way on every sample with weight 1
+(its gains pulled to zero) when ``ridge_target`` is "global", and zero otherwise. With
+``prior_weight`` w_0 > 0 the global model also enters the mix,
+π̃ = (Σ w_m Ψ b_m + w_0 Ψ b_0) / (Σ w_m + w_0), so far from every field π̃ is the global model.
+
 Shapes: K samples, n joints, M local models, P parameters per model (Ψ has shape (K, n, P)).
 """
 

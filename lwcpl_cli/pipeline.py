@@ -43,6 +43,10 @@ class PipelineOptions:
     phi_b: str = "flat"
     rank: int | None = None
     model: str = "auto"  # constraint model: auto, closed-form or surface
+    svd: str = "svd"
+    trim: float = 0.05
+    ingest: Any = None  # lwcpl_cli.ingest.pipeline.IngestOptions (None: its defaults)
+    robot: Robot | None = None  # None: the iiwa
     method: str = "lwcpl"
     regressors: str = "wiping-tilt"
     seed: int = 0
@@ -211,7 +215,7 @@ def _final_provenance(staged: Sequence[Path], out: Path, seed: int | None = None
 def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, hook: StepHook) -> PipelineResult:
     res = PipelineResult(out)
     files = {k: stage / v for k, v in (("dataset", "dataset.h5"), ("constraints", "constraints.h5"), ("policy", "policy.h5"))}
-    robot = load_robot("iiwa")
+    robot = opts.robot or load_robot("iiwa")
     logs = expand_logs(inputs)
     truth_path = opts.truth
     default = default_truth(inputs) if truth_path is None else None
@@ -247,9 +251,13 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         for r in summarise_constraints(cs)
     ]
     sims: dict[str, Any] = {}
+    can_simulate = robot.name == "iiwa" and robot.urdf_ref.startswith("pybullet_data")
+    if opts.simulate and not can_simulate:
+        warnings.warn(f"simulation needs the KUKA iiwa of pybullet_data; the policy is for {robot.name}: "
+                      "skipping the replays (pass --no-simulate to say so)", stacklevel=2)
     for kind in ("flat", "cylinder"):
         step = f"simulate {kind}"
-        if not opts.simulate:
+        if not opts.simulate or not can_simulate:
             hook(step, "skip")
             continue
         sims[kind] = _step(step, hook, lambda k=kind: _simulate(k, files["policy"], cs, holdout, stage, opts, res, out))
@@ -305,7 +313,7 @@ def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:
 def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opts: PipelineOptions) -> Dataset:
     from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
 
-    ds, report = ingest_logs(logs, robot, IngestOptions())
+    ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions())
     res.data_loss = report.data_loss
     res.figures["ingest"] = [d.as_dict() for d in report.demos]
     write_dataset(path, ds, force=opts.force, provenance=provenance([p for p in logs if p.is_file()]))
@@ -313,7 +321,7 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
 
 
 def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path) -> Any:
-    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, robot=robot)
+    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot)
     write_constraints(path, cs, force=opts.force, provenance=_final_provenance([path.parent / "dataset.h5"], out))
     return cs
 

@@ -224,3 +224,28 @@ def test_estimate_names_the_dataset_when_its_robot_is_wrong(robot, truth_demos, 
     assert res.exit_code == 4
     assert res.stderr.startswith(f"lwcpl: error: {path}") and len(res.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "cs.h5").exists()
+
+
+def test_pipeline_takes_the_ingest_robot_and_estimate_options(tmp_path):
+    """The options of ingest and estimate-constraints mean the same in pipeline (declared once)."""
+    from pathlib import Path
+
+    from lwcpl_cli.artifacts.dataset import read_dataset
+
+    logs = sorted((Path(__file__).resolve().parents[1] / "sample_logs").glob("wipe_0[1-3].mcap"))
+    run = tmp_path / "run"
+    res = CliRunner().invoke(app, ["-q", "pipeline", *map(str, logs), "--out", str(run), "--smooth", "0",
+                                   "--velocity", "positions", "--trim", "0", "--no-simulate", "--no-gif"])
+    assert res.exit_code == 0, res.output
+    ds = read_dataset(run / "dataset.h5")
+    single = tmp_path / "single.h5"
+    assert CliRunner().invoke(app, ["-q", "ingest", *map(str, logs), "-o", str(single), "--smooth", "0",
+                                    "--velocity", "positions"]).exit_code == 0
+    for a, b in zip(ds.demos, read_dataset(single).demos):
+        np.testing.assert_array_equal(a.u, b.u)
+    assert all(d.estimate.trimmed == 0 for d in read_constraints(run / "constraints.h5").demos)
+    for bad, msg in ((["--smooth", "nan"], "--smooth"), (["--trim", "0.7"], "--trim must be in [0, 0.5), got 0.7"),
+                     (["--velocity", "guess"], "--velocity")):
+        res = CliRunner().invoke(app, ["pipeline", *map(str, logs), "--out", str(tmp_path / "bad"), *bad])
+        assert res.exit_code == 2 and msg in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+        assert not (tmp_path / "bad").exists()

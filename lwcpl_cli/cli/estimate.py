@@ -12,7 +12,7 @@ from lwcpl_cli.artifacts.constraints import write_constraints
 from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
-from lwcpl_cli.errors import UsageError
+from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.learning import estimate_dataset, summarise_constraints
 from lwcpl_cli.robots import robot_from_description
@@ -24,9 +24,9 @@ def estimate_constraints(
     output: Annotated[Path, typer.Option("--output", "-o", help="constraints.h5 to write.")],
     rank: Annotated[int | None, typer.Option("--rank", help="Number of constraints s (default: automatic, at the largest relative gap of the singular values; 0: no constraint).")] = None,
     model: common.ConstraintModel = "auto",
-    phi_b: Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")] = "flat",
-    svd: Annotated[str, typer.Option("--svd", help="svd (economy SVD of Hᵀ, accurate) or gram (eigh of H Hᵀ, faster).")] = "svd",
-    trim: Annotated[float, typer.Option("--trim", help="Largest fraction of samples dropped as task outliers (touch-down, lift-off); 0 keeps all.")] = 0.05,
+    phi_b: opt.PhiB = "flat",
+    svd: opt.Svd = "svd",
+    trim: opt.Trim = 0.05,
     force: common.Force = False,
     json_out: common.Json = False,
     quiet: common.Quiet = False,
@@ -39,8 +39,7 @@ def estimate_constraints(
     common.set_verbosity(quiet, verbose)
     check_output(output, force)
     ds = read_dataset(dataset)
-    if not 0.0 <= trim < 0.5:
-        raise UsageError(f"--trim must be in [0, 0.5), got {trim}")
+    opt.check_trim(trim)
     check_model(model)
     robot = robot_from_description(ds.robot, where=str(dataset))
     cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,

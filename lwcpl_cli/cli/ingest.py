@@ -11,6 +11,7 @@ from rich.table import Table
 
 from lwcpl_cli.artifacts.dataset import write_dataset
 from lwcpl_cli.artifacts.hdf5 import check_output, provenance
+from lwcpl_cli.cli import options as opt
 from lwcpl_cli.cli.common import (
     Force,
     Json,
@@ -28,8 +29,7 @@ from lwcpl_cli.cli.common import (
     warn,
 )
 from lwcpl_cli.errors import EXIT_DATA_LOSS
-from lwcpl_cli.ingest.pipeline import IngestOptions, IngestReport, ingest_logs
-from lwcpl_cli.robots import load_robot
+from lwcpl_cli.ingest.pipeline import IngestReport, ingest_logs
 
 Logs = Annotated[list[Path], typer.Argument(help="Logs: MCAP, ROS 1 .bag, ROS 2 bag directory or .db3; one demonstration each.", show_default=False)]
 Output = Annotated[Path, typer.Option("--output", "-o", help="Dataset file to write (HDF5).", show_default=False)]
@@ -39,26 +39,26 @@ Output = Annotated[Path, typer.Option("--output", "-o", help="Dataset file to wr
 def ingest(
     logs: Logs,
     output: Output,
-    joint_topic: Annotated[str | None, typer.Option("--joint-topic", help="JointState topic (default: the only one).")] = None,
-    wrench_topic: Annotated[str | None, typer.Option("--wrench-topic", help="WrenchStamped topic (default: the only one, if any).")] = None,
-    start: Annotated[float | None, typer.Option("--start", help="Window start: seconds from the first message, or absolute ns.")] = None,
-    end: Annotated[float | None, typer.Option("--end", help="Window end: seconds from the first message, or absolute ns.")] = None,
-    time_source: Annotated[str, typer.Option("--time-source", help="Time of a sample: log (recorder) or header (stamp).")] = "log",
+    joint_topic: opt.JointTopic = None,
+    wrench_topic: opt.WrenchTopic = None,
+    start: opt.Start = None,
+    end: opt.End = None,
+    time_source: opt.TimeSource = "log",
     robot: Robot = "iiwa",
     urdf: Urdf = None,
     tip_frame: TipFrame = None,
-    tool_offset: Annotated[float | None, typer.Option("--tool-offset", help="Tool point along the tip frame's z axis, metres (default: 0.10 for a named robot, 0 with --urdf).", show_default=False)] = None,
-    joint_map: Annotated[str | None, typer.Option("--joint-map", help="Rename log joints: old=new,... (a key may be a prefix: fr3_=panda_).", show_default=False)] = None,
-    rate: Annotated[float | None, typer.Option("--rate", help="Uniform resampling rate, Hz (default: the log's own median rate, at most 100 Hz; above the log's rate it upsamples, with a warning; at least 10 Hz).", show_default=False)] = None,
-    smooth: Annotated[float, typer.Option("--smooth", help="Savitzky–Golay window, seconds (0: none).")] = 0.15,
-    contact_force: Annotated[float | None, typer.Option("--contact-force", help="Contact when f_z exceeds this, N (default: automatic).")] = None,
-    crop: Annotated[bool, typer.Option("--crop/--no-crop", help="Crop to the in-contact moving part.")] = True,
-    circle: Annotated[bool, typer.Option("--circle/--no-circle", help="Fit (and require) a circular tool path.")] = True,
-    split: Annotated[bool, typer.Option("--split", help="One demonstration per constant-constraint segment (windowed SVD) instead of per log.")] = False,
-    min_laps: Annotated[float, typer.Option("--min-laps", help="Refuse a circle fit on fewer laps than this.")] = 0.5,
-    segments: Annotated[str, typer.Option("--segments", help="Contact segments kept per log (the log is cut at recording gaps): all, or the longest.")] = "all",
-    velocity: Annotated[str, typer.Option("--velocity", help="u from: auto (the log's velocities when they agree with the derivative of the positions), positions, or log.")] = "auto",
-    keep_going: Annotated[bool, typer.Option("--keep-going", help="Skip logs that fail (listed in a summary and --json), write the rest, exit 3.")] = False,
+    tool_offset: opt.ToolOffset = None,
+    joint_map: opt.JointMap = None,
+    rate: opt.Rate = None,
+    smooth: opt.Smooth = 0.15,
+    contact_force: opt.ContactForce = None,
+    crop: opt.Crop = True,
+    circle: opt.Circle = True,
+    split: opt.Split = False,
+    min_laps: opt.MinLaps = 0.5,
+    segments: opt.Segments = "all",
+    velocity: opt.Velocity = "auto",
+    keep_going: opt.KeepGoing = False,
     force: Force = False,
     json: Json = False,
     quiet: Quiet = False,
@@ -70,13 +70,12 @@ def ingest(
     """
     set_verbosity(quiet, verbose)
     out = check_output(output, force)
-    model = load_robot(None if urdf else robot, urdf=urdf, tip_frame=tip_frame,
-                       tool_offset=None if tool_offset is None else (0.0, 0.0, tool_offset))
-    opts = IngestOptions(
-        joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
-        rate_hz=rate, smooth_s=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
+    model = opt.robot_model(robot, urdf, tip_frame, tool_offset)
+    opts = opt.ingest_options(
+        joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source, rate=rate,
+        smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
         segments=segments, velocity=velocity, keep_going=keep_going, joint_map=joint_map,
-    ).check()
+    )
     with _progress() as bar:
         task = bar.add_task("reading", total=None)
         ds, report = ingest_logs(logs, model, opts, progress=lambda n, total: bar.update(task, completed=n, total=total or None))

@@ -10,6 +10,7 @@ from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from lwcpl_cli.cli import common
+from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.errors import EXIT_DATA_LOSS
 from lwcpl_cli.pipeline import STEPS, PipelineOptions, run_pipeline
@@ -21,9 +22,29 @@ def pipeline(
     out: Annotated[Path, typer.Option("--out", help="Folder for every artifact and the report.", show_default=False)],
     holdout: Annotated[list[str] | None, typer.Option("--holdout", help="Demonstration kept out of fitting (repeatable; default: the last).")] = None,
     truth: Annotated[Path | None, typer.Option("--truth", help="Ground truth for nUPE/nCPE/nCCE (default: truth.h5 beside the logs).")] = None,
-    phi_b: Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat or flat+quadratic.")] = "flat",
+    joint_topic: opt.JointTopic = None,
+    wrench_topic: opt.WrenchTopic = None,
+    start: opt.Start = None,
+    end: opt.End = None,
+    time_source: opt.TimeSource = "log",
+    robot: common.Robot = "iiwa",
+    urdf: common.Urdf = None,
+    tip_frame: common.TipFrame = None,
+    tool_offset: opt.ToolOffset = None,
+    joint_map: opt.JointMap = None,
+    rate: opt.Rate = None,
+    smooth: opt.Smooth = 0.15,
+    contact_force: opt.ContactForce = None,
+    crop: opt.Crop = True,
+    circle: opt.Circle = True,
+    min_laps: opt.MinLaps = 0.5,
+    segments: opt.Segments = "all",
+    velocity: opt.Velocity = "auto",
+    phi_b: opt.PhiB = "flat",
     rank: Annotated[int | None, typer.Option("--rank", help="Constraints per demonstration (default: automatic; 0: none).")] = None,
     model: common.ConstraintModel = "auto",
+    svd: opt.Svd = "svd",
+    trim: opt.Trim = 0.05,
     method: Annotated[str, typer.Option("--method", help="lwcpl, lwccl or dpl.")] = "lwcpl",
     regressors: Annotated[str, typer.Option("--regressors", help="wiping-tilt (default), wiping or linear.")] = "wiping-tilt",
     simulate: Annotated[bool, typer.Option("--simulate/--no-simulate", help="Replay the policy in PyBullet (flat unseen orientation and a cylinder).")] = True,
@@ -41,8 +62,16 @@ def pipeline(
     """
     common.set_verbosity(quiet, verbose)
     check_model(model)  # before any work or folder
-    opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, method=method, regressors=regressors,
-                           seed=seed, simulate=simulate, sim_duration=sim_duration, gif=gif, force=force)
+    opt.check_trim(trim)
+    ingest = opt.ingest_options(
+        joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source, rate=rate,
+        smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, min_laps=min_laps, segments=segments,
+        velocity=velocity, joint_map=joint_map,
+    )
+    model_robot = opt.robot_model(robot, urdf, tip_frame, tool_offset)
+    opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, svd=svd, trim=trim,
+                           ingest=ingest, robot=model_robot, method=method, regressors=regressors, seed=seed,
+                           simulate=simulate, sim_duration=sim_duration, gif=gif, force=force)
     columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())
     with Progress(*columns, console=common.stderr, disable=common.state.quiet or not common.stderr.is_terminal) as bar:
         tasks = {s: bar.add_task(f"[dim]{s}", total=1, start=False) for s in STEPS}

@@ -1,0 +1,65 @@
+"""Options that several commands take, declared once: ingest's, the robot's and the estimate's.
+
+`lwcpl ingest` and `lwcpl pipeline` take the same ingest and robot options, and
+`estimate-constraints` and `pipeline` the same estimate options, from these declarations, so
+a flag means the same everywhere and its help is written once.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+import typer
+
+from lwcpl_cli.errors import UsageError
+from lwcpl_cli.ingest.pipeline import IngestOptions
+from lwcpl_cli.robots import Robot, load_robot
+
+JointTopic = Annotated[str | None, typer.Option("--joint-topic", help="JointState topic (default: the only one).")]
+WrenchTopic = Annotated[str | None, typer.Option("--wrench-topic", help="WrenchStamped topic (default: the only one, if any).")]
+Start = Annotated[float | None, typer.Option("--start", help="Window start: seconds from the first message, or absolute ns.")]
+End = Annotated[float | None, typer.Option("--end", help="Window end: seconds from the first message, or absolute ns.")]
+TimeSource = Annotated[str, typer.Option("--time-source", help="Time of a sample: log (recorder) or header (stamp).")]
+ToolOffset = Annotated[float | None, typer.Option("--tool-offset", help="Tool point along the tip frame's z axis, metres (default: 0.10 for a named robot, 0 with --urdf).", show_default=False)]
+JointMap = Annotated[str | None, typer.Option("--joint-map", help="Rename log joints: old=new,... (a key may be a prefix: fr3_=panda_).", show_default=False)]
+Rate = Annotated[float | None, typer.Option("--rate", help="Uniform resampling rate, Hz (default: the log's own median rate, at most 100 Hz; above the log's rate it upsamples, with a warning; at least 10 Hz).", show_default=False)]
+Smooth = Annotated[float, typer.Option("--smooth", help="Savitzky–Golay window, seconds (0: none).")]
+ContactForce = Annotated[float | None, typer.Option("--contact-force", help="Contact when f_z exceeds this, N (default: automatic).")]
+Crop = Annotated[bool, typer.Option("--crop/--no-crop", help="Crop to the in-contact moving part.")]
+Circle = Annotated[bool, typer.Option("--circle/--no-circle", help="Fit (and require) a circular tool path.")]
+Split = Annotated[bool, typer.Option("--split", help="One demonstration per constant-constraint segment (windowed SVD) instead of per log.")]
+MinLaps = Annotated[float, typer.Option("--min-laps", help="Refuse a circle fit on fewer laps than this.")]
+Segments = Annotated[str, typer.Option("--segments", help="Contact segments kept per log (the log is cut at recording gaps): all, or the longest.")]
+Velocity = Annotated[str, typer.Option("--velocity", help="u from: auto (the log's velocities when they agree with the derivative of the positions), positions, or log.")]
+KeepGoing = Annotated[bool, typer.Option("--keep-going", help="Skip logs that fail (listed in a summary and --json), write the rest, exit 3.")]
+
+PhiB = Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")]
+Svd = Annotated[str, typer.Option("--svd", help="svd (economy SVD of Hᵀ, accurate) or gram (eigh of H Hᵀ, faster).")]
+Trim = Annotated[float, typer.Option("--trim", help="Largest fraction of samples dropped as task outliers (touch-down, lift-off); 0 keeps all.")]
+
+
+def check_trim(trim: float) -> float:
+    if not (math.isfinite(trim) and 0.0 <= trim < 0.5):
+        raise UsageError(f"--trim must be in [0, 0.5), got {trim}")
+    return trim
+
+
+def ingest_options(
+    *, joint_topic: str | None = None, wrench_topic: str | None = None, start: float | None = None, end: float | None = None,
+    time_source: str = "log", rate: float | None = None, smooth: float = 0.15, contact_force: float | None = None,
+    crop: bool = True, circle: bool = True, split: bool = False, min_laps: float = 0.5, segments: str = "all",
+    velocity: str = "auto", keep_going: bool = False, joint_map: str | None = None,
+) -> IngestOptions:
+    """The checked IngestOptions of the flags above (their defaults are IngestOptions')."""
+    return IngestOptions(
+        joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
+        rate_hz=rate, smooth_s=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
+        segments=segments, velocity=velocity, keep_going=keep_going, joint_map=joint_map,
+    ).check()
+
+
+def robot_model(robot: str, urdf: str | None, tip_frame: str | None, tool_offset: float | None) -> Robot:
+    """The robot of --robot, or of --urdf with --tip-frame, with the tool offset along the tip's z axis."""
+    return load_robot(None if urdf else robot, urdf=urdf, tip_frame=tip_frame,
+                      tool_offset=None if tool_offset is None else (0.0, 0.0, tool_offset))

@@ -40,6 +40,7 @@ from lwcpl_cli.regressors import constraint_regressors, h_columns
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.surface_model import (
     FAMILIES,
+    RIVAL_DEG,
     SurfaceEstimate,
     SurfaceFit,
     angle_deg,
@@ -63,6 +64,8 @@ CLEARLY_WORSE = 3.0
 #: ≤ 0.68, gap ≥ 3.3; human-mode sample_logs contrast ≤ 0.17
 FREE_CONTRAST = 0.5
 FREE_GAP = 2.5
+#: a rival normal whose residual is below this many times the kept one's makes Ñ ambiguous
+RIVAL_RATIO = 1.5
 _BLOCKS = 16
 #: grid points (besides the whole-data normal) each half's fit starts from: 0, a local check
 #: of the whole-data optimum (the whole-data fit itself is multi-start); with grid starts,
@@ -124,6 +127,7 @@ def estimate(
                         "normal": None if cf_normal is None else cf_normal.tolist()},
         "surface": {"halves_dN": surf.fit.halves_dN, "halves_deg": surf.fit.halves_deg, "w_a_min": _w_a_min(surf.fit.W),
                     "family": surf.family, "normal": surf.normal.tolist(), "residual": surf.fit.residual,
+                    "rival_ratio": surf.fit.rival,
                     **{f"{f}_halves_deg": surf.fits[f].halves_deg for f in FAMILIES}},
         "cv_ratio": ratio,
         "contrast": surf.contrast,
@@ -191,6 +195,7 @@ def fit_surface(h_rows: Array, phi_a: Array, trim: float, starts: list[Array]) -
         keep = _trim(h_rows, first, family, weights, trim, leave_out)
         fits[family] = first if keep.all() else fit_family(r_factor(h_rows[keep]), int(keep.sum()), family, weights,
                                                            [first.normal, *starts], grid=0)
+        fits[family].rival = first.rival  # the search for other basins ran on all samples
         inliers[family] = keep
     common = inliers["restricted"] & inliers["full"]
     halves = _half_factors(h_rows[common])
@@ -280,13 +285,20 @@ def surface_estimate(surf: SurfaceEstimate, phi_a: Array, phi_b: Array, u: Array
     """The split of u by the surface model, with the closed form's spectrum kept for reference."""
     fit = surf.fit
     warnings_ = []
+    ambiguous = fit.rival is not None and fit.rival < RIVAL_RATIO
+    if ambiguous:
+        warnings_.append(
+            f"Ñ is ambiguous: another normal more than {RIVAL_DEG:g}° away explains the data nearly as well (its "
+            f"residual is {fit.rival:.3g}× this one's); record a longer or richer demonstration"
+        )
     if fit.halves_dN is not None and fit.halves_dN > 0.1:
         warnings_.append(
             f"Ñ is poorly determined by the surface model too: two interleaved halves give normals {fit.halves_deg:.2g}° "
             f"apart (ΔÑ up to {fit.halves_dN:.2g}); smooth u (ingest --smooth) or record a longer demonstration"
         )
     notes = [f"surface model: normal {np.array2string(fit.normal, precision=4)}, b family {fit.family}, {surf.reason}"]
-    diag = replace(cf_diag, s_used=3, warnings=warnings_, notes=notes, stability=fit.halves_dN, w_a_min=None)
+    diag = replace(cf_diag, s_used=3, warnings=warnings_, notes=notes, stability=fit.halves_dN, w_a_min=None,
+                   ambiguous=ambiguous)
     est = split_with(fit.W, phi_a, phi_b, u, diag)
     est.inlier = surf.inlier
     est.surface = surf

@@ -52,6 +52,8 @@ class RankDiagnosis:
     # among the Φ_b regressors alone, which no action has to satisfy
     w_a_min: float | None = None
     notes: list[str] = field(default_factory=list)
+    # another normal explains the data nearly as well (the surface model's rival basin)
+    ambiguous: bool = False
 
     @property
     def halves_disagree(self) -> bool:
@@ -63,8 +65,9 @@ class RankDiagnosis:
 
     @property
     def undetermined(self) -> bool:
-        """The checks say the data do not fix Ñ (halves disagree, or a row without Φ_A part)."""
-        return self.halves_disagree or self.weak_row
+        """The checks say the data do not fix Ñ (halves disagree, a row without Φ_A part, or a
+        rival normal)."""
+        return self.halves_disagree or self.weak_row or self.ambiguous
 
 
 @dataclass

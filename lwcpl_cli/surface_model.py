@@ -57,6 +57,7 @@ class SurfaceFit:
     halves_deg: float | None = None  # angle between the normals of two interleaved halves
     halves_dN: float | None = None  # largest |Ñ_a − Ñ_b| of those halves at probe samples
     held_out: float | None = None  # two-fold held-out residual (row-weighted sum of squares)
+    rival: float | None = None  # cost of the best other normal (> RIVAL_DEG away) over this one's
 
     @property
     def stable(self) -> bool:
@@ -227,17 +228,21 @@ def fit_full(r: Array, weights: Array) -> Array:
     return _canonical(vec[:, 0])
 
 
-def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int = 3) -> Array:
+def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int = 3,
+                   rival: list[float] | None = None) -> Array:
     """The restricted family's normal from the given starts and the best ``grid`` points of a
     coarse grid on the hemisphere (0: the starts alone).
 
     A start within ``_SAME_DEG`` of a normal already reached is not polished again, and a grid
     point only when its cost is within ``_GRID_MARGIN`` of the best so far (another basin that
-    could be deeper): on clear data one polish, on ambiguous data every basin.
+    could be deeper): on clear data one polish, on ambiguous data every basin. ``rival``, when
+    given, receives the cost of the best minimum more than ``RIVAL_DEG`` from the result over
+    the result's cost (inf when there is none): near 1, the data do not tell two normals apart.
     """
     problem = RestrictedProblem(r, weights)
     best, best_cost = None, np.inf
     reached: list[Array] = []
+    costs: list[float] = []
 
     def polish(c: Array) -> None:
         nonlocal best, best_cost
@@ -246,6 +251,7 @@ def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int 
             return
         n, value = _polish(problem, c)
         reached.append(n)
+        costs.append(value)
         if value < best_cost:
             best, best_cost = n, value
 
@@ -258,9 +264,14 @@ def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int 
             if best is None or cost[i] <= _GRID_MARGIN * best_cost:
                 polish(points[i])
     assert best is not None
+    if rival is not None:
+        others = [c for m, c in zip(reached, costs) if angle_deg(m, best) > RIVAL_DEG]
+        rival.append(min(others) / max(best_cost, 1e-300) if others else np.inf)
     return _canonical(best)
 
 
+#: another minimum further than this from the best counts as a rival normal, degrees
+RIVAL_DEG = 10.0
 #: starts closer than this to a normal already reached are not polished again, degrees
 _SAME_DEG = 2.0
 #: a grid point is polished when its cost is at most this many times the best polished cost
@@ -296,11 +307,12 @@ def structured_w(n: Array, coef: Array, family: str, w: int) -> Array:
 
 def fit_family(r: Array, k: int, family: str, weights: Array, starts: Sequence[Array] = (), grid: int = 3) -> SurfaceFit:
     """One family's fit on R (of the ``k`` samples R was made of)."""
-    n = fit_full(r, weights) if family == "full" else fit_restricted(r, weights, starts, grid)
+    rival: list[float] = []
+    n = fit_full(r, weights) if family == "full" else fit_restricted(r, weights, starts, grid, rival)
     coef = coefficients(r, n, family, weights)
     W = structured_w(n, coef, family, r.shape[1])
     resid = float(np.linalg.norm((W * weights[:, None]) @ r.T) / np.sqrt(3 * max(k, 1)))
-    return SurfaceFit(family, n, coef, resid, W)
+    return SurfaceFit(family, n, coef, resid, W, rival=rival[0] if rival else None)
 
 
 def angle_deg(a: Array, b: Array) -> float:

@@ -249,3 +249,18 @@ def test_pipeline_takes_the_ingest_robot_and_estimate_options(tmp_path):
         res = CliRunner().invoke(app, ["pipeline", *map(str, logs), "--out", str(tmp_path / "bad"), *bad])
         assert res.exit_code == 2 and msg in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
         assert not (tmp_path / "bad").exists()
+
+
+def test_a_rival_normal_is_flagged(robot):
+    """15 % noise, 300 samples: the data prefer a normal 80° from the truth in both halves (the
+    halves check passes); a second basin nearly as deep says the estimate is ambiguous."""
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=12), seed=102)
+    d = observe(truth, 0.15, seed=102).demo("orient_11")
+    est = estimate(robot, d.q, d.u)
+    assert np.abs(est.N - truth.demos["orient_11"].N).max() > 0.1  # broken, and:
+    assert est.diagnosis.undetermined and est.diagnosis.ambiguous
+    assert any(w.startswith("Ñ is ambiguous: another normal more than 10° away") for w in est.warnings)
+    assert est.diagnosis.stability < 0.1  # the halves alone would not have said so
+    clean = observe(truth, 0.05, seed=102).demo("orient_00")
+    ok = estimate(robot, clean.q, clean.u)
+    assert not ok.diagnosis.undetermined and np.abs(ok.N - truth.demos["orient_00"].N).max() < 1e-2

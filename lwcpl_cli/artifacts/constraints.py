@@ -78,7 +78,7 @@ def _write_demo(g: h5py.Group, d: DemoConstraint) -> None:
 def _write_model(g: h5py.Group, e: ConstraintEstimate) -> None:
     """Which model gave W and why; the surface model's normal, offset, b family, gains and
     residual; the closed form's W̃ when it was not kept; both models' checks."""
-    g.attrs.update(model=e.model, choice=e.choice)
+    g.attrs.update(model=e.model, choice=e.choice, ambiguous=int(e.diagnosis.ambiguous))
     set_attr(g, "checks", _json_safe(e.checks) or {})
     surf = e.surface
     nan3 = np.full(3, np.nan)
@@ -139,6 +139,7 @@ def _read_demo(name: str, g: h5py.Group) -> DemoConstraint:
 
 def _read_model(g: h5py.Group, est: ConstraintEstimate) -> None:
     est.model = str(get_attr(g, "model"))
+    est.diagnosis.ambiguous = bool(get_attr(g, "ambiguous", 0))
     est.choice = str(get_attr(g, "choice", ""))
     est.checks = dict(get_attr(g, "checks") or {})
     if "W_closed_form" in g:

@@ -41,6 +41,7 @@ def ingest(
     output: Output,
     joint_topic: opt.JointTopic = None,
     wrench_topic: opt.WrenchTopic = None,
+    wrench_log: opt.WrenchLog = None,
     start: opt.Start = None,
     end: opt.End = None,
     time_source: opt.TimeSource = "log",
@@ -74,7 +75,7 @@ def ingest(
     opts = opt.ingest_options(
         joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source, rate=rate,
         smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
-        segments=segments, velocity=velocity, keep_going=keep_going, joint_map=joint_map,
+        segments=segments, velocity=velocity, keep_going=keep_going, joint_map=joint_map, wrench_log=wrench_log,
     )
     with _progress() as bar:
         task = bar.add_task("reading", total=None)

@@ -32,6 +32,7 @@ Split = Annotated[bool, typer.Option("--split", help="One demonstration per cons
 MinLaps = Annotated[float, typer.Option("--min-laps", help="Refuse a circle fit on fewer laps than this.")]
 Segments = Annotated[str, typer.Option("--segments", help="Contact segments kept per log (the log is cut at recording gaps): all, or the longest.")]
 Velocity = Annotated[str, typer.Option("--velocity", help="u from: auto (the log's velocities when they agree with the derivative of the positions), positions, or log.")]
+WrenchLog = Annotated[str | None, typer.Option("--wrench-log", help="The F/T (WrenchStamped) recording in a log of its own, paired with the joint states by log time.", show_default=False)]
 KeepGoing = Annotated[bool, typer.Option("--keep-going", help="Skip logs that fail (listed in a summary and --json), write the rest, exit 3.")]
 
 PhiB = Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")]
@@ -49,13 +50,13 @@ def ingest_options(
     *, joint_topic: str | None = None, wrench_topic: str | None = None, start: float | None = None, end: float | None = None,
     time_source: str = "log", rate: float | None = None, smooth: float = 0.15, contact_force: float | None = None,
     crop: bool = True, circle: bool = True, split: bool = False, min_laps: float = 0.5, segments: str = "all",
-    velocity: str = "auto", keep_going: bool = False, joint_map: str | None = None,
+    velocity: str = "auto", keep_going: bool = False, joint_map: str | None = None, wrench_log: str | None = None,
 ) -> IngestOptions:
     """The checked IngestOptions of the flags above (their defaults are IngestOptions')."""
     return IngestOptions(
         joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
         rate_hz=rate, smooth_s=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
-        segments=segments, velocity=velocity, keep_going=keep_going, joint_map=joint_map,
+        segments=segments, velocity=velocity, keep_going=keep_going, joint_map=joint_map, wrench_log=wrench_log,
     ).check()
 
 

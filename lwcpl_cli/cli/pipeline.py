@@ -24,6 +24,7 @@ def pipeline(
     truth: Annotated[Path | None, typer.Option("--truth", help="Ground truth for nUPE/nCPE/nCCE (default: truth.h5 beside the logs).")] = None,
     joint_topic: opt.JointTopic = None,
     wrench_topic: opt.WrenchTopic = None,
+    wrench_log: opt.WrenchLog = None,
     start: opt.Start = None,
     end: opt.End = None,
     time_source: opt.TimeSource = "log",
@@ -66,7 +67,7 @@ def pipeline(
     ingest = opt.ingest_options(
         joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source, rate=rate,
         smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, min_laps=min_laps, segments=segments,
-        velocity=velocity, joint_map=joint_map,
+        velocity=velocity, joint_map=joint_map, wrench_log=wrench_log,
     )
     model_robot = opt.robot_model(robot, urdf, tip_frame, tool_offset)
     opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, svd=svd, trim=trim,

@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
-from lwcpl_cli.errors import LwcplError, UsageError
+from lwcpl_cli.errors import LwcplError, TopicError, UsageError
 from lwcpl_cli.ingest.circle import fit_circle
 from lwcpl_cli.ingest.crop import Crop, contact_crops, force_contact, motion_contact, speed
 from lwcpl_cli.ingest.errors import NoContact, NotCircular, TooSparse
@@ -95,6 +95,7 @@ class IngestOptions:
     velocity: str = "auto"
     keep_going: bool = False
     joint_map: str | None = None  # --joint-map old=new,... (see JointMap)
+    wrench_log: str | None = None  # --wrench-log: the F/T recording in a log of its own, paired by log time
 
     @property
     def windowed(self) -> bool:
@@ -189,7 +190,8 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     """Choose the topics, stream the messages, and resample (bounded memory)."""
     shapes = topic_shapes(source)
     jt = choose_topic(source, shapes, JOINT, opts.joint_topic, "--joint-topic")
-    wt = choose_topic(source, shapes, WRENCH, opts.wrench_topic, "--wrench-topic")
+    # with --wrench-log the wrench comes from that log (and --wrench-topic names its topic there)
+    wt = None if opts.wrench_log else choose_topic(source, shapes, WRENCH, opts.wrench_topic, "--wrench-topic")
     assert jt is not None  # choose_topic raises for a missing joint topic
     report.joint_topic, report.wrench_topic = jt, wt
     topics = [t for t in (jt, wt) if t]
@@ -211,6 +213,8 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     # with a time window the share of the messages it holds is not known up front
     total = 0 if opts.windowed else sum(c.count for c in source.channels() if c.topic in (jt, wt))
     _pump(source, topics, jt, joints, wrench, (lo, hi), report, progress, total)
+    if opts.wrench_log:
+        wrench = _wrench_from_log(opts, period, window, gap, header, (lo, hi), report)
     if report.joint_messages == 0:
         raise EmptyLog(f"no joint-state messages on {jt} in the chosen time window", path=report.source)
     joints.check_names(robot.name, jt)
@@ -293,6 +297,34 @@ def _pump(
     if wrench is not None:
         wrench.flush()
     report.joint_messages, report.wrench_messages = n_j, n_w
+
+
+def _wrench_from_log(
+    opts: IngestOptions, period: int, window: int, gap: int, header: bool, bounds: tuple[int | None, int | None],
+    report: DemoReport,
+) -> WrenchSamples:
+    """The wrench of ``--wrench-log``, on the joint states' grid (grid points are absolute log
+    times, so the two logs pair where their clocks agree and only there)."""
+    assert opts.wrench_log is not None
+    with open_log(opts.wrench_log) as wsrc:
+        wt = choose_topic(wsrc, topic_shapes(wsrc), WRENCH, opts.wrench_topic, "--wrench-topic")
+        if wt is None:
+            raise TopicError(f"--wrench-log {opts.wrench_log}: no WrenchStamped-shaped topic", path=str(opts.wrench_log))
+        lo, hi = bounds
+        w_gap = int(max(GAP_PERIODS * (message_period_ns(wsrc, wt, lo, hi) or period), gap))
+        wrench = WrenchSamples(StreamResampler(6, period, window, "wrench", gap_ns=w_gap), use_header=header)
+        n = 0
+        for m in wsrc.iter_messages([wt], lo, hi):
+            wrench.add(m.log_ns, m.msg)
+            n += 1
+        wrench.flush()
+        if wsrc.loss:
+            report.warnings.append(f"--wrench-log {opts.wrench_log}: {wsrc.loss.describe(n)}")
+    if n == 0:
+        raise EmptyLog(f"--wrench-log {opts.wrench_log}: no messages on {wt} in the joint states' time window",
+                       path=str(opts.wrench_log))
+    report.wrench_topic, report.wrench_messages = f"{wt} ({opts.wrench_log})", n
+    return wrench
 
 
 def _finish_streams(source: LogSource, joints: JointSamples, wrench: WrenchSamples | None, report: DemoReport, period: int) -> Streams:

@@ -136,18 +136,45 @@ class FitResult:
     circles: dict[str, dict[str, Any]]
 
 
-def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot | None = None, **params: Any) -> FitResult:
-    """Fit one policy to the training demonstrations of ``cs`` (parameters of LocallyWeightedPolicy)."""
+UNDETERMINED = ("skip", "learn")
+
+
+def check_undetermined(value: str) -> str:
+    if value not in UNDETERMINED:
+        raise UsageError(f"--undetermined must be one of {', '.join(UNDETERMINED)}, got {value!r}")
+    return value
+
+
+def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot | None = None,
+               undetermined: str = "skip", **params: Any) -> FitResult:
+    """Fit one policy to the training demonstrations of ``cs`` (parameters of LocallyWeightedPolicy).
+
+    ``undetermined``: what to do with training demonstrations whose constraint the checks say
+    their data do not determine: ``skip`` them (the default, unless that leaves none) or
+    ``learn`` from them. One wrong Ñ poisons the local models around its states (measured:
+    the benchmark protocol at 10 % noise, 10 trials, LWCPL nUPE mean 0.071 skipping them
+    against 3.07 learning from them; 0.0675 without noise).
+    """
+    check_undetermined(undetermined)
     robot = robot or robot_from_description(cs.robot, where="constraints")
     train, held = select_demos(cs.names(), exclude)
     demos = [d for d in cs.demos if d.name in train]
     method = params.get("method", "lwcpl")
-    undetermined = [d.name for d in demos if d.estimate.diagnosis.undetermined]
-    if undetermined and method != "dpl":
+    bad = [d.name for d in demos if d.estimate.diagnosis.undetermined] if method != "dpl" else []
+    if bad and undetermined == "skip" and len(bad) < len(demos):
         warnings.warn(
-            f"{len(undetermined)} of {len(demos)} training demonstrations have a constraint their data do not determine "
-            f"({', '.join(undetermined)}: see estimate-constraints); their projections are learned from anyway — "
-            "re-ingest with smoothing or leave them out with --exclude",
+            f"leaving out {len(bad)} of {len(demos)} training demonstrations whose constraint their data do not "
+            f"determine ({', '.join(bad)}: see estimate-constraints); --undetermined learn keeps them",
+            stacklevel=2,
+        )
+        demos = [d for d in demos if d.name not in bad]
+        train = [n for n in train if n not in bad]
+    elif bad:
+        warnings.warn(
+            f"{len(bad)} of {len(demos)} training demonstrations have a constraint their data do not determine "
+            f"({', '.join(bad)}: see estimate-constraints); their projections are learned from anyway"
+            + (" (every one is)" if undetermined == "skip" else "")
+            + " — re-ingest with smoothing or leave them out with --exclude",
             stacklevel=2,
         )
     free = [d.name for d in demos if d.estimate.rank == 0]

@@ -45,6 +45,7 @@ class PipelineOptions:
     model: str = "auto"  # constraint model: auto, closed-form or surface
     svd: str = "svd"
     trim: float = 0.05
+    undetermined: str = "skip"  # fit: skip or learn from demonstrations the checks cannot determine
     ingest: Any = None  # lwcpl_cli.ingest.pipeline.IngestOptions (None: its defaults)
     robot: Robot | None = None  # None: the iiwa
     method: str = "lwcpl"
@@ -327,7 +328,7 @@ def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out:
 
 
 def _fit(cs: Any, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions, out: Path) -> None:
-    fit = fit_policy(cs, exclude=holdout, robot=robot, method=opts.method, regressors=opts.regressors, seed=opts.seed)
+    fit = fit_policy(cs, exclude=holdout, robot=robot, undetermined=opts.undetermined, method=opts.method, regressors=opts.regressors, seed=opts.seed)
     write_policy(path, fit.policy, train_demos=fit.train, held_out=fit.held_out, demo_circles=fit.circles,
                  force=opts.force, provenance=_final_provenance([path.parent / "constraints.h5"], out, seed=opts.seed))
 

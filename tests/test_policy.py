@@ -156,3 +156,27 @@ def test_fitting_on_undetermined_constraints_warns(robot):
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
         fit_policy(clean, robot=robot, regressors="wiping", max_models=200)
+
+
+def test_fit_leaves_out_undetermined_demonstrations(robot):
+    """Mixed data: two demonstrations whose closed-form constraint is determined, two that are
+    not. fit skips the two (and says so) unless --undetermined learn; the skipped are neither
+    trained on nor held out."""
+    from lwcpl_cli.learning import estimate_dataset, fit_policy
+    from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
+
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=4, configs=8), seed=5)
+    clean = estimate_dataset(observe(truth, 0.0, seed=5), robot=robot, model="closed-form")
+    noisy = estimate_dataset(observe(truth, 0.02, seed=5, noise_parts="task"), robot=robot, model="closed-form")
+    clean.demos[2:] = noisy.demos[2:]  # orient_02 and orient_03 undetermined
+    assert [d.estimate.diagnosis.undetermined for d in clean.demos] == [False, False, True, True]
+    with pytest.warns(UserWarning, match=r"leaving out 2 of 4 training demonstrations whose constraint their data do not "
+                                         r"determine \(orient_02, orient_03"):
+        res = fit_policy(clean, robot=robot, regressors="wiping", max_models=200)
+    assert res.train == ["orient_00", "orient_01"] and res.held_out == []
+    assert res.policy.n_samples_ == sum(int(d.estimate.inlier.sum()) for d in clean.demos[:2])
+    with pytest.warns(UserWarning, match=r"2 of 4 training demonstrations have a constraint their data do not determine"):
+        kept = fit_policy(clean, robot=robot, regressors="wiping", max_models=200, undetermined="learn")
+    assert kept.train == ["orient_00", "orient_01", "orient_02", "orient_03"]
+    with pytest.raises(UsageError, match=r"^--undetermined must be one of skip, learn, got 'drop'$"):
+        fit_policy(clean, robot=robot, undetermined="drop")

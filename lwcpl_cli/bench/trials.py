@@ -85,25 +85,37 @@ class Training:
     N: Array
     centre: Array
     radius: Array
+    names: tuple[str, ...] = ()  # the demonstrations stacked, in order
+    all_n: dict[str, Array] | None = None  # Ñ of every training demonstration, kept or not
 
 
 def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = "closed-form") -> Training:
+    """The estimator's split of every training demonstration. With ``auto`` or ``surface`` the
+    demonstrations whose checks say the constraint is undetermined are left out, as
+    ``fit-policy`` does by default (unless that leaves none); the closed form is the paper's,
+    without checks."""
     from lwcpl_cli.constraint_models import estimate
     from lwcpl_cli.constraints import estimate_constraint
 
-    parts: dict[str, list[Array]] = {k: [] for k in ("q", "u", "ns", "N", "centre", "radius")}
+    ests = {}
     for name in names:
         d = ds.demo(name)
         if estimator == "closed-form":  # the paper's: the diagnostics are not scored
-            est = estimate_constraint(robot, d.q, d.u, check=False, name=name)
+            ests[name] = estimate_constraint(robot, d.q, d.u, check=False, name=name)
         else:
-            est = estimate(robot, d.q, d.u, model=estimator, circle_normal=d.circle.normal if d.circle else None, name=name)
+            ests[name] = estimate(robot, d.q, d.u, model=estimator, circle_normal=d.circle.normal if d.circle else None,
+                                  name=name)
+    kept = [n for n in names if not (estimator != "closed-form" and ests[n].diagnosis.undetermined)] or list(names)
+    parts: dict[str, list[Array]] = {k: [] for k in ("q", "u", "ns", "N", "centre", "radius")}
+    for name in kept:
+        d, est = ds.demo(name), ests[name]
         k = d.q.shape[0]
         assert d.circle is not None
         for key, value in (("q", d.q), ("u", d.u), ("ns", est.ns_u), ("N", est.N),
                            ("centre", np.tile(d.circle.centre, (k, 1))), ("radius", np.full(k, d.circle.radius))):
             parts[key].append(value)
-    return Training(**{k: np.concatenate(v) for k, v in parts.items()})
+    return Training(**{k: np.concatenate(v) for k, v in parts.items()}, names=tuple(kept),
+                    all_n={n: e.N for n, e in ests.items()})
 
 
 def test_truth(truth: Truth, names: list[str]) -> dict[str, Array]:
@@ -175,19 +187,9 @@ def noise_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
             ds = observe(truth, level, seed, noise_model=settings.noise_model, noise_parts=parts)
             for estimator in settings.estimators:
                 train = training_data(robot, ds, train_names, estimator)
-                err = float(np.median([np.abs(train.N[i] - truth_n).max() for i, truth_n in
-                                       _truth_n(truth, train_names, train)]))
+                assert train.all_n is not None
+                err = float(np.median([np.abs(n_hat - truth.demos[name].N).max() for name, n_hat in train.all_n.items()]))
                 for row in score(robot, train, test, ("lwcpl",), settings.noise_regressors, settings, seed):
                     rows.append({"trial": trial, "noise_parts": parts, "noise": level, "estimator": estimator,
                                  "N_error_median": err, **row})
     return rows
-
-
-def _truth_n(truth: Truth, names: list[str], train: Training) -> list[tuple[slice, Array]]:
-    """(rows of ``train``, true Ñ) per training demonstration, in the order they were stacked."""
-    out, start = [], 0
-    for name in names:
-        d = truth.demos[name]
-        out.append((slice(start, start + d.n_samples), d.N))
-        start += d.n_samples
-    return out

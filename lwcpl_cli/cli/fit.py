@@ -11,6 +11,7 @@ from lwcpl_cli.artifacts.constraints import read_constraints
 from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.artifacts.policy import write_policy
 from lwcpl_cli.cli import common
+from lwcpl_cli.cli import options as opt
 from lwcpl_cli.learning import fit_policy as fit_policy_step
 from lwcpl_cli.robots import robot_from_description
 
@@ -27,6 +28,7 @@ def fit_policy(
     width: Annotated[float, typer.Option("--width", help="Receptive-field width σ in units of the data's std per joint.")] = 2.0,
     ridge: Annotated[float, typer.Option("--ridge", help="Relative ridge of each local model: directions no demonstration observes go to zero.")] = 1e-8,
     exclude: Annotated[list[str] | None, typer.Option("--exclude", help="Hold this demonstration out (repeatable); evaluate uses it.")] = None,
+    undetermined: opt.Undetermined = "skip",
     seed: common.Seed = 0,
     force: common.Force = False,
     json_out: common.Json = False,
@@ -42,7 +44,7 @@ def fit_policy(
     cs = read_constraints(constraints)
     robot = robot_from_description(cs.robot, where=str(constraints))
     res = fit_policy_step(
-        cs, exclude=exclude or [], robot=robot, method=method, regressors=regressors, min_weight=min_weight,
+        cs, exclude=exclude or [], robot=robot, undetermined=undetermined, method=method, regressors=regressors, min_weight=min_weight,
         max_models=max_models, initial_models=initial_models, width=width, ridge=ridge, seed=seed,
     )
     write_policy(output, res.policy, train_demos=res.train, held_out=res.held_out, demo_circles=res.circles,

@@ -35,6 +35,7 @@ Velocity = Annotated[str, typer.Option("--velocity", help="u from: auto (the log
 WrenchLog = Annotated[str | None, typer.Option("--wrench-log", help="The F/T (WrenchStamped) recording in a log of its own, paired with the joint states by log time.", show_default=False)]
 KeepGoing = Annotated[bool, typer.Option("--keep-going", help="Skip logs that fail (listed in a summary and --json), write the rest, exit 3.")]
 
+Undetermined = Annotated[str, typer.Option("--undetermined", help="Training demonstrations whose constraint the checks cannot determine: skip (unless that leaves none) or learn from them.")]
 PhiB = Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")]
 Svd = Annotated[str, typer.Option("--svd", help="svd (economy SVD of Hᵀ, accurate) or gram (eigh of H Hᵀ, faster).")]
 Trim = Annotated[float, typer.Option("--trim", help="Largest fraction of samples dropped as task outliers (touch-down, lift-off); 0 keeps all.")]

@@ -13,6 +13,7 @@ from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.errors import EXIT_DATA_LOSS
+from lwcpl_cli.learning import check_undetermined
 from lwcpl_cli.pipeline import STEPS, PipelineOptions, run_pipeline
 
 
@@ -46,6 +47,7 @@ def pipeline(
     model: common.ConstraintModel = "auto",
     svd: opt.Svd = "svd",
     trim: opt.Trim = 0.05,
+    undetermined: opt.Undetermined = "skip",
     method: Annotated[str, typer.Option("--method", help="lwcpl, lwccl or dpl.")] = "lwcpl",
     regressors: Annotated[str, typer.Option("--regressors", help="wiping-tilt (default), wiping or linear.")] = "wiping-tilt",
     simulate: Annotated[bool, typer.Option("--simulate/--no-simulate", help="Replay the policy in PyBullet (flat unseen orientation and a cylinder).")] = True,
@@ -70,7 +72,9 @@ def pipeline(
         velocity=velocity, joint_map=joint_map, wrench_log=wrench_log,
     )
     model_robot = opt.robot_model(robot, urdf, tip_frame, tool_offset)
+    check_undetermined(undetermined)
     opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, svd=svd, trim=trim,
+                           undetermined=undetermined,
                            ingest=ingest, robot=model_robot, method=method, regressors=regressors, seed=seed,
                            simulate=simulate, sim_duration=sim_duration, gif=gif, force=force)
     columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())

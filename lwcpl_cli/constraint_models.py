@@ -31,6 +31,7 @@ from lwcpl_cli.constraints import (
     RankDiagnosis,
     estimate_constraint,
     null_space_projectors,
+    phi_a_share,
     split_with,
     task_inliers,
 )
@@ -117,15 +118,15 @@ def estimate(
     if only_cf:
         return _with_choice(cf, "closed-form", "--model closed-form" if model == "closed-form" else f"--rank {rank}")
     h_rows = h_columns(phi_a, u, phi_b_val)
-    starts = [s for s in (normal_from_w_a(cf.W), states.z_axis.mean(axis=0), circle_normal) if s is not None]
+    cf_normal = normal_from_w_a(cf.W)
+    starts = [s for s in (cf_normal, states.z_axis.mean(axis=0), circle_normal) if s is not None]
     with threadpool_limits(1, user_api="blas"):
         surf = fit_surface(h_rows, phi_a, trim, starts)
         ratio = cv_ratio(h_rows, surf, cf)
-    cf_normal = normal_from_w_a(cf.W)
     checks: dict[str, Any] = {
         "closed-form": {"halves_dN": cf.diagnosis.stability, "w_a_min": cf.diagnosis.w_a_min,
                         "normal": None if cf_normal is None else cf_normal.tolist()},
-        "surface": {"halves_dN": surf.fit.halves_dN, "halves_deg": surf.fit.halves_deg, "w_a_min": _w_a_min(surf.fit.W),
+        "surface": {"halves_dN": surf.fit.halves_dN, "halves_deg": surf.fit.halves_deg, "w_a_min": phi_a_share(surf.fit.W, phi_a.shape[1]),
                     "family": surf.family, "normal": surf.normal.tolist(), "residual": surf.fit.residual,
                     "rival_ratio": surf.fit.rival,
                     **{f"{f}_halves_deg": surf.fits[f].halves_deg for f in FAMILIES}},
@@ -166,11 +167,6 @@ def _with_choice(est: ConstraintEstimate, model: str, reason: str, checks: dict[
     if checks is not None:
         est.checks = checks
     return est
-
-
-def _w_a_min(W: Array) -> float:
-    q_w = np.linalg.qr(W.T)[0].T
-    return float(np.linalg.svd(q_w[:, :9], compute_uv=False)[-1])
 
 
 # --- the surface fit with trimming and halves ----------------------------------------------

@@ -273,8 +273,8 @@ def estimate_constraint(
         # by the SVD even with --svd gram: the Gram matrix's squared conditioning blurs the
         # halves of noisy data (measured: twice the false alarms on the benchmark protocol)
         stability = split_half_stability(h_rows[used], phi_a[used], diag.s_used, "svd") if check else None
-    if check:  # W̃'s rows are right singular vectors: orthonormal
-        diag = judge_stability(diag, stability, float(np.linalg.svd(W[:, : phi_a.shape[1]], compute_uv=False)[-1]))
+    if check:
+        diag = judge_stability(diag, stability, phi_a_share(W, phi_a.shape[1]))
     if not split:
         w_a, n = phi_a.shape[1], u.shape[1]
         W = np.linalg.qr(W.T)[0].T
@@ -341,6 +341,12 @@ def split_half_stability(h_rows: Array, phi_a: Array, s: int, method: str = "svd
         W = np.linalg.qr(ut[ut.shape[0] - s :].T)[0].T
         projectors.append(null_space_projectors(np.einsum("sa,kan->ksn", W[:, :w_a], phi_a[probe])))
     return float(np.abs(projectors[0] - projectors[1]).max())
+
+
+def phi_a_share(W: Array, w_a: int) -> float:
+    """σ_min of W̃_A once W̃'s rows are orthonormal: near 0 when a row hardly involves Φ_A u."""
+    q_w = np.linalg.qr(W.T)[0].T
+    return float(np.linalg.svd(q_w[:, :w_a], compute_uv=False)[-1])
 
 
 def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float | None = None) -> RankDiagnosis:

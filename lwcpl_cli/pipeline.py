@@ -22,7 +22,7 @@ import numpy as np
 
 from lwcpl_cli.artifacts.constraints import write_constraints
 from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
-from lwcpl_cli.artifacts.hdf5 import provenance
+from lwcpl_cli.artifacts.hdf5 import json_safe, provenance
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
 from lwcpl_cli.learning import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
@@ -252,7 +252,9 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         for r in summarise_constraints(cs)
     ]
     sims: dict[str, Any] = {}
-    can_simulate = robot.name == "iiwa" and robot.urdf_ref.startswith("pybullet_data")
+    from lwcpl_cli.sim.replay import SIM_ROBOT
+
+    can_simulate = robot.name == SIM_ROBOT  # the test load_sim_policy applies
     if opts.simulate and not can_simulate:
         warnings.warn(f"simulation needs the KUKA iiwa of pybullet_data; the policy is for {robot.name}: "
                       "skipping the replays (pass --no-simulate to say so)", stacklevel=2)
@@ -270,23 +272,9 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         write_report(stage, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
 
     _step("report", hook, _report)
-    (stage / "report.json").write_text(json.dumps(_finite(res.figures), indent=2, default=_plain, allow_nan=False))
+    (stage / "report.json").write_text(json.dumps(json_safe(res.figures), indent=2, default=_plain, allow_nan=False))
     return res
 
-
-def _finite(obj: Any) -> Any:
-    """JSON has no NaN: non-finite numbers become null."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _finite(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj
 
 
 def _plain(obj: Any) -> Any:

@@ -142,18 +142,17 @@ class RestrictedProblem:
         return -np.stack([beta, const], axis=1)  # R holds −Φ_b
 
 
-def full_cost(r: Array, weights: Array, n: Array) -> Array:
-    """The full family's residual at unit normals n (..., 3)."""
-    return np.einsum("...i,ij,...j->...", n, full_form(r, weights), n)
-
-
 def family_contrast(r: Array, weights: Array, family: str, n: Array) -> float:
     """√(cost at n / median cost over the hemisphere): ≪ 1 when the normal n explains the
     motion far better than a typical direction; ≈ 1 for free motion."""
     grid = fibonacci_hemisphere()
-    cost = full_cost if family == "full" else (lambda r_, w_, m: RestrictedProblem(r_, w_).cost(m))
-    at, typical = float(cost(r, weights, n)), float(np.median(cost(r, weights, grid)))
-    return float(np.sqrt(max(at, 0.0) / max(typical, 1e-300)))
+    if family == "full":
+        m = full_form(r, weights)
+        at, over_grid = float(n @ m @ n), np.einsum("gi,ij,gj->g", grid, m, grid)
+    else:
+        problem = RestrictedProblem(r, weights)
+        at, over_grid = float(problem.cost(n)), problem.cost(grid)
+    return float(np.sqrt(max(at, 0.0) / max(float(np.median(over_grid)), 1e-300)))
 
 
 def full_form(r: Array, weights: Array) -> Array:

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, Circle, read_circle, write_circle
-from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, json_safe, open_artifact, set_attr, write_artifact
 from lwcpl_cli.constraints import ConstraintEstimate, RankDiagnosis
 from lwcpl_cli.surface_model import SurfaceEstimate, SurfaceFit
 
@@ -79,7 +79,7 @@ def _write_model(g: h5py.Group, e: ConstraintEstimate) -> None:
     """Which model gave W and why; the surface model's normal, offset, b family, gains and
     residual; the closed form's W̃ when it was not kept; both models' checks."""
     g.attrs.update(model=e.model, choice=e.choice, ambiguous=int(e.diagnosis.ambiguous))
-    set_attr(g, "checks", _json_safe(e.checks) or {})
+    set_attr(g, "checks", json_safe(e.checks) or {})
     surf = e.surface
     nan3 = np.full(3, np.nan)
     g.attrs["surface_normal"] = nan3 if surf is None else np.asarray(surf.normal, float)
@@ -92,16 +92,6 @@ def _write_model(g: h5py.Group, e: ConstraintEstimate) -> None:
     if e.closed_form_W is not None:
         g.create_dataset("W_closed_form", data=np.asarray(e.closed_form_W, dtype=np.float64))
 
-
-def _json_safe(value: Any) -> Any:
-    """Non-finite floats become None (JSON has no NaN or inf)."""
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float | np.floating):
-        return float(value) if np.isfinite(value) else None
-    return value
 
 
 def read_constraints(path: PathLike) -> ConstraintSet:

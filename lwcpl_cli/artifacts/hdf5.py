@@ -13,6 +13,7 @@ import contextlib
 import errno
 import hashlib
 import json
+import math
 import os
 import re
 import secrets
@@ -529,3 +530,18 @@ def artifact_kind(path: PathLike) -> str | None:
     except (OSError, RuntimeError) as exc:
         raise ArtifactError(f"cannot open {p}: {_one_line(exc)}", path=str(p)) from exc
     return str(value) if value is not None else None
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with every NaN or infinite number as ``null``: JSON has no NaN (RFC 8259)."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

@@ -23,6 +23,7 @@ from typer import _click as click
 from typer._click.globals import get_current_context
 from typer.core import TyperGroup
 
+from lwcpl_cli.artifacts.hdf5 import json_safe
 from lwcpl_cli.errors import EXIT_INTERNAL, EXIT_SIGINT, EXIT_USAGE, Interrupted, LwcplError, UsageError
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -97,20 +98,6 @@ def _jsonable(obj: Any) -> Any:
         return os.fspath(obj)
     raise TypeError(f"not JSON serialisable: {type(obj)}")
 
-
-def json_safe(obj: Any) -> Any:
-    """``obj`` with every NaN or infinite number as ``null``: JSON has no NaN (RFC 8259)."""
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def json_text(obj: Any, indent: int | None = 2) -> str:

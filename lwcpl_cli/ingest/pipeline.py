@@ -208,8 +208,7 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
                           use_header=header, velocity=velocity, rename=rename)
     wrench = None
     if wt:
-        w_gap = int(max(GAP_PERIODS * (message_period_ns(source, wt, lo, hi) or period), gap))
-        wrench = WrenchSamples(StreamResampler(6, period, window, "wrench", gap_ns=w_gap), use_header=header)
+        wrench = _wrench_samples(source, wt, (lo, hi), period, window, gap, header)
     # with a time window the share of the messages it holds is not known up front
     total = 0 if opts.windowed else sum(c.count for c in source.channels() if c.topic in (jt, wt))
     _pump(source, topics, jt, joints, wrench, (lo, hi), report, progress, total)
@@ -299,6 +298,14 @@ def _pump(
     report.joint_messages, report.wrench_messages = n_j, n_w
 
 
+def _wrench_samples(
+    source: LogSource, topic: str, bounds: tuple[int | None, int | None], period: int, window: int, gap: int, header: bool,
+) -> WrenchSamples:
+    """The wrench stream on the joint states' grid; its gaps measured on its own message rate."""
+    w_gap = int(max(GAP_PERIODS * (message_period_ns(source, topic, *bounds) or period), gap))
+    return WrenchSamples(StreamResampler(6, period, window, "wrench", gap_ns=w_gap), use_header=header)
+
+
 def _wrench_from_log(
     opts: IngestOptions, period: int, window: int, gap: int, header: bool, bounds: tuple[int | None, int | None],
     report: DemoReport,
@@ -311,8 +318,7 @@ def _wrench_from_log(
         if wt is None:
             raise TopicError(f"--wrench-log {opts.wrench_log}: no WrenchStamped-shaped topic", path=str(opts.wrench_log))
         lo, hi = bounds
-        w_gap = int(max(GAP_PERIODS * (message_period_ns(wsrc, wt, lo, hi) or period), gap))
-        wrench = WrenchSamples(StreamResampler(6, period, window, "wrench", gap_ns=w_gap), use_header=header)
+        wrench = _wrench_samples(wsrc, wt, bounds, period, window, gap, header)
         n = 0
         for m in wsrc.iter_messages([wt], lo, hi):
             wrench.add(m.log_ns, m.msg)

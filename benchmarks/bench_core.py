@@ -27,7 +27,7 @@ from _truth import surface_demo  # noqa: E402
 
 from lwcpl_cli.constraint_models import estimate  # noqa: E402
 from lwcpl_cli.constraints import estimate_constraint  # noqa: E402
-from lwcpl_cli.policy import LocallyWeightedPolicy, ReceptiveFields, fit_receptive_fields  # noqa: E402
+from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, ReceptiveFields, fit_receptive_fields  # noqa: E402
 from lwcpl_cli.robots import load_robot  # noqa: E402
 
 

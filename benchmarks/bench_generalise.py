@@ -8,7 +8,7 @@ For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VA
 1. ``sample``: the pipeline's kinematic reproduction on sample_logs (ingested and estimated as
    `lwcpl pipeline` does, or read from ``--constraints``): the policy fitted without wipe_12
    is replayed, u = Ã⁺b̃ + Ñπ̃ from the demonstration's first state for 600 steps at its 100 Hz
-   under its estimated constraint (lwcpl_cli.learning.reproduce, as report.md does); the
+   under its estimated constraint (lwcpl_cli.workflow.steps.reproduce, as report.md does); the
    median radius error over the last three quarters and the share of the replay inside the
    receptive fields (largest weight ≥ FAR_WEIGHT = 0.01), for the held-out wipe_12 and the
    training demos wipe_01, wipe_02 shown in the report; the held-out nUPE against
@@ -50,11 +50,11 @@ import numpy as np  # noqa: E402
 from lwcpl_cli.bench import trials as T  # noqa: E402
 from lwcpl_cli.constraints import estimate_constraint  # noqa: E402
 from lwcpl_cli.kinematics import tool_states  # noqa: E402
-from lwcpl_cli.learning import estimate_dataset, fit_policy, reproduce, truth_at  # noqa: E402
+from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy, reproduce, truth_at  # noqa: E402
 from lwcpl_cli.metrics import truth_metrics  # noqa: E402
-from lwcpl_cli.policy import FAR_WEIGHT, LocallyWeightedPolicy, fit_receptive_fields  # noqa: E402
+from lwcpl_cli.locally_weighted import FAR_WEIGHT, LocallyWeightedPolicy, fit_receptive_fields  # noqa: E402
 from lwcpl_cli.robots import load_robot  # noqa: E402
-from lwcpl_cli.synth.policy import true_policy  # noqa: E402
+from lwcpl_cli.synth.ground_truth_policy import true_policy  # noqa: E402
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -117,7 +117,7 @@ def sample_constraints(robot: Any, path: str | None) -> Any:
         from lwcpl_cli.artifacts.constraints import read_constraints
 
         return read_constraints(path)
-    from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+    from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 
     logs = sorted((ROOT / "sample_logs").glob("*.mcap"))
     with warnings.catch_warnings():
@@ -195,7 +195,7 @@ def protocol_trial(robot: Any, trial: int, nc: int = 8) -> dict[str, Any]:
     train_names, test_names = T.split_orientations(list(truth.demos), np.random.default_rng(seed))
     train = T.training_data(robot, ds, train_names, "closed-form")
     return {"seed": seed, "truth": truth, "ds": ds, "train": train, "states": tool_states(robot, train.q),
-            "test": T.test_truth(truth, test_names), "test_names": test_names}
+            "test": T.held_out_truth(truth, test_names), "test_names": test_names}
 
 
 def _policy(robot: Any, method: str, reg: str, params: dict[str, Any], fields: Any, seed: int, tr: Any, states: Any) -> Any:

@@ -150,7 +150,7 @@ def _child(path: str, crc: bool = True) -> None:
     """Run one ingest, as ``lwcpl ingest`` does (dataset written), in this fresh process."""
     from lwcpl_cli.artifacts.dataset import write_dataset
     from lwcpl_cli.artifacts.hdf5 import provenance
-    from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+    from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
     from lwcpl_cli.logs import mcap_source
     from lwcpl_cli.robots import load_robot
 

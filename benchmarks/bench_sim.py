@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from lwcpl_cli.robots import load_robot
-from lwcpl_cli.sim.policies import CirclePolicy
+from lwcpl_cli.sim.policy_adapter import CirclePolicy
 from lwcpl_cli.sim.replay import ReplayOptions, build_config, load_sim_policy
 from lwcpl_cli.sim.run import Q_HOME, simulate, start_configuration
 from lwcpl_cli.sim.world import World
@@ -42,7 +42,7 @@ DT = 1.0 / 240.0
 def learn_policy(folder: Path) -> Path:
     from lwcpl_cli.artifacts.hdf5 import provenance
     from lwcpl_cli.artifacts.policy import write_policy
-    from lwcpl_cli.learning import estimate_dataset, fit_policy
+    from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy
     from lwcpl_cli.synth.protocol import ProtocolConfig, protocol_dataset
 
     robot = load_robot("iiwa")

@@ -36,7 +36,7 @@ import warnings
 
 import numpy as np
 
-from lwcpl_cli import policy as policy_module
+from lwcpl_cli import locally_weighted as policy_module
 from lwcpl_cli.bench import trials as T
 from lwcpl_cli.constraints import diagnose_rank, estimate_constraint, left_singular_vectors, split_with
 from lwcpl_cli.kinematics import tool_states
@@ -79,7 +79,7 @@ def lwccl_solvers(robot, trials: int, seed: int, settings: T.TrialSettings) -> N
         truth = simulate_protocol(robot, ProtocolConfig(orientations=8), s)
         ds = observe(truth, 0.0, s)
         train_names, test_names = T.split_orientations(list(truth.demos), np.random.default_rng(s))
-        train, test = T.training_data(robot, ds, train_names), T.test_truth(truth, test_names)
+        train, test = T.training_data(robot, ds, train_names), T.held_out_truth(truth, test_names)
         fields = policy_module.fit_receptive_fields(train.q, min_weight=settings.min_weight,
                                                     max_models=settings.max_models, seed=s)
         states, test_states = tool_states(robot, train.q), tool_states(robot, test["q"])
@@ -111,7 +111,7 @@ def ridge_sweep(robot, trials: int, seed: int, settings: T.TrialSettings) -> Non
         s = T.trial_seed(seed, trial, 8)
         truth = simulate_protocol(robot, ProtocolConfig(orientations=8), s)
         train_names, test_names = T.split_orientations(list(truth.demos), np.random.default_rng(s))
-        train, test = T.training_data(robot, observe(truth, 0.0, s), train_names), T.test_truth(truth, test_names)
+        train, test = T.training_data(robot, observe(truth, 0.0, s), train_names), T.held_out_truth(truth, test_names)
         fields = policy_module.fit_receptive_fields(train.q, min_weight=settings.min_weight,
                                                     max_models=settings.max_models, seed=s)
         states, test_states = tool_states(robot, train.q), tool_states(robot, test["q"])
@@ -202,7 +202,7 @@ def checks_against_truth(robot, trials: int, seed: int) -> None:
     from pathlib import Path
 
     from lwcpl_cli.artifacts.truth import read_truth
-    from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+    from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 
     print("5. ground-truth-free checks (split-half ΔÑ, Φ_A share of W̃'s rows) against the truth")
     pairs = []

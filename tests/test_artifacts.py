@@ -7,7 +7,7 @@ from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import provenance
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.errors import ArtifactError, ArtifactNotFound, OutputExists
-from lwcpl_cli.learning import estimate_dataset, fit_policy
+from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy
 
 
 @pytest.fixture(scope="module")

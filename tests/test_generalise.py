@@ -13,8 +13,8 @@ from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.errors import ArtifactError, UsageError
 from lwcpl_cli.kinematics import tool_states
-from lwcpl_cli.learning import estimate_dataset, fit_policy, reproduce
-from lwcpl_cli.policy import FAR_WEIGHT, LocallyWeightedPolicy, ReceptiveFields, slope_columns
+from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy, reproduce
+from lwcpl_cli.locally_weighted import FAR_WEIGHT, LocallyWeightedPolicy, ReceptiveFields, slope_columns
 
 
 @pytest.fixture(scope="module")

@@ -30,7 +30,7 @@ from typer.testing import CliRunner
 from lwcpl_cli.artifacts.dataset import Dataset, Demo, read_dataset
 from lwcpl_cli.cli.app import app
 from lwcpl_cli.errors import LwcplError
-from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 from lwcpl_cli.logs.model import JointLog
 from lwcpl_cli.logs.writers import write_log
 
@@ -382,7 +382,7 @@ def test_a_later_error_on_a_damaged_log_says_the_loss_first(tmp_path: Path) -> N
 
 
 def test_estimate_errors_on_a_damaged_demo_say_the_loss_first() -> None:
-    from lwcpl_cli.learning import estimate_dataset
+    from lwcpl_cli.workflow.steps import estimate_dataset
 
     robot = iiwa()
     q = np.tile([0.0, 0.6, 0.0, -1.3, 0.0, 1.2, 0.0], (200, 1))
@@ -406,7 +406,7 @@ def test_circle_and_contact_errors_suggest_the_way_out(tmp_path: Path) -> None:
 
 
 def test_linear_regressors_without_circles_learn_a_linear_policy() -> None:
-    from lwcpl_cli.policy import LocallyWeightedPolicy
+    from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 
     rng = np.random.default_rng(5)
     q = rng.uniform(-0.5, 0.5, size=(600, 7))

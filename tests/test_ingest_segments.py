@@ -11,7 +11,7 @@ from test_logs_helpers import ik, iiwa
 from typer.testing import CliRunner
 
 from lwcpl_cli.cli.app import app
-from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 from lwcpl_cli.ingest.segment import contact_runs, split_segments
 from lwcpl_cli.logs.model import JointLog
 from lwcpl_cli.logs.writers import write_log

@@ -12,7 +12,7 @@ from mcap.writer import Writer as McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from test_logs_helpers import demo_log, iiwa
 
-from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 from lwcpl_cli.logs.decoders import is_joint_state
 from lwcpl_cli.logs.reader import open_log
 from lwcpl_cli.logs.topics import JOINT, topic_shapes

@@ -10,7 +10,7 @@ import pytest
 from mcap.writer import IndexType, Writer
 from test_logs_helpers import demo_log, iiwa
 
-from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 from lwcpl_cli.logs import ros
 from lwcpl_cli.logs.model import JointLog
 from lwcpl_cli.logs.reader import open_log

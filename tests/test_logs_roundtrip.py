@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from test_logs_helpers import demo_log, iiwa
 
-from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 from lwcpl_cli.logs.joint_log import read_joint_log
 from lwcpl_cli.logs.writers import FORMATS, write_log
 

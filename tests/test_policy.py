@@ -5,7 +5,7 @@ import pytest
 from lwcpl_cli.constraints import estimate_constraint
 from lwcpl_cli.errors import NotFittedError, UsageError
 from lwcpl_cli.metrics import truth_metrics
-from lwcpl_cli.policy import LocallyWeightedPolicy, ReceptiveFields, fit_receptive_fields, solve_local_models
+from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, ReceptiveFields, fit_receptive_fields, solve_local_models
 
 
 def _stack(robot, demos):
@@ -127,7 +127,7 @@ def test_far_from_every_field_uses_the_nearest_model(robot, train):
 
 
 def test_support_is_the_largest_weight_and_far_weight_is_three_widths():
-    from lwcpl_cli.policy import FAR_WEIGHT
+    from lwcpl_cli.locally_weighted import FAR_WEIGHT
 
     fields = ReceptiveFields(np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[1.0, 2.0], [1.0, 2.0]]))
     q = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 2.0 * 3.0349], [5.0, 40.0]])
@@ -139,7 +139,7 @@ def test_support_is_the_largest_weight_and_far_weight_is_three_widths():
 
 
 def test_fitting_on_undetermined_constraints_warns(robot):
-    from lwcpl_cli.learning import estimate_dataset, fit_policy
+    from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy
     from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 
     truth = simulate_protocol(robot, ProtocolConfig(orientations=4, configs=8), seed=5)
@@ -162,7 +162,7 @@ def test_fit_leaves_out_undetermined_demonstrations(robot):
     """Mixed data: two demonstrations whose closed-form constraint is determined, two that are
     not. fit skips the two (and says so) unless --undetermined learn; the skipped are neither
     trained on nor held out."""
-    from lwcpl_cli.learning import estimate_dataset, fit_policy
+    from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy
     from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 
     truth = simulate_protocol(robot, ProtocolConfig(orientations=4, configs=8), seed=5)

@@ -221,7 +221,7 @@ def test_policy_of_another_robot_is_refused(learned: dict, tmp_path: Path) -> No
 
 
 def test_replay_far_from_the_receptive_fields_is_reported(learned: dict) -> None:
-    from lwcpl_cli.policy import ReceptiveFields
+    from lwcpl_cli.locally_weighted import ReceptiveFields
     from lwcpl_cli.sim.replay import build_config
     from lwcpl_cli.sim.run import simulate
 

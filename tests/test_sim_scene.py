@@ -240,7 +240,7 @@ def test_mp4_video_frames_and_size(robot: object, tmp_path: Path) -> None:
 
 
 def test_video_draws_the_tool_path_where_it_is_seen(robot: object) -> None:
-    from lwcpl_cli.sim.policies import CirclePolicy
+    from lwcpl_cli.sim.policy_adapter import CirclePolicy
     from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, simulate
     from lwcpl_cli.sim.video import TRAIL_RGBA, VideoOptions, render_frames
 

@@ -23,7 +23,7 @@ from lwcpl_cli.sim.controller import (
     tool_axes_jacobian,
 )
 from lwcpl_cli.sim.metrics import alignment_error_deg, fit_circle
-from lwcpl_cli.sim.policies import CirclePolicy, check_policy_robot
+from lwcpl_cli.sim.policy_adapter import CirclePolicy, check_policy_robot
 from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, simulate, start_configuration
 from lwcpl_cli.sim.surfaces import make_surface, normal_from_roll_pitch, quaternion_from_z
 from lwcpl_cli.sim.world import SpongeSpec, tool_urdf

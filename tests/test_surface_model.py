@@ -14,7 +14,7 @@ from lwcpl_cli.constraint_models import estimate
 from lwcpl_cli.constraints import split_with
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.kinematics import tool_states
-from lwcpl_cli.learning import estimate_dataset
+from lwcpl_cli.workflow.steps import estimate_dataset
 from lwcpl_cli.regressors import constraint_regressors, h_columns
 from lwcpl_cli.surface_model import angle_deg
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
@@ -187,7 +187,7 @@ def test_cli_model_option_json_and_errors(robot, truth_demos, tmp_path):
 
 def test_fit_says_what_it_does_with_free_motion(robot, truth_demos):
     """A rank-0 demonstration is learned as unconstrained data, and fit says so."""
-    from lwcpl_cli.learning import fit_policy
+    from lwcpl_cli.workflow.steps import fit_policy
 
     d = truth_demos[0]
     q0, u0 = free_motion(6, samples=600, rate=50.0)

@@ -10,7 +10,7 @@ from lwcpl_cli.artifacts.truth import read_truth, write_truth
 from lwcpl_cli.errors import ArtifactError, OutputExists, UsageError
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.robots import load_robot
-from lwcpl_cli.synth.policy import PolicyParams, gamma
+from lwcpl_cli.synth.ground_truth_policy import PolicyParams, gamma
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, protocol_dataset, simulate_protocol
 from lwcpl_cli.synth.surface import task_error
 

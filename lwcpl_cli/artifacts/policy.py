@@ -9,7 +9,7 @@ import numpy as np
 
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, open_artifact, write_artifact
 from lwcpl_cli.errors import ArtifactError, LwcplError
-from lwcpl_cli.policy import LocallyWeightedPolicy, ReceptiveFields
+from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, ReceptiveFields
 from lwcpl_cli.robots import robot_from_description
 
 KIND = "policy"

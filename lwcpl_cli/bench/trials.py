@@ -118,7 +118,7 @@ def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = 
                     all_n={n: e.N for n, e in ests.items()})
 
 
-def test_truth(truth: Truth, names: list[str]) -> dict[str, Array]:
+def held_out_truth(truth: Truth, names: list[str]) -> dict[str, Array]:
     ds = [truth.demos[n] for n in names]
     out = {key: np.concatenate([getattr(d, key) for d in ds]) for key in ("q", "pi", "ns", "N")}
     out["centre"] = np.concatenate([np.tile(d.circle_centre, (d.n_samples, 1)) for d in ds])
@@ -131,7 +131,7 @@ def score(robot: Robot, train: Training, test: dict[str, Array], methods: tuple[
     """Fit every (method, regressors) on ``train`` and score it on ``test`` (Table II)."""
     from lwcpl_cli.kinematics import tool_states
     from lwcpl_cli.metrics import truth_metrics
-    from lwcpl_cli.policy import LocallyWeightedPolicy, fit_receptive_fields
+    from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, fit_receptive_fields
 
     fields = fit_receptive_fields(train.q, min_weight=settings.min_weight, max_models=settings.max_models, seed=seed)
     coverage = fields.coverage(train.q)
@@ -164,7 +164,7 @@ def table1_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
         train_names, test_names = split_orientations(list(truth.demos), np.random.default_rng(seed))
         for estimator in settings.estimators:
             train = training_data(robot, ds, train_names, estimator)
-            for row in score(robot, train, test_truth(truth, test_names), METHODS, REGRESSORS, settings, seed):
+            for row in score(robot, train, held_out_truth(truth, test_names), METHODS, REGRESSORS, settings, seed):
                 rows.append({"trial": trial, "nc": nc, "estimator": estimator, **row})
     return rows
 
@@ -180,7 +180,7 @@ def noise_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
     cfg = ProtocolConfig(orientations=settings.noise_orientations, configs=settings.configs, points=settings.points)
     truth = simulate_protocol(robot, cfg, seed)
     train_names, test_names = split_orientations(list(truth.demos), np.random.default_rng(seed))
-    test = test_truth(truth, test_names)
+    test = held_out_truth(truth, test_names)
     rows = []
     for parts in settings.noise_parts:
         for level in settings.noise_levels:

@@ -14,7 +14,7 @@ from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
-from lwcpl_cli.learning import estimate_dataset, summarise_constraints
+from lwcpl_cli.workflow.steps import estimate_dataset, summarise_constraints
 from lwcpl_cli.robots import robot_from_description
 
 

@@ -17,7 +17,7 @@ from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli.artifacts.policy import read_policy
 from lwcpl_cli.cli import common
 from lwcpl_cli.errors import ArtifactError, GateFailed, UsageError
-from lwcpl_cli.learning import Evaluation, estimate_dataset, evaluate_policy
+from lwcpl_cli.workflow.steps import Evaluation, estimate_dataset, evaluate_policy
 from lwcpl_cli.robots import robot_from_description
 
 GATES = {"nUPE": "--max-nupe", "nCPE": "--max-ncpe", "nCCE": "--max-ncce", "obs_nCPE": "--max-obs-ncpe"}

@@ -12,7 +12,7 @@ from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.artifacts.policy import write_policy
 from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
-from lwcpl_cli.learning import fit_policy as fit_policy_step
+from lwcpl_cli.workflow.steps import fit_policy as fit_policy_step
 from lwcpl_cli.robots import robot_from_description
 
 

@@ -29,7 +29,7 @@ from lwcpl_cli.cli.common import (
     warn,
 )
 from lwcpl_cli.errors import EXIT_DATA_LOSS
-from lwcpl_cli.ingest.pipeline import IngestReport, ingest_logs
+from lwcpl_cli.ingest.log_ingest import IngestReport, ingest_logs
 
 Logs = Annotated[list[Path], typer.Argument(help="Logs: MCAP, ROS 1 .bag, ROS 2 bag directory or .db3; one demonstration each.", show_default=False)]
 Output = Annotated[Path, typer.Option("--output", "-o", help="Dataset file to write (HDF5).", show_default=False)]

@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 
 from lwcpl_cli.errors import UsageError
-from lwcpl_cli.ingest.pipeline import IngestOptions
+from lwcpl_cli.ingest.log_ingest import IngestOptions
 from lwcpl_cli.robots import Robot, load_robot
 
 JointTopic = Annotated[str | None, typer.Option("--joint-topic", help="JointState topic (default: the only one).")]

@@ -13,8 +13,8 @@ from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.errors import EXIT_DATA_LOSS
-from lwcpl_cli.learning import check_undetermined
-from lwcpl_cli.pipeline import STEPS, PipelineOptions, run_pipeline
+from lwcpl_cli.workflow.steps import check_undetermined
+from lwcpl_cli.workflow.one_shot import STEPS, PipelineOptions, run_pipeline
 
 
 @common.command

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.policy import FAR_WEIGHT
+from lwcpl_cli.locally_weighted import FAR_WEIGHT
 from lwcpl_cli.sim.surfaces import Surface
 
 Array = NDArray[np.float64]

@@ -23,7 +23,7 @@ from lwcpl_cli.kinematics import ToolStates
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.sim.controller import AlignmentController, ControllerSpec
 from lwcpl_cli.sim.metrics import Metrics, alignment_error_deg, compute_metrics
-from lwcpl_cli.sim.policies import NullSpacePolicy, make_context
+from lwcpl_cli.sim.policy_adapter import NullSpacePolicy, make_context
 from lwcpl_cli.sim.surfaces import Surface
 from lwcpl_cli.sim.tool import ToolModel, solve_start_pose
 from lwcpl_cli.sim.world import SensorSpec, SpongeSpec, World

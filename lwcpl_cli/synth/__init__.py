@@ -10,7 +10,7 @@
 """
 
 from lwcpl_cli.synth.human import HumanConfig, simulate_human
-from lwcpl_cli.synth.policy import PolicyParams
+from lwcpl_cli.synth.ground_truth_policy import PolicyParams
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, protocol_dataset, simulate_protocol
 
 __all__ = [

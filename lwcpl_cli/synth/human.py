@@ -39,7 +39,7 @@ from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.logs.model import JointLog
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.synth.contact import SpongeModel, contact_wrench
-from lwcpl_cli.synth.policy import PolicyParams
+from lwcpl_cli.synth.ground_truth_policy import PolicyParams
 from lwcpl_cli.synth.rollout import Contexts, Parts, decompose
 from lwcpl_cli.synth.surface import Surface, normal_from_roll_pitch
 

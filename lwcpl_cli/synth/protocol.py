@@ -27,7 +27,7 @@ from lwcpl_cli.artifacts.truth import DemoTruth, Truth
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.robots import Robot
-from lwcpl_cli.synth.policy import PolicyParams
+from lwcpl_cli.synth.ground_truth_policy import PolicyParams
 from lwcpl_cli.synth.rollout import Contexts, rollout_euler
 from lwcpl_cli.synth.surface import Surface, random_surfaces
 

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.robots import Robot
-from lwcpl_cli.synth.policy import PolicyParams, true_policy
+from lwcpl_cli.synth.ground_truth_policy import PolicyParams, true_policy
 from lwcpl_cli.synth.surface import split, task_error, task_jacobian
 
 KP = 5.0  # task gain of b = −Kp e (eq. 25)

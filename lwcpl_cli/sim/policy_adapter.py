@@ -1,6 +1,6 @@
 """Null-space policies π̃(q) for the loop: the learned one, and a hand-written stand-in.
 
-Both follow the interface of :class:`lwcpl_cli.policy.LocallyWeightedPolicy`:
+Both follow the interface of :class:`lwcpl_cli.locally_weighted.LocallyWeightedPolicy`:
 ``predict(q (K, n), context) -> u (K, n)`` with ``context`` a circle (centre (3,) world m,
 radius m). :func:`check_policy_robot` refuses a policy learned on another robot or tool.
 """
@@ -36,7 +36,7 @@ class CircleContext:
 def make_context(centre: Array, radius: float) -> Any:
     """The core library's ``WipingContext`` when it is importable, else :class:`CircleContext`."""
     try:
-        from lwcpl_cli.policy import WipingContext
+        from lwcpl_cli.locally_weighted import WipingContext
     except ImportError:
         return CircleContext(np.asarray(centre, float), float(radius))
     return WipingContext(centre=np.asarray(centre, float), radius=float(radius))

@@ -20,7 +20,7 @@ from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
-from lwcpl_cli.policy import LocallyWeightedPolicy
+from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.regressors import CIRCLE_FREE
 from lwcpl_cli.robots import Robot, robot_from_description
 

@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 
 from lwcpl_cli.kinematics import tool_states
-from lwcpl_cli.learning import reproduce
-from lwcpl_cli.policy import FAR_WEIGHT
+from lwcpl_cli.workflow.steps import reproduce
+from lwcpl_cli.locally_weighted import FAR_WEIGHT
 from lwcpl_cli.sim.plot import surface_axes
 
 

@@ -25,7 +25,7 @@ from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
 from lwcpl_cli.artifacts.hdf5 import json_safe, provenance
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
-from lwcpl_cli.learning import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
+from lwcpl_cli.workflow.steps import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
 from lwcpl_cli.robots import Robot, load_robot
 
 LOG_SUFFIXES = (".mcap", ".bag", ".db3")
@@ -46,7 +46,7 @@ class PipelineOptions:
     svd: str = "svd"
     trim: float = 0.05
     undetermined: str = "skip"  # fit: skip or learn from demonstrations the checks cannot determine
-    ingest: Any = None  # lwcpl_cli.ingest.pipeline.IngestOptions (None: its defaults)
+    ingest: Any = None  # lwcpl_cli.ingest.log_ingest.IngestOptions (None: its defaults)
     robot: Robot | None = None  # None: the iiwa
     method: str = "lwcpl"
     regressors: str = "wiping-tilt"
@@ -99,7 +99,7 @@ def default_truth(inputs: Sequence[Path]) -> Path | None:
 
 def truth_gap(truth: Any, cs: Any) -> str | None:
     """Why ``truth`` does not cover every demonstration of ``cs`` (None when it does)."""
-    from lwcpl_cli.learning import truth_at
+    from lwcpl_cli.workflow.steps import truth_at
 
     for d in cs.demos:
         try:
@@ -267,7 +267,7 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     res.figures["simulation"] = {k: v.metrics.as_dict() for k, v in sims.items()}
 
     def _report() -> None:
-        from lwcpl_cli.report import write_report
+        from lwcpl_cli.workflow.report import write_report
 
         write_report(stage, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
 
@@ -300,7 +300,7 @@ def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:
 
 
 def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opts: PipelineOptions) -> Dataset:
-    from lwcpl_cli.ingest.pipeline import IngestOptions, ingest_logs
+    from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 
     ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions())
     res.data_loss = report.data_loss

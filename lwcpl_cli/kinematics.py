@@ -62,7 +62,7 @@ def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
     pose = np.empty((k, 4, 4))
     jac = np.empty((k, 6, n))
     frame = pin.LOCAL_WORLD_ALIGNED
-    oMf = data.oMf  # type: ignore[attr-defined]
+    oMf = data.oMf
     for i in range(k):  # pinocchio has no batched API; each call is ~1 µs of C++
         jac[i] = pin.computeFrameJacobian(model, data, q[i], fid, frame)
         pose[i] = oMf[fid].homogeneous  # one copy instead of two (translation, rotation)

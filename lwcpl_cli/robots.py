@@ -18,11 +18,16 @@ import os
 import sysconfig
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import UsageError
+
+if TYPE_CHECKING:  # pinocchio is imported by load_robot, not at module import (it takes 0.3 s)
+    import pinocchio
 
 DEFAULT_TOOL_OFFSET = (0.0, 0.0, 0.10)  # named robots
 URDF_TOOL_OFFSET = (0.0, 0.0, 0.0)  # --urdf: the tip frame is the tool point
@@ -82,7 +87,7 @@ class Robot:
     urdf_sha256: str
     tip_frame: str
     tool_offset: NDArray[np.float64]
-    model: object = field(repr=False)  # pinocchio.Model
+    model: pinocchio.Model = field(repr=False)
     tool_frame_id: int = field(repr=False)
     joint_names: tuple[str, ...] = ()
     lower: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0), repr=False)
@@ -100,9 +105,9 @@ class Robot:
     def nq(self) -> int:
         return len(self.joint_names)
 
-    def new_data(self) -> object:
+    def new_data(self) -> pinocchio.Data:
         """Fresh pinocchio scratch data (one per thread or loop)."""
-        return self.model.createData()  # type: ignore[attr-defined]
+        return self.model.createData()
 
     def describe(self) -> dict[str, object]:
         """What artifacts record about the robot."""
@@ -170,11 +175,11 @@ def load_robot(
     )
 
 
-def _resolve_spec(name: str | None, urdf: object, tip_frame: str | None) -> RobotSpec:
+def _resolve_spec(name: str | None, urdf: str | os.PathLike[str] | None, tip_frame: str | None) -> RobotSpec:
     if urdf is not None:
         if not tip_frame:
             raise UsageError("--urdf needs --tip-frame NAME (the link that carries the tool)")
-        path = Path(urdf)  # type: ignore[arg-type]
+        path = Path(urdf)
         return RobotSpec(name or path.stem, path, tip_frame)
     robots = known_robots()
     if name not in robots:
@@ -183,38 +188,38 @@ def _resolve_spec(name: str | None, urdf: object, tip_frame: str | None) -> Robo
     return RobotSpec(spec.name, spec.urdf, tip_frame or spec.tip_frame, spec.arm_joints, spec.ref)
 
 
-def chain_joints(model: object, tip_frame: str) -> tuple[str, ...]:
+def chain_joints(model: pinocchio.Model, tip_frame: str) -> tuple[str, ...]:
     """Joints from the root to ``tip_frame``'s parent joint, root first."""
-    j = model.frames[model.getFrameId(tip_frame)].parentJoint  # type: ignore[attr-defined]
-    chain = []
+    j = model.frames[model.getFrameId(tip_frame)].parentJoint
+    chain: list[str] = []
     while j > 0:
-        chain.append(model.names[j])  # type: ignore[attr-defined]
-        j = model.parents[j]  # type: ignore[attr-defined]
+        chain.append(model.names[j])
+        j = model.parents[j]
     return tuple(reversed(chain))
 
 
-def _check_tip(model: object, spec: RobotSpec) -> None:
-    if not model.existFrame(spec.tip_frame):  # type: ignore[attr-defined]
-        frames = [f.name for f in model.frames]  # type: ignore[attr-defined]
+def _check_tip(model: pinocchio.Model, spec: RobotSpec) -> None:
+    if not model.existFrame(spec.tip_frame):
+        frames = [f.name for f in model.frames]
         raise UsageError(f"tip frame {spec.tip_frame!r} not in {spec.urdf.name}; frames are {', '.join(frames)}")
 
 
-def _reduce_to_arm(pin: object, model: object, spec: RobotSpec) -> object:
+def _reduce_to_arm(pin: ModuleType, model: pinocchio.Model, spec: RobotSpec) -> pinocchio.Model:
     keep = spec.arm_joints if spec.arm_joints is not None else chain_joints(model, spec.tip_frame)
-    lock = [model.getJointId(n) for n in model.names[1:] if n not in keep]  # type: ignore[attr-defined]
+    lock = [model.getJointId(n) for n in model.names[1:] if n not in keep]
     if not lock:
         return model
-    q0 = pin.neutral(model)  # type: ignore[attr-defined]
-    return pin.buildReducedModel(model, lock, q0)  # type: ignore[attr-defined]
+    q0 = pin.neutral(model)
+    return pin.buildReducedModel(model, lock, q0)
 
 
-def _add_tool_frame(pin: object, model: object, spec: RobotSpec, offset: NDArray[np.float64]) -> int:
+def _add_tool_frame(pin: ModuleType, model: pinocchio.Model, spec: RobotSpec, offset: NDArray[np.float64]) -> int:
     _check_tip(model, spec)
-    tip = model.getFrameId(spec.tip_frame)  # type: ignore[attr-defined]
-    parent = model.frames[tip]  # type: ignore[attr-defined]
-    placement = parent.placement * pin.SE3(np.eye(3), offset)  # type: ignore[attr-defined]
-    frame = pin.Frame(TOOL_FRAME, parent.parentJoint, tip, placement, pin.FrameType.OP_FRAME)  # type: ignore[attr-defined]
-    return int(model.addFrame(frame))  # type: ignore[attr-defined]
+    tip = model.getFrameId(spec.tip_frame)
+    parent = model.frames[tip]
+    placement = parent.placement * pin.SE3(np.eye(3), offset)
+    frame = pin.Frame(TOOL_FRAME, parent.parentJoint, tip, placement, pin.FrameType.OP_FRAME)
+    return int(model.addFrame(frame))
 
 
 def robot_from_description(desc: dict[str, object], where: str = "artifact") -> Robot:
@@ -254,11 +259,11 @@ def robot_from_description(desc: dict[str, object], where: str = "artifact") -> 
         raise ArtifactError(f"{where}: its tool offset {desc['tool_offset']!r} is not 3 finite numbers (metres)",
                             path=where)
     try:
-        robot = load_robot(name, urdf=None if builtin_load else urdf,  # type: ignore[arg-type]
+        robot = load_robot(name, urdf=None if builtin_load else str(urdf),
                            tip_frame=tip_frame, tool_offset=offset)
         if builtin_load and legacy is not None and not by_ref and _joints_differ(desc, robot) and Path(str(urdf)).is_file():
             # a URDF given with --urdf that happens to be a built-in's file: every joint of it
-            robot = load_robot(name, urdf=urdf, tip_frame=tip_frame, tool_offset=offset)  # type: ignore[arg-type]
+            robot = load_robot(name, urdf=str(urdf), tip_frame=tip_frame, tool_offset=offset)
     except UsageError as exc:
         raise ArtifactError(f"{where}: cannot load its robot {name!r}: {exc}", path=where) from exc
     if desc.get("urdf_sha256") != robot.urdf_sha256:

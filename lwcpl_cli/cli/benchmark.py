@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.progress import Progress
@@ -12,6 +12,9 @@ from rich.table import Table
 
 from lwcpl_cli.cli import common
 from lwcpl_cli.errors import UsageError
+
+if TYPE_CHECKING:  # the benchmark modules load scipy and the simulator: only on `lwcpl benchmark`
+    from lwcpl_cli.bench.runner import BenchmarkResult
 
 
 @common.command
@@ -85,32 +88,31 @@ def _outputs(out: Path | None, force: bool) -> dict[str, Path]:
     return files
 
 
-def _print(result: object) -> None:
+def _print(res: BenchmarkResult) -> None:
     from lwcpl_cli.bench.runner import METRICS
 
-    res = result  # BenchmarkResult
-    if res.table1:  # type: ignore[attr-defined]
-        t = Table(title=f"Table I — {res.trials} trials (units 10⁻², paper in brackets)")  # type: ignore[attr-defined]
+    if res.table1:
+        t = Table(title=f"Table I — {res.trials} trials (units 10⁻², paper in brackets)")
         for col in ("method", "Nc", "regressors", *METRICS, "models"):
             t.add_column(col, justify="left" if col in ("method", "regressors") else "right")
-        for e in sorted(res.table1, key=lambda r: (r["method"], r["nc"], r["regressors"])):  # type: ignore[attr-defined]
+        for e in sorted(res.table1, key=lambda r: (r["method"], r["nc"], r["regressors"])):
             paper = e.get("paper") or {}
             cells = [f"{100 * e[m]:.2f} ± {100 * e[m + '_std']:.2f}" + (f" [{100 * paper[m]:.2f}]" if m in paper else "") for m in METRICS]
             t.add_row(e["method"], str(e["nc"]), e["regressors"], *cells, f"{e['models']:.0f}")
         common.stdout.print(t)
-    if res.noise:  # type: ignore[attr-defined]
+    if res.noise:
         t = Table(title="Fig. 3 — LWCPL against noise (units 10⁻²)")
         for col in ("noise on", "noise %", "regressors", *METRICS):
             t.add_column(col, justify="right")
-        for e in sorted(res.noise, key=lambda r: (r["noise_parts"], r["regressors"], r["noise"])):  # type: ignore[attr-defined]
+        for e in sorted(res.noise, key=lambda r: (r["noise_parts"], r["regressors"], r["noise"])):
             t.add_row(e["noise_parts"], f"{100 * e['noise']:.0f}", e["regressors"],
                       *[f"{100 * e[m]:.2f} ± {100 * e[m + '_std']:.2f}" for m in METRICS])
         common.stdout.print(t)
-    if res.closed_form:  # type: ignore[attr-defined]
+    if res.closed_form:
         t = Table(title="closed form vs non-convex (Lin et al.)")
         for col in ("K", "non-convex fed", "closed form", "Ñ error", "non-convex", "Ñ error ", "converged"):
             t.add_column(col, justify="right")
-        for r in res.closed_form:  # type: ignore[attr-defined]
+        for r in res.closed_form:
             t.add_row(str(r["K"]), r["nonconvex_data"], f"{r['closed_form_s'] * 1e3:.2f} ms", f"{r['closed_form_error']:.1e}",
                       f"{r['nonconvex_s'] * 1e3:.0f} ms", f"{r['nonconvex_error']:.1e}", f"{r['nonconvex_converged']}/{r['starts']}")
         common.stdout.print(t)

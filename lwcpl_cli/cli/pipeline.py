@@ -14,7 +14,7 @@ from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.errors import EXIT_DATA_LOSS
 from lwcpl_cli.workflow.steps import check_undetermined
-from lwcpl_cli.workflow.one_shot import STEPS, PipelineOptions, run_pipeline
+from lwcpl_cli.workflow.one_shot import STEPS, PipelineOptions, PipelineResult, run_pipeline
 
 
 @common.command
@@ -101,9 +101,9 @@ def pipeline(
         raise typer.Exit(EXIT_DATA_LOSS)
 
 
-def _summary(res: object) -> None:
-    figs = res.figures  # type: ignore[attr-defined]
-    t = Table(title=f"lwcpl pipeline → {res.out}/report.md")  # type: ignore[attr-defined]
+def _summary(res: PipelineResult) -> None:
+    figs = res.figures
+    t = Table(title=f"lwcpl pipeline → {res.out}/report.md")
     t.add_column("figure")
     t.add_column("value", justify="right")
     for k, v in figs["evaluation"]["pooled"].items():

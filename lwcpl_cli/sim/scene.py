@@ -101,8 +101,8 @@ def _urdf_parents(robot: Robot) -> dict[str, str]:
     import xml.etree.ElementTree as ET
 
     root = ET.fromstring(robot.urdf.read_text())
-    return {j.find("child").get("link"): j.find("parent").get("link")  # type: ignore[union-attr]
-            for j in root.iter("joint") if j.find("child") is not None and j.find("parent") is not None}
+    return {str(c.get("link")): str(p.get("link")) for j in root.iter("joint")
+            if (c := j.find("child")) is not None and (p := j.find("parent")) is not None}
 
 
 def tf_edges(robot: Robot) -> list[Edge]:
@@ -111,14 +111,14 @@ def tf_edges(robot: Robot) -> list[Edge]:
     import pinocchio as pin
 
     model = robot.model
-    frames = model.frames  # type: ignore[attr-defined]
+    frames = model.frames
     parents = _urdf_parents(robot)
     edges = []
     for fid, f in enumerate(frames):
         if fid == 0 or (f.type != pin.FrameType.BODY and fid != robot.tool_frame_id):
             continue
         name = robot.tip_frame if fid == robot.tool_frame_id else parents.get(f.name)
-        p = model.getFrameId(name) if name is not None and model.existFrame(name) else 0  # type: ignore[attr-defined]
+        p = model.getFrameId(name) if name is not None and model.existFrame(name) else 0
         moving = f.parentJoint != (frames[p].parentJoint if p else 0)
         edges.append(Edge(frames[p].name if p else WORLD_FRAME, f.name, p, fid, moving or fid == robot.tool_frame_id))
     return edges
@@ -134,7 +134,7 @@ def edge_transforms(robot: Robot, q: Array, edges: Sequence[Edge]) -> Array:
     col = {fid: i for i, fid in enumerate(ids)}
     model, data = robot.model, robot.new_data()
     poses = np.empty((q.shape[0], len(ids), 4, 4))
-    oMf = data.oMf  # type: ignore[attr-defined]
+    oMf = data.oMf
     for k in range(q.shape[0]):
         pin.framesForwardKinematics(model, data, q[k])
         for i, fid in enumerate(ids):
@@ -361,7 +361,7 @@ def scene_streams(
     if sponge is not None:  # the pad link exists in the description only: fix it to the tip
         from lwcpl_cli.sim.world import PAD_LINK
 
-        tip = next(i for i, f in enumerate(robot.model.frames) if f.name == robot.tip_frame)  # type: ignore[attr-defined]
+        tip = next(i for i, f in enumerate(robot.model.frames) if f.name == robot.tip_frame)
         edges = [*edges, Edge(robot.tip_frame, PAD_LINK, tip, tip, False)]
         rel = np.concatenate([rel, np.tile([0.0, 0, 0, 0, 0, 0, 1], (len(t), 1, 1))], axis=1)
         fixed.append(len(edges) - 1)

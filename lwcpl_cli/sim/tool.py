@@ -28,7 +28,7 @@ class ToolModel:
         """(t_T, R, J̄_T) at ``q`` (n,), world axes, J̄_T LOCAL_WORLD_ALIGNED [v; ω]."""
         pin, r = self._pin, self.robot
         jac = pin.computeFrameJacobian(r.model, self._data, q, r.tool_frame_id, pin.LOCAL_WORLD_ALIGNED)
-        m = self._data.oMf[r.tool_frame_id]  # type: ignore[attr-defined]
+        m = self._data.oMf[r.tool_frame_id]
         return m.translation.copy(), m.rotation.copy(), jac
 
 

@@ -150,7 +150,7 @@ def part_sample(robot: Any, cs: Any, variants: list[str], loo: bool) -> None:
     print("\n## 1. sample_logs: kinematic reproduction (policy fitted without wipe_12)\n")
     ref = TruePolicy(robot, HumanConfig().params, _fit(cs, robot, [held], {}).fields_)
     figs = [_demo_replay(robot, ref, cs, n) for n in (held, *shown)]
-    print("reference, the true π replayed alike: " + ", ".join(f"{n} {100 * e:+.1f} %" for n, (e, _) in zip((held, *shown), figs)))
+    print("reference, the true π replayed alike: " + ", ".join(f"{n} {100 * e:+.1f} %" for n, (e, _) in zip((held, *shown), figs, strict=True)))
     if loo:
         errs = [_demo_replay(robot, ref, cs, n)[0] for n in train]
         print(f"reference LOO: {sum(abs(e) <= 0.1 for e in errs)}/{len(errs)} within ±10 %, median |error| "
@@ -222,7 +222,7 @@ def part_protocol(robot: Any, data: list[dict[str, Any]], variants: list[str]) -
         replays.append((demo, est.W))
     ref = [replay_figures(robot, TruePolicy(robot, ProtocolConfig().params, _fields({}, d["train"].q, d["seed"])), W,
                           demo.q[0], demo.circle.centre, demo.circle.normal, demo.circle.radius, STEPS, 0.02, radii=True)
-           for d, (demo, W) in zip(data, replays)]
+           for d, (demo, W) in zip(data, replays, strict=True)]
     print(f"reference, the true π replayed alike: {sum(abs(e) <= 0.1 for e, _, _ in ref)}/{len(ref)} within ±10 % "
           f"(errors {' '.join(f'{100 * e:+.0f}' for e, _, _ in ref)} %): the protocol's literal eq. 36 policy moves the "
           "tool point mostly by tilting the wrist, which the surface projects away, so from a start a few cm off its "
@@ -234,7 +234,7 @@ def part_protocol(robot: Any, data: list[dict[str, Any]], variants: list[str]) -
         t0 = time.process_time()
         params = VARIANTS[v]
         errs, ins, rel = [], [], []
-        for d, (demo, W) in zip(data, replays):
+        for d, (demo, W) in zip(data, replays, strict=True):
             tr = d["train"]
             pol = _policy(robot, "lwcpl", "wiping", params, _fields(params, tr.q, d["seed"]), d["seed"], tr, d["states"])
             e, i, r = replay_figures(robot, pol, W, demo.q[0], demo.circle.centre, demo.circle.normal, demo.circle.radius,

@@ -53,6 +53,7 @@ from lwcpl_cli.surface_model import (
 )
 
 Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
 
 MODELS = ("auto", "closed-form", "surface")
 #: the surface model's held-out residual above this many times the closed form's: the data
@@ -172,7 +173,7 @@ def _with_choice(est: ConstraintEstimate, model: str, reason: str, checks: dict[
 # --- the surface fit with trimming and halves ----------------------------------------------
 
 
-def _blocks(k: int, blocks: int = _BLOCKS) -> Array:
+def _blocks(k: int, blocks: int = _BLOCKS) -> NDArray[np.intp]:
     return (np.arange(k) * blocks) // k
 
 
@@ -183,7 +184,7 @@ def fit_surface(h_rows: Array, phi_a: Array, trim: float, starts: list[Array]) -
     r_all = r_factor(h_rows)
     weights = row_weights(r_all)
     fits: dict[str, SurfaceFit] = {}
-    inliers: dict[str, Array] = {}
+    inliers: dict[str, Mask] = {}
     full0 = fit_family(r_all, k, "full", weights)
     leave_out = _leave_one_block_out(h_rows) if trim > 0 else []
     for family in FAMILIES:
@@ -224,7 +225,7 @@ def _leave_one_block_out(h_rows: Array, blocks: int = 8) -> list[Array]:
     return [r_factor(np.vstack([p for i, p in enumerate(parts) if i != j])) for j in range(blocks)]
 
 
-def _half_factors(h_rows: Array) -> tuple[Array, Array, Array] | None:
+def _half_factors(h_rows: Array) -> tuple[Mask, Array, Array] | None:
     """(mask of the first half, R of each) for two interleaved halves of 16 blocks."""
     k, w = h_rows.shape
     if k < 4 * w:
@@ -237,7 +238,7 @@ def _sample_residuals(h_rows: Array, fit: SurfaceFit, weights: Array) -> Array:
     return np.linalg.norm(h_rows @ (fit.W * weights[:, None]).T, axis=1)
 
 
-def _trim(h_rows: Array, fit: SurfaceFit, family: str, weights: Array, trim: float, leave_out: list[Array]) -> Array:
+def _trim(h_rows: Array, fit: SurfaceFit, family: str, weights: Array, trim: float, leave_out: list[Array]) -> Mask:
     """Task outliers of the most robust of the fits to all samples and to all but one of 8
     blocks (least median residual), as the closed form does; at most ``trim``."""
     k, w = h_rows.shape
@@ -253,7 +254,7 @@ def _trim(h_rows: Array, fit: SurfaceFit, family: str, weights: Array, trim: flo
 
 
 def _halves(h_rows: Array, phi_a: Array, fit: SurfaceFit, weights: Array,
-            halves: tuple[Array, Array, Array] | None, probes: int = 100) -> float:
+            halves: tuple[Mask, Array, Array] | None, probes: int = 100) -> float:
     """Fit ``fit``'s family to two interleaved halves: store the angle between their normals
     and their largest ΔÑ on ``fit``; return the held-out residual (each half's fit on the
     other half, summed squares, row-weighted)."""
@@ -268,7 +269,7 @@ def _halves(h_rows: Array, phi_a: Array, fit: SurfaceFit, weights: Array,
     fit.halves_deg = angle_deg(folds[0].normal, folds[1].normal)
     fit.halves_dN = float(np.abs(proj[0] - proj[1]).max())
     # each fold's rows on the other half: ‖W R_other‖ = ‖W H_otherᵀ‖
-    return sum(float(np.sum(((f.W * weights[:, None]) @ r.T) ** 2)) for f, r in zip(folds, (r_b, r_a)))
+    return sum(float(np.sum(((f.W * weights[:, None]) @ r.T) ** 2)) for f, r in zip(folds, (r_b, r_a), strict=True))
 
 
 def surface_a(phi_a: Array, n: Array) -> Array:

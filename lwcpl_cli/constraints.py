@@ -10,7 +10,7 @@ W̃ is known only up to an invertible s × s mixing; Ñ does not depend on it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +22,7 @@ from lwcpl_cli.regressors import constraint_regressors, h_columns
 from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
 
 #: a singular-value gap (ratio) below this is "no clear cut" in the diagnostics
 CLEAR_GAP = 10.0
@@ -82,7 +83,7 @@ class ConstraintEstimate:
     N: Array  # (K, n, n)
     ns_u: Array  # (K, n)
     ts_u: Array  # (K, n)
-    inlier: Array | None = None  # (K,) bool: samples the estimate was computed from
+    inlier: Mask | None = None  # (K,): samples the estimate was computed from
     # which model gave W ("closed-form", "surface", or "none": rank 0) and why it was kept;
     # ``surface`` holds the surface model's fit (lwcpl_cli.surface_model.SurfaceEstimate) and
     # ``checks`` the ground-truth-free checks of both models (lwcpl_cli.constraint_models)
@@ -221,7 +222,7 @@ def _small_inverse(g: Array) -> Array:
         adj = np.stack(c, axis=2)  # columns are the cofactor rows: adj = cofactorᵀ
         det = np.einsum("ki,ki->k", g[:, 0], c[0])
         return adj / det[:, None, None]
-    return np.linalg.inv(g)
+    return cast(Array, np.linalg.inv(g))  # numpy's stubs say floating[Any]
 
 
 def estimate_constraint(
@@ -288,7 +289,7 @@ def estimate_constraint(
 
 def _closed_form(
     h_rows: Array, n: int, rank: int | None, phi_b: str, method: str, expected_rank: int | None, trim: float
-) -> tuple[Array, RankDiagnosis, Array]:
+) -> tuple[Array, RankDiagnosis, Mask]:
     """W̃, its diagnosis and the samples it was fitted to (robust to a few task outliers)."""
     precision = 1e-15 if method == "svd" else 1e-8
     s_expected = expected_rank if phi_b.startswith("flat") else None
@@ -307,7 +308,7 @@ def _closed_form(
 def _trimmed(
     h_rows: Array, W: Array, diag: RankDiagnosis, n: int, s_expected: int | None, rank: int | None, method: str,
     precision: float, trim: float,
-) -> tuple[Array, RankDiagnosis, Array]:
+) -> tuple[Array, RankDiagnosis, Mask]:
     """Drop the task outliers of the fit ``W`` (at most ``trim``) and refit, or keep the fit."""
     used = np.ones(h_rows.shape[0], dtype=bool)
     if trim <= 0:
@@ -413,7 +414,7 @@ def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array
     return candidates[int(np.argmin(scores))]
 
 
-def task_inliers(h_rows: Array, W: Array, max_fraction: float) -> Array:
+def task_inliers(h_rows: Array, W: Array, max_fraction: float) -> Mask:
     """Samples whose task residual ‖W̃ H_k‖ is within TRIM_FACTOR medians, shape (K,) bool.
 
     Real demonstrations carry a few samples the constant task cannot explain (touch-down,

@@ -117,7 +117,7 @@ def fit_receptive_fields(
         if best.min() >= min_weight or centres.shape[0] >= cap:
             break
         target = min(cap, max(centres.shape[0] + 1, math.ceil(centres.shape[0] * growth)))
-        added = []
+        added: list[Array] = []
         while centres.shape[0] + len(added) < target and best.min() < min_weight:
             i = int(np.argmin(best))
             added.append(z[i])
@@ -248,6 +248,13 @@ class LocallyWeightedPolicy:
 
     Parameters are stored by ``__init__`` and checked by ``fit``; learned state ends in ``_``.
     """
+
+    # set by artifacts.policy.read_policy: what the stored policy was fitted on
+    train_demos_: list[str]
+    held_out_: list[str]
+    demo_circles_: dict[str, tuple[Array, float]]
+    robot_: dict[str, Any]
+    attrs_: dict[str, Any]
 
     def __init__(
         self,

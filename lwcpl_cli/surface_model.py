@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -73,7 +74,7 @@ class SurfaceEstimate:
     offset: float  # d̂ = median n̂·t_T over the samples fitted (the tool point's plane), m
     contrast: float  # √(cost at n̂ / median cost over directions): ≪ 1 when one normal explains the motion
     reason: str
-    inlier: Array  # (K,) bool
+    inlier: NDArray[np.bool_]  # (K,)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -90,7 +91,7 @@ class SurfaceEstimate:
 
 def r_factor(h_rows: Array) -> Array:
     """R (w × w) of Hᵀ = QR: ‖Hᵀ c‖ = ‖R c‖ for every c."""
-    return np.linalg.qr(h_rows, mode="r")
+    return cast(Array, np.linalg.qr(h_rows, mode="r"))  # numpy's stubs miss the mode="r" overload
 
 
 def row_weights(r: Array) -> Array:
@@ -264,7 +265,7 @@ def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int 
                 polish(points[i])
     assert best is not None
     if rival is not None:
-        others = [c for m, c in zip(reached, costs) if angle_deg(m, best) > RIVAL_DEG]
+        others = [c for m, c in zip(reached, costs, strict=True) if angle_deg(m, best) > RIVAL_DEG]
         rival.append(min(others) / max(best_cost, 1e-300) if others else np.inf)
     return _canonical(best)
 
@@ -283,7 +284,7 @@ def coefficients(r: Array, n: Array, family: str, weights: Array) -> Array:
     if family == "restricted":
         return RestrictedProblem(r, weights).coefficients(n)
     y = _targets(r, n)
-    return -np.linalg.lstsq(r[:, _W_A:], y.T, rcond=None)[0].T  # R holds −Φ_b
+    return cast(Array, -np.linalg.lstsq(r[:, _W_A:], y.T, rcond=None)[0].T)  # R holds −Φ_b
 
 
 def _targets(r: Array, n: Array) -> Array:
@@ -316,7 +317,7 @@ def fit_family(r: Array, k: int, family: str, weights: Array, starts: Sequence[A
 
 def angle_deg(a: Array, b: Array) -> float:
     """Angle between two normals, sign-invariant (n and −n are the same surface), degrees."""
-    c = abs(float(np.dot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b)))
+    c = abs(float(np.dot(a, b)) / float(np.linalg.norm(a) * np.linalg.norm(b)))
     return float(np.degrees(np.arccos(min(1.0, c))))
 
 

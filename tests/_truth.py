@@ -101,7 +101,7 @@ def surface_demo(robot, roll, pitch, rng, n_traj=3, steps=150, dt=0.02, kp=5.0, 
         ts = np.einsum("kns,ks->kn", ap, b)
         ns = np.einsum("kij,kj->ki", n_proj, pi)
         u = ts + ns
-        for key, val in zip(out, (q.copy(), u, pi, ns, ts, n_proj, a, b)):
+        for key, val in zip(out, (q.copy(), u, pi, ns, ts, n_proj, a, b), strict=True):
             out[key].append(val)
         q = q + dt * u
     arr = {k: np.concatenate(np.swapaxes(np.array(v), 0, 1), axis=0) for k, v in out.items()}

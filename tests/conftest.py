@@ -40,7 +40,7 @@ def demo_names(n: int) -> list[str]:
 
 def dataset_from_truth(robot, demos, dt: float = 0.02) -> Dataset:
     out = []
-    for name, d in zip(demo_names(len(demos)), demos):
+    for name, d in zip(demo_names(len(demos)), demos, strict=True):
         t = np.arange(d.q.shape[0]) * dt
         circle = Circle(centre=d.centre, radius=d.radius, normal=d.normal)
         out.append(Demo(name=name, t=t, q=d.q, u=d.u, circle=circle, source="synthetic", rate_hz=1 / dt))

@@ -31,7 +31,7 @@ def test_dataset_round_trip(artifacts):
     root, ds, *_ = artifacts
     back = read_dataset(root / "dataset.h5")
     assert [d.name for d in back.demos] == [d.name for d in ds.demos]
-    for a, b in zip(ds.demos, back.demos):
+    for a, b in zip(ds.demos, back.demos, strict=True):
         np.testing.assert_array_equal(a.q, b.q)
         np.testing.assert_array_equal(a.u, b.u)
         np.testing.assert_array_equal(a.circle.centre, b.circle.centre)
@@ -42,7 +42,7 @@ def test_dataset_round_trip(artifacts):
 def test_constraints_round_trip(artifacts):
     root, _, cs, _ = artifacts
     back = read_constraints(root / "constraints.h5")
-    for a, b in zip(cs.demos, back.demos):
+    for a, b in zip(cs.demos, back.demos, strict=True):
         np.testing.assert_array_equal(a.estimate.N, b.estimate.N)
         np.testing.assert_array_equal(a.estimate.W, b.estimate.W)
         assert a.estimate.rank == b.estimate.rank and b.estimate.warnings == []

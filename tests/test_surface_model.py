@@ -85,7 +85,7 @@ def test_surface_model_survives_task_noise_that_breaks_the_closed_form(robot, pr
     cf = [float(np.abs(estimate(robot, d.q, d.u, model="closed-form").N - protocol_truth.demos[d.name].N).max())
           for d in ds.demos]
     auto = [estimate(robot, d.q, d.u) for d in ds.demos]
-    err = [float(np.abs(e.N - protocol_truth.demos[d.name].N).max()) for e, d in zip(auto, ds.demos)]
+    err = [float(np.abs(e.N - protocol_truth.demos[d.name].N).max()) for e, d in zip(auto, ds.demos, strict=True)]
     assert np.median(cf) > 0.1
     assert np.median(err) < 1e-2
     assert all(e.model == "surface" for e in auto)
@@ -144,7 +144,7 @@ def test_artifact_round_trip_keeps_model_normal_and_rank_zero(robot, truth_demos
     write_constraints(path, cs, provenance=PROV)
     back = read_constraints(path)
     assert back.model == "auto"
-    for a, b in zip(cs.demos, back.demos):
+    for a, b in zip(cs.demos, back.demos, strict=True):
         ea, eb = a.estimate, b.estimate
         assert (ea.model, ea.rank, ea.choice) == (eb.model, eb.rank, eb.choice)
         np.testing.assert_array_equal(ea.N, eb.N)
@@ -241,7 +241,7 @@ def test_pipeline_takes_the_ingest_robot_and_estimate_options(tmp_path):
     single = tmp_path / "single.h5"
     assert CliRunner().invoke(app, ["-q", "ingest", *map(str, logs), "-o", str(single), "--smooth", "0",
                                     "--velocity", "positions"]).exit_code == 0
-    for a, b in zip(ds.demos, read_dataset(single).demos):
+    for a, b in zip(ds.demos, read_dataset(single).demos, strict=True):
         np.testing.assert_array_equal(a.u, b.u)
     assert all(d.estimate.trimmed == 0 for d in read_constraints(run / "constraints.h5").demos)
     for bad, msg in ((["--smooth", "nan"], "--smooth"), (["--trim", "0.7"], "--trim must be in [0, 0.5), got 0.7"),

@@ -139,6 +139,7 @@ def _read_model(g: h5py.Group, est: ConstraintEstimate) -> None:
         check_finite(g, ["surface_coef"])
         fit = SurfaceFit(family, np.asarray(g.attrs["surface_normal"], float), g["surface_coef"][()],
                          float(get_attr(g, "surface_residual")), est.W)
+        assert est.inlier is not None  # read_constraints always sets it
         est.surface = SurfaceEstimate(fit, {family: fit}, float(get_attr(g, "surface_offset")),
                                       float(get_attr(g, "surface_contrast")), est.choice, est.inlier)
 

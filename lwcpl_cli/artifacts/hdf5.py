@@ -49,7 +49,7 @@ def schema_dir() -> Path:
 @cache
 def load_schema(kind: str) -> dict[str, Any]:
     path = schema_dir() / f"{kind}.schema.json"
-    return json.loads(path.read_text())  # type: ignore[no-any-return]
+    return json.loads(path.read_text())
 
 
 def sha256_file(path: PathLike, chunk: int = 1 << 20) -> str:
@@ -240,7 +240,7 @@ def atomic_path(out: Path, force: bool = False) -> Iterator[Path]:
         with _DeferSignals() as held:
 
             def interrupted() -> Interrupted:
-                return Interrupted(held.received or signal.SIGINT, f"interrupted by {signal.Signals(held.received).name} "
+                return Interrupted(held.received or signal.SIGINT, f"interrupted by {signal.Signals(held.received or signal.SIGINT).name} "
                                    f"while writing {out}; its temporary file was removed and {out} was not written")
 
             try:
@@ -330,20 +330,20 @@ class _GuardedFile:
         return n
 
     def read(self, size: int = -1) -> bytes:
-        return self.fh.read(size)  # type: ignore[no-any-return]
+        return self.fh.read(size)
 
     def readinto(self, buffer: Any) -> int:
-        return self.fh.readinto(buffer)  # type: ignore[no-any-return]
+        return self.fh.readinto(buffer)
 
     def seek(self, offset: int, whence: int = 0) -> int:
-        return self.fh.seek(offset, whence)  # type: ignore[no-any-return]
+        return self.fh.seek(offset, whence)
 
     def tell(self) -> int:
-        return self.fh.tell()  # type: ignore[no-any-return]
+        return self.fh.tell()
 
     def truncate(self, size: int | None = None) -> int:
         try:
-            return self.fh.truncate(size)  # type: ignore[no-any-return]
+            return self.fh.truncate(size)
         except OSError as exc:
             self.error = self.error or exc
             return size or 0

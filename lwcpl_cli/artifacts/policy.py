@@ -116,7 +116,7 @@ _NUMBERS = {"min_weight": float, "width": float, "ridge": float, "coverage": flo
 def _check_attr_types(attrs: dict[str, Any], where: str) -> None:
     """The policy's own attributes have the types its schema gives (exit 4 otherwise)."""
     for key, kind in _NUMBERS.items():
-        value = attrs.get(key)
+        value: Any = attrs.get(key)
         ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
         if ok and kind is int:
             ok = float(value).is_integer()

@@ -6,6 +6,7 @@ results are gathered in trial order, so ``--jobs`` changes the time, never the f
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from collections.abc import Callable
@@ -99,7 +100,7 @@ def run_benchmark(trials: int = 100, *, jobs: int = 1, settings: TrialSettings |
         if part not in parts:
             continue
         t0 = time.perf_counter()
-        rows = _map(fn, trials, settings, jobs, (lambda n, p=part: progress(p, n)) if progress else None)
+        rows = _map(fn, trials, settings, jobs, functools.partial(progress, part) if progress else None)
         result.seconds[part] = time.perf_counter() - t0
         result.raw[part] = rows
         setattr(result, part, summarise(rows, keys))

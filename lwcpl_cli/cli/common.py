@@ -12,9 +12,9 @@ import sys
 import threading
 import traceback
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any, TypeVar, cast
 
 import numpy as np
 import typer
@@ -179,7 +179,7 @@ def command(fn: F) -> F:
                     traceback.print_exc()
                 raise fail(f"internal error: {type(exc).__name__}: {_one_line(str(exc))} (rerun with --debug for details)", EXIT_INTERNAL) from None
 
-    return wrapper  # type: ignore[return-value]
+    return cast(F, wrapper)  # functools.wraps keeps fn's signature, which typer reads
 
 
 def _one_line(text: str) -> str:
@@ -208,11 +208,12 @@ class Group(TyperGroup):
     argument, a Path check) become one ``lwcpl: error: ...`` line and exit 2, like every
     other error; this is the one place besides :func:`command` where errors become codes."""
 
-    def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
-             standalone_mode: bool = True, **extra: Any) -> Any:
+    def main(self, args: Sequence[str] | None = None, prog_name: str | None = None, complete_var: str | None = None,
+             standalone_mode: bool = True, windows_expand_args: bool = True, **extra: Any) -> Any:
         try:
             with _sigterm_raises():
-                rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var, standalone_mode=False, **extra)
+                rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var, standalone_mode=False,
+                                 windows_expand_args=windows_expand_args, **extra)
         except Interrupted as exc:  # outside a command's body (parsing, exiting)
             typer.echo(f"lwcpl: error: {exc}", err=True)
             code = exc.exit_code

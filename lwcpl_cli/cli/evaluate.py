@@ -81,7 +81,7 @@ def check_same_robot(policy_robot: dict[str, Any], data_robot: dict[str, Any], p
             raise ArtifactError(f"{policy} was learned for {what} {a!r}, but {data} holds demonstrations of "
                                 f"{what} {b!r}; evaluate a policy on demonstrations of its own robot")
     offsets = [np.asarray(r.get("tool_offset", (0.0, 0.0, 0.0)), float).reshape(-1) for r in (policy_robot, data_robot)]
-    if offsets[0].shape != offsets[1].shape or not np.allclose(*offsets, atol=1e-9):
+    if offsets[0].shape != offsets[1].shape or not np.allclose(offsets[0], offsets[1], atol=1e-9):
         raise ArtifactError(f"{policy} was learned with tool offset {offsets[0].tolist()} m, but {data} has "
                             f"{offsets[1].tolist()} m; evaluate a policy on demonstrations of its own tool")
 

@@ -4,11 +4,12 @@
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+from rich.console import JustifyMethod
 from rich.table import Table
 
 from lwcpl_cli.cli.common import Json, Quiet, Verbose, command, print_json, set_verbosity, state, stdout, warn
@@ -60,7 +61,7 @@ def _dataset(path: Path, json: bool) -> None:
     from lwcpl_cli.artifacts.dataset import read_dataset
 
     ds = read_dataset(path)
-    rows = [{
+    rows: list[dict[str, Any]] = [{
         "name": d.name, "source": d.source, "samples": d.n_samples, "rate_hz": d.rate_hz,
         "segments": 1 if d.segment is None or d.segment.size == 0 else int(d.segment.max()) + 1,
         "gaps": [list(g) for g in d.gaps], "velocity_source": d.velocity_source, "velocity_agreement": d.velocity_agreement,
@@ -105,7 +106,7 @@ def _robots(json: bool) -> None:
 def _stamp(ns: int | None) -> str:
     if ns is None:
         return "-"
-    return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).isoformat(timespec="milliseconds")
+    return datetime.fromtimestamp(ns / 1e9, tz=UTC).isoformat(timespec="milliseconds")
 
 
 def _offset(ns: int | None, start: int | None) -> str:
@@ -117,9 +118,10 @@ def _print(s: LogSummary) -> None:
     stdout.print(f"[bold]{s.path}[/bold]  ({s.container})", highlight=False)
     stdout.print(f"messages: {s.messages}   duration: {s.duration_s:.3f} s   start: {_stamp(s.start_ns)}   end: {_stamp(s.end_ns)}", highlight=False)
     table = Table(show_edge=False)
-    for col, justify in (("topic", "left"), ("type", "left"), ("encoding", "left"), ("count", "right"), ("rate Hz", "right"),
-                         ("start s", "right"), ("end s", "right"), ("shape", "left")):
-        table.add_column(col, justify=justify, overflow="fold")  # type: ignore[arg-type]
+    columns: tuple[tuple[str, JustifyMethod], ...] = (("topic", "left"), ("type", "left"), ("encoding", "left"), ("count", "right"), ("rate Hz", "right"),
+                         ("start s", "right"), ("end s", "right"), ("shape", "left"))
+    for col, justify in columns:
+        table.add_column(col, justify=justify, overflow="fold")
     for t in s.topics:
         shape = t.shape or (f"[red]undecodable[/red]: {t.error}" if t.error else "")
         rate = f"{t.rate_hz:.1f}" if t.rate_hz else "-"

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -13,6 +13,11 @@ from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
 from lwcpl_cli.errors import GateFailed, UsageError
 from lwcpl_cli.sim.metrics import ISSUE_GATES, failed_gates
+
+if TYPE_CHECKING:  # the simulator (pybullet) loads only when `lwcpl simulate` runs
+    from lwcpl_cli.robots import Robot
+    from lwcpl_cli.sim.replay import ReplayOptions
+    from lwcpl_cli.sim.run import SimulationResult
 
 def parse_vector(text: str | None, option: str) -> tuple[float, float, float] | None:
     """``"x,y,z"`` as three floats; a UsageError naming ``option`` otherwise."""
@@ -25,7 +30,7 @@ def parse_vector(text: str | None, option: str) -> tuple[float, float, float] | 
         values = ()
     if len(values) != 3:
         raise UsageError(f"{option} expects three comma-separated numbers like 0,0,1, got {text!r}")
-    return values  # type: ignore[return-value]
+    return values[0], values[1], values[2]
 
 
 @common.command
@@ -103,7 +108,7 @@ def simulate(
     written = write_outputs(result, robot, output=output, mcap=mcap, plot=plot, video=video, video_options=video_opts,
                             force=force, provenance=provenance([policy], seed=seed), policy_name=policy.name)
     _report(result, written, json_out)
-    gates = {**(ISSUE_GATES if check else {})}
+    gates: dict[str, float | None] = {**(ISSUE_GATES if check else {})}
     given = {"min_contact": min_contact, "max_alignment": max_alignment, "max_force_error": max_force_error,
              "max_radius_error": max_radius_error, "min_real_time": min_real_time}
     gates.update({k: v for k, v in given.items() if v is not None})
@@ -112,7 +117,7 @@ def simulate(
         raise GateFailed("simulation gate failed: " + "; ".join(failures))
 
 
-def _run(policy: Path, opts: Any) -> Any:
+def _run(policy: Path, opts: ReplayOptions) -> tuple[SimulationResult, Robot]:
     from lwcpl_cli.sim.replay import replay
 
     if common.state.quiet or not common.stderr.is_terminal:  # a bar in a pipe is only noise
@@ -128,7 +133,7 @@ def _share(fraction: float | None) -> str:
     return "– (the policy has no receptive fields)" if fraction is None else f"{100 * fraction:.1f} % of the steps"
 
 
-def _report(result: Any, written: list[Path], json_out: bool) -> None:
+def _report(result: SimulationResult, written: list[Path], json_out: bool) -> None:
     m = result.metrics.as_dict()
     if json_out:
         common.print_json({"metrics": m, "surface": result.surface.describe(), "circle_centre": result.centre,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.table import Table
@@ -69,7 +69,7 @@ def synth(
     _print(result.demos, [str(f) for f in result.files])
 
 
-def _print(demos: list[dict[str, object]], files: list[str]) -> None:
+def _print(demos: list[dict[str, Any]], files: list[str]) -> None:
     if common.state.quiet:
         return
     table = Table(title="synthetic demonstrations")
@@ -78,7 +78,7 @@ def _print(demos: list[dict[str, object]], files: list[str]) -> None:
     for d in demos:
         table.add_row(
             str(d["name"]), str(d["samples"]), f"{d['duration_s']:.1f}", f"{d['roll_deg']:+.1f}",
-            f"{d['pitch_deg']:+.1f}", f"{100 * float(d['in_contact']):.0f} %",  # type: ignore[arg-type]
+            f"{d['pitch_deg']:+.1f}", f"{100 * float(d['in_contact']):.0f} %",
         )
     common.stdout.print(table)
     common.stdout.print(f"wrote {len(files)} files: {', '.join(Path(f).name for f in files)}")

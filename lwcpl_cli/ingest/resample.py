@@ -128,7 +128,8 @@ class StreamResampler:
         self._t = np.concatenate([self._t, t])[order]
         self._v = np.concatenate([self._v, values])[order]
         self._c = np.concatenate([self._c, carried])[order]
-        self._finalise(self._newest - self.reorder_window_ns)  # type: ignore[operator]
+        assert self._newest is not None  # _check_order has just set it
+        self._finalise(self._newest - self.reorder_window_ns)
 
     def _check_order(self, t: I64) -> None:
         prev = np.concatenate([[self._last_arrival if self._last_arrival is not None else t[0]], t[:-1]])
@@ -223,7 +224,7 @@ class StreamResampler:
         gaps = self._note_gaps(xs)
         starts = max(int(x[0]) for x in xs)
         first = -(-starts // self.period_ns) if self._next_index is None else self._next_index
-        last = min(int(e) for e in ends) // self.period_ns  # type: ignore[arg-type]
+        last = min(int(e) for e in ends if e is not None) // self.period_ns
         if last < first:
             return
         grid = np.arange(first, last + 1, dtype=np.int64)

@@ -13,7 +13,7 @@ import sqlite3
 import tempfile
 import urllib.parse
 import zlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -103,13 +103,13 @@ class Ros1BagSource:
                                          "the messages after it are lost")
             return
         wanted = set(topics) if topics is not None else None
-        for c, t, raw in self._salvage.messages():
-            if (wanted is None or c.topic in wanted) and (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns):
-                yield c.id, c.topic, c.msgtype, t, raw
+        for sc, t, raw in self._salvage.messages():
+            if (wanted is None or sc.topic in wanted) and (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns):
+                yield sc.id, sc.topic, sc.msgtype, t, raw
 
     def iter_messages(
         self, topics: Sequence[str] | None = None, start_ns: int | None = None, end_ns: int | None = None, decode: bool = True
-    ) -> Iterator[RawMessage]:
+    ) -> Generator[RawMessage, None, None]:
         tally, failing = self.tally, set()
         for cid, topic, msgtype, t, raw in self._raw(topics, start_ns, end_ns):
             if not decode:
@@ -237,7 +237,7 @@ class Db3Source:
 
     def iter_messages(
         self, topics: Sequence[str] | None = None, start_ns: int | None = None, end_ns: int | None = None, decode: bool = True
-    ) -> Iterator[RawMessage]:
+    ) -> Generator[RawMessage, None, None]:
         ids = [i for i, (name, _, _) in self._topics.items() if topics is None or name in topics]
         if not ids:
             return
@@ -361,7 +361,7 @@ class Rosbag2Dir:
 
     def iter_messages(
         self, topics: Sequence[str] | None = None, start_ns: int | None = None, end_ns: int | None = None, decode: bool = True
-    ) -> Iterator[RawMessage]:
+    ) -> Generator[RawMessage, None, None]:
         for part in self.parts:
             yield from part.iter_messages(topics, start_ns, end_ns, decode)
 

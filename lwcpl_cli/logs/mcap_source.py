@@ -25,7 +25,7 @@ import io
 import os
 import struct
 import zlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Iterator, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -200,7 +200,7 @@ class McapSource:
 
     def iter_messages(
         self, topics: Sequence[str] | None = None, start_ns: int | None = None, end_ns: int | None = None, decode: bool = True
-    ) -> Iterator[RawMessage]:
+    ) -> Generator[RawMessage, None, None]:
         """Messages of ``topics`` with ``start_ns <= log time < end_ns`` in file order, decoded if asked.
 
         A message that does not decode is counted in :attr:`loss` and skipped.

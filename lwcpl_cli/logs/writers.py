@@ -108,7 +108,7 @@ def _header_ns(log: JointLog) -> NDArray[np.int64]:
 def _ros_streams(log: JointLog, ros_version: ros.RosVersion) -> list[Stream]:
     vel = log.velocity is not None
     tpl = ros.joint_state_template(tuple(log.joint_names), ros_version, vel)
-    blocks = [log.position] + ([log.velocity] if vel else [])  # type: ignore[list-item]
+    blocks = [log.position] + ([log.velocity] if log.velocity is not None else [])
     streams = [Stream(log.joint_topic, ros.JOINT_STATE, np.asarray(log.t_ns), tpl.fill(_header_ns(log), blocks))]
     if log.wrench is not None:
         wt = _wrench_ns(log)

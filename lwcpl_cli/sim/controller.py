@@ -23,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,7 +44,7 @@ def _eye(m: int) -> Array:
 def damped_pinv(j: Array, damping: float) -> Array:
     """Damped least-squares inverse Jᵀ (J Jᵀ + λ² I)⁻¹ of a wide matrix, shape (n, m)."""
     # written with a cached identity: np.diag_indices_from made this 3× slower (31 vs 9 µs)
-    return np.linalg.solve(j @ j.T + (damping * damping) * _eye(j.shape[0]), j).T
+    return cast(Array, np.linalg.solve(j @ j.T + (damping * damping) * _eye(j.shape[0]), j).T)  # stubs: floating[Any]
 
 
 def tool_axes_jacobian(rotation: Array, jacobian: Array) -> Array:

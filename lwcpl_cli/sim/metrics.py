@@ -5,6 +5,7 @@ All functions take the recorded arrays (K samples) and a mask of the samples to 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -110,7 +111,7 @@ def failed_gates(metrics: Metrics, gates: dict[str, float | None]) -> list[str]:
 
 
 def compute_metrics(
-    rec: dict[str, Array],
+    rec: Mapping[str, NDArray[Any]],
     surface: Surface,
     *,
     first: int,

@@ -103,7 +103,7 @@ class SimulationResult:
 
     def to_record(self, robot: Robot, policy: str = "") -> SimulationRecord:
         """The artifact form of this run (:mod:`lwcpl_cli.artifacts.simulation`)."""
-        run = {
+        run: dict[str, NDArray[Any]] = {
             "t": self.t, "q": self.q, "u": self.u, "tool_position": self.position,
             "tool_orientation": self.quaternion, "wrench": self.wrench,
             "contact": self.contact.astype(np.uint8), "contact_points": self.contact_points,
@@ -233,7 +233,7 @@ def _never_reached(config: SimulationConfig, rec: _Recorder) -> SimulationError:
 def _result(
     robot: Robot, config: SimulationConfig, rec: _Recorder, loop: _Loop, wall: float, policy: NullSpacePolicy | None
 ) -> SimulationResult:
-    arrays = {"t": rec.t, "position": rec.position, "rotation": rec.rotation, "wrench": rec.wrench, "contact": rec.points > 0}
+    arrays: dict[str, NDArray[Any]] = {"t": rec.t, "position": rec.position, "rotation": rec.rotation, "wrench": rec.wrench, "contact": rec.points > 0}
     fields = getattr(policy, "fields_", None)
     metrics = compute_metrics(
         arrays, config.surface, first=loop.first, force_target=config.controller.force_target,

@@ -211,7 +211,7 @@ def marker(
     kind: int,
     *,
     mid: int = 0,
-    position: Sequence[float] = (0.0, 0.0, 0.0),
+    position: Sequence[float] | Array = (0.0, 0.0, 0.0),
     orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
     scale: Sequence[float] = (1.0, 1.0, 1.0),
     rgba: Sequence[float] = (1.0, 1.0, 1.0, 1.0),

@@ -9,6 +9,7 @@ because meshes and heightfields are zero-thickness shells that give noisy contac
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,7 +23,7 @@ _PLATE_HALF = (0.3, 0.3, 0.05)  # half extents of the flat plate, m
 _CYLINDER_LENGTH = 1.2  # m
 
 
-def unit(v: NDArray[np.float64] | list[float] | tuple[float, ...], what: str = "vector") -> NDArray[np.float64]:
+def unit(v: NDArray[np.float64] | Sequence[float], what: str = "vector") -> NDArray[np.float64]:
     """``v`` scaled to unit length; a UsageError for a zero or non-3-vector."""
     a = np.asarray(v, dtype=float).reshape(-1)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
@@ -116,7 +117,7 @@ class Surface:
     def primitive(self) -> Primitive:
         """The solid that stands for the surface in PyBullet (and in the Foxglove scene)."""
         if self.kind == "flat":
-            size = tuple(2.0 * h for h in _PLATE_HALF)
+            size = (2.0 * _PLATE_HALF[0], 2.0 * _PLATE_HALF[1], 2.0 * _PLATE_HALF[2])
             return Primitive("box", self.apex - _PLATE_HALF[2] * self.normal, quaternion_from_z(self.normal), size)
         d = 2.0 * self.radius
         if self.kind == "cylinder":
@@ -137,11 +138,11 @@ class Surface:
 
 def make_surface(
     kind: str,
-    apex: NDArray[np.float64] | list[float],
-    normal: NDArray[np.float64] | list[float] = (0.0, 0.0, 1.0),  # type: ignore[assignment]
+    apex: NDArray[np.float64] | Sequence[float],
+    normal: NDArray[np.float64] | Sequence[float] = (0.0, 0.0, 1.0),
     *,
     radius: float = 0.4,
-    axis: NDArray[np.float64] | list[float] | None = None,
+    axis: NDArray[np.float64] | Sequence[float] | None = None,
 ) -> Surface:
     """Build and check a surface; ``axis`` defaults to the world x axis made normal to n."""
     if kind not in SURFACE_KINDS:
@@ -157,7 +158,7 @@ def make_surface(
     return Surface("cylinder", p, n, float(radius), _cylinder_axis(n, axis))
 
 
-def _cylinder_axis(n: NDArray[np.float64], axis: NDArray[np.float64] | list[float] | None) -> NDArray[np.float64]:
+def _cylinder_axis(n: NDArray[np.float64], axis: NDArray[np.float64] | Sequence[float] | None) -> NDArray[np.float64]:
     a = np.array([1.0, 0.0, 0.0]) if axis is None else unit(axis, "cylinder axis")
     a = a - (a @ n) * n
     if np.linalg.norm(a) < 1e-6:

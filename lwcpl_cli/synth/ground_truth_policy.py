@@ -56,8 +56,8 @@ class PolicyParams:
     hold_tilt: bool = True
 
     def describe(self) -> dict[str, object]:
-        def value(v: object) -> object:
-            return list(v) if isinstance(v, tuple) else v if isinstance(v, bool) else float(v)  # type: ignore[arg-type]
+        def value(v: float | bool | tuple[float, ...]) -> object:
+            return list(v) if isinstance(v, tuple) else v if isinstance(v, bool) else float(v)
 
         return {key: value(v) for key, v in asdict(self).items()}
 

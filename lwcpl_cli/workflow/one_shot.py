@@ -9,6 +9,7 @@ folder as it was.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import shutil
@@ -16,11 +17,11 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from lwcpl_cli.artifacts.constraints import write_constraints
+from lwcpl_cli.artifacts.constraints import ConstraintSet, write_constraints
 from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
 from lwcpl_cli.artifacts.hdf5 import json_safe, provenance
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
@@ -28,10 +29,15 @@ from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
 from lwcpl_cli.workflow.steps import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
 from lwcpl_cli.robots import Robot, load_robot
 
+if TYPE_CHECKING:  # the ingest and simulator modules load only when their step runs
+    from lwcpl_cli.artifacts.truth import Truth
+    from lwcpl_cli.ingest.log_ingest import IngestOptions
+    from lwcpl_cli.sim.run import SimulationResult
+
 LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 STEPS = ("ingest", "estimate-constraints", "fit-policy", "evaluate", "simulate flat", "simulate cylinder", "report")
 StepHook = Callable[[str, str], None]
-GIF = {"fps": 8.0, "width": 240, "height": 180}  # the report's GIF of the held-out replay
+GIF: dict[str, Any] = {"fps": 8.0, "width": 240, "height": 180}  # the report's GIF of the held-out replay
 
 
 @dataclass
@@ -46,7 +52,7 @@ class PipelineOptions:
     svd: str = "svd"
     trim: float = 0.05
     undetermined: str = "skip"  # fit: skip or learn from demonstrations the checks cannot determine
-    ingest: Any = None  # lwcpl_cli.ingest.log_ingest.IngestOptions (None: its defaults)
+    ingest: IngestOptions | None = None  # None: its defaults
     robot: Robot | None = None  # None: the iiwa
     method: str = "lwcpl"
     regressors: str = "wiping-tilt"
@@ -97,7 +103,7 @@ def default_truth(inputs: Sequence[Path]) -> Path | None:
     return None
 
 
-def truth_gap(truth: Any, cs: Any) -> str | None:
+def truth_gap(truth: Truth, cs: ConstraintSet) -> str | None:
     """Why ``truth`` does not cover every demonstration of ``cs`` (None when it does)."""
     from lwcpl_cli.workflow.steps import truth_at
 
@@ -157,6 +163,9 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
     files into ``out`` (replacing those of an earlier run with ``force``), so a failed or
     interrupted run leaves ``out`` as it was.
     """
+    if opts.ingest is not None and not opts.ingest.circle:  # the report draws each path in its circle's plane
+        raise UsageError("the pipeline's report needs the fitted circles: drop --no-circle, or run ingest, "
+                         "estimate-constraints, fit-policy and evaluate one by one")
     created = _check_out(out, inputs, opts.truth, opts.force)
     stage = _stage_dir(out)
     try:
@@ -230,7 +239,7 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     from lwcpl_cli.artifacts.truth import read_truth
 
     if truth_path is not None:
-        truth = _step("evaluate", lambda *a: None, lambda: read_truth(truth_path))
+        truth = _step("evaluate", lambda *a: None, functools.partial(read_truth, truth_path))
     elif default is not None:
         # a truth.h5 found beside the logs is used only when it covers every demonstration
         try:
@@ -263,7 +272,7 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         if not opts.simulate or not can_simulate:
             hook(step, "skip")
             continue
-        sims[kind] = _step(step, hook, lambda k=kind: _simulate(k, files["policy"], cs, holdout, stage, opts, res, out))
+        sims[kind] = _step(step, hook, functools.partial(_simulate, kind, files["policy"], cs, holdout, stage, opts, res, out))
     res.figures["simulation"] = {k: v.metrics.as_dict() for k, v in sims.items()}
 
     def _report() -> None:
@@ -309,28 +318,29 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
     return ds
 
 
-def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path) -> Any:
+def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path) -> ConstraintSet:
     cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot)
     write_constraints(path, cs, force=opts.force, provenance=_final_provenance([path.parent / "dataset.h5"], out))
     return cs
 
 
-def _fit(cs: Any, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions, out: Path) -> None:
+def _fit(cs: ConstraintSet, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions, out: Path) -> None:
     fit = fit_policy(cs, exclude=holdout, robot=robot, undetermined=opts.undetermined, method=opts.method, regressors=opts.regressors, seed=opts.seed)
     write_policy(path, fit.policy, train_demos=fit.train, held_out=fit.held_out, demo_circles=fit.circles,
                  force=opts.force, provenance=_final_provenance([path.parent / "constraints.h5"], out, seed=opts.seed))
 
 
-def _unseen_normal(cs: Any, holdout: list[str]) -> tuple[float, float, float]:
+def _unseen_normal(cs: ConstraintSet, holdout: list[str]) -> tuple[float, float, float]:
     """The held-out demonstration's plane normal (an orientation not in training), pointing up."""
     d = next(d for d in cs.demos if d.name == holdout[0])
     n = np.asarray(d.circle.normal if d.circle is not None else (0.0, 0.0, 1.0), float)
     n = n if n[2] >= 0 else -n
-    return tuple(float(v) for v in n / np.linalg.norm(n))  # type: ignore[return-value]
+    x, y, z = (float(v) for v in n / np.linalg.norm(n))
+    return x, y, z
 
 
-def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], stage: Path, opts: PipelineOptions,
-              res: PipelineResult, out: Path) -> Any:
+def _simulate(kind: str, policy_path: Path, cs: ConstraintSet, holdout: list[str], stage: Path, opts: PipelineOptions,
+              res: PipelineResult, out: Path) -> SimulationResult:
     from lwcpl_cli.sim.replay import ReplayOptions, replay, write_outputs
 
     if kind == "flat":

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -11,6 +11,14 @@ from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.workflow.steps import reproduce
 from lwcpl_cli.locally_weighted import FAR_WEIGHT
 from lwcpl_cli.sim.plot import surface_axes
+
+if TYPE_CHECKING:
+    from lwcpl_cli.artifacts.constraints import ConstraintSet
+    from lwcpl_cli.artifacts.dataset import Dataset
+    from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
+    from lwcpl_cli.robots import Robot
+    from lwcpl_cli.sim.run import SimulationResult
+    from lwcpl_cli.workflow.one_shot import PipelineResult
 
 
 def _pyplot() -> Any:
@@ -22,7 +30,7 @@ def _pyplot() -> Any:
     return plt
 
 
-def plot_spectra(path: Path, cs: Any) -> Path:
+def plot_spectra(path: Path, cs: ConstraintSet) -> Path:
     """Singular values of H per demonstration, with the cut at the rank used."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -42,7 +50,7 @@ def plot_spectra(path: Path, cs: Any) -> Path:
 
 
 def plot_paths(
-    path: Path, cs: Any, policy: Any, robot: Any, names: list[str], phi_b: str, steps: int = 600
+    path: Path, cs: ConstraintSet, policy: LocallyWeightedPolicy, robot: Robot, names: list[str], phi_b: str, steps: int = 600
 ) -> tuple[Path, dict[str, float], dict[str, float | None]]:
     """Demonstrated tool paths against paths reproduced by π̃ under each estimated constraint.
 
@@ -53,8 +61,9 @@ def plot_paths(
     fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 4), squeeze=False)
     errors: dict[str, float] = {}
     left: dict[str, float | None] = {}
-    for ax, name in zip(axes[0], names):
+    for ax, name in zip(axes[0], names, strict=True):
         d = next(x for x in cs.demos if x.name == name)
+        assert d.circle is not None  # run_pipeline refuses --no-circle
         dt = float(np.median(np.diff(d.t)))
         k = min(steps, d.q.shape[0])
         rep = reproduce(robot, policy, d.estimate.W, d.q[0], centre=d.circle.centre, radius=d.circle.radius,
@@ -102,7 +111,8 @@ def _table(rows: list[list[str]], head: list[str]) -> str:
     return "\n".join(out)
 
 
-def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: Any, sims: dict[str, Any], holdout: list[str], phi_b: str) -> Path:
+def write_report(out: Path, res: PipelineResult, *, ds: Dataset, cs: ConstraintSet, policy: LocallyWeightedPolicy,
+                 robot: Robot, sims: dict[str, SimulationResult], holdout: list[str], phi_b: str) -> Path:
     """Write ``out/report.md`` and its PNGs; record the figures in ``res.figures``."""
     spectra = plot_spectra(out / "spectra.png", cs)
     shown = [holdout[0], *[n for n in cs.names() if n not in holdout][:2]]

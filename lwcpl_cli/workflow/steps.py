@@ -9,7 +9,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,6 +23,9 @@ from lwcpl_cli.metrics import observed_metrics, truth_metrics
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.regressors import CIRCLE_FREE
 from lwcpl_cli.robots import Robot, robot_from_description
+
+if TYPE_CHECKING:
+    from lwcpl_cli.artifacts.truth import Truth
 
 Array = NDArray[np.float64]
 Progress = Callable[[str], None]
@@ -119,12 +122,13 @@ def _circle_arrays(demos: Sequence[DemoConstraint], regressors: str = "wiping-ti
             f"demonstrations {', '.join(missing)} have no fitted circle (ingested with --no-circle?), which the {regressors} "
             "regressors need (circle centre and radius): fit with --regressors linear, or ingest circular wipes without --no-circle"
         )
-    centre = np.concatenate([np.tile(d.circle.centre, (len(d.q), 1)) for d in demos])  # type: ignore[union-attr]
-    radius = np.concatenate([np.full(len(d.q), d.circle.radius) for d in demos])  # type: ignore[union-attr]
+    circles = [d.circle for d in demos if d.circle is not None]  # all of them (checked above)
+    centre = np.concatenate([np.tile(c.centre, (len(d.q), 1)) for d, c in zip(demos, circles, strict=True)])
+    radius = np.concatenate([np.full(len(d.q), c.radius) for d, c in zip(demos, circles, strict=True)])
     return centre, radius
 
 
-def _inliers(d: DemoConstraint) -> Array:
+def _inliers(d: DemoConstraint) -> NDArray[np.bool_]:
     return d.estimate.inlier if d.estimate.inlier is not None else np.ones(d.q.shape[0], dtype=bool)
 
 
@@ -242,7 +246,7 @@ def evaluate_policy(
     policy: LocallyWeightedPolicy,
     cs: ConstraintSet,
     *,
-    truth: Any | None = None,
+    truth: Truth | None = None,
     which: str | None = None,
 ) -> Evaluation:
     """Table II metrics against ``truth`` (a Truth of lwcpl_cli.artifacts.truth) and observed metrics."""
@@ -270,7 +274,7 @@ def evaluate_policy(
     return ev
 
 
-def truth_at(truth: Any, d: DemoConstraint) -> dict[str, Array]:
+def truth_at(truth: Truth, d: DemoConstraint) -> dict[str, Array]:
     """The true π, ns_u and N at the samples of ``d``: matched exactly, or interpolated in time."""
     if d.name not in truth.demos:
         raise UsageError(f"the truth file has no demonstration {d.name!r}; it has {', '.join(truth.demos)}")

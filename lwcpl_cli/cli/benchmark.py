@@ -51,6 +51,8 @@ def benchmark(
         ks = tuple(int(s) for s in sizes.split(","))
     except ValueError:
         raise UsageError(f"--sizes expects comma-separated integers, got {sizes!r}") from None
+    if min(ks) < 1:  # K = 0 failed later as "demonstration: 0 samples", exit 6
+        raise UsageError(f"--sizes must be at least 1 sample each, got {sizes!r}")
     from lwcpl_cli.constraint_models import MODELS
 
     chosen_est = tuple(e.strip() for e in estimators.split(",") if e.strip())

@@ -25,9 +25,18 @@ def test_table1_structure(result):
     cells = {(e["method"], e["nc"], e["regressors"], e["estimator"]) for e in result.table1}
     assert cells == {(m, 8, r, est) for m in ("lwcpl", "lwccl", "dpl") for r in ("linear", "wiping")
                      for est in ("closed-form", "auto")}
+    raw = result.raw["table1"]
     for e in result.table1:
         assert e["trials"] == 2
-        assert all(np.isfinite(e[m]) and e[m] >= 0 for m in ("nUPE", "nCPE", "nCCE"))
+        trials = [r for r in raw if all(r[k] == e[k] for k in ("method", "nc", "regressors", "estimator"))]
+        assert sorted(r["trial"] for r in trials) == [0, 1]
+        for m in ("nUPE", "nCPE", "nCCE"):  # each cell is the mean and std over its own trials
+            values = [r[m] for r in trials]
+            assert e[m] == pytest.approx(np.mean(values), rel=1e-12) and e[f"{m}_std"] == pytest.approx(np.std(values), abs=1e-15)
+        for r in trials:
+            # ns_u lies in the range of the true N, so projecting π̃ onto ns_u's line can only
+            # lose the part of Nπ̃ off that line: nCCE ≤ nCPE in every trial (Table I's rows too)
+            assert np.isfinite(r["nUPE"]) and r["nCCE"] <= r["nCPE"] * (1 + 1e-9)
         if e["method"] != "dpl":
             assert e["paper"] == dict(zip(("nUPE", "nCPE", "nCCE"), PAPER_TABLE1[(e["method"], 8, e["regressors"])], strict=True))
 

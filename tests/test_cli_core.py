@@ -1,6 +1,7 @@
 """estimate-constraints → fit-policy → evaluate on the command line: outputs, JSON, exit codes."""
 
 import json
+import re
 
 import h5py
 import numpy as np
@@ -40,10 +41,21 @@ def chain(tmp_path_factory, robot, truth_demos):
     return c, p, json.loads(r1.stdout), json.loads(r2.stdout)
 
 
+COMMANDS = {"info", "ingest", "estimate-constraints", "fit-policy", "fit", "evaluate", "simulate", "synth", "benchmark",
+            "pipeline", "view"}
+
+
 def test_help_lists_every_command():
-    r = run("--help")
-    for name in ("info", "ingest", "estimate-constraints", "fit-policy", "evaluate", "simulate", "synth", "benchmark", "pipeline"):
-        assert name in r.stdout
+    """Every command is registered, and listed in the Commands panel of --help (the app's
+    help paragraph names six of them too, so the panel's first column is what counts)."""
+    import typer
+
+    assert set(typer.main.get_command(app).commands) == COMMANDS
+    r = runner.invoke(app, ["--help"], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.stderr
+    panel = r.stdout.split("Commands", 1)[1]
+    listed = {m.group(1) for m in re.finditer(r"^│ (\S+)\s{2,}\S", panel, re.M)}
+    assert listed == COMMANDS
 
 
 def test_chain_json(chain):
@@ -54,9 +66,18 @@ def test_chain_json(chain):
 
 
 def test_fit_alias(chain, tmp_path):
+    """`fit` is fit-policy: the same options give the same policy, bit for bit."""
+    from lwcpl_cli.artifacts.policy import read_policy
+
     c, *_ = chain
-    r = run("fit", c, "-o", tmp_path / "p2.h5", "--method", "lwccl", "-q")
-    assert r.exit_code == 0 and r.stdout == ""
+    args = [c, "--method", "lwccl", "--exclude", "surface_08", "--regressors", "linear", "-q"]
+    r = run("fit", "-o", tmp_path / "alias.h5", *args)
+    assert r.exit_code == 0 and r.stdout == "", r.stderr
+    assert run("fit-policy", "-o", tmp_path / "full.h5", *args).exit_code == 0
+    alias, full = read_policy(tmp_path / "alias.h5"), read_policy(tmp_path / "full.h5")
+    assert (alias.method, alias.regressors, alias.held_out_) == ("lwccl", "linear", ["surface_08"])
+    np.testing.assert_array_equal(alias.params_, full.params_)
+    np.testing.assert_array_equal(alias.fields_.centres, full.fields_.centres)
 
 
 def test_evaluate_observed_only(chain):

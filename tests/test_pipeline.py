@@ -75,8 +75,18 @@ def test_report_says_where_a_reproduction_leaves_the_receptive_fields(run_dir):
             assert f"{name} after {t:.1f} s" in report
         else:
             assert f"{name} after" not in report
+    # the share of replay steps (after first contact) inside the fields, recomputed from the
+    # stored replay and policy: the report's figure is that share, not any number in [0, 1]
+    from lwcpl_cli.artifacts.policy import read_policy
+    from lwcpl_cli.artifacts.simulation import read_simulation
+    from lwcpl_cli.locally_weighted import FAR_WEIGHT
+
+    fields = read_policy(out / "policy.h5").fields_
     for kind in ("flat", "cylinder"):
-        assert 0.0 <= res["figures"]["simulation"][kind]["in_fields_fraction"] <= 1.0
+        rec = read_simulation(out / f"sim_{kind}.h5")
+        after = rec.run["t"] >= rec.metrics["first_contact_s"]
+        inside = fields.support(rec.run["q"][after]) >= FAR_WEIGHT
+        assert res["figures"]["simulation"][kind]["in_fields_fraction"] == pytest.approx(inside.mean(), abs=1e-12)
 
 
 def test_the_readme_python_block_runs_on_the_pipeline_output(run_dir):

@@ -12,8 +12,29 @@ Notation (paper eqs. 38-39, SIM_NOTES.md):
 - u = J_F⁺ b + (I − J_F⁺ J_F) π̃(q) with b = Kp e_F (+ Kd ė_F).
 
 Modules: :mod:`.surfaces` (flat, cylinder, sphere), :mod:`.world` (PyBullet),
-:mod:`.controller` (eqs. 38-39), :mod:`.policies` (learned and stand-in null-space policies),
+:mod:`.controller` (eqs. 38-39), :mod:`.policy_adapter` (learned and stand-in null-space policies),
 :mod:`.tool` (per-step kinematics, start pose), :mod:`.run` (the loop), :mod:`.metrics`,
 :mod:`.recording` (the MCAP, a Foxglove scene built by :mod:`.scene`), :mod:`.video` (``--video``),
-:mod:`.plot`, :mod:`.replay` (what `lwcpl simulate` calls).
+:mod:`.plot`, :mod:`.replay` (what `lwcpl simulate` calls; its ``replay`` function is not
+re-exported here, where the name is the module's).
 """
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from lwcpl_cli._lazy import lazy_exports
+
+_EXPORTS = {
+    "simulate": ".run", "SimulationConfig": ".run", "SimulationResult": ".run",
+    "ReplayOptions": ".replay", "write_outputs": ".replay",
+    "Surface": ".surfaces", "make_surface": ".surfaces",
+}
+
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+
+if TYPE_CHECKING:
+    from lwcpl_cli.sim.replay import ReplayOptions, write_outputs
+    from lwcpl_cli.sim.run import SimulationConfig, SimulationResult, simulate
+    from lwcpl_cli.sim.surfaces import Surface, make_surface

@@ -31,7 +31,8 @@ _EXPORTS = {
     "Robot": ".robots", "load_robot": ".robots", "known_robots": ".robots",
     "ToolStates": ".kinematics", "tool_states": ".kinematics",
     # the estimator and the policy (the paper's two halves)
-    "ConstraintEstimate": ".constraints", "estimate_constraint": ".constraints",
+    "ConstraintEstimate": ".constraints", "estimate_constraint": ".constraints",  # the closed form
+    "estimate": ".constraint_models",  # auto: the closed form or eq. 25's surface model, the better of the two
     "LocallyWeightedPolicy": ".locally_weighted", "ReceptiveFields": ".locally_weighted",
     "WipingContext": ".locally_weighted",
     # Table II metrics
@@ -65,6 +66,7 @@ if TYPE_CHECKING:  # what the names are, for type checkers and IDEs
     from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo, read_dataset, write_dataset
     from lwcpl_cli.artifacts.policy import read_policy, write_policy
     from lwcpl_cli.artifacts.truth import Truth, read_truth
+    from lwcpl_cli.constraint_models import estimate
     from lwcpl_cli.constraints import ConstraintEstimate, estimate_constraint
     from lwcpl_cli.errors import (
         ArtifactError,

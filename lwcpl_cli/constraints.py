@@ -241,16 +241,55 @@ def estimate_constraint(
     regressors: tuple[Array, Array] | None = None,
     split: bool = True,
 ) -> ConstraintEstimate:
-    """Closed-form constraint estimate of one demonstration (q, u: shape (K, n)).
+    """Closed-form constraint estimate of one demonstration (paper eqs. 8-16).
 
-    ``regressors``: Φ_A (K, 9, n) and Φ_b (K, w_b) when the caller has them already.
-    ``split=False`` returns W̃ and its diagnosis only (A, b, N and the split empty, K = 0):
-    for a caller that may not keep this estimate (:func:`lwcpl_cli.constraint_models.estimate`).
-
-    ``trim`` is the largest fraction of samples that may be dropped as outliers of the task
-    (0 keeps every sample); the split is still computed for every sample. ``check`` runs the
-    ground-truth-free checks (split-half stability, Φ_A share of W̃'s rows; ≈1 ms at K = 2000);
     ``trim=0, check=False`` is the paper's bare closed form.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot the joint configurations belong to (n joints).
+    q : ndarray of shape (K, n)
+        Joint configurations, rad.
+    u : ndarray of shape (K, n)
+        Actions u = q̇ at the same samples, rad/s.
+    rank : int, optional
+        The constraint count s, 1 <= s < n; None picks it from the spectrum of H.
+    phi_b : {"flat", "flat+quadratic"}
+        The b regressors Φ_b (w_b = 4, or 4 + n(n+1)/2 with the products q_i q_j).
+    method : {"svd", "gram"}
+        How the left singular vectors of H are computed.
+    states : ToolStates, optional
+        The tool states at ``q`` when the caller has them already (saves a kinematics pass).
+    expected_rank : int or None
+        The s the task is known to have (3 for wiping on a flat surface), used by the checks.
+    trim : float in [0, 0.5)
+        The largest fraction of samples that may be dropped as outliers of the task; the split
+        is still computed for every sample.
+    check : bool
+        Run the ground-truth-free checks (split-half stability, Φ_A share of W̃'s rows;
+        ≈1 ms at K = 2000).
+    name : str
+        What messages call the demonstration.
+    regressors : (ndarray of shape (K, 9, n), ndarray of shape (K, w_b)), optional
+        Φ_A and Φ_b when the caller has them already.
+    split : bool
+        False returns W̃ and its diagnosis only (A, b, N and the split empty, K = 0), for a
+        caller that may not keep this estimate (:func:`lwcpl_cli.constraint_models.estimate`).
+
+    Returns
+    -------
+    ConstraintEstimate
+        W̃ (s, w) with orthonormal rows; Ã (K, s, n), b̃ (K, s), Ñ (K, n, n), ns_u and ts_u
+        (K, n); the diagnosis (rank, spectrum, checks) and the inlier mask (K,).
+
+    Raises
+    ------
+    EstimationError
+        q and u of other shapes, a joint count other than the robot's, NaN or inf, fewer
+        samples than regressors, all-zero u (exit 6).
+    UsageError
+        ``rank`` out of range or an unknown ``method`` (exit 2).
     """
     q = np.asarray(q, dtype=float)
     u = np.asarray(u, dtype=float)

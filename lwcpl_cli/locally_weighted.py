@@ -321,7 +321,37 @@ class LocallyWeightedPolicy:
         radius: Array | float | None = None,
         states: ToolStates | None = None,
     ) -> LocallyWeightedPolicy:
-        """Learn π̃ from q (K, n), targets y (K, n) and projectors P (K, n, n) where needed."""
+        """Learn π̃: grow the receptive fields over ``q`` and solve every local model (eqs. 17-24).
+
+        Parameters
+        ----------
+        q : ndarray of shape (K, n)
+            Joint configurations, rad.
+        y : ndarray of shape (K, n)
+            Targets, rad/s: the null-space parts ns_u for ``lwcpl`` and ``lwccl``, the actions
+            u for ``dpl``.
+        projectors : ndarray of shape (K, n, n), optional
+            The estimated null-space projectors Ñ; needed by ``lwcpl``, unused otherwise.
+        centre : ndarray of shape (3,) or (K, 3), optional
+            The wiping circle's centre, m, world frame; needed by the wiping regressors.
+        radius : float or ndarray of shape (K,), optional
+            The wiping circle's radius, m.
+        states : ToolStates, optional
+            The tool states at ``q`` when the caller has them already.
+
+        Returns
+        -------
+        LocallyWeightedPolicy
+            ``self``, with ``fields_`` (M centres and widths (M, n)), ``params_`` (M, p),
+            ``global_params_`` (p,) or None, ``coverage_``, ``n_models_``, ``n_samples_``.
+
+        Raises
+        ------
+        EstimationError
+            q and y of other shapes, or NaN or inf in them (exit 6).
+        UsageError
+            A parameter out of range, or ``lwcpl`` without ``projectors`` (exit 2).
+        """
         self._check_params()
         q, y = np.asarray(q, dtype=float), np.asarray(y, dtype=float)
         if q.shape != y.shape or q.ndim != 2:
@@ -384,7 +414,32 @@ class LocallyWeightedPolicy:
         radius: Array | float | None = None,
         states: ToolStates | None = None,
     ) -> Array:
-        """π̃(x) for each row of q (K, n), shape (K, n)."""
+        """π̃(x) at each row of ``q``: the receptive fields' normalised mix of local models.
+
+        Parameters
+        ----------
+        q : ndarray of shape (K, n) or (n,)
+            Joint configurations, rad.
+        context : WipingContext, optional
+            The circle centre (3,) and radius the wiping regressors need; or give ``centre``
+            and ``radius``.
+        centre : ndarray of shape (3,) or (K, 3), optional
+            The wiping circle's centre, m, world frame.
+        radius : float or ndarray of shape (K,), optional
+            The wiping circle's radius, m.
+        states : ToolStates, optional
+            The tool states at ``q`` when the caller has them already.
+
+        Returns
+        -------
+        ndarray of shape (K, n)
+            π̃, rad/s. Far from every field (weights underflow) the nearest field's model.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit` (or :func:`~lwcpl_cli.artifacts.policy.read_policy`).
+        """
         if not hasattr(self, "params_"):
             raise NotFittedError("this policy is not fitted yet; call fit() or read a policy artifact")
         q = np.atleast_2d(np.asarray(q, dtype=float))

@@ -40,24 +40,59 @@ def one_d_projection(ns: Array, v: Array) -> Array:
 
 
 def nupe(pi: Array, pi_hat: Array) -> float:
+    """nUPE of π̃ ``pi_hat`` against the true π ``pi``, both (K, n)."""
     return _normalised(pi - pi_hat, pi.shape[0], policy_variance(pi))
 
 
 def ncpe(ns: Array, projectors: Array, pi_hat: Array, pi: Array) -> float:
+    """nCPE: ns (K, n) against N π̃ with the projectors N (K, n, n); normalised by π (K, n)."""
     return _normalised(ns - project(projectors, pi_hat), ns.shape[0], policy_variance(pi))
 
 
 def ncce(ns: Array, pi_hat: Array, pi: Array) -> float:
+    """nCCE: ns (K, n) against π̃ projected on each ns's line; normalised by π (K, n)."""
     return _normalised(ns - one_d_projection(ns, pi_hat), ns.shape[0], policy_variance(pi))
 
 
 def truth_metrics(pi: Array, ns: Array, projectors: Array, pi_hat: Array) -> dict[str, float]:
-    """nUPE, nCPE, nCCE of Table II against the true π, ns_u and N."""
+    """nUPE, nCPE, nCCE of Table II against the ground truth.
+
+    Parameters
+    ----------
+    pi : ndarray of shape (K, n)
+        The true unconstrained policy π at the samples.
+    ns : ndarray of shape (K, n)
+        The true null-space part ns_u = N π of the actions.
+    projectors : ndarray of shape (K, n, n)
+        The true null-space projectors N.
+    pi_hat : ndarray of shape (K, n)
+        The learned policy π̃ at the same samples.
+
+    Returns
+    -------
+    dict
+        {"nUPE", "nCPE", "nCCE"}: floats, each normalised by K σ²_π (NaN when π is constant).
+    """
     return {"nUPE": nupe(pi, pi_hat), "nCPE": ncpe(ns, projectors, pi_hat, pi), "nCCE": ncce(ns, pi_hat, pi)}
 
 
 def observed_metrics(ns_hat: Array, n_hat: Array, pi_hat: Array) -> dict[str, float]:
-    """From observations alone: nCPE and nCCE with the estimated ns_ũ and Ñ, normalised by var(ns_ũ)."""
+    """nCPE and nCCE from observations alone: the estimated ns_ũ and Ñ in place of the truth.
+
+    Parameters
+    ----------
+    ns_hat : ndarray of shape (K, n)
+        The estimated null-space parts ns_ũ of the actions.
+    n_hat : ndarray of shape (K, n, n)
+        The estimated projectors Ñ.
+    pi_hat : ndarray of shape (K, n)
+        The learned policy π̃ at the same samples.
+
+    Returns
+    -------
+    dict
+        {"obs_nCPE", "obs_nCCE"}: floats normalised by K times the summed variance of ns_ũ.
+    """
     k, var = ns_hat.shape[0], policy_variance(ns_hat)
     return {
         "obs_nCPE": _normalised(ns_hat - project(n_hat, pi_hat), k, var),

@@ -131,10 +131,29 @@ class Streams:
 
 
 def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOptions | None = None, progress: Progress | None = None) -> tuple[Dataset, IngestReport]:
-    """Ingest each log as one demonstration; return the Dataset and the report.
+    """Ingest each log as one demonstration (or one per segment with ``segments``).
 
-    With ``keep_going`` a log that fails is recorded in ``report.failures`` and the others
-    are ingested; when every log fails, the first error is raised.
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        MCAP files, ROS 1 bags or ROS 2 bag folders.
+    robot : Robot
+        The robot whose joint states the logs hold; joints are put in its model order.
+    options : IngestOptions, optional
+        Topics, time window, rate, smoothing, velocity source, cropping, circle fitting;
+        None for the defaults. With ``keep_going`` a log that fails is recorded in
+        ``report.failures`` and the others are ingested; when every log fails, the first
+        error is raised.
+    progress : callable (done, total), optional
+        Called with the messages read so far (joint states and wrenches) and the number to read.
+
+    Returns
+    -------
+    dataset : Dataset
+        One Demo per log (or segment): t (K,) s on a uniform grid, q and u (K, n) rad and
+        rad/s, the fitted circle (centre (3,), radius, normal (3,)) or None.
+    report : IngestReport
+        Per log: what was dropped, cropped, lost or fitted, and the failures.
     """
     opts = (options or IngestOptions()).check()
     demos, reports, failures, first = [], [], [], None

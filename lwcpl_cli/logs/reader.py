@@ -94,7 +94,24 @@ def require_regular_file(path: Path) -> None:
 
 @contextlib.contextmanager
 def open_log(path: str | os.PathLike[str]) -> Iterator[LogSource]:
-    """Open a log of any supported container; closes it on exit."""
+    """Open a log of any supported container; a context manager that closes it on exit.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        An MCAP file, a ROS 1 bag, or a ROS 2 bag (its folder or its ``.db3``/``.mcap``).
+
+    Yields
+    ------
+    LogSource
+        The channels, summary and messages of the log (``iter_messages`` yields
+        (channel id, topic, type, log time ns, payload) in file order).
+
+    Raises
+    ------
+    LogNotFound, NotALog
+        A missing path, or a file that is no supported log (exit 2).
+    """
     p = Path(path)
     source: LogSource = backend_for(p)(p)
     try:

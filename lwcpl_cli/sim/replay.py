@@ -126,7 +126,24 @@ def _home_point(robot: Robot) -> Array:
 def replay(
     policy_path: str | os.PathLike[str], opts: ReplayOptions, *, progress: Callable[[float], None] | None = None
 ) -> tuple[SimulationResult, Robot]:
-    """Read the policy at ``policy_path`` and run it under ``opts``."""
+    """Read the policy at ``policy_path`` and run it in closed loop under ``opts``.
+
+    Parameters
+    ----------
+    policy_path : str or PathLike
+        A policy artifact (``lwcpl fit-policy``); its robot is loaded and checked.
+    opts : ReplayOptions
+        Surface kind and shape, duration, gains, noise and seed (checked first).
+    progress : callable, optional
+        Called with the fraction done.
+
+    Returns
+    -------
+    result : SimulationResult
+        The recorded run (arrays of K steps) and its metrics.
+    robot : Robot
+        The robot the policy was learned on.
+    """
     opts.check()
     policy, robot = load_sim_policy(policy_path)
     return simulate(robot, policy, build_config(opts, policy, robot), progress=progress), robot

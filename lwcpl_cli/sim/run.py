@@ -137,7 +137,31 @@ def simulate(
     *,
     progress: Callable[[float], None] | None = None,
 ) -> SimulationResult:
-    """Run the loop for ``config.duration`` s; SimulationError if the tool never touches."""
+    """Run the closed loop u = J_F⁺ b + (I − J_F⁺ J_F) π̃(q) (eqs. 38-39) in PyBullet.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot to simulate (n joints).
+    policy : NullSpacePolicy or None
+        π̃: anything with ``predict(q (1, n), context) -> (1, n)``; None for no null-space
+        motion.
+    config : SimulationConfig
+        Surface, duration and step (s), controller gains, sponge, sensor noise, seed.
+    progress : callable, optional
+        Called with the fraction done, every 240 steps.
+
+    Returns
+    -------
+    SimulationResult
+        K = duration/dt rows: t (K,), q and u (K, n), tool position (K, 3) and rotation
+        (K, 3, 3), wrench (K, 6), contact (K,), and the run's metrics.
+
+    Raises
+    ------
+    SimulationError
+        The tool never touches the surface (exit 7).
+    """
     q0 = start_configuration(robot, config)
     steps = int(round(config.duration / config.dt))
     rec = _Recorder(steps, robot.nq)

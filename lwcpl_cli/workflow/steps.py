@@ -42,8 +42,28 @@ def estimate_dataset(
     robot: Robot | None = None,
     progress: Progress | None = None,
 ) -> ConstraintSet:
-    """Estimate the constraint of every demonstration of ``ds`` (one constraint each) with
-    ``model`` (auto, closed-form or surface; see :mod:`lwcpl_cli.constraint_models`)."""
+    """Estimate the constraint of every demonstration of ``ds`` (one constraint each).
+
+    Parameters
+    ----------
+    ds : Dataset
+        The demonstrations, each with q and u of shape (K_d, n).
+    rank, phi_b, method, trim
+        As for :func:`lwcpl_cli.constraints.estimate_constraint`.
+    model : {"auto", "closed-form", "surface"}
+        The closed form, eq. 25's surface model, or the better of the two by their checks
+        (:mod:`lwcpl_cli.constraint_models`).
+    robot : Robot, optional
+        The robot of ``ds``; None loads the one it records.
+    progress : callable, optional
+        Called with each demonstration's name before it is estimated.
+
+    Returns
+    -------
+    ConstraintSet
+        One :class:`DemoConstraint` per demonstration, in ``ds``'s order, with its estimate
+        (Ñ (K_d, n, n), ns_u and ts_u (K_d, n), ...).
+    """
     check_model(model)
     robot = robot or robot_from_description(ds.robot, where="dataset")
     out = []
@@ -151,13 +171,39 @@ def check_undetermined(value: str) -> str:
 
 def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot | None = None,
                undetermined: str = "skip", **params: Any) -> FitResult:
-    """Fit one policy to the training demonstrations of ``cs`` (parameters of LocallyWeightedPolicy).
+    """Fit one policy to the training demonstrations of ``cs``.
 
-    ``undetermined``: what to do with training demonstrations whose constraint the checks say
-    their data do not determine: ``skip`` them (the default, unless that leaves none) or
-    ``learn`` from them. One wrong Ñ poisons the local models around its states (measured:
-    the benchmark protocol at 10 % noise, 10 trials, LWCPL nUPE mean 0.071 skipping them
-    against 3.07 learning from them; 0.0675 without noise).
+    The samples the estimator trimmed as task outliers are left out. ``lwcpl`` learns from
+    (ns_u, Ñ), ``lwccl`` from ns_u alone, ``dpl`` from u.
+
+    Parameters
+    ----------
+    cs : ConstraintSet
+        Demonstrations with their estimates: q, u, ns_u (K_d, n) and Ñ (K_d, n, n).
+    exclude : sequence of str
+        Names of the demonstrations held out of the fit (for evaluate); unknown names are a
+        UsageError, and so is excluding every one.
+    robot : Robot, optional
+        The robot of ``cs``; None loads the one it records.
+    undetermined : {"skip", "learn"}
+        What to do with training demonstrations whose constraint the checks say their data
+        do not determine: ``skip`` them (unless that leaves none) or ``learn`` from them. One
+        wrong Ñ poisons the local models around its states (measured: the benchmark protocol
+        at 10 % noise, 10 trials, LWCPL nUPE mean 0.071 skipping them against 3.07 learning
+        from them; 0.0675 without noise).
+    **params
+        Keyword arguments of :class:`~lwcpl_cli.locally_weighted.LocallyWeightedPolicy`, every
+        one optional: ``method`` ("lwcpl", "lwccl", "dpl"), ``regressors`` ("wiping-tilt",
+        "wiping", "linear"; "linear" without circles becomes "linear-no-circle"),
+        ``min_weight``, ``initial_models``, ``max_models``, ``width``, ``ridge``, ``seed``,
+        ``fields`` (fixed ReceptiveFields), ``prior_weight``, ``ridge_target``,
+        ``slope_ridge``. Another name is a TypeError.
+
+    Returns
+    -------
+    FitResult
+        The fitted policy, the training and held-out names, and each demonstration's circle
+        ({name: {"centre": [x, y, z], "radius": r}}, metres).
     """
     check_undetermined(undetermined)
     robot = robot or robot_from_description(cs.robot, where="constraints")
@@ -249,7 +295,27 @@ def evaluate_policy(
     truth: Truth | None = None,
     which: str | None = None,
 ) -> Evaluation:
-    """Table II metrics against ``truth`` (a Truth of lwcpl_cli.artifacts.truth) and observed metrics."""
+    """Table II metrics of ``policy`` on demonstrations of ``cs``, and the observed ones.
+
+    Parameters
+    ----------
+    policy : LocallyWeightedPolicy
+        A fitted policy; its ``held_out_`` names the default demonstrations.
+    cs : ConstraintSet
+        The demonstrations with their estimates (ns_ũ (K_d, n), Ñ (K_d, n, n)).
+    truth : Truth, optional
+        Ground truth (π, ns_u, N per sample) for nUPE, nCPE and nCCE; without it only the
+        observed obs_nCPE and obs_nCCE are computed.
+    which : str, optional
+        "held-out" (the default: the policy's held-out demonstrations, or every one with a
+        warning when it has none), "all", or comma-separated names.
+
+    Returns
+    -------
+    Evaluation
+        The names evaluated, the metrics per demonstration and pooled over their samples
+        (floats, normalised by K σ²_π), and whether they were training data.
+    """
     names, on_train = choose_eval_demos(cs, getattr(policy, "held_out_", []), which)
     ev = Evaluation(names, on_training_data=on_train, truth_used=truth is not None)
     pooled: dict[str, list[Array]] = {k: [] for k in ("pi", "ns", "N", "ns_hat", "N_hat", "pi_hat")}

@@ -10,7 +10,7 @@ W̃ is known only up to an invertible s × s mixing; Ñ does not depend on it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +20,9 @@ from lwcpl_cli.errors import EstimationError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.regressors import constraint_regressors, h_columns
 from lwcpl_cli.robots import Robot
+
+if TYPE_CHECKING:
+    from lwcpl_cli.surface_model import SurfaceEstimate
 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -89,7 +92,7 @@ class ConstraintEstimate:
     # ``checks`` the ground-truth-free checks of both models (lwcpl_cli.constraint_models)
     model: str = "closed-form"
     choice: str = ""
-    surface: Any = None
+    surface: SurfaceEstimate | None = None
     checks: dict[str, Any] = field(default_factory=dict)
     closed_form_W: Array | None = None  # the closed form's W̃ when another model was kept
 

@@ -23,13 +23,16 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.hdf5 import artifact_kind, check_output, get_attr, open_artifact
 from lwcpl_cli.errors import ArtifactError, UsageError
+
+if TYPE_CHECKING:
+    from lwcpl_cli.artifacts.dataset import Circle
 
 Array = NDArray[np.float64]
 KINDS = {"lwcpl.dataset": "dataset", "lwcpl.constraints": "constraints"}
@@ -46,7 +49,7 @@ class DemoView:
     q: Array
     u: Array
     wrench: Array | None
-    circle: Any  # lwcpl_cli.artifacts.dataset.Circle or None
+    circle: Circle | None
     normal: Array | None  # the estimated constraint's normal, when the artifact has one
     robot: dict[str, Any]
     names: list[str]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -19,6 +19,9 @@ from lwcpl_cli.cli import common
 from lwcpl_cli.errors import ArtifactError, GateFailed, UsageError
 from lwcpl_cli.workflow.steps import Evaluation, estimate_dataset, evaluate_policy
 from lwcpl_cli.robots import robot_from_description
+
+if TYPE_CHECKING:
+    from lwcpl_cli.artifacts.truth import Truth
 
 GATES = {"nUPE": "--max-nupe", "nCPE": "--max-ncpe", "nCCE": "--max-ncce", "obs_nCPE": "--max-obs-ncpe"}
 
@@ -99,7 +102,7 @@ def _load_data(path: Path, check_robot: Callable[[dict[str, Any]], None]) -> Con
     raise ArtifactError(f"{path} is {'a ' + kind if kind else 'not an lwcpl'} artifact; expected constraints.h5 or dataset.h5")
 
 
-def _load_truth(path: Path) -> Any:
+def _load_truth(path: Path) -> Truth:
     from lwcpl_cli.artifacts.truth import read_truth
 
     return read_truth(path)

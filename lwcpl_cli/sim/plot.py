@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.hdf5 import check_output
+
+if TYPE_CHECKING:
+    from lwcpl_cli.sim.run import SimulationResult
 
 
 def surface_axes(normal: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -21,7 +24,7 @@ def surface_axes(normal: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDAr
     return e1, np.cross(normal, e1)
 
 
-def plot_run(path: str | os.PathLike[str], result: Any, *, force: bool = False, title: str = "") -> Path:
+def plot_run(path: str | os.PathLike[str], result: SimulationResult, *, force: bool = False, title: str = "") -> Path:
     """Write a three-panel PNG of ``result`` (a :class:`lwcpl_cli.sim.run.SimulationResult`)."""
     import matplotlib
 

@@ -19,17 +19,23 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 from lwcpl_cli.robots import TOOL_FRAME
 from lwcpl_cli.sim.scene import WORLD_FRAME, Motion, circle_marker, scene_streams, surface_markers
 
+if TYPE_CHECKING:
+    from lwcpl_cli.robots import Robot
+    from lwcpl_cli.sim.run import SimulationResult
+    from lwcpl_cli.sim.surfaces import Surface
+
 __all__ = ["TOOL_FRAME", "WORLD_FRAME", "wiping_circle", "write_mcap"]
 
 
-def wiping_circle(surface: Any, centre: Any, radius: float, n: int = 72) -> Any:
+def wiping_circle(surface: Surface, centre: NDArray[np.float64], radius: float, n: int = 72) -> NDArray[np.float64]:
     """(n + 1, 3) points of the commanded circle laid on the surface, 1 mm above it."""
     from lwcpl_cli.sim.scene import circle_points
 
@@ -39,7 +45,7 @@ def wiping_circle(surface: Any, centre: Any, radius: float, n: int = 72) -> Any:
     return pts - (surface.distance(pts) - 0.001)[:, None] * normals
 
 
-def write_mcap(path: str | os.PathLike[str], result: Any, robot: Any, *, force: bool = False,
+def write_mcap(path: str | os.PathLike[str], result: SimulationResult, robot: Robot, *, force: bool = False,
                metadata: dict[str, str] | None = None) -> Path:
     """Write the :class:`~lwcpl_cli.sim.run.SimulationResult` ``result`` of ``robot`` as a scene."""
     from lwcpl_cli.logs.writers import write_ros2_mcap

@@ -11,7 +11,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,6 +23,9 @@ from lwcpl_cli.sim.policy_adapter import check_policy_robot, policy_defaults
 from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, SimulationResult, simulate
 from lwcpl_cli.sim.surfaces import SURFACE_KINDS, Surface, make_surface, normal_from_roll_pitch, unit
 from lwcpl_cli.sim.world import SensorSpec
+
+if TYPE_CHECKING:
+    from lwcpl_cli.sim.video import VideoOptions
 
 Array = NDArray[np.float64]
 SIM_ROBOT = "iiwa"
@@ -160,7 +163,7 @@ def write_outputs(
     provenance: dict[str, Any],
     policy_name: str,
     video: Path | None = None,
-    video_options: Any = None,
+    video_options: VideoOptions | None = None,
 ) -> list[Path]:
     """Write the artifact, the MCAP, the PNG and the video that were asked for; returns their paths.
 

@@ -20,12 +20,17 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import UsageError
+
+if TYPE_CHECKING:
+    from lwcpl_cli.robots import Robot
+    from lwcpl_cli.sim.run import SimulationResult
+    from lwcpl_cli.sim.surfaces import Surface
 
 Array = NDArray[np.float64]
 SUFFIXES = (".mp4", ".gif")
@@ -95,7 +100,7 @@ def frame_indices(t: Array, fps: float) -> NDArray[np.intp]:
     return np.clip(np.searchsorted(t, ticks - 1e-9), 0, len(t) - 1)
 
 
-def camera(surface: Any, target: Array, distance: float, lift: float = 0.0) -> tuple[Array, Array, Array]:
+def camera(surface: Surface, target: Array, distance: float, lift: float = 0.0) -> tuple[Array, Array, Array]:
     """(eye, look-at point, up): looking at ``target`` lifted ``lift`` m off the surface, from
     above the surface and beyond the target as seen from the robot's base; up = the normal."""
     n = surface.normals_at(np.asarray(target, float)[None])[0]
@@ -114,7 +119,7 @@ def camera(surface: Any, target: Array, distance: float, lift: float = 0.0) -> t
 NEAR, FAR = 0.02, 5.0  # m, camera clipping planes
 
 
-def render_frames(robot: Any, result: Any, opts: VideoOptions) -> Iterator[NDArray[np.uint8]]:
+def render_frames(robot: Robot, result: SimulationResult, opts: VideoOptions) -> Iterator[NDArray[np.uint8]]:
     """(height, width, 3) RGB frames of ``result`` (a SimulationResult of ``robot``)."""
     from lwcpl_cli.sim.metrics import alignment_error_deg
     from lwcpl_cli.sim.world import World
@@ -184,7 +189,7 @@ def _overlay(rgb: NDArray[np.uint8], pix: Array, depth: Array, zbuf: Array, capt
 
 
 def write_video(
-    path: str | os.PathLike[str], result: Any, robot: Any, opts: VideoOptions | None = None, *, force: bool = False
+    path: str | os.PathLike[str], result: SimulationResult, robot: Robot, opts: VideoOptions | None = None, *, force: bool = False
 ) -> Path:
     """Render ``result`` and write it as MP4 (H.264) or GIF at ``path``; returns the path."""
     from lwcpl_cli.artifacts.hdf5 import atomic_path, check_output

@@ -100,7 +100,7 @@ def test_predict_before_fit(robot):
     ("kw", "msg"),
     [
         ({"method": "gpr"}, "unknown method 'gpr'; expected one of lwcpl, lwccl, dpl"),
-        ({"regressors": "rbf"}, "unknown policy regressors 'rbf'; expected one of linear, wiping"),
+        ({"regressors": "rbf"}, "^unknown policy regressors 'rbf'; expected one of linear, wiping, wiping-tilt, linear-no-circle$"),
         ({"min_weight": 1.5}, r"--min-weight must be in \(0, 1\)"),
     ],
 )

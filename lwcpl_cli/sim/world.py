@@ -18,6 +18,7 @@ import contextlib
 import os
 import re
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -106,7 +107,7 @@ def tool_urdf(robot: Robot, sponge: SpongeSpec) -> str:
 
 
 @contextlib.contextmanager
-def quiet_c_stderr() -> Any:
+def quiet_c_stderr() -> Iterator[None]:
     """Send fd 2 to /dev/null: PyBullet's C code prints "pybullet build time: ..." on every
     import, noise in a CLI whose stderr is meant for one-line diagnostics."""
     import ctypes

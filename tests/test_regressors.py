@@ -4,6 +4,7 @@ from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.regressors import (
     PolicyFeatures,
     circle_in_tool_plane,
+    damped_pinv,
     kappa_psi,
     linear_psi,
     tilt_holding_jacobian,
@@ -48,3 +49,19 @@ def test_wiping_regressors_move_the_tool_in_its_plane(robot):
     # the posture block lives in the null space of J_τ (of J_ρ for the literal regressors)
     assert np.abs(j_tau @ tilt[:, :, 2:]).max() < 1e-9
     assert np.abs(j_rho @ wiping_psi(f)[:, :, 2:]).max() < 1e-9
+
+
+def _svd_damped_pinv(a, damping):
+    """Independent: V diag(σ / (σ² + λ²)) Uᵀ from the SVD."""
+    u, s, vt = np.linalg.svd(a, full_matrices=False)
+    return vt.T @ np.diag(s / (s**2 + damping**2)) @ u.T
+
+
+def test_damped_pinv_one_matrix_and_a_batch_match_the_svd_form():
+    a = np.random.default_rng(4).normal(size=(5, 3, 7))
+    batch = damped_pinv(a, 0.3)
+    assert batch.shape == (5, 7, 3)
+    for i in range(5):
+        np.testing.assert_allclose(damped_pinv(a[i], 0.3), _svd_damped_pinv(a[i], 0.3), atol=1e-12)
+        np.testing.assert_array_equal(damped_pinv(a[i], 0.3), batch[i])
+    np.testing.assert_allclose(damped_pinv(a[0]), np.linalg.pinv(a[0]), atol=1e-9)  # λ → 0: Moore-Penrose

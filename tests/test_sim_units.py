@@ -206,6 +206,29 @@ def test_stand_in_policy_wipes_a_tilted_start_into_alignment() -> None:
     assert np.degrees(np.arccos(-z0 @ s.normal)) == pytest.approx(20.0, abs=1e-3)
 
 
+def test_stand_in_policy_is_the_literal_eq36_policy_of_the_synth_oracle(states) -> None:
+    """CirclePolicy (built on the core's wiping regressors) against the independent numpy
+    oracle of synth/ground_truth_policy: π = J_ρ⁺ κ + N_ρ k_q (q_home − q)."""
+    from lwcpl_cli.sim.policy_adapter import make_context
+    from lwcpl_cli.synth.ground_truth_policy import PolicyParams, circle_centre_in_tool, kappa, plane_jacobian
+    from lwcpl_cli.synth.surface import pinv_rows
+
+    q = Q_HOME + np.random.default_rng(3).uniform(-0.3, 0.3, (5, 7))
+    centre, radius = states.position[0] + np.array([0.03, -0.02, 0.0]), 0.05
+    j = plane_jacobian(states)
+    jp = pinv_rows(j)
+    kap = kappa(circle_centre_in_tool(states, centre), radius, PolicyParams(omega=1.3, k=2.5))
+    gam = 0.7 * (Q_HOME - q)
+    want = np.einsum("kij,kj->ki", jp, kap) + gam - np.einsum("kij,kjl,kl->ki", jp, j, gam)
+    policy = CirclePolicy(ROBOT, Q_HOME, omega=1.3, k=2.5, k_q=0.7)
+    ctx = make_context(centre, radius)
+    np.testing.assert_allclose(policy.predict(q, ctx), want, atol=1e-6)
+    one = type(states)(states.position[:1], states.rotation[:1], states.jacobian[:1])
+    np.testing.assert_allclose(policy.predict(q[:1], ctx, states=one), want[:1], atol=1e-6)
+    assert np.abs(want).max() > 0.1  # not a trivially small comparison
+    assert not policy.predict(q, None).any()
+
+
 def test_policy_of_another_tool_offset_is_refused() -> None:
     other = load_robot("iiwa", tool_offset=(0, 0, 0.15))
     with pytest.raises(ArtifactError, match=r"tool offset \[0.0, 0.0, 0.15\] m"):

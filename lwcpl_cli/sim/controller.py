@@ -22,28 +22,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.regressors import damped_pinv
 
 Array = NDArray[np.float64]
 SELECT = np.array([2, 3, 4])  # rows v_z, ω_x, ω_y of the tool-axes twist [v; ω]
-
-
-@cache
-def _eye(m: int) -> Array:
-    eye = np.eye(m)
-    eye.flags.writeable = False
-    return eye
-
-
-def damped_pinv(j: Array, damping: float) -> Array:
-    """Damped least-squares inverse Jᵀ (J Jᵀ + λ² I)⁻¹ of a wide matrix, shape (n, m)."""
-    # written with a cached identity: np.diag_indices_from made this 3× slower (31 vs 9 µs)
-    return np.linalg.solve(j @ j.T + (damping * damping) * _eye(j.shape[0]), j).T
 
 
 def tool_axes_jacobian(rotation: Array, jacobian: Array) -> Array:

@@ -14,9 +14,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import ArtifactError
-from lwcpl_cli.kinematics import ToolStates
+from lwcpl_cli.kinematics import ToolStates, tool_states
+from lwcpl_cli.regressors import PolicyFeatures, wiping_psi
 from lwcpl_cli.robots import Robot
-from lwcpl_cli.sim.tool import ToolModel
 
 Array = NDArray[np.float64]
 
@@ -42,42 +42,39 @@ def make_context(centre: Array, radius: float) -> Any:
     return WipingContext(centre=np.asarray(centre, float), radius=float(radius))
 
 
-def circle_coordinates(t: Array, rot: Array, centre: Array) -> Array:
-    """c_ρ: the circle centre in the tool's x/y axes relative to the tool point, shape (2,)."""
-    d = centre - t
-    return np.array([rot[:, 0] @ d, rot[:, 1] @ d])
-
-
 class CirclePolicy:
     """A hand-written wiping policy: π = J_ρ⁺ κ + N_ρ γ (eqs. 30-31, 36).
 
     κ = ω c⊥_ρ + k c_ρ (1 − r/‖c_ρ‖) turns the tool about the circle centre at ``omega``
     rad/s and pulls it onto the circle with gain ``k`` (1/s); γ = k_q (q_home − q) keeps a
-    comfortable posture in the remaining null space.
+    comfortable posture in the remaining null space. That is the ``wiping`` regressors Ψ of
+    eq. 34 times hand-picked parameters (:meth:`theta`), so it is computed by them.
     """
 
     def __init__(self, robot: Robot, q_home: Array, *, omega: float = 2 * np.pi / 4, k: float = 2.0, k_q: float = 0.5) -> None:
         self.robot_ = robot.describe()
         self.regressors = "wiping"
-        self._tool, self.q_home = ToolModel(robot), np.asarray(q_home, float)
+        self._robot, self.q_home = robot, np.asarray(q_home, float)
         self.omega, self.k, self.k_q = omega, k, k_q
 
+    def theta(self) -> Array:
+        """θ with Ψ θ = π: [ω, k] for Ψ_κ, then Θ (n + 1, n) flattened for Ψ_γ = φᵀ ⊗ N_ρ,
+        φ = [q; 1], chosen so that Θᵀ φ = k_q (q_home − q)."""
+        n = self.q_home.size
+        gamma = np.vstack([-self.k_q * np.eye(n), self.k_q * self.q_home])
+        return np.r_[self.omega, self.k, gamma.ravel()]
+
     def predict(self, q: Array, context: Any = None, *, states: ToolStates | None = None) -> Array:
-        """π̃ for every row of ``q`` (K, n); zeros where no context is given (``states`` unused)."""
-        q2 = np.atleast_2d(q)
+        """π̃ for every row of ``q`` (K, n); zeros where no context is given."""
+        q2 = np.atleast_2d(np.asarray(q, float))
         if context is None:
             return np.zeros_like(q2)
-        return np.array([self._one(qi, np.asarray(context.centre, float), float(context.radius)) for qi in q2])
-
-    def _one(self, q: Array, centre: Array, radius: float) -> Array:
-        t, rot, jac = self._tool.state(q)
-        c = circle_coordinates(t, rot, centre)
-        dist = max(float(np.linalg.norm(c)), 1e-6)
-        kappa = self.omega * np.array([-c[1], c[0]]) + self.k * c * (1.0 - radius / dist)
-        j_rho = rot[:, :2].T @ jac[:3]
-        j_inv = np.linalg.pinv(j_rho)
-        gamma = self.k_q * (self.q_home - q)
-        return j_inv @ kappa + gamma - j_inv @ (j_rho @ gamma)
+        k = q2.shape[0]
+        f = PolicyFeatures(
+            q2, states if states is not None else tool_states(self._robot, q2),
+            np.broadcast_to(np.asarray(context.centre, float), (k, 3)), np.full(k, float(context.radius)),
+        )
+        return wiping_psi(f) @ self.theta()
 
 
 @dataclass(frozen=True)

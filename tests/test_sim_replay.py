@@ -18,7 +18,7 @@ from lwcpl_cli.cli.app import app
 from lwcpl_cli.errors import ArtifactError, SimulationError
 from lwcpl_cli.robots import load_robot
 from lwcpl_cli.sim.replay import ReplayOptions, load_sim_policy, replay
-from lwcpl_cli.sim.surfaces import normal_from_roll_pitch
+from lwcpl_cli.geometry import normal_from_roll_pitch
 from lwcpl_cli.synth.protocol import ProtocolConfig, protocol_dataset
 
 runner = CliRunner()
@@ -53,7 +53,7 @@ def _check_must_show(m: dict[str, float], radius: float) -> None:
 
 
 def test_unseen_orientation_is_not_in_training(learned: dict) -> None:
-    n = normal_from_roll_pitch(*UNSEEN)
+    n = normal_from_roll_pitch(*np.radians(UNSEEN))
     angles = np.degrees(np.arccos(np.clip(learned["normals"] @ n, -1, 1)))
     assert angles.min() > 5.0
 

@@ -25,7 +25,8 @@ from lwcpl_cli.sim.controller import (
 from lwcpl_cli.sim.metrics import alignment_error_deg, fit_circle
 from lwcpl_cli.sim.policy_adapter import CirclePolicy, check_policy_robot
 from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, simulate, start_configuration
-from lwcpl_cli.sim.surfaces import make_surface, normal_from_roll_pitch, quaternion_from_z
+from lwcpl_cli.geometry import normal_from_roll_pitch, perpendicular_axes
+from lwcpl_cli.sim.surfaces import make_surface, quaternion_from_z
 from lwcpl_cli.sim.world import SpongeSpec, tool_urdf
 
 ROBOT = load_robot("iiwa")
@@ -48,10 +49,28 @@ def test_quaternion_from_z_turns_z_onto_the_vector(z: list[float]) -> None:
     assert Rotation.from_quat(quaternion_from_z(n)).apply([0, 0, 1]) == pytest.approx(n, abs=1e-12)
 
 
-def test_roll_pitch_normal_matches_the_synth_convention() -> None:
-    from lwcpl_cli.synth.surface import normal_from_roll_pitch as synth_normal
+@pytest.mark.parametrize("roll, pitch", [(12, -22), (0, 0), (90, 0), (-35, 60)])
+def test_roll_pitch_normal_is_roll_about_x_then_pitch_about_y(roll: float, pitch: float) -> None:
+    from scipy.spatial.transform import Rotation
 
-    assert normal_from_roll_pitch(12, -22) == pytest.approx(synth_normal(np.radians(12), np.radians(-22)))
+    want = Rotation.from_euler("xy", [roll, pitch], degrees=True).apply([0, 0, 1])
+    assert normal_from_roll_pitch(np.radians(roll), np.radians(pitch)) == pytest.approx(want, abs=1e-15)
+
+
+def test_roll_pitch_normal_by_hand() -> None:
+    # roll 90° about x turns z onto −y; pitch 90° about y turns z onto +x
+    assert normal_from_roll_pitch(np.pi / 2, 0.0) == pytest.approx([0, -1, 0], abs=1e-15)
+    assert normal_from_roll_pitch(0.0, np.pi / 2) == pytest.approx([1, 0, 0], abs=1e-15)
+
+
+@pytest.mark.parametrize("v, helper", [([0, 0, 1], 0), ([0.3, -0.5, 0.8], 0), ([1, 0, 0], 0), ([0, 0, -1], 1), ([0.1, 0.95, 0.3], 1)])
+def test_perpendicular_axes_are_a_right_handed_frame_with_the_vector(v: list[float], helper: int) -> None:
+    v = np.asarray(v, float) / np.linalg.norm(v)
+    e1, e2 = perpendicular_axes(v, helper)
+    np.testing.assert_allclose(np.stack([e1, e2, v]) @ np.stack([e1, e2, v]).T, np.eye(3), atol=1e-15)
+    np.testing.assert_allclose(np.cross(e1, e2), v, atol=1e-15)
+    if abs(v[helper]) < 0.9:  # e1 lies in span(helper axis, v): the helper axis tilted with v
+        assert np.linalg.det(np.stack([e1, np.eye(3)[helper], v])) == pytest.approx(0.0, abs=1e-15)
 
 
 def test_curved_surface_normals_and_distances() -> None:
@@ -139,7 +158,7 @@ def test_d_term_uses_the_error_change() -> None:
 
 def test_fit_circle_recovers_a_tilted_circle() -> None:
     rng = np.random.default_rng(1)
-    n = normal_from_roll_pitch(30, 20)
+    n = normal_from_roll_pitch(np.radians(30), np.radians(20))
     e1 = np.cross(n, [0, 1, 0])
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
@@ -172,7 +191,7 @@ def test_sponge_is_19_spheres_whose_outer_points_are_the_tool_point() -> None:
 
 
 def test_force_task_alone_presses_with_the_target_force() -> None:
-    s = make_surface("flat", tool_states(ROBOT, Q_HOME[None]).position[0], normal_from_roll_pitch(15, 10))
+    s = make_surface("flat", tool_states(ROBOT, Q_HOME[None]).position[0], normal_from_roll_pitch(np.radians(15), np.radians(10)))
     res = simulate(ROBOT, None, SimulationConfig(surface=s, duration=1.5, controller=ControllerSpec(force_target=8.0)))
     tail = res.wrench[-120:]
     assert tail[:, 2].mean() == pytest.approx(8.0, rel=0.02)  # f_z > 0: the tool presses on the surface

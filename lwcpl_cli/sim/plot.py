@@ -10,15 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.hdf5 import check_output
-
-
-def surface_axes(normal: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Two unit vectors spanning the plane normal to ``normal`` (world x tilted with it)."""
-    e1 = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
-    if np.linalg.norm(e1) < 1e-6:
-        e1 = np.array([0.0, 1.0, 0.0]) - normal[1] * normal
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(normal, e1)
+from lwcpl_cli.geometry import perpendicular_axes
 
 
 def plot_run(path: str | os.PathLike[str], result: Any, *, force: bool = False, title: str = "") -> Path:
@@ -47,7 +39,7 @@ def plot_run(path: str | os.PathLike[str], result: Any, *, force: bool = False, 
 
 def _path_panel(ax: Any, r: Any) -> None:
     k0, s = r.first_contact, r.surface
-    e1, e2 = surface_axes(s.normal)
+    e1, e2 = perpendicular_axes(s.normal)
     rel = r.position - s.apex
     ax.plot(rel[:k0 + 1] @ e1 * 100, rel[:k0 + 1] @ e2 * 100, color="0.6", lw=1, label="approach")
     ax.plot(rel[k0:] @ e1 * 100, rel[k0:] @ e2 * 100, lw=1.2, label="in contact")

@@ -21,7 +21,8 @@ from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.sim.controller import ControllerSpec, check_inverse
 from lwcpl_cli.sim.policy_adapter import check_policy_robot, policy_defaults
 from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, SimulationResult, simulate
-from lwcpl_cli.sim.surfaces import SURFACE_KINDS, Surface, make_surface, normal_from_roll_pitch, unit
+from lwcpl_cli.geometry import normal_from_roll_pitch
+from lwcpl_cli.sim.surfaces import SURFACE_KINDS, Surface, make_surface, unit
 from lwcpl_cli.sim.world import SensorSpec
 
 Array = NDArray[np.float64]
@@ -89,7 +90,7 @@ def build_surface(opts: ReplayOptions, default_apex: Array) -> Surface:
     if opts.normal is not None:
         normal = unit(opts.normal, "--normal")
     else:
-        normal = normal_from_roll_pitch(opts.roll or 0.0, opts.pitch or 0.0)
+        normal = normal_from_roll_pitch(np.radians(opts.roll or 0.0), np.radians(opts.pitch or 0.0))
     apex = np.asarray(opts.apex, float) if opts.apex is not None else default_apex
     return make_surface(opts.surface, apex, normal, radius=opts.radius, axis=opts.axis)
 

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.simulation import SimulationRecord
 from lwcpl_cli.errors import SimulationError, UsageError
+from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.kinematics import ToolStates
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.sim.controller import AlignmentController, ControllerSpec
@@ -122,9 +123,7 @@ def start_configuration(robot: Robot, config: SimulationConfig) -> Array:
     s = config.surface
     z = -s.normal
     if config.tilt_deg:
-        helper = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        side = np.cross(z, helper)
-        side /= np.linalg.norm(side)
+        side = perpendicular_axes(z, helper=1)[1]  # z × world y: tilt about the y-ish axis
         a = np.radians(config.tilt_deg)
         z = np.cos(a) * z + np.sin(a) * side
     return solve_start_pose(robot, s.apex + config.standoff * s.normal, z, config.q_seed)

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.logs import ros
 from lwcpl_cli.logs.writers import Layout, Stream, ros2_layout, ros2_stamp, sentinels, serialize_ros2
 from lwcpl_cli.robots import TOOL_FRAME, Robot
@@ -246,9 +247,7 @@ def surface_markers(surface: Any, t_ns: int = 0) -> list[Any]:
 
 def circle_points(centre: Array, radius: float, normal: Array, n: int = 72) -> Array:
     """(n + 1, 3) points of a closed circle in the plane through ``centre`` normal to ``normal``."""
-    from lwcpl_cli.sim.plot import surface_axes
-
-    e1, e2 = surface_axes(np.asarray(normal, float) / np.linalg.norm(normal))
+    e1, e2 = perpendicular_axes(np.asarray(normal, float) / np.linalg.norm(normal))
     a = np.linspace(0.0, 2 * np.pi, n + 1)
     return np.asarray(centre, float) + radius * (np.outer(np.cos(a), e1) + np.outer(np.sin(a), e2))
 

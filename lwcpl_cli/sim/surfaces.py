@@ -20,6 +20,7 @@ from lwcpl_cli.errors import UsageError
 SURFACE_KINDS = ("flat", "cylinder", "sphere")
 _PLATE_HALF = (0.3, 0.3, 0.05)  # half extents of the flat plate, m
 _CYLINDER_LENGTH = 1.2  # m
+_EZ = np.array([0.0, 0.0, 1.0])
 
 
 def unit(v: NDArray[np.float64] | list[float] | tuple[float, ...], what: str = "vector") -> NDArray[np.float64]:
@@ -33,24 +34,11 @@ def unit(v: NDArray[np.float64] | list[float] | tuple[float, ...], what: str = "
     return a / norm
 
 
-def normal_from_roll_pitch(roll: float, pitch: float) -> NDArray[np.float64]:
-    """The world z axis turned by roll (about x) then pitch (about y), degrees."""
-    r, p = np.radians(roll), np.radians(pitch)
-    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
-    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
-    return ry @ rx @ np.array([0.0, 0.0, 1.0])
-
-
 def quaternion_from_z(z: NDArray[np.float64]) -> tuple[float, float, float, float]:
-    """A quaternion (x, y, z, w) that turns the world z axis onto unit vector ``z``."""
-    ez = np.array([0.0, 0.0, 1.0])
-    axis = np.cross(ez, z)
-    s, c = float(np.linalg.norm(axis)), float(np.dot(ez, z))
-    if s < 1e-12:
-        return (0.0, 0.0, 0.0, 1.0) if c > 0 else (1.0, 0.0, 0.0, 0.0)
-    half = 0.5 * np.arctan2(s, c)
-    xyz = axis / s * np.sin(half)
-    return (float(xyz[0]), float(xyz[1]), float(xyz[2]), float(np.cos(half)))
+    """The shortest-arc quaternion (x, y, z, w) that turns the world z axis onto unit vector ``z``."""
+    import pinocchio as pin  # heavy; sim needs it anyway, but surfaces are also described without it
+
+    return tuple(float(c) for c in pin.Quaternion.FromTwoVectors(_EZ, np.asarray(z, float)).coeffs())  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)

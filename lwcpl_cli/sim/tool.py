@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import SimulationError
+from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
@@ -65,22 +66,13 @@ def solve_start_pose(
 
 
 def _pose_task(t: Array, rot: Array, jac: Array, position: Array, z_axis: Array) -> tuple[Array, Array]:
+    import pinocchio as pin  # lazy like ToolModel's: importing it takes 0.14 s
+
     z = rot[:, 2]
     # ż_T = ω × z_T = −[z_T]× ω, so d(z_T × a)/dt = −[a]× ż_T
-    dz = -_skew(z) @ jac[3:]
-    rows = np.vstack([jac[:3], -_skew(z_axis) @ dz])
+    dz = -pin.skew(z) @ jac[3:]
+    rows = np.vstack([jac[:3], -pin.skew(z_axis) @ dz])
     # keep two components of z_T × a (the third is dependent): project on axes ⊥ a
-    basis = _orthonormal_pair(z_axis)
+    basis = np.vstack(perpendicular_axes(z_axis))
     err = np.r_[t - position, basis @ np.cross(z, z_axis)]
     return err, np.vstack([rows[:3], basis @ rows[3:]])
-
-
-def _skew(v: Array) -> Array:
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-
-
-def _orthonormal_pair(a: Array) -> Array:
-    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(a, helper)
-    e1 /= np.linalg.norm(e1)
-    return np.vstack([e1, np.cross(a, e1)])

@@ -37,7 +37,7 @@ def summarise(truth: Truth) -> list[dict[str, Any]]:
         contact = float(d.in_contact.mean()) if d.in_contact is not None else 1.0
         rows.append({
             "name": name, "samples": d.n_samples, "duration_s": float(d.t[-1] - d.t[0]),
-            "roll_deg": float(d.roll) * 57.29577951308232, "pitch_deg": float(d.pitch) * 57.29577951308232,
+            "roll_deg": float(np.degrees(d.roll)), "pitch_deg": float(np.degrees(d.pitch)),
             "in_contact": contact, "log": d.log,
         })
     return rows

@@ -40,8 +40,9 @@ from lwcpl_cli.logs.model import JointLog
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.synth.contact import SpongeModel, contact_wrench
 from lwcpl_cli.synth.ground_truth_policy import PolicyParams
+from lwcpl_cli.geometry import normal_from_roll_pitch
 from lwcpl_cli.synth.rollout import Contexts, Parts, decompose
-from lwcpl_cli.synth.surface import Surface, normal_from_roll_pitch
+from lwcpl_cli.synth.surface import Surface
 
 Array = NDArray[np.float64]
 START_NS = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z, the first log's first sample

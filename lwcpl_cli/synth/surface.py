@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.geometry import normal_from_roll_pitch, perpendicular_axes
 from lwcpl_cli.kinematics import ToolStates
 
 
@@ -28,17 +29,7 @@ class Surface:
 
     def in_plane_axes(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Two unit vectors spanning the surface plane (world x and y tilted with it)."""
-        e1 = np.array([1.0, 0.0, 0.0]) - self.normal[0] * self.normal
-        e1 /= np.linalg.norm(e1)
-        return e1, np.cross(self.normal, e1)
-
-
-def normal_from_roll_pitch(roll: float, pitch: float) -> NDArray[np.float64]:
-    """World z rotated by ``roll`` about x then ``pitch`` about y (radians), shape (3,)."""
-    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    return ry @ rx @ np.array([0.0, 0.0, 1.0])
+        return perpendicular_axes(self.normal)
 
 
 def random_surfaces(

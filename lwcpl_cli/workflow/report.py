@@ -10,7 +10,7 @@ import numpy as np
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.workflow.steps import reproduce
 from lwcpl_cli.locally_weighted import FAR_WEIGHT
-from lwcpl_cli.sim.plot import surface_axes
+from lwcpl_cli.geometry import perpendicular_axes as surface_axes
 
 
 def _pyplot() -> Any:

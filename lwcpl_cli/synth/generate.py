@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from lwcpl_cli.artifacts.dataset import write_dataset
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_output, provenance
 from lwcpl_cli.artifacts.truth import Truth, write_truth

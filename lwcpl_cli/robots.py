@@ -13,7 +13,6 @@ is the tool point).
 
 from __future__ import annotations
 
-import hashlib
 import os
 import sysconfig
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.outputs import sha256_file
 
 DEFAULT_TOOL_OFFSET = (0.0, 0.0, 0.10)  # named robots
 URDF_TOOL_OFFSET = (0.0, 0.0, 0.0)  # --urdf: the tip frame is the tool point
@@ -116,10 +116,6 @@ class Robot:
         }
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def load_robot(
     name: str | None = "iiwa",
     *,
@@ -157,7 +153,7 @@ def load_robot(
     return Robot(
         name=spec.name,
         urdf=spec.urdf,
-        urdf_sha256=_sha256(spec.urdf),
+        urdf_sha256=sha256_file(spec.urdf),
         tip_frame=spec.tip_frame,
         tool_offset=offset,
         model=model,

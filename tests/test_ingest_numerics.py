@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lwcpl_cli.ingest.circle import fit_circle, lap_radii
-from lwcpl_cli.ingest.crop import crop_by_force, longest_run
+from lwcpl_cli.artifacts.dataset import Circle
+from lwcpl_cli.ingest.circle import drifting_lap_radii, fit_circle, lap_radii
+from lwcpl_cli.ingest.crop import bridged_runs, crop_by_force, longest_run
 from lwcpl_cli.ingest.errors import NoContact, NotCircular
 from lwcpl_cli.ingest.resample import StreamResampler
 from lwcpl_cli.logs.errors import TimeWentBackwards
@@ -149,3 +150,48 @@ def test_resampler_makes_no_grid_point_inside_a_gap_in_any_block_split() -> None
         assert np.count_nonzero(np.diff(out.index) > 1) == 1 and out.index.size == 99 + 149  # every other grid point is kept
         np.testing.assert_allclose(out.values, _signal(g), atol=2e-4)
         assert rs.median_period_ns == pytest.approx(period, rel=1e-3)
+
+
+def _naive_runs(mask: np.ndarray, bridge: int) -> list[tuple[int, int]]:
+    """Independent: walk the samples, extending the open run over gaps of at most ``bridge``."""
+    runs: list[list[int]] = []
+    for i, on in enumerate(mask):
+        if not on:
+            continue
+        if runs and i - runs[-1][1] <= bridge:
+            runs[-1][1] = i + 1
+        else:
+            runs.append([i, i + 1])
+    return [(a, b) for a, b in runs]
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_bridged_runs_match_a_sample_walk(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    mask = rng.random(int(rng.integers(1, 80))) < rng.uniform(0.2, 0.9)
+    bridge = int(rng.integers(0, 5))
+    runs = _naive_runs(mask, bridge)
+    assert bridged_runs(mask, bridge) == runs
+    assert longest_run(mask, bridge) == (max(runs, key=lambda r: r[1] - r[0]) if runs else None)
+
+
+def test_lap_radii_of_a_spiral_are_its_mean_radius_per_lap() -> None:
+    # radius grows linearly lap after lap: lap k's mean radius is r0 + (k + ½) dr (uniform in angle)
+    th = np.linspace(0, 5 * 2 * np.pi, 50_001)[:-1]
+    r = 0.05 + 0.002 * th / (2 * np.pi)
+    p = np.column_stack([r * np.cos(th), r * np.sin(th), np.zeros_like(th)])
+    circ = Circle(centre=np.zeros(3), radius=0.055, normal=np.array([0.0, 0.0, 1.0]), rms=0.0, laps=5.0)
+    np.testing.assert_allclose(lap_radii(p, circ), 0.05 + 0.002 * (np.arange(5) + 0.5)[:4], atol=1e-6)
+    np.testing.assert_allclose(lap_radii(p[::-1], circ)[:1], 0.05 + 0.002 * 4.5, atol=1e-6)  # clockwise: laps backwards in angle
+
+
+def test_drifting_lap_radii_follow_a_drifting_centre() -> None:
+    rate, period = 100.0, 1.25
+    t = np.arange(0, 40, 1 / rate)
+    drift = np.column_stack([0.02 * t / 40, 0.01 * np.sin(2 * np.pi * t / 40), np.zeros_like(t)])
+    a = 2 * np.pi * t / period
+    p = drift + 0.06 * np.column_stack([np.cos(a), np.sin(a), np.zeros_like(a)])
+    radii, got_period = drifting_lap_radii(p, rate)
+    assert got_period == pytest.approx(period, rel=0.03)
+    assert radii.size in (31, 32)  # 32 laps in 40 s; the last may end a sample short
+    np.testing.assert_allclose(radii[1:-1], 0.06, atol=5e-4)  # the first and last laps see the running mean's edges

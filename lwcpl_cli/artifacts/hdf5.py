@@ -3,24 +3,17 @@
 Every artifact has root attributes ``schema`` (e.g. ``lwcpl.dataset``), ``schema_version``
 and provenance (``lwcpl_version``, ``command``, ``inputs`` as JSON of path + sha256,
 ``seed``). Its layout is described by ``schemas/<kind>.schema.json`` and checked on read.
-Writes go to a temporary file beside the target and are renamed, so a crash or a bad
-input never leaves a half-written artifact.
+Writes go through :func:`lwcpl_cli.outputs.atomic_path`, so a crash or a bad input never
+leaves a half-written artifact.
 """
 
 from __future__ import annotations
 
 import contextlib
-import errno
-import hashlib
 import json
 import math
 import os
-import re
-import secrets
-import signal
 import sys
-import threading
-import warnings
 from collections.abc import Callable, Iterator, Sequence
 from fnmatch import fnmatch
 from functools import cache
@@ -31,9 +24,8 @@ import h5py
 import numpy as np
 
 from lwcpl_cli import __version__
-from lwcpl_cli.errors import ArtifactError, ArtifactNotFound, Interrupted, LwcplError, OutputError, OutputExists
-
-PathLike = str | os.PathLike[str]
+from lwcpl_cli.errors import ArtifactError, ArtifactNotFound, LwcplError
+from lwcpl_cli.outputs import PathLike, atomic_path, check_output, sha256_file
 
 
 @cache
@@ -50,47 +42,6 @@ def schema_dir() -> Path:
 def load_schema(kind: str) -> dict[str, Any]:
     path = schema_dir() / f"{kind}.schema.json"
     return json.loads(path.read_text())  # type: ignore[no-any-return]
-
-
-def sha256_file(path: PathLike, chunk: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while block := fh.read(chunk):
-            h.update(block)
-    return h.hexdigest()
-
-
-def check_output(path: PathLike, force: bool, inputs: Sequence[PathLike] = ()) -> Path:
-    """Refuse an output that cannot or must not be written; call before any long work.
-
-    A folder in its place, a missing folder, or an output that is the same file as one of
-    ``inputs`` is a usage error (exit 2, whatever ``force`` says); an existing output is
-    exit 5 unless ``force``.
-    """
-    out = Path(path)
-    if out.is_dir():
-        raise OutputError(f"output {out} is a folder; name a file to write", path=str(out))
-    same = same_file(out, inputs)
-    if same is not None:
-        raise OutputError(f"output {out} is the input {same}; name another output file", path=str(out))
-    if not out.parent.is_dir():
-        what = "is not a folder" if out.parent.exists() else "does not exist"
-        raise OutputError(f"output folder {what}: {out.parent}", path=str(out))
-    if out.exists() and not force:
-        raise OutputExists(f"output exists: {out}; pass --force to overwrite it", path=str(out))
-    return out
-
-
-def same_file(out: PathLike, inputs: Sequence[PathLike]) -> str | None:
-    """The first of ``inputs`` that is the file ``out`` (same inode: links and symlinks count)."""
-    out = Path(out)
-    if not out.exists():
-        return None
-    for p in inputs:
-        with contextlib.suppress(OSError):
-            if Path(p).exists() and os.path.samefile(out, p):
-                return str(p)
-    return None
 
 
 def check_finite(g: h5py.Group, keys: Sequence[str] | None = None, where: str | None = None) -> None:
@@ -120,167 +71,6 @@ def provenance(inputs: Sequence[PathLike] = (), seed: int | None = None, command
     }
 
 
-TEMP_SUFFIX = ".tmp"
-
-
-def _temp_name(out: Path) -> Path:
-    return out.parent / f".{out.name}.{os.getpid()}-{secrets.token_hex(4)}{TEMP_SUFFIX}"
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:  # EPERM: it exists, owned by someone else
-        return True
-    return True
-
-
-def remove_stale_temps(out: Path) -> list[Path]:
-    """Remove the temporary files of ``out`` left by a killed run (its writer's pid is gone).
-
-    Temporary files are ``.NAME.PID-XXXXXXXX.tmp`` beside the output; one whose writer still
-    runs is left alone (a concurrent writer). Returns what was removed (each also a warning).
-    """
-    removed = []
-    pattern = re.compile(rf"^\.{re.escape(out.name)}\.(\d+)-[0-9a-f]{{8}}{re.escape(TEMP_SUFFIX)}$")
-    with contextlib.suppress(OSError):
-        for entry in os.scandir(out.parent):
-            m = pattern.match(entry.name)
-            if m and int(m.group(1)) != os.getpid() and not _pid_alive(int(m.group(1))):
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(entry.path)
-                    removed.append(Path(entry.path))
-                    warnings.warn(f"removed {entry.path}, the temporary file of an earlier run that was killed "
-                                  f"(pid {m.group(1)}) while writing {out}", stacklevel=3)
-    return removed
-
-
-class _DeferSignals:
-    """Hold SIGINT and SIGTERM while a file is written; a second signal is not held.
-
-    h5py swallows a KeyboardInterrupt raised inside its calls (it printed a traceback and went
-    on), so the signal is only recorded and acted on once the file is closed.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self) -> None:
-        self.received: int | None = None
-        self.previous: dict[int, Any] = {}
-
-    def __enter__(self) -> _DeferSignals:
-        if threading.current_thread() is threading.main_thread():
-            for sig in self.SIGNALS:
-                if signal.getsignal(sig) is not signal.SIG_IGN:  # an ignored signal stays ignored (`cmd &`, nohup)
-                    self.previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.received is not None:  # asked twice: stop now
-            self.restore()
-            raise Interrupted(signum)
-        self.received = signum
-
-    def restore(self) -> None:
-        for sig, handler in self.previous.items():
-            signal.signal(sig, handler)
-        self.previous = {}
-
-    def __exit__(self, *exc: object) -> None:
-        self.restore()
-
-
-def _write_error(out: Path, exc: BaseException) -> OutputError | None:
-    """A clear OutputError for an I/O failure of the write (no space left, read-only, ...), else None."""
-    text = str(exc)
-    code = getattr(exc, "errno", None)
-    reasons = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "disk quota exceeded",
-               errno.EFBIG: "file too large (a file-size limit)", errno.EROFS: "the file system is read-only",
-               errno.EACCES: "permission denied", errno.EIO: "I/O error"}
-    if code in reasons:
-        reason = reasons[code]
-    elif "No space left" in text or "errno = 28" in text:
-        reason = reasons[errno.ENOSPC]
-    elif "File too large" in text or "errno = 27" in text:
-        reason = reasons[errno.EFBIG]
-    elif "Disk quota" in text:
-        reason = reasons[errno.EDQUOT]
-    elif isinstance(exc, OSError | RuntimeError) and ("write failed" in text or "unable to flush" in text
-                                                       or "file write failed" in text):
-        reason = "the write failed"
-    else:
-        return None
-    return OutputError(f"cannot write {out}: {reason}; nothing was written", path=str(out))
-
-
-@contextlib.contextmanager
-def atomic_path(out: Path, force: bool = False) -> Iterator[Path]:
-    """A temporary file beside ``out`` that becomes ``out`` when the block ends without error.
-
-    The temporary file gets the umask's mode (as ``open`` would create ``out``); it is linked
-    onto ``out`` when ``force`` is not given (so two writers cannot both win: the second gets
-    exit 5) and renamed over it otherwise. SIGINT / SIGTERM during the block remove it and
-    raise :class:`Interrupted`; so does any error. Stale temporary files of ``out`` left by a
-    killed run are removed first.
-    """
-    remove_stale_temps(out)
-    while True:
-        tmp = _temp_name(out)
-        try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        except FileExistsError:
-            continue
-        except OSError as exc:
-            raise _write_error(out, exc) or OutputError(f"cannot write {out}: {exc.strerror}", path=str(out)) from exc
-        os.close(fd)
-        break
-    try:
-        with _DeferSignals() as held:
-
-            def interrupted() -> Interrupted:
-                return Interrupted(held.received or signal.SIGINT, f"interrupted by {signal.Signals(held.received).name} "
-                                   f"while writing {out}; its temporary file was removed and {out} was not written")
-
-            try:
-                yield tmp
-            except Interrupted:
-                raise
-            except BaseException as exc:
-                if held.received is not None:  # asked to stop: that is what happened, whatever failed after
-                    raise interrupted() from exc
-                err = _write_error(out, exc) if isinstance(exc, OSError | RuntimeError) else None
-                if err is None:
-                    raise
-                raise err from exc
-            if held.received is not None:
-                raise interrupted()
-            _publish(tmp, out, force)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-
-
-def _publish(tmp: Path, out: Path, force: bool) -> None:
-    if force:
-        if out.is_dir():
-            raise OutputError(f"output {out} is a folder; name a file to write", path=str(out))
-        os.replace(tmp, out)
-        return
-    try:
-        os.link(tmp, out)  # atomic and exclusive: fails if another writer got there first
-    except FileExistsError:
-        raise OutputExists(f"output exists: {out} (written by another run meanwhile); pass --force to overwrite it",
-                           path=str(out)) from None
-    except OSError:  # a file system without hard links: the narrow check-then-rename
-        if out.exists():
-            raise OutputExists(f"output exists: {out}; pass --force to overwrite it", path=str(out)) from None
-        os.replace(tmp, out)
-    else:
-        os.unlink(tmp)
-
-
 def write_artifact(
     path: PathLike,
     kind: str,
@@ -296,7 +86,7 @@ def write_artifact(
     attrs = attrs or {}
     out = check_output(path, force, inputs=_provenance_paths(attrs.get("inputs")))
     schema = load_schema(kind)
-    with atomic_path(out, force) as tmp, open(tmp, "r+b") as fh:
+    with atomic_path(out, force) as tmp, open(tmp, "w+b") as fh:
         # HDF5 reports a failed write (a full disk) while flushing in a destructor, where h5py
         # prints and ignores it (and the process crashed): so HDF5 writes through a file object
         # that keeps the first OSError for us and reports success to HDF5 (the file is discarded)

@@ -137,7 +137,7 @@ def check_options(kwargs: dict[str, Any]) -> None:
         if n in OUTPUT_PARAMS:
             continue
         inputs.extend(p for p in (v if isinstance(v, list | tuple) else [v]) if isinstance(p, Path))
-    from lwcpl_cli.artifacts.hdf5 import same_file
+    from lwcpl_cli.outputs import same_file
 
     seen: list[tuple[str, Path]] = []
     for n, out in outputs.items():

@@ -19,6 +19,7 @@ from collections.abc import Iterator
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import uniform_filter1d
 from scipy.optimize import least_squares
 
 from lwcpl_cli.artifacts.dataset import Circle
@@ -152,8 +153,14 @@ def lap_radii(points: F64, circle: Circle) -> F64:
     e2 = np.cross(circle.normal, e1)
     angle = np.unwrap(np.arctan2(inplane @ e2, inplane @ e1))
     lap = np.floor((angle - angle[0]) / (2 * np.pi)).astype(int)
-    r = np.linalg.norm(inplane, axis=1)
-    return np.asarray([r[lap == k].mean() for k in range(int(lap.max()))], dtype=np.float64)
+    return _lap_means(np.linalg.norm(inplane, axis=1), lap)
+
+
+def _lap_means(r: F64, lap: NDArray[np.int_]) -> F64:
+    """Mean of ``r`` over the samples of each complete lap 0 … max(lap) − 1, shape (L,)."""
+    count = int(lap.max())
+    keep = (lap >= 0) & (lap < count)
+    return np.bincount(lap[keep], weights=r[keep], minlength=count) / np.bincount(lap[keep], minlength=count)
 
 
 def plane_distance(points: F64, centroid: F64, normal: F64) -> F64:
@@ -184,11 +191,7 @@ def drifting_lap_radii(points: F64, rate_hz: float, max_period_s: float = 5.0) -
     band = freqs > max(1.0 / max_period_s, 2.0 * rate_hz / p.shape[0])  # the drift is slower
     period = 1.0 / float(freqs[band][spec[band].argmax()])
     w = max(int(round(period * rate_hz)), 1)
-    kernel = np.ones(w) / w
-    centre = np.column_stack([np.convolve(np.pad(ab[:, j], (w // 2, w - 1 - w // 2), mode="edge"), kernel, "valid") for j in range(2)])
-    rel = ab - centre
+    rel = ab - uniform_filter1d(ab, w, axis=0, mode="nearest")
     angle = np.unwrap(np.arctan2(rel[:, 1], rel[:, 0]))
     lap = np.floor(np.abs(angle - angle[0]) / (2 * np.pi)).astype(int)
-    r = np.linalg.norm(rel, axis=1)
-    radii = np.asarray([r[lap == k].mean() for k in range(int(lap.max()))], dtype=np.float64)
-    return radii, period
+    return _lap_means(np.linalg.norm(rel, axis=1), lap), period

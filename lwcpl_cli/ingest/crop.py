@@ -64,24 +64,27 @@ def spikes(points: F64, rate_hz: float, window_s: float = 1.0, k: float = 8.0, f
     return np.asarray(dev > max(k * sigma, floor))
 
 
-def longest_run(mask: BoolA, bridge: int) -> tuple[int, int] | None:
-    """(start, stop) of the longest True run after bridging False gaps up to ``bridge`` samples."""
-    if not mask.any():
-        return None
-    m = np.concatenate([[False], mask, [False]])
-    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+def bridged_runs(mask: BoolA, bridge: int) -> list[tuple[int, int]]:
+    """(start, stop) of every True run of ``mask``, in order, after bridging False gaps of at
+    most ``bridge`` samples."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], mask, [False]]).astype(np.int8)))
     starts, stops = edges[0::2], edges[1::2]
-    gaps = starts[1:] - stops[:-1]
-    groups = np.concatenate([[0], np.cumsum(gaps > bridge)])
-    best, best_len = (0, 0), -1
-    for g in np.unique(groups):  # runs, not samples
-        s, e = int(starts[groups == g][0]), int(stops[groups == g][-1])
-        if e - s > best_len:
-            best, best_len = (s, e), e - s
-    return best
+    if starts.size == 0:
+        return []
+    split = starts[1:] - stops[:-1] > bridge  # a gap too long to bridge ends a run
+    firsts = starts[np.concatenate([[True], split])]
+    lasts = stops[np.concatenate([split, [True]])]
+    return list(zip(firsts.tolist(), lasts.tolist(), strict=True))
 
 
-def _trim_slow(start: int, stop: int, spd: F64, fraction: float) -> tuple[int, int]:
+def longest_run(mask: BoolA, bridge: int) -> tuple[int, int] | None:
+    """(start, stop) of the longest bridged True run (the first of equals); None when all False."""
+    runs = bridged_runs(mask, bridge)
+    return max(runs, key=lambda r: r[1] - r[0]) if runs else None
+
+
+def trim_slow(start: int, stop: int, spd: F64, fraction: float) -> tuple[int, int]:
+    """``start:stop`` without its slow ends: samples slower than ``fraction`` of the median speed."""
     inside = spd[start:stop]
     fast = np.flatnonzero(inside > fraction * np.median(inside))
     if fast.size == 0:
@@ -127,7 +130,7 @@ def crop_by_force(fz: F64, spd: F64, rate_hz: float, *, threshold: float | None 
     mask, thr = force_contact(fz, threshold=threshold, min_force=min_force)
     run = longest_run(mask, int(bridge_s * rate_hz))
     assert run is not None  # force_contact raises when nothing is in contact
-    start, stop = _trim_slow(*run, spd, 0.2)
+    start, stop = trim_slow(*run, spd, 0.2)
     return Crop(start, stop, "force", thr)
 
 
@@ -136,7 +139,7 @@ def crop_by_motion(points: F64, spd: F64, rate_hz: float, *, moving: float = 0.2
     mask, vthr, tol = motion_contact(points, spd, moving=moving, min_plane_tol=min_plane_tol)
     run = longest_run(mask, int(bridge_s * rate_hz))
     assert run is not None
-    start, stop = _trim_slow(*run, spd, 0.2)
+    start, stop = trim_slow(*run, spd, 0.2)
     return Crop(start, stop, "motion", vthr, tol)
 
 
@@ -147,16 +150,8 @@ def contact_crops(
     trimmed, at least ``min_len`` samples after trimming; in time order, ``template``'s method."""
     out = []
     for a, b in bounds:  # segments, not samples
-        m = np.concatenate([[False], mask[a:b], [False]])
-        edges = np.flatnonzero(np.diff(m.astype(np.int8)))
-        runs: list[list[int]] = []
-        for s, e in zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True):
-            if runs and s - runs[-1][1] <= bridge:
-                runs[-1][1] = e
-            else:
-                runs.append([s, e])
-        for s, e in runs:
-            start, stop = _trim_slow(a + s, a + e, spd, 0.2)
+        for s, e in bridged_runs(mask[a:b], bridge):
+            start, stop = trim_slow(a + s, a + e, spd, 0.2)
             if stop - start >= min_len:
                 out.append(Crop(start, stop, template.method, template.threshold, template.plane_tol))
     return out

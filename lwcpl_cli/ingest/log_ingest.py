@@ -31,7 +31,6 @@ Real logs (never invent data):
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -44,7 +43,13 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
 from lwcpl_cli.errors import LwcplError, TopicError, UsageError
 from lwcpl_cli.ingest.circle import fit_circle
-from lwcpl_cli.ingest.crop import Crop, contact_crops, force_contact, motion_contact, speed
+from lwcpl_cli.ingest.crop import (
+    Crop,
+    contact_crops,
+    force_contact,
+    motion_contact,
+    speed,
+)
 from lwcpl_cli.ingest.errors import NoContact, NotCircular, TooSparse
 from lwcpl_cli.ingest.motion import check_moves, motion_figures, moves
 from lwcpl_cli.ingest.report import DemoReport, Failure, IngestReport
@@ -56,6 +61,7 @@ from lwcpl_cli.logs.errors import BadSamples, EmptyLog
 from lwcpl_cli.logs.reader import LogSource, open_log
 from lwcpl_cli.logs.summary import source_warnings
 from lwcpl_cli.logs.topics import JOINT, WRENCH, choose_topic, topic_shapes
+from lwcpl_cli.outputs import sha256_file
 from lwcpl_cli.robots import Robot
 
 F64 = NDArray[np.float64]
@@ -435,7 +441,7 @@ def _demos_from_streams(s: Streams, robot: Robot, opts: IngestOptions, report: D
     s.joints = Resampled(s.joints.index[:0], s.joints.values[:0])  # let the raw grid go: memory is per sample
     report.joint_range, report.rms_u = motion_figures(smp.q, smp.u)
     check_moves(report.joint_range, report.rms_u, "")
-    sha = sha256_log(path)
+    sha = sha256_file(path)
     out = []
     for k, crops in enumerate(_crops(smp, w is not None, opts, report)):
         rep = replace(report, name=f"{report.name}_{k + 1:02d}", warnings=list(report.warnings)) if opts.split else report
@@ -617,14 +623,3 @@ def tool_positions(robot: Robot, q: F64, block: int = 20_000) -> F64:
     from lwcpl_cli.kinematics import tool_states
 
     return np.concatenate([tool_states(robot, q[i : i + block]).position for i in range(0, q.shape[0], block)])
-
-
-def sha256_log(path: Path) -> str:
-    """sha256 of a log file, or of a bag directory's files (sorted by name)."""
-    h = hashlib.sha256()
-    files = sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
-    for f in files:
-        with open(f, "rb") as fh:
-            while block := fh.read(1 << 20):
-                h.update(block)
-    return h.hexdigest()

@@ -14,22 +14,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.ingest.circle import plane_from_points
-from lwcpl_cli.ingest.crop import Crop, _trim_slow
+from lwcpl_cli.ingest.crop import Crop, bridged_runs, trim_slow
 
 F64 = NDArray[np.float64]
 
 
 def contact_runs(mask: NDArray[np.bool_], bridge: int, min_len: int) -> list[tuple[int, int]]:
     """All True runs (after bridging gaps up to ``bridge``) of at least ``min_len`` samples."""
-    m = np.concatenate([[False], mask, [False]])
-    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
-    runs: list[tuple[int, int]] = []
-    for s, e in zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True):
-        if runs and s - runs[-1][1] <= bridge:
-            runs[-1] = (runs[-1][0], e)
-        else:
-            runs.append((s, e))
-    return [r for r in runs if r[1] - r[0] >= min_len]
+    return [(s, e) for s, e in bridged_runs(mask, bridge) if e - s >= min_len]
 
 
 def window_planes(points: F64, window: int) -> tuple[NDArray[np.intp], F64, F64]:
@@ -55,7 +47,7 @@ def split_segments(
     for a, b in contact_runs(contact, int(bridge_s * rate_hz), min_len):
         for s, e in _split_run(points[a:b], window, np.cos(np.deg2rad(max_angle_deg)), max_offset):
             if e - s >= min_len:
-                start, stop = _trim_slow(a + s, a + e, spd, 0.2)
+                start, stop = trim_slow(a + s, a + e, spd, 0.2)
                 crops.append(Crop(start, stop, "segment"))
     return crops
 

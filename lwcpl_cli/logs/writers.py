@@ -27,11 +27,8 @@ numpy.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import shutil
-import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +41,7 @@ from lwcpl_cli.errors import OutputExists, UsageError
 from lwcpl_cli.logs import protobuf as pb
 from lwcpl_cli.logs import ros
 from lwcpl_cli.logs.model import JointLog
+from lwcpl_cli.outputs import atomic_path, check_output
 
 PathLike = str | os.PathLike[str]
 MCAP_COMPRESSION = ("zstd", "lz4", "none")
@@ -75,7 +73,7 @@ def write_log(path: PathLike, log: JointLog, *, format: str = "mcap-ros2", compr
     if not out.parent.is_dir():
         raise UsageError(f"output folder does not exist: {out.parent}")
     writer = FORMATS[format]
-    with _atomic(out) as tmp:
+    with atomic_path(out, force) as tmp:
         writer(tmp, log, compression)
     return out
 
@@ -263,8 +261,6 @@ def write_ros2_mcap(
     names to string dictionaries (MCAP metadata records). The file appears atomically; an
     existing one is replaced only with ``force`` (OutputExists otherwise).
     """
-    from lwcpl_cli.artifacts.hdf5 import atomic_path, check_output
-
     out = check_output(path, force)
     with atomic_path(out, force) as tmp:
         _write_mcap(tmp, streams, "cdr", "ros2", compression, metadata)
@@ -378,22 +374,3 @@ FORMATS: dict[str, Callable[[Path, JointLog, str], None]] = {
     "rosbag2-db3": lambda p, log, c: _write_rosbag2(p, _ros_streams(log, 2), "SQLITE3"),
     "rosbag2-mcap": lambda p, log, c: _write_rosbag2(p, _ros_streams(log, 2), "MCAP"),
 }
-
-
-@contextlib.contextmanager
-def _atomic(out: Path) -> Iterator[Path]:
-    """A path inside a private temp folder beside ``out``, moved onto ``out`` on success.
-
-    A folder rather than a file so that ROS 2 bag directories (whose storage file is named
-    after the directory) get their final names while still hidden.
-    """
-    tmpdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    try:
-        tmp = tmpdir / out.name
-        yield tmp
-        if out.is_dir() and not out.is_symlink():
-            old = tmpdir / ".replaced"
-            os.replace(out, old)  # a directory cannot be renamed onto a non-empty one
-        os.replace(tmp, out)
-    finally:
-        shutil.rmtree(tmpdir, ignore_errors=True)

@@ -7,10 +7,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.hdf5 import check_output
 from lwcpl_cli.geometry import perpendicular_axes
+from lwcpl_cli.outputs import save_figure
 
 
 def plot_run(path: str | os.PathLike[str], result: Any, *, force: bool = False, title: str = "") -> Path:
@@ -20,21 +19,16 @@ def plot_run(path: str | os.PathLike[str], result: Any, *, force: bool = False, 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out = check_output(path, force)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
     _path_panel(axes[0], result)
     _force_panel(axes[1], result)
     _alignment_panel(axes[2], result)
     if title:
         fig.suptitle(title)
-    tmp = out.with_name(f".{out.name}.tmp.png")
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, out)
+        return save_figure(fig, path, force=force, dpi=110)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
-    return out
 
 
 def _path_panel(ax: Any, r: Any) -> None:

@@ -187,7 +187,7 @@ def write_video(
     path: str | os.PathLike[str], result: Any, robot: Any, opts: VideoOptions | None = None, *, force: bool = False
 ) -> Path:
     """Render ``result`` and write it as MP4 (H.264) or GIF at ``path``; returns the path."""
-    from lwcpl_cli.artifacts.hdf5 import atomic_path, check_output
+    from lwcpl_cli.outputs import atomic_path, check_output
 
     opts = opts or VideoOptions()
     check_video(path, opts)

@@ -23,6 +23,7 @@ import numpy as np
 from lwcpl_cli.artifacts.constraints import write_constraints
 from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
 from lwcpl_cli.artifacts.hdf5 import json_safe, provenance
+from lwcpl_cli.outputs import write_text
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
 from lwcpl_cli.workflow.steps import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
@@ -115,7 +116,7 @@ RUN_FILES = ("dataset.h5", "constraints.h5", "policy.h5", "report.md")
 
 def _stage_dir(out: Path) -> Path:
     """A fresh folder inside ``out`` where this run writes; stale ones of killed runs are removed."""
-    from lwcpl_cli.artifacts.hdf5 import _pid_alive
+    from lwcpl_cli.outputs import _pid_alive
 
     for old in out.glob(f"{STAGE_PREFIX}*.tmp"):
         pid = old.name[len(STAGE_PREFIX):-4]
@@ -130,7 +131,7 @@ def _stage_dir(out: Path) -> Path:
 
 def _check_out(out: Path, inputs: Sequence[Path], truth: Path | None, force: bool) -> bool:
     """Refuse an --out that is a file, or that holds a run (without --force); True if it was created."""
-    from lwcpl_cli.artifacts.hdf5 import same_file
+    from lwcpl_cli.outputs import same_file
     from lwcpl_cli.errors import OutputError, OutputExists
 
     if out.exists() and not out.is_dir():
@@ -168,7 +169,7 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
         res.files = {k: out / v.name for k, v in res.files.items()}
         return res
     except OSError as exc:  # the report, its plots or report.json on a full disk
-        from lwcpl_cli.artifacts.hdf5 import _write_error
+        from lwcpl_cli.outputs import _write_error
 
         err = _write_error(out, exc)
         if err is None:
@@ -272,7 +273,7 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         write_report(stage, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
 
     _step("report", hook, _report)
-    (stage / "report.json").write_text(json.dumps(json_safe(res.figures), indent=2, default=_plain, allow_nan=False))
+    write_text(stage / "report.json", json.dumps(json_safe(res.figures), indent=2, default=_plain, allow_nan=False))
     return res
 
 

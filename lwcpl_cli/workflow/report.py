@@ -11,6 +11,7 @@ from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.workflow.steps import reproduce
 from lwcpl_cli.locally_weighted import FAR_WEIGHT
 from lwcpl_cli.geometry import perpendicular_axes as surface_axes
+from lwcpl_cli.outputs import save_figure, write_text
 
 
 def _pyplot() -> Any:
@@ -36,7 +37,7 @@ def plot_spectra(path: Path, cs: Any) -> Path:
     ax.set_title("spectra of H (dotted: cut at w − s)")
     ax.legend(fontsize=6, ncol=3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -81,7 +82,7 @@ def plot_paths(
     for ax in axes[0]:
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path, errors, left
 
@@ -160,6 +161,4 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
             lines += [f"![the {kind} replay (PyBullet, CPU renderer)]({res.files[f'sim_{kind}_gif'].name})", ""]
         elif kind == "flat" and res.figures.get("gif_skipped"):
             lines += [f"No GIF of the replay: {res.figures['gif_skipped']}.", ""]
-    path = out / "report.md"
-    path.write_text("\n".join(lines))
-    return path
+    return write_text(out / "report.md", "\n".join(lines))

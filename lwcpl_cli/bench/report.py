@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from lwcpl_cli.bench.runner import METRICS, BenchmarkResult
+from lwcpl_cli.outputs import save_figure, write_text
 
 
 PARTS_LABEL = {"both": "task + null space", "task": "task space", "null": "null space only"}
@@ -69,11 +70,11 @@ def markdown(result: BenchmarkResult, command: str) -> str:
     return "\n\n".join(parts) + "\n"
 
 
-def write_json(result: BenchmarkResult, path: Path) -> None:
-    path.write_text(json.dumps(result.to_json(), indent=2) + "\n")
+def write_json(result: BenchmarkResult, path: Path, *, force: bool = False) -> None:
+    write_text(path, json.dumps(result.to_json(), indent=2) + "\n", force=force)
 
 
-def plot_noise(rows: list[dict[str, Any]], path: Path) -> None:
+def plot_noise(rows: list[dict[str, Any]], path: Path, *, force: bool = False) -> None:
     """Fig. 3: nUPE, nCPE, nCCE (mean ± std) against the noise level."""
     import matplotlib
 
@@ -100,5 +101,5 @@ def plot_noise(rows: list[dict[str, Any]], path: Path) -> None:
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path, force=force)
     plt.close(fig)

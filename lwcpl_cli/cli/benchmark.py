@@ -12,6 +12,7 @@ from rich.table import Table
 
 from lwcpl_cli.cli import common
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.outputs import check_output, write_text
 
 
 @common.command
@@ -62,10 +63,10 @@ def benchmark(
                                progress=lambda p, n: bar.advance(tasks[p], n))
     command = " ".join(["lwcpl", *sys.argv[1:]])
     if files:
-        files["md"].write_text(report.markdown(result, command))
-        report.write_json(result, files["json"])
+        write_text(files["md"], report.markdown(result, command), force=force)
+        report.write_json(result, files["json"], force=force)
         if result.noise:
-            report.plot_noise(result.noise, files["png"])
+            report.plot_noise(result.noise, files["png"], force=force)
         common.info(f"wrote {', '.join(str(f) for k, f in files.items() if k != 'png' or result.noise)}")
     if json_out:
         common.print_json(result.to_json() | {"raw": None})
@@ -76,8 +77,6 @@ def benchmark(
 def _outputs(out: Path | None, force: bool) -> dict[str, Path]:
     if out is None:
         return {}
-    from lwcpl_cli.artifacts.hdf5 import check_output
-
     out.mkdir(parents=True, exist_ok=True)
     files = {"md": out / "benchmark.md", "json": out / "benchmark.json", "png": out / "fig3.png"}
     for f in files.values():

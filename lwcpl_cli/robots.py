@@ -27,6 +27,11 @@ from lwcpl_cli.outputs import sha256_file
 DEFAULT_TOOL_OFFSET = (0.0, 0.0, 0.10)  # named robots
 URDF_TOOL_OFFSET = (0.0, 0.0, 0.0)  # --urdf: the tip frame is the tool point
 TOOL_FRAME = "lwcpl_tool"
+#: the keys of :meth:`Robot.describe`, stored as root attributes of every artifact
+#: (``urdf`` is optional on read: truth and simulation files written before lwcpl 0.1.0 stored no ``urdf``)
+ROBOT_KEYS = ("robot", "urdf", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
+#: those that say which robot it is (``urdf`` only says where it was found; the tool offset is checked on its own)
+IDENTITY_KEYS = ("robot", "urdf_sha256", "tip_frame", "joint_names")
 
 
 def _pybullet_data() -> Path:
@@ -105,15 +110,10 @@ class Robot:
         return self.model.createData()  # type: ignore[attr-defined]
 
     def describe(self) -> dict[str, object]:
-        """What artifacts record about the robot."""
-        return {
-            "robot": self.name,
-            "urdf": self.urdf_ref or str(self.urdf),
-            "urdf_sha256": self.urdf_sha256,
-            "tip_frame": self.tip_frame,
-            "tool_offset": [float(v) for v in self.tool_offset],
-            "joint_names": list(self.joint_names),
-        }
+        """What artifacts record about the robot: the :data:`ROBOT_KEYS`."""
+        values = (self.name, self.urdf_ref or str(self.urdf), self.urdf_sha256, self.tip_frame,
+                  [float(v) for v in self.tool_offset], list(self.joint_names))
+        return dict(zip(ROBOT_KEYS, values, strict=True))
 
 
 def load_robot(

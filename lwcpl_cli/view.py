@@ -57,7 +57,8 @@ class DemoView:
 
 def read_demo(path: str | os.PathLike[str], demo: str | None = None) -> DemoView:
     """Read demonstration ``demo`` (default: the first) of a dataset or constraints artifact."""
-    from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, read_circle
+    from lwcpl_cli.artifacts.dataset import read_circle
+    from lwcpl_cli.robots import ROBOT_KEYS
 
     kind = artifact_kind(path)
     if kind not in KINDS:
@@ -71,7 +72,7 @@ def read_demo(path: str | os.PathLike[str], demo: str | None = None) -> DemoView
         if name not in f["demos"]:
             raise UsageError(f"no demonstration {name!r} in {path}; it has {', '.join(names)}", path=str(path))
         g = f["demos"][name]
-        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS if k in f.attrs}
+        robot = {k: get_attr(f, k) for k in ROBOT_KEYS if k in f.attrs}
         source, normal, offset = _estimated_normal(g, path, name) if KINDS[kind] == "constraints" else ("", None, None)
         view = DemoView(
             name=name, kind=KINDS[kind], t=np.asarray(g["t"][()], float), q=np.asarray(g["q"][()], float),

@@ -271,6 +271,8 @@ def test_simulation_artifact_round_trip(tmp_path: Path) -> None:
         assert np.array_equal(back.run[key], value), key
     assert back.surface == rec.surface and back.metrics == pytest.approx(rec.metrics)
     assert back.controller["inverse"] == "right" and back.first_contact == rec.first_contact
+    want = ROBOT.describe()  # every key of the robot description, the URDF path too
+    assert {k: np.asarray(v).tolist() for k, v in back.robot.items()} == want and want["urdf"]
     with pytest.raises(OutputExists, match="pass --force"):
         write_simulation(tmp_path / "s.h5", rec)
 

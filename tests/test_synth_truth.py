@@ -116,8 +116,21 @@ def test_truth_round_trip(tmp_path, robot, truth):
             np.testing.assert_allclose(getattr(r, key), getattr(d, key), atol=1e-13, err_msg=key)
         np.testing.assert_allclose(r.surface_normal, d.surface_normal)
         assert r.circle_radius == d.circle_radius
+    want = robot.describe()  # every key of the robot description, the URDF path too
+    assert {k: np.asarray(v).tolist() for k, v in back.robot.items()} == want and want["urdf"]
     with pytest.raises(OutputExists, match="--force"):
         write_truth(path, truth)
+
+
+def test_a_truth_file_without_the_urdf_path_still_reads(tmp_path, robot, truth):
+    import h5py
+
+    path = tmp_path / "truth.h5"
+    write_truth(path, truth, provenance=provenance(seed=5))
+    with h5py.File(path, "r+") as f:  # as lwcpl wrote truth files before it stored the URDF path
+        del f.attrs["urdf"]
+    back = read_truth(path)
+    assert "urdf" not in back.robot and back.robot["urdf_sha256"] == robot.urdf_sha256
 
 
 def test_truth_interpolates_in_time(truth):

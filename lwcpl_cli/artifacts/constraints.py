@@ -9,7 +9,8 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, Circle, read_circle, write_circle
+from lwcpl_cli.artifacts.dataset import Circle, read_circle, write_circle
+from lwcpl_cli.robots import ROBOT_KEYS
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, json_safe, open_artifact, set_attr, write_artifact
 from lwcpl_cli.constraints import ConstraintEstimate, RankDiagnosis
 from lwcpl_cli.surface_model import SurfaceEstimate, SurfaceFit
@@ -45,7 +46,7 @@ class ConstraintSet:
 
 
 def write_constraints(path: PathLike, cs: ConstraintSet, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
-    attrs = {**(provenance or {}), **{k: cs.robot[k] for k in ROBOT_ATTRS if k in cs.robot}}
+    attrs = {**(provenance or {}), **{k: cs.robot[k] for k in ROBOT_KEYS if k in cs.robot}}
     attrs.update(phi_a="tool", phi_b=cs.phi_b, svd_method=cs.svd_method, model=cs.model)
 
     def fill(f: h5py.File) -> None:
@@ -96,7 +97,7 @@ def _write_model(g: h5py.Group, e: ConstraintEstimate) -> None:
 
 def read_constraints(path: PathLike) -> ConstraintSet:
     with open_artifact(path, KIND) as f:
-        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS if k in f.attrs}
+        robot = {k: get_attr(f, k) for k in ROBOT_KEYS if k in f.attrs}
         demos = [_read_demo(name, g) for name, g in f["demos"].items()]
         return ConstraintSet(
             demos=demos,

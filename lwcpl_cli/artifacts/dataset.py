@@ -11,9 +11,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.robots import ROBOT_KEYS
 
 KIND = "dataset"
-ROBOT_ATTRS = ("robot", "urdf", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
 
 
 @dataclass
@@ -73,7 +73,7 @@ class Dataset:
 
 
 def write_dataset(path: PathLike, ds: Dataset, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
-    attrs = {**(provenance or {}), **{k: ds.robot[k] for k in ROBOT_ATTRS if k in ds.robot}}
+    attrs = {**(provenance or {}), **{k: ds.robot[k] for k in ROBOT_KEYS if k in ds.robot}}
 
     def fill(f: h5py.File) -> None:
         demos = f.create_group("demos", track_order=True)
@@ -125,8 +125,8 @@ def read_circle(g: h5py.Group) -> Circle | None:
 
 def read_dataset(path: PathLike) -> Dataset:
     with open_artifact(path, KIND) as f:
-        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS if k in f.attrs}
-        attrs = {k: get_attr(f, k) for k in f.attrs if k not in ROBOT_ATTRS}
+        robot = {k: get_attr(f, k) for k in ROBOT_KEYS if k in f.attrs}
+        attrs = {k: get_attr(f, k) for k in f.attrs if k not in ROBOT_KEYS}
         demos = [_read_demo(name, g) for name, g in f["demos"].items()]
     return Dataset(demos=demos, robot=robot, attrs=attrs)
 

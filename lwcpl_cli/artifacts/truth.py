@@ -24,10 +24,9 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
 from lwcpl_cli.artifacts.hdf5 import provenance as make_provenance
 from lwcpl_cli.errors import ArtifactError
-from lwcpl_cli.robots import Robot
+from lwcpl_cli.robots import ROBOT_KEYS, Robot
 
 KIND = "truth"
-ROBOT_ATTRS = ("robot", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
 PER_SAMPLE = ("q", "u", "pi", "ns", "ts", "N", "A", "b")
 STORED = ("q", "pi", "b")
 
@@ -108,7 +107,7 @@ def _interp(t0: NDArray[np.float64], values: NDArray[np.float64], t: NDArray[np.
 
 def write_truth(path: PathLike, truth: Truth, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
     """Write ``truth`` atomically to ``path`` (refuses to overwrite without ``force``)."""
-    attrs = {**(provenance or make_provenance()), **{k: truth.robot[k] for k in ROBOT_ATTRS}}
+    attrs = {**(provenance or make_provenance()), **{k: truth.robot[k] for k in ROBOT_KEYS if k in truth.robot}}
     attrs["mode"] = truth.mode
     attrs["policy"] = dict(truth.policy)
 
@@ -144,8 +143,8 @@ def read_truth(path: PathLike) -> Truth:
     from lwcpl_cli.robots import robot_from_description
 
     with open_artifact(path, KIND) as f:
-        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS}
-        skip = {*ROBOT_ATTRS, "mode", "policy"}
+        robot = {k: get_attr(f, k) for k in ROBOT_KEYS if k in f.attrs}
+        skip = {*ROBOT_KEYS, "mode", "policy"}
         attrs = {k: get_attr(f, k) for k in f.attrs if k not in skip}
         model = robot_from_description(robot, where=str(path))
         demos = {name: _read_demo(g, model) for name, g in f["demos"].items()}

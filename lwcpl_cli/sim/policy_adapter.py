@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from lwcpl_cli.errors import ArtifactError
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.regressors import PolicyFeatures, wiping_psi
-from lwcpl_cli.robots import Robot
+from lwcpl_cli.robots import IDENTITY_KEYS, Robot
 
 Array = NDArray[np.float64]
 
@@ -97,16 +97,13 @@ def policy_defaults(policy: Any) -> PolicyDefaults:
     return PolicyDefaults(centre, radius, q_seed)
 
 
-_ROBOT_KEYS = ("robot", "urdf_sha256", "tip_frame", "joint_names")
-
-
 def check_policy_robot(policy: Any, robot: Robot, where: str = "the policy") -> None:
     """Refuse a policy whose robot, URDF, tip frame, tool offset or joints differ from ``robot``."""
     got = getattr(policy, "robot_", None)
     if not isinstance(got, dict):
         raise ArtifactError(f"{where} records no robot; re-fit it with this lwcpl")
     want = robot.describe()
-    for key in _ROBOT_KEYS:
+    for key in IDENTITY_KEYS:
         if key in got and list_or(got[key]) != list_or(want[key]):
             raise ArtifactError(
                 f"{where} was learned for {key} {got[key]!r}, but the simulator has {want[key]!r}; "

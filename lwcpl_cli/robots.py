@@ -22,11 +22,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.logs.model import TOOL_FRAME
 from lwcpl_cli.outputs import sha256_file
 
 DEFAULT_TOOL_OFFSET = (0.0, 0.0, 0.10)  # named robots
 URDF_TOOL_OFFSET = (0.0, 0.0, 0.0)  # --urdf: the tip frame is the tool point
-TOOL_FRAME = "lwcpl_tool"
 #: the keys of :meth:`Robot.describe`, stored as root attributes of every artifact
 #: (``urdf`` is optional on read: truth and simulation files written before lwcpl 0.1.0 stored no ``urdf``)
 ROBOT_KEYS = ("robot", "urdf", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")

@@ -12,7 +12,7 @@ import os
 import numpy as np
 
 from lwcpl_cli.logs.decoders import field, stamp_ns, wrench_part, wrench_values
-from lwcpl_cli.logs.model import JointLog
+from lwcpl_cli.logs.model import TOOL_FRAME, JointLog
 from lwcpl_cli.logs.reader import open_log
 from lwcpl_cli.logs.topics import JOINT, WRENCH, choose_topic, topic_shapes
 
@@ -25,7 +25,7 @@ def read_joint_log(path: str | os.PathLike[str], joint_topic: str | None = None,
         wt = choose_topic(source, shapes, WRENCH, wrench_topic, "--wrench-topic")
         names: list[str] = []
         t, h, rows, vrows, wt_ns, wrows = [], [], [], [], [], []
-        frame = "lwcpl_tool"
+        frame = TOOL_FRAME
         for m in source.iter_messages([x for x in (jt, wt) if x]):
             if m.topic == jt:
                 msg_names = list(field(m.msg, "name"))

@@ -8,6 +8,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+#: the tool frame lwcpl adds to a robot model, and the frame of the wrenches in its logs
+TOOL_FRAME = "lwcpl_tool"
+
 
 @dataclass
 class JointLog:
@@ -31,7 +34,7 @@ class JointLog:
     header_ns: NDArray[np.int64] | None = None
     wrench_t_ns: NDArray[np.int64] | None = None
     wrench: NDArray[np.float64] | None = None
-    wrench_frame: str = "lwcpl_tool"
+    wrench_frame: str = TOOL_FRAME
     joint_topic: str = "/joint_states"
     wrench_topic: str = "/ft_sensor/wrench"
 

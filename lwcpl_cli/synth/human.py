@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.truth import DemoTruth, Truth
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.logs.model import JointLog
-from lwcpl_cli.robots import Robot
+from lwcpl_cli.robots import TOOL_FRAME, Robot
 from lwcpl_cli.synth.contact import SpongeModel, contact_wrench
 from lwcpl_cli.synth.ground_truth_policy import PolicyParams
 from lwcpl_cli.geometry import normal_from_roll_pitch
@@ -296,7 +296,7 @@ def _demo(
         velocity=quantise(velocity, cfg.velocity_resolution),
         wrench_t_ns=t_ns.copy(),
         wrench=quantise(wrench + scale * rng.standard_normal(wrench.shape), step),
-        wrench_frame="lwcpl_tool",
+        wrench_frame=TOOL_FRAME,
     )
     truth = DemoTruth(
         t=t, q=q, u=u, pi=row["pi"], ns=row["ns"], ts=row["ts"], N=row["N"], A=row["A"], b=row["b"],

@@ -31,6 +31,7 @@ from typing import Any, BinaryIO
 
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Channel, ChunkIndex, Schema
 from mcap.summary import Summary
@@ -39,10 +40,17 @@ from lwcpl_cli.logs.decoders import DecoderTable, DecodeTally
 from lwcpl_cli.logs.model import ChannelInfo, DataLoss, Damage, RawMessage
 
 MAGIC = b"\x89MCAP0\r\n"
-_SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX, _DATA_END, _FOOTER = 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F, 0x02
+# plain ints: compared per record in the scan loops, where an enum member's lookup costs
+_SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX, _DATA_END, _FOOTER = (
+    int(op) for op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.CHUNK, Opcode.MESSAGE_INDEX, Opcode.DATA_END, Opcode.FOOTER)
+)
 _HEAD = struct.Struct("<BQ")  # opcode, record length
 _MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, uncompressed crc, compression length
+# a Chunk record's fields up to its compression string: message_start_time, message_end_time,
+# uncompressed_size, uncompressed_crc, and the compression string's length (then the string,
+# then records as a u64 length and the bytes)
+_CHUNK_HEAD = struct.Struct("<QQQII")
+_CHUNK_TIMES = struct.Struct("<QQ")  # message_start_time, message_end_time: the first 16 bytes
 _FOOTER_LEN = 9 + 8 + 8 + 4
 _MAX_NS = 1 << 63  # a log time at or beyond this (year 2262) is damage in a chunk without CRC
 _PARSE_ERRORS = (McapError, struct.error, EOFError, ValueError, UnicodeDecodeError, IndexError, OverflowError)
@@ -291,13 +299,12 @@ class McapSource:
     def _chunk_data(self, body: memoryview) -> bytes:
         """Decompress a chunk record's body and check its CRC; raise _Damaged."""
         try:
-            start, end, size, crc, clen = _CHUNK_HEAD.unpack_from(body)
-            compression = bytes(body[32 : 32 + clen]).decode()
-            (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
+            start, end, size, crc, compression, records_at = _chunk_header(body)
+            (rlen,) = struct.unpack_from("<Q", body, records_at)
         except _PARSE_ERRORS as exc:
             raise _Damaged("its header is malformed") from exc
         self._seen_time(start)
-        comp = body[40 + clen : 40 + clen + rlen]
+        comp = body[records_at + 8 : records_at + 8 + rlen]
         if len(comp) < rlen:
             raise _Damaged("its records run past its end")
         data = _decompress(compression, comp, size)
@@ -439,9 +446,8 @@ class McapSource:
         """Messages of the incomplete chunk at ``offset`` (``body``: what follows its header)."""
         salvaged = 0
         try:
-            clen = struct.unpack_from("<I", body, 28)[0]
-            compression = bytes(body[32 : 32 + clen]).decode()
-            data = _decompress_partial(compression, body[32 + clen + 8 :])
+            *_, compression, records_at = _chunk_header(body)
+            data = _decompress_partial(compression, body[records_at + 8 :])
         except (struct.error, UnicodeDecodeError, ValueError, RuntimeError):
             data = b""
         try:
@@ -452,9 +458,20 @@ class McapSource:
             self._cut = self._cut or (offset, "truncated", salvaged)
 
 
+def _chunk_header(body: bytes | memoryview) -> tuple[int, int, int, int, str, int]:
+    """(message_start_time, message_end_time, uncompressed_size, uncompressed_crc, compression,
+    offset of the records' u64 length) of a Chunk record's ``body``; struct.error or
+    UnicodeDecodeError when it is too short or garbled."""
+    start, end, size, crc, clen = _CHUNK_HEAD.unpack_from(body)
+    at = _CHUNK_HEAD.size + clen
+    if at > len(body):
+        raise struct.error("chunk header cut inside its compression string")
+    return start, end, size, crc, bytes(body[_CHUNK_HEAD.size : at]).decode(), at
+
+
 def _chunk_span(body: bytes) -> tuple[int | None, int | None]:
     try:
-        start, end = struct.unpack_from("<QQ", body)
+        start, end = _CHUNK_TIMES.unpack_from(body)
     except struct.error:
         return None, None
     return start, end

@@ -139,6 +139,8 @@ def test_truth_interpolates_in_time(truth):
     at = d.at(np.array([d.t[3], mid]))
     np.testing.assert_allclose(at["pi"][0], d.pi[3])
     np.testing.assert_allclose(at["pi"][1], 0.5 * (d.pi[3] + d.pi[4]))
+    ends = d.at(np.array([d.t[0] - 1.0, d.t[-1] + 1.0]))  # held beyond the ends, not extrapolated
+    np.testing.assert_array_equal(ends["N"], d.N[[0, -1]])
 
 
 def test_read_truth_refuses_other_artifacts(tmp_path):

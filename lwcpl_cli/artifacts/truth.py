@@ -20,6 +20,7 @@ from typing import Any
 import h5py
 import numpy as np
 from numpy.typing import NDArray
+from scipy.interpolate import make_interp_spline
 
 from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
 from lwcpl_cli.artifacts.hdf5 import provenance as make_provenance
@@ -100,9 +101,8 @@ class Truth:
 
 
 def _interp(t0: NDArray[np.float64], values: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
-    flat = values.reshape(values.shape[0], -1)
-    out = np.stack([np.interp(t, t0, flat[:, j]) for j in range(flat.shape[1])], axis=1)
-    return out.reshape((t.shape[0], *values.shape[1:]))
+    """``values`` (K, ...) at times ``t`` (M,), linear between the times ``t0`` (K,), held beyond its ends."""
+    return np.asarray(make_interp_spline(t0, values, k=1, axis=0)(np.clip(t, t0[0], t0[-1])))
 
 
 def write_truth(path: PathLike, truth: Truth, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:

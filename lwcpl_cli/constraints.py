@@ -334,12 +334,11 @@ def split_half_stability(h_rows: Array, phi_a: Array, s: int, method: str = "svd
         return None
     half = (np.arange(k) * blocks // k) % 2 == 0
     probe = np.linspace(0, k - 1, min(probes, k)).astype(int)
-    w_a = phi_a.shape[1]
     projectors = []
     for rows in (half, ~half):
         ut = left_singular_vectors(h_rows[rows], method)[1]
         W = np.linalg.qr(ut[ut.shape[0] - s :].T)[0].T
-        projectors.append(null_space_projectors(np.einsum("sa,kan->ksn", W[:, :w_a], phi_a[probe])))
+        projectors.append(null_space_projectors(task_matrix(W, phi_a[probe])))
     return float(np.abs(projectors[0] - projectors[1]).max())
 
 
@@ -433,14 +432,24 @@ def task_inliers(h_rows: Array, W: Array, max_fraction: float) -> Array:
     return keep
 
 
+def task_matrix(W: Array, phi_a: Array) -> Array:
+    """Ã(x) = W̃_A Φ_A(x), shape (K, s, n): W̃ (s, w) its constraint rows, whose first
+    w_A = Φ_A.shape[1] columns are W̃_A; Φ_A (K, w_A, n)."""
+    return np.einsum("sa,kan->ksn", W[:, : phi_a.shape[1]], phi_a)
+
+
+def task_vector(W: Array, phi_b: Array) -> Array:
+    """b̃(x) = W̃_b Φ_b(x), shape (K, s): W̃_b the last w_b = Φ_b.shape[1] columns of W̃; Φ_b (K, w_b)."""
+    return phi_b @ W[:, W.shape[1] - phi_b.shape[1] :].T
+
+
 def split_with(W: Array, phi_a: Array, phi_b: Array, u: Array, diag: RankDiagnosis) -> ConstraintEstimate:
     """Ã, b̃, Ñ and the split of u for given constraint rows W̃ (eqs. 5-7, 14-16)."""
     w_a = phi_a.shape[1]
     # any invertible mixing of W̃ spans the same rows; orthonormal rows keep ÃÃᵀ well conditioned
     q_w, _ = np.linalg.qr(W.T)
     W = q_w.T
-    a = np.einsum("sa,kan->ksn", W[:, :w_a], phi_a)
-    b = phi_b @ W[:, w_a:].T
+    a, b = task_matrix(W, phi_a), task_vector(W, phi_b)
     n_proj = null_space_projectors(a)
     ns_u = np.einsum("kij,kj->ki", n_proj, u)
     return ConstraintEstimate(W=W, w_a=w_a, diagnosis=diag, A=a, b=b, N=n_proj, ns_u=ns_u, ts_u=u - ns_u)

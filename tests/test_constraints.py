@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from lwcpl_cli.constraints import estimate_constraint, null_space_projectors, split_with
+from lwcpl_cli.constraints import estimate_constraint, null_space_projectors, split_with, task_matrix, task_vector
 from lwcpl_cli.errors import EstimationError, UsageError
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.regressors import constraint_regressors
@@ -193,3 +193,21 @@ def test_too_few_samples_to_split_skip_the_halves_check(robot, demo):
     est = estimate_constraint(robot, demo.q[:k], demo.u[:k], trim=0.0)
     assert est.diagnosis.stability is None and est.diagnosis.w_a_min == pytest.approx(0.196, abs=0.05)
     assert not est.diagnosis.undetermined and np.abs(est.N - demo.N[:k]).max() < 1e-6
+
+
+def test_task_from_the_rows_of_a_known_plane_is_its_task(robot):
+    """W̃ of the plane n·t = n·p (and tool z along n): W̃_A = diag(nᵀ, nᵀ, nᵀ), W̃_b = −[e's rows];
+    Ã, b̃ must be synth's independent A = ∂e/∂q and −e."""
+    from lwcpl_cli.synth.surface import task_error, task_jacobian
+
+    n = np.array([0.2, -0.3, 0.9]) / np.linalg.norm([0.2, -0.3, 0.9])
+    p = np.array([0.5, 0.1, 0.3])
+    q = np.random.default_rng(7).uniform(-1, 1, (6, 7))
+    st = tool_states(robot, q)
+    phi_a, phi_b = constraint_regressors(st, q)
+    w_a = np.kron(np.eye(3), n[None])  # (3, 9)
+    w_b = np.zeros((3, 10))
+    w_b[0, :3], w_b[0, 9], w_b[1, 3:6], w_b[2, 6:9] = -n, n @ p, -n, -n
+    W = np.hstack([w_a, w_b])
+    np.testing.assert_allclose(task_matrix(W, phi_a), task_jacobian(st, n), atol=1e-12)
+    np.testing.assert_allclose(task_vector(W, phi_b), -task_error(st, n, p), atol=1e-12)

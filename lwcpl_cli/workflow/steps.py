@@ -302,7 +302,7 @@ def reproduce(
     the closed loop the demonstration's own (estimated) task would give. Joint speeds are
     clipped to ``max_speed`` rad/s, as a robot's would be.
     """
-    from lwcpl_cli.constraints import null_space_projectors
+    from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
     from lwcpl_cli.kinematics import tool_states
     from lwcpl_cli.regressors import constraint_regressors
 
@@ -312,9 +312,7 @@ def reproduce(
         path[i] = q[0]
         st = tool_states(robot, q)
         phi_a, phi_bv = constraint_regressors(st, q, phi_b)
-        w_a = phi_a.shape[1]
-        a = np.einsum("sa,kan->ksn", W[:, :w_a], phi_a)
-        b = phi_bv @ W[:, w_a:].T
+        a, b = task_matrix(W, phi_a), task_vector(W, phi_bv)
         task = np.linalg.lstsq(a[0], b[0], rcond=1e-8)[0]
         pi = policy.predict(q, centre=centre, radius=radius, states=st)
         u = task + null_space_projectors(a)[0] @ pi[0]

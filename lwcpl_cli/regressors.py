@@ -14,7 +14,7 @@ Notation: K samples, n joints, x = q. Tool frame from :mod:`lwcpl_cli.kinematics
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cache
 
@@ -105,6 +105,14 @@ class PolicyFeatures:
     states: ToolStates
     centre: Array  # (K, 3)
     radius: Array  # (K,)
+
+
+def per_sample_circles(centres: Sequence[Array], radii: Sequence[float], lengths: Sequence[int]) -> tuple[Array, Array]:
+    """The circle context of demonstrations stacked one after another: demonstration i's
+    centre (3,) and radius repeated over its ``lengths[i]`` samples, shapes (K, 3) and (K,)."""
+    counts = np.asarray(lengths, dtype=int)
+    centre = np.repeat(np.asarray(centres, dtype=float).reshape(-1, 3), counts, axis=0)
+    return centre, np.repeat(np.asarray(radii, dtype=float), counts)
 
 
 def linear_psi(f: PolicyFeatures) -> Array:

@@ -5,6 +5,7 @@ import pytest
 from lwcpl_cli.constraints import estimate_constraint
 from lwcpl_cli.errors import NotFittedError, UsageError
 from lwcpl_cli.metrics import truth_metrics
+from lwcpl_cli.regressors import per_sample_circles
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, ReceptiveFields, fit_receptive_fields, solve_local_models
 
 
@@ -16,8 +17,8 @@ def _stack(robot, demos):
         ns=cat([e.ns_u for e in ests]),
         N=cat([e.N for e in ests]),
         u=cat([d.u for d in demos]),
-        centre=cat([np.tile(d.centre, (len(d.q), 1)) for d in demos]),
-        radius=cat([np.full(len(d.q), d.radius) for d in demos]),
+        **dict(zip(("centre", "radius"), per_sample_circles([d.centre for d in demos], [d.radius for d in demos],
+                                                             [len(d.q) for d in demos]), strict=True)),
     )
 
 

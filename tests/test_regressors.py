@@ -5,6 +5,7 @@ from lwcpl_cli.regressors import (
     PolicyFeatures,
     circle_in_tool_plane,
     damped_pinv,
+    per_sample_circles,
     kappa_psi,
     linear_psi,
     tilt_holding_jacobian,
@@ -65,3 +66,9 @@ def test_damped_pinv_one_matrix_and_a_batch_match_the_svd_form():
         np.testing.assert_allclose(damped_pinv(a[i], 0.3), _svd_damped_pinv(a[i], 0.3), atol=1e-12)
         np.testing.assert_array_equal(damped_pinv(a[i], 0.3), batch[i])
     np.testing.assert_allclose(damped_pinv(a[0]), np.linalg.pinv(a[0]), atol=1e-9)  # λ → 0: Moore-Penrose
+
+
+def test_per_sample_circles_repeat_each_demonstration_s_circle():
+    centre, radius = per_sample_circles([np.array([1.0, 2, 3]), np.array([4.0, 5, 6])], [0.1, 0.2], [2, 3])
+    np.testing.assert_array_equal(centre, [[1, 2, 3], [1, 2, 3], [4, 5, 6], [4, 5, 6], [4, 5, 6]])
+    np.testing.assert_array_equal(radius, [0.1, 0.1, 0.2, 0.2, 0.2])

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.dataset import Dataset
 from lwcpl_cli.artifacts.truth import Truth
+from lwcpl_cli.regressors import per_sample_circles
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 
@@ -106,15 +107,14 @@ def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = 
             ests[name] = estimate(robot, d.q, d.u, model=estimator, circle_normal=d.circle.normal if d.circle else None,
                                   name=name)
     kept = [n for n in names if not (estimator != "closed-form" and ests[n].diagnosis.undetermined)] or list(names)
-    parts: dict[str, list[Array]] = {k: [] for k in ("q", "u", "ns", "N", "centre", "radius")}
-    for name in kept:
-        d, est = ds.demo(name), ests[name]
-        k = d.q.shape[0]
-        assert d.circle is not None
-        for key, value in (("q", d.q), ("u", d.u), ("ns", est.ns_u), ("N", est.N),
-                           ("centre", np.tile(d.circle.centre, (k, 1))), ("radius", np.full(k, d.circle.radius))):
-            parts[key].append(value)
-    return Training(**{k: np.concatenate(v) for k, v in parts.items()}, names=tuple(kept),
+    demos, kept_ests = [ds.demo(n) for n in kept], [ests[n] for n in kept]
+    circles = [d.circle for d in demos if d.circle is not None]
+    if len(circles) < len(demos):
+        raise RuntimeError("a benchmark demonstration has no circle")  # the synthetic protocol always gives one
+    centre, radius = per_sample_circles([c.centre for c in circles], [c.radius for c in circles], [len(d.q) for d in demos])
+    cat = np.concatenate
+    return Training(q=cat([d.q for d in demos]), u=cat([d.u for d in demos]), ns=cat([e.ns_u for e in kept_ests]),
+                    N=cat([e.N for e in kept_ests]), centre=centre, radius=radius, names=tuple(kept),
                     all_n={n: e.N for n, e in ests.items()})
 
 

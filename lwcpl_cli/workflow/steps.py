@@ -21,7 +21,7 @@ from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
-from lwcpl_cli.regressors import CIRCLE_FREE
+from lwcpl_cli.regressors import CIRCLE_FREE, per_sample_circles
 from lwcpl_cli.robots import Robot, robot_from_description
 
 Array = NDArray[np.float64]
@@ -119,9 +119,8 @@ def _circle_arrays(demos: Sequence[DemoConstraint], regressors: str = "wiping-ti
             f"demonstrations {', '.join(missing)} have no fitted circle (ingested with --no-circle?), which the {regressors} "
             "regressors need (circle centre and radius): fit with --regressors linear, or ingest circular wipes without --no-circle"
         )
-    centre = np.concatenate([np.tile(d.circle.centre, (len(d.q), 1)) for d in demos])  # type: ignore[union-attr]
-    radius = np.concatenate([np.full(len(d.q), d.circle.radius) for d in demos])  # type: ignore[union-attr]
-    return centre, radius
+    return per_sample_circles([d.circle.centre for d in demos], [d.circle.radius for d in demos],  # type: ignore[union-attr]
+                              [len(d.q) for d in demos])
 
 
 def _inliers(d: DemoConstraint) -> Array:

@@ -12,7 +12,7 @@ from rich.table import Table
 from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
 from lwcpl_cli.errors import GateFailed, UsageError
-from lwcpl_cli.sim.metrics import ISSUE_GATES, failed_gates
+from lwcpl_cli.sim.metrics import ISSUE_GATES, failed_gates, figure_rows
 
 def parse_vector(text: str | None, option: str) -> tuple[float, float, float] | None:
     """``"x,y,z"`` as three floats; a UsageError naming ``option`` otherwise."""
@@ -124,10 +124,6 @@ def _run(policy: Path, opts: Any) -> Any:
     return res
 
 
-def _share(fraction: float | None) -> str:
-    return "– (the policy has no receptive fields)" if fraction is None else f"{100 * fraction:.1f} % of the steps"
-
-
 def _report(result: Any, written: list[Path], json_out: bool) -> None:
     m = result.metrics.as_dict()
     if json_out:
@@ -139,17 +135,7 @@ def _report(result: Any, written: list[Path], json_out: bool) -> None:
     table = Table(title=f"closed loop on a {result.surface.kind} surface", show_header=True)
     table.add_column("figure")
     table.add_column("value", justify="right")
-    rows = [
-        ("first contact", f"{m['first_contact_s']:.3f} s"),
-        ("in contact after first contact", f"{100 * m['contact_fraction']:.2f} %"),
-        ("alignment error mean / max", f"{m['alignment_mean_deg']:.3f}° / {m['alignment_max_deg']:.3f}°"),
-        ("normal force", f"{m['force_mean']:.3f} ± {m['force_std']:.3f} N (target {m['force_target']:g}, {m['force_error_pct']:+.2f} %)"),
-        ("circle radius fitted / asked", f"{100 * m['circle_radius']:.2f} / {100 * m['circle_radius_asked']:.2f} cm ({m['circle_radius_error_pct']:+.1f} %)"),
-        ("circle centre offset", f"{1000 * m['circle_centre_offset']:.1f} mm"),
-        ("inside the policy's receptive fields", _share(m['in_fields_fraction'])),
-        ("real-time factor", f"{m['real_time_factor']:.1f}× ({m['steps']} steps in {m['wall_seconds']:.2f} s)"),
-    ]
-    for name, value in rows:
+    for name, value in figure_rows(m):
         table.add_row(name, value)
     common.stdout.print(table)
     for p in written:

@@ -94,6 +94,21 @@ GATES: dict[str, tuple[str, str]] = {
 ISSUE_GATES = {"min_contact": 0.995, "max_alignment": 1.0, "max_force_error": 5.0, "max_radius_error": 10.0}
 
 
+def figure_rows(m: dict[str, Any]) -> list[tuple[str, str]]:
+    """(figure, value) rows of a run's :meth:`Metrics.as_dict`, as ``simulate`` prints them and the report shows them."""
+    fields = "– (the policy has no receptive fields)" if m["in_fields_fraction"] is None else f"{100 * m['in_fields_fraction']:.1f} % of the steps"
+    return [
+        ("first contact", f"{m['first_contact_s']:.3f} s"),
+        ("in contact after first contact", f"{100 * m['contact_fraction']:.2f} %"),
+        ("alignment error mean / max", f"{m['alignment_mean_deg']:.3f}° / {m['alignment_max_deg']:.3f}°"),
+        ("normal force", f"{m['force_mean']:.3f} ± {m['force_std']:.3f} N (target {m['force_target']:g}, {m['force_error_pct']:+.2f} %)"),
+        ("circle radius fitted / asked", f"{100 * m['circle_radius']:.2f} / {100 * m['circle_radius_asked']:.2f} cm ({m['circle_radius_error_pct']:+.1f} %)"),
+        ("circle centre offset", f"{1000 * m['circle_centre_offset']:.1f} mm"),
+        ("inside the policy's receptive fields", fields),
+        ("real-time factor", f"{m['real_time_factor']:.1f}× ({m['steps']} steps in {m['wall_seconds']:.2f} s)"),
+    ]
+
+
 def failed_gates(metrics: Metrics, gates: dict[str, float | None]) -> list[str]:
     """One line per threshold of ``gates`` (names of :data:`GATES`) that ``metrics`` misses."""
     out = []

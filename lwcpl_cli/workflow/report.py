@@ -12,6 +12,7 @@ from lwcpl_cli.workflow.steps import reproduce
 from lwcpl_cli.locally_weighted import FAR_WEIGHT
 from lwcpl_cli.geometry import perpendicular_axes as surface_axes
 from lwcpl_cli.outputs import save_figure, write_text
+from lwcpl_cli.sim.metrics import figure_rows
 
 
 def _pyplot() -> Any:
@@ -148,14 +149,8 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: A
               + ", ".join(f"{n} {100 * e:+.0f} %" for n, e in radius_err.items()) + "." + _left_note(left), "",
               f"![tool paths]({paths.name})", ""]
     for kind, r in sims.items():
-        m = r.metrics.as_dict()
         lines += [f"## Simulation: {kind} ({r.surface.describe().get('kind', kind)})", "",
-                  _table([["contact after first contact", f"{100 * m['contact_fraction']:.2f} %"],
-                          ["alignment error mean / max", f"{m['alignment_mean_deg']:.3f}° / {m['alignment_max_deg']:.3f}°"],
-                          ["normal force", f"{m['force_mean']:.2f} ± {m['force_std']:.2f} N ({m['force_error_pct']:+.2f} %)"],
-                          ["circle radius fitted / asked", f"{100 * m['circle_radius']:.2f} / {100 * m['circle_radius_asked']:.2f} cm"],
-                          ["inside the policy's receptive fields", "–" if m["in_fields_fraction"] is None else f"{100 * m['in_fields_fraction']:.1f} % of the steps"],
-                          ["real-time factor", f"{m['real_time_factor']:.1f}×"]], ["figure", "value"]),
+                  _table([list(row) for row in figure_rows(r.metrics.as_dict())], ["figure", "value"]),
                   "", f"![simulation {kind}](sim_{kind}.png)", ""]
         if f"sim_{kind}_gif" in res.files:
             lines += [f"![the {kind} replay (PyBullet, CPU renderer)]({res.files[f'sim_{kind}_gif'].name})", ""]

@@ -10,7 +10,7 @@ import numpy as np
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.workflow.steps import reproduce
 from lwcpl_cli.locally_weighted import FAR_WEIGHT
-from lwcpl_cli.geometry import perpendicular_axes as surface_axes
+from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.outputs import save_figure, write_text
 from lwcpl_cli.sim.metrics import figure_rows
 
@@ -63,7 +63,7 @@ def plot_paths(
                         steps=k, dt=dt, phi_b=phi_b)
         demo_p = tool_states(robot, d.q[:k]).position
         rep_p = tool_states(robot, rep).position
-        e1, e2 = surface_axes(np.asarray(d.circle.normal, float) / np.linalg.norm(d.circle.normal))
+        e1, e2 = perpendicular_axes(np.asarray(d.circle.normal, float) / np.linalg.norm(d.circle.normal))
         c = d.circle.centre
         ax.plot((demo_p - c) @ e1 * 1e3, (demo_p - c) @ e2 * 1e3, lw=1, label="demonstrated")
         ax.plot((rep_p - c) @ e1 * 1e3, (rep_p - c) @ e2 * 1e3, lw=1, label="reproduced")

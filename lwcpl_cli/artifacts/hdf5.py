@@ -335,3 +335,18 @@ def json_safe(obj: Any) -> Any:
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj)}")
+
+
+def json_text(obj: Any, indent: int | None = 2) -> str:
+    """Strict JSON (non-finite numbers as null), never the ``NaN`` token; numpy values and paths as JSON."""
+    return json.dumps(json_safe(obj), indent=indent, default=_jsonable, allow_nan=False)

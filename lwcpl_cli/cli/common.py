@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import json
 import math
 import os
 import signal
@@ -16,14 +15,13 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
-import numpy as np
 import typer
 from rich.console import Console
 from typer import _click as click
 from typer._click.globals import get_current_context
 from typer.core import TyperGroup
 
-from lwcpl_cli.artifacts.hdf5 import json_safe
+from lwcpl_cli.artifacts.hdf5 import json_text
 from lwcpl_cli.errors import EXIT_INTERNAL, EXIT_SIGINT, EXIT_USAGE, Interrupted, LwcplError, UsageError
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -87,22 +85,6 @@ def fail(message: str, code: int) -> typer.Exit:
     # plain echo, never wrapped: the error must stay one line for scripts that grep it
     typer.echo(f"lwcpl: error: {message}", err=True)
     return typer.Exit(code)
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj)}")
-
-
-
-def json_text(obj: Any, indent: int | None = 2) -> str:
-    """Strict JSON (non-finite numbers as null), never the ``NaN`` token."""
-    return json.dumps(json_safe(obj), indent=indent, default=_jsonable, allow_nan=False)
 
 
 def print_json(obj: Any) -> None:

@@ -22,7 +22,7 @@ import numpy as np
 
 from lwcpl_cli.artifacts.constraints import write_constraints
 from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
-from lwcpl_cli.artifacts.hdf5 import json_safe, provenance
+from lwcpl_cli.artifacts.hdf5 import json_text, provenance
 from lwcpl_cli.outputs import write_text
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
@@ -273,19 +273,8 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         write_report(stage, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
 
     _step("report", hook, _report)
-    write_text(stage / "report.json", json.dumps(json_safe(res.figures), indent=2, default=_plain, allow_nan=False))
+    write_text(stage / "report.json", json_text(res.figures))
     return res
-
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(type(obj))
 
 
 def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:

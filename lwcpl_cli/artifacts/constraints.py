@@ -10,8 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.dataset import Circle, read_circle, write_circle
-from lwcpl_cli.robots import ROBOT_KEYS
-from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, json_safe, open_artifact, set_attr, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, json_safe, open_artifact, read_robot_attrs, robot_attrs, set_attr, write_demos
 from lwcpl_cli.constraints import ConstraintEstimate, RankDiagnosis
 from lwcpl_cli.surface_model import SurfaceEstimate, SurfaceFit
 
@@ -46,15 +45,9 @@ class ConstraintSet:
 
 
 def write_constraints(path: PathLike, cs: ConstraintSet, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
-    attrs = {**(provenance or {}), **{k: cs.robot[k] for k in ROBOT_KEYS if k in cs.robot}}
+    attrs = {**(provenance or {}), **robot_attrs(cs.robot)}
     attrs.update(phi_a="tool", phi_b=cs.phi_b, svd_method=cs.svd_method, model=cs.model)
-
-    def fill(f: h5py.File) -> None:
-        demos = f.create_group("demos", track_order=True)
-        for d in cs.demos:
-            _write_demo(demos.create_group(d.name), d)
-
-    write_artifact(path, KIND, fill, force=force, attrs=attrs)
+    write_demos(path, KIND, [(d.name, d) for d in cs.demos], _write_demo, force=force, attrs=attrs)
 
 
 def _write_demo(g: h5py.Group, d: DemoConstraint) -> None:
@@ -97,7 +90,7 @@ def _write_model(g: h5py.Group, e: ConstraintEstimate) -> None:
 
 def read_constraints(path: PathLike) -> ConstraintSet:
     with open_artifact(path, KIND) as f:
-        robot = {k: get_attr(f, k) for k in ROBOT_KEYS if k in f.attrs}
+        robot = read_robot_attrs(f)
         demos = [_read_demo(name, g) for name, g in f["demos"].items()]
         return ConstraintSet(
             demos=demos,

@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, read_robot_attrs, robot_attrs, set_attr, write_demos
 from lwcpl_cli.robots import ROBOT_KEYS
 
 KIND = "dataset"
@@ -73,14 +73,8 @@ class Dataset:
 
 
 def write_dataset(path: PathLike, ds: Dataset, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
-    attrs = {**(provenance or {}), **{k: ds.robot[k] for k in ROBOT_KEYS if k in ds.robot}}
-
-    def fill(f: h5py.File) -> None:
-        demos = f.create_group("demos", track_order=True)
-        for d in ds.demos:
-            _write_demo(demos.create_group(d.name), d)
-
-    write_artifact(path, KIND, fill, force=force, attrs=attrs)
+    attrs = {**(provenance or {}), **robot_attrs(ds.robot)}
+    write_demos(path, KIND, [(d.name, d) for d in ds.demos], _write_demo, force=force, attrs=attrs)
 
 
 def _write_demo(g: h5py.Group, d: Demo) -> None:
@@ -125,7 +119,7 @@ def read_circle(g: h5py.Group) -> Circle | None:
 
 def read_dataset(path: PathLike) -> Dataset:
     with open_artifact(path, KIND) as f:
-        robot = {k: get_attr(f, k) for k in ROBOT_KEYS if k in f.attrs}
+        robot = read_robot_attrs(f)
         attrs = {k: get_attr(f, k) for k in f.attrs if k not in ROBOT_KEYS}
         demos = [_read_demo(name, g) for name, g in f["demos"].items()]
     return Dataset(demos=demos, robot=robot, attrs=attrs)

@@ -14,7 +14,7 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from fnmatch import fnmatch
 from functools import cache
 from pathlib import Path
@@ -26,6 +26,7 @@ import numpy as np
 from lwcpl_cli import __version__
 from lwcpl_cli.errors import ArtifactError, ArtifactNotFound, LwcplError
 from lwcpl_cli.outputs import PathLike, atomic_path, check_output, sha256_file
+from lwcpl_cli.robots import ROBOT_KEYS
 
 
 @cache
@@ -69,6 +70,36 @@ def provenance(inputs: Sequence[PathLike] = (), seed: int | None = None, command
         "inputs": json.dumps(files),
         "seed": -1 if seed is None else int(seed),
     }
+
+
+def robot_attrs(attrs: Mapping[str, Any]) -> dict[str, Any]:
+    """The :data:`~lwcpl_cli.robots.ROBOT_KEYS` that ``attrs`` (``Robot.describe()``, or an
+    artifact's attributes) has, in that order."""
+    return {k: attrs[k] for k in ROBOT_KEYS if k in attrs}
+
+
+def read_robot_attrs(f: h5py.Group) -> dict[str, Any]:
+    """The robot description an artifact stores as root attributes."""
+    return {k: get_attr(f, k) for k in ROBOT_KEYS if k in f.attrs}
+
+
+def write_demos(
+    path: PathLike,
+    kind: str,
+    demos: Iterable[tuple[str, Any]],
+    write_demo: Callable[[h5py.Group, Any], None],
+    *,
+    force: bool = False,
+    attrs: dict[str, Any] | None = None,
+) -> Path:
+    """Write artifact ``kind`` whose content is one group ``demos/NAME`` per (name, demonstration), in order."""
+
+    def fill(f: h5py.File) -> None:
+        group = f.create_group("demos", track_order=True)
+        for name, d in demos:
+            write_demo(group.create_group(name), d)
+
+    return write_artifact(path, kind, fill, force=force, attrs=attrs)
 
 
 def write_artifact(

@@ -7,10 +7,10 @@ from typing import Any
 import h5py
 import numpy as np
 
-from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, open_artifact, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, open_artifact, robot_attrs, write_artifact
 from lwcpl_cli.errors import ArtifactError, LwcplError
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, ReceptiveFields
-from lwcpl_cli.robots import ROBOT_KEYS, robot_from_description
+from lwcpl_cli.robots import robot_from_description
 
 KIND = "policy"
 _PARAMS = ("method", "regressors", "min_weight", "width", "ridge", "seed", "slope_ridge", "prior_weight", "ridge_target")
@@ -27,7 +27,7 @@ def write_policy(
     provenance: dict[str, Any] | None = None,
 ) -> None:
     robot = policy.robot.describe()
-    attrs: dict[str, Any] = {**(provenance or {}), **{k: robot[k] for k in ROBOT_KEYS}}
+    attrs: dict[str, Any] = {**(provenance or {}), **robot_attrs(robot)}
     attrs.update({k: getattr(policy, k) for k in _PARAMS})
     attrs.update(
         coverage=policy.coverage_,
@@ -82,7 +82,7 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
     policy.train_demos_ = list(attrs.get("train_demos") or [])
     policy.held_out_ = list(attrs.get("held_out") or [])
     policy.demo_circles_ = _circles(attrs.get("demo_circles") or {}, where)
-    policy.robot_ = {k: attrs[k] for k in ROBOT_KEYS}
+    policy.robot_ = robot_attrs(attrs)
     policy.attrs_ = attrs
     return policy
 

@@ -9,9 +9,8 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, robot_attrs, set_attr, write_artifact
 from lwcpl_cli.artifacts.hdf5 import provenance as default_provenance
-from lwcpl_cli.robots import ROBOT_KEYS
 
 KIND = "simulation"
 RUN_DATASETS = ("t", "q", "u", "tool_position", "tool_orientation", "wrench", "contact", "contact_points", "alignment_deg")
@@ -50,7 +49,7 @@ def write_simulation(path: PathLike, rec: SimulationRecord, *, force: bool = Fal
 
     ``provenance`` defaults to :func:`lwcpl_cli.artifacts.hdf5.provenance` of no inputs.
     """
-    attrs = {**(provenance if provenance is not None else default_provenance()), **{k: rec.robot[k] for k in ROBOT_KEYS if k in rec.robot}}
+    attrs = {**(provenance if provenance is not None else default_provenance()), **robot_attrs(rec.robot)}
     attrs.update(
         surface=rec.surface, controller=rec.controller, metrics=rec.metrics, first_contact=int(rec.first_contact),
         circle_radius=float(rec.circle_radius), dt=float(rec.dt), policy=rec.policy,
@@ -73,7 +72,7 @@ def read_simulation(path: PathLike) -> SimulationRecord:
         run = {k: f["run"][k][()] for k in RUN_DATASETS}
     return SimulationRecord(
         run=run,
-        robot={k: attrs[k] for k in ROBOT_KEYS if k in attrs},
+        robot=robot_attrs(attrs),
         surface=dict(attrs["surface"]),
         controller=dict(attrs["controller"]),
         metrics=dict(attrs["metrics"]),

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import make_interp_spline
 
-from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, read_robot_attrs, robot_attrs, set_attr, write_demos
 from lwcpl_cli.artifacts.hdf5 import provenance as make_provenance
 from lwcpl_cli.errors import ArtifactError
 from lwcpl_cli.robots import ROBOT_KEYS, Robot
@@ -107,16 +107,10 @@ def _interp(t0: NDArray[np.float64], values: NDArray[np.float64], t: NDArray[np.
 
 def write_truth(path: PathLike, truth: Truth, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
     """Write ``truth`` atomically to ``path`` (refuses to overwrite without ``force``)."""
-    attrs = {**(provenance or make_provenance()), **{k: truth.robot[k] for k in ROBOT_KEYS if k in truth.robot}}
+    attrs = {**(provenance or make_provenance()), **robot_attrs(truth.robot)}
     attrs["mode"] = truth.mode
     attrs["policy"] = dict(truth.policy)
-
-    def fill(f: h5py.File) -> None:
-        demos = f.create_group("demos", track_order=True)
-        for name, d in truth.demos.items():
-            _write_demo(demos.create_group(name), d)
-
-    write_artifact(path, KIND, fill, force=force, attrs=attrs)
+    write_demos(path, KIND, truth.demos.items(), _write_demo, force=force, attrs=attrs)
 
 
 def _write_demo(g: h5py.Group, d: DemoTruth) -> None:
@@ -143,7 +137,7 @@ def read_truth(path: PathLike) -> Truth:
     from lwcpl_cli.robots import robot_from_description
 
     with open_artifact(path, KIND) as f:
-        robot = {k: get_attr(f, k) for k in ROBOT_KEYS if k in f.attrs}
+        robot = read_robot_attrs(f)
         skip = {*ROBOT_KEYS, "mode", "policy"}
         attrs = {k: get_attr(f, k) for k in f.attrs if k not in skip}
         model = robot_from_description(robot, where=str(path))

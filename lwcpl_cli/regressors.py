@@ -139,15 +139,20 @@ def kappa_psi(c_rho: Array, radius: Array) -> Array:
 
 def wiping_psi(f: PolicyFeatures) -> Array:
     """Ψ = [J_ρ⁺ Ψ_κ, N_ρ Ψ_γ] (eqs. 34-37), shape (K, n, 2 + n(n+1))."""
-    k, n = f.q.shape
+    n = f.q.shape[1]
     j_rho = tool_plane_jacobian(f.states)
     j_pinv = damped_pinv(j_rho)
     n_rho = np.eye(n) - j_pinv @ j_rho
     psi_k = j_pinv @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
-    phi = np.concatenate([f.q, np.ones((k, 1))], axis=1)
-    # N_ρ (φᵀ ⊗ I) = φᵀ ⊗ N_ρ, built without forming the Kronecker product
-    psi_g = (n_rho[:, :, None, :] * phi[:, None, :, None]).reshape(k, n, -1)
-    return np.concatenate([psi_k, psi_g], axis=2)
+    return np.concatenate([psi_k, _posture_psi(n_rho, f.q)], axis=2)
+
+
+def _posture_psi(n_proj: Array, q: Array) -> Array:
+    """N Ψ_γ with Ψ_γ = φᵀ ⊗ I_n, φ = [q; 1]: shape (K, n, n(n+1)), for the null-space projector N (K, n, n)."""
+    k, n = q.shape
+    phi = np.concatenate([q, np.ones((k, 1))], axis=1)
+    # N (φᵀ ⊗ I) = φᵀ ⊗ N, built without forming the Kronecker product
+    return (n_proj[:, :, None, :] * phi[:, None, :, None]).reshape(k, n, -1)
 
 
 def tilt_holding_jacobian(states: ToolStates) -> Array:
@@ -162,14 +167,12 @@ def wiping_tilt_psi(f: PolicyFeatures) -> Array:
     The literal J_ρ⁺ moves the tool point mostly by tilting the wrist, which a surface then
     projects away; a person wiping keeps the tool flat. Same parameter count as ``wiping``.
     """
-    k, n = f.q.shape
+    n = f.q.shape[1]
     j_tau = tilt_holding_jacobian(f.states)
     j_pinv = damped_pinv(j_tau)
     n_tau = np.eye(n) - j_pinv @ j_tau
     psi_k = j_pinv[:, :, :2] @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
-    phi = np.concatenate([f.q, np.ones((k, 1))], axis=1)
-    psi_g = (n_tau[:, :, None, :] * phi[:, None, :, None]).reshape(k, n, -1)
-    return np.concatenate([psi_k, psi_g], axis=2)
+    return np.concatenate([psi_k, _posture_psi(n_tau, f.q)], axis=2)
 
 
 PSI: dict[str, Callable[[PolicyFeatures], Array]] = {

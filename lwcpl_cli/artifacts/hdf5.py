@@ -228,14 +228,9 @@ def get_attr(obj: h5py.Group | h5py.Dataset, key: str, default: Any = None) -> A
 def open_artifact(path: PathLike, kind: str) -> Iterator[h5py.File]:
     """Open artifact ``kind`` for reading after checking schema, version and layout."""
     p = Path(path)
-    if not p.exists():
-        raise ArtifactNotFound(f"file not found: {p}", path=str(p))
-    if not h5py.is_hdf5(p):
+    f = _open_hdf5(p)
+    if f is None:
         raise ArtifactError(f"not an HDF5 file: {p}; expected a {kind} artifact written by lwcpl", path=str(p))
-    try:
-        f = h5py.File(p, "r")
-    except OSError as exc:
-        raise ArtifactError(f"cannot open {p}: {exc}", path=str(p)) from exc
     with f:
         try:
             validate(f, kind, str(p))
@@ -244,6 +239,18 @@ def open_artifact(path: PathLike, kind: str) -> Iterator[h5py.File]:
             raise
         except (OSError, RuntimeError, KeyError, TypeError, ValueError) as exc:  # h5py on a damaged file, bad attributes
             raise ArtifactError(f"cannot read {p}: it is damaged ({_one_line(exc)}); re-create it", path=str(p)) from exc
+
+
+def _open_hdf5(p: Path) -> h5py.File | None:
+    """``p`` opened read-only, None when it is no HDF5 file; ArtifactNotFound, or ArtifactError when h5py cannot open it."""
+    if not p.exists():
+        raise ArtifactNotFound(f"file not found: {p}", path=str(p))
+    if not h5py.is_hdf5(p):
+        return None
+    try:
+        return h5py.File(p, "r")
+    except (OSError, RuntimeError) as exc:
+        raise ArtifactError(f"cannot open {p}: {_one_line(exc)}", path=str(p)) from exc
 
 
 def _one_line(exc: BaseException) -> str:
@@ -341,12 +348,11 @@ def _check_datasets(group: h5py.Group, spec: dict[str, Any], where: str, dims: d
 def artifact_kind(path: PathLike) -> str | None:
     """The ``schema`` attribute of an lwcpl artifact (e.g. ``lwcpl.dataset``), or None."""
     p = Path(path)
-    if not p.exists():
-        raise ArtifactNotFound(f"file not found: {p}", path=str(p))
-    if not h5py.is_hdf5(p):
+    f = _open_hdf5(p)
+    if f is None:
         return None
     try:
-        with h5py.File(p, "r") as f:
+        with f:
             value = get_attr(f, "schema")
     except (OSError, RuntimeError) as exc:
         raise ArtifactError(f"cannot open {p}: {_one_line(exc)}", path=str(p)) from exc

@@ -205,7 +205,8 @@ def atomic_path(out: Path, force: bool = False) -> Iterator[Path]:
         with _DeferSignals() as held:
 
             def interrupted() -> Interrupted:
-                return Interrupted(held.received or signal.SIGINT, f"interrupted by {signal.Signals(held.received).name} "
+                signum = held.received or signal.SIGINT
+                return Interrupted(signum, f"interrupted by {signal.Signals(signum).name} "
                                    f"while writing {out}; its temporary file was removed and {out} was not written")
 
             try:

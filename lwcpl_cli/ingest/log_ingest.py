@@ -544,8 +544,8 @@ def _crops(smp: Samples, has_wrench: bool, opts: IngestOptions, report: DemoRepo
     else:
         mask, vthr, tol = motion_contact(smp.points, smp.speed)
         template, bridge = Crop(0, 0, "motion", vthr, tol), int(0.5 * rate)
-    if opts.split:
-        return _split(smp, mask, has_wrench, rate, report)
+    if opts.split:  # without a wrench, moving is contact: the plane test would join the planes it is to split
+        return _split(smp, mask if has_wrench else smp.speed > template.threshold, rate, report)
     runs = contact_crops(mask, smp.speed, smp.pieces, bridge, 3, template)
     if not runs:
         raise NoContact("no in-contact run of at least 3 samples; keep every sample with --no-crop")
@@ -557,8 +557,7 @@ def _crops(smp: Samples, has_wrench: bool, opts: IngestOptions, report: DemoRepo
     return [keep]
 
 
-def _split(smp: Samples, mask: NDArray[np.bool_], has_wrench: bool, rate: float, report: DemoReport) -> list[list[Crop]]:
-    contact = mask if has_wrench else smp.speed > 0.25 * float(np.percentile(smp.speed, 75))
+def _split(smp: Samples, contact: NDArray[np.bool_], rate: float, report: DemoReport) -> list[list[Crop]]:
     crops = []
     for a, b in smp.pieces:
         crops += [Crop(a + c.start, a + c.stop, c.method) for c in split_segments(smp.points[a:b], contact[a:b], smp.speed[a:b], rate)]

@@ -36,9 +36,10 @@ def unit(v: NDArray[np.float64] | list[float] | tuple[float, ...], what: str = "
 
 def quaternion_from_z(z: NDArray[np.float64]) -> tuple[float, float, float, float]:
     """The shortest-arc quaternion (x, y, z, w) that turns the world z axis onto unit vector ``z``."""
-    import pinocchio as pin  # heavy; sim needs it anyway, but surfaces are also described without it
+    import pinocchio as pin  # lazy: a surface is made and described without loading pinocchio
 
-    return tuple(float(c) for c in pin.Quaternion.FromTwoVectors(_EZ, np.asarray(z, float)).coeffs())  # type: ignore[return-value]
+    x, y, zc, w = (float(c) for c in pin.Quaternion.FromTwoVectors(_EZ, np.asarray(z, float)).coeffs())
+    return (x, y, zc, w)
 
 
 @dataclass(frozen=True)

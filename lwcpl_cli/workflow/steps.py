@@ -119,8 +119,8 @@ def _circle_arrays(demos: Sequence[DemoConstraint], regressors: str = "wiping-ti
             f"demonstrations {', '.join(missing)} have no fitted circle (ingested with --no-circle?), which the {regressors} "
             "regressors need (circle centre and radius): fit with --regressors linear, or ingest circular wipes without --no-circle"
         )
-    return per_sample_circles([d.circle.centre for d in demos], [d.circle.radius for d in demos],  # type: ignore[union-attr]
-                              [len(d.q) for d in demos])
+    circles = [d.circle for d in demos if d.circle is not None]
+    return per_sample_circles([c.centre for c in circles], [c.radius for c in circles], [len(d.q) for d in demos])
 
 
 def _inliers(d: DemoConstraint) -> Array:

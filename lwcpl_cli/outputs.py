@@ -83,7 +83,8 @@ def _temp_name(out: Path) -> Path:
     return out.parent / f".{out.name}.{os.getpid()}-{secrets.token_hex(4)}{TEMP_SUFFIX}"
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (whoever owns it): a temporary file of a live writer is left alone."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -104,7 +105,7 @@ def remove_stale_temps(out: Path) -> list[Path]:
     with contextlib.suppress(OSError):
         for entry in os.scandir(out.parent):
             m = pattern.match(entry.name)
-            if m and int(m.group(1)) != os.getpid() and not _pid_alive(int(m.group(1))):
+            if m and int(m.group(1)) != os.getpid() and not pid_alive(int(m.group(1))):
                 with contextlib.suppress(FileNotFoundError):
                     _remove(Path(entry.path))
                     removed.append(Path(entry.path))
@@ -155,7 +156,7 @@ class _DeferSignals:
         self.restore()
 
 
-def _write_error(out: Path, exc: BaseException) -> OutputError | None:
+def write_error(out: Path, exc: BaseException) -> OutputError | None:
     """A clear OutputError for an I/O failure of the write (no space left, read-only, ...), else None."""
     text = str(exc)
     code = getattr(exc, "errno", None)
@@ -198,7 +199,7 @@ def atomic_path(out: Path, force: bool = False) -> Iterator[Path]:
         except FileExistsError:
             continue
         except OSError as exc:
-            raise _write_error(out, exc) or OutputError(f"cannot write {out}: {exc.strerror}", path=str(out)) from exc
+            raise write_error(out, exc) or OutputError(f"cannot write {out}: {exc.strerror}", path=str(out)) from exc
         break
     tmp = folder / out.name
     try:
@@ -216,7 +217,7 @@ def atomic_path(out: Path, force: bool = False) -> Iterator[Path]:
             except BaseException as exc:
                 if held.received is not None:  # asked to stop: that is what happened, whatever failed after
                     raise interrupted() from exc
-                err = _write_error(out, exc) if isinstance(exc, OSError | RuntimeError) else None
+                err = write_error(out, exc) if isinstance(exc, OSError | RuntimeError) else None
                 if err is None:
                     raise
                 raise err from exc

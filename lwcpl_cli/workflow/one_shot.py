@@ -116,11 +116,11 @@ RUN_FILES = ("dataset.h5", "constraints.h5", "policy.h5", "report.md")
 
 def _stage_dir(out: Path) -> Path:
     """A fresh folder inside ``out`` where this run writes; stale ones of killed runs are removed."""
-    from lwcpl_cli.outputs import _pid_alive
+    from lwcpl_cli.outputs import pid_alive
 
     for old in out.glob(f"{STAGE_PREFIX}*.tmp"):
         pid = old.name[len(STAGE_PREFIX):-4]
-        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+        if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
             shutil.rmtree(old, ignore_errors=True)
             warnings.warn(f"removed {old}, the unfinished output of an earlier pipeline run that was killed", stacklevel=3)
     stage = out / f"{STAGE_PREFIX}{os.getpid()}.tmp"
@@ -169,9 +169,9 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
         res.files = {k: out / v.name for k, v in res.files.items()}
         return res
     except OSError as exc:  # the report, its plots or report.json on a full disk
-        from lwcpl_cli.outputs import _write_error
+        from lwcpl_cli.outputs import write_error
 
-        err = _write_error(out, exc)
+        err = write_error(out, exc)
         if err is None:
             raise
         err.message = f"{err.message.replace('; nothing was written', '')}; nothing was written to {out}"

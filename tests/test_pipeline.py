@@ -55,6 +55,19 @@ def test_existing_run_is_kept_without_force(run_dir):
     assert (out / "policy.h5").read_bytes() == before
 
 
+def test_the_report_s_figures_refuse_to_overwrite(run_dir):
+    from lwcpl_cli.artifacts.constraints import read_constraints
+    from lwcpl_cli.errors import OutputExists
+    from lwcpl_cli.workflow.report import plot_spectra
+
+    out, _ = run_dir
+    before = (out / "spectra.png").read_bytes()
+    with pytest.raises(OutputExists, match="pass --force"):
+        plot_spectra(out / "spectra.png", read_constraints(out / "constraints.h5"))
+    assert (out / "spectra.png").read_bytes() == before
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary folder left behind
+
+
 def test_failing_step_reports_its_name_and_code(tmp_path):
     (tmp_path / "logs").mkdir()
     (tmp_path / "logs" / "bad.mcap").write_bytes(b"not an mcap at all")

@@ -14,8 +14,9 @@ Notation: K samples, n joints, x = q. Tool frame from :mod:`lwcpl_cli.kinematics
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -79,11 +80,21 @@ def circle_in_tool_plane(states: ToolStates, centre: Array) -> Array:
     return np.einsum("kia,ki->ka", states.rotation[:, :, :2], d)
 
 
+@cache
+def _eye(m: int) -> Array:
+    eye = np.eye(m)
+    eye.flags.writeable = False
+    return eye
+
+
 def damped_pinv(a: Array, damping: float = 1e-6) -> Array:
-    """Batched damped pseudo-inverse aᵀ (a aᵀ + λ² I)⁻¹ for wide a, shape (K, m, n) -> (K, n, m)."""
-    gram = a @ np.swapaxes(a, 1, 2)
-    gram = gram + (damping**2) * np.eye(a.shape[1])
-    return np.swapaxes(np.linalg.solve(gram, a), 1, 2)
+    """Damped pseudo-inverse aᵀ (a aᵀ + λ² I)⁻¹ of wide matrices, shape (..., m, n) -> (..., n, m).
+
+    One matrix (m, n) or a batch (K, m, n); the controller calls it once per step, so the
+    identity is cached (np.diag_indices_from made the single call 3× slower, 31 vs 9 µs).
+    """
+    at = np.swapaxes(a, -1, -2)
+    return np.swapaxes(np.linalg.solve(a @ at + (damping * damping) * _eye(a.shape[-2]), a), -1, -2)
 
 
 @dataclass(frozen=True)
@@ -94,6 +105,14 @@ class PolicyFeatures:
     states: ToolStates
     centre: Array  # (K, 3)
     radius: Array  # (K,)
+
+
+def per_sample_circles(centres: Sequence[Array], radii: Sequence[float], lengths: Sequence[int]) -> tuple[Array, Array]:
+    """The circle context of demonstrations stacked one after another: demonstration i's
+    centre (3,) and radius repeated over its ``lengths[i]`` samples, shapes (K, 3) and (K,)."""
+    counts = np.asarray(lengths, dtype=int)
+    centre = np.repeat(np.asarray(centres, dtype=float).reshape(-1, 3), counts, axis=0)
+    return centre, np.repeat(np.asarray(radii, dtype=float), counts)
 
 
 def linear_psi(f: PolicyFeatures) -> Array:
@@ -120,15 +139,20 @@ def kappa_psi(c_rho: Array, radius: Array) -> Array:
 
 def wiping_psi(f: PolicyFeatures) -> Array:
     """Ψ = [J_ρ⁺ Ψ_κ, N_ρ Ψ_γ] (eqs. 34-37), shape (K, n, 2 + n(n+1))."""
-    k, n = f.q.shape
+    n = f.q.shape[1]
     j_rho = tool_plane_jacobian(f.states)
     j_pinv = damped_pinv(j_rho)
     n_rho = np.eye(n) - j_pinv @ j_rho
     psi_k = j_pinv @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
-    phi = np.concatenate([f.q, np.ones((k, 1))], axis=1)
-    # N_ρ (φᵀ ⊗ I) = φᵀ ⊗ N_ρ, built without forming the Kronecker product
-    psi_g = (n_rho[:, :, None, :] * phi[:, None, :, None]).reshape(k, n, -1)
-    return np.concatenate([psi_k, psi_g], axis=2)
+    return np.concatenate([psi_k, _posture_psi(n_rho, f.q)], axis=2)
+
+
+def _posture_psi(n_proj: Array, q: Array) -> Array:
+    """N Ψ_γ with Ψ_γ = φᵀ ⊗ I_n, φ = [q; 1]: shape (K, n, n(n+1)), for the null-space projector N (K, n, n)."""
+    k, n = q.shape
+    phi = np.concatenate([q, np.ones((k, 1))], axis=1)
+    # N (φᵀ ⊗ I) = φᵀ ⊗ N, built without forming the Kronecker product
+    return (n_proj[:, :, None, :] * phi[:, None, :, None]).reshape(k, n, -1)
 
 
 def tilt_holding_jacobian(states: ToolStates) -> Array:
@@ -143,14 +167,12 @@ def wiping_tilt_psi(f: PolicyFeatures) -> Array:
     The literal J_ρ⁺ moves the tool point mostly by tilting the wrist, which a surface then
     projects away; a person wiping keeps the tool flat. Same parameter count as ``wiping``.
     """
-    k, n = f.q.shape
+    n = f.q.shape[1]
     j_tau = tilt_holding_jacobian(f.states)
     j_pinv = damped_pinv(j_tau)
     n_tau = np.eye(n) - j_pinv @ j_tau
     psi_k = j_pinv[:, :, :2] @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
-    phi = np.concatenate([f.q, np.ones((k, 1))], axis=1)
-    psi_g = (n_tau[:, :, None, :] * phi[:, None, :, None]).reshape(k, n, -1)
-    return np.concatenate([psi_k, psi_g], axis=2)
+    return np.concatenate([psi_k, _posture_psi(n_tau, f.q)], axis=2)
 
 
 PSI: dict[str, Callable[[PolicyFeatures], Array]] = {

@@ -13,7 +13,6 @@ is the tool point).
 
 from __future__ import annotations
 
-import hashlib
 import os
 import sysconfig
 from dataclasses import dataclass, field
@@ -25,13 +24,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.logs.model import TOOL_FRAME
+from lwcpl_cli.outputs import sha256_file
 
 if TYPE_CHECKING:  # pinocchio is imported by load_robot, not at module import (it takes 0.3 s)
     import pinocchio
 
 DEFAULT_TOOL_OFFSET = (0.0, 0.0, 0.10)  # named robots
 URDF_TOOL_OFFSET = (0.0, 0.0, 0.0)  # --urdf: the tip frame is the tool point
-TOOL_FRAME = "lwcpl_tool"
+#: the keys of :meth:`Robot.describe`, stored as root attributes of every artifact
+#: (``urdf`` is optional on read: truth and simulation files written before lwcpl 0.1.0 stored no ``urdf``)
+ROBOT_KEYS = ("robot", "urdf", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
+#: those that say which robot it is (``urdf`` only says where it was found; the tool offset is checked on its own)
+IDENTITY_KEYS = ("robot", "urdf_sha256", "tip_frame", "joint_names")
 
 
 def _pybullet_data() -> Path:
@@ -110,19 +115,10 @@ class Robot:
         return self.model.createData()
 
     def describe(self) -> dict[str, object]:
-        """What artifacts record about the robot."""
-        return {
-            "robot": self.name,
-            "urdf": self.urdf_ref or str(self.urdf),
-            "urdf_sha256": self.urdf_sha256,
-            "tip_frame": self.tip_frame,
-            "tool_offset": [float(v) for v in self.tool_offset],
-            "joint_names": list(self.joint_names),
-        }
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+        """What artifacts record about the robot: the :data:`ROBOT_KEYS`."""
+        values = (self.name, self.urdf_ref or str(self.urdf), self.urdf_sha256, self.tip_frame,
+                  [float(v) for v in self.tool_offset], list(self.joint_names))
+        return dict(zip(ROBOT_KEYS, values, strict=True))
 
 
 def load_robot(
@@ -162,7 +158,7 @@ def load_robot(
     return Robot(
         name=spec.name,
         urdf=spec.urdf,
-        urdf_sha256=_sha256(spec.urdf),
+        urdf_sha256=sha256_file(spec.urdf),
         tip_frame=spec.tip_frame,
         tool_offset=offset,
         model=model,

@@ -25,7 +25,8 @@ from lwcpl_cli.sim.controller import (
 from lwcpl_cli.sim.metrics import alignment_error_deg, fit_circle
 from lwcpl_cli.sim.policy_adapter import CirclePolicy, check_policy_robot
 from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, simulate, start_configuration
-from lwcpl_cli.sim.surfaces import make_surface, normal_from_roll_pitch, quaternion_from_z
+from lwcpl_cli.geometry import normal_from_roll_pitch, perpendicular_axes
+from lwcpl_cli.sim.surfaces import make_surface, quaternion_from_z
 from lwcpl_cli.sim.world import SpongeSpec, tool_urdf
 
 ROBOT = load_robot("iiwa")
@@ -48,10 +49,28 @@ def test_quaternion_from_z_turns_z_onto_the_vector(z: list[float]) -> None:
     assert Rotation.from_quat(quaternion_from_z(n)).apply([0, 0, 1]) == pytest.approx(n, abs=1e-12)
 
 
-def test_roll_pitch_normal_matches_the_synth_convention() -> None:
-    from lwcpl_cli.synth.surface import normal_from_roll_pitch as synth_normal
+@pytest.mark.parametrize("roll, pitch", [(12, -22), (0, 0), (90, 0), (-35, 60)])
+def test_roll_pitch_normal_is_roll_about_x_then_pitch_about_y(roll: float, pitch: float) -> None:
+    from scipy.spatial.transform import Rotation
 
-    assert normal_from_roll_pitch(12, -22) == pytest.approx(synth_normal(np.radians(12), np.radians(-22)))
+    want = Rotation.from_euler("xy", [roll, pitch], degrees=True).apply([0, 0, 1])
+    assert normal_from_roll_pitch(np.radians(roll), np.radians(pitch)) == pytest.approx(want, abs=1e-15)
+
+
+def test_roll_pitch_normal_by_hand() -> None:
+    # roll 90° about x turns z onto −y; pitch 90° about y turns z onto +x
+    assert normal_from_roll_pitch(np.pi / 2, 0.0) == pytest.approx([0, -1, 0], abs=1e-15)
+    assert normal_from_roll_pitch(0.0, np.pi / 2) == pytest.approx([1, 0, 0], abs=1e-15)
+
+
+@pytest.mark.parametrize("v, helper", [([0, 0, 1], 0), ([0.3, -0.5, 0.8], 0), ([1, 0, 0], 0), ([0, 0, -1], 1), ([0.1, 0.95, 0.3], 1)])
+def test_perpendicular_axes_are_a_right_handed_frame_with_the_vector(v: list[float], helper: int) -> None:
+    v = np.asarray(v, float) / np.linalg.norm(v)
+    e1, e2 = perpendicular_axes(v, helper)
+    np.testing.assert_allclose(np.stack([e1, e2, v]) @ np.stack([e1, e2, v]).T, np.eye(3), atol=1e-15)
+    np.testing.assert_allclose(np.cross(e1, e2), v, atol=1e-15)
+    if abs(v[helper]) < 0.9:  # e1 lies in span(helper axis, v): the helper axis tilted with v
+        assert np.linalg.det(np.stack([e1, np.eye(3)[helper], v])) == pytest.approx(0.0, abs=1e-15)
 
 
 def test_curved_surface_normals_and_distances() -> None:
@@ -139,7 +158,7 @@ def test_d_term_uses_the_error_change() -> None:
 
 def test_fit_circle_recovers_a_tilted_circle() -> None:
     rng = np.random.default_rng(1)
-    n = normal_from_roll_pitch(30, 20)
+    n = normal_from_roll_pitch(np.radians(30), np.radians(20))
     e1 = np.cross(n, [0, 1, 0])
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
@@ -172,7 +191,7 @@ def test_sponge_is_19_spheres_whose_outer_points_are_the_tool_point() -> None:
 
 
 def test_force_task_alone_presses_with_the_target_force() -> None:
-    s = make_surface("flat", tool_states(ROBOT, Q_HOME[None]).position[0], normal_from_roll_pitch(15, 10))
+    s = make_surface("flat", tool_states(ROBOT, Q_HOME[None]).position[0], normal_from_roll_pitch(np.radians(15), np.radians(10)))
     res = simulate(ROBOT, None, SimulationConfig(surface=s, duration=1.5, controller=ControllerSpec(force_target=8.0)))
     tail = res.wrench[-120:]
     assert tail[:, 2].mean() == pytest.approx(8.0, rel=0.02)  # f_z > 0: the tool presses on the surface
@@ -206,6 +225,29 @@ def test_stand_in_policy_wipes_a_tilted_start_into_alignment() -> None:
     assert np.degrees(np.arccos(-z0 @ s.normal)) == pytest.approx(20.0, abs=1e-3)
 
 
+def test_stand_in_policy_is_the_literal_eq36_policy_of_the_synth_oracle(states) -> None:
+    """CirclePolicy (built on the core's wiping regressors) against the independent numpy
+    oracle of synth/ground_truth_policy: π = J_ρ⁺ κ + N_ρ k_q (q_home − q)."""
+    from lwcpl_cli.sim.policy_adapter import make_context
+    from lwcpl_cli.synth.ground_truth_policy import PolicyParams, circle_centre_in_tool, kappa, plane_jacobian
+    from lwcpl_cli.synth.surface import pinv_rows
+
+    q = Q_HOME + np.random.default_rng(3).uniform(-0.3, 0.3, (5, 7))
+    centre, radius = states.position[0] + np.array([0.03, -0.02, 0.0]), 0.05
+    j = plane_jacobian(states)
+    jp = pinv_rows(j)
+    kap = kappa(circle_centre_in_tool(states, centre), radius, PolicyParams(omega=1.3, k=2.5))
+    gam = 0.7 * (Q_HOME - q)
+    want = np.einsum("kij,kj->ki", jp, kap) + gam - np.einsum("kij,kjl,kl->ki", jp, j, gam)
+    policy = CirclePolicy(ROBOT, Q_HOME, omega=1.3, k=2.5, k_q=0.7)
+    ctx = make_context(centre, radius)
+    np.testing.assert_allclose(policy.predict(q, ctx), want, atol=1e-6)
+    one = type(states)(states.position[:1], states.rotation[:1], states.jacobian[:1])
+    np.testing.assert_allclose(policy.predict(q[:1], ctx, states=one), want[:1], atol=1e-6)
+    assert np.abs(want).max() > 0.1  # not a trivially small comparison
+    assert not policy.predict(q, None).any()
+
+
 def test_policy_of_another_tool_offset_is_refused() -> None:
     other = load_robot("iiwa", tool_offset=(0, 0, 0.15))
     with pytest.raises(ArtifactError, match=r"tool offset \[0.0, 0.0, 0.15\] m"):
@@ -229,6 +271,8 @@ def test_simulation_artifact_round_trip(tmp_path: Path) -> None:
         assert np.array_equal(back.run[key], value), key
     assert back.surface == rec.surface and back.metrics == pytest.approx(rec.metrics)
     assert back.controller["inverse"] == "right" and back.first_contact == rec.first_contact
+    want = ROBOT.describe()  # every key of the robot description, the URDF path too
+    assert {k: np.asarray(v).tolist() for k, v in back.robot.items()} == want and want["urdf"]
     with pytest.raises(OutputExists, match="pass --force"):
         write_simulation(tmp_path / "s.h5", rec)
 

@@ -20,14 +20,14 @@ from typing import Any
 import h5py
 import numpy as np
 from numpy.typing import NDArray
+from scipy.interpolate import make_interp_spline
 
-from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, read_robot_attrs, robot_attrs, set_attr, write_demos
 from lwcpl_cli.artifacts.hdf5 import provenance as make_provenance
 from lwcpl_cli.errors import ArtifactError
-from lwcpl_cli.robots import Robot
+from lwcpl_cli.robots import ROBOT_KEYS, Robot
 
 KIND = "truth"
-ROBOT_ATTRS = ("robot", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
 PER_SAMPLE = ("q", "u", "pi", "ns", "ts", "N", "A", "b")
 STORED = ("q", "pi", "b")
 
@@ -101,23 +101,16 @@ class Truth:
 
 
 def _interp(t0: NDArray[np.float64], values: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
-    flat = values.reshape(values.shape[0], -1)
-    out = np.stack([np.interp(t, t0, flat[:, j]) for j in range(flat.shape[1])], axis=1)
-    return out.reshape((t.shape[0], *values.shape[1:]))
+    """``values`` (K, ...) at times ``t`` (M,), linear between the times ``t0`` (K,), held beyond its ends."""
+    return np.asarray(make_interp_spline(t0, values, k=1, axis=0)(np.clip(t, t0[0], t0[-1])))
 
 
 def write_truth(path: PathLike, truth: Truth, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
     """Write ``truth`` atomically to ``path`` (refuses to overwrite without ``force``)."""
-    attrs = {**(provenance or make_provenance()), **{k: truth.robot[k] for k in ROBOT_ATTRS}}
+    attrs = {**(provenance or make_provenance()), **robot_attrs(truth.robot)}
     attrs["mode"] = truth.mode
     attrs["policy"] = dict(truth.policy)
-
-    def fill(f: h5py.File) -> None:
-        demos = f.create_group("demos", track_order=True)
-        for name, d in truth.demos.items():
-            _write_demo(demos.create_group(name), d)
-
-    write_artifact(path, KIND, fill, force=force, attrs=attrs)
+    write_demos(path, KIND, truth.demos.items(), _write_demo, force=force, attrs=attrs)
 
 
 def _write_demo(g: h5py.Group, d: DemoTruth) -> None:
@@ -144,8 +137,8 @@ def read_truth(path: PathLike) -> Truth:
     from lwcpl_cli.robots import robot_from_description
 
     with open_artifact(path, KIND) as f:
-        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS}
-        skip = {*ROBOT_ATTRS, "mode", "policy"}
+        robot = read_robot_attrs(f)
+        skip = {*ROBOT_KEYS, "mode", "policy"}
         attrs = {k: get_attr(f, k) for k in f.attrs if k not in skip}
         model = robot_from_description(robot, where=str(path))
         demos = {name: _read_demo(g, model) for name, g in f["demos"].items()}

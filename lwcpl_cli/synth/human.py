@@ -37,11 +37,12 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.truth import DemoTruth, Truth
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.logs.model import JointLog
-from lwcpl_cli.robots import Robot
+from lwcpl_cli.robots import TOOL_FRAME, Robot
 from lwcpl_cli.synth.contact import SpongeModel, contact_wrench
 from lwcpl_cli.synth.ground_truth_policy import PolicyParams
+from lwcpl_cli.geometry import normal_from_roll_pitch
 from lwcpl_cli.synth.rollout import Contexts, Parts, decompose
-from lwcpl_cli.synth.surface import Surface, normal_from_roll_pitch
+from lwcpl_cli.synth.surface import Surface
 
 Array = NDArray[np.float64]
 START_NS = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z, the first log's first sample
@@ -295,7 +296,7 @@ def _demo(
         velocity=quantise(velocity, cfg.velocity_resolution),
         wrench_t_ns=t_ns.copy(),
         wrench=quantise(wrench + scale * rng.standard_normal(wrench.shape), step),
-        wrench_frame="lwcpl_tool",
+        wrench_frame=TOOL_FRAME,
     )
     truth = DemoTruth(
         t=t, q=q, u=u, pi=row["pi"], ns=row["ns"], ts=row["ts"], N=row["N"], A=row["A"], b=row["b"],

@@ -21,7 +21,7 @@ from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
-from lwcpl_cli.regressors import CIRCLE_FREE
+from lwcpl_cli.regressors import CIRCLE_FREE, per_sample_circles
 from lwcpl_cli.robots import Robot, robot_from_description
 
 if TYPE_CHECKING:
@@ -142,10 +142,8 @@ def _circle_arrays(demos: Sequence[DemoConstraint], regressors: str = "wiping-ti
             f"demonstrations {', '.join(missing)} have no fitted circle (ingested with --no-circle?), which the {regressors} "
             "regressors need (circle centre and radius): fit with --regressors linear, or ingest circular wipes without --no-circle"
         )
-    circles = [d.circle for d in demos if d.circle is not None]  # all of them (checked above)
-    centre = np.concatenate([np.tile(c.centre, (len(d.q), 1)) for d, c in zip(demos, circles, strict=True)])
-    radius = np.concatenate([np.full(len(d.q), c.radius) for d, c in zip(demos, circles, strict=True)])
-    return centre, radius
+    circles = [d.circle for d in demos if d.circle is not None]
+    return per_sample_circles([c.centre for c in circles], [c.radius for c in circles], [len(d.q) for d in demos])
 
 
 def _inliers(d: DemoConstraint) -> NDArray[np.bool_]:
@@ -372,7 +370,7 @@ def reproduce(
     the closed loop the demonstration's own (estimated) task would give. Joint speeds are
     clipped to ``max_speed`` rad/s, as a robot's would be.
     """
-    from lwcpl_cli.constraints import null_space_projectors
+    from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
     from lwcpl_cli.kinematics import tool_states
     from lwcpl_cli.regressors import constraint_regressors
 
@@ -382,9 +380,7 @@ def reproduce(
         path[i] = q[0]
         st = tool_states(robot, q)
         phi_a, phi_bv = constraint_regressors(st, q, phi_b)
-        w_a = phi_a.shape[1]
-        a = np.einsum("sa,kan->ksn", W[:, :w_a], phi_a)
-        b = phi_bv @ W[:, w_a:].T
+        a, b = task_matrix(W, phi_a), task_vector(W, phi_bv)
         task = np.linalg.lstsq(a[0], b[0], rcond=1e-8)[0]
         pi = policy.predict(q, centre=centre, radius=radius, states=st)
         u = task + null_space_projectors(a)[0] @ pi[0]

@@ -16,7 +16,7 @@ from lwcpl_cli.errors import UsageError
 from lwcpl_cli.ingest.log_ingest import IngestOptions
 from lwcpl_cli.robots import Robot, load_robot
 
-JointTopic = Annotated[str | None, typer.Option("--joint-topic", help="JointState topic (default: the only one).")]
+JointTopic = Annotated[list[str] | None, typer.Option("--joint-topic", help="JointState topic (default: the only one). Repeat it for joints split over several topics: merged by joint name on a common time grid; a joint on two topics is taken from the first only when both agree to 1e-3 rad, else refused (exit 2).", show_default=False)]
 WrenchTopic = Annotated[str | None, typer.Option("--wrench-topic", help="WrenchStamped topic (default: the only one, if any).")]
 Start = Annotated[float | None, typer.Option("--start", help="Window start: seconds from the first message, or absolute ns.")]
 End = Annotated[float | None, typer.Option("--end", help="Window end: seconds from the first message, or absolute ns.")]
@@ -48,14 +48,14 @@ def check_trim(trim: float) -> float:
 
 
 def ingest_options(
-    *, joint_topic: str | None = None, wrench_topic: str | None = None, start: float | None = None, end: float | None = None,
+    *, joint_topic: str | list[str] | None = None, wrench_topic: str | None = None, start: float | None = None, end: float | None = None,
     time_source: str = "log", rate: float | None = None, smooth: float = 0.15, contact_force: float | None = None,
     crop: bool = True, circle: bool = True, split: bool = False, min_laps: float = 0.5, segments: str = "all",
     velocity: str = "auto", keep_going: bool = False, joint_map: str | None = None, wrench_log: str | None = None,
 ) -> IngestOptions:
     """The checked IngestOptions of the flags above (their defaults are IngestOptions')."""
     return IngestOptions(
-        joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
+        joint_topic=joint_topic or None, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
         rate_hz=rate, smooth_s=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
         segments=segments, velocity=velocity, keep_going=keep_going, joint_map=joint_map, wrench_log=wrench_log,
     ).check()

@@ -1,4 +1,4 @@
-"""Errors of ingest numerics (exit 6: the data cannot support the result; TooSparse: exit 2)."""
+"""Errors of ingest numerics (exit 6: the data cannot support the result; TooSparse and JointConflict: exit 2)."""
 
 from __future__ import annotations
 
@@ -19,3 +19,7 @@ class RobotAtRest(EstimationError):
 
 class TooSparse(LogError):
     """The joint states arrive too rarely to smooth, differentiate and crop (exit 2)."""
+
+
+class JointConflict(LogError):
+    """A joint is on two ``--joint-topic`` topics and their values disagree (exit 2: choose one)."""

@@ -27,6 +27,8 @@ Real logs (never invent data):
   sample has one, they agree with the derivative of the positions and are not noisier
   (:mod:`~lwcpl_cli.ingest.velocity`); ``"log"`` insists on them, ``"positions"`` never
   reads them.
+- **Several joint topics.** ``joint_topic`` may name several topics: their joints are merged
+  by name on the common grid (:mod:`~lwcpl_cli.ingest.joint_topics`).
 """
 
 from __future__ import annotations
@@ -46,16 +48,17 @@ from lwcpl_cli.errors import LwcplError, TopicError, UsageError
 from lwcpl_cli.ingest.circle import fit_circle
 from lwcpl_cli.ingest.crop import Crop, contact_crops, force_contact, motion_contact, speed
 from lwcpl_cli.ingest.errors import NoContact, NotCircular, TooSparse
+from lwcpl_cli.ingest.joint_topics import MergedJoints, topic_joints
 from lwcpl_cli.ingest.motion import check_moves, motion_figures, moves
 from lwcpl_cli.ingest.report import DemoReport, Failure, IngestReport
 from lwcpl_cli.ingest.resample import Resampled, StreamResampler, merge_intervals
 from lwcpl_cli.ingest.samples import JointMap, JointSamples, WrenchSamples
 from lwcpl_cli.ingest.segment import split_segments
 from lwcpl_cli.ingest.velocity import VELOCITIES, choose_velocity, smooth
-from lwcpl_cli.logs.errors import BadSamples, EmptyLog
+from lwcpl_cli.logs.errors import BadSamples, EmptyLog, JointMismatch
 from lwcpl_cli.logs.reader import LogSource, open_log
 from lwcpl_cli.logs.summary import source_warnings
-from lwcpl_cli.logs.topics import JOINT, WRENCH, choose_topic, topic_shapes
+from lwcpl_cli.logs.topics import JOINT, WRENCH, TopicShape, choose_topic, topic_shapes
 from lwcpl_cli.robots import Robot
 
 F64 = NDArray[np.float64]
@@ -76,7 +79,7 @@ MIN_RUN_S = 1.0  # with segments="all", shorter contact runs than this (besides 
 class IngestOptions:
     """Parameters of ingest (validated by :meth:`check`)."""
 
-    joint_topic: str | None = None
+    joint_topic: str | Sequence[str] | None = None  # several: joints split over topics, merged by name and time
     wrench_topic: str | None = None
     start: float | None = None
     end: float | None = None
@@ -98,6 +101,12 @@ class IngestOptions:
     wrench_log: str | None = None  # --wrench-log: the F/T recording in a log of its own, paired by log time
 
     @property
+    def joint_topics(self) -> tuple[str, ...]:
+        """The --joint-topic values (none: choose the only JointState topic)."""
+        t = self.joint_topic
+        return () if t is None else (t,) if isinstance(t, str) else tuple(t)
+
+    @property
     def windowed(self) -> bool:
         return self.start is not None or self.end is not None
 
@@ -116,6 +125,9 @@ class IngestOptions:
             raise UsageError(f"--velocity {self.velocity!r}: expected one of {', '.join(VELOCITIES)}")
         if self.joint_map is not None:
             JointMap.parse(self.joint_map)
+        twice = sorted({t for t in self.joint_topics if self.joint_topics.count(t) > 1})
+        if twice:
+            raise UsageError(f"--joint-topic {twice[0]} is given twice; give each joint topic once")
         return self
 
 
@@ -189,37 +201,63 @@ def ingest_log(path: str | Path, robot: Robot, opts: IngestOptions, *, name: str
 def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: DemoReport, progress: Progress | None = None) -> Streams:
     """Choose the topics, stream the messages, and resample (bounded memory)."""
     shapes = topic_shapes(source)
-    jt = choose_topic(source, shapes, JOINT, opts.joint_topic, "--joint-topic")
+    jts = [choose_topic(source, shapes, JOINT, t, "--joint-topic") for t in opts.joint_topics or [None]]
     # with --wrench-log the wrench comes from that log (and --wrench-topic names its topic there)
     wt = None if opts.wrench_log else choose_topic(source, shapes, WRENCH, opts.wrench_topic, "--wrench-topic")
-    assert jt is not None  # choose_topic raises for a missing joint topic
+    assert all(jts)  # choose_topic raises for a missing joint topic
+    jt = " + ".join(jts)  # type: ignore[arg-type]
     report.joint_topic, report.wrench_topic = jt, wt
-    topics = [t for t in (jt, wt) if t]
+    topics = [t for t in (*jts, wt) if t]
     lo, hi = _window(opts, _first_log_ns(source, topics)) if opts.windowed else (None, None)
-    msg_period = message_period_ns(source, jt, lo, hi)
-    period = int(round(1e9 / _choose_rate(msg_period, opts, report)))
+    # several joint topics: the slowest one sets the rate, the gaps and the sparse-log floor
+    msg_period, slowest = max(((message_period_ns(source, t, lo, hi), t) for t in jts), key=lambda p: p[0] or 0.0)  # type: ignore[arg-type, return-value]
+    period = int(round(1e9 / _choose_rate(msg_period, opts, report, slowest)))
     gap = int(max(GAP_PERIODS * (msg_period or period), MIN_GAP_S * 1e9))
     report.gap_s = gap / 1e9
     window = int(opts.reorder_window_s * 1e9)
     header = opts.time_source == "header"
     velocity = StreamResampler(robot.nq, period, window, "velocities", gap_ns=gap) if opts.velocity != "positions" else None
     rename = JointMap.parse(opts.joint_map) if opts.joint_map else None
-    joints = JointSamples(robot.joint_names, StreamResampler(robot.nq, period, window, "joint states", gap_ns=gap),
-                          use_header=header, velocity=velocity, rename=rename)
+    joints: JointSamples | MergedJoints
+    if len(jts) == 1:
+        joints = JointSamples(robot.joint_names, StreamResampler(robot.nq, period, window, "joint states", gap_ns=gap),
+                              use_header=header, velocity=velocity, rename=rename)
+        sinks = {jt: joints}
+    else:
+        first = {t: next(s.first for s in shapes if s.channel.topic == t) for t in jts}
+        joints = MergedJoints.build(first, robot.joint_names, lambda n, label: StreamResampler(n, period, window, label, gap_ns=gap),
+                                    use_header=header, velocity=velocity is not None, rename=rename, gap_ns=gap, period_ns=period)
+        sinks = joints.sinks
     wrench = None
     if wt:
         wrench = _wrench_samples(source, wt, (lo, hi), period, window, gap, header)
     # with a time window the share of the messages it holds is not known up front
-    total = 0 if opts.windowed else sum(c.count for c in source.channels() if c.topic in (jt, wt))
-    _pump(source, topics, jt, joints, wrench, (lo, hi), report, progress, total)
+    total = 0 if opts.windowed else sum(c.count for c in source.channels() if c.topic in topics)
+    _pump(source, topics, sinks, wrench, (lo, hi), report, progress, total)
     if opts.wrench_log:
         wrench = _wrench_from_log(opts, period, window, gap, header, (lo, hi), report)
     if report.joint_messages == 0:
         raise EmptyLog(f"no joint-state messages on {jt} in the chosen time window", path=report.source)
-    joints.check_names(robot.name, jt)
+    try:
+        joints.check_names(robot.name, jt)
+    except JointMismatch as exc:
+        exc.message += _other_joint_topics(shapes, jts, robot, rename)
+        raise
     if rename is not None and rename.unused:
         report.warnings.append(f"--joint-map: {', '.join(rename.unused)} matched no joint on {jt}")
-    return _finish_streams(source, joints, wrench, report, period)
+    streams = _finish_streams(source, joints, wrench, report, period)
+    if isinstance(joints, MergedJoints):
+        report.warnings += joints.notes
+    return streams
+
+
+def _other_joint_topics(shapes: list[TopicShape], chosen: list[str | None], robot: Robot, rename: JointMap | None) -> str:
+    """A hint naming the JointState topics not chosen that carry robot joints (joints split over topics)."""
+    others = [(s.channel.topic, topic_joints(s.first, robot.joint_names, rename)) for s in shapes if s.shape == JOINT and s.channel.topic not in chosen]
+    others = [(t, j) for t, j in others if j]
+    if not others:
+        return ""
+    return "; " + "; ".join(f"{t} carries {', '.join(j)}" for t, j in others) + ": add it with another --joint-topic to merge the topics"
 
 
 def message_period_ns(source: LogSource, topic: str, lo: int | None = None, hi: int | None = None, probe: int = RATE_PROBE) -> float | None:
@@ -234,7 +272,7 @@ def message_period_ns(source: LogSource, topic: str, lo: int | None = None, hi: 
     return float(np.median(dt)) if dt.size else None
 
 
-def _choose_rate(msg_period_ns: float | None, opts: IngestOptions, report: DemoReport) -> float:
+def _choose_rate(msg_period_ns: float | None, opts: IngestOptions, report: DemoReport, topic: str | None = None) -> float:
     """The grid rate: the log's own (at most MAX_AUTO_RATE_HZ) or --rate; refuse a sparse log."""
     if msg_period_ns is None:  # fewer than two messages: the sample count check says so later
         report.rate_hz = opts.rate_hz or MAX_AUTO_RATE_HZ
@@ -243,7 +281,7 @@ def _choose_rate(msg_period_ns: float | None, opts: IngestOptions, report: DemoR
     report.log_rate_hz = log_rate
     if log_rate < MIN_RATE_HZ:
         raise TooSparse(
-            f"the joint states on {report.joint_topic} arrive at {log_rate:.3g} Hz (median interval {msg_period_ns / 1e9:.3g} s), "
+            f"the joint states on {topic or report.joint_topic} arrive at {log_rate:.3g} Hz (median interval {msg_period_ns / 1e9:.3g} s), "
             f"below the {MIN_RATE_HZ:g} Hz floor: too sparse to smooth, differentiate and crop without inventing samples; "
             f"record the joint states at {MIN_RATE_HZ:g} Hz or more",
             path=report.source,
@@ -277,14 +315,15 @@ def _first_log_ns(source: LogSource, topics: list[str]) -> int:
 
 
 def _pump(
-    source: LogSource, topics: list[str], jt: str, joints: JointSamples, wrench: WrenchSamples | None,
+    source: LogSource, topics: list[str], sinks: dict[str, JointSamples], wrench: WrenchSamples | None,
     bounds: tuple[int | None, int | None], report: DemoReport, progress: Progress | None, total: int,
 ) -> None:
     lo, hi = bounds
     n_j = n_w = 0
     # the window goes to the reader: an indexed MCAP or a bag reads only the chunks it overlaps
     for m in source.iter_messages(topics, lo, hi):
-        if m.topic == jt:
+        joints = sinks.get(m.topic)
+        if joints is not None:
             joints.add(m.log_ns, m.msg)
             n_j += 1
         elif wrench is not None:
@@ -292,7 +331,8 @@ def _pump(
             n_w += 1
         if progress is not None and (n_j + n_w) % 8192 == 0:
             progress(n_j + n_w, total)
-    joints.flush()
+    for joints in sinks.values():
+        joints.flush()
     if wrench is not None:
         wrench.flush()
     report.joint_messages, report.wrench_messages = n_j, n_w
@@ -333,7 +373,7 @@ def _wrench_from_log(
     return wrench
 
 
-def _finish_streams(source: LogSource, joints: JointSamples, wrench: WrenchSamples | None, report: DemoReport, period: int) -> Streams:
+def _finish_streams(source: LogSource, joints: JointSamples | MergedJoints, wrench: WrenchSamples | None, report: DemoReport, period: int) -> Streams:
     report.malformed, report.no_robot_joints = joints.malformed, joints.no_robot_joints
     report.extra_joints = sorted(joints.extra_joints)
     jr = joints.resampler

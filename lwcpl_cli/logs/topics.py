@@ -65,7 +65,8 @@ def choose_topic(source: LogSource, shapes: list[TopicShape], shape: str, wanted
         return _check_wanted(source, shapes, cands, wanted, label, option)
     if len(cands) > 1:
         raise AmbiguousTopic(
-            f"several {label}-shaped topics in {source.path}: {_listing(cands)}; choose one with {option}", path=str(source.path)
+            f"several {label}-shaped topics in {source.path}: {_listing(cands)}; choose one with {option}"
+            + (" (repeat it to merge joints split over several topics)" if shape == JOINT else ""), path=str(source.path)
         )
     if cands:
         return cands[0].channel.topic

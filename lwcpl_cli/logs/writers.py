@@ -19,6 +19,8 @@ wrench the tool exerts on the surface, about the tool point, in tool axes; f_z >
 Log time is ``t_ns``; the header stamp is ``header_ns`` (or ``t_ns``). Messages of all
 topics are written in log-time order. The output appears atomically (written beside the
 target, then renamed) and an existing one is replaced only with ``force``.
+:func:`write_logs` writes several JointLogs into one file, each on its own joint topic (a
+robot whose joints are split over several publishers).
 
 :func:`write_ros2_mcap` writes any ready ROS 2 streams (the simulation and demonstration
 scenes of :mod:`lwcpl_cli.sim.scene`), whose per-sample messages :class:`Layout` fills with
@@ -66,17 +68,27 @@ def write_log(path: PathLike, log: JointLog, *, format: str = "mcap-ros2", compr
     Raises OutputExists when ``path`` exists and not ``force``; UsageError for an unknown
     format or compression. Nothing is left at ``path`` when writing fails.
     """
+    return write_logs(path, [log], format=format, compression=compression, force=force)
+
+
+def write_logs(path: PathLike, logs: Sequence[JointLog], *, format: str = "mcap-ros2", compression: str = "zstd", force: bool = False) -> Path:
+    """Write several logs into one file, merged in log time: each log's joint states on its own
+    ``joint_topic`` (and its wrench, when it has one, on its ``wrench_topic``). As :func:`write_log`."""
     if format not in FORMATS:
         raise UsageError(f"unknown log format {format!r}; expected one of {', '.join(FORMATS)}")
-    _check_log(log)
+    for log in logs:
+        _check_log(log)
+    topics = [t for log in logs for t in (log.joint_topic, log.wrench_topic if log.wrench is not None else None) if t]
+    if not logs or len(set(topics)) != len(topics):
+        raise UsageError(f"write_logs needs one or more logs on distinct topics, got {topics}")
     out = Path(path)
     if (out.exists() or out.is_symlink()) and not force:
         raise OutputExists(f"output exists: {out}; pass --force to overwrite it", path=str(out))
     if not out.parent.is_dir():
         raise UsageError(f"output folder does not exist: {out.parent}")
-    writer = FORMATS[format]
+    streams, container = FORMATS[format]
     with _atomic(out) as tmp:
-        writer(tmp, log, compression)
+        container(tmp, [st for log in logs for st in streams(log)], compression)
     return out
 
 
@@ -369,14 +381,15 @@ def _fill_rosbags(w: Any, streams: list[Stream], ros_version: int) -> None:
         w.close()
 
 
-FORMATS: dict[str, Callable[[Path, JointLog, str], None]] = {
-    "mcap-ros2": lambda p, log, c: _write_mcap(p, _ros_streams(log, 2), "cdr", "ros2", c),
-    "mcap-ros1": lambda p, log, c: _write_mcap(p, _ros_streams(log, 1), "ros1", "ros1", c),
-    "mcap-json": lambda p, log, c: _write_mcap(p, _json_streams(log), "json", "", c),
-    "mcap-protobuf": lambda p, log, c: _write_mcap(p, _pb_streams(log), "protobuf", "", c),
-    "bag": lambda p, log, c: _write_bag(p, _ros_streams(log, 1), c),
-    "rosbag2-db3": lambda p, log, c: _write_rosbag2(p, _ros_streams(log, 2), "SQLITE3"),
-    "rosbag2-mcap": lambda p, log, c: _write_rosbag2(p, _ros_streams(log, 2), "MCAP"),
+# format -> (the streams of one JointLog, the container writer of a list of streams)
+FORMATS: dict[str, tuple[Callable[[JointLog], list[Stream]], Callable[[Path, list[Stream], str], None]]] = {
+    "mcap-ros2": (lambda log: _ros_streams(log, 2), lambda p, st, c: _write_mcap(p, st, "cdr", "ros2", c)),
+    "mcap-ros1": (lambda log: _ros_streams(log, 1), lambda p, st, c: _write_mcap(p, st, "ros1", "ros1", c)),
+    "mcap-json": (_json_streams, lambda p, st, c: _write_mcap(p, st, "json", "", c)),
+    "mcap-protobuf": (_pb_streams, lambda p, st, c: _write_mcap(p, st, "protobuf", "", c)),
+    "bag": (lambda log: _ros_streams(log, 1), _write_bag),
+    "rosbag2-db3": (lambda log: _ros_streams(log, 2), lambda p, st, c: _write_rosbag2(p, st, "SQLITE3")),
+    "rosbag2-mcap": (lambda log: _ros_streams(log, 2), lambda p, st, c: _write_rosbag2(p, st, "MCAP")),
 }
 
 

@@ -280,6 +280,10 @@ class LocallyWeightedPolicy:
         self.ridge_target = ridge_target
         self.slope_ridge = slope_ridge
 
+    def check_params(self) -> None:
+        """Raise UsageError for a parameter no fit can use (the same check as :meth:`fit`'s)."""
+        self._check_params()
+
     def _check_params(self) -> None:
         if self.method not in METHODS:
             raise UsageError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")

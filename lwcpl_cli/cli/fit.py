@@ -20,13 +20,13 @@ from lwcpl_cli.robots import robot_from_description
 def fit_policy(
     constraints: Annotated[Path, typer.Argument(help="constraints.h5 from `lwcpl estimate-constraints`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="policy.h5 to write.")],
-    method: Annotated[str, typer.Option("--method", help="lwcpl (default), lwccl or dpl.")] = "lwcpl",
-    regressors: Annotated[str, typer.Option("--regressors", help="wiping-tilt (default: eq. 34 wiping at constant tool tilt, as people wipe), wiping (eqs. 34-37 literally) or linear ([xᵀ c_ρᵀ 1] ⊗ I; [xᵀ 1] ⊗ I for data ingested with --no-circle).")] = "wiping-tilt",
-    min_weight: Annotated[float, typer.Option("--min-weight", help="Add models until every sample has a weight ≥ this.")] = 0.7,
-    max_models: Annotated[int, typer.Option("--max-models", help="Upper bound on the number of local models.")] = 300,
-    initial_models: Annotated[int, typer.Option("--initial-models", help="Models to start from before growing.")] = 25,
-    width: Annotated[float, typer.Option("--width", help="Receptive-field width σ in units of the data's std per joint.")] = 2.0,
-    ridge: Annotated[float, typer.Option("--ridge", help="Relative ridge of each local model: directions no demonstration observes go to zero.")] = 1e-8,
+    method: opt.Method = "lwcpl",
+    regressors: opt.Regressors = "wiping-tilt",
+    min_weight: opt.MinWeight = 0.7,
+    max_models: opt.MaxModels = 300,
+    initial_models: opt.InitialModels = 25,
+    width: opt.Width = 2.0,
+    ridge: opt.Ridge = 1e-8,
     exclude: Annotated[list[str] | None, typer.Option("--exclude", help="Hold this demonstration out (repeatable); evaluate uses it.")] = None,
     undetermined: opt.Undetermined = "skip",
     seed: common.Seed = 0,
@@ -41,12 +41,11 @@ def fit_policy(
     """
     common.set_verbosity(quiet, verbose)
     check_output(output, force, inputs=[constraints])
+    params = opt.fit_params(method=method, regressors=regressors, min_weight=min_weight, max_models=max_models,
+                            initial_models=initial_models, width=width, ridge=ridge)
     cs = read_constraints(constraints)
     robot = robot_from_description(cs.robot, where=str(constraints))
-    res = fit_policy_step(
-        cs, exclude=exclude or [], robot=robot, undetermined=undetermined, method=method, regressors=regressors, min_weight=min_weight,
-        max_models=max_models, initial_models=initial_models, width=width, ridge=ridge, seed=seed,
-    )
+    res = fit_policy_step(cs, exclude=exclude or [], robot=robot, undetermined=undetermined, seed=seed, **params)
     write_policy(output, res.policy, train_demos=res.train, held_out=res.held_out, demo_circles=res.circles,
                  force=force, provenance=provenance([constraints], seed=seed))
     p = res.policy

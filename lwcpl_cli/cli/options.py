@@ -1,19 +1,21 @@
-"""Options that several commands take, declared once: ingest's, the robot's and the estimate's.
+"""Options that several commands take, declared once: ingest's, the robot's, the estimate's and the fit's.
 
-`lwcpl ingest` and `lwcpl pipeline` take the same ingest and robot options, and
-`estimate-constraints` and `pipeline` the same estimate options, from these declarations, so
-a flag means the same everywhere and its help is written once.
+`lwcpl ingest` and `lwcpl pipeline` take the same ingest and robot options,
+`estimate-constraints` and `pipeline` the same estimate options, and `fit-policy` and
+`pipeline` the same fit options, from these declarations, so a flag means the same
+everywhere and its help is written once.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.ingest.log_ingest import IngestOptions
+from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.robots import Robot, load_robot
 
 JointTopic = Annotated[list[str] | None, typer.Option("--joint-topic", help="JointState topic (default: the only one). Repeat it for joints split over several topics: merged by joint name on a common time grid; a joint on two topics is taken from the first only when both agree to 1e-3 rad, else refused (exit 2).", show_default=False)]
@@ -39,6 +41,23 @@ Undetermined = Annotated[str, typer.Option("--undetermined", help="Training demo
 PhiB = Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")]
 Svd = Annotated[str, typer.Option("--svd", help="svd (economy SVD of Hᵀ, accurate) or gram (eigh of H Hᵀ, faster).")]
 Trim = Annotated[float, typer.Option("--trim", help="Largest fraction of samples dropped as task outliers (touch-down, lift-off); 0 keeps all.")]
+
+Method = Annotated[str, typer.Option("--method", help="lwcpl (default), lwccl or dpl.")]
+Regressors = Annotated[str, typer.Option("--regressors", help="wiping-tilt (default: eq. 34 wiping at constant tool tilt, as people wipe), wiping (eqs. 34-37 literally) or linear ([xᵀ c_ρᵀ 1] ⊗ I; [xᵀ 1] ⊗ I for data ingested with --no-circle).")]
+MinWeight = Annotated[float, typer.Option("--min-weight", help="Add models until every sample has a weight ≥ this.")]
+MaxModels = Annotated[int, typer.Option("--max-models", help="Upper bound on the number of local models.")]
+InitialModels = Annotated[int, typer.Option("--initial-models", help="Models to start from before growing.")]
+Width = Annotated[float, typer.Option("--width", help="Receptive-field width σ in units of the data's std per joint.")]
+Ridge = Annotated[float, typer.Option("--ridge", help="Relative ridge of each local model: directions no demonstration observes go to zero.")]
+
+
+def fit_params(*, method: str = "lwcpl", regressors: str = "wiping-tilt", min_weight: float = 0.7, max_models: int = 300,
+               initial_models: int = 25, width: float = 2.0, ridge: float = 1e-8) -> dict[str, Any]:
+    """The policy parameters of the fit flags above, checked before any work (their defaults are LocallyWeightedPolicy's)."""
+    params: dict[str, Any] = {"method": method, "regressors": regressors, "min_weight": min_weight, "max_models": max_models,
+                              "initial_models": initial_models, "width": width, "ridge": ridge}
+    LocallyWeightedPolicy(None, **params).check_params()  # type: ignore[arg-type]  # the robot is not needed to check
+    return params
 
 
 def check_trim(trim: float) -> float:

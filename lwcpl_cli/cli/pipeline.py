@@ -48,8 +48,13 @@ def pipeline(
     svd: opt.Svd = "svd",
     trim: opt.Trim = 0.05,
     undetermined: opt.Undetermined = "skip",
-    method: Annotated[str, typer.Option("--method", help="lwcpl, lwccl or dpl.")] = "lwcpl",
-    regressors: Annotated[str, typer.Option("--regressors", help="wiping-tilt (default), wiping or linear.")] = "wiping-tilt",
+    method: opt.Method = "lwcpl",
+    regressors: opt.Regressors = "wiping-tilt",
+    min_weight: opt.MinWeight = 0.7,
+    max_models: opt.MaxModels = 300,
+    initial_models: opt.InitialModels = 25,
+    width: opt.Width = 2.0,
+    ridge: opt.Ridge = 1e-8,
     simulate: Annotated[bool, typer.Option("--simulate/--no-simulate", help="Replay the policy in PyBullet (flat unseen orientation and a cylinder).")] = True,
     sim_duration: Annotated[float, typer.Option("--sim-duration", help="Simulated seconds per surface.")] = 8.0,
     gif: Annotated[bool, typer.Option("--gif/--no-gif", help="Render the held-out replay as sim_flat.gif for the report (≈1 s).")] = True,
@@ -73,9 +78,11 @@ def pipeline(
     )
     model_robot = opt.robot_model(robot, urdf, tip_frame, tool_offset)
     check_undetermined(undetermined)
+    fit = opt.fit_params(method=method, regressors=regressors, min_weight=min_weight, max_models=max_models,
+                         initial_models=initial_models, width=width, ridge=ridge)
     opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, svd=svd, trim=trim,
                            undetermined=undetermined,
-                           ingest=ingest, robot=model_robot, method=method, regressors=regressors, seed=seed,
+                           ingest=ingest, robot=model_robot, method=method, regressors=regressors, fit=fit, seed=seed,
                            simulate=simulate, sim_duration=sim_duration, gif=gif, force=force)
     columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())
     with Progress(*columns, console=common.stderr, disable=common.state.quiet or not common.stderr.is_terminal) as bar:

@@ -50,6 +50,7 @@ class PipelineOptions:
     robot: Robot | None = None  # None: the iiwa
     method: str = "lwcpl"
     regressors: str = "wiping-tilt"
+    fit: dict[str, Any] = field(default_factory=dict)  # the other fit-policy parameters (min_weight, width, ridge, ...)
     seed: int = 0
     simulate: bool = True
     sim_duration: float = 8.0
@@ -316,7 +317,8 @@ def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out:
 
 
 def _fit(cs: Any, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions, out: Path) -> None:
-    fit = fit_policy(cs, exclude=holdout, robot=robot, undetermined=opts.undetermined, method=opts.method, regressors=opts.regressors, seed=opts.seed)
+    params = {**opts.fit, "method": opts.method, "regressors": opts.regressors}
+    fit = fit_policy(cs, exclude=holdout, robot=robot, undetermined=opts.undetermined, seed=opts.seed, **params)
     write_policy(path, fit.policy, train_demos=fit.train, held_out=fit.held_out, demo_circles=fit.circles,
                  force=opts.force, provenance=_final_provenance([path.parent / "constraints.h5"], out, seed=opts.seed))
 

@@ -14,6 +14,8 @@ from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
+from lwcpl_cli.errors import EXIT_DATA_LOSS
+from lwcpl_cli.ingest.report import Failure
 from lwcpl_cli.workflow.steps import estimate_dataset, summarise_constraints
 from lwcpl_cli.robots import robot_from_description
 
@@ -27,6 +29,7 @@ def estimate_constraints(
     phi_b: opt.PhiB = "flat",
     svd: opt.Svd = "svd",
     trim: opt.Trim = 0.05,
+    keep_going: opt.KeepGoingDemos = False,
     force: common.Force = False,
     json_out: common.Json = False,
     quiet: common.Quiet = False,
@@ -42,8 +45,9 @@ def estimate_constraints(
     opt.check_trim(trim)
     check_model(model)
     robot = robot_from_description(ds.robot, where=str(dataset))
+    failures: list[Failure] | None = [] if keep_going else None
     cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,
-                          progress=lambda n: common.detail(f"estimating {n}"))
+                          progress=lambda n: common.detail(f"estimating {n}"), failures=failures)
     write_constraints(output, cs, force=force, provenance=provenance([dataset]))
     rows = summarise_constraints(cs)
     for r in rows:
@@ -52,10 +56,15 @@ def estimate_constraints(
         for n in r["notes"]:
             common.detail(f"{r['demo']}: {n}")
     if json_out:
-        common.print_json({"output": str(output), "demos": rows})
+        common.print_json({"output": str(output), "demos": rows, "failed": [f.as_dict() for f in failures or []]})
     elif not common.state.quiet:
         common.stdout.print(_table(rows))
         common.info(f"wrote {output}")
+    if failures:
+        for f in failures:
+            common.warn(f"skipped demonstration {f.source} (exit {f.exit_code}): {f.error}")
+        common.warn(f"--keep-going: {len(failures)} of {len(ds.demos)} demonstrations failed and were skipped")
+        raise typer.Exit(EXIT_DATA_LOSS)
 
 
 def _table(rows: list[dict[str, Any]]) -> Table:

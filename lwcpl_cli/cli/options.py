@@ -18,7 +18,7 @@ from lwcpl_cli.ingest.log_ingest import IngestOptions
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.robots import Robot, load_robot
 
-JointTopic = Annotated[list[str] | None, typer.Option("--joint-topic", help="JointState topic (default: the only one). Repeat it for joints split over several topics: merged by joint name on a common time grid; a joint on two topics is taken from the first only when both agree to 1e-3 rad, else refused (exit 2).", show_default=False)]
+JointTopic = Annotated[list[str] | None, typer.Option("--joint-topic", metavar="TOPIC", help="JointState topic (default: the only one). Repeat it for joints split over several topics: merged by joint name on a common time grid; a joint on two topics is taken from the first only when both agree to 1e-3 rad, else refused (exit 2).", show_default=False)]
 WrenchTopic = Annotated[str | None, typer.Option("--wrench-topic", help="WrenchStamped topic (default: the only one, if any).")]
 Start = Annotated[float | None, typer.Option("--start", help="Window start: seconds from the first message, or absolute ns.")]
 End = Annotated[float | None, typer.Option("--end", help="Window end: seconds from the first message, or absolute ns.")]
@@ -36,6 +36,8 @@ Segments = Annotated[str, typer.Option("--segments", help="Contact segments kept
 Velocity = Annotated[str, typer.Option("--velocity", help="u from: auto (the log's velocities when they agree with the derivative of the positions), positions, or log.")]
 WrenchLog = Annotated[str | None, typer.Option("--wrench-log", help="The F/T (WrenchStamped) recording in a log of its own, paired with the joint states by log time.", show_default=False)]
 KeepGoing = Annotated[bool, typer.Option("--keep-going", help="Skip logs that fail (listed in a summary and --json), write the rest, exit 3.")]
+KeepGoingDemos = Annotated[bool, typer.Option("--keep-going", help="Skip demonstrations whose estimate fails (listed in a summary and --json), write the rest, exit 3.")]
+KeepGoingRun = Annotated[bool, typer.Option("--keep-going", help="Skip logs that fail to ingest and demonstrations whose estimate fails (listed in the warnings and report.json), run the rest, exit 3.")]
 
 Undetermined = Annotated[str, typer.Option("--undetermined", help="Training demonstrations whose constraint the checks cannot determine: skip (unless that leaves none) or learn from them.")]
 PhiB = Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")]

@@ -39,9 +39,11 @@ def pipeline(
     contact_force: opt.ContactForce = None,
     crop: opt.Crop = True,
     circle: opt.Circle = True,
+    split: opt.Split = False,
     min_laps: opt.MinLaps = 0.5,
     segments: opt.Segments = "all",
     velocity: opt.Velocity = "auto",
+    keep_going: opt.KeepGoingRun = False,
     phi_b: opt.PhiB = "flat",
     rank: Annotated[int | None, typer.Option("--rank", help="Constraints per demonstration (default: automatic; 0: none).")] = None,
     model: common.ConstraintModel = "auto",
@@ -73,15 +75,15 @@ def pipeline(
     opt.check_trim(trim)
     ingest = opt.ingest_options(
         joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source, rate=rate,
-        smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, min_laps=min_laps, segments=segments,
-        velocity=velocity, joint_map=joint_map, wrench_log=wrench_log,
+        smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps, segments=segments,
+        velocity=velocity, keep_going=keep_going, joint_map=joint_map, wrench_log=wrench_log,
     )
     model_robot = opt.robot_model(robot, urdf, tip_frame, tool_offset)
     check_undetermined(undetermined)
     fit = opt.fit_params(method=method, regressors=regressors, min_weight=min_weight, max_models=max_models,
                          initial_models=initial_models, width=width, ridge=ridge)
     opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, svd=svd, trim=trim,
-                           undetermined=undetermined,
+                           undetermined=undetermined, keep_going=keep_going,
                            ingest=ingest, robot=model_robot, method=method, regressors=regressors, fit=fit, seed=seed,
                            simulate=simulate, sim_duration=sim_duration, gif=gif, force=force)
     columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())

@@ -46,6 +46,7 @@ class PipelineOptions:
     svd: str = "svd"
     trim: float = 0.05
     undetermined: str = "skip"  # fit: skip or learn from demonstrations the checks cannot determine
+    keep_going: bool = False  # skip logs that fail to ingest and demonstrations whose estimate fails (listed, exit 3)
     ingest: Any = None  # lwcpl_cli.ingest.log_ingest.IngestOptions (None: its defaults)
     robot: Robot | None = None  # None: the iiwa
     method: str = "lwcpl"
@@ -223,7 +224,7 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     default = default_truth(inputs) if truth_path is None else None
 
     ds = _step("ingest", hook, lambda: _ingest(logs, robot, files["dataset"], res, opts))
-    cs = _step("estimate-constraints", hook, lambda: _estimate(ds, robot, files["constraints"], opts, out))
+    cs = _step("estimate-constraints", hook, lambda: _estimate(ds, robot, files["constraints"], opts, out, res))
     holdout = list(opts.holdout) if opts.holdout else [cs.names()[-1]]
     _step("fit-policy", hook, lambda: _fit(cs, robot, holdout, files["policy"], opts, out))
     policy = read_policy(files["policy"])
@@ -304,14 +305,20 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
     from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 
     ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions())
-    res.data_loss = report.data_loss
+    res.data_loss = report.data_loss + [f"--keep-going: skipped log {f.source} (exit {f.exit_code}): {f.error}" for f in report.failures]
     res.figures["ingest"] = [d.as_dict() for d in report.demos]
+    res.figures["failed"] = [f.as_dict() for f in report.failures]
     write_dataset(path, ds, force=opts.force, provenance=provenance([p for p in logs if p.is_file()]))
     return ds
 
 
-def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path) -> Any:
-    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot)
+def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path, res: PipelineResult) -> Any:
+    failures: list[Any] | None = [] if opts.keep_going else None
+    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot,
+                          failures=failures)
+    for f in failures or []:
+        res.data_loss.append(f"--keep-going: skipped demonstration {f.source} (exit {f.exit_code}): {f.error}")
+        res.figures.setdefault("failed", []).append(f.as_dict())
     write_constraints(path, cs, force=opts.force, provenance=_final_provenance([path.parent / "dataset.h5"], out))
     return cs
 

@@ -19,6 +19,7 @@ from lwcpl_cli.artifacts.dataset import Dataset, describe_loss
 from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
+from lwcpl_cli.ingest.report import Failure
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.regressors import CIRCLE_FREE
@@ -38,12 +39,16 @@ def estimate_dataset(
     model: str = "auto",
     robot: Robot | None = None,
     progress: Progress | None = None,
+    failures: list[Failure] | None = None,
 ) -> ConstraintSet:
     """Estimate the constraint of every demonstration of ``ds`` (one constraint each) with
-    ``model`` (auto, closed-form or surface; see :mod:`lwcpl_cli.constraint_models`)."""
+    ``model`` (auto, closed-form or surface; see :mod:`lwcpl_cli.constraint_models`).
+
+    With a ``failures`` list (``--keep-going``), a demonstration whose estimate fails is
+    recorded there and left out; when every one fails, the first error is raised."""
     check_model(model)
     robot = robot or robot_from_description(ds.robot, where="dataset")
-    out = []
+    out, first = [], None
     for d in ds.demos:
         if progress:
             progress(d.name)
@@ -54,8 +59,16 @@ def estimate_dataset(
         except LwcplError as exc:  # a damaged source log is said first
             if (loss := describe_loss(d)) and loss not in exc.message:
                 exc.message = f"{loss}; {exc.message}"
-            raise
+            if failures is None:
+                raise
+            failures.append(Failure(d.name, exc.message, exc.exit_code))
+            first = first or exc
+            continue
         out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source))
+    if not out and first is not None:
+        if failures and len(failures) > 1:
+            first.message += f" (and {len(failures) - 1} other demonstrations failed: nothing to write)"
+        raise first
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)
 
 

@@ -186,3 +186,16 @@ def test_bad_joint_topic_lists(tmp_path: Path) -> None:
     code, err = ingest(two, tmp_path / "x.h5")
     assert code == 2 and err.rstrip().endswith("choose one with --joint-topic (repeat it to merge joints split over several topics)")
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_logged_velocities_are_merged_too(tmp_path: Path) -> None:
+    one = write_log(tmp_path / "one.mcap", whole())
+    two = write_logs(tmp_path / "two.mcap", [part([0, 1, 2, 3], A, wrench=True), part([4, 5, 6], B)])
+    assert ingest(one, tmp_path / "one.h5", "-q", "--velocity", "log")[0] == 0
+    assert ingest(two, tmp_path / "two.h5", "-q", "--velocity", "log", *BOTH)[0] == 0
+    same_dataset(tmp_path / "one.h5", tmp_path / "two.h5")
+    assert read_dataset(tmp_path / "two.h5").demos[0].velocity_source == "log"
+    # one topic without velocities: none for the merged stream, and --velocity log says so
+    bare = write_logs(tmp_path / "bare.mcap", [part([0, 1, 2, 3], A, wrench=True), dataclasses.replace(part([4, 5, 6], B), velocity=None)])
+    code, err = ingest(bare, tmp_path / "bare.h5", "--velocity", "log", *BOTH)
+    assert code == 2 and len(err.splitlines()) == 1 and f"({A} + {B})" in err, err

@@ -216,18 +216,8 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     report.gap_s = gap / 1e9
     window = int(opts.reorder_window_s * 1e9)
     header = opts.time_source == "header"
-    velocity = StreamResampler(robot.nq, period, window, "velocities", gap_ns=gap) if opts.velocity != "positions" else None
     rename = JointMap.parse(opts.joint_map) if opts.joint_map else None
-    joints: JointSamples | MergedJoints
-    if len(jts) == 1:
-        joints = JointSamples(robot.joint_names, StreamResampler(robot.nq, period, window, "joint states", gap_ns=gap),
-                              use_header=header, velocity=velocity, rename=rename)
-        sinks = {jt: joints}
-    else:
-        first = {t: next(s.first for s in shapes if s.channel.topic == t) for t in jts}
-        joints = MergedJoints.build(first, robot.joint_names, lambda n, label: StreamResampler(n, period, window, label, gap_ns=gap),
-                                    use_header=header, velocity=velocity is not None, rename=rename, gap_ns=gap, period_ns=period)
-        sinks = joints.sinks
+    joints, sinks = _joint_samples(shapes, jts, robot, opts, rename, period, gap)  # type: ignore[arg-type]
     wrench = None
     if wt:
         wrench = _wrench_samples(source, wt, (lo, hi), period, window, gap, header)
@@ -249,6 +239,26 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     if isinstance(joints, MergedJoints):
         report.warnings += joints.notes
     return streams
+
+
+def _joint_samples(
+    shapes: list[TopicShape], jts: list[str], robot: Robot, opts: IngestOptions, rename: JointMap | None, period: int, gap: int,
+) -> tuple[JointSamples | MergedJoints, dict[str, JointSamples]]:
+    """The joint-state accumulator, and where each joint topic's messages go."""
+    window = int(opts.reorder_window_s * 1e9)
+
+    def resampler(n: int, label: str) -> StreamResampler:
+        return StreamResampler(n, period, window, label, gap_ns=gap)
+
+    header, with_velocity = opts.time_source == "header", opts.velocity != "positions"
+    if len(jts) == 1:
+        joints = JointSamples(robot.joint_names, resampler(robot.nq, "joint states"), use_header=header,
+                              velocity=resampler(robot.nq, "velocities") if with_velocity else None, rename=rename)
+        return joints, {jts[0]: joints}
+    first = {t: next(s.first for s in shapes if s.channel.topic == t) for t in jts}
+    merged = MergedJoints.build(first, robot.joint_names, resampler, use_header=header, velocity=with_velocity, rename=rename,
+                                gap_ns=gap, period_ns=period)
+    return merged, merged.sinks
 
 
 def _other_joint_topics(shapes: list[TopicShape], chosen: list[str | None], robot: Robot, rename: JointMap | None) -> str:

@@ -108,11 +108,14 @@ def raw_decode(path: Path, validate_crcs: bool = True) -> tuple[int, float]:
     with open(path, "rb") as fh:
         for _ in make_reader(fh, validate_crcs=validate_crcs, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             n += 1
-    RAW_CPU[validate_crcs] = min(RAW_CPU.get(validate_crcs, float("inf")), time.process_time() - c)
+    cpu = time.process_time() - c
+    RAW_CPU[validate_crcs] = min(RAW_CPU.get(validate_crcs, float("inf")), cpu)
+    RAW_CPU_RUNS.setdefault(validate_crcs, []).append(cpu)
     return n, time.perf_counter() - t
 
 
 RAW_CPU: dict[bool, float] = {}  # best CPU seconds of the raw decode, by validate_crcs
+RAW_CPU_RUNS: dict[bool, list[float]] = {}  # every run's CPU seconds, in order (paired with the ingest runs)
 
 
 def crc_seconds(path: Path) -> tuple[float, int]:
@@ -218,6 +221,12 @@ def main() -> None:
         print(f"by CPU seconds       : raw decode {RAW_CPU[True]:.1f} s with CRCs, {RAW_CPU[False]:.1f} s without; "
               f"ingest {cpu[True]:.1f} s with, {cpu[False]:.1f} s without: ingest at "
               f"{100 * RAW_CPU[True] / cpu[True]:.0f} % of the CRC-validated raw decode's speed (less noisy on a shared machine)")
+        # each repeat ran the raw decode and the ingest one after the other: their ratio, run by run
+        paired = [100 * r / f["cpu_seconds"] for r, f in zip(RAW_CPU_RUNS[True], child_runs[True], strict=True)]
+        raw_s = ", ".join(f"{r:.1f}" for r in RAW_CPU_RUNS[True])
+        ingest_s = ", ".join(f"{f['cpu_seconds']:.1f}" for f in child_runs[True])
+        print(f"by CPU, run by run   : ingest at {', '.join(f'{p:.0f}' for p in paired)} % of the raw decode "
+              f"(CRCs checked; raw {raw_s} s, ingest {ingest_s} s)")
         secs, nbytes = crc_seconds(path)
         print(f"CRC work alone       : {secs:.2f} s of zlib.crc32 over the {nbytes / 1e6:.0f} MB of decompressed chunk records, "
               f"{100 * secs / figs[True]['seconds']:.1f} % of the ingest with CRCs checked")

@@ -112,7 +112,7 @@ def test_a_joint_on_both_topics_with_other_values_is_refused(tmp_path: Path) -> 
     assert err == (
         f"lwcpl: error: {two}: joint lbr_iiwa_joint_4 is on both {A} and {B}, and they disagree by up to 0.01 rad "
         "(at 0.00 s; at most 0.001 rad is taken as the same measurement): pass only the topic that carries this robot's "
-        "lbr_iiwa_joint_4\n"
+        "lbr_iiwa_joint_4 (a two-arm log whose arms share joint names: one arm per run)\n"
     )
     assert not (tmp_path / "two.h5").exists()
 
@@ -199,3 +199,26 @@ def test_logged_velocities_are_merged_too(tmp_path: Path) -> None:
     bare = write_logs(tmp_path / "bare.mcap", [part([0, 1, 2, 3], A, wrench=True), dataclasses.replace(part([4, 5, 6], B), velocity=None)])
     code, err = ingest(bare, tmp_path / "bare.h5", "--velocity", "log", *BOTH)
     assert code == 2 and len(err.splitlines()) == 1 and f"({A} + {B})" in err, err
+
+
+def test_a_two_arm_log(tmp_path: Path) -> None:
+    """Two arms publishing the same joint names: both topics at once is refused; one arm per run works,
+    and prefixed names on one aggregated topic are taken one arm at a time with --joint-map left_=."""
+    log = whole()
+    other = dataclasses.replace(log, position=log.position[::-1].copy())  # the right arm moves otherwise
+    left, right = part(list(range(7)), "/left/joint_states", wrench=True), part(list(range(7)), "/right/joint_states", log=other)
+    two = write_logs(tmp_path / "two.mcap", [left, right])
+    code, err = ingest(two, tmp_path / "x.h5", "--joint-topic", "/left/joint_states", "--joint-topic", "/right/joint_states")
+    assert code == 2 and err.startswith(f"lwcpl: error: {two}: joint lbr_iiwa_joint_1 is on both /left/joint_states and /right/joint_states")
+    one = write_log(tmp_path / "one.mcap", log)
+    assert ingest(one, tmp_path / "one.h5", "-q")[0] == 0
+    assert ingest(two, tmp_path / "left.h5", "-q", "--joint-topic", "/left/joint_states")[0] == 0
+    same_dataset(tmp_path / "one.h5", tmp_path / "left.h5")
+    names = tuple(f"{side}_{n}" for side in ("left", "right") for n in log.joint_names)
+    both = dataclasses.replace(log, joint_names=names, position=np.hstack([log.position, other.position]),
+                               velocity=None if log.velocity is None else np.hstack([log.velocity, other.velocity]))
+    agg = write_log(tmp_path / "agg.mcap", both)
+    code, err = ingest(agg, tmp_path / "agg.h5", "--joint-map", "left_=")
+    assert code == 0, err
+    assert f"warning: {agg}: joints not in the robot model dropped: {', '.join(sorted(names[7:]))}" in err.splitlines()
+    same_dataset(tmp_path / "one.h5", tmp_path / "agg.h5")

@@ -232,7 +232,7 @@ def _agree(name: str, topics: tuple[str, str], a: NDArray[np.float64], b: NDArra
         raise JointConflict(
             f"joint {name} is on both {first} and {second}, and they disagree by up to {diff[worst]:.3g} rad "
             f"(at {at:.2f} s; at most {AGREE_RAD:g} rad is taken as the same measurement): pass only the topic "
-            f"that carries this robot's {name}"
+            f"that carries this robot's {name} (a two-arm log whose arms share joint names: one arm per run)"
         )
 
 

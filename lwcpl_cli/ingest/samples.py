@@ -28,8 +28,9 @@ class JointMap:
     """``--joint-map``: log joint names → robot joint names.
 
     ``old=new`` renames the joint ``old``; a key that is not a whole joint name of the log
-    acts as a prefix (``fr3_=panda_`` turns ``fr3_joint1`` into ``panda_joint1``); the longest
-    matching prefix wins. ``used`` records the keys that matched.
+    acts as a prefix (``fr3_=panda_`` turns ``fr3_joint1`` into ``panda_joint1``, and
+    ``left_=`` strips the prefix of one arm of a two-arm log); the longest matching prefix
+    wins. ``used`` records the keys that matched.
     """
 
     pairs: dict[str, str]
@@ -40,8 +41,8 @@ class JointMap:
         pairs: dict[str, str] = {}
         for entry in (e.strip() for e in text.split(",")):
             old, sep, new = entry.partition("=")
-            if not entry or not sep or not old.strip() or not new.strip():
-                raise UsageError(f"--joint-map {text!r}: expected old=new[,old=new...] (a key may be a prefix: fr3_=panda_), got {entry!r}")
+            if not entry or not sep or not old.strip():  # an empty new name strips a prefix (left_=)
+                raise UsageError(f"--joint-map {text!r}: expected old=new[,old=new...] (a key may be a prefix: fr3_=panda_, left_=), got {entry!r}")
             pairs[old.strip()] = new.strip()
         return cls(pairs)
 

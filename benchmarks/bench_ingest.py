@@ -30,6 +30,11 @@ with the machine busy (load 4–7 on 2 cores; wall-clock ratios swung 73–230 %
 7.5 with CRC checks / 7.2 without, i.e. ingest at 111 % of the CRC-validated raw decode; the
 CRC work alone 0.09 s over 90 MB of decompressed chunks (0.6 %). Default 50 MB, ``--repeat 3``:
 ingest 32,935 msgs/s with the checks, 93 % of the raw decode with CRCs validated (35,361).
+
+Remeasured 2026-12-16 (five sessions on the 2 cores, load 5–10: wall-clock figures are noise),
+``--size-mb 50 --repeat 3``, by CPU seconds, best of 3: raw decode 17.8 s (CRCs validated),
+ingest 16.8 s, i.e. 106 %; repeat by repeat ("by CPU, run by run") 113, 106, 107 %. A second
+run: 17.7 s against 15.3 s, 116 %.
 """
 
 from __future__ import annotations

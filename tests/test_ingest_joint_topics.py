@@ -222,3 +222,12 @@ def test_a_two_arm_log(tmp_path: Path) -> None:
     assert code == 0, err
     assert f"warning: {agg}: joints not in the robot model dropped: {', '.join(sorted(names[7:]))}" in err.splitlines()
     same_dataset(tmp_path / "one.h5", tmp_path / "agg.h5")
+
+
+def test_a_topic_whose_samples_are_all_unusable(tmp_path: Path) -> None:
+    bad = dataclasses.replace(whole(), position=np.full_like(whole().position, np.nan))
+    two = write_logs(tmp_path / "two.mcap", [part([0, 1, 2, 3], A, wrench=True), part([4, 5, 6], B, log=bad)])
+    code, err = ingest(two, tmp_path / "two.h5", *BOTH)
+    assert code == 6
+    assert err == (f"lwcpl: error: {two}: no usable joint-state samples on {B}: of its 2080 messages 0 malformed, "
+                   "0 without its joints, 2080 with NaN or inf\n")

@@ -241,8 +241,10 @@ def _check_overlap(parts: list[_Part], outs: list[Resampled], t0: int) -> None:
     empty = [(p, o) for p, o in zip(parts, outs, strict=True) if o.index.size == 0]
     if empty:
         p = empty[0][0]
-        c = p.samples.resampler.counts
-        raise BadSamples(f"no usable joint-state samples on {p.topic} ({c.received} messages, {c.non_finite} with NaN or inf)")
+        c, s = p.samples.resampler.counts, p.samples
+        n = c.received + s.malformed + s.no_robot_joints  # rows dropped before resampling, and the rest
+        raise BadSamples(f"no usable joint-state samples on {p.topic}: of its {n} messages {s.malformed} malformed, "
+                         f"{s.no_robot_joints} without its joints, {c.non_finite} with NaN or inf")
     if _common([o.index for o in outs]).size:
         return
     period = parts[0].samples.resampler.period_ns

@@ -7,18 +7,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.hdf5 import check_output
-
-
-def surface_axes(normal: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Two unit vectors spanning the plane normal to ``normal`` (world x tilted with it)."""
-    e1 = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
-    if np.linalg.norm(e1) < 1e-6:
-        e1 = np.array([0.0, 1.0, 0.0]) - normal[1] * normal
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(normal, e1)
+from lwcpl_cli.geometry import perpendicular_axes
+from lwcpl_cli.outputs import save_figure
 
 
 def plot_run(path: str | os.PathLike[str], result: Any, *, force: bool = False, title: str = "") -> Path:
@@ -28,26 +19,21 @@ def plot_run(path: str | os.PathLike[str], result: Any, *, force: bool = False, 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out = check_output(path, force)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
     _path_panel(axes[0], result)
     _force_panel(axes[1], result)
     _alignment_panel(axes[2], result)
     if title:
         fig.suptitle(title)
-    tmp = out.with_name(f".{out.name}.tmp.png")
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, out)
+        return save_figure(fig, path, force=force, dpi=110)
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
-    return out
 
 
 def _path_panel(ax: Any, r: Any) -> None:
     k0, s = r.first_contact, r.surface
-    e1, e2 = surface_axes(s.normal)
+    e1, e2 = perpendicular_axes(s.normal)
     rel = r.position - s.apex
     ax.plot(rel[:k0 + 1] @ e1 * 100, rel[:k0 + 1] @ e2 * 100, color="0.6", lw=1, label="approach")
     ax.plot(rel[k0:] @ e1 * 100, rel[k0:] @ e2 * 100, lw=1.2, label="in contact")

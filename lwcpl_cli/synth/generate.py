@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from lwcpl_cli.artifacts.dataset import write_dataset
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_output, provenance
 from lwcpl_cli.artifacts.truth import Truth, write_truth
@@ -37,7 +39,7 @@ def summarise(truth: Truth) -> list[dict[str, Any]]:
         contact = float(d.in_contact.mean()) if d.in_contact is not None else 1.0
         rows.append({
             "name": name, "samples": d.n_samples, "duration_s": float(d.t[-1] - d.t[0]),
-            "roll_deg": float(d.roll) * 57.29577951308232, "pitch_deg": float(d.pitch) * 57.29577951308232,
+            "roll_deg": float(np.degrees(d.roll)), "pitch_deg": float(np.degrees(d.pitch)),
             "in_contact": contact, "log": d.log,
         })
     return rows

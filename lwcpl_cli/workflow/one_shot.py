@@ -22,7 +22,8 @@ import numpy as np
 
 from lwcpl_cli.artifacts.constraints import write_constraints
 from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
-from lwcpl_cli.artifacts.hdf5 import json_safe, provenance
+from lwcpl_cli.artifacts.hdf5 import json_text, provenance
+from lwcpl_cli.outputs import write_text
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
 from lwcpl_cli.workflow.steps import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
@@ -117,11 +118,11 @@ RUN_FILES = ("dataset.h5", "constraints.h5", "policy.h5", "report.md")
 
 def _stage_dir(out: Path) -> Path:
     """A fresh folder inside ``out`` where this run writes; stale ones of killed runs are removed."""
-    from lwcpl_cli.artifacts.hdf5 import _pid_alive
+    from lwcpl_cli.outputs import pid_alive
 
     for old in out.glob(f"{STAGE_PREFIX}*.tmp"):
         pid = old.name[len(STAGE_PREFIX):-4]
-        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+        if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
             shutil.rmtree(old, ignore_errors=True)
             warnings.warn(f"removed {old}, the unfinished output of an earlier pipeline run that was killed", stacklevel=3)
     stage = out / f"{STAGE_PREFIX}{os.getpid()}.tmp"
@@ -132,7 +133,7 @@ def _stage_dir(out: Path) -> Path:
 
 def _check_out(out: Path, inputs: Sequence[Path], truth: Path | None, force: bool) -> bool:
     """Refuse an --out that is a file, or that holds a run (without --force); True if it was created."""
-    from lwcpl_cli.artifacts.hdf5 import same_file
+    from lwcpl_cli.outputs import same_file
     from lwcpl_cli.errors import OutputError, OutputExists
 
     if out.exists() and not out.is_dir():
@@ -170,9 +171,9 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
         res.files = {k: out / v.name for k, v in res.files.items()}
         return res
     except OSError as exc:  # the report, its plots or report.json on a full disk
-        from lwcpl_cli.artifacts.hdf5 import _write_error
+        from lwcpl_cli.outputs import write_error
 
-        err = _write_error(out, exc)
+        err = write_error(out, exc)
         if err is None:
             raise
         err.message = f"{err.message.replace('; nothing was written', '')}; nothing was written to {out}"
@@ -274,19 +275,8 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         write_report(stage, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
 
     _step("report", hook, _report)
-    (stage / "report.json").write_text(json.dumps(json_safe(res.figures), indent=2, default=_plain, allow_nan=False))
+    write_text(stage / "report.json", json_text(res.figures))
     return res
-
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(type(obj))
 
 
 def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:

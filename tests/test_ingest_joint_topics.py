@@ -231,3 +231,10 @@ def test_a_topic_whose_samples_are_all_unusable(tmp_path: Path) -> None:
     assert code == 6
     assert err == (f"lwcpl: error: {two}: no usable joint-state samples on {B}: of its 2080 messages 0 malformed, "
                    "0 without its joints, 2080 with NaN or inf\n")
+
+
+def test_a_sparse_topic_is_refused_by_name(tmp_path: Path) -> None:
+    two = write_logs(tmp_path / "two.mcap", [part([0, 1, 2, 3], A, wrench=True), part([4, 5, 6], B, rows=slice(0, None, 20))])
+    code, err = ingest(two, tmp_path / "two.h5", *BOTH)
+    assert code == 2
+    assert err.startswith(f"lwcpl: error: {two}: the joint states on {B} arrive at 5 Hz (median interval 0.2 s), below the 10 Hz floor")

@@ -33,6 +33,7 @@ from lwcpl_cli.robots import Robot, load_robot
 if TYPE_CHECKING:  # the ingest and simulator modules load only when their step runs
     from lwcpl_cli.artifacts.truth import Truth
     from lwcpl_cli.ingest.log_ingest import IngestOptions
+    from lwcpl_cli.ingest.report import Failure
     from lwcpl_cli.sim.run import SimulationResult
 
 LOG_SUFFIXES = (".mcap", ".bag", ".db3")
@@ -53,10 +54,12 @@ class PipelineOptions:
     svd: str = "svd"
     trim: float = 0.05
     undetermined: str = "skip"  # fit: skip or learn from demonstrations the checks cannot determine
+    keep_going: bool = False  # skip logs that fail to ingest and demonstrations whose estimate fails (listed, exit 3)
     ingest: IngestOptions | None = None  # None: its defaults
     robot: Robot | None = None  # None: the iiwa
     method: str = "lwcpl"
     regressors: str = "wiping-tilt"
+    fit: dict[str, Any] = field(default_factory=dict)  # the other fit-policy parameters (min_weight, width, ridge, ...)
     seed: int = 0
     simulate: bool = True
     sim_duration: float = 8.0
@@ -232,7 +235,7 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     default = default_truth(inputs) if truth_path is None else None
 
     ds = _step("ingest", hook, lambda: _ingest(logs, robot, files["dataset"], res, opts))
-    cs = _step("estimate-constraints", hook, lambda: _estimate(ds, robot, files["constraints"], opts, out))
+    cs = _step("estimate-constraints", hook, lambda: _estimate(ds, robot, files["constraints"], opts, out, res))
     holdout = list(opts.holdout) if opts.holdout else [cs.names()[-1]]
     _step("fit-policy", hook, lambda: _fit(cs, robot, holdout, files["policy"], opts, out))
     policy = read_policy(files["policy"])
@@ -302,20 +305,27 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
     from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 
     ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions())
-    res.data_loss = report.data_loss
+    res.data_loss = report.data_loss + [f"--keep-going: skipped log {f.source} (exit {f.exit_code}): {f.error}" for f in report.failures]
     res.figures["ingest"] = [d.as_dict() for d in report.demos]
+    res.figures["failed"] = [f.as_dict() for f in report.failures]
     write_dataset(path, ds, force=opts.force, provenance=provenance([p for p in logs if p.is_file()]))
     return ds
 
 
-def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path) -> ConstraintSet:
-    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot)
+def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path, res: PipelineResult) -> ConstraintSet:
+    failures: list[Failure] | None = [] if opts.keep_going else None
+    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot,
+                          failures=failures)
+    for f in failures or []:
+        res.data_loss.append(f"--keep-going: skipped demonstration {f.source} (exit {f.exit_code}): {f.error}")
+        res.figures.setdefault("failed", []).append(f.as_dict())
     write_constraints(path, cs, force=opts.force, provenance=_final_provenance([path.parent / "dataset.h5"], out))
     return cs
 
 
 def _fit(cs: ConstraintSet, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions, out: Path) -> None:
-    fit = fit_policy(cs, exclude=holdout, robot=robot, undetermined=opts.undetermined, method=opts.method, regressors=opts.regressors, seed=opts.seed)
+    params = {**opts.fit, "method": opts.method, "regressors": opts.regressors}
+    fit = fit_policy(cs, exclude=holdout, robot=robot, undetermined=opts.undetermined, seed=opts.seed, **params)
     write_policy(path, fit.policy, train_demos=fit.train, held_out=fit.held_out, demo_circles=fit.circles,
                  force=opts.force, provenance=_final_provenance([path.parent / "constraints.h5"], out, seed=opts.seed))
 

@@ -14,7 +14,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from _truth import surface_demo  # noqa: E402
 
-from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo, write_dataset  # noqa: E402
+from lwcpl_cli.artifacts.dataset import write_dataset  # noqa: E402
+from lwcpl_cli.demos import Circle, Dataset, Demo  # noqa: E402
 from lwcpl_cli.robots import load_robot  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"

@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
+from lwcpl_cli.demos import Circle, Dataset, Demo
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.errors import ArtifactError, UsageError
 from lwcpl_cli.kinematics import tool_states

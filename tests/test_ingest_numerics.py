@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lwcpl_cli.ingest.circle import fit_circle, lap_radii
+from lwcpl_cli.ingest.circle import drifting_lap_radii, fit_circle
 from lwcpl_cli.ingest.crop import crop_by_force, longest_run
 from lwcpl_cli.ingest.errors import NoContact, NotCircular
 from lwcpl_cli.ingest.resample import StreamResampler
@@ -32,7 +32,23 @@ def test_fit_circle_recovers_centre_radius_normal_laps() -> None:
     assert abs(abs(circ.normal @ n) - 1) < 1e-6
     assert abs(circ.laps - 3.0) < 0.01
     assert 2e-4 < circ.rms < 5e-4  # sqrt(3) · noise, roughly
-    np.testing.assert_allclose(lap_radii(p, circ), 0.07, atol=2e-4)
+
+
+def test_drifting_lap_radii_of_a_still_circle() -> None:
+    # 6 laps over 3000 samples at 300 Hz: a 5/3 s period; away from the ends (where the running
+    # mean of the centre is one-sided) every lap's radius is the circle's
+    p, _, _ = tilted_circle(k=3000, laps=6.0)
+    radii, period = drifting_lap_radii(p, 300.0)
+    assert period == pytest.approx(5.0 / 3.0, rel=0.02)
+    assert len(radii) >= 5
+    np.testing.assert_allclose(radii[1:-1], 0.07, atol=1e-4)
+
+
+def test_fit_circle_refuses_points_of_the_wrong_shape() -> None:
+    from lwcpl_cli.errors import UsageError
+
+    with pytest.raises(UsageError, match=r"shape \(K, 3\)"):
+        fit_circle(np.zeros((20, 2)))
 
 
 def test_normal_follows_the_motion() -> None:

@@ -27,7 +27,8 @@ from scipy.interpolate import CubicSpline
 from test_logs_helpers import CENTRE, RADIUS, demo_log, iiwa, ik
 from typer.testing import CliRunner
 
-from lwcpl_cli.artifacts.dataset import Dataset, Demo, read_dataset
+from lwcpl_cli.artifacts.dataset import read_dataset
+from lwcpl_cli.demos import Dataset, Demo
 from lwcpl_cli.cli.app import app
 from lwcpl_cli.errors import LwcplError
 from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs

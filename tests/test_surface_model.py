@@ -8,7 +8,8 @@ from _truth import free_motion, rot_rp, surface_demo
 from typer.testing import CliRunner
 
 from lwcpl_cli.artifacts.constraints import read_constraints, write_constraints
-from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo, write_dataset
+from lwcpl_cli.artifacts.dataset import write_dataset
+from lwcpl_cli.demos import Circle, Dataset, Demo
 from lwcpl_cli.cli.app import app
 from lwcpl_cli.constraint_models import estimate
 from lwcpl_cli.constraints import split_with

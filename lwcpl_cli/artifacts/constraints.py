@@ -9,7 +9,8 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, Circle, read_circle, write_circle
+from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, read_circle, write_circle
+from lwcpl_cli.demos import Circle
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, json_safe, open_artifact, set_attr, write_artifact
 from lwcpl_cli.constraints import ConstraintEstimate, RankDiagnosis
 from lwcpl_cli.surface_model import SurfaceEstimate, SurfaceFit

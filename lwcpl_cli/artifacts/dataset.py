@@ -1,9 +1,9 @@
-"""The dataset artifact (``schemas/dataset.schema.json``): demonstrations ready to estimate."""
+"""The dataset artifact (``schemas/dataset.schema.json``): reading and writing
+:class:`lwcpl_cli.demos.Dataset` as HDF5 (the types live in :mod:`lwcpl_cli.demos`)."""
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
 from typing import Any
 
 import h5py
@@ -11,65 +11,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.demos import Circle, Dataset, Demo
 
 KIND = "dataset"
 ROBOT_ATTRS = ("robot", "urdf", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
-
-
-@dataclass
-class Circle:
-    """A 3-D circle: centre (3,) m, radius m, unit plane normal (3,), RMS residual m, laps."""
-
-    centre: NDArray[np.float64]
-    radius: float
-    normal: NDArray[np.float64]
-    rms: float = 0.0
-    laps: float = 0.0
-
-
-@dataclass
-class Demo:
-    """One demonstration: t (K,), q (K, n), u (K, n), optional wrench (K, 6)."""
-
-    name: str
-    t: NDArray[np.float64]
-    q: NDArray[np.float64]
-    u: NDArray[np.float64]
-    wrench: NDArray[np.float64] | None = None
-    circle: Circle | None = None
-    source: str = ""
-    source_sha256: str = ""
-    rate_hz: float = 0.0
-    crop_start: float = 0.0
-    crop_end: float = 0.0
-    segment: NDArray[np.int32] | None = None  # (K,) contact segment of each sample (gaps lie between)
-    gaps: list[tuple[float, float]] = field(default_factory=list)  # recording gaps of the log, s
-    velocity_source: str = ""  # "log" or "positions" (ingest), "" when not recorded
-    velocity_agreement: float | None = None  # ‖u_log − q̇‖ / ‖q̇‖ when the log had velocities
-    data_loss: dict[str, Any] | None = None  # what the source log lost (ingest's loss record)
-
-    @property
-    def n_samples(self) -> int:
-        return int(self.q.shape[0])
-
-
-@dataclass
-class Dataset:
-    """Demonstrations of one robot; ``robot`` holds the attributes of ``Robot.describe()``."""
-
-    demos: list[Demo]
-    robot: dict[str, Any]
-    attrs: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def joint_names(self) -> list[str]:
-        return list(self.robot["joint_names"])
-
-    def demo(self, name: str) -> Demo:
-        for d in self.demos:
-            if d.name == name:
-                return d
-        raise KeyError(name)
 
 
 def write_dataset(path: PathLike, ds: Dataset, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
@@ -155,10 +100,3 @@ def _read_demo(name: str, g: h5py.Group) -> Demo:
 
 def _optional_float(v: Any) -> float | None:
     return None if v is None or not np.isfinite(float(v)) else float(v)
-
-
-def describe_loss(d: Demo) -> str:
-    """'demo X comes from a damaged log (...)' or '' for an intact one: for errors about it."""
-    if not d.data_loss:
-        return ""
-    return f"demo {d.name!r} comes from a damaged log ({d.data_loss.get('message', 'data lost')})"

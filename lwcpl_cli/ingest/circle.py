@@ -21,7 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
-from lwcpl_cli.artifacts.dataset import Circle
+from lwcpl_cli.demos import Circle
+from lwcpl_cli.errors import UsageError
 from lwcpl_cli.ingest.errors import NotCircular
 
 F64 = NDArray[np.float64]
@@ -88,7 +89,7 @@ def fit_circle(
     """
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
-        raise ValueError(f"expected points of shape (K, 3), got {p.shape}")
+        raise UsageError(f"expected points of shape (K, 3), got {p.shape}")
     if p.shape[0] < min_points or not np.isfinite(p).all():
         raise NotCircular(f"a circle needs at least {min_points} finite points, got {int(np.isfinite(p).all(axis=1).sum())}")
     centroid, axes, s = principal_axes(p)
@@ -142,23 +143,6 @@ def _checked(
     centre = centroid + ca * e1 + cb * e2
     rms = float(np.sqrt((sum_h2 + sum_r2) / k))
     return Circle(centre=centre, radius=radius, normal=normal, rms=rms, laps=laps)
-
-
-def lap_radii(points: F64, circle: Circle) -> F64:
-    """Mean distance to the circle's centre in its plane, per complete lap, shape (L,)."""
-    rel = np.asarray(points, dtype=np.float64) - circle.centre
-    inplane = rel - np.outer(rel @ circle.normal, circle.normal)
-    e1 = inplane[0] / np.linalg.norm(inplane[0])
-    e2 = np.cross(circle.normal, e1)
-    angle = np.unwrap(np.arctan2(inplane @ e2, inplane @ e1))
-    lap = np.floor((angle - angle[0]) / (2 * np.pi)).astype(int)
-    r = np.linalg.norm(inplane, axis=1)
-    return np.asarray([r[lap == k].mean() for k in range(int(lap.max()))], dtype=np.float64)
-
-
-def plane_distance(points: F64, centroid: F64, normal: F64) -> F64:
-    """Signed distance of points (K, 3) to a plane, shape (K,)."""
-    return (np.asarray(points) - centroid) @ normal
 
 
 def flatness(points: F64) -> float:

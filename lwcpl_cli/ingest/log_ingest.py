@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
+from lwcpl_cli.demos import Circle, Dataset, Demo
 from lwcpl_cli.errors import LwcplError, TopicError, UsageError
 from lwcpl_cli.ingest.circle import fit_circle
 from lwcpl_cli.ingest.crop import Crop, contact_crops, force_contact, motion_contact, speed

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.dataset import Demo
+from lwcpl_cli.demos import Demo
 from lwcpl_cli.ingest.circle import drifting_lap_radii, flatness, plane_from_points
 from lwcpl_cli.ingest.crop import Crop, crop_by_motion, speed, spikes
 from lwcpl_cli.ingest.velocity import smooth

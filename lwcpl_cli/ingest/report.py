@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from lwcpl_cli.artifacts.dataset import Circle
+from lwcpl_cli.demos import Circle
 from lwcpl_cli.ingest.crop import Crop
 from lwcpl_cli.ingest.resample import CleanCounts
 

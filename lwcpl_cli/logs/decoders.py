@@ -218,10 +218,6 @@ def wrench_values(part: Any) -> list[float]:
     return [float(field(v, k) or 0.0) for v in (f, t) for k in "xyz"]
 
 
-def joint_arrays(msg: Any) -> tuple[Sequence[str], Sequence[float]]:
-    return field(msg, "name"), field(msg, "position")
-
-
 def type_of(msg: Any) -> str:
     """Best-effort type name of a decoded message, for messages."""
     if isinstance(msg, dict):

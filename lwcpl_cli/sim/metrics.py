@@ -11,33 +11,27 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.demos import Circle
+from lwcpl_cli.ingest.circle import fit_circle as fit_path
+from lwcpl_cli.ingest.errors import NotCircular
 from lwcpl_cli.locally_weighted import FAR_WEIGHT
 from lwcpl_cli.sim.surfaces import Surface
 
 Array = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class FittedCircle:
-    """A 3-D circle: centre (3,) m, radius m, plane normal (3,), RMS residual m."""
-
-    centre: Array
-    radius: float
-    normal: Array
-    rms: float
+def no_circle() -> Circle:
+    """What a run that made no circle reports: NaN centre, radius, normal and residual."""
+    return Circle(np.full(3, np.nan), np.nan, np.full(3, np.nan), np.nan)
 
 
-def fit_circle(points: Array) -> FittedCircle:
+def fit_circle(points: Array) -> Circle:
     """The circle of a simulated tool path (K, 3): ingest's fit (plane by SVD, then geometric
     least squares), without its refusals — a run reports whatever path it made."""
-    from lwcpl_cli.ingest.errors import NotCircular
-    from lwcpl_cli.ingest.circle import fit_circle as fit_path
-
     try:
-        c = fit_path(points, max_plane_rms=np.inf, max_radial_rms=np.inf, min_laps=-np.inf, min_points=3)
+        return fit_path(points, max_plane_rms=np.inf, max_radial_rms=np.inf, min_laps=-np.inf, min_points=3)
     except NotCircular:
-        return FittedCircle(np.full(3, np.nan), np.nan, np.full(3, np.nan), np.nan)
-    return FittedCircle(c.centre, c.radius, c.normal, c.rms)
+        return no_circle()
 
 
 def alignment_error_deg(rotation: Array, position: Array, surface: Surface) -> Array:
@@ -136,7 +130,7 @@ def compute_metrics(
     tail = after & (t >= 0.5 * (t[first] + t[-1]))
     align = alignment_error_deg(rec["rotation"][settled], rec["position"][settled], surface)
     fz = rec["wrench"][settled, 2]
-    circle = fit_circle(rec["position"][tail]) if tail.sum() >= 8 else FittedCircle(np.full(3, np.nan), np.nan, np.full(3, np.nan), np.nan)
+    circle = fit_circle(rec["position"][tail]) if tail.sum() >= 8 else no_circle()
     sim_s = float(t[-1] - t[0] + (t[1] - t[0] if len(t) > 1 else 0.0))
     return Metrics(
         first_contact_s=float(t[first]),
@@ -161,7 +155,7 @@ def compute_metrics(
     )
 
 
-def _on_plane(circle: FittedCircle, point: Array) -> Array:
+def _on_plane(circle: Circle, point: Array) -> Array:
     # the asked centre lies on the surface while the path is ~3 mm lower (sponge compression):
     # compare within the circle's plane
     d = point - circle.centre

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from lwcpl_cli.artifacts.constraints import write_constraints
-from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
+from lwcpl_cli.artifacts.dataset import write_dataset
+from lwcpl_cli.demos import Dataset
 from lwcpl_cli.artifacts.hdf5 import json_safe, provenance
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.errors import Interrupted, LwcplError, UsageError

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
-from lwcpl_cli.artifacts.dataset import Dataset, describe_loss
+from lwcpl_cli.demos import Dataset, describe_loss
 from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError

@@ -37,6 +37,7 @@ from _truth import free_motion, surface_demo  # noqa: E402
 
 from lwcpl_cli.artifacts.dataset import read_dataset  # noqa: E402
 from lwcpl_cli.artifacts.truth import read_truth  # noqa: E402
+from lwcpl_cli.synth.truth import derive_truth  # noqa: E402
 from lwcpl_cli.constraint_models import estimate  # noqa: E402
 from lwcpl_cli.robots import load_robot  # noqa: E402
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol  # noqa: E402
@@ -91,7 +92,7 @@ def human(robot, log: list[str], records: list) -> None:
             lwcpl("synth", "--out", str(out), "--orientations", "12", "--seed", "11", "--rate", str(rate))
             cases.append((f"lwcpl synth --rate {rate} --seed 11", out, []))
         for name, folder, _ in cases:
-            truth = read_truth(folder / "truth.h5")
+            truth = derive_truth(read_truth(folder / "truth.h5"))
             for label, extra in (("default (--velocity auto)", []), ("--smooth 0", ["--smooth", "0"]),
                                  ("--velocity positions", ["--velocity", "positions"])):
                 path = tmp_p / f"ds_{abs(hash((name, label)))}.h5"

@@ -142,9 +142,10 @@ def _fit(cs: Any, robot: Any, exclude: list[str], params: dict[str, Any]) -> Any
 
 def part_sample(robot: Any, cs: Any, variants: list[str], loo: bool) -> None:
     from lwcpl_cli.artifacts.truth import read_truth
+    from lwcpl_cli.synth.truth import derive_truth
     from lwcpl_cli.synth.human import HumanConfig
 
-    truth = read_truth(ROOT / "sample_logs" / "truth.h5")
+    truth = derive_truth(read_truth(ROOT / "sample_logs" / "truth.h5"))
     held, shown = "wipe_12", ("wipe_01", "wipe_02")
     train = [n for n in cs.names() if n != held]
     print("\n## 1. sample_logs: kinematic reproduction (policy fitted without wipe_12)\n")

@@ -202,6 +202,7 @@ def checks_against_truth(robot, trials: int, seed: int) -> None:
     from pathlib import Path
 
     from lwcpl_cli.artifacts.truth import read_truth
+    from lwcpl_cli.synth.truth import derive_truth
     from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 
     print("5. ground-truth-free checks (split-half ΔÑ, Φ_A share of W̃'s rows) against the truth")
@@ -217,7 +218,7 @@ def checks_against_truth(robot, trials: int, seed: int) -> None:
                 pairs.append((np.abs(est.N - d.N).max() > 0.1, est.diagnosis.undetermined))
     print(f"   protocol, task noise 0-20 %: {_tally(pairs)}")
     logs = Path(__file__).resolve().parents[1] / "sample_logs"
-    truth = read_truth(logs / "truth.h5")
+    truth = derive_truth(read_truth(logs / "truth.h5"))
     for smooth in (0.15, 0.0):
         ds, _ = ingest_logs(sorted(logs.glob("*.mcap")), robot, IngestOptions(smooth_s=smooth))
         pairs = []

@@ -1,4 +1,5 @@
-"""The domain types every layer shares: a circle, a demonstration, a dataset of them.
+"""The domain types every layer shares: a circle, a demonstration, a dataset of them, and
+the ground truth of synthetic demonstrations.
 
 Pure data (numpy only): ingest, the estimators and the simulator build and read these; the
 artifact layer (:mod:`lwcpl_cli.artifacts.dataset`) only writes and reads them as HDF5.
@@ -6,13 +7,17 @@ artifact layer (:mod:`lwcpl_cli.artifacts.dataset`) only writes and reads them a
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.errors import UsageError
+from lwcpl_cli.errors import ArtifactError, UsageError
+
+#: per-sample arrays of a :class:`DemoTruth`; the first three (and t) are what a truth file stores
+TRUTH_PER_SAMPLE = ("q", "u", "pi", "ns", "ts", "N", "A", "b")
+TRUTH_STORED = ("q", "pi", "b")
 
 
 class UnknownDemo(UsageError, KeyError):
@@ -82,3 +87,104 @@ def describe_loss(d: Demo) -> str:
     if not d.data_loss:
         return ""
     return f"demo {d.name!r} comes from a damaged log ({d.data_loss.get('message', 'data lost')})"
+
+
+@dataclass
+class StoredDemoTruth:
+    """What a truth file holds of one demonstration: what cannot be recomputed.
+
+    t : shape (K,), seconds from the log's first joint state
+    q, pi : shape (K, n), the true state (rad) and unconstrained policy (rad/s)
+    b : shape (K, 3), the task policy actually followed
+    surface_normal, surface_point, circle_centre : shape (3,), world frame, m
+    in_contact : shape (K,) bool, or None (protocol mode: always on the task)
+
+    :func:`lwcpl_cli.synth.truth.derive_truth` computes the rest (a :class:`DemoTruth`).
+    """
+
+    t: NDArray[np.float64]
+    q: NDArray[np.float64]
+    pi: NDArray[np.float64]
+    b: NDArray[np.float64]
+    surface_normal: NDArray[np.float64]
+    surface_point: NDArray[np.float64]
+    circle_centre: NDArray[np.float64]
+    circle_radius: float
+    in_contact: NDArray[np.bool_] | None = None
+    roll: float = 0.0
+    pitch: float = 0.0
+    log: str = ""
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.t.shape[0])
+
+
+@dataclass(kw_only=True)
+class DemoTruth(StoredDemoTruth):
+    """Ground truth of one demonstration: the stored arrays and those derived from them.
+
+    u, ns, ts : shape (K, n), rad/s; u = ts + ns, ns = N pi, ts = A⁺ b
+    N : shape (K, n, n); A : shape (K, 3, n)
+    """
+
+    u: NDArray[np.float64]
+    ns: NDArray[np.float64]
+    ts: NDArray[np.float64]
+    N: NDArray[np.float64]
+    A: NDArray[np.float64]
+
+    def at(self, t: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+        """Per-sample arrays linearly interpolated at times ``t`` (shape (M,), seconds).
+
+        ``N`` is interpolated element-wise and so is only close to a projector between
+        samples; callers that need exact projectors should use sample times.
+        """
+        t = np.asarray(t, dtype=float)
+        return {key: _interp(self.t, getattr(self, key), t) for key in TRUTH_PER_SAMPLE}
+
+    def subset(self, index: NDArray[np.int64] | slice) -> DemoTruth:
+        """The same demonstration restricted to samples ``index``."""
+        arrays = {key: getattr(self, key)[index] for key in ("t", *TRUTH_PER_SAMPLE)}
+        contact = None if self.in_contact is None else self.in_contact[index]
+        return replace(self, **arrays, in_contact=contact)
+
+
+def _no_truth(demos: dict[str, Any], name: str) -> ArtifactError:
+    return ArtifactError(f"no ground truth for demonstration {name!r}; the truth file has {', '.join(demos) or 'none'}")
+
+
+@dataclass
+class StoredTruth:
+    """A truth file as read (:func:`lwcpl_cli.artifacts.truth.read_truth`), keyed by demo name;
+    ``source`` is the file, for messages."""
+
+    demos: dict[str, StoredDemoTruth]
+    robot: dict[str, Any]
+    mode: str = "protocol"
+    policy: dict[str, Any] = field(default_factory=dict)
+    attrs: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+
+@dataclass
+class Truth:
+    """Ground truth of every demonstration of one synthetic run, keyed by demo name."""
+
+    demos: dict[str, DemoTruth]
+    robot: dict[str, Any]
+    mode: str = "protocol"
+    policy: dict[str, Any] = field(default_factory=dict)
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    def demo(self, name: str) -> DemoTruth:
+        try:
+            return self.demos[name]
+        except KeyError:
+            raise _no_truth(self.demos, name) from None
+
+
+def _interp(t0: NDArray[np.float64], values: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
+    flat = values.reshape(values.shape[0], -1)
+    out = np.stack([np.interp(t, t0, flat[:, j]) for j in range(flat.shape[1])], axis=1)
+    return out.reshape((t.shape[0], *values.shape[1:]))

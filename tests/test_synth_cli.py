@@ -9,6 +9,7 @@ from typer.testing import CliRunner
 
 from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.truth import read_truth
+from lwcpl_cli.synth.truth import derive_truth
 from lwcpl_cli.cli.app import app
 
 runner = CliRunner()
@@ -20,7 +21,7 @@ def test_protocol_mode_writes_dataset_and_truth(tmp_path):
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert [d["name"] for d in summary["demos"]] == ["orient_00", "orient_01", "orient_02"]
-    ds, truth = read_dataset(tmp_path / "dataset.h5"), read_truth(tmp_path / "truth.h5")
+    ds, truth = read_dataset(tmp_path / "dataset.h5"), derive_truth(read_truth(tmp_path / "truth.h5"))
     for d in ds.demos:
         t = truth.demos[d.name]
         np.testing.assert_array_equal(d.q, t.q)

@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from lwcpl_cli.artifacts.truth import read_truth
+from lwcpl_cli.synth.truth import derive_truth
 from lwcpl_cli.cli.app import app
 from lwcpl_cli.logs.joint_log import read_joint_log
 
@@ -40,7 +41,7 @@ def test_sample_logs_regenerate_to_the_same_data(regenerated):
         np.testing.assert_array_equal(ours.position, theirs.position)
         np.testing.assert_array_equal(ours.velocity, theirs.velocity)
         np.testing.assert_array_equal(ours.wrench, theirs.wrench)
-    a, b = read_truth(SAMPLE / "truth.h5"), read_truth(regenerated / "truth.h5")
+    a, b = derive_truth(read_truth(SAMPLE / "truth.h5")), derive_truth(read_truth(regenerated / "truth.h5"))
     assert list(a.demos) == [p.stem for p in sorted(SAMPLE.glob("*.mcap"))] == list(b.demos)
     for name in a.demos:
         for key in ("t", "q", "pi", "b", "N"):
@@ -48,7 +49,7 @@ def test_sample_logs_regenerate_to_the_same_data(regenerated):
 
 
 def test_human_demonstrations_look_like_the_paper():
-    truth = read_truth(SAMPLE / "truth.h5")
+    truth = derive_truth(read_truth(SAMPLE / "truth.h5"))
     for name, d in truth.demos.items():
         log = read_joint_log(SAMPLE / f"{name}.mcap")
         rate = 1e9 / np.median(np.diff(log.t_ns))

@@ -7,6 +7,7 @@ import pytest
 
 from lwcpl_cli.artifacts.hdf5 import provenance
 from lwcpl_cli.artifacts.truth import read_truth, write_truth
+from lwcpl_cli.synth.truth import derive_truth
 from lwcpl_cli.errors import ArtifactError, OutputExists, UsageError
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.robots import load_robot
@@ -108,7 +109,11 @@ def test_split_layout_needs_one_configuration_per_orientation():
 def test_truth_round_trip(tmp_path, robot, truth):
     path = tmp_path / "truth.h5"
     write_truth(path, truth, provenance=provenance(seed=5))
-    back = read_truth(path)
+    stored = read_truth(path)
+    # the reader returns only what the file stores; deriving the rest is an explicit step
+    assert not hasattr(next(iter(stored.demos.values())), "N")
+    back = derive_truth(stored, robot)
+    assert derive_truth(stored).demos.keys() == back.demos.keys()  # robot loaded from the file
     assert list(back.demos) == list(truth.demos)
     for name, d in truth.demos.items():
         r = back.demos[name]

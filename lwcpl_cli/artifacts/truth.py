@@ -6,15 +6,14 @@ seconds from that log's first joint state, so a reader matches samples by interp
 in ``t`` (:meth:`DemoTruth.at`).
 
 The file stores what cannot be recomputed — t, the true q, the true π and the task policy
-b actually followed — and :func:`read_truth` derives the rest exactly as the generator
-did: A = ∂e/∂q from the robot's kinematics and the surface normal (eq. 25), N = I − A⁺A,
-ts = A⁺b, ns = Nπ, u = ts + ns. That keeps ``sample_logs/`` small (a third of storing
+b actually followed — and :func:`read_truth` returns just that (a
+:class:`~lwcpl_cli.demos.StoredTruth`); :func:`lwcpl_cli.synth.truth.derive_truth` derives
+the rest exactly as the generator did. That keeps ``sample_logs/`` small (a third of storing
 every array) and the derived arrays consistent to rounding.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
 from typing import Any
 
 import h5py
@@ -23,90 +22,15 @@ from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
 from lwcpl_cli.artifacts.hdf5 import provenance as make_provenance
+from lwcpl_cli.demos import TRUTH_STORED, StoredDemoTruth, StoredTruth, Truth
 from lwcpl_cli.errors import ArtifactError
-from lwcpl_cli.robots import Robot
 
 KIND = "truth"
 ROBOT_ATTRS = ("robot", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
-PER_SAMPLE = ("q", "u", "pi", "ns", "ts", "N", "A", "b")
-STORED = ("q", "pi", "b")
+STORED = TRUTH_STORED
 
 
-@dataclass
-class DemoTruth:
-    """Ground truth of one demonstration.
-
-    t : shape (K,), seconds from the log's first joint state
-    q, u, pi, ns, ts : shape (K, n), rad and rad/s; u = ts + ns, ns = N pi, ts = A⁺ b
-    N : shape (K, n, n); A : shape (K, 3, n); b : shape (K, 3)
-    surface_normal, surface_point, circle_centre : shape (3,), world frame, m
-    in_contact : shape (K,) bool, or None (protocol mode: always on the task)
-    """
-
-    t: NDArray[np.float64]
-    q: NDArray[np.float64]
-    u: NDArray[np.float64]
-    pi: NDArray[np.float64]
-    ns: NDArray[np.float64]
-    ts: NDArray[np.float64]
-    N: NDArray[np.float64]
-    A: NDArray[np.float64]
-    b: NDArray[np.float64]
-    surface_normal: NDArray[np.float64]
-    surface_point: NDArray[np.float64]
-    circle_centre: NDArray[np.float64]
-    circle_radius: float
-    in_contact: NDArray[np.bool_] | None = None
-    roll: float = 0.0
-    pitch: float = 0.0
-    log: str = ""
-
-    @property
-    def n_samples(self) -> int:
-        return int(self.t.shape[0])
-
-    def at(self, t: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
-        """Per-sample arrays linearly interpolated at times ``t`` (shape (M,), seconds).
-
-        ``N`` is interpolated element-wise and so is only close to a projector between
-        samples; callers that need exact projectors should use sample times.
-        """
-        t = np.asarray(t, dtype=float)
-        return {key: _interp(self.t, getattr(self, key), t) for key in PER_SAMPLE}
-
-    def subset(self, index: NDArray[np.int64] | slice) -> DemoTruth:
-        """The same demonstration restricted to samples ``index``."""
-        arrays = {key: getattr(self, key)[index] for key in ("t", *PER_SAMPLE)}
-        contact = None if self.in_contact is None else self.in_contact[index]
-        return replace(self, **arrays, in_contact=contact)
-
-
-@dataclass
-class Truth:
-    """Ground truth of every demonstration of one synthetic run, keyed by demo name."""
-
-    demos: dict[str, DemoTruth]
-    robot: dict[str, Any]
-    mode: str = "protocol"
-    policy: dict[str, Any] = field(default_factory=dict)
-    attrs: dict[str, Any] = field(default_factory=dict)
-
-    def demo(self, name: str) -> DemoTruth:
-        try:
-            return self.demos[name]
-        except KeyError:
-            raise ArtifactError(
-                f"no ground truth for demonstration {name!r}; the truth file has {', '.join(self.demos) or 'none'}"
-            ) from None
-
-
-def _interp(t0: NDArray[np.float64], values: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
-    flat = values.reshape(values.shape[0], -1)
-    out = np.stack([np.interp(t, t0, flat[:, j]) for j in range(flat.shape[1])], axis=1)
-    return out.reshape((t.shape[0], *values.shape[1:]))
-
-
-def write_truth(path: PathLike, truth: Truth, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
+def write_truth(path: PathLike, truth: Truth | StoredTruth, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
     """Write ``truth`` atomically to ``path`` (refuses to overwrite without ``force``)."""
     attrs = {**(provenance or make_provenance()), **{k: truth.robot[k] for k in ROBOT_ATTRS}}
     attrs["mode"] = truth.mode
@@ -120,7 +44,7 @@ def write_truth(path: PathLike, truth: Truth, *, force: bool = False, provenance
     write_artifact(path, KIND, fill, force=force, attrs=attrs)
 
 
-def _write_demo(g: h5py.Group, d: DemoTruth) -> None:
+def _write_demo(g: h5py.Group, d: StoredDemoTruth) -> None:
     g.create_dataset("t", data=np.asarray(d.t, dtype=np.float64), compression="gzip", compression_opts=9, shuffle=True)
     for key in STORED:
         data = np.asarray(getattr(d, key), dtype=np.float64)
@@ -135,50 +59,34 @@ def _write_demo(g: h5py.Group, d: DemoTruth) -> None:
     g.attrs["log"] = d.log
 
 
-def read_truth(path: PathLike) -> Truth:
+def read_truth(path: PathLike) -> StoredTruth:
     """Read and validate a truth artifact; a wrong or old file raises :class:`ArtifactError`.
 
-    Loads the robot the truth was made for (to derive A from q); a file of another URDF
-    than the installed one is refused.
+    Returns what the file stores; ``lwcpl_cli.synth.truth.derive_truth`` adds A, N, ts, ns, u.
     """
-    from lwcpl_cli.robots import robot_from_description
-
     with open_artifact(path, KIND) as f:
         robot = {k: get_attr(f, k) for k in ROBOT_ATTRS}
         skip = {*ROBOT_ATTRS, "mode", "policy"}
         attrs = {k: get_attr(f, k) for k in f.attrs if k not in skip}
-        model = robot_from_description(robot, where=str(path))
-        demos = {name: _read_demo(g, model) for name, g in f["demos"].items()}
-        return Truth(
+        demos = {name: _read_demo(g) for name, g in f["demos"].items()}
+        return StoredTruth(
             demos=demos,
             robot=robot,
             mode=str(get_attr(f, "mode", "")),
             policy=dict(get_attr(f, "policy", {}) or {}),
             attrs=attrs,
+            source=str(path),
         )
 
 
-def derived_arrays(robot: Robot, q: NDArray[np.float64], pi: NDArray[np.float64], b: NDArray[np.float64],
-                   normal: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
-    """A, N, ts, ns, u at true states q (K, n), as the generator computes them."""
-    from lwcpl_cli.kinematics import tool_states
-    from lwcpl_cli.synth.surface import split, task_jacobian
-
-    a = task_jacobian(tool_states(robot, q), normal)
-    ts, ns, nproj = split(a, b, pi)
-    return {"A": a, "N": nproj, "ts": ts, "ns": ns, "u": ts + ns}
-
-
-def _read_demo(g: h5py.Group, robot: Robot) -> DemoTruth:
+def _read_demo(g: h5py.Group) -> StoredDemoTruth:
     stored = {key: g[key][()] for key in ("t", *STORED)}
-    for key in ("q", "pi", "b"):
+    for key in STORED:
         if stored[key].shape[0] != stored["t"].shape[0]:
             raise ArtifactError(f"{g.file.filename}: {g.name}/{key} has {stored[key].shape[0]} rows, t has {stored['t'].shape[0]}")
-    normal = np.asarray(get_attr(g, "surface_normal"), dtype=float)
-    arrays = {**stored, **derived_arrays(robot, stored["q"], stored["pi"], stored["b"], normal)}
-    return DemoTruth(
-        **arrays,
-        surface_normal=normal,
+    return StoredDemoTruth(
+        **stored,
+        surface_normal=np.asarray(get_attr(g, "surface_normal"), dtype=float),
         surface_point=np.asarray(get_attr(g, "surface_point"), dtype=float),
         circle_centre=np.asarray(get_attr(g, "circle_centre"), dtype=float),
         circle_radius=float(get_attr(g, "circle_radius")),

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.demos import Dataset
-from lwcpl_cli.artifacts.truth import Truth
+from lwcpl_cli.demos import Truth
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 

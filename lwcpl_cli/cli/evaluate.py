@@ -15,10 +15,12 @@ from lwcpl_cli.artifacts.constraints import ConstraintSet, read_constraints
 from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli.artifacts.policy import read_policy
+from lwcpl_cli.artifacts.truth import read_truth
 from lwcpl_cli.cli import common
 from lwcpl_cli.errors import ArtifactError, GateFailed, UsageError
 from lwcpl_cli.workflow.steps import Evaluation, estimate_dataset, evaluate_policy
 from lwcpl_cli.robots import robot_from_description
+from lwcpl_cli.synth.truth import derive_truth
 
 GATES = {"nUPE": "--max-nupe", "nCPE": "--max-ncpe", "nCCE": "--max-ncce", "obs_nCPE": "--max-obs-ncpe"}
 
@@ -100,9 +102,7 @@ def _load_data(path: Path, check_robot: Callable[[dict[str, Any]], None]) -> Con
 
 
 def _load_truth(path: Path) -> Any:
-    from lwcpl_cli.artifacts.truth import read_truth
-
-    return read_truth(path)
+    return derive_truth(read_truth(path))
 
 
 def _as_json(ev: Evaluation, limits: dict[str, float | None], failed: dict[str, Any]) -> dict[str, Any]:

@@ -25,23 +25,6 @@ class NullSpacePolicy(Protocol):
     def predict(self, q: Array, context: Any = None, *, states: ToolStates | None = None) -> Array: ...
 
 
-@dataclass(frozen=True)
-class CircleContext:
-    """The circle to wipe, as the wiping regressors take it: centre (3,) world m, radius m."""
-
-    centre: Array
-    radius: float
-
-
-def make_context(centre: Array, radius: float) -> Any:
-    """The core library's ``WipingContext`` when it is importable, else :class:`CircleContext`."""
-    try:
-        from lwcpl_cli.locally_weighted import WipingContext
-    except ImportError:
-        return CircleContext(np.asarray(centre, float), float(radius))
-    return WipingContext(centre=np.asarray(centre, float), radius=float(radius))
-
-
 def circle_coordinates(t: Array, rot: Array, centre: Array) -> Array:
     """c_ρ: the circle centre in the tool's x/y axes relative to the tool point, shape (2,)."""
     d = centre - t

@@ -20,10 +20,11 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.simulation import SimulationRecord
 from lwcpl_cli.errors import SimulationError, UsageError
 from lwcpl_cli.kinematics import ToolStates
+from lwcpl_cli.locally_weighted import WipingContext
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.sim.controller import AlignmentController, ControllerSpec
 from lwcpl_cli.sim.metrics import Metrics, alignment_error_deg, compute_metrics
-from lwcpl_cli.sim.policy_adapter import NullSpacePolicy, make_context
+from lwcpl_cli.sim.policy_adapter import NullSpacePolicy
 from lwcpl_cli.sim.surfaces import Surface
 from lwcpl_cli.sim.tool import ToolModel, solve_start_pose
 from lwcpl_cli.sim.world import SensorSpec, SpongeSpec, World
@@ -206,7 +207,7 @@ class _Loop:
         self.first = k
         c = self.config
         self.centre = np.asarray(c.centre, float) if c.centre is not None else t.copy()
-        self.context = make_context(self.centre, self.radius)
+        self.context = WipingContext(centre=self.centre, radius=float(self.radius))
 
 
 class _Recorder:

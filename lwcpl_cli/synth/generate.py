@@ -8,7 +8,8 @@ from typing import Any
 
 from lwcpl_cli.artifacts.dataset import write_dataset
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_output, provenance
-from lwcpl_cli.artifacts.truth import Truth, write_truth
+from lwcpl_cli.artifacts.truth import write_truth
+from lwcpl_cli.demos import Truth
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.synth.human import HumanConfig, human_truth, simulate_human

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.truth import DemoTruth, Truth
+from lwcpl_cli.demos import DemoTruth, Truth
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.logs.model import JointLog
 from lwcpl_cli.robots import Robot

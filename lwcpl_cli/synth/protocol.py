@@ -22,8 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.demos import Circle, Dataset, Demo
-from lwcpl_cli.artifacts.truth import DemoTruth, Truth
+from lwcpl_cli.demos import Circle, Dataset, Demo, DemoTruth, Truth
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.robots import Robot

@@ -25,9 +25,11 @@ from lwcpl_cli.artifacts.dataset import write_dataset
 from lwcpl_cli.demos import Dataset
 from lwcpl_cli.artifacts.hdf5 import json_safe, provenance
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
+from lwcpl_cli.artifacts.truth import read_truth
 from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
 from lwcpl_cli.workflow.steps import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
 from lwcpl_cli.robots import Robot, load_robot
+from lwcpl_cli.synth.truth import derive_truth
 
 LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 STEPS = ("ingest", "estimate-constraints", "fit-policy", "evaluate", "simulate flat", "simulate cylinder", "report")
@@ -228,14 +230,12 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     _step("fit-policy", hook, lambda: _fit(cs, robot, holdout, files["policy"], opts, out))
     policy = read_policy(files["policy"])
     truth = None
-    from lwcpl_cli.artifacts.truth import read_truth
-
     if truth_path is not None:
-        truth = _step("evaluate", lambda *a: None, lambda: read_truth(truth_path))
+        truth = _step("evaluate", lambda *a: None, lambda: derive_truth(read_truth(truth_path)))
     elif default is not None:
         # a truth.h5 found beside the logs is used only when it covers every demonstration
         try:
-            truth = read_truth(default)
+            truth = derive_truth(read_truth(default))
             why = truth_gap(truth, cs)
         except LwcplError as exc:
             why = str(exc)

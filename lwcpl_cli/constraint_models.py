@@ -104,9 +104,9 @@ def estimate(
     q = np.asarray(q, dtype=float)
     u = np.asarray(u, dtype=float)
     if rank is not None and not 0 <= rank < robot.nq:
-        raise UsageError(f"--rank must be between 0 and {robot.nq - 1} (s < n), got {rank}")
+        raise UsageError(f"rank must be between 0 and {robot.nq - 1} (s < n), got {rank}", params=("rank",))
     if rank not in (None, 0, 3) and model == "surface":
-        raise UsageError(f"--model surface fits the flat task's 3 constraints; --rank {rank} needs --model closed-form")
+        raise UsageError(f"model surface fits the flat task's 3 constraints; rank {rank} needs model closed-form", params=("model", "rank"))
     states = states if states is not None else tool_states(robot, q)
     phi_a, phi_b_val = constraint_regressors(states, q, phi_b)
     only_cf = model == "closed-form" or rank not in (None, 0, 3)

@@ -9,6 +9,7 @@ W̃ is known only up to an invertible s × s mixing; Ñ does not depend on it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -122,6 +123,13 @@ def check_samples(q: Array, u: Array, w: int, name: str = "demonstration") -> No
         )
     if not np.any(np.abs(u) > 0):
         raise EstimationError(f"{name}: every action u is zero; the robot did not move")
+
+
+def check_trim(trim: float) -> float:
+    """Refuse a ``trim`` outside [0, 0.5): dropping half the samples as outliers is no estimate."""
+    if not (math.isfinite(trim) and 0.0 <= trim < 0.5):
+        raise UsageError(f"trim must be in [0, 0.5), got {trim}", params=("trim",))
+    return trim
 
 
 def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Array]:
@@ -256,7 +264,8 @@ def estimate_constraint(
     if q.ndim == 2 and q.shape[1] != robot.nq:
         raise EstimationError(f"{name}: q has {q.shape[1]} joints, the robot {robot.name} has {robot.nq}")
     if rank is not None and not 1 <= rank < robot.nq:
-        raise UsageError(f"--rank must be between 1 and {robot.nq - 1} (s < n), got {rank}")
+        raise UsageError(f"rank must be between 1 and {robot.nq - 1} (s < n), got {rank}", params=("rank",))
+    check_trim(trim)
     if regressors is None:
         states = states if states is not None else tool_states(robot, q)
         regressors = constraint_regressors(states, q, phi_b)

@@ -22,6 +22,10 @@ code meaning
 
 from __future__ import annotations
 
+import copy
+import signal
+from typing import Self
+
 EXIT_OK = 0
 EXIT_GATE = 1
 EXIT_USAGE = 2
@@ -36,17 +40,29 @@ EXIT_SIGTERM = 143
 
 
 class LwcplError(Exception):
-    """Base of every error lwcpl reports to a user."""
+    """Base of every error lwcpl reports to a user.
+
+    ``params`` names the library parameters the message talks about (``rank``, ``min_weight``),
+    spelled in the message as they are; the CLI shows them as its flags (``--rank``).
+    """
 
     exit_code: int = EXIT_USAGE
 
-    def __init__(self, message: str, *, path: str | None = None) -> None:
+    def __init__(self, message: str, *, path: str | None = None, params: tuple[str, ...] = ()) -> None:
         super().__init__(message)
         self.message = message
         self.path = path
+        self.params = params
 
     def __str__(self) -> str:
         return self.message
+
+    def reworded(self, message: str) -> Self:
+        """A copy with another message (same class, exit code, path, parameters), to raise
+        ``from`` this one where a caller adds context; the original is left as it was."""
+        new = copy.copy(self)
+        new.message, new.args = message, (message,)
+        return new
 
 
 class UsageError(LwcplError, ValueError):
@@ -64,8 +80,8 @@ class LogError(LwcplError):
 class TopicError(LogError):
     """No suitable topic, or several candidates and none chosen."""
 
-    def __init__(self, message: str, *, topic: str | None = None, path: str | None = None) -> None:
-        super().__init__(message, path=path)
+    def __init__(self, message: str, *, topic: str | None = None, path: str | None = None, params: tuple[str, ...] = ()) -> None:
+        super().__init__(message, path=path, params=params)
         self.topic = topic
 
 
@@ -109,6 +125,20 @@ class OutputError(LwcplError):
     """An output that cannot be written: no space left, a read-only folder, a folder in its place."""
 
 
+class DataLossError(LwcplError):
+    """A command completed, but part of its input could not be read (exit 3).
+
+    Not a failure of the command: the CLI prints ``lines`` (what was lost) as warnings, no
+    error line, and exits 3.
+    """
+
+    exit_code = EXIT_DATA_LOSS
+
+    def __init__(self, lines: list[str], *, path: str | None = None) -> None:
+        super().__init__("; ".join(lines) or "completed with data loss", path=path)
+        self.lines = list(lines)
+
+
 class Interrupted(BaseException):
     """SIGINT or SIGTERM: unwind (removing temporary files), then exit 128 + the signal number.
 
@@ -116,8 +146,6 @@ class Interrupted(BaseException):
     """
 
     def __init__(self, signum: int, message: str = "") -> None:
-        import signal
-
         self.signum = int(signum)
         self.exit_code = 128 + self.signum
         self.name = signal.Signals(self.signum).name

@@ -285,19 +285,19 @@ class LocallyWeightedPolicy:
             raise UsageError(f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}")
         check_psi(self.regressors)
         if not 0.0 < self.min_weight < 1.0:
-            raise UsageError(f"--min-weight must be in (0, 1), got {self.min_weight}")
+            raise UsageError(f"min_weight must be in (0, 1), got {self.min_weight}", params=("min_weight",))
         if self.max_models < 1 or self.initial_models < 1:
-            raise UsageError("--max-models and the initial model count must be at least 1")
+            raise UsageError("max_models and the initial model count must be at least 1", params=("max_models",))
         if self.width <= 0:
-            raise UsageError(f"--width must be positive, got {self.width}")
+            raise UsageError(f"width must be positive, got {self.width}", params=("width",))
         if not (math.isfinite(self.prior_weight) and self.prior_weight >= 0):
-            raise UsageError(f"--prior-weight must be ≥ 0, got {self.prior_weight}")
+            raise UsageError(f"prior_weight must be ≥ 0, got {self.prior_weight}", params=("prior_weight",))
         if self.ridge_target not in RIDGE_TARGETS:
-            raise UsageError(f"unknown --ridge-target {self.ridge_target!r}; expected one of {', '.join(RIDGE_TARGETS)}")
+            raise UsageError(f"unknown ridge_target {self.ridge_target!r}; expected one of {', '.join(RIDGE_TARGETS)}", params=("ridge_target",))
         if not (math.isfinite(self.ridge) and self.ridge >= 0):
-            raise UsageError(f"--ridge must be ≥ 0, got {self.ridge}")
+            raise UsageError(f"ridge must be ≥ 0, got {self.ridge}", params=("ridge",))
         if not (math.isfinite(self.slope_ridge) and self.slope_ridge >= 0):
-            raise UsageError(f"--slope-ridge must be ≥ 0, got {self.slope_ridge}")
+            raise UsageError(f"slope_ridge must be ≥ 0, got {self.slope_ridge}", params=("slope_ridge",))
 
     @property
     def uses_global(self) -> bool:

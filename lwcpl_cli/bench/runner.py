@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from lwcpl_cli.bench.trials import TrialSettings, noise_trial, table1_trial
+from lwcpl_cli.errors import UsageError
 
 # Table I of the paper, units 10⁻² in the paper, stored as plain fractions.
 PAPER_TABLE1: dict[tuple[str, int, str], tuple[float, float, float]] = {
@@ -88,10 +89,23 @@ def summarise(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[st
     return out
 
 
+def check_benchmark(trials: int, jobs: int, parts: tuple[str, ...], sizes: tuple[int, ...]) -> None:
+    """Refuse settings :func:`run_benchmark` cannot run (UsageError naming the parameter)."""
+    unknown = [p for p in parts if p not in PARTS]
+    if unknown or not parts:
+        raise UsageError(f"unknown parts {', '.join(unknown) or repr(','.join(parts))}; expected some of {', '.join(PARTS)}",
+                         params=("parts",))
+    if trials < 1 or jobs < 1:
+        raise UsageError(f"trials and jobs must be at least 1, got {trials} and {jobs}", params=("trials", "jobs"))
+    if "closed-form" in parts and (not sizes or min(sizes) < 1):
+        raise UsageError(f"sizes must be positive sample counts, got {', '.join(map(str, sizes)) or 'none'}", params=("sizes",))
+
+
 def run_benchmark(trials: int = 100, *, jobs: int = 1, settings: TrialSettings | None = None,
                   parts: tuple[str, ...] = PARTS, sizes: tuple[int, ...] = (150, 450, 1500, 3750),
                   progress: Callable[[str, int], None] | None = None) -> BenchmarkResult:
     """Table I, Fig. 3 and the closed form against the non-convex estimator."""
+    check_benchmark(trials, jobs, parts, sizes)
     settings = settings or TrialSettings()
     result = BenchmarkResult(settings=asdict(settings), trials=trials, jobs=jobs)
     for part, fn, keys in (("table1", table1_trial, ("estimator", "nc", "method", "regressors")),

@@ -27,8 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.demos import Dataset
-from lwcpl_cli.demos import Truth
+from lwcpl_cli.demos import Dataset, Truth
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 

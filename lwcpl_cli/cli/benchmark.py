@@ -35,19 +35,15 @@ def benchmark(
     """
     common.set_verbosity(quiet, verbose)
     from lwcpl_cli.bench import report
-    from lwcpl_cli.bench.runner import PARTS, run_benchmark
+    from lwcpl_cli.bench.runner import check_benchmark, run_benchmark
     from lwcpl_cli.bench.trials import TrialSettings
 
     chosen = tuple(p.strip() for p in parts.split(",") if p.strip())
-    unknown = [p for p in chosen if p not in PARTS]
-    if unknown or not chosen:
-        raise UsageError(f"unknown --parts {', '.join(unknown) or parts!r}; expected some of {', '.join(PARTS)}")
-    if trials < 1 or jobs < 1:
-        raise UsageError(f"--trials and --jobs must be at least 1, got {trials} and {jobs}")
     try:
         ks = tuple(int(s) for s in sizes.split(","))
     except ValueError:
         raise UsageError(f"--sizes expects comma-separated integers, got {sizes!r}") from None
+    check_benchmark(trials, jobs, chosen, ks)  # before any folder is made
     from lwcpl_cli.constraint_models import MODELS
 
     chosen_est = tuple(e.strip() for e in estimators.split(",") if e.strip())

@@ -7,6 +7,7 @@ import functools
 import json
 import math
 import os
+import re
 import signal
 import sys
 import threading
@@ -23,8 +24,8 @@ from typer import _click as click
 from typer._click.globals import get_current_context
 from typer.core import TyperGroup
 
-from lwcpl_cli.artifacts.hdf5 import json_safe
-from lwcpl_cli.errors import EXIT_INTERNAL, EXIT_SIGINT, EXIT_USAGE, Interrupted, LwcplError, UsageError
+from lwcpl_cli.artifacts.hdf5 import json_safe, same_file
+from lwcpl_cli.errors import EXIT_INTERNAL, EXIT_SIGINT, EXIT_USAGE, DataLossError, Interrupted, LwcplError, UsageError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -120,6 +121,27 @@ def _param_flags() -> dict[str, str]:
     return {p.name: (p.opts[0] if p.opts else p.name) for p in ctx.command.params if p.name}
 
 
+#: library parameters whose flag is not the parameter's name with dashes, when the running
+#: command has no parameter of that name
+FLAGS = {"smooth_s": "--smooth", "rate_hz": "--rate"}
+
+
+def flag_of(param: str) -> str:
+    """The flag a user gives for the library parameter ``param`` (``rank`` -> ``--rank``)."""
+    return _param_flags().get(param) or FLAGS.get(param) or "--" + param.replace("_", "-")
+
+
+def cli_message(message: str, params: tuple[str, ...] | list[str] = ()) -> str:
+    """A library message as the CLI says it: each parameter it names as its flag."""
+    for name in params:
+        message = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", flag_of(name), message)
+    return message
+
+
+def error_text(exc: LwcplError) -> str:
+    return cli_message(str(exc), exc.params)
+
+
 def check_options(kwargs: dict[str, Any]) -> None:
     """Checks every command gets: finite numbers, and no output that is an input or another output."""
     flags = _param_flags()
@@ -137,8 +159,6 @@ def check_options(kwargs: dict[str, Any]) -> None:
         if n in OUTPUT_PARAMS:
             continue
         inputs.extend(p for p in (v if isinstance(v, list | tuple) else [v]) if isinstance(p, Path))
-    from lwcpl_cli.artifacts.hdf5 import same_file
-
     seen: list[tuple[str, Path]] = []
     for n, out in outputs.items():
         same = same_file(out, inputs)
@@ -166,10 +186,14 @@ def command(fn: F) -> F:
                 return fn(*args, **kwargs)
             except (typer.Exit, typer.Abort):
                 raise
+            except DataLossError as exc:  # completed: what was lost is a warning, not an error
+                for line in exc.lines:
+                    warn(line)
+                raise typer.Exit(exc.exit_code) from None
             except LwcplError as exc:
                 if state.debug:
                     traceback.print_exc()
-                raise fail(str(exc), exc.exit_code) from None
+                raise fail(error_text(exc), exc.exit_code) from None
             except Interrupted as exc:
                 raise fail(str(exc), exc.exit_code) from None
             except KeyboardInterrupt:

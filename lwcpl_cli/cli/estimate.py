@@ -14,6 +14,7 @@ from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
+from lwcpl_cli.constraints import check_trim
 from lwcpl_cli.workflow.steps import estimate_dataset, summarise_constraints
 from lwcpl_cli.robots import robot_from_description
 
@@ -39,7 +40,7 @@ def estimate_constraints(
     common.set_verbosity(quiet, verbose)
     check_output(output, force)
     ds = read_dataset(dataset)
-    opt.check_trim(trim)
+    check_trim(trim)  # before reading the dataset
     check_model(model)
     robot = robot_from_description(ds.robot, where=str(dataset))
     cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,

@@ -7,12 +7,10 @@ a flag means the same everywhere and its help is written once.
 
 from __future__ import annotations
 
-import math
 from typing import Annotated
 
 import typer
 
-from lwcpl_cli.errors import UsageError
 from lwcpl_cli.ingest.log_ingest import IngestOptions
 from lwcpl_cli.robots import Robot, load_robot
 
@@ -39,12 +37,6 @@ Undetermined = Annotated[str, typer.Option("--undetermined", help="Training demo
 PhiB = Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")]
 Svd = Annotated[str, typer.Option("--svd", help="svd (economy SVD of Hᵀ, accurate) or gram (eigh of H Hᵀ, faster).")]
 Trim = Annotated[float, typer.Option("--trim", help="Largest fraction of samples dropped as task outliers (touch-down, lift-off); 0 keeps all.")]
-
-
-def check_trim(trim: float) -> float:
-    if not (math.isfinite(trim) and 0.0 <= trim < 0.5):
-        raise UsageError(f"--trim must be in [0, 0.5), got {trim}")
-    return trim
 
 
 def ingest_options(

@@ -12,6 +12,7 @@ from rich.table import Table
 from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
+from lwcpl_cli.constraints import check_trim
 from lwcpl_cli.errors import EXIT_DATA_LOSS
 from lwcpl_cli.workflow.steps import check_undetermined
 from lwcpl_cli.workflow.one_shot import STEPS, PipelineOptions, run_pipeline
@@ -65,7 +66,7 @@ def pipeline(
     """
     common.set_verbosity(quiet, verbose)
     check_model(model)  # before any work or folder
-    opt.check_trim(trim)
+    check_trim(trim)
     ingest = opt.ingest_options(
         joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source, rate=rate,
         smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, min_laps=min_laps, segments=segments,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated
 
@@ -10,7 +9,6 @@ import typer
 from rich.table import Table
 
 from lwcpl_cli.cli import common
-from lwcpl_cli.errors import UsageError
 
 
 @common.command
@@ -43,16 +41,11 @@ def synth(
     """
     common.set_verbosity(quiet, verbose)
     from lwcpl_cli.robots import load_robot
-    from lwcpl_cli.synth.generate import MODES, synth_human, synth_protocol
+    from lwcpl_cli.synth.generate import check_synth, synth_human, synth_protocol
     from lwcpl_cli.synth.human import HumanConfig
     from lwcpl_cli.synth.protocol import ProtocolConfig
 
-    if mode not in MODES:
-        raise UsageError(f"unknown --mode {mode!r}; expected one of {', '.join(MODES)}")
-    if orientations < 1:
-        raise UsageError(f"--orientations must be at least 1, got {orientations}")
-    if not (math.isfinite(rate) and 10.0 <= rate <= 1000.0):
-        raise UsageError(f"--rate must be between 10 and 1000 Hz, got {rate}")
+    check_synth(mode, orientations, rate)  # before loading the robot
     model = load_robot(robot)
     common.info(f"synth: {orientations} {mode} demonstrations, seed {seed} → {out}")
     if mode == "human":
@@ -61,7 +54,6 @@ def synth(
     else:
         pcfg = ProtocolConfig(orientations=orientations, configs=configs, points=points, layout=layout,
                               max_tilt_deg=max_tilt, radius=radius)
-        pcfg.assignment()  # validate before the work
         result = synth_protocol(out, model, pcfg, seed=seed, noise=noise / 100.0, force=force)
     if json_out:
         common.print_json({"out": str(result.out_dir), "files": [str(f) for f in result.files], "demos": result.demos})

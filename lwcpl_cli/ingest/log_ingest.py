@@ -189,9 +189,9 @@ def ingest_log(path: str | Path, robot: Robot, opts: IngestOptions, *, name: str
 def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: DemoReport, progress: Progress | None = None) -> Streams:
     """Choose the topics, stream the messages, and resample (bounded memory)."""
     shapes = topic_shapes(source)
-    jt = choose_topic(source, shapes, JOINT, opts.joint_topic, "--joint-topic")
+    jt = choose_topic(source, shapes, JOINT, opts.joint_topic, "joint_topic")
     # with --wrench-log the wrench comes from that log (and --wrench-topic names its topic there)
-    wt = None if opts.wrench_log else choose_topic(source, shapes, WRENCH, opts.wrench_topic, "--wrench-topic")
+    wt = None if opts.wrench_log else choose_topic(source, shapes, WRENCH, opts.wrench_topic, "wrench_topic")
     assert jt is not None  # choose_topic raises for a missing joint topic
     report.joint_topic, report.wrench_topic = jt, wt
     topics = [t for t in (jt, wt) if t]
@@ -314,7 +314,7 @@ def _wrench_from_log(
     times, so the two logs pair where their clocks agree and only there)."""
     assert opts.wrench_log is not None
     with open_log(opts.wrench_log) as wsrc:
-        wt = choose_topic(wsrc, topic_shapes(wsrc), WRENCH, opts.wrench_topic, "--wrench-topic")
+        wt = choose_topic(wsrc, topic_shapes(wsrc), WRENCH, opts.wrench_topic, "wrench_topic")
         if wt is None:
             raise TopicError(f"--wrench-log {opts.wrench_log}: no WrenchStamped-shaped topic", path=str(opts.wrench_log))
         lo, hi = bounds

@@ -14,13 +14,19 @@ WrongTopicType       2    ``--joint-topic`` / ``--wrench-topic`` names a topic o
 JointMismatch        2    joint names of the log do not cover the robot model's joints
 BadSamples           6    too few usable samples after cleaning (NaNs, infs)
 TimeWentBackwards    6    time jumps backwards by more than the reorder window (clock reset)
-DataLossError        3    raised by callers after a complete run that lost part of the input
+NoSuchTopic          2    ``--joint-topic`` / ``--wrench-topic`` names a topic the log does not have
+DataLossError        3    raised by callers after a complete run that lost part of the input (lwcpl_cli.errors)
 ==================== ==== ==============================================================
 """
 
 from __future__ import annotations
 
-from lwcpl_cli.errors import EXIT_DATA, EXIT_DATA_LOSS, InputNotFound, LogError, TopicError
+from lwcpl_cli.errors import EXIT_DATA, DataLossError, InputNotFound, LogError, TopicError
+
+__all__ = [
+    "AmbiguousTopic", "BadSamples", "DataLossError", "EmptyLog", "JointMismatch", "LogNotFound", "NoJointTopic",
+    "NoSuchTopic", "NotALog", "TimeWentBackwards", "UndecodableMessages", "UnsupportedEncoding", "WrongTopicType",
+]
 
 
 class LogNotFound(InputNotFound, LogError):
@@ -47,6 +53,10 @@ class NoJointTopic(TopicError):
     """No topic carries joint states."""
 
 
+class NoSuchTopic(TopicError):
+    """A topic named by the user (``joint_topic``, ``wrench_topic``) is not in the log."""
+
+
 class AmbiguousTopic(TopicError):
     """Several topics could be the joint (or wrench) topic."""
 
@@ -67,9 +77,3 @@ class BadSamples(LogError):
 
 class TimeWentBackwards(BadSamples):
     """Time jumps backwards by more than the reorder window (two recordings, a clock reset)."""
-
-
-class DataLossError(LogError):
-    """Part of a log could not be read; the command completed with what remained."""
-
-    exit_code = EXIT_DATA_LOSS

@@ -21,8 +21,8 @@ def read_joint_log(path: str | os.PathLike[str], joint_topic: str | None = None,
     """Joint states (and the wrench, if any) of ``path`` in log order."""
     with open_log(path) as source:
         shapes = topic_shapes(source)
-        jt = choose_topic(source, shapes, JOINT, joint_topic, "--joint-topic")
-        wt = choose_topic(source, shapes, WRENCH, wrench_topic, "--wrench-topic")
+        jt = choose_topic(source, shapes, JOINT, joint_topic, "joint_topic")
+        wt = choose_topic(source, shapes, WRENCH, wrench_topic, "wrench_topic")
         names: list[str] = []
         t, h, rows, vrows, wt_ns, wrows = [], [], [], [], [], []
         frame = "lwcpl_tool"

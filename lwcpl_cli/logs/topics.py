@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from lwcpl_cli.logs.decoders import is_joint_state, type_of, wrench_part
-from lwcpl_cli.logs.errors import AmbiguousTopic, EmptyLog, NoJointTopic, WrongTopicType
+from lwcpl_cli.logs.errors import AmbiguousTopic, EmptyLog, NoJointTopic, NoSuchTopic, WrongTopicType
 from lwcpl_cli.logs.model import ChannelInfo
 from lwcpl_cli.logs.reader import LogSource
 
@@ -53,19 +53,21 @@ def _listing(shapes: list[TopicShape]) -> str:
     return ", ".join(f"{s.channel.topic} ({s.channel.type or '?'}, {s.channel.count})" for s in shapes) or "none"
 
 
-def choose_topic(source: LogSource, shapes: list[TopicShape], shape: str, wanted: str | None, option: str) -> str | None:
+def choose_topic(source: LogSource, shapes: list[TopicShape], shape: str, wanted: str | None, param: str) -> str | None:
     """The topic of ``shape``: ``wanted`` after checking it, else the only candidate.
 
-    Raises NoJointTopic (joint states only; wrenches are optional), AmbiguousTopic,
-    WrongTopicType, EmptyLog.
+    ``param`` is the name of the caller's parameter that gives ``wanted`` (``joint_topic``,
+    ``wrench_topic``), for the messages. Raises NoJointTopic (joint states only; wrenches are
+    optional), NoSuchTopic, AmbiguousTopic, WrongTopicType, EmptyLog.
     """
     label = "JointState" if shape == JOINT else "WrenchStamped"
     cands = [s for s in shapes if s.shape == shape]
     if wanted is not None:
-        return _check_wanted(source, shapes, cands, wanted, label, option)
+        return _check_wanted(source, shapes, cands, wanted, label, param)
     if len(cands) > 1:
         raise AmbiguousTopic(
-            f"several {label}-shaped topics in {source.path}: {_listing(cands)}; choose one with {option}", path=str(source.path)
+            f"several {label}-shaped topics in {source.path}: {_listing(cands)}; choose one with {param}", path=str(source.path),
+            params=(param,),
         )
     if cands:
         return cands[0].channel.topic
@@ -85,17 +87,19 @@ def _no_joint_topic(source: LogSource, shapes: list[TopicShape]) -> None:
     )
 
 
-def _check_wanted(source: LogSource, shapes: list[TopicShape], cands: list[TopicShape], wanted: str, label: str, option: str) -> str:
+def _check_wanted(source: LogSource, shapes: list[TopicShape], cands: list[TopicShape], wanted: str, label: str, param: str) -> str:
     match = next((s for s in shapes if s.channel.topic == wanted), None)
+    named = (param,)
     if match is None:
-        raise NoJointTopic(f"{option} {wanted}: no such topic in {source.path}; topics are: {_listing(shapes)}", topic=wanted)
+        raise NoSuchTopic(f"{param} {wanted}: no such topic in {source.path}; topics are: {_listing(shapes)}", topic=wanted, params=named)
     if match.channel.count == 0:
-        raise EmptyLog(f"{option} {wanted}: the topic has no messages in {source.path}", path=str(source.path))
+        raise EmptyLog(f"{param} {wanted}: the topic has no messages in {source.path}", path=str(source.path), params=named)
     if match.error:
-        raise WrongTopicType(f"{option} {wanted}: messages cannot be decoded ({match.error})", topic=wanted)
+        raise WrongTopicType(f"{param} {wanted}: messages cannot be decoded ({match.error})", topic=wanted, params=named)
     if match.shape != (JOINT if label == "JointState" else "wrench"):
         got = match.channel.type or type_of(match.first)
         raise WrongTopicType(
-            f"{option} {wanted} carries {got}, expected {label}-shaped messages; {label} topics here: {_listing(cands)}", topic=wanted
+            f"{param} {wanted} carries {got}, expected {label}-shaped messages; {label} topics here: {_listing(cands)}",
+            topic=wanted, params=named,
         )
     return wanted

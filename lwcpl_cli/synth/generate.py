@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,16 @@ MODES = ("human", "protocol")
 TRUTH_FILE = "truth.h5"
 DATASET_FILE = "dataset.h5"
 EXTENSIONS = {"mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "mcap-json": ".mcap", "mcap-protobuf": ".mcap", "bag": ".bag"}
+
+
+def check_synth(mode: str, orientations: int, rate_hz: float | None = None) -> None:
+    """Refuse a mode, orientation count or log rate ``synth`` cannot make (UsageError)."""
+    if mode not in MODES:
+        raise UsageError(f"unknown mode {mode!r}; expected one of {', '.join(MODES)}", params=("mode",))
+    if orientations < 1:
+        raise UsageError(f"orientations must be at least 1, got {orientations}", params=("orientations",))
+    if rate_hz is not None and not (math.isfinite(rate_hz) and 10.0 <= rate_hz <= 1000.0):
+        raise UsageError(f"rate_hz must be between 10 and 1000 Hz, got {rate_hz}", params=("rate_hz",))
 
 
 @dataclass
@@ -51,6 +62,7 @@ def synth_human(
     """One log per demonstration (named ``wipe_NN``) and ``truth.h5`` in ``out_dir``."""
     from lwcpl_cli.logs.writers import write_log
 
+    check_synth("human", cfg.orientations, cfg.rate_hz)
     out = Path(out_dir)
     ext = EXTENSIONS.get(format)
     if ext is None:
@@ -77,6 +89,8 @@ def synth_protocol(
     No logs: a protocol demonstration is several trajectories one after another, which a
     recording never is.
     """
+    check_synth("protocol", cfg.orientations)
+    cfg.assignment()  # refuses a layout the orientations and configurations cannot fill
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for name in (DATASET_FILE, TRUTH_FILE):

@@ -103,7 +103,7 @@ def select_demos(names: Sequence[str], exclude: Sequence[str]) -> tuple[list[str
     """(train, held out): every name not in ``exclude``; unknown names are an error."""
     unknown = [e for e in exclude if e not in names]
     if unknown:
-        raise UsageError(f"--exclude {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}")
+        raise UsageError(f"exclude {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}", params=("exclude",))
     train = [n for n in names if n not in exclude]
     if not train:
         raise UsageError("every demonstration is excluded; nothing is left to fit")
@@ -141,7 +141,7 @@ UNDETERMINED = ("skip", "learn")
 
 def check_undetermined(value: str) -> str:
     if value not in UNDETERMINED:
-        raise UsageError(f"--undetermined must be one of {', '.join(UNDETERMINED)}, got {value!r}")
+        raise UsageError(f"undetermined must be one of {', '.join(UNDETERMINED)}, got {value!r}", params=("undetermined",))
     return value
 
 
@@ -226,7 +226,7 @@ def choose_eval_demos(cs: ConstraintSet, held_out: Sequence[str], which: str | N
         if chosen:
             return chosen, False
         if which == "held-out":
-            raise UsageError("the policy has no held-out demonstrations in this data; use --demos all")
+            raise UsageError("the policy has no held-out demonstrations in this data; use demos all", params=("demos",))
         warnings.warn("the policy was fitted on every demonstration: evaluating on training data", stacklevel=2)
         return names, True
     if which == "all":
@@ -234,7 +234,7 @@ def choose_eval_demos(cs: ConstraintSet, held_out: Sequence[str], which: str | N
     chosen = [n.strip() for n in which.split(",") if n.strip()]
     unknown = [n for n in chosen if n not in names]
     if unknown:
-        raise UsageError(f"--demos {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}")
+        raise UsageError(f"demos {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}", params=("demos",))
     return chosen, bool(set(chosen) - set(held_out))
 
 

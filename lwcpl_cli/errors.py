@@ -22,7 +22,6 @@ code meaning
 
 from __future__ import annotations
 
-import copy
 import signal
 from typing import Self
 
@@ -60,7 +59,8 @@ class LwcplError(Exception):
     def reworded(self, message: str) -> Self:
         """A copy with another message (same class, exit code, path, parameters), to raise
         ``from`` this one where a caller adds context; the original is left as it was."""
-        new = copy.copy(self)
+        new = type(self).__new__(type(self))  # no __init__: subclasses' signatures differ
+        new.__dict__.update(self.__dict__)
         new.message, new.args = message, (message,)
         return new
 

@@ -12,7 +12,7 @@ import typer
 from rich.table import Table
 
 from lwcpl_cli.cli.common import Json, Quiet, Verbose, command, print_json, set_verbosity, state, stdout, warn
-from lwcpl_cli.errors import EXIT_DATA_LOSS, UsageError
+from lwcpl_cli.errors import DataLossError, UsageError
 from lwcpl_cli.logs.summary import LogSummary, summarize
 
 LogArg = Annotated[Path | None, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or .db3.", show_default=False)]
@@ -42,8 +42,7 @@ def info(log: LogArg = None, robots: Robots = False, json: Json = False, quiet: 
     for w in summary.warnings:
         warn(w)
     if summary.data_loss:
-        warn(summary.data_loss)
-        raise typer.Exit(EXIT_DATA_LOSS)
+        raise DataLossError([summary.data_loss])
 
 
 def _is_dataset(path: Path) -> bool:

@@ -20,6 +20,7 @@ from lwcpl_cli.cli.common import (
     TipFrame,
     Urdf,
     Verbose,
+    cli_message,
     command,
     print_json,
     set_verbosity,
@@ -28,7 +29,7 @@ from lwcpl_cli.cli.common import (
     stdout,
     warn,
 )
-from lwcpl_cli.errors import EXIT_DATA_LOSS
+from lwcpl_cli.errors import DataLossError
 from lwcpl_cli.ingest.log_ingest import IngestReport, ingest_logs
 
 Logs = Annotated[list[Path], typer.Argument(help="Logs: MCAP, ROS 1 .bag, ROS 2 bag directory or .db3; one demonstration each.", show_default=False)]
@@ -83,7 +84,7 @@ def ingest(
     write_dataset(out, ds, force=force, provenance=provenance(inputs=[p for p in logs if p.is_file()]))
     if json:
         robot_json = {**model.describe(), "locked_joints": list(model.locked_joints)}
-        print_json({"output": str(out), "robot": robot_json, "demos": [d.as_dict() for d in report.demos], "failed": [f.as_dict() for f in report.failures]})
+        print_json({"output": str(out), "robot": robot_json, "demos": [d.as_dict() for d in report.demos], "failed": [f.as_dict() | {"error": cli_message(f.error, f.params)} for f in report.failures]})
     elif not state.quiet:
         _print(report, out)
         stdout.print(model.summary(), highlight=False)
@@ -107,14 +108,11 @@ def _warnings(report: IngestReport) -> None:
         for w in d.warnings:
             warn(f"{d.source}: {w}")
     for f in report.failures:
-        warn(f"skipped (exit {f.exit_code}): {f.error}")
+        warn(f"skipped (exit {f.exit_code}): {cli_message(f.error, f.params)}")
     if report.failures:
         warn(f"--keep-going: {len(report.failures)} of {len(report.failures) + len({d.source for d in report.demos})} logs failed and were skipped")
-    if report.data_loss:
-        for line in report.data_loss:
-            warn(line)
     if report.data_loss or report.failures:
-        raise typer.Exit(EXIT_DATA_LOSS)
+        raise DataLossError(list(report.data_loss))
 
 
 def _print(report: IngestReport, out: Path) -> None:

@@ -13,7 +13,7 @@ from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.constraints import check_trim
-from lwcpl_cli.errors import EXIT_DATA_LOSS
+from lwcpl_cli.errors import DataLossError
 from lwcpl_cli.workflow.steps import check_undetermined
 from lwcpl_cli.workflow.one_shot import STEPS, PipelineOptions, run_pipeline
 
@@ -96,10 +96,8 @@ def pipeline(
         common.print_json({"out": str(out), "files": {k: str(v) for k, v in res.files.items()}, "figures": res.figures})
     elif not common.state.quiet:
         _summary(res)
-    for line in res.data_loss:
-        common.warn(line)
     if res.data_loss:
-        raise typer.Exit(EXIT_DATA_LOSS)
+        raise DataLossError(list(res.data_loss))
 
 
 def _summary(res: object) -> None:

@@ -144,7 +144,7 @@ def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOption
         except LwcplError as exc:
             if not opts.keep_going:
                 raise
-            failures.append(Failure(str(path), exc.message, exc.exit_code))
+            failures.append(Failure(str(path), exc.message, exc.exit_code, exc.params))
             first = first or exc
             continue
         for demo, report in got:
@@ -179,11 +179,14 @@ def ingest_log(path: str | Path, robot: Robot, opts: IngestOptions, *, name: str
             streams = read_streams(source, robot, opts, report, progress)
         return _demos_from_streams(streams, robot, opts, report, Path(path))
     except LwcplError as exc:  # say which log, once, and first what it lost
-        if report.data_loss and report.data_loss not in exc.message:
-            exc.message = f"{report.data_loss}; then: {exc.message}"
-        if str(path) not in exc.message:
-            exc.message = f"{path}: {exc.message}"
-        raise
+        message = exc.message
+        if report.data_loss and report.data_loss not in message:
+            message = f"{report.data_loss}; then: {message}"
+        if str(path) not in message:
+            message = f"{path}: {message}"
+        if message == exc.message:
+            raise
+        raise exc.reworded(message) from exc
 
 
 def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: DemoReport, progress: Progress | None = None) -> Streams:
@@ -509,8 +512,7 @@ def _velocity(s: Streams, gi: NDArray[np.int64], u_pos: F64, q_rows: F64, pieces
     try:
         u, choice = choose_velocity(opts.velocity, v, u_pos, q_rows, pieces, rate, window_s, opts.polyorder, missing=missing)
     except UsageError as exc:
-        exc.message += f" ({report.joint_topic})"
-        raise
+        raise exc.reworded(f"{exc.message} ({report.joint_topic})") from exc
     report.velocity_source, report.velocity_agreement, report.velocity_noise = choice.source, choice.agreement, choice.noise
     report.warnings += choice.warnings
     return u
@@ -590,11 +592,10 @@ def _circle(points: F64, segment: NDArray[np.int32], opts: IngestOptions) -> Cir
             raise NotCircular(f"the tool path circles no more than {1e3 * circle.radius:.2f} mm (at least {1e3 * MIN_RADIUS_M:g} mm needed)")
         return circle
     except NotCircular as exc:
-        exc.message += (
-            "; if the demonstrations are not circles (lines, letters, free wiping), ingest with --no-circle "
+        raise exc.reworded(
+            f"{exc.message}; if the demonstrations are not circles (lines, letters, free wiping), ingest with --no-circle "
             "(and fit with --regressors linear)"
-        )
-        raise
+        ) from exc
 
 
 def _check_enough(k: int, opts: IngestOptions, report: DemoReport, after_crop: bool = False) -> None:

@@ -87,6 +87,7 @@ class Failure:
     source: str
     error: str
     exit_code: int
+    params: tuple[str, ...] = ()  # the library parameters ``error`` names (LwcplError.params)
 
     def as_dict(self) -> dict[str, Any]:
         return {"source": self.source, "error": self.error, "exit_code": self.exit_code}

@@ -69,15 +69,6 @@ class PipelineResult:
     data_loss: list[str] = field(default_factory=list)
 
 
-class StepFailed(LwcplError):
-    """A step of the pipeline failed; carries that step's exit code."""
-
-    def __init__(self, step: str, exc: LwcplError) -> None:
-        super().__init__(f"pipeline step {step!r} failed: {exc}", path=exc.path)
-        self.exit_code = exc.exit_code
-        self.step = step
-
-
 def expand_logs(inputs: Sequence[Path]) -> list[Path]:
     """Log files and ROS 2 bag folders named by ``inputs`` (folders of logs are listed, sorted)."""
     logs: list[Path] = []
@@ -181,8 +172,8 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
     except BaseException as exc:
         left = "" if not created else " (and removed the folder it created)"
         if isinstance(exc, LwcplError):
-            exc.message = f"{exc.message}; nothing was written to {out}{left}"
-        elif isinstance(exc, Interrupted):
+            raise exc.reworded(f"{exc.message}; nothing was written to {out}{left}") from exc
+        if isinstance(exc, Interrupted):
             exc.message = f"{exc.message}; nothing was written to {out}{left}"
         raise
     finally:
@@ -292,10 +283,8 @@ def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:
     hook(name, "start")
     try:
         value = fn()
-    except StepFailed:
-        raise
-    except LwcplError as exc:
-        raise StepFailed(name, exc) from exc
+    except LwcplError as exc:  # the step's own error (class, exit code), the step named
+        raise exc.reworded(f"pipeline step {name!r} failed: {exc}") from exc
     hook(name, "done")
     return value
 

@@ -53,7 +53,7 @@ def estimate_dataset(
                            circle_normal=normal, name=f"demo {d.name!r}")
         except LwcplError as exc:  # a damaged source log is said first
             if (loss := describe_loss(d)) and loss not in exc.message:
-                exc.message = f"{loss}; {exc.message}"
+                raise exc.reworded(f"{loss}; {exc.message}") from exc
             raise
         out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source))
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
+from lwcpl_cli import findings as fd
 from lwcpl_cli.constraints import (
     ConstraintEstimate,
     RankDiagnosis,
@@ -36,6 +37,7 @@ from lwcpl_cli.constraints import (
     task_inliers,
 )
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.findings import Finding
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.regressors import constraint_regressors, h_columns
 from lwcpl_cli.robots import Robot
@@ -144,10 +146,11 @@ def estimate(
         est = surface_estimate(surf, phi_a, phi_b_val, u, cf.diagnosis, cf.W)
         return _with_choice(est, "surface", "--model surface", checks)
     if ratio is not None and ratio > CLEARLY_WORSE:
-        cf.diagnosis.warnings.append(
+        cf.diagnosis.warnings.append(Finding(
+            fd.NOT_FLAT,
             f"the data do not follow the flat-surface model (eq. 25): its held-out residual is {ratio:.3g}× the closed "
-            "form's; keeping the closed form (a curved surface or another task?)"
-        )
+            "form's; keeping the closed form (a curved surface or another task?)",
+        ))
         kept = _split(cf, phi_a, phi_b_val, u)
         return _with_choice(kept, "closed-form", f"surface model's held-out residual {ratio:.3g}× the closed form's", checks)
     est = surface_estimate(surf, phi_a, phi_b_val, u, cf.diagnosis, cf.W)
@@ -280,19 +283,21 @@ def surface_estimate(surf: SurfaceEstimate, phi_a: Array, phi_b: Array, u: Array
                      cf_W: Array | None = None) -> ConstraintEstimate:
     """The split of u by the surface model, with the closed form's spectrum kept for reference."""
     fit = surf.fit
-    warnings_ = []
+    warnings_: list[str] = []
     ambiguous = fit.rival is not None and fit.rival < RIVAL_RATIO
     if ambiguous:
-        warnings_.append(
+        warnings_.append(Finding(
+            fd.AMBIGUOUS,
             f"Ñ is ambiguous: another normal more than {RIVAL_DEG:g}° away explains the data nearly as well (its "
-            f"residual is {fit.rival:.3g}× this one's); record a longer or richer demonstration"
-        )
+            f"residual is {fit.rival:.3g}× this one's); record a longer or richer demonstration",
+        ))
     if fit.halves_dN is not None and fit.halves_dN > 0.1:
-        warnings_.append(
+        warnings_.append(Finding(
+            fd.SURFACE_HALVES_DISAGREE,
             f"Ñ is poorly determined by the surface model too: two interleaved halves give normals {fit.halves_deg:.2g}° "
-            f"apart (ΔÑ up to {fit.halves_dN:.2g}); smooth u (ingest --smooth) or record a longer demonstration"
-        )
-    notes = [f"surface model: normal {np.array2string(fit.normal, precision=4)}, b family {fit.family}, {surf.reason}"]
+            f"apart (ΔÑ up to {fit.halves_dN:.2g}); smooth u (ingest --smooth) or record a longer demonstration",
+        ))
+    notes = [Finding(fd.SURFACE_MODEL, f"surface model: normal {np.array2string(fit.normal, precision=4)}, b family {fit.family}, {surf.reason}")]
     diag = replace(cf_diag, s_used=3, warnings=warnings_, notes=notes, stability=fit.halves_dN, w_a_min=None,
                    ambiguous=ambiguous)
     est = split_with(fit.W, phi_a, phi_b, u, diag)
@@ -343,7 +348,8 @@ def no_constraint(cf: ConstraintEstimate, u: Array, why: str) -> ConstraintEstim
     k, n = u.shape
     w = cf.W.shape[1]
     diag = replace(cf.diagnosis, s_used=0, stability=None, w_a_min=None,
-                   warnings=[f"no constraint: {why}; the demonstration is free motion (rank 0, Ñ = I)"], notes=[])
+                   warnings=[Finding(fd.NO_CONSTRAINT, f"no constraint: {why}; the demonstration is free motion (rank 0, Ñ = I)")],
+                   notes=[])
     est = ConstraintEstimate(W=np.zeros((0, w)), w_a=cf.w_a, diagnosis=diag, A=np.zeros((k, 0, n)), b=np.zeros((k, 0)),
                              N=np.broadcast_to(np.eye(n), (k, n, n)).copy(), ns_u=u.copy(), ts_u=np.zeros_like(u),
                              inlier=np.ones(k, dtype=bool))

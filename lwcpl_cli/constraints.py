@@ -17,7 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
+from lwcpl_cli import findings as fd
 from lwcpl_cli.errors import EstimationError, UsageError
+from lwcpl_cli.findings import Finding
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.regressors import constraint_regressors, h_columns
 from lwcpl_cli.robots import Robot
@@ -171,32 +173,35 @@ def diagnose_rank(
     if s_given is None and ratio < CLEAR_GAP and s_expected is not None:
         # noisy demonstrations blur the cut: trust the task's known dimension over a weak gap
         s_used = s_expected
-        notes.append(f"using s = {s_expected}, the dimension of the regressors' task")
+        notes.append(Finding(fd.TASK_RANK, f"using s = {s_expected}, the dimension of the regressors' task"))
     return RankDiagnosis(sv, s_auto, ratio, s_used, notes)
 
 
 def _rank_warnings(w: int, s_auto: int, ratio: float, s_expected: int | None, s_given: int | None) -> list[str]:
     out: list[str] = []
     if ratio < CLEAR_GAP:
-        out.append(
+        out.append(Finding(
+            fd.NO_CLEAR_GAP,
             f"no clear gap in the singular values of H (largest ratio {ratio:.3g} at s = {s_auto}); "
-            "the constraint is poorly determined: check the regressors or give --rank"
-        )
+            "the constraint is poorly determined: check the regressors or give --rank",
+        ))
     target = s_given if s_given is not None else s_expected
     if target is None or ratio < CLEAR_GAP:
         return out
     if s_auto > target:
-        out.append(
+        out.append(Finding(
+            fd.OVER_PARAMETRISED,
             f"H has {s_auto} near-zero singular values, more than the {target} constraints "
             f"(rank(H) = {w - s_auto} < w − s = {w - target}): the regressors are over-parametrised "
-            "or the data are not rich enough (the demonstration never leaves the surface task's zero)"
-        )
+            "or the data are not rich enough (the demonstration never leaves the surface task's zero)",
+        ))
     elif s_auto < target:
-        out.append(
+        out.append(Finding(
+            fd.UNDER_PARAMETRISED,
             f"H has only {s_auto} near-zero singular values, fewer than the {target} constraints "
             f"(rank(H) = {w - s_auto} > w − s = {w - target}): the regressors are under-parametrised or wrong "
-            "(try --phi-b flat+quadratic)"
-        )
+            "(try --phi-b flat+quadratic)",
+        ))
     return out
 
 
@@ -368,34 +373,37 @@ def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float
     checked = replace(diag, stability=stability, w_a_min=w_a_min)
     warnings_, notes = list(diag.warnings), list(diag.notes)
     if checked.weak_row:
-        warnings_.append(
+        warnings_.append(Finding(
+            fd.WEAK_ROW,
             f"a constraint row hardly involves the actions (σ_min of W̃_A = {w_a_min:.2g}, rows orthonormal): it is a relation "
             "among the Φ_b regressors, not a constraint on the motion, and Ñ is wrong; smooth u (ingest --smooth), "
-            "record a demonstration that leaves and re-enters the task, or give --rank"
-        )
+            "record a demonstration that leaves and re-enters the task, or give --rank",
+        ))
     if stability is None:
         return replace(checked, warnings=warnings_)
     # the weak-gap messages of diagnose_rank are folded into the verdict below: one line
     weak_gap = diag.gap_ratio < CLEAR_GAP
     if weak_gap:
-        warnings_ = [m for m in warnings_ if not (m.startswith("no clear gap") or m.startswith("using s ="))]
+        warnings_ = [m for m in warnings_ if getattr(m, "code", "") not in (fd.NO_CLEAR_GAP, fd.TASK_RANK)]
     if checked.halves_disagree:
         gap = (f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}; "
                f"s = {diag.s_used} used) and " if weak_gap else "")
-        warnings_.append(
+        warnings_.append(Finding(
+            fd.HALVES_DISAGREE,
             f"Ñ is poorly determined: {gap}two interleaved halves of the demonstration give null-space projectors "
             f"that differ by up to {stability:.2g}; smooth u (ingest --smooth), record a longer demonstration that "
-            "leaves and re-enters the task, or check the regressors"
-        )
+            "leaves and re-enters the task, or check the regressors",
+        ))
     elif weak_gap and checked.weak_row:
-        warnings_.append(f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = "
-                         f"{diag.s_auto}); s = {diag.s_used} used")
+        warnings_.append(Finding(fd.NO_CLEAR_GAP, f"no clear gap in the singular values of H (largest ratio "
+                                 f"{diag.gap_ratio:.3g} at s = {diag.s_auto}); s = {diag.s_used} used"))
     elif weak_gap:
         # the spectrum alone would alarm; the data still fix Ñ, so say so without a warning
-        notes.append(
+        notes.append(Finding(
+            fd.HALVES_AGREE,
             f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}), "
-            f"but two interleaved halves of the demonstration agree on Ñ to {stability:.2g}; s = {diag.s_used}"
-        )
+            f"but two interleaved halves of the demonstration agree on Ñ to {stability:.2g}; s = {diag.s_used}",
+        ))
     return replace(checked, warnings=warnings_, notes=notes)
 
 

@@ -1,8 +1,10 @@
 import numpy as np
 import pytest
 
+from lwcpl_cli import findings as fd
 from lwcpl_cli.constraints import estimate_constraint, null_space_projectors, split_with
 from lwcpl_cli.errors import EstimationError, UsageError
+from lwcpl_cli.findings import codes, has
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.regressors import constraint_regressors
 
@@ -108,8 +110,17 @@ def test_nans(robot, demo):
 
 
 def test_rank_out_of_range(robot, demo):
-    with pytest.raises(UsageError, match="--rank must be between 1 and 6"):
+    # the library names its parameter; the CLI shows it as the flag (cli.common.cli_message)
+    with pytest.raises(UsageError, match="^rank must be between 1 and 6") as exc:
         estimate_constraint(robot, demo.q, demo.u, rank=7)
+    assert exc.value.params == ("rank",)
+
+
+@pytest.mark.parametrize("trim", [-0.1, 0.5, float("nan")])
+def test_trim_is_checked_by_the_library(robot, demo, trim):
+    with pytest.raises(UsageError, match=r"^trim must be in \[0, 0.5\)") as exc:
+        estimate_constraint(robot, demo.q, demo.u, trim=trim)
+    assert exc.value.params == ("trim",)
 
 
 def test_task_outliers_are_trimmed(robot, demo):
@@ -148,7 +159,7 @@ def test_task_noise_that_breaks_n_is_flagged_without_ground_truth(robot):
         est = estimate_constraint(robot, d.q, d.u)
         assert np.abs(est.N - t.N).max() > 0.1, name  # genuinely broken
         assert est.diagnosis.undetermined, name
-        assert any(w.startswith(("Ñ is poorly determined", "a constraint row hardly involves")) for w in est.warnings), name
+        assert has(est.warnings, fd.HALVES_DISAGREE, fd.WEAK_ROW), name
 
 
 def test_a_weak_gap_with_agreeing_halves_is_a_note_not_a_warning():
@@ -156,18 +167,19 @@ def test_a_weak_gap_with_agreeing_halves_is_a_note_not_a_warning():
 
     sv = np.array([10.0, 5.0, 3.0, 2.0, 1.0, 0.5, 0.2, 0.1])  # no ratio ≥ 10 anywhere
     diag = diagnose_rank(sv, 7, 3, None)
-    assert any(w.startswith("no clear gap") for w in diag.warnings)
+    assert codes(diag.warnings) == [fd.NO_CLEAR_GAP, fd.TASK_RANK]
     calm = judge_stability(diag, 0.004, 0.19)
     assert calm.warnings == [] and calm.stability == 0.004
+    assert codes(calm.notes) == [fd.HALVES_AGREE]
     assert calm.notes == [f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = "
                           f"{diag.s_auto}), but two interleaved halves of the demonstration agree on Ñ to 0.004; s = 3"]
     loud = judge_stability(diag, 0.6, 0.19)  # one line that says both
-    assert loud.notes == [] and len(loud.warnings) == 1 and loud.warnings[0].startswith(
-        f"Ñ is poorly determined: no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at "
-        f"s = {diag.s_auto}; s = 3 used) and two interleaved halves of the demonstration give null-space projectors "
-        "that differ by up to 0.6; smooth u")
+    assert loud.notes == [] and codes(loud.warnings) == [fd.HALVES_DISAGREE]
+    assert (f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}; s = 3 "
+            "used) and two interleaved halves of the demonstration give null-space projectors that differ by up to 0.6"
+            ) in loud.warnings[0]
     weak = judge_stability(RankDiagnosis(sv, 3, 100.0, 3), 0.0, 0.005)
-    assert len(weak.warnings) == 1 and weak.warnings[0].startswith("a constraint row hardly involves the actions")
+    assert codes(weak.warnings) == [fd.WEAK_ROW]
     assert judge_stability(RankDiagnosis(sv, 3, 100.0, 3), None, 0.19).warnings == []
 
 

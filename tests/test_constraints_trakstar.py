@@ -11,12 +11,14 @@ import numpy as np
 import pytest
 from test_logs_helpers import TRAKSTAR
 
+from lwcpl_cli import findings as fd
 from lwcpl_cli.constraints import diagnose_rank, judge_stability, left_singular_vectors, split_half_stability
 from lwcpl_cli.ingest.points import PointDemo, ingest_points
+from lwcpl_cli.findings import has
 from lwcpl_cli.regressors import h_columns
 
 pytestmark = pytest.mark.skipif(not TRAKSTAR.is_dir(), reason="../shared/real_data/trakstar not present")
-FLAGS = ("Ñ is poorly determined", "a constraint row hardly involves")
+FLAGS = (fd.HALVES_DISAGREE, fd.WEAK_ROW)
 
 
 def load(name: str) -> PointDemo:
@@ -45,7 +47,7 @@ def test_plane_normal_is_recovered_from_the_fingertip_velocities() -> None:
     d = load("planer_circle.csv")
     n, warnings, undetermined = point_constraint(d, np.ones((d.demo.q.shape[0], 1)))  # nᵀṗ = const
     assert angle_deg(n, d.normal) < 6.0
-    assert not undetermined and not any(w.startswith(FLAGS) for w in warnings)
+    assert not undetermined and not has(warnings, *FLAGS)
 
 
 def test_a_relation_among_the_positions_is_caught() -> None:
@@ -56,11 +58,10 @@ def test_a_relation_among_the_positions_is_caught() -> None:
     n, warnings, undetermined = point_constraint(d, np.concatenate([d.demo.q, np.ones((k, 1))], axis=1))
     assert undetermined
     assert angle_deg(n, d.normal) > 30.0
-    assert any(w.startswith("a constraint row hardly involves the actions") for w in warnings)
-    assert any(w.startswith("Ñ is poorly determined") for w in warnings)
+    assert has(warnings, fd.WEAK_ROW) and has(warnings, fd.HALVES_DISAGREE)
 
 
 def test_a_curved_surface_is_not_one_constant_constraint() -> None:
     d = load("curve_circle.csv")
     _, warnings, undetermined = point_constraint(d, np.ones((d.demo.q.shape[0], 1)))
-    assert undetermined and any(w.startswith("Ñ is poorly determined") for w in warnings)
+    assert undetermined and has(warnings, fd.HALVES_DISAGREE)

@@ -156,7 +156,18 @@ def test_topic_of_the_wrong_type(tmp_path: Path, good_log: Path) -> None:
 
 
 def test_unknown_topic(tmp_path: Path, good_log: Path) -> None:
-    _bad(tmp_path, good_log, 2, "no such topic", "--joint-topic", "/nope")
+    _bad(tmp_path, good_log, 2, "--joint-topic /nope: no such topic", "--joint-topic", "/nope")
+    _bad(tmp_path, good_log, 2, "--wrench-topic /nope: no such topic", "--wrench-topic", "/nope")
+
+
+def test_an_unknown_wrench_topic_is_no_such_topic_not_no_joint_topic(good_log: Path) -> None:
+    from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_log
+    from lwcpl_cli.logs.errors import NoJointTopic, NoSuchTopic
+    from lwcpl_cli.robots import load_robot
+
+    with pytest.raises(NoSuchTopic, match="wrench_topic /nope: no such topic") as exc:
+        ingest_log(good_log, load_robot("iiwa"), IngestOptions(wrench_topic="/nope"))
+    assert not isinstance(exc.value, NoJointTopic) and exc.value.params == ("wrench_topic",)
 
 
 def test_several_joint_topics_need_a_choice(tmp_path: Path, good_log: Path) -> None:

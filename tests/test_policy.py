@@ -101,7 +101,7 @@ def test_predict_before_fit(robot):
     [
         ({"method": "gpr"}, "unknown method 'gpr'; expected one of lwcpl, lwccl, dpl"),
         ({"regressors": "rbf"}, "unknown policy regressors 'rbf'; expected one of linear, wiping"),
-        ({"min_weight": 1.5}, r"--min-weight must be in \(0, 1\)"),
+        ({"min_weight": 1.5}, r"^min_weight must be in \(0, 1\)"),
     ],
 )
 def test_parameters_are_checked_by_fit(robot, train, kw, msg):
@@ -178,5 +178,5 @@ def test_fit_leaves_out_undetermined_demonstrations(robot):
     with pytest.warns(UserWarning, match=r"2 of 4 training demonstrations have a constraint their data do not determine"):
         kept = fit_policy(clean, robot=robot, regressors="wiping", max_models=200, undetermined="learn")
     assert kept.train == ["orient_00", "orient_01", "orient_02", "orient_03"]
-    with pytest.raises(UsageError, match=r"^--undetermined must be one of skip, learn, got 'drop'$"):
+    with pytest.raises(UsageError, match=r"^undetermined must be one of skip, learn, got 'drop'$"):
         fit_policy(clean, robot=robot, undetermined="drop")

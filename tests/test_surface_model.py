@@ -7,13 +7,16 @@ import pytest
 from _truth import free_motion, rot_rp, surface_demo
 from typer.testing import CliRunner
 
+from lwcpl_cli import findings as fd
 from lwcpl_cli.artifacts.constraints import read_constraints, write_constraints
 from lwcpl_cli.artifacts.dataset import write_dataset
 from lwcpl_cli.demos import Circle, Dataset, Demo
 from lwcpl_cli.cli.app import app
+from lwcpl_cli.cli.common import cli_message
 from lwcpl_cli.constraint_models import estimate
 from lwcpl_cli.constraints import split_with
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.findings import codes, has
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.workflow.steps import estimate_dataset
 from lwcpl_cli.regressors import constraint_regressors, h_columns
@@ -114,15 +117,18 @@ def test_free_motion_is_no_constraint(robot, seed):
     np.testing.assert_array_equal(est.N, np.broadcast_to(np.eye(7), est.N.shape))
     np.testing.assert_array_equal(est.ns_u, u)
     assert est.A.shape == (len(q), 0, 7)
-    assert len(est.warnings) == 1 and est.warnings[0].startswith("no constraint: no gap in the spectrum of H")
+    assert codes(est.warnings) == [fd.NO_CONSTRAINT] and "no gap in the spectrum of H" in est.warnings[0]
 
 
 def test_rank_zero_given_and_rank_checks(robot, truth_demos):
     d = truth_demos[0]
     est = estimate(robot, d.q, d.u, rank=0)
     assert est.rank == 0 and est.warnings == ["no constraint: --rank 0 was given; the demonstration is free motion (rank 0, Ñ = I)"]
-    with pytest.raises(UsageError, match=r"^--model surface fits the flat task's 3 constraints; --rank 2 needs --model closed-form$"):
+    with pytest.raises(UsageError, match=r"^model surface fits the flat task's 3 constraints; rank 2 needs model closed-form$") as exc:
         estimate(robot, d.q, d.u, rank=2, model="surface")
+    # what the CLI prints: each parameter the message names as its flag
+    assert cli_message(str(exc.value), exc.value.params) == (
+        "--model surface fits the flat task's 3 constraints; --rank 2 needs --model closed-form")
     with pytest.raises(UsageError, match=r"^unknown constraint model 'svd'; expected one of auto, closed-form, surface$"):
         estimate(robot, d.q, d.u, model="svd")
     assert estimate(robot, d.q, d.u, rank=2).model == "closed-form"
@@ -260,7 +266,7 @@ def test_a_rival_normal_is_flagged(robot):
     est = estimate(robot, d.q, d.u)
     assert np.abs(est.N - truth.demos["orient_11"].N).max() > 0.1  # broken, and:
     assert est.diagnosis.undetermined and est.diagnosis.ambiguous
-    assert any(w.startswith("Ñ is ambiguous: another normal more than 10° away") for w in est.warnings)
+    assert has(est.warnings, fd.AMBIGUOUS)
     assert est.diagnosis.stability < 0.1  # the halves alone would not have said so
     clean = observe(truth, 0.05, seed=102).demo("orient_00")
     ok = estimate(robot, clean.q, clean.u)

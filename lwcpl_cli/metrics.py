@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.errors import UsageError
+
 Array = NDArray[np.float64]
 
 
@@ -63,3 +65,33 @@ def observed_metrics(ns_hat: Array, n_hat: Array, pi_hat: Array) -> dict[str, fl
         "obs_nCPE": _normalised(ns_hat - project(n_hat, pi_hat), k, var),
         "obs_nCCE": _normalised(ns_hat - one_d_projection(ns_hat, pi_hat), k, var),
     }
+
+
+#: the gates of ``lwcpl evaluate``: parameter name -> pooled metric it bounds from above
+GATES = {"max_nupe": "nUPE", "max_ncpe": "nCPE", "max_ncce": "nCCE", "max_obs_ncpe": "obs_nCPE"}
+#: gates that need ground truth (the others are computed from the observations alone)
+TRUTH_GATES = ("max_nupe", "max_ncpe", "max_ncce")
+
+
+def failed_gates(pooled: dict[str, float], gates: dict[str, float | None]) -> dict[str, str]:
+    """The gates of ``gates`` (names of :data:`GATES`, None: not asked) that ``pooled`` fails,
+    each with one line that says why.
+
+    Any metric that is not a finite number fails every gate (NaN > limit would be false).
+    """
+    bad = [k for k, v in pooled.items() if not np.isfinite(v)]
+    out = {}
+    for name, limit in gates.items():
+        if limit is None:
+            continue
+        key = GATES[name]
+        if key not in pooled:
+            raise UsageError(f"{name} needs {key}, which needs ground truth", params=(name,))
+        value = pooled[key]
+        if not np.isfinite(value):
+            out[name] = f"{key} is {value} (not a finite number), which fails {name} {limit:g}"
+        elif value > limit:
+            out[name] = f"{key} = {value:.4g} exceeds {name} {limit:g}"
+        elif bad:
+            out[name] = f"{key} = {value:.4g} is within {name} {limit:g}, but {', '.join(bad)} is not a finite number"
+    return out

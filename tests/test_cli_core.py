@@ -76,6 +76,7 @@ def test_evaluate_on_dataset_estimates_on_the_fly(chain, dataset_file):
 def test_gate_fails_with_exit_1(chain):
     c, p, *_ = chain
     one_line_error(run("evaluate", p, c, "--max-obs-ncpe", "1e-12"), 1, "obs_nCPE = ")
+    assert "exceeds --max-obs-ncpe 1e-12" in run("evaluate", p, c, "--max-obs-ncpe", "1e-12").stderr  # the flag, not max_obs_ncpe
     assert run("evaluate", p, c, "--max-obs-ncpe", "0.5").exit_code == 0
 
 

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from lwcpl_cli.metrics import ncce, ncpe, nupe, observed_metrics, policy_variance
 
@@ -38,3 +39,21 @@ def test_observed_metrics_vanish_when_the_policy_explains_the_null_space_motion(
     ns = np.einsum("kij,kj->ki", proj, pi)
     m = observed_metrics(ns, proj, pi)
     assert m["obs_nCPE"] < 1e-20 and m["obs_nCCE"] < 1e-20
+
+
+def test_evaluate_gates_live_in_the_library() -> None:
+    from lwcpl_cli.cli.common import cli_message
+    from lwcpl_cli.errors import UsageError
+    from lwcpl_cli.metrics import failed_gates
+
+    pooled = {"nUPE": 0.2, "nCPE": 0.01, "nCCE": float("nan"), "obs_nCPE": 0.03}
+    failed = failed_gates(pooled, {"max_nupe": 0.1, "max_ncpe": 0.05, "max_ncce": None, "max_obs_ncpe": 0.5})
+    # nUPE exceeds its limit; nCPE and obs_nCPE are within theirs, but a NaN metric fails every gate
+    assert list(failed) == ["max_nupe", "max_ncpe", "max_obs_ncpe"]
+    assert failed["max_nupe"] == "nUPE = 0.2 exceeds max_nupe 0.1"
+    assert cli_message(failed["max_ncpe"], tuple(failed)) == "nCPE = 0.01 is within --max-ncpe 0.05, but nCCE is not a finite number"
+    assert failed_gates({"nUPE": 0.05, "obs_nCPE": 0.1}, {"max_nupe": 0.1, "max_obs_ncpe": 0.2}) == {}
+    assert failed_gates({"obs_nCPE": float("inf")}, {"max_obs_ncpe": 1.0}) == {
+        "max_obs_ncpe": "obs_nCPE is inf (not a finite number), which fails max_obs_ncpe 1"}
+    with pytest.raises(UsageError, match="max_nupe needs nUPE, which needs ground truth"):
+        failed_gates({"obs_nCPE": 0.1}, {"max_nupe": 0.1})

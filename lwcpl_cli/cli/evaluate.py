@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -11,19 +9,13 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from lwcpl_cli.artifacts.constraints import ConstraintSet, read_constraints
-from lwcpl_cli.artifacts.dataset import read_dataset
-from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli.artifacts.policy import read_policy
 from lwcpl_cli.artifacts.truth import read_truth
 from lwcpl_cli.cli import common
 from lwcpl_cli.errors import ArtifactError, GateFailed, UsageError
-from lwcpl_cli.workflow.steps import Evaluation, estimate_dataset, evaluate_policy
-from lwcpl_cli.robots import robot_from_description
+from lwcpl_cli.metrics import GATES, TRUTH_GATES, failed_gates
 from lwcpl_cli.synth.truth import derive_truth
-
-GATES = {"nUPE": "--max-nupe", "nCPE": "--max-ncpe", "nCCE": "--max-ncce", "obs_nCPE": "--max-obs-ncpe"}
-
+from lwcpl_cli.workflow.steps import Evaluation, evaluate_policy, load_constraints
 
 @common.command
 def evaluate(
@@ -44,30 +36,20 @@ def evaluate(
     Example: lwcpl evaluate policy.h5 constraints.h5 --truth sample_logs/truth.h5 --max-nupe 0.05
     """
     common.set_verbosity(quiet, verbose)
-    limits = {"nUPE": max_nupe, "nCPE": max_ncpe, "nCCE": max_ncce, "obs_nCPE": max_obs_ncpe}
-    if truth is None and any(limits[k] is not None for k in ("nUPE", "nCPE", "nCCE")):
+    gates = {"max_nupe": max_nupe, "max_ncpe": max_ncpe, "max_ncce": max_ncce, "max_obs_ncpe": max_obs_ncpe}
+    if truth is None and any(gates[k] is not None for k in TRUTH_GATES):
         raise UsageError("--max-nupe/--max-ncpe/--max-ncce need --truth; without ground truth use --max-obs-ncpe")
     pol = read_policy(policy)
-    cs = _load_data(data, lambda robot: check_same_robot(pol.robot_, robot, str(policy), str(data)))
-    tr = _load_truth(truth) if truth is not None else None
+    cs = load_constraints(data, lambda robot: check_same_robot(pol.robot_, robot, str(policy), str(data)))
+    tr = derive_truth(read_truth(truth)) if truth is not None else None
     ev = evaluate_policy(pol, cs, truth=tr, which=demos)
-    # any metric that is not a finite number fails every gate (NaN > limit is false)
-    bad = [k for k, v in ev.pooled.items() if not math.isfinite(v)]
-    failed = {k: (ev.pooled[k], lim) for k, lim in limits.items() if lim is not None and (bad or ev.pooled[k] > lim)}
+    failed = failed_gates(ev.pooled, gates)
     if json_out:
-        common.print_json(_as_json(ev, limits, failed))
+        common.print_json(_as_json(ev, gates, failed))
     elif not common.state.quiet:
         common.stdout.print(_table(ev))
     if failed:
-        raise GateFailed("; ".join(_gate_text(k, v, lim, bad) for k, (v, lim) in failed.items()))
-
-
-def _gate_text(key: str, value: float, limit: float, bad: list[str]) -> str:
-    if not math.isfinite(value):
-        return f"{key} is {value} (not a finite number), which fails {GATES[key]} {limit:g}"
-    if value <= limit:
-        return f"{key} = {value:.4g} is within {GATES[key]} {limit:g}, but {', '.join(bad)} is not a finite number"
-    return f"{key} = {value:.4g} exceeds {GATES[key]} {limit:g}"
+        raise GateFailed("; ".join(failed.values()), params=tuple(failed))
 
 
 ROBOT_KEYS = ("robot", "urdf_sha256", "tip_frame", "joint_names")
@@ -88,31 +70,14 @@ def check_same_robot(policy_robot: dict[str, Any], data_robot: dict[str, Any], p
                             f"{offsets[1].tolist()} m; evaluate a policy on demonstrations of its own tool")
 
 
-def _load_data(path: Path, check_robot: Callable[[dict[str, Any]], None]) -> ConstraintSet:
-    kind = artifact_kind(path)
-    if kind == "lwcpl.constraints":
-        cs = read_constraints(path)
-        check_robot(cs.robot)
-        return cs
-    if kind == "lwcpl.dataset":
-        ds = read_dataset(path)
-        check_robot(ds.robot)  # before the estimate, which would take the robot as given
-        return estimate_dataset(ds, robot=robot_from_description(ds.robot, where=str(path)))
-    raise ArtifactError(f"{path} is {'a ' + kind if kind else 'not an lwcpl'} artifact; expected constraints.h5 or dataset.h5")
-
-
-def _load_truth(path: Path) -> Any:
-    return derive_truth(read_truth(path))
-
-
-def _as_json(ev: Evaluation, limits: dict[str, float | None], failed: dict[str, Any]) -> dict[str, Any]:
+def _as_json(ev: Evaluation, gates: dict[str, float | None], failed: dict[str, str]) -> dict[str, Any]:
     return {
         "demos": ev.demos,
         "on_training_data": ev.on_training_data,
         "truth": ev.truth_used,
         "pooled": ev.pooled,
         "per_demo": ev.per_demo,
-        "gates": {k: {"limit": v, "passed": k not in failed} for k, v in limits.items() if v is not None},
+        "gates": {GATES[k]: {"limit": v, "passed": k not in failed} for k, v in gates.items() if v is not None},
     }
 
 

@@ -9,16 +9,19 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
+from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint, read_constraints
+from lwcpl_cli.artifacts.dataset import read_dataset
+from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli.demos import Dataset, describe_loss
 from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
-from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
+from lwcpl_cli.errors import ArtifactError, EstimationError, LwcplError, UsageError
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.regressors import CIRCLE_FREE
@@ -320,3 +323,24 @@ def reproduce(
         u = task + null_space_projectors(a)[0] @ pi[0]
         q = q + dt * u * min(1.0, max_speed / max(float(np.abs(u).max()), 1e-12))
     return path
+
+
+def load_constraints(path: Path, check_robot: Callable[[dict[str, Any]], None] | None = None) -> ConstraintSet:
+    """The constraints of ``path``: a constraints artifact as stored, or a dataset estimated
+    now (with the defaults of ``estimate-constraints``).
+
+    ``check_robot`` is called with the artifact's robot description before any estimate (to
+    refuse data of another robot than, say, a policy's). ArtifactError for any other file.
+    """
+    kind = artifact_kind(path)
+    if kind == "lwcpl.constraints":
+        cs = read_constraints(path)
+        if check_robot is not None:
+            check_robot(cs.robot)
+        return cs
+    if kind == "lwcpl.dataset":
+        ds = read_dataset(path)
+        if check_robot is not None:
+            check_robot(ds.robot)  # before the estimate, which would take the robot as given
+        return estimate_dataset(ds, robot=robot_from_description(ds.robot, where=str(path)))
+    raise ArtifactError(f"{path} is {'a ' + kind if kind else 'not an lwcpl'} artifact; expected constraints.h5 or dataset.h5")

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.errors import UsageError
 from lwcpl_cli.robots import Robot
 
 
@@ -57,7 +58,7 @@ def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
     q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
     k, n = q.shape
     if n != robot.nq:
-        raise ValueError(f"expected q with {robot.nq} columns, got {n}")
+        raise UsageError(f"expected q with {robot.nq} columns, got {n}")
     model, data, fid = robot.model, robot.new_data(), robot.tool_frame_id
     pose = np.empty((k, 4, 4))
     jac = np.empty((k, 6, n))

@@ -262,7 +262,8 @@ def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int 
         for i in np.argsort(cost)[:grid]:
             if best is None or cost[i] <= _GRID_MARGIN * best_cost:
                 polish(points[i])
-    assert best is not None
+    if best is None:  # the grid always polishes its best point: a bug if not
+        raise RuntimeError("the surface fit polished no start point")
     if rival is not None:
         others = [c for m, c in zip(reached, costs) if angle_deg(m, best) > RIVAL_DEG]
         rival.append(min(others) / max(best_cost, 1e-300) if others else np.inf)

@@ -50,3 +50,25 @@ def test_urdf_needs_tip_frame(tmp_path):
 def test_bad_tip_frame_lists_frames():
     with pytest.raises(UsageError, match="tip frame 'nope' not in model.urdf; frames are universe"):
         load_robot("iiwa", tip_frame="nope")
+
+
+def test_q_of_another_width_is_a_usage_error_not_an_internal_one(robot):
+    from lwcpl_cli.errors import LwcplError, UsageError
+    from lwcpl_cli.kinematics import tool_states
+
+    with pytest.raises(UsageError, match="expected q with 7 columns, got 6") as exc:
+        tool_states(robot, np.zeros((3, 6)))
+    assert isinstance(exc.value, LwcplError) and exc.value.exit_code == 2
+
+
+def test_an_unknown_demonstration_is_a_usage_error_and_a_key_error():
+    from lwcpl_cli.demos import Dataset, Demo, UnknownDemo
+    from lwcpl_cli.errors import UsageError
+
+    z = np.zeros((4, 7))
+    ds = Dataset([Demo("a", np.arange(4.0), z, z), Demo("b", np.arange(4.0), z, z)], robot={})
+    assert ds.demo("b").name == "b"
+    with pytest.raises(UnknownDemo, match="no demonstration 'c'; the dataset has a, b") as exc:
+        ds.demo("c")
+    assert isinstance(exc.value, KeyError) and isinstance(exc.value, UsageError)
+    assert str(exc.value) == "no demonstration 'c'; the dataset has a, b"  # not KeyError's quoted repr

@@ -90,3 +90,22 @@ def test_every_format_reads_the_same_time_window(tmp_path: Path, fmt: str) -> No
     assert report.demos[0].wrench_messages == int(w_inside.sum())
     d = ds.demos[0]
     assert d.t[0] >= 0.0 and d.t[-1] - d.t[0] <= end_s - start_s
+
+
+@pytest.mark.parametrize("fmt", ALL)
+def test_every_source_answers_mismatch(tmp_path: Path, fmt: str) -> None:
+    # part of the LogSource protocol: [] for a log with one record of its counts; a rosbag2
+    # folder compares metadata.yaml's counts with the storage's
+    from lwcpl_cli.logs.reader import open_log
+
+    path = write_log(tmp_path / "log", demo_log(), format=fmt)
+    with open_log(path) as source:
+        assert source.mismatch() == []
+    if fmt.startswith("rosbag2"):
+        meta = path / "metadata.yaml"
+        text = meta.read_text()
+        n = len(demo_log().t_ns)
+        assert f"message_count: {n}" in text
+        meta.write_text(text.replace(f"message_count: {n}", f"message_count: {n + 5}", 1))
+        with open_log(path) as source:
+            assert source.mismatch() == [f"/joint_states: metadata {n + 5}, storage {n}"]

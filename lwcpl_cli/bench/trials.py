@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.demos import Dataset, Truth
+from lwcpl_cli.errors import EstimationError
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 
@@ -109,7 +110,8 @@ def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = 
     for name in kept:
         d, est = ds.demo(name), ests[name]
         k = d.q.shape[0]
-        assert d.circle is not None
+        if d.circle is None:
+            raise EstimationError(f"demonstration {name!r} has no circle; the wiping regressors need one")
         for key, value in (("q", d.q), ("u", d.u), ("ns", est.ns_u), ("N", est.N),
                            ("centre", np.tile(d.circle.centre, (k, 1))), ("radius", np.full(k, d.circle.radius))):
             parts[key].append(value)
@@ -186,7 +188,8 @@ def noise_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
             ds = observe(truth, level, seed, noise_model=settings.noise_model, noise_parts=parts)
             for estimator in settings.estimators:
                 train = training_data(robot, ds, train_names, estimator)
-                assert train.all_n is not None
+                if train.all_n is None:  # training_data keeps every Ñ here
+                    raise RuntimeError("training_data kept no estimates")
                 err = float(np.median([np.abs(n_hat - truth.demos[name].N).max() for name, n_hat in train.all_n.items()]))
                 for row in score(robot, train, test, ("lwcpl",), settings.noise_regressors, settings, seed):
                     rows.append({"trial": trial, "noise_parts": parts, "noise": level, "estimator": estimator,

@@ -126,7 +126,8 @@ def crop_by_force(fz: F64, spd: F64, rate_hz: float, *, threshold: float | None 
     """Crop to the longest run with f_z above ``threshold`` N (auto when None)."""
     mask, thr = force_contact(fz, threshold=threshold, min_force=min_force)
     run = longest_run(mask, int(bridge_s * rate_hz))
-    assert run is not None  # force_contact raises when nothing is in contact
+    if run is None:  # force_contact raises when nothing is in contact
+        raise NoContact("no sample has a contact force above the threshold")
     start, stop = _trim_slow(*run, spd, 0.2)
     return Crop(start, stop, "force", thr)
 
@@ -135,7 +136,8 @@ def crop_by_motion(points: F64, spd: F64, rate_hz: float, *, moving: float = 0.2
     """Crop to the longest run that moves and stays near the fitted plane."""
     mask, vthr, tol = motion_contact(points, spd, moving=moving, min_plane_tol=min_plane_tol)
     run = longest_run(mask, int(bridge_s * rate_hz))
-    assert run is not None
+    if run is None:
+        raise NoContact("no part of the path moves near its fitted plane")
     start, stop = _trim_slow(*run, spd, 0.2)
     return Crop(start, stop, "motion", vthr, tol)
 

@@ -195,7 +195,8 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     jt = choose_topic(source, shapes, JOINT, opts.joint_topic, "joint_topic")
     # with --wrench-log the wrench comes from that log (and --wrench-topic names its topic there)
     wt = None if opts.wrench_log else choose_topic(source, shapes, WRENCH, opts.wrench_topic, "wrench_topic")
-    assert jt is not None  # choose_topic raises for a missing joint topic
+    if jt is None:  # choose_topic raises for a missing joint topic
+        raise RuntimeError("choose_topic returned no joint topic")
     report.joint_topic, report.wrench_topic = jt, wt
     topics = [t for t in (jt, wt) if t]
     lo, hi = _window(opts, _first_log_ns(source, topics)) if opts.windowed else (None, None)
@@ -315,7 +316,8 @@ def _wrench_from_log(
 ) -> WrenchSamples:
     """The wrench of ``--wrench-log``, on the joint states' grid (grid points are absolute log
     times, so the two logs pair where their clocks agree and only there)."""
-    assert opts.wrench_log is not None
+    if opts.wrench_log is None:
+        raise UsageError("wrench_log is not set: there is no wrench log to read", params=("wrench_log",))
     with open_log(opts.wrench_log) as wsrc:
         wt = choose_topic(wsrc, topic_shapes(wsrc), WRENCH, opts.wrench_topic, "wrench_topic")
         if wt is None:
@@ -347,9 +349,8 @@ def _finish_streams(source: LogSource, joints: JointSamples, wrench: WrenchSampl
         report.data_loss = loss.describe(report.joint_messages + report.wrench_messages)
         report.loss = loss_record(loss, report, jr)
     report.warnings += source_warnings(source)  # a damaged MCAP summary: read in full, but said
-    mismatch = getattr(source, "mismatch", None)
-    if mismatch is not None and mismatch():
-        report.warnings.append("metadata.yaml counts differ from the storage: " + "; ".join(mismatch()))
+    if mismatch := source.mismatch():
+        report.warnings.append("metadata.yaml counts differ from the storage: " + "; ".join(mismatch))
     full = jr.median_period_ns
     if full is not None and report.log_rate_hz and 1e9 / full < 0.95 * report.log_rate_hz:
         report.warnings.append(
@@ -362,7 +363,8 @@ def _finish_streams(source: LogSource, joints: JointSamples, wrench: WrenchSampl
     if w is not None and w.index.size == 0:
         w = None
     v = joints.velocity.finish() if joints.velocity is not None else None
-    assert jr.first_ns is not None
+    if jr.first_ns is None:  # finish() raised already when no joint state was kept
+        raise RuntimeError("the joint-state resampler kept no sample")
     return Streams(j, w, jr.first_ns, period, v if v is not None and v.index.size else None)
 
 
@@ -534,7 +536,8 @@ def _crops(smp: Samples, has_wrench: bool, opts: IngestOptions, report: DemoRepo
     if not opts.crop:
         return [[Crop(a, b, "none") for a, b in smp.pieces]]
     if has_wrench:
-        assert smp.wrench is not None
+        if smp.wrench is None:  # has_wrench says the samples carry one
+            raise RuntimeError("a crop by force without wrench samples")
         mask, thr = force_contact(smp.wrench[:, 2], threshold=opts.contact_force)
         template, bridge = Crop(0, 0, "force", thr), int(0.2 * rate)
     else:

@@ -50,7 +50,8 @@ def ingest_points(t_ns: NDArray[np.int64], points: F64, *, rate_hz: float = 50.0
     rs.push(np.asarray(t_ns, dtype=np.int64)[~bad], p[~bad], np.ones((int((~bad).sum()), 3), dtype=bool))
     out = rs.finish()
     q, u = smooth(out.values, rate_hz, smooth_s, 3)
-    assert rs.first_ns is not None
+    if rs.first_ns is None:  # finish() raised already when no point was kept
+        raise RuntimeError("the position resampler kept no sample")
     t = (out.index * int(round(1e9 / rate_hz)) - rs.first_ns) / 1e9
     crop = crop_by_motion(q, speed(q, rate_hz), rate_hz)
     sl = slice(crop.start, crop.stop)

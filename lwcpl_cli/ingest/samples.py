@@ -146,7 +146,8 @@ class JointSamples:
 
     def _push_velocity(self, t: NDArray[np.int64], keep: NDArray[np.bool_], groups: list[tuple[NameMap, NDArray[np.intp]]]) -> None:
         """The velocities of the kept messages whose velocity array has one entry per name."""
-        assert self.velocity is not None
+        if self.velocity is None:  # only called when velocities are collected
+            raise RuntimeError("_push_velocity without a velocity resampler")
         values = np.zeros((t.size, len(self.joint_names)))
         carried = np.zeros(values.shape, dtype=bool)
         for m, rows in groups:

@@ -73,7 +73,8 @@ def choose_velocity(
         if agreement > VELOCITY_AGREEMENT:
             choice.warnings.append(f"--velocity log: {differ}): used as asked")
         return u_log, choice
-    assert choice.noise is not None
+    if choice.noise is None:  # set above whenever the log has velocities
+        raise RuntimeError("choose_velocity compared no noise levels")
     if agreement <= VELOCITY_AGREEMENT and choice.noise[0] <= choice.noise[1]:
         choice.source = "log"
         return u_log, choice

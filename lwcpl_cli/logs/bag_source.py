@@ -67,6 +67,10 @@ class Ros1BagSource:
         except (ReaderError, TypesysError, OSError, ValueError) as exc:
             raise NotALog(f"cannot read ROS 1 bag {path}: {exc}", path=str(path)) from exc
 
+    def mismatch(self) -> list[str]:
+        """No second count to cross-check the storage against (see Rosbag2Dir.mismatch)."""
+        return []
+
     def close(self) -> None:
         if self._salvage is None:
             self._reader.close()
@@ -219,6 +223,10 @@ class Db3Source:
         if not (lost or notes):
             return None
         return DataLoss(bytes_total=self.path.stat().st_size, undecodable=lost, undecodable_error=self.tally.error(), notes=notes)
+
+    def mismatch(self) -> list[str]:
+        """No second count to cross-check the storage against (see Rosbag2Dir.mismatch)."""
+        return []
 
     def close(self) -> None:
         db = getattr(self, "_db", None)

@@ -83,12 +83,15 @@ class McapSource:
         self._origin: int | None = None
         if self.summary is not None and self.summary.statistics is not None and self.summary.statistics.message_count:
             self._origin = self.summary.statistics.message_start_time
-        elif self.indexed:
-            assert self.summary is not None
+        elif self.indexed and self.summary is not None:  # indexed implies a summary
             self._origin = min(ci.message_start_time for ci in self.summary.chunk_indexes)
 
     def close(self) -> None:
         self._fh.close()
+
+    def mismatch(self) -> list[str]:
+        """No second count to cross-check the storage against (see Rosbag2Dir.mismatch)."""
+        return []
 
     @property
     def indexed(self) -> bool:
@@ -176,7 +179,8 @@ class McapSource:
         return self.summary is not None and self.summary.statistics is not None and bool(self.summary.channels)
 
     def _summary_channels(self) -> list[ChannelInfo]:
-        assert self.summary is not None and self.summary.statistics is not None
+        if self.summary is None or self.summary.statistics is None:  # callers check _has_stats first
+            raise RuntimeError("_summary_channels needs the summary's statistics")
         counts = self.summary.statistics.channel_message_counts
         return [self._info(c, counts.get(c.id, 0)) for c in self.summary.channels.values()]
 
@@ -242,7 +246,8 @@ class McapSource:
     # ------------------------------------------------------------ indexed
 
     def _indexed_messages(self, wanted: set[str] | None, start_ns: int | None, end_ns: int | None) -> Iterator[tuple[int, int, bytes, Any]]:
-        assert self.summary is not None
+        if self.summary is None:  # only called when the file is indexed
+            raise RuntimeError("_indexed_messages needs the summary")
         ids = {c.id for c in self.summary.channels.values() if c.topic in wanted} if wanted is not None else None
         for ci in sorted(self.summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
             if start_ns is not None and ci.message_end_time < start_ns:

@@ -10,7 +10,7 @@ directory with ``metadata.yaml``       :class:`~lwcpl_cli.logs.bag_source.Rosbag
 ===================================== ==========================================
 
 Every source has ``container``, ``path``, ``channels()``, ``iter_messages(topics, start_ns,
-end_ns, decode)``, ``loss`` (a DataLoss after a damaged read) and
+end_ns, decode)``, ``loss`` (a DataLoss after a damaged read), ``mismatch()`` and
 ``close()``; ``open_log`` is also a context manager.
 
 Every backend opens its files for reading only (MCAP and ROS 1 bags ``rb``; rosbag2
@@ -48,6 +48,11 @@ class LogSource(Protocol):
     def iter_messages(
         self, topics: Sequence[str] | None = None, start_ns: int | None = None, end_ns: int | None = None, decode: bool = True
     ) -> Iterator[RawMessage]: ...
+
+    def mismatch(self) -> list[str]:
+        """Topics whose counts disagree between two records of the log ('topic: a vs b');
+        only a rosbag2 folder has two (metadata.yaml and the storage), the others say []."""
+        ...
 
     def close(self) -> None: ...
 

@@ -85,9 +85,8 @@ def _summarize(source: LogSource) -> LogSummary:
     loss = source.loss
     summary.data_loss = loss.describe(summary.messages) if loss else None
     summary.warnings.extend(source_warnings(source))
-    mismatch = getattr(source, "mismatch", None)
-    if mismatch is not None and mismatch():
-        summary.warnings.append("metadata.yaml counts differ from the storage (storage counts shown): " + "; ".join(mismatch()))
+    if mismatch := source.mismatch():
+        summary.warnings.append("metadata.yaml counts differ from the storage (storage counts shown): " + "; ".join(mismatch))
     return summary
 
 

@@ -144,7 +144,8 @@ def _json_streams(log: JointLog) -> list[Stream]:
 
 
 def _json_wrenches(log: JointLog) -> list[bytes]:
-    assert log.wrench is not None  # checked by the caller
+    if log.wrench is None:  # checked by the caller
+        raise RuntimeError("_json_wrenches needs a log with a wrench")
     out = []
     for t, w in zip(_wrench_ns(log).tolist(), np.asarray(log.wrench).tolist(), strict=True):
         msg = {

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.errors import UsageError
+from lwcpl_cli.errors import ArtifactError, UsageError
 
 DEFAULT_TOOL_OFFSET = (0.0, 0.0, 0.10)  # named robots
 URDF_TOOL_OFFSET = (0.0, 0.0, 0.0)  # --urdf: the tip frame is the tool point
@@ -225,8 +225,6 @@ def robot_from_description(desc: dict[str, object], where: str = "artifact") -> 
     that names another robot than the built-in URDF it records, a URDF that is not the one
     installed, or joints that differ, is refused (ArtifactError, exit 4).
     """
-    from lwcpl_cli.errors import ArtifactError
-
     name, urdf = desc.get("robot"), desc.get("urdf")
     if not isinstance(name, str) or not name:
         raise ArtifactError(f"{where}: its robot name {name!r} is not a name", path=where)

@@ -28,8 +28,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, read_circle
 from lwcpl_cli.artifacts.hdf5 import artifact_kind, check_output, get_attr, open_artifact
 from lwcpl_cli.errors import ArtifactError, UsageError
+from lwcpl_cli.kinematics import tool_states
+from lwcpl_cli.logs.writers import write_ros2_mcap
+from lwcpl_cli.robots import robot_from_description
+from lwcpl_cli.sim.scene import ESTIMATE_RGBA, NORMAL_RGBA, Motion, arrow, circle_marker, circle_points, plane_marker, scene_streams
 
 Array = NDArray[np.float64]
 KINDS = {"lwcpl.dataset": "dataset", "lwcpl.constraints": "constraints"}
@@ -57,8 +62,6 @@ class DemoView:
 
 def read_demo(path: str | os.PathLike[str], demo: str | None = None) -> DemoView:
     """Read demonstration ``demo`` (default: the first) of a dataset or constraints artifact."""
-    from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, read_circle
-
     kind = artifact_kind(path)
     if kind not in KINDS:
         what = "not an lwcpl artifact" if kind is None else f"a {kind} artifact"
@@ -117,8 +120,6 @@ def demo_markers(v: DemoView, position: Array, tool_z: Array, t_ns: int = 0) -> 
 
     position, tool_z : (K, 3) the tool point and z axis at every sample (world).
     """
-    from lwcpl_cli.sim.scene import ESTIMATE_RGBA, NORMAL_RGBA, arrow, circle_marker, circle_points, plane_marker
-
     out: list[Any] = []
     c = v.circle
     press = np.mean(tool_z, axis=0)
@@ -149,10 +150,6 @@ def write_demo_mcap(
     """Write demonstration ``demo`` of artifact ``path`` as a Foxglove scene MCAP at ``out``."""
     from scipy.spatial.transform import Rotation
 
-    from lwcpl_cli.kinematics import tool_states
-    from lwcpl_cli.logs.writers import write_ros2_mcap
-    from lwcpl_cli.robots import robot_from_description
-    from lwcpl_cli.sim.scene import Motion, scene_streams
 
     target = check_output(out, force, inputs=[path])
     v = read_demo(path, demo)

@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 
 from lwcpl_cli.bench.nonconvex import fit_nonconvex, projector_error
+from lwcpl_cli.constraints import estimate_constraint, null_space_projectors
+from lwcpl_cli.kinematics import tool_point_jacobian, tool_states
 from lwcpl_cli.robots import load_robot
 from lwcpl_cli.synth.protocol import ProtocolConfig, simulate_protocol
 
@@ -25,9 +27,6 @@ def compare_estimators(sizes: tuple[int, ...], *, seed: int = 0, starts: int = 3
     """For each K: time (kinematics excluded) and max ‖Ñ − N‖_F of the closed form (from raw u) and of the
     non-convex fit (from the true ns_u, as Lin et al. assume; and from raw u), ``starts``
     random starts each. One surface, trajectories of the paper's protocol (shared starts)."""
-    from lwcpl_cli.constraints import estimate_constraint, null_space_projectors
-    from lwcpl_cli.kinematics import tool_point_jacobian, tool_states
-
     robot = load_robot("iiwa")
     k_max = max(sizes)
     configs = int(np.ceil(k_max / 150))

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from lwcpl_cli.bench.compare import compare_estimators
 from lwcpl_cli.bench.trials import TrialSettings, noise_trial, table1_trial
 from lwcpl_cli.errors import UsageError
 
@@ -118,8 +119,6 @@ def run_benchmark(trials: int = 100, *, jobs: int = 1, settings: TrialSettings |
         result.raw[part] = rows
         setattr(result, part, summarise(rows, keys))
     if "closed-form" in parts:
-        from lwcpl_cli.bench.compare import compare_estimators
-
         t0 = time.perf_counter()
         result.closed_form = compare_estimators(sizes, seed=settings.seed)
         result.seconds["closed-form"] = time.perf_counter() - t0

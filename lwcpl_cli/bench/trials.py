@@ -27,8 +27,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.constraint_models import estimate
+from lwcpl_cli.constraints import estimate_constraint
 from lwcpl_cli.demos import Dataset, Truth
 from lwcpl_cli.errors import EstimationError
+from lwcpl_cli.kinematics import tool_states
+from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, fit_receptive_fields
+from lwcpl_cli.metrics import truth_metrics
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 
@@ -94,9 +99,6 @@ def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = 
     demonstrations whose checks say the constraint is undetermined are left out, as
     ``fit-policy`` does by default (unless that leaves none); the closed form is the paper's,
     without checks."""
-    from lwcpl_cli.constraint_models import estimate
-    from lwcpl_cli.constraints import estimate_constraint
-
     ests = {}
     for name in names:
         d = ds.demo(name)
@@ -130,10 +132,6 @@ def held_out_truth(truth: Truth, names: list[str]) -> dict[str, Array]:
 def score(robot: Robot, train: Training, test: dict[str, Array], methods: tuple[str, ...],
           regressors: tuple[str, ...], settings: TrialSettings, seed: int) -> list[dict[str, Any]]:
     """Fit every (method, regressors) on ``train`` and score it on ``test`` (Table II)."""
-    from lwcpl_cli.kinematics import tool_states
-    from lwcpl_cli.metrics import truth_metrics
-    from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, fit_receptive_fields
-
     fields = fit_receptive_fields(train.q, min_weight=settings.min_weight, max_models=settings.max_models, seed=seed)
     coverage = fields.coverage(train.q)
     states, test_states = tool_states(robot, train.q), tool_states(robot, test["q"])

@@ -10,7 +10,9 @@ import typer
 from rich.progress import Progress
 from rich.table import Table
 
+from lwcpl_cli.artifacts.hdf5 import check_output
 from lwcpl_cli.cli import common
+from lwcpl_cli.constraint_models import MODELS
 from lwcpl_cli.errors import UsageError
 
 
@@ -44,7 +46,6 @@ def benchmark(
     except ValueError:
         raise UsageError(f"--sizes expects comma-separated integers, got {sizes!r}") from None
     check_benchmark(trials, jobs, chosen, ks)  # before any folder is made
-    from lwcpl_cli.constraint_models import MODELS
 
     chosen_est = tuple(e.strip() for e in estimators.split(",") if e.strip())
     bad = [e for e in chosen_est if e not in MODELS]
@@ -72,8 +73,6 @@ def benchmark(
 def _outputs(out: Path | None, force: bool) -> dict[str, Path]:
     if out is None:
         return {}
-    from lwcpl_cli.artifacts.hdf5 import check_output
-
     out.mkdir(parents=True, exist_ok=True)
     files = {"md": out / "benchmark.md", "json": out / "benchmark.json", "png": out / "fig3.png"}
     for f in files.values():

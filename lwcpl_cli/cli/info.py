@@ -11,9 +11,12 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from lwcpl_cli.artifacts.dataset import read_dataset
+from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli.cli.common import Json, Quiet, Verbose, command, print_json, set_verbosity, state, stdout, warn
 from lwcpl_cli.errors import DataLossError, UsageError
 from lwcpl_cli.logs.summary import LogSummary, summarize
+from lwcpl_cli.robots import known_robots, load_robot
 
 LogArg = Annotated[Path | None, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag directory or .db3.", show_default=False)]
 Robots = Annotated[bool, typer.Option("--robots", help="List the named robots (--robot NAME): joints, tip frame, tool offset, URDF.")]
@@ -46,8 +49,6 @@ def info(log: LogArg = None, robots: Robots = False, json: Json = False, quiet: 
 
 
 def _is_dataset(path: Path) -> bool:
-    from lwcpl_cli.artifacts.hdf5 import artifact_kind
-
     with open(path, "rb") as fh:
         if fh.read(8) != b"\x89HDF\r\n\x1a\n":
             return False
@@ -56,8 +57,6 @@ def _is_dataset(path: Path) -> bool:
 
 def _dataset(path: Path, json: bool) -> None:
     """A dataset artifact: per demonstration its samples, segments, gaps, u source and data loss."""
-    from lwcpl_cli.artifacts.dataset import read_dataset
-
     ds = read_dataset(path)
     rows = [{
         "name": d.name, "source": d.source, "samples": d.n_samples, "rate_hz": d.rate_hz,
@@ -86,8 +85,6 @@ def _dataset(path: Path, json: bool) -> None:
 
 
 def _robots(json: bool) -> None:
-    from lwcpl_cli.robots import known_robots, load_robot
-
     models = [load_robot(name) for name in known_robots()]
     rows = [{**r.describe(), "dof": r.nq, "locked_joints": list(r.locked_joints)} for r in models]
     if json:

@@ -15,7 +15,6 @@ from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.constraints import check_trim
 from lwcpl_cli.errors import DataLossError
 from lwcpl_cli.workflow.steps import check_undetermined
-from lwcpl_cli.workflow.one_shot import STEPS, PipelineOptions, run_pipeline
 
 
 @common.command
@@ -65,6 +64,10 @@ def pipeline(
     Example: lwcpl pipeline sample_logs/ --out runs/demo
     """
     common.set_verbosity(quiet, verbose)
+    # the whole method's back end (the simulator, the report) is loaded by this command only,
+    # like every command's, so that `lwcpl --help` stays fast
+    from lwcpl_cli.workflow.one_shot import STEPS, PipelineOptions, run_pipeline
+
     check_model(model)  # before any work or folder
     check_trim(trim)
     ingest = opt.ingest_options(

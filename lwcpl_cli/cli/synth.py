@@ -9,6 +9,7 @@ import typer
 from rich.table import Table
 
 from lwcpl_cli.cli import common
+from lwcpl_cli.robots import load_robot
 
 
 @common.command
@@ -40,7 +41,6 @@ def synth(
     Example: lwcpl synth --out sample_logs --orientations 12 --seed 3
     """
     common.set_verbosity(quiet, verbose)
-    from lwcpl_cli.robots import load_robot
     from lwcpl_cli.synth.generate import check_synth, synth_human, synth_protocol
     from lwcpl_cli.synth.human import HumanConfig
     from lwcpl_cli.synth.protocol import ProtocolConfig

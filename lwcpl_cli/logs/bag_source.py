@@ -20,9 +20,9 @@ from typing import Any
 from lwcpl_cli.logs.bag_salvage import Ros1Salvage
 from lwcpl_cli.logs.decoders import DecodeTally, joint_source_adapter
 from lwcpl_cli.logs.errors import NotALog
+from lwcpl_cli.logs.files import require_regular_file
 from lwcpl_cli.logs.mcap_source import McapSource
 from lwcpl_cli.logs.model import ChannelInfo, DataLoss, RawMessage
-from lwcpl_cli.logs.reader import require_regular_file
 from lwcpl_cli.logs.ros import typestore
 
 

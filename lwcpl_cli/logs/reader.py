@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import contextlib
 import os
-import stat
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Protocol
 
+from lwcpl_cli.logs.bag_source import Db3Source, Ros1BagSource, Rosbag2Dir
 from lwcpl_cli.logs.errors import LogNotFound, NotALog
-from lwcpl_cli.logs.mcap_source import MAGIC
+from lwcpl_cli.logs.files import require_regular_file
+from lwcpl_cli.logs.mcap_source import MAGIC, McapSource
 from lwcpl_cli.logs.model import ChannelInfo, DataLoss, RawMessage
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
@@ -59,9 +60,6 @@ class LogSource(Protocol):
 
 def backend_for(path: Path) -> type:
     """The source class for ``path``; raises LogNotFound / NotALog."""
-    from lwcpl_cli.logs.bag_source import Db3Source, Ros1BagSource, Rosbag2Dir
-    from lwcpl_cli.logs.mcap_source import McapSource
-
     if not path.exists():
         raise LogNotFound(f"no such log: {path}", path=str(path))
     if path.is_dir():
@@ -81,20 +79,6 @@ def backend_for(path: Path) -> type:
     if MAGIC.startswith(head) and head:
         what = "an MCAP file cut off inside its magic"
     raise NotALog(f"not a log: {path} is {what}; expected MCAP, a ROS 1 .bag, or a ROS 2 bag (directory or .db3)", path=str(path))
-
-
-_KINDS = {stat.S_IFIFO: "a FIFO (named pipe)", stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device", stat.S_IFSOCK: "a socket"}
-
-
-def require_regular_file(path: Path) -> None:
-    """Refuse a FIFO, device or socket at once (opening one would block or never end); NotALog."""
-    mode = path.stat().st_mode
-    if not stat.S_ISREG(mode):
-        what = _KINDS.get(stat.S_IFMT(mode), "not a regular file")
-        raise NotALog(
-            f"not a log: {path} is {what}; a log must be a regular file (MCAP, ROS 1 .bag, .db3) or a ROS 2 bag directory",
-            path=str(path),
-        )
 
 
 @contextlib.contextmanager

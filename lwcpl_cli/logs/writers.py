@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.artifacts.hdf5 import atomic_path, check_output
 from lwcpl_cli.errors import OutputExists, UsageError
 from lwcpl_cli.logs import protobuf as pb
 from lwcpl_cli.logs import ros
@@ -264,8 +265,6 @@ def write_ros2_mcap(
     names to string dictionaries (MCAP metadata records). The file appears atomically; an
     existing one is replaced only with ``force`` (OutputExists otherwise).
     """
-    from lwcpl_cli.artifacts.hdf5 import atomic_path, check_output
-
     out = check_output(path, force)
     with atomic_path(out, force) as tmp:
         _write_mcap(tmp, streams, "cdr", "ros2", compression, metadata)

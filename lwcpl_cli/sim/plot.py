@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.hdf5 import check_output
+from lwcpl_cli.sim.metrics import alignment_error_deg
 
 
 def surface_axes(normal: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -73,8 +74,6 @@ def _force_panel(ax: Any, r: Any) -> None:
 
 
 def _alignment_panel(ax: Any, r: Any) -> None:
-    from lwcpl_cli.sim.metrics import alignment_error_deg
-
     m = r.metrics
     err = alignment_error_deg(r.rotation, r.position, r.surface)
     ax.plot(r.t, err, lw=0.8)

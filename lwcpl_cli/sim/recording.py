@@ -23,16 +23,16 @@ from typing import Any
 
 import numpy as np
 
+from lwcpl_cli.logs.writers import write_ros2_mcap
 from lwcpl_cli.robots import TOOL_FRAME
-from lwcpl_cli.sim.scene import WORLD_FRAME, Motion, circle_marker, scene_streams, surface_markers
+from lwcpl_cli.sim.metrics import alignment_error_deg
+from lwcpl_cli.sim.scene import WORLD_FRAME, Motion, circle_marker, circle_points, scene_streams, surface_markers
 
 __all__ = ["TOOL_FRAME", "WORLD_FRAME", "wiping_circle", "write_mcap"]
 
 
 def wiping_circle(surface: Any, centre: Any, radius: float, n: int = 72) -> Any:
     """(n + 1, 3) points of the commanded circle laid on the surface, 1 mm above it."""
-    from lwcpl_cli.sim.scene import circle_points
-
     c = np.asarray(centre, float)
     pts = circle_points(c, radius, surface.normals_at(c[None])[0], n)
     normals = surface.normals_at(pts)
@@ -42,9 +42,6 @@ def wiping_circle(surface: Any, centre: Any, radius: float, n: int = 72) -> Any:
 def write_mcap(path: str | os.PathLike[str], result: Any, robot: Any, *, force: bool = False,
                metadata: dict[str, str] | None = None) -> Path:
     """Write the :class:`~lwcpl_cli.sim.run.SimulationResult` ``result`` of ``robot`` as a scene."""
-    from lwcpl_cli.logs.writers import write_ros2_mcap
-    from lwcpl_cli.sim.metrics import alignment_error_deg
-
     motion = Motion(
         t=result.t, q=result.q, u=result.u, position=result.position, quaternion=result.quaternion,
         rotation=result.rotation, wrench=result.wrench, contact=result.contact,

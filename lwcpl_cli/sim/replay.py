@@ -16,12 +16,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.artifacts.policy import read_policy
+from lwcpl_cli.artifacts.simulation import write_simulation
 from lwcpl_cli.errors import ArtifactError, UsageError
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.sim.controller import ControllerSpec, check_inverse
+from lwcpl_cli.sim.plot import plot_run
 from lwcpl_cli.sim.policy_adapter import check_policy_robot, policy_defaults
+from lwcpl_cli.sim.recording import write_mcap
 from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, SimulationResult, simulate
 from lwcpl_cli.sim.surfaces import SURFACE_KINDS, Surface, make_surface, normal_from_roll_pitch, unit
+from lwcpl_cli.sim.tool import ToolModel
+from lwcpl_cli.sim.video import write_video
 from lwcpl_cli.sim.world import SensorSpec
 
 Array = NDArray[np.float64]
@@ -68,8 +74,6 @@ class ReplayOptions:
 
 def load_sim_policy(path: str | os.PathLike[str]) -> tuple[Any, Robot]:
     """Read a policy artifact and the simulator's robot for it; refuse other robots."""
-    from lwcpl_cli.artifacts.policy import read_policy
-
     policy = read_policy(path)
     desc = getattr(policy, "robot_", None) or {}
     name = desc.get("robot")
@@ -118,8 +122,6 @@ def build_config(opts: ReplayOptions, policy: Any, robot: Robot) -> SimulationCo
 
 
 def _home_point(robot: Robot) -> Array:
-    from lwcpl_cli.sim.tool import ToolModel
-
     return ToolModel(robot).state(Q_HOME)[0]
 
 
@@ -150,10 +152,6 @@ def write_outputs(
     Each file appears atomically; when one fails, the files this call created before it are
     removed again, so a failed command leaves no partial set of new outputs behind.
     """
-    from lwcpl_cli.artifacts.simulation import write_simulation
-    from lwcpl_cli.sim.plot import plot_run
-    from lwcpl_cli.sim.recording import write_mcap
-
     jobs: list[tuple[Path, Callable[[], Any]]] = []
     if output is not None:
         jobs.append((output, lambda: write_simulation(output, result.to_record(robot, policy_name), force=force,
@@ -165,8 +163,6 @@ def write_outputs(
     if plot is not None:
         jobs.append((plot, lambda: plot_run(plot, result, force=force, title=f"lwcpl simulate {policy_name}")))
     if video is not None:
-        from lwcpl_cli.sim.video import write_video
-
         jobs.append((video, lambda: write_video(video, result, robot, video_options, force=force)))
     new = [p for p, _ in jobs if not p.exists()]
     written: list[Path] = []

@@ -48,6 +48,9 @@ from numpy.typing import NDArray
 from lwcpl_cli.logs import ros
 from lwcpl_cli.logs.writers import Layout, Stream, ros2_layout, ros2_stamp, sentinels, serialize_ros2
 from lwcpl_cli.robots import TOOL_FRAME, Robot
+from lwcpl_cli.sim.plot import surface_axes
+from lwcpl_cli.sim.surfaces import quaternion_from_z
+from lwcpl_cli.sim.world import PAD_LINK, tool_urdf
 
 Array = NDArray[np.float64]
 WORLD_FRAME = "world"
@@ -176,8 +179,6 @@ def robot_description(robot: Robot, sponge: Any = None) -> str:
     tool frame as a fixed link ``lwcpl_tool`` on the tip, and with ``sponge`` (a
     :class:`~lwcpl_cli.sim.world.SpongeSpec`) the simulated sponge pad."""
     if sponge is not None:
-        from lwcpl_cli.sim.world import tool_urdf
-
         text = tool_urdf(robot, sponge)
     else:
         text = robot.urdf.read_text()
@@ -246,8 +247,6 @@ def surface_markers(surface: Any, t_ns: int = 0) -> list[Any]:
 
 def circle_points(centre: Array, radius: float, normal: Array, n: int = 72) -> Array:
     """(n + 1, 3) points of a closed circle in the plane through ``centre`` normal to ``normal``."""
-    from lwcpl_cli.sim.plot import surface_axes
-
     e1, e2 = surface_axes(np.asarray(normal, float) / np.linalg.norm(normal))
     a = np.linspace(0.0, 2 * np.pi, n + 1)
     return np.asarray(centre, float) + radius * (np.outer(np.cos(a), e1) + np.outer(np.sin(a), e2))
@@ -270,8 +269,6 @@ def plane_marker(
     t_ns: int, centre: Array, normal: Array, radius: float, *, ns: str = "plane", rgba: Sequence[float] = PLANE_RGBA
 ) -> Any:
     """A thin translucent disc of ``radius`` standing for a fitted plane."""
-    from lwcpl_cli.sim.surfaces import quaternion_from_z
-
     n = np.asarray(normal, float) / np.linalg.norm(normal)
     return marker(t_ns, ns, CYLINDER, position=centre, orientation=quaternion_from_z(n),
                   scale=(2 * radius, 2 * radius, 0.001), rgba=rgba)
@@ -359,8 +356,6 @@ def scene_streams(
     moving = [i for i, e in enumerate(edges) if e.per_step]
     fixed = [i for i, e in enumerate(edges) if not e.per_step]
     if sponge is not None:  # the pad link exists in the description only: fix it to the tip
-        from lwcpl_cli.sim.world import PAD_LINK
-
         tip = next(i for i, f in enumerate(robot.model.frames) if f.name == robot.tip_frame)  # type: ignore[attr-defined]
         edges = [*edges, Edge(robot.tip_frame, PAD_LINK, tip, tip, False)]
         rel = np.concatenate([rel, np.tile([0.0, 0, 0, 0, 0, 0, 1], (len(t), 1, 1))], axis=1)

@@ -25,7 +25,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.artifacts.hdf5 import atomic_path, check_output
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.sim.metrics import alignment_error_deg
+from lwcpl_cli.sim.world import World
 
 Array = NDArray[np.float64]
 SUFFIXES = (".mp4", ".gif")
@@ -116,9 +119,6 @@ NEAR, FAR = 0.02, 5.0  # m, camera clipping planes
 
 def render_frames(robot: Any, result: Any, opts: VideoOptions) -> Iterator[NDArray[np.uint8]]:
     """(height, width, 3) RGB frames of ``result`` (a SimulationResult of ``robot``)."""
-    from lwcpl_cli.sim.metrics import alignment_error_deg
-    from lwcpl_cli.sim.world import World
-
     target = result.centre if np.all(np.isfinite(result.centre)) else result.surface.apex
     eye, look_at, up = camera(result.surface, target, opts.distance, lift=0.04)
     align = alignment_error_deg(result.rotation, result.position, result.surface)
@@ -187,8 +187,6 @@ def write_video(
     path: str | os.PathLike[str], result: Any, robot: Any, opts: VideoOptions | None = None, *, force: bool = False
 ) -> Path:
     """Render ``result`` and write it as MP4 (H.264) or GIF at ``path``; returns the path."""
-    from lwcpl_cli.artifacts.hdf5 import atomic_path, check_output
-
     opts = opts or VideoOptions()
     check_video(path, opts)
     out = check_output(path, force)

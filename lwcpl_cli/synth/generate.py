@@ -12,6 +12,7 @@ from lwcpl_cli.artifacts.hdf5 import PathLike, check_output, provenance
 from lwcpl_cli.artifacts.truth import write_truth
 from lwcpl_cli.demos import Truth
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.logs.writers import write_log
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.synth.human import HumanConfig, human_truth, simulate_human
 from lwcpl_cli.synth.human import demo_name as human_name
@@ -60,8 +61,6 @@ def synth_human(
     compression: str = "zstd", force: bool = False,
 ) -> SynthResult:
     """One log per demonstration (named ``wipe_NN``) and ``truth.h5`` in ``out_dir``."""
-    from lwcpl_cli.logs.writers import write_log
-
     check_synth("human", cfg.orientations, cfg.rate_hz)
     out = Path(out_dir)
     ext = EXTENSIONS.get(format)

@@ -22,14 +22,18 @@ import numpy as np
 
 from lwcpl_cli.artifacts.constraints import write_constraints
 from lwcpl_cli.artifacts.dataset import write_dataset
-from lwcpl_cli.demos import Dataset
-from lwcpl_cli.artifacts.hdf5 import json_safe, provenance
+from lwcpl_cli.artifacts.hdf5 import _pid_alive, _write_error, json_safe, provenance, same_file
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.artifacts.truth import read_truth
-from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
-from lwcpl_cli.workflow.steps import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
+from lwcpl_cli.demos import Dataset
+from lwcpl_cli.errors import Interrupted, LwcplError, OutputError, OutputExists, UsageError
+from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 from lwcpl_cli.robots import Robot, load_robot
+from lwcpl_cli.sim.replay import SIM_ROBOT, ReplayOptions, replay, write_outputs
+from lwcpl_cli.sim.video import VideoOptions, video_available
 from lwcpl_cli.synth.truth import derive_truth
+from lwcpl_cli.workflow.report import write_report
+from lwcpl_cli.workflow.steps import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints, truth_at
 
 LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 STEPS = ("ingest", "estimate-constraints", "fit-policy", "evaluate", "simulate flat", "simulate cylinder", "report")
@@ -93,8 +97,6 @@ def default_truth(inputs: Sequence[Path]) -> Path | None:
 
 def truth_gap(truth: Any, cs: Any) -> str | None:
     """Why ``truth`` does not cover every demonstration of ``cs`` (None when it does)."""
-    from lwcpl_cli.workflow.steps import truth_at
-
     for d in cs.demos:
         try:
             truth_at(truth, d)
@@ -109,8 +111,6 @@ RUN_FILES = ("dataset.h5", "constraints.h5", "policy.h5", "report.md")
 
 def _stage_dir(out: Path) -> Path:
     """A fresh folder inside ``out`` where this run writes; stale ones of killed runs are removed."""
-    from lwcpl_cli.artifacts.hdf5 import _pid_alive
-
     for old in out.glob(f"{STAGE_PREFIX}*.tmp"):
         pid = old.name[len(STAGE_PREFIX):-4]
         if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
@@ -124,9 +124,6 @@ def _stage_dir(out: Path) -> Path:
 
 def _check_out(out: Path, inputs: Sequence[Path], truth: Path | None, force: bool) -> bool:
     """Refuse an --out that is a file, or that holds a run (without --force); True if it was created."""
-    from lwcpl_cli.artifacts.hdf5 import same_file
-    from lwcpl_cli.errors import OutputError, OutputExists
-
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out} is a file; name a folder for the run's artifacts", path=str(out))
     existing = [name for name in RUN_FILES if (out / name).exists()]
@@ -162,8 +159,6 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
         res.files = {k: out / v.name for k, v in res.files.items()}
         return res
     except OSError as exc:  # the report, its plots or report.json on a full disk
-        from lwcpl_cli.artifacts.hdf5 import _write_error
-
         err = _write_error(out, exc)
         if err is None:
             raise
@@ -244,7 +239,6 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         for r in summarise_constraints(cs)
     ]
     sims: dict[str, Any] = {}
-    from lwcpl_cli.sim.replay import SIM_ROBOT
 
     can_simulate = robot.name == SIM_ROBOT  # the test load_sim_policy applies
     if opts.simulate and not can_simulate:
@@ -259,8 +253,6 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     res.figures["simulation"] = {k: v.metrics.as_dict() for k, v in sims.items()}
 
     def _report() -> None:
-        from lwcpl_cli.workflow.report import write_report
-
         write_report(stage, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
 
     _step("report", hook, _report)
@@ -290,8 +282,6 @@ def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:
 
 
 def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opts: PipelineOptions) -> Dataset:
-    from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
-
     ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions())
     res.data_loss = report.data_loss
     res.figures["ingest"] = [d.as_dict() for d in report.demos]
@@ -321,8 +311,6 @@ def _unseen_normal(cs: Any, holdout: list[str]) -> tuple[float, float, float]:
 
 def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], stage: Path, opts: PipelineOptions,
               res: PipelineResult, out: Path) -> Any:
-    from lwcpl_cli.sim.replay import ReplayOptions, replay, write_outputs
-
     if kind == "flat":
         ro = ReplayOptions(surface="flat", normal=_unseen_normal(cs, holdout), duration=opts.sim_duration, seed=opts.seed)
     else:
@@ -331,8 +319,6 @@ def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], stage: 
     paths = {"sim": stage / f"sim_{kind}.h5", "mcap": stage / f"sim_{kind}.mcap", "plot": stage / f"sim_{kind}.png"}
     video, video_opts = None, None
     if kind == "flat" and opts.gif:
-        from lwcpl_cli.sim.video import VideoOptions, video_available
-
         if video_available(".gif"):
             video, video_opts = stage / "sim_flat.gif", VideoOptions(**GIF)
             paths["gif"] = video

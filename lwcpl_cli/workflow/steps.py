@@ -18,14 +18,16 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint, read_constraints
 from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import artifact_kind
-from lwcpl_cli.demos import Dataset, describe_loss
 from lwcpl_cli.constraint_models import check_model, estimate
-from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
+from lwcpl_cli.constraints import null_space_projectors
+from lwcpl_cli.demos import Dataset, describe_loss
 from lwcpl_cli.errors import ArtifactError, EstimationError, LwcplError, UsageError
-from lwcpl_cli.metrics import observed_metrics, truth_metrics
+from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
-from lwcpl_cli.regressors import CIRCLE_FREE
+from lwcpl_cli.metrics import observed_metrics, truth_metrics
+from lwcpl_cli.regressors import CIRCLE_FREE, constraint_regressors
 from lwcpl_cli.robots import Robot, robot_from_description
+from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 
 Array = NDArray[np.float64]
 Progress = Callable[[str], None]
@@ -305,10 +307,6 @@ def reproduce(
     the closed loop the demonstration's own (estimated) task would give. Joint speeds are
     clipped to ``max_speed`` rad/s, as a robot's would be.
     """
-    from lwcpl_cli.constraints import null_space_projectors
-    from lwcpl_cli.kinematics import tool_states
-    from lwcpl_cli.regressors import constraint_regressors
-
     q = np.asarray(q0, dtype=float).reshape(1, -1).copy()
     path = np.empty((steps, q.shape[1]))
     for i in range(steps):  # a closed loop: each step needs the state the last one produced

@@ -41,7 +41,7 @@ from lwcpl_cli.bench import trials as T
 from lwcpl_cli.constraints import diagnose_rank, estimate_constraint, left_singular_vectors, split_with
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.metrics import truth_metrics
-from lwcpl_cli.regressors import constraint_regressors, h_columns
+from lwcpl_cli.regressors import constraint_regressors, h_transpose
 from lwcpl_cli.synth.human import HumanConfig, simulate_human
 from lwcpl_cli.synth.protocol import ProtocolConfig, add_noise, observe, simulate_protocol
 
@@ -132,7 +132,7 @@ def closed_form_rows(robot, q: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, n
     columns scaled to unit RMS (the usual TLS preconditioning), and ‖W̃_A‖ of the closed form's rows."""
     states = tool_states(robot, q)
     phi_a, phi_b = constraint_regressors(states, q)
-    h = h_columns(phi_a, u, phi_b)
+    h = h_transpose(phi_a, u, phi_b)
     sv, ut = left_singular_vectors(h)
     w = ut[-3:]
     diag = diagnose_rank(sv, q.shape[1], 3, 3)

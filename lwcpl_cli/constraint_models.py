@@ -39,7 +39,7 @@ from lwcpl_cli.constraints import (
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.findings import Finding
 from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import constraint_regressors, h_columns
+from lwcpl_cli.regressors import constraint_regressors, h_transpose
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.surface_model import (
     FAMILIES,
@@ -119,14 +119,14 @@ def estimate(
         return no_constraint(cf, u, "--rank 0 was given")
     if only_cf:
         return _with_choice(cf, "closed-form", "--model closed-form" if model == "closed-form" else f"--rank {rank}")
-    h_rows = h_columns(phi_a, u, phi_b_val)
+    h_rows = h_transpose(phi_a, u, phi_b_val)
     cf_normal = normal_from_w_a(cf.W)
     starts = [s for s in (cf_normal, states.z_axis.mean(axis=0), circle_normal) if s is not None]
     with threadpool_limits(1, user_api="blas"):
         surf = fit_surface(h_rows, phi_a, trim, starts)
         ratio = cv_ratio(h_rows, surf, cf)
     checks: dict[str, Any] = {
-        "closed-form": {"halves_dN": cf.diagnosis.stability, "w_a_min": cf.diagnosis.w_a_min,
+        "closed-form": {"halves_dN": cf.diagnosis.halves_dN, "w_a_min": cf.diagnosis.w_a_min,
                         "normal": None if cf_normal is None else cf_normal.tolist()},
         "surface": {"halves_dN": surf.fit.halves_dN, "halves_deg": surf.fit.halves_deg, "w_a_min": phi_a_share(surf.fit.W, phi_a.shape[1]),
                     "family": surf.family, "normal": surf.normal.tolist(), "residual": surf.fit.residual,
@@ -298,7 +298,7 @@ def surface_estimate(surf: SurfaceEstimate, phi_a: Array, phi_b: Array, u: Array
             f"apart (ΔÑ up to {fit.halves_dN:.2g}); smooth u (ingest --smooth) or record a longer demonstration",
         ))
     notes = [Finding(fd.SURFACE_MODEL, f"surface model: normal {np.array2string(fit.normal, precision=4)}, b family {fit.family}, {surf.reason}")]
-    diag = replace(cf_diag, s_used=3, warnings=warnings_, notes=notes, stability=fit.halves_dN, w_a_min=None,
+    diag = replace(cf_diag, s_used=3, warnings=warnings_, notes=notes, halves_dN=fit.halves_dN, w_a_min=None,
                    ambiguous=ambiguous)
     est = split_with(fit.W, phi_a, phi_b, u, diag)
     est.inlier = surf.inlier
@@ -347,7 +347,7 @@ def no_constraint(cf: ConstraintEstimate, u: Array, why: str) -> ConstraintEstim
     """Rank 0: Ñ = I, ns_ũ = u, ts_ũ = 0."""
     k, n = u.shape
     w = cf.W.shape[1]
-    diag = replace(cf.diagnosis, s_used=0, stability=None, w_a_min=None,
+    diag = replace(cf.diagnosis, s_used=0, halves_dN=None, w_a_min=None,
                    warnings=[Finding(fd.NO_CONSTRAINT, f"no constraint: {why}; the demonstration is free motion (rank 0, Ñ = I)")],
                    notes=[])
     est = ConstraintEstimate(W=np.zeros((0, w)), w_a=cf.w_a, diagnosis=diag, A=np.zeros((k, 0, n)), b=np.zeros((k, 0)),

@@ -21,7 +21,7 @@ from lwcpl_cli import findings as fd
 from lwcpl_cli.errors import EstimationError, UsageError
 from lwcpl_cli.findings import Finding
 from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import constraint_regressors, h_columns
+from lwcpl_cli.regressors import constraint_regressors, h_transpose
 from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
@@ -32,7 +32,7 @@ CLEAR_GAP = 10.0
 TRIM_FACTOR = 10.0
 #: two halves of a demonstration whose Ñ differ by more than this (largest entry) do not
 #: determine the constraint
-STABLE = 0.1
+MAX_HALVES_DN = 0.1
 #: σ_min of W̃_A (rows of W̃ orthonormal) below this: some constraint row hardly involves
 #: Φ_A u (the flat task's true rows have 1/√(1 + Kp²) = 0.196 at Kp = 5)
 WEAK_ROW = 0.02
@@ -49,8 +49,9 @@ class RankDiagnosis:
     s_used: int
     warnings: list[str] = field(default_factory=list)
     # largest |Ñ_a − Ñ_b| between the estimates from two interleaved halves of the samples
-    # (None: too few samples to split); a ground-truth-free check that the data fix Ñ
-    stability: float | None = None
+    # (None: too few samples to split); a ground-truth-free check that the data fix Ñ: a
+    # disagreement, bigger is worse (stored, and shown by --json, as "stability")
+    halves_dN: float | None = None
     # σ_min of W̃_A, W̃'s rows orthonormal: near 0 when a "constraint" row is a relation
     # among the Φ_b regressors alone, which no action has to satisfy
     w_a_min: float | None = None
@@ -60,7 +61,7 @@ class RankDiagnosis:
 
     @property
     def halves_disagree(self) -> bool:
-        return self.stability is not None and self.stability > STABLE
+        return self.halves_dN is not None and self.halves_dN > MAX_HALVES_DN
 
     @property
     def weak_row(self) -> bool:
@@ -261,7 +262,7 @@ def estimate_constraint(
 
     ``trim`` is the largest fraction of samples that may be dropped as outliers of the task
     (0 keeps every sample); the split is still computed for every sample. ``check`` runs the
-    ground-truth-free checks (split-half stability, Φ_A share of W̃'s rows; ≈1 ms at K = 2000);
+    ground-truth-free checks (split-half disagreement, Φ_A share of W̃'s rows; ≈1 ms at K = 2000);
     ``trim=0, check=False`` is the paper's bare closed form.
     """
     q = np.asarray(q, dtype=float)
@@ -277,7 +278,7 @@ def estimate_constraint(
     phi_a, phi_b_val = regressors
     w = phi_a.shape[1] + phi_b_val.shape[1]
     check_samples(q, u, w, name)
-    h_rows = h_columns(phi_a, u, phi_b_val)
+    h_rows = h_transpose(phi_a, u, phi_b_val)
     if h_rows.shape[0] < h_rows.shape[1]:
         raise EstimationError(f"{name}: {h_rows.shape[0]} samples, fewer than the {h_rows.shape[1]} regressors")
     # w×K problems are too small for threaded LAPACK: on a busy machine OpenBLAS threads
@@ -286,9 +287,9 @@ def estimate_constraint(
         W, diag, used = _closed_form(h_rows, robot.nq, rank, phi_b, method, expected_rank, trim)
         # by the SVD even with --svd gram: the Gram matrix's squared conditioning blurs the
         # halves of noisy data (measured: twice the false alarms on the benchmark protocol)
-        stability = split_half_stability(h_rows[used], phi_a[used], diag.s_used, "svd") if check else None
+        halves_dN = split_half_disagreement(h_rows[used], phi_a[used], diag.s_used, "svd") if check else None
     if check:
-        diag = judge_stability(diag, stability, phi_a_share(W, phi_a.shape[1]))
+        diag = judge_stability(diag, halves_dN, phi_a_share(W, phi_a.shape[1]))
     if not split:
         w_a, n = phi_a.shape[1], u.shape[1]
         W = np.linalg.qr(W.T)[0].T
@@ -334,7 +335,7 @@ def _trimmed(
     return ut[ut.shape[0] - diag.s_used :], diag, keep
 
 
-def split_half_stability(h_rows: Array, phi_a: Array, s: int, method: str = "svd", blocks: int = 16, probes: int = 100) -> float | None:
+def split_half_disagreement(h_rows: Array, phi_a: Array, s: int, method: str = "svd", blocks: int = 16, probes: int = 100) -> float | None:
     """Largest |Ñ_a − Ñ_b| over up to ``probes`` samples, Ñ_a and Ñ_b estimated from the even
     and the odd of ``blocks`` contiguous blocks of the samples (None when a half would hold
     fewer than 2w samples).
@@ -363,14 +364,14 @@ def phi_a_share(W: Array, w_a: int) -> float:
     return float(np.linalg.svd(q_w[:, :w_a], compute_uv=False)[-1])
 
 
-def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float | None = None) -> RankDiagnosis:
+def judge_stability(diag: RankDiagnosis, halves_dN: float | None, w_a_min: float | None = None) -> RankDiagnosis:
     """Warn when the halves disagree or a row hardly involves Φ_A u; otherwise a weak
     spectral gap is only a note.
 
     The two checks catch different failures: noise that fills the gap makes the halves pick
     different directions; a noise-free relation among the Φ_b columns is picked by both.
     """
-    checked = replace(diag, stability=stability, w_a_min=w_a_min)
+    checked = replace(diag, halves_dN=halves_dN, w_a_min=w_a_min)
     warnings_, notes = list(diag.warnings), list(diag.notes)
     if checked.weak_row:
         warnings_.append(Finding(
@@ -379,7 +380,7 @@ def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float
             "among the Φ_b regressors, not a constraint on the motion, and Ñ is wrong; smooth u (ingest --smooth), "
             "record a demonstration that leaves and re-enters the task, or give --rank",
         ))
-    if stability is None:
+    if halves_dN is None:
         return replace(checked, warnings=warnings_)
     # the weak-gap messages of diagnose_rank are folded into the verdict below: one line
     weak_gap = diag.gap_ratio < CLEAR_GAP
@@ -391,7 +392,7 @@ def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float
         warnings_.append(Finding(
             fd.HALVES_DISAGREE,
             f"Ñ is poorly determined: {gap}two interleaved halves of the demonstration give null-space projectors "
-            f"that differ by up to {stability:.2g}; smooth u (ingest --smooth), record a longer demonstration that "
+            f"that differ by up to {halves_dN:.2g}; smooth u (ingest --smooth), record a longer demonstration that "
             "leaves and re-enters the task, or check the regressors",
         ))
     elif weak_gap and checked.weak_row:
@@ -402,7 +403,7 @@ def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float
         notes.append(Finding(
             fd.HALVES_AGREE,
             f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}), "
-            f"but two interleaved halves of the demonstration agree on Ñ to {stability:.2g}; s = {diag.s_used}",
+            f"but two interleaved halves of the demonstration agree on Ñ to {halves_dN:.2g}; s = {diag.s_used}",
         ))
     return replace(checked, warnings=warnings_, notes=notes)
 

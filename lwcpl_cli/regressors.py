@@ -54,8 +54,9 @@ def check_phi_b(name: str) -> Callable[[ToolStates, Array], Array]:
     return PHI_B[name]
 
 
-def h_columns(phi_a: Array, u: Array, phi_b: Array) -> Array:
-    """The columns of H (eq. 11) as rows: [Φ_A u, −Φ_b], shape (K, w)."""
+def h_transpose(phi_a: Array, u: Array, phi_b: Array) -> Array:
+    """Hᵀ of eq. 11, shape (K, w): row k is [Φ_A(x_k) u_k, −Φ_b(x_k)], the k-th column of H
+    (callers call it ``h_rows``)."""
     return np.concatenate([np.einsum("kan,kn->ka", phi_a, u), -phi_b], axis=1)
 
 

@@ -46,7 +46,7 @@ def test_constraints_round_trip(artifacts):
         np.testing.assert_array_equal(a.estimate.N, b.estimate.N)
         np.testing.assert_array_equal(a.estimate.W, b.estimate.W)
         assert a.estimate.rank == b.estimate.rank and b.estimate.warnings == []
-        assert b.estimate.diagnosis.stability == a.estimate.diagnosis.stability is not None
+        assert b.estimate.diagnosis.halves_dN == a.estimate.diagnosis.halves_dN is not None
         assert b.estimate.diagnosis.w_a_min == a.estimate.diagnosis.w_a_min
         assert b.estimate.diagnosis.notes == a.estimate.diagnosis.notes
 

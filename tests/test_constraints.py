@@ -143,7 +143,7 @@ def test_clean_data_trims_nothing(robot, truth_demos):
 def test_halves_agree_and_every_row_involves_the_actions_on_clean_data(robot, truth_demos):
     for d in truth_demos:
         diag = estimate_constraint(robot, d.q, d.u).diagnosis
-        assert diag.stability is not None and diag.stability < 1e-8
+        assert diag.halves_dN is not None and diag.halves_dN < 1e-8
         assert diag.w_a_min is not None and diag.w_a_min > 0.1  # 1/√(1 + Kp²) = 0.196 for the flat task
 
 
@@ -169,7 +169,7 @@ def test_a_weak_gap_with_agreeing_halves_is_a_note_not_a_warning():
     diag = diagnose_rank(sv, 7, 3, None)
     assert codes(diag.warnings) == [fd.NO_CLEAR_GAP, fd.TASK_RANK]
     calm = judge_stability(diag, 0.004, 0.19)
-    assert calm.warnings == [] and calm.stability == 0.004
+    assert calm.warnings == [] and calm.halves_dN == 0.004
     assert codes(calm.notes) == [fd.HALVES_AGREE]
     assert calm.notes == [f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = "
                           f"{diag.s_auto}), but two interleaved halves of the demonstration agree on Ñ to 0.004; s = 3"]
@@ -203,5 +203,5 @@ def test_touch_down_that_hides_a_constraint_row_is_trimmed(robot):
 def test_too_few_samples_to_split_skip_the_halves_check(robot, demo):
     k = 3 * 19  # enough for the closed form (≥ w), too few for two halves of ≥ 2w
     est = estimate_constraint(robot, demo.q[:k], demo.u[:k], trim=0.0)
-    assert est.diagnosis.stability is None and est.diagnosis.w_a_min == pytest.approx(0.196, abs=0.05)
+    assert est.diagnosis.halves_dN is None and est.diagnosis.w_a_min == pytest.approx(0.196, abs=0.05)
     assert not est.diagnosis.undetermined and np.abs(est.N - demo.N[:k]).max() < 1e-6

@@ -12,10 +12,10 @@ import pytest
 from test_logs_helpers import TRAKSTAR
 
 from lwcpl_cli import findings as fd
-from lwcpl_cli.constraints import diagnose_rank, judge_stability, left_singular_vectors, split_half_stability
+from lwcpl_cli.constraints import diagnose_rank, judge_stability, left_singular_vectors, split_half_disagreement
 from lwcpl_cli.ingest.points import PointDemo, ingest_points
 from lwcpl_cli.findings import has
-from lwcpl_cli.regressors import h_columns
+from lwcpl_cli.regressors import h_transpose
 
 pytestmark = pytest.mark.skipif(not TRAKSTAR.is_dir(), reason="../shared/real_data/trakstar not present")
 FLAGS = (fd.HALVES_DISAGREE, fd.WEAK_ROW)
@@ -31,10 +31,10 @@ def point_constraint(d: PointDemo, phi_b: np.ndarray) -> tuple[np.ndarray, list[
     checks call it undetermined."""
     k = d.demo.q.shape[0]
     phi_a = np.ascontiguousarray(np.broadcast_to(np.eye(3), (k, 3, 3)))
-    h = h_columns(phi_a, d.demo.u, phi_b)
+    h = h_transpose(phi_a, d.demo.u, phi_b)
     sv, ut = left_singular_vectors(h)
     w = ut[-1:]
-    diag = judge_stability(diagnose_rank(sv, 3, None, 1), split_half_stability(h, phi_a, 1),
+    diag = judge_stability(diagnose_rank(sv, 3, None, 1), split_half_disagreement(h, phi_a, 1),
                            float(np.linalg.svd(w[:, :3], compute_uv=False)[-1]))
     return w[0, :3] / max(np.linalg.norm(w[0, :3]), 1e-300), diag.warnings, diag.undetermined
 

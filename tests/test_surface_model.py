@@ -19,7 +19,7 @@ from lwcpl_cli.errors import UsageError
 from lwcpl_cli.findings import codes, has
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.workflow.steps import estimate_dataset
-from lwcpl_cli.regressors import constraint_regressors, h_columns
+from lwcpl_cli.regressors import constraint_regressors, h_transpose
 from lwcpl_cli.surface_model import angle_deg
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 from lwcpl_cli.synth.surface import task_jacobian
@@ -53,7 +53,7 @@ def test_surface_rows_are_eq25_for_the_estimated_normal(robot, truth_demos):
     a_ours = np.einsum("sa,kan->ksn", w_a, phi_a)
     np.testing.assert_allclose(a_ours, a_indep, atol=1e-12)
     # W H_k = A u_k − b_k with b the restricted family's b_r = k_r e_r + c_r
-    h = h_columns(phi_a, d.u, phi_b)
+    h = h_transpose(phi_a, d.u, phi_b)
     np.testing.assert_allclose(h @ est.surface.fit.W.T, 0.0, atol=1e-10)
 
 
@@ -267,7 +267,7 @@ def test_a_rival_normal_is_flagged(robot):
     assert np.abs(est.N - truth.demos["orient_11"].N).max() > 0.1  # broken, and:
     assert est.diagnosis.undetermined and est.diagnosis.ambiguous
     assert has(est.warnings, fd.AMBIGUOUS)
-    assert est.diagnosis.stability < 0.1  # the halves alone would not have said so
+    assert est.diagnosis.halves_dN < 0.1  # the halves alone would not have said so
     clean = observe(truth, 0.05, seed=102).demo("orient_00")
     ok = estimate(robot, clean.q, clean.u)
     assert not ok.diagnosis.undetermined and np.abs(ok.N - truth.demos["orient_00"].N).max() < 1e-2

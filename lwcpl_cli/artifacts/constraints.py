@@ -68,8 +68,8 @@ def _write_demo(g: h5py.Group, d: DemoConstraint) -> None:
     g.attrs.update(rank=e.rank, s_auto=e.diagnosis.s_auto, gap_ratio=e.diagnosis.gap_ratio, w_a=e.w_a, source=d.source)
     set_attr(g, "warnings", list(e.warnings) or "[]")
     set_attr(g, "notes", list(e.diagnosis.notes) or "[]")
-    for key in ("stability", "w_a_min"):
-        value = getattr(e.diagnosis, key)
+    # the halves' disagreement is stored under its old name "stability" (schema unchanged)
+    for key, value in (("stability", e.diagnosis.halves_dN), ("w_a_min", e.diagnosis.w_a_min)):
         g.attrs[key] = float("nan") if value is None else float(value)
     if d.circle is not None:
         write_circle(g, d.circle)
@@ -118,7 +118,7 @@ def _read_demo(name: str, g: h5py.Group) -> DemoConstraint:
         gap_ratio=float(get_attr(g, "gap_ratio")),
         s_used=int(get_attr(g, "rank")),
         warnings=list(get_attr(g, "warnings") or []),
-        stability=_optional_float(get_attr(g, "stability")),
+        halves_dN=_optional_float(get_attr(g, "stability")),
         w_a_min=_optional_float(get_attr(g, "w_a_min")),
         notes=list(get_attr(g, "notes") or []),
     )

@@ -90,7 +90,7 @@ def summarise_constraints(cs: ConstraintSet) -> list[dict[str, Any]]:
             "sigma_below_cut": float(sv[w - s]) if s > 0 else None,
             "sigma_min": float(sv[-1]),
             "singular_values": sv.tolist(),
-            "stability": e.diagnosis.stability,
+            "stability": e.diagnosis.halves_dN,  # the key --json and report.json have always had
             "w_a_min": e.diagnosis.w_a_min,
             "normal": None if normal is None else [float(x) for x in normal],
             "surface_family": None if surf is None else surf.family,

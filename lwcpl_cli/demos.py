@@ -7,7 +7,7 @@ artifact layer (:mod:`lwcpl_cli.artifacts.dataset`) only writes and reads them a
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -142,12 +142,6 @@ class DemoTruth(StoredDemoTruth):
         """
         t = np.asarray(t, dtype=float)
         return {key: _interp(self.t, getattr(self, key), t) for key in TRUTH_PER_SAMPLE}
-
-    def subset(self, index: NDArray[np.int64] | slice) -> DemoTruth:
-        """The same demonstration restricted to samples ``index``."""
-        arrays = {key: getattr(self, key)[index] for key in ("t", *TRUTH_PER_SAMPLE)}
-        contact = None if self.in_contact is None else self.in_contact[index]
-        return replace(self, **arrays, in_contact=contact)
 
 
 def _no_truth(demos: dict[str, Any], name: str) -> ArtifactError:

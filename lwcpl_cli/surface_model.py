@@ -36,9 +36,6 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 FAMILIES = ("restricted", "full")
-#: two halves of the samples whose normals differ by more than this (degrees) do not
-#: determine the family's normal
-HALVES_DEG = 1.0
 #: columns of H: Φ_A u is [∂t_T/∂q u; ∂x_T/∂q u; ∂y_T/∂q u] (3 blocks of 3), then −Φ_b
 #: whose first 10 columns are [t_T; x_T; y_T; 1]
 _W_A = 9
@@ -58,10 +55,6 @@ class SurfaceFit:
     halves_dN: float | None = None  # largest |Ñ_a − Ñ_b| of those halves at probe samples
     held_out: float | None = None  # two-fold held-out residual (row-weighted sum of squares)
     rival: float | None = None  # cost of the best other normal (> RIVAL_DEG away) over this one's
-
-    @property
-    def stable(self) -> bool:
-        return self.halves_deg is not None and self.halves_deg <= HALVES_DEG
 
 
 @dataclass

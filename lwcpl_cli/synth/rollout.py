@@ -29,9 +29,6 @@ class Contexts:
     centre: NDArray[np.float64]
     radius: NDArray[np.float64]
 
-    def take(self, rows: NDArray[np.int64]) -> Contexts:
-        return Contexts(self.normal[rows], self.point[rows], self.centre[rows], self.radius[rows])
-
 
 @dataclass(frozen=True)
 class Parts:

@@ -160,9 +160,11 @@ def test_policy_artifact_round_trip_with_and_without_a_global_model(tmp_path, ro
                                   pol.predict(human.demos[0].q[:20], centre=human.demos[0].circle.centre, radius=0.05))
 
 
-@pytest.mark.parametrize(("kw", "msg"), [({"prior_weight": -1.0}, "--prior-weight must be ≥ 0"),
-                                         ({"slope_ridge": float("nan")}, "--slope-ridge must be ≥ 0"),
-                                         ({"ridge_target": "home"}, "unknown --ridge-target 'home'")])
+@pytest.mark.parametrize(("kw", "msg"), [({"prior_weight": -1.0}, "^prior_weight must be ≥ 0"),
+                                         ({"slope_ridge": float("nan")}, "^slope_ridge must be ≥ 0"),
+                                         ({"ridge_target": "home"}, "^unknown ridge_target 'home'")])
 def test_new_parameters_are_checked(robot, human, kw, msg):
-    with pytest.raises(UsageError, match=msg):
+    # the library names its parameters; the CLI shows them as --prior-weight etc.
+    with pytest.raises(UsageError, match=msg) as exc:
         _fit(human, robot, "wipe_08", **kw)
+    assert exc.value.params == (next(iter(kw)),)

@@ -104,17 +104,17 @@ class IngestOptions:
 
     def check(self) -> IngestOptions:
         if self.time_source not in TIME_SOURCES:
-            raise UsageError(f"--time-source {self.time_source!r}: expected one of {', '.join(TIME_SOURCES)}")
+            raise UsageError(f"time_source {self.time_source!r}: expected one of {', '.join(TIME_SOURCES)}", params=("time_source",))
         if self.rate_hz is not None and not (math.isfinite(self.rate_hz) and MIN_RATE_HZ <= self.rate_hz <= MAX_RATE_HZ):
-            raise UsageError(f"--rate must be between {MIN_RATE_HZ:g} and {MAX_RATE_HZ:g} Hz, got {self.rate_hz}")
+            raise UsageError(f"rate_hz must be between {MIN_RATE_HZ:g} and {MAX_RATE_HZ:g} Hz, got {self.rate_hz}", params=("rate_hz",))
         if self.start is not None and self.end is not None and self.end <= self.start:
-            raise UsageError(f"--end ({self.end}) must be after --start ({self.start})")
+            raise UsageError(f"end ({self.end}) must be after start ({self.start})", params=("end", "start"))
         if not (math.isfinite(self.smooth_s) and self.smooth_s >= 0) or self.polyorder < 1:
-            raise UsageError(f"--smooth must be a finite window >= 0 s, got {self.smooth_s}")
+            raise UsageError(f"smooth_s must be a finite window >= 0 s, got {self.smooth_s}", params=("smooth_s",))
         if self.segments not in SEGMENTS:
-            raise UsageError(f"--segments {self.segments!r}: expected one of {', '.join(SEGMENTS)}")
+            raise UsageError(f"segments {self.segments!r}: expected one of {', '.join(SEGMENTS)}", params=("segments",))
         if self.velocity not in VELOCITIES:
-            raise UsageError(f"--velocity {self.velocity!r}: expected one of {', '.join(VELOCITIES)}")
+            raise UsageError(f"velocity {self.velocity!r}: expected one of {', '.join(VELOCITIES)}", params=("velocity",))
         if self.joint_map is not None:
             JointMap.parse(self.joint_map)
         return self

@@ -65,7 +65,7 @@ def synth_human(
     out = Path(out_dir)
     ext = EXTENSIONS.get(format)
     if ext is None:
-        raise UsageError(f"synth writes single-file logs; expected --format one of {', '.join(EXTENSIONS)}, got {format!r}")
+        raise UsageError(f"synth writes single-file logs; expected format one of {', '.join(EXTENSIONS)}, got {format!r}", params=("format",))
     out.mkdir(parents=True, exist_ok=True)
     targets = [out / f"{human_name(i)}{ext}" for i in range(cfg.orientations)]
     for path in [*targets, out / TRUTH_FILE]:

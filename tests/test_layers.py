@@ -114,3 +114,18 @@ def test_simulated_circle_is_the_ingest_circle_type() -> None:
     assert isinstance(c, Circle) and c.radius == pytest.approx(0.05) and c.laps == pytest.approx(2.0, abs=0.01)
     bad = fit_circle(np.zeros((5, 3)))
     assert isinstance(bad, Circle) and np.isnan(bad.radius) and np.isnan(bad.centre).all()
+
+
+def test_a_finding_is_a_string_with_a_code() -> None:
+    import json
+    import pickle
+
+    from lwcpl_cli.findings import Finding, codes, has
+
+    f = Finding("weak-row", "a constraint row hardly involves the actions")
+    assert f == "a constraint row hardly involves the actions" and f.code == "weak-row"
+    assert f"{f}" == f.message and json.dumps([f]) == '["a constraint row hardly involves the actions"]'
+    back = pickle.loads(pickle.dumps(f))  # the benchmark's worker processes send them back
+    assert isinstance(back, Finding) and back.code == "weak-row" and back == f
+    assert codes([f, "plain, read back from an artifact"]) == ["weak-row", ""]
+    assert has([f], "weak-row", "ambiguous") and not has(["weak-row"], "weak-row")  # codes, never wording

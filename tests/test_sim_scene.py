@@ -283,7 +283,7 @@ def test_failed_simulate_writes_nothing(policy: Path, tmp_path: Path, args: list
 
 def test_a_failing_output_removes_the_ones_written_before(robot: object, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from lwcpl_cli.errors import OutputError
-    from lwcpl_cli.sim import video
+    from lwcpl_cli.sim import replay
     from lwcpl_cli.sim.replay import write_outputs
     from lwcpl_cli.sim.run import SimulationConfig, simulate
 
@@ -292,7 +292,7 @@ def test_a_failing_output_removes_the_ones_written_before(robot: object, tmp_pat
     def disk_full(*a: object, **k: object) -> None:
         raise OutputError("cannot write v.gif: no space left on the device; nothing was written")
 
-    monkeypatch.setattr(video, "write_video", disk_full)
+    monkeypatch.setattr(replay, "write_video", disk_full)  # where write_outputs looks it up
     with pytest.raises(OutputError):
         write_outputs(result, robot, output=tmp_path / "a.h5", mcap=tmp_path / "a.mcap", plot=None, video=tmp_path / "v.gif",
                       force=False, provenance=provenance(), policy_name="p.h5")  # type: ignore[arg-type]

@@ -39,9 +39,9 @@ def estimate_constraints(
     """
     common.set_verbosity(quiet, verbose)
     check_output(output, force)
-    ds = read_dataset(dataset)
     check_trim(trim)  # before reading the dataset
     check_model(model)
+    ds = read_dataset(dataset)
     robot = robot_from_description(ds.robot, where=str(dataset))
     cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,
                           progress=lambda n: common.detail(f"estimating {n}"))

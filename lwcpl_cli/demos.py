@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.interpolate import make_interp_spline
 
 from lwcpl_cli.errors import ArtifactError, UsageError
 
@@ -179,6 +180,5 @@ class Truth:
 
 
 def _interp(t0: NDArray[np.float64], values: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
-    flat = values.reshape(values.shape[0], -1)
-    out = np.stack([np.interp(t, t0, flat[:, j]) for j in range(flat.shape[1])], axis=1)
-    return out.reshape((t.shape[0], *values.shape[1:]))
+    """``values`` (K, ...) at times ``t`` (M,), linear between the times ``t0`` (K,), held beyond its ends."""
+    return np.asarray(make_interp_spline(t0, values, k=1, axis=0)(np.clip(t, t0[0], t0[-1])))

@@ -28,12 +28,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, read_circle
+from lwcpl_cli.artifacts.dataset import read_circle
 from lwcpl_cli.artifacts.hdf5 import artifact_kind, check_output, get_attr, open_artifact
 from lwcpl_cli.errors import ArtifactError, UsageError
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.logs.writers import write_ros2_mcap
-from lwcpl_cli.robots import robot_from_description
+from lwcpl_cli.robots import ROBOT_KEYS, robot_from_description
 from lwcpl_cli.sim.scene import ESTIMATE_RGBA, NORMAL_RGBA, Motion, arrow, circle_marker, circle_points, plane_marker, scene_streams
 
 Array = NDArray[np.float64]
@@ -74,7 +74,7 @@ def read_demo(path: str | os.PathLike[str], demo: str | None = None) -> DemoView
         if name not in f["demos"]:
             raise UsageError(f"no demonstration {name!r} in {path}; it has {', '.join(names)}", path=str(path))
         g = f["demos"][name]
-        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS if k in f.attrs}
+        robot = {k: get_attr(f, k) for k in ROBOT_KEYS if k in f.attrs}
         source, normal, offset = _estimated_normal(g, path, name) if KINDS[kind] == "constraints" else ("", None, None)
         view = DemoView(
             name=name, kind=KINDS[kind], t=np.asarray(g["t"][()], float), q=np.asarray(g["q"][()], float),

@@ -18,30 +18,23 @@ from typing import Any
 
 import h5py
 import numpy as np
-from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, set_attr, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, read_robot_attrs, robot_attrs, set_attr, write_demos
 from lwcpl_cli.artifacts.hdf5 import provenance as make_provenance
 from lwcpl_cli.demos import TRUTH_STORED, StoredDemoTruth, StoredTruth, Truth
 from lwcpl_cli.errors import ArtifactError
+from lwcpl_cli.robots import ROBOT_KEYS
 
 KIND = "truth"
-ROBOT_ATTRS = ("robot", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
 STORED = TRUTH_STORED
 
 
 def write_truth(path: PathLike, truth: Truth | StoredTruth, *, force: bool = False, provenance: dict[str, Any] | None = None) -> None:
     """Write ``truth`` atomically to ``path`` (refuses to overwrite without ``force``)."""
-    attrs = {**(provenance or make_provenance()), **{k: truth.robot[k] for k in ROBOT_ATTRS}}
+    attrs = {**(provenance or make_provenance()), **robot_attrs(truth.robot)}
     attrs["mode"] = truth.mode
     attrs["policy"] = dict(truth.policy)
-
-    def fill(f: h5py.File) -> None:
-        demos = f.create_group("demos", track_order=True)
-        for name, d in truth.demos.items():
-            _write_demo(demos.create_group(name), d)
-
-    write_artifact(path, KIND, fill, force=force, attrs=attrs)
+    write_demos(path, KIND, truth.demos.items(), _write_demo, force=force, attrs=attrs)
 
 
 def _write_demo(g: h5py.Group, d: StoredDemoTruth) -> None:
@@ -65,8 +58,8 @@ def read_truth(path: PathLike) -> StoredTruth:
     Returns what the file stores; ``lwcpl_cli.synth.truth.derive_truth`` adds A, N, ts, ns, u.
     """
     with open_artifact(path, KIND) as f:
-        robot = {k: get_attr(f, k) for k in ROBOT_ATTRS}
-        skip = {*ROBOT_ATTRS, "mode", "policy"}
+        robot = read_robot_attrs(f)
+        skip = {*ROBOT_KEYS, "mode", "policy"}
         attrs = {k: get_attr(f, k) for k in f.attrs if k not in skip}
         demos = {name: _read_demo(g) for name, g in f["demos"].items()}
         return StoredTruth(

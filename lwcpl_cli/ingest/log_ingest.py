@@ -31,7 +31,6 @@ Real logs (never invent data):
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -44,7 +43,13 @@ from numpy.typing import NDArray
 from lwcpl_cli.demos import Circle, Dataset, Demo
 from lwcpl_cli.errors import LwcplError, TopicError, UsageError
 from lwcpl_cli.ingest.circle import fit_circle
-from lwcpl_cli.ingest.crop import Crop, contact_crops, force_contact, motion_contact, speed
+from lwcpl_cli.ingest.crop import (
+    Crop,
+    contact_crops,
+    force_contact,
+    motion_contact,
+    speed,
+)
 from lwcpl_cli.ingest.errors import NoContact, NotCircular, TooSparse
 from lwcpl_cli.ingest.motion import check_moves, motion_figures, moves
 from lwcpl_cli.ingest.report import DemoReport, Failure, IngestReport
@@ -57,6 +62,7 @@ from lwcpl_cli.logs.errors import BadSamples, EmptyLog
 from lwcpl_cli.logs.reader import LogSource, open_log
 from lwcpl_cli.logs.summary import source_warnings
 from lwcpl_cli.logs.topics import JOINT, WRENCH, choose_topic, topic_shapes
+from lwcpl_cli.outputs import sha256_file
 from lwcpl_cli.robots import Robot
 
 F64 = NDArray[np.float64]
@@ -441,7 +447,7 @@ def _demos_from_streams(s: Streams, robot: Robot, opts: IngestOptions, report: D
     s.joints = Resampled(s.joints.index[:0], s.joints.values[:0])  # let the raw grid go: memory is per sample
     report.joint_range, report.rms_u = motion_figures(smp.q, smp.u)
     check_moves(report.joint_range, report.rms_u, "")
-    sha = sha256_log(path)
+    sha = sha256_file(path)
     out = []
     for k, crops in enumerate(_crops(smp, w is not None, opts, report)):
         rep = replace(report, name=f"{report.name}_{k + 1:02d}", warnings=list(report.warnings)) if opts.split else report
@@ -544,8 +550,8 @@ def _crops(smp: Samples, has_wrench: bool, opts: IngestOptions, report: DemoRepo
     else:
         mask, vthr, tol = motion_contact(smp.points, smp.speed)
         template, bridge = Crop(0, 0, "motion", vthr, tol), int(0.5 * rate)
-    if opts.split:
-        return _split(smp, mask, has_wrench, rate, report)
+    if opts.split:  # without a wrench, moving is contact: the plane test would join the planes it is to split
+        return _split(smp, mask if has_wrench else smp.speed > template.threshold, rate, report)
     runs = contact_crops(mask, smp.speed, smp.pieces, bridge, 3, template)
     if not runs:
         raise NoContact("no in-contact run of at least 3 samples; keep every sample with --no-crop")
@@ -557,8 +563,7 @@ def _crops(smp: Samples, has_wrench: bool, opts: IngestOptions, report: DemoRepo
     return [keep]
 
 
-def _split(smp: Samples, mask: NDArray[np.bool_], has_wrench: bool, rate: float, report: DemoReport) -> list[list[Crop]]:
-    contact = mask if has_wrench else smp.speed > 0.25 * float(np.percentile(smp.speed, 75))
+def _split(smp: Samples, contact: NDArray[np.bool_], rate: float, report: DemoReport) -> list[list[Crop]]:
     crops = []
     for a, b in smp.pieces:
         crops += [Crop(a + c.start, a + c.stop, c.method) for c in split_segments(smp.points[a:b], contact[a:b], smp.speed[a:b], rate)]
@@ -620,14 +625,3 @@ def _check_enough(k: int, opts: IngestOptions, report: DemoReport, after_crop: b
 def tool_positions(robot: Robot, q: F64, block: int = 20_000) -> F64:
     """Tool-point positions (K, 3), computed in blocks to bound memory (Jacobians are big)."""
     return np.concatenate([tool_states(robot, q[i : i + block]).position for i in range(0, q.shape[0], block)])
-
-
-def sha256_log(path: Path) -> str:
-    """sha256 of a log file, or of a bag directory's files (sorted by name)."""
-    h = hashlib.sha256()
-    files = sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
-    for f in files:
-        with open(f, "rb") as fh:
-            while block := fh.read(1 << 20):
-                h.update(block)
-    return h.hexdigest()

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.hdf5 import atomic_path, check_output
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.outputs import atomic_path, check_output
 from lwcpl_cli.sim.metrics import alignment_error_deg
 from lwcpl_cli.sim.world import World
 

@@ -22,12 +22,13 @@ import numpy as np
 
 from lwcpl_cli.artifacts.constraints import write_constraints
 from lwcpl_cli.artifacts.dataset import write_dataset
-from lwcpl_cli.artifacts.hdf5 import _pid_alive, _write_error, json_safe, provenance, same_file
+from lwcpl_cli.artifacts.hdf5 import json_text, provenance
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
 from lwcpl_cli.artifacts.truth import read_truth
 from lwcpl_cli.demos import Dataset
 from lwcpl_cli.errors import Interrupted, LwcplError, OutputError, OutputExists, UsageError
 from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
+from lwcpl_cli.outputs import pid_alive, same_file, write_error, write_text
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.sim.replay import SIM_ROBOT, ReplayOptions, replay, write_outputs
 from lwcpl_cli.sim.video import VideoOptions, video_available
@@ -113,7 +114,7 @@ def _stage_dir(out: Path) -> Path:
     """A fresh folder inside ``out`` where this run writes; stale ones of killed runs are removed."""
     for old in out.glob(f"{STAGE_PREFIX}*.tmp"):
         pid = old.name[len(STAGE_PREFIX):-4]
-        if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+        if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
             shutil.rmtree(old, ignore_errors=True)
             warnings.warn(f"removed {old}, the unfinished output of an earlier pipeline run that was killed", stacklevel=3)
     stage = out / f"{STAGE_PREFIX}{os.getpid()}.tmp"
@@ -159,7 +160,7 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
         res.files = {k: out / v.name for k, v in res.files.items()}
         return res
     except OSError as exc:  # the report, its plots or report.json on a full disk
-        err = _write_error(out, exc)
+        err = write_error(out, exc)
         if err is None:
             raise
         err.message = f"{err.message.replace('; nothing was written', '')}; nothing was written to {out}"
@@ -256,19 +257,8 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         write_report(stage, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
 
     _step("report", hook, _report)
-    (stage / "report.json").write_text(json.dumps(json_safe(res.figures), indent=2, default=_plain, allow_nan=False))
+    write_text(stage / "report.json", json_text(res.figures))
     return res
-
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(type(obj))
 
 
 def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:

@@ -22,7 +22,9 @@ code meaning
 
 from __future__ import annotations
 
+import re
 import signal
+from collections.abc import Callable, Sequence
 from typing import Self
 
 EXIT_OK = 0
@@ -36,6 +38,22 @@ EXIT_SIMULATION = 7
 EXIT_INTERNAL = 70
 EXIT_SIGINT = 130
 EXIT_SIGTERM = 143
+
+
+#: library parameters whose command-line flag is not ``--`` + the name with dashes
+FLAGS = {"smooth_s": "--smooth", "rate_hz": "--rate"}
+
+
+def default_flag(param: str) -> str:
+    """The flag of library parameter ``param`` (``min_weight`` -> ``--min-weight``)."""
+    return FLAGS.get(param) or "--" + param.replace("_", "-")
+
+
+def flag_text(message: str, params: Sequence[str], flag_of: Callable[[str], str] = default_flag) -> str:
+    """``message`` with each parameter it names (``params``, whole words) as its flag."""
+    for name in params:
+        message = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", flag_of(name), message)
+    return message
 
 
 class LwcplError(Exception):

@@ -6,7 +6,6 @@ import contextlib
 import functools
 import math
 import os
-import re
 import signal
 import sys
 import threading
@@ -23,7 +22,17 @@ from typer._click.globals import get_current_context
 from typer.core import TyperGroup
 
 from lwcpl_cli.artifacts.hdf5 import json_text
-from lwcpl_cli.errors import EXIT_INTERNAL, EXIT_SIGINT, EXIT_USAGE, DataLossError, Interrupted, LwcplError, UsageError
+from lwcpl_cli.errors import (
+    EXIT_INTERNAL,
+    EXIT_SIGINT,
+    EXIT_USAGE,
+    DataLossError,
+    Interrupted,
+    LwcplError,
+    UsageError,
+    default_flag,
+    flag_text,
+)
 from lwcpl_cli.outputs import same_file
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -104,21 +113,15 @@ def _param_flags() -> dict[str, str]:
     return {p.name: (p.opts[0] if p.opts else p.name) for p in ctx.command.params if p.name}
 
 
-#: library parameters whose flag is not the parameter's name with dashes, when the running
-#: command has no parameter of that name
-FLAGS = {"smooth_s": "--smooth", "rate_hz": "--rate"}
-
-
 def flag_of(param: str) -> str:
-    """The flag a user gives for the library parameter ``param`` (``rank`` -> ``--rank``)."""
-    return _param_flags().get(param) or FLAGS.get(param) or "--" + param.replace("_", "-")
+    """The flag a user gives for the library parameter ``param`` (``rank`` -> ``--rank``): the
+    running command's own option of that name, else the errors.FLAGS table / ``--name``."""
+    return _param_flags().get(param) or default_flag(param)
 
 
 def cli_message(message: str, params: tuple[str, ...] | list[str] = ()) -> str:
     """A library message as the CLI says it: each parameter it names as its flag."""
-    for name in params:
-        message = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", flag_of(name), message)
-    return message
+    return flag_text(message, params, flag_of)
 
 
 def error_text(exc: LwcplError) -> str:

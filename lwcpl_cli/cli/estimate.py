@@ -15,6 +15,8 @@ from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.constraints import check_trim
+from lwcpl_cli.errors import DataLossError
+from lwcpl_cli.ingest.report import Failure
 from lwcpl_cli.workflow.steps import estimate_dataset, summarise_constraints
 from lwcpl_cli.robots import robot_from_description
 
@@ -28,6 +30,7 @@ def estimate_constraints(
     phi_b: opt.PhiB = "flat",
     svd: opt.Svd = "svd",
     trim: opt.Trim = 0.05,
+    keep_going: opt.KeepGoingDemos = False,
     force: common.Force = False,
     json_out: common.Json = False,
     quiet: common.Quiet = False,
@@ -43,8 +46,9 @@ def estimate_constraints(
     check_model(model)
     ds = read_dataset(dataset)
     robot = robot_from_description(ds.robot, where=str(dataset))
+    failures: list[Failure] | None = [] if keep_going else None
     cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,
-                          progress=lambda n: common.detail(f"estimating {n}"))
+                          progress=lambda n: common.detail(f"estimating {n}"), failures=failures)
     write_constraints(output, cs, force=force, provenance=provenance([dataset]))
     rows = summarise_constraints(cs)
     for r in rows:
@@ -53,10 +57,15 @@ def estimate_constraints(
         for n in r["notes"]:
             common.detail(f"{r['demo']}: {n}")
     if json_out:
-        common.print_json({"output": str(output), "demos": rows})
+        common.print_json({"output": str(output), "demos": rows, "failed": [f.as_dict() | {"error": common.cli_message(f.error, f.params)} for f in failures or []]})
     elif not common.state.quiet:
         common.stdout.print(_table(rows))
         common.info(f"wrote {output}")
+    if failures:
+        for f in failures:
+            common.warn(f"skipped demonstration {f.source} (exit {f.exit_code}): {common.cli_message(f.error, f.params)}")
+        common.warn(f"--keep-going: {len(failures)} of {len(ds.demos)} demonstrations failed and were skipped")
+        raise DataLossError([])
 
 
 def _table(rows: list[dict[str, Any]]) -> Table:

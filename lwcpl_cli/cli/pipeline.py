@@ -39,17 +39,24 @@ def pipeline(
     contact_force: opt.ContactForce = None,
     crop: opt.Crop = True,
     circle: opt.Circle = True,
+    split: opt.Split = False,
     min_laps: opt.MinLaps = 0.5,
     segments: opt.Segments = "all",
     velocity: opt.Velocity = "auto",
+    keep_going: opt.KeepGoingRun = False,
     phi_b: opt.PhiB = "flat",
     rank: Annotated[int | None, typer.Option("--rank", help="Constraints per demonstration (default: automatic; 0: none).")] = None,
     model: common.ConstraintModel = "auto",
     svd: opt.Svd = "svd",
     trim: opt.Trim = 0.05,
     undetermined: opt.Undetermined = "skip",
-    method: Annotated[str, typer.Option("--method", help="lwcpl, lwccl or dpl.")] = "lwcpl",
-    regressors: Annotated[str, typer.Option("--regressors", help="wiping-tilt (default), wiping or linear.")] = "wiping-tilt",
+    method: opt.Method = "lwcpl",
+    regressors: opt.Regressors = "wiping-tilt",
+    min_weight: opt.MinWeight = 0.7,
+    max_models: opt.MaxModels = 300,
+    initial_models: opt.InitialModels = 25,
+    width: opt.Width = 2.0,
+    ridge: opt.Ridge = 1e-8,
     simulate: Annotated[bool, typer.Option("--simulate/--no-simulate", help="Replay the policy in PyBullet (flat unseen orientation and a cylinder).")] = True,
     sim_duration: Annotated[float, typer.Option("--sim-duration", help="Simulated seconds per surface.")] = 8.0,
     gif: Annotated[bool, typer.Option("--gif/--no-gif", help="Render the held-out replay as sim_flat.gif for the report (≈1 s).")] = True,
@@ -72,14 +79,16 @@ def pipeline(
     check_trim(trim)
     ingest = opt.ingest_options(
         joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source, rate=rate,
-        smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, min_laps=min_laps, segments=segments,
-        velocity=velocity, joint_map=joint_map, wrench_log=wrench_log,
+        smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps, segments=segments,
+        velocity=velocity, keep_going=keep_going, joint_map=joint_map, wrench_log=wrench_log,
     )
     model_robot = opt.robot_model(robot, urdf, tip_frame, tool_offset)
     check_undetermined(undetermined)
+    fit = opt.fit_params(method=method, regressors=regressors, min_weight=min_weight, max_models=max_models,
+                         initial_models=initial_models, width=width, ridge=ridge)
     opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, svd=svd, trim=trim,
-                           undetermined=undetermined,
-                           ingest=ingest, robot=model_robot, method=method, regressors=regressors, seed=seed,
+                           undetermined=undetermined, keep_going=keep_going,
+                           ingest=ingest, robot=model_robot, method=method, regressors=regressors, fit=fit, seed=seed,
                            simulate=simulate, sim_duration=sim_duration, gif=gif, force=force)
     columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())
     with Progress(*columns, console=common.stderr, disable=common.state.quiet or not common.stderr.is_terminal) as bar:

@@ -66,7 +66,8 @@ def choose_topic(source: LogSource, shapes: list[TopicShape], shape: str, wanted
         return _check_wanted(source, shapes, cands, wanted, label, param)
     if len(cands) > 1:
         raise AmbiguousTopic(
-            f"several {label}-shaped topics in {source.path}: {_listing(cands)}; choose one with {param}", path=str(source.path),
+            f"several {label}-shaped topics in {source.path}: {_listing(cands)}; choose one with {param}"
+            + (" (repeat it to merge joints split over several topics)" if shape == JOINT else ""), path=str(source.path),
             params=(param,),
         )
     if cands:

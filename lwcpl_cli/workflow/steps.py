@@ -22,6 +22,7 @@ from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
 from lwcpl_cli.demos import Dataset, describe_loss
 from lwcpl_cli.errors import ArtifactError, EstimationError, LwcplError, UsageError
+from lwcpl_cli.ingest.report import Failure
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
@@ -43,12 +44,16 @@ def estimate_dataset(
     model: str = "auto",
     robot: Robot | None = None,
     progress: Progress | None = None,
+    failures: list[Failure] | None = None,
 ) -> ConstraintSet:
     """Estimate the constraint of every demonstration of ``ds`` (one constraint each) with
-    ``model`` (auto, closed-form or surface; see :mod:`lwcpl_cli.constraint_models`)."""
+    ``model`` (auto, closed-form or surface; see :mod:`lwcpl_cli.constraint_models`).
+
+    With a ``failures`` list (``--keep-going``), a demonstration whose estimate fails is
+    recorded there and left out; when every one fails, the first error is raised."""
     check_model(model)
     robot = robot or robot_from_description(ds.robot, where="dataset")
-    out = []
+    out, first = [], None
     for d in ds.demos:
         if progress:
             progress(d.name)
@@ -57,10 +62,18 @@ def estimate_dataset(
             est = estimate(robot, d.q, d.u, model=model, rank=rank, phi_b=phi_b, method=method, trim=trim,
                            circle_normal=normal, name=f"demo {d.name!r}")
         except LwcplError as exc:  # a damaged source log is said first
-            if (loss := describe_loss(d)) and loss not in exc.message:
-                raise exc.reworded(f"{loss}; {exc.message}") from exc
-            raise
+            loss = describe_loss(d)
+            err = exc.reworded(f"{loss}; {exc.message}") if loss and loss not in exc.message else exc
+            if failures is None:
+                raise err from (exc if err is not exc else None)
+            failures.append(Failure(d.name, err.message, err.exit_code, err.params))
+            first = first or err
+            continue
         out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source))
+    if not out and first is not None:
+        if failures and len(failures) > 1:
+            raise first.reworded(f"{first.message} (and {len(failures) - 1} other demonstrations failed: nothing to write)") from first
+        raise first
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)
 
 

@@ -11,12 +11,14 @@ import numpy as np
 import pytest
 from test_logs_helpers import TRAKSTAR
 
-from lwcpl_cli.constraints import diagnose_rank, judge_stability, left_singular_vectors, split_half_stability
+from lwcpl_cli import findings as fd
+from lwcpl_cli.constraints import diagnose_rank, judge_stability, left_singular_vectors, split_half_disagreement
 from lwcpl_cli.ingest.points import PointDemo, ingest_points
-from lwcpl_cli.regressors import h_columns
+from lwcpl_cli.findings import has
+from lwcpl_cli.regressors import h_transpose
 
 pytestmark = pytest.mark.skipif(not TRAKSTAR.is_dir(), reason="../shared/real_data/trakstar not present")
-FLAGS = ("Ñ is poorly determined", "a constraint row hardly involves")
+FLAGS = (fd.HALVES_DISAGREE, fd.WEAK_ROW)
 
 
 def load(name: str) -> PointDemo:
@@ -29,10 +31,10 @@ def point_constraint(d: PointDemo, phi_b: np.ndarray) -> tuple[np.ndarray, list[
     checks call it undetermined."""
     k = d.demo.q.shape[0]
     phi_a = np.ascontiguousarray(np.broadcast_to(np.eye(3), (k, 3, 3)))
-    h = h_columns(phi_a, d.demo.u, phi_b)
+    h = h_transpose(phi_a, d.demo.u, phi_b)
     sv, ut = left_singular_vectors(h)
     w = ut[-1:]
-    diag = judge_stability(diagnose_rank(sv, 3, None, 1), split_half_stability(h, phi_a, 1),
+    diag = judge_stability(diagnose_rank(sv, 3, None, 1), split_half_disagreement(h, phi_a, 1),
                            float(np.linalg.svd(w[:, :3], compute_uv=False)[-1]))
     return w[0, :3] / max(np.linalg.norm(w[0, :3]), 1e-300), diag.warnings, diag.undetermined
 
@@ -45,7 +47,7 @@ def test_plane_normal_is_recovered_from_the_fingertip_velocities() -> None:
     d = load("planer_circle.csv")
     n, warnings, undetermined = point_constraint(d, np.ones((d.demo.q.shape[0], 1)))  # nᵀṗ = const
     assert angle_deg(n, d.normal) < 6.0
-    assert not undetermined and not any(w.startswith(FLAGS) for w in warnings)
+    assert not undetermined and not has(warnings, *FLAGS)
 
 
 def test_a_relation_among_the_positions_is_caught() -> None:
@@ -56,11 +58,10 @@ def test_a_relation_among_the_positions_is_caught() -> None:
     n, warnings, undetermined = point_constraint(d, np.concatenate([d.demo.q, np.ones((k, 1))], axis=1))
     assert undetermined
     assert angle_deg(n, d.normal) > 30.0
-    assert any(w.startswith("a constraint row hardly involves the actions") for w in warnings)
-    assert any(w.startswith("Ñ is poorly determined") for w in warnings)
+    assert has(warnings, fd.WEAK_ROW) and has(warnings, fd.HALVES_DISAGREE)
 
 
 def test_a_curved_surface_is_not_one_constant_constraint() -> None:
     d = load("curve_circle.csv")
     _, warnings, undetermined = point_constraint(d, np.ones((d.demo.q.shape[0], 1)))
-    assert undetermined and any(w.startswith("Ñ is poorly determined") for w in warnings)
+    assert undetermined and has(warnings, fd.HALVES_DISAGREE)

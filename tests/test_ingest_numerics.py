@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lwcpl_cli.artifacts.dataset import Circle
-from lwcpl_cli.ingest.circle import drifting_lap_radii, fit_circle, lap_radii
+from lwcpl_cli.ingest.circle import drifting_lap_radii, fit_circle
 from lwcpl_cli.ingest.crop import bridged_runs, crop_by_force, longest_run
 from lwcpl_cli.ingest.errors import NoContact, NotCircular
 from lwcpl_cli.ingest.resample import StreamResampler
@@ -33,7 +32,13 @@ def test_fit_circle_recovers_centre_radius_normal_laps() -> None:
     assert abs(abs(circ.normal @ n) - 1) < 1e-6
     assert abs(circ.laps - 3.0) < 0.01
     assert 2e-4 < circ.rms < 5e-4  # sqrt(3) · noise, roughly
-    np.testing.assert_allclose(lap_radii(p, circ), 0.07, atol=2e-4)
+
+
+def test_fit_circle_refuses_points_of_the_wrong_shape() -> None:
+    from lwcpl_cli.errors import UsageError
+
+    with pytest.raises(UsageError, match=r"shape \(K, 3\)"):
+        fit_circle(np.zeros((20, 2)))
 
 
 def test_normal_follows_the_motion() -> None:
@@ -173,16 +178,6 @@ def test_bridged_runs_match_a_sample_walk(seed: int) -> None:
     runs = _naive_runs(mask, bridge)
     assert bridged_runs(mask, bridge) == runs
     assert longest_run(mask, bridge) == (max(runs, key=lambda r: r[1] - r[0]) if runs else None)
-
-
-def test_lap_radii_of_a_spiral_are_its_mean_radius_per_lap() -> None:
-    # radius grows linearly lap after lap: lap k's mean radius is r0 + (k + ½) dr (uniform in angle)
-    th = np.linspace(0, 5 * 2 * np.pi, 50_001)[:-1]
-    r = 0.05 + 0.002 * th / (2 * np.pi)
-    p = np.column_stack([r * np.cos(th), r * np.sin(th), np.zeros_like(th)])
-    circ = Circle(centre=np.zeros(3), radius=0.055, normal=np.array([0.0, 0.0, 1.0]), rms=0.0, laps=5.0)
-    np.testing.assert_allclose(lap_radii(p, circ), 0.05 + 0.002 * (np.arange(5) + 0.5)[:4], atol=1e-6)
-    np.testing.assert_allclose(lap_radii(p[::-1], circ)[:1], 0.05 + 0.002 * 4.5, atol=1e-6)  # clockwise: laps backwards in angle
 
 
 def test_drifting_lap_radii_follow_a_drifting_centre() -> None:

@@ -14,7 +14,8 @@ from lwcpl_cli.artifacts.hdf5 import check_output, provenance
 from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
-from lwcpl_cli.errors import EXIT_DATA_LOSS
+from lwcpl_cli.constraints import check_trim
+from lwcpl_cli.errors import DataLossError
 from lwcpl_cli.ingest.report import Failure
 from lwcpl_cli.workflow.steps import estimate_dataset, summarise_constraints
 from lwcpl_cli.robots import robot_from_description
@@ -41,9 +42,9 @@ def estimate_constraints(
     """
     common.set_verbosity(quiet, verbose)
     check_output(output, force)
-    ds = read_dataset(dataset)
-    opt.check_trim(trim)
+    check_trim(trim)  # before reading the dataset
     check_model(model)
+    ds = read_dataset(dataset)
     robot = robot_from_description(ds.robot, where=str(dataset))
     failures: list[Failure] | None = [] if keep_going else None
     cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,
@@ -56,15 +57,15 @@ def estimate_constraints(
         for n in r["notes"]:
             common.detail(f"{r['demo']}: {n}")
     if json_out:
-        common.print_json({"output": str(output), "demos": rows, "failed": [f.as_dict() for f in failures or []]})
+        common.print_json({"output": str(output), "demos": rows, "failed": [f.as_dict() | {"error": common.cli_message(f.error, f.params)} for f in failures or []]})
     elif not common.state.quiet:
         common.stdout.print(_table(rows))
         common.info(f"wrote {output}")
     if failures:
         for f in failures:
-            common.warn(f"skipped demonstration {f.source} (exit {f.exit_code}): {f.error}")
+            common.warn(f"skipped demonstration {f.source} (exit {f.exit_code}): {common.cli_message(f.error, f.params)}")
         common.warn(f"--keep-going: {len(failures)} of {len(ds.demos)} demonstrations failed and were skipped")
-        raise typer.Exit(EXIT_DATA_LOSS)
+        raise DataLossError([])
 
 
 def _table(rows: list[dict[str, Any]]) -> Table:

@@ -49,6 +49,8 @@ from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.logs import ros
 from lwcpl_cli.logs.writers import Layout, Stream, ros2_layout, ros2_stamp, sentinels, serialize_ros2
 from lwcpl_cli.robots import TOOL_FRAME, Robot
+from lwcpl_cli.sim.surfaces import quaternion_from_z
+from lwcpl_cli.sim.world import PAD_LINK, tool_urdf
 
 Array = NDArray[np.float64]
 WORLD_FRAME = "world"
@@ -177,8 +179,6 @@ def robot_description(robot: Robot, sponge: Any = None) -> str:
     tool frame as a fixed link ``lwcpl_tool`` on the tip, and with ``sponge`` (a
     :class:`~lwcpl_cli.sim.world.SpongeSpec`) the simulated sponge pad."""
     if sponge is not None:
-        from lwcpl_cli.sim.world import tool_urdf
-
         text = tool_urdf(robot, sponge)
     else:
         text = robot.urdf.read_text()
@@ -269,8 +269,6 @@ def plane_marker(
     t_ns: int, centre: Array, normal: Array, radius: float, *, ns: str = "plane", rgba: Sequence[float] = PLANE_RGBA
 ) -> Any:
     """A thin translucent disc of ``radius`` standing for a fitted plane."""
-    from lwcpl_cli.sim.surfaces import quaternion_from_z
-
     n = np.asarray(normal, float) / np.linalg.norm(normal)
     return marker(t_ns, ns, CYLINDER, position=centre, orientation=quaternion_from_z(n),
                   scale=(2 * radius, 2 * radius, 0.001), rgba=rgba)
@@ -358,8 +356,6 @@ def scene_streams(
     moving = [i for i, e in enumerate(edges) if e.per_step]
     fixed = [i for i, e in enumerate(edges) if not e.per_step]
     if sponge is not None:  # the pad link exists in the description only: fix it to the tip
-        from lwcpl_cli.sim.world import PAD_LINK
-
         tip = next(i for i, f in enumerate(robot.model.frames) if f.name == robot.tip_frame)  # type: ignore[attr-defined]
         edges = [*edges, Edge(robot.tip_frame, PAD_LINK, tip, tip, False)]
         rel = np.concatenate([rel, np.tile([0.0, 0, 0, 0, 0, 0, 1], (len(t), 1, 1))], axis=1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -10,8 +11,10 @@ import numpy as np
 
 from lwcpl_cli.artifacts.dataset import write_dataset
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_output, provenance
-from lwcpl_cli.artifacts.truth import Truth, write_truth
+from lwcpl_cli.artifacts.truth import write_truth
+from lwcpl_cli.demos import Truth
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.logs.writers import write_log
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.synth.human import HumanConfig, human_truth, simulate_human
 from lwcpl_cli.synth.human import demo_name as human_name
@@ -21,6 +24,16 @@ MODES = ("human", "protocol")
 TRUTH_FILE = "truth.h5"
 DATASET_FILE = "dataset.h5"
 EXTENSIONS = {"mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "mcap-json": ".mcap", "mcap-protobuf": ".mcap", "bag": ".bag"}
+
+
+def check_synth(mode: str, orientations: int, rate_hz: float | None = None) -> None:
+    """Refuse a mode, orientation count or log rate ``synth`` cannot make (UsageError)."""
+    if mode not in MODES:
+        raise UsageError(f"unknown mode {mode!r}; expected one of {', '.join(MODES)}", params=("mode",))
+    if orientations < 1:
+        raise UsageError(f"orientations must be at least 1, got {orientations}", params=("orientations",))
+    if rate_hz is not None and not (math.isfinite(rate_hz) and 10.0 <= rate_hz <= 1000.0):
+        raise UsageError(f"rate_hz must be between 10 and 1000 Hz, got {rate_hz}", params=("rate_hz",))
 
 
 @dataclass
@@ -50,12 +63,11 @@ def synth_human(
     compression: str = "zstd", force: bool = False,
 ) -> SynthResult:
     """One log per demonstration (named ``wipe_NN``) and ``truth.h5`` in ``out_dir``."""
-    from lwcpl_cli.logs.writers import write_log
-
+    check_synth("human", cfg.orientations, cfg.rate_hz)
     out = Path(out_dir)
     ext = EXTENSIONS.get(format)
     if ext is None:
-        raise UsageError(f"synth writes single-file logs; expected --format one of {', '.join(EXTENSIONS)}, got {format!r}")
+        raise UsageError(f"synth writes single-file logs; expected format one of {', '.join(EXTENSIONS)}, got {format!r}", params=("format",))
     out.mkdir(parents=True, exist_ok=True)
     targets = [out / f"{human_name(i)}{ext}" for i in range(cfg.orientations)]
     for path in [*targets, out / TRUTH_FILE]:
@@ -78,6 +90,8 @@ def synth_protocol(
     No logs: a protocol demonstration is several trajectories one after another, which a
     recording never is.
     """
+    check_synth("protocol", cfg.orientations)
+    cfg.assignment()  # refuses a layout the orientations and configurations cannot fill
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for name in (DATASET_FILE, TRUTH_FILE):

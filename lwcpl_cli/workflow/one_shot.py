@@ -21,13 +21,20 @@ from typing import Any
 import numpy as np
 
 from lwcpl_cli.artifacts.constraints import write_constraints
-from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
+from lwcpl_cli.artifacts.dataset import write_dataset
 from lwcpl_cli.artifacts.hdf5 import json_text, provenance
-from lwcpl_cli.outputs import write_text
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
-from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
-from lwcpl_cli.workflow.steps import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
+from lwcpl_cli.artifacts.truth import read_truth
+from lwcpl_cli.demos import Dataset
+from lwcpl_cli.errors import Interrupted, LwcplError, OutputError, OutputExists, UsageError, flag_text
+from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
+from lwcpl_cli.outputs import pid_alive, same_file, write_error, write_text
 from lwcpl_cli.robots import Robot, load_robot
+from lwcpl_cli.sim.replay import SIM_ROBOT, ReplayOptions, replay, write_outputs
+from lwcpl_cli.sim.video import VideoOptions, video_available
+from lwcpl_cli.synth.truth import derive_truth
+from lwcpl_cli.workflow.report import write_report
+from lwcpl_cli.workflow.steps import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints, truth_at
 
 LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 STEPS = ("ingest", "estimate-constraints", "fit-policy", "evaluate", "simulate flat", "simulate cylinder", "report")
@@ -69,15 +76,6 @@ class PipelineResult:
     data_loss: list[str] = field(default_factory=list)
 
 
-class StepFailed(LwcplError):
-    """A step of the pipeline failed; carries that step's exit code."""
-
-    def __init__(self, step: str, exc: LwcplError) -> None:
-        super().__init__(f"pipeline step {step!r} failed: {exc}", path=exc.path)
-        self.exit_code = exc.exit_code
-        self.step = step
-
-
 def expand_logs(inputs: Sequence[Path]) -> list[Path]:
     """Log files and ROS 2 bag folders named by ``inputs`` (folders of logs are listed, sorted)."""
     logs: list[Path] = []
@@ -102,8 +100,6 @@ def default_truth(inputs: Sequence[Path]) -> Path | None:
 
 def truth_gap(truth: Any, cs: Any) -> str | None:
     """Why ``truth`` does not cover every demonstration of ``cs`` (None when it does)."""
-    from lwcpl_cli.workflow.steps import truth_at
-
     for d in cs.demos:
         try:
             truth_at(truth, d)
@@ -118,8 +114,6 @@ RUN_FILES = ("dataset.h5", "constraints.h5", "policy.h5", "report.md")
 
 def _stage_dir(out: Path) -> Path:
     """A fresh folder inside ``out`` where this run writes; stale ones of killed runs are removed."""
-    from lwcpl_cli.outputs import pid_alive
-
     for old in out.glob(f"{STAGE_PREFIX}*.tmp"):
         pid = old.name[len(STAGE_PREFIX):-4]
         if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
@@ -133,9 +127,6 @@ def _stage_dir(out: Path) -> Path:
 
 def _check_out(out: Path, inputs: Sequence[Path], truth: Path | None, force: bool) -> bool:
     """Refuse an --out that is a file, or that holds a run (without --force); True if it was created."""
-    from lwcpl_cli.outputs import same_file
-    from lwcpl_cli.errors import OutputError, OutputExists
-
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {out} is a file; name a folder for the run's artifacts", path=str(out))
     existing = [name for name in RUN_FILES if (out / name).exists()]
@@ -171,8 +162,6 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
         res.files = {k: out / v.name for k, v in res.files.items()}
         return res
     except OSError as exc:  # the report, its plots or report.json on a full disk
-        from lwcpl_cli.outputs import write_error
-
         err = write_error(out, exc)
         if err is None:
             raise
@@ -181,8 +170,8 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
     except BaseException as exc:
         left = "" if not created else " (and removed the folder it created)"
         if isinstance(exc, LwcplError):
-            exc.message = f"{exc.message}; nothing was written to {out}{left}"
-        elif isinstance(exc, Interrupted):
+            raise exc.reworded(f"{exc.message}; nothing was written to {out}{left}") from exc
+        if isinstance(exc, Interrupted):
             exc.message = f"{exc.message}; nothing was written to {out}{left}"
         raise
     finally:
@@ -230,14 +219,12 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     _step("fit-policy", hook, lambda: _fit(cs, robot, holdout, files["policy"], opts, out))
     policy = read_policy(files["policy"])
     truth = None
-    from lwcpl_cli.artifacts.truth import read_truth
-
     if truth_path is not None:
-        truth = _step("evaluate", lambda *a: None, lambda: read_truth(truth_path))
+        truth = _step("evaluate", lambda *a: None, lambda: derive_truth(read_truth(truth_path)))
     elif default is not None:
         # a truth.h5 found beside the logs is used only when it covers every demonstration
         try:
-            truth = read_truth(default)
+            truth = derive_truth(read_truth(default))
             why = truth_gap(truth, cs)
         except LwcplError as exc:
             why = str(exc)
@@ -255,7 +242,6 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         for r in summarise_constraints(cs)
     ]
     sims: dict[str, Any] = {}
-    from lwcpl_cli.sim.replay import SIM_ROBOT
 
     can_simulate = robot.name == SIM_ROBOT  # the test load_sim_policy applies
     if opts.simulate and not can_simulate:
@@ -270,8 +256,6 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     res.figures["simulation"] = {k: v.metrics.as_dict() for k, v in sims.items()}
 
     def _report() -> None:
-        from lwcpl_cli.workflow.report import write_report
-
         write_report(stage, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
 
     _step("report", hook, _report)
@@ -283,21 +267,18 @@ def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:
     hook(name, "start")
     try:
         value = fn()
-    except StepFailed:
-        raise
-    except LwcplError as exc:
-        raise StepFailed(name, exc) from exc
+    except LwcplError as exc:  # the step's own error (class, exit code), the step named
+        raise exc.reworded(f"pipeline step {name!r} failed: {exc}") from exc
     hook(name, "done")
     return value
 
 
 def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opts: PipelineOptions) -> Dataset:
-    from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
-
     ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions())
-    res.data_loss = report.data_loss + [f"--keep-going: skipped log {f.source} (exit {f.exit_code}): {f.error}" for f in report.failures]
+    res.data_loss = report.data_loss + [f"--keep-going: skipped log {f.source} (exit {f.exit_code}): {flag_text(f.error, f.params)}"
+                                        for f in report.failures]
     res.figures["ingest"] = [d.as_dict() for d in report.demos]
-    res.figures["failed"] = [f.as_dict() for f in report.failures]
+    res.figures["failed"] = [f.as_dict() | {"error": flag_text(f.error, f.params)} for f in report.failures]
     write_dataset(path, ds, force=opts.force, provenance=provenance([p for p in logs if p.is_file()]))
     return ds
 
@@ -307,8 +288,8 @@ def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out:
     cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot,
                           failures=failures)
     for f in failures or []:
-        res.data_loss.append(f"--keep-going: skipped demonstration {f.source} (exit {f.exit_code}): {f.error}")
-        res.figures.setdefault("failed", []).append(f.as_dict())
+        res.data_loss.append(f"--keep-going: skipped demonstration {f.source} (exit {f.exit_code}): {flag_text(f.error, f.params)}")
+        res.figures.setdefault("failed", []).append(f.as_dict() | {"error": flag_text(f.error, f.params)})
     write_constraints(path, cs, force=opts.force, provenance=_final_provenance([path.parent / "dataset.h5"], out))
     return cs
 
@@ -330,8 +311,6 @@ def _unseen_normal(cs: Any, holdout: list[str]) -> tuple[float, float, float]:
 
 def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], stage: Path, opts: PipelineOptions,
               res: PipelineResult, out: Path) -> Any:
-    from lwcpl_cli.sim.replay import ReplayOptions, replay, write_outputs
-
     if kind == "flat":
         ro = ReplayOptions(surface="flat", normal=_unseen_normal(cs, holdout), duration=opts.sim_duration, seed=opts.seed)
     else:
@@ -340,8 +319,6 @@ def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], stage: 
     paths = {"sim": stage / f"sim_{kind}.h5", "mcap": stage / f"sim_{kind}.mcap", "plot": stage / f"sim_{kind}.png"}
     video, video_opts = None, None
     if kind == "flat" and opts.gif:
-        from lwcpl_cli.sim.video import VideoOptions, video_available
-
         if video_available(".gif"):
             video, video_opts = stage / "sim_flat.gif", VideoOptions(**GIF)
             paths["gif"] = video

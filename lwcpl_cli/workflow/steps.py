@@ -9,21 +9,26 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
-from lwcpl_cli.artifacts.dataset import Dataset, describe_loss
+from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint, read_constraints
+from lwcpl_cli.artifacts.dataset import read_dataset
+from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli.constraint_models import check_model, estimate
-from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
-from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
+from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
+from lwcpl_cli.demos import Dataset, describe_loss
+from lwcpl_cli.errors import ArtifactError, EstimationError, LwcplError, UsageError
 from lwcpl_cli.ingest.report import Failure
-from lwcpl_cli.metrics import observed_metrics, truth_metrics
+from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
-from lwcpl_cli.regressors import CIRCLE_FREE, per_sample_circles
+from lwcpl_cli.metrics import observed_metrics, truth_metrics
+from lwcpl_cli.regressors import CIRCLE_FREE, constraint_regressors, per_sample_circles
 from lwcpl_cli.robots import Robot, robot_from_description
+from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 
 Array = NDArray[np.float64]
 Progress = Callable[[str], None]
@@ -57,17 +62,17 @@ def estimate_dataset(
             est = estimate(robot, d.q, d.u, model=model, rank=rank, phi_b=phi_b, method=method, trim=trim,
                            circle_normal=normal, name=f"demo {d.name!r}")
         except LwcplError as exc:  # a damaged source log is said first
-            if (loss := describe_loss(d)) and loss not in exc.message:
-                exc.message = f"{loss}; {exc.message}"
+            loss = describe_loss(d)
+            err = exc.reworded(f"{loss}; {exc.message}") if loss and loss not in exc.message else exc
             if failures is None:
-                raise
-            failures.append(Failure(d.name, exc.message, exc.exit_code))
-            first = first or exc
+                raise err from (exc if err is not exc else None)
+            failures.append(Failure(d.name, err.message, err.exit_code, err.params))
+            first = first or err
             continue
         out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source))
     if not out and first is not None:
         if failures and len(failures) > 1:
-            first.message += f" (and {len(failures) - 1} other demonstrations failed: nothing to write)"
+            raise first.reworded(f"{first.message} (and {len(failures) - 1} other demonstrations failed: nothing to write)") from first
         raise first
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)
 
@@ -98,7 +103,7 @@ def summarise_constraints(cs: ConstraintSet) -> list[dict[str, Any]]:
             "sigma_below_cut": float(sv[w - s]) if s > 0 else None,
             "sigma_min": float(sv[-1]),
             "singular_values": sv.tolist(),
-            "stability": e.diagnosis.stability,
+            "stability": e.diagnosis.halves_dN,  # the key --json and report.json have always had
             "w_a_min": e.diagnosis.w_a_min,
             "normal": None if normal is None else [float(x) for x in normal],
             "surface_family": None if surf is None else surf.family,
@@ -116,7 +121,7 @@ def select_demos(names: Sequence[str], exclude: Sequence[str]) -> tuple[list[str
     """(train, held out): every name not in ``exclude``; unknown names are an error."""
     unknown = [e for e in exclude if e not in names]
     if unknown:
-        raise UsageError(f"--exclude {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}")
+        raise UsageError(f"exclude {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}", params=("exclude",))
     train = [n for n in names if n not in exclude]
     if not train:
         raise UsageError("every demonstration is excluded; nothing is left to fit")
@@ -153,7 +158,7 @@ UNDETERMINED = ("skip", "learn")
 
 def check_undetermined(value: str) -> str:
     if value not in UNDETERMINED:
-        raise UsageError(f"--undetermined must be one of {', '.join(UNDETERMINED)}, got {value!r}")
+        raise UsageError(f"undetermined must be one of {', '.join(UNDETERMINED)}, got {value!r}", params=("undetermined",))
     return value
 
 
@@ -238,7 +243,7 @@ def choose_eval_demos(cs: ConstraintSet, held_out: Sequence[str], which: str | N
         if chosen:
             return chosen, False
         if which == "held-out":
-            raise UsageError("the policy has no held-out demonstrations in this data; use --demos all")
+            raise UsageError("the policy has no held-out demonstrations in this data; use demos all", params=("demos",))
         warnings.warn("the policy was fitted on every demonstration: evaluating on training data", stacklevel=2)
         return names, True
     if which == "all":
@@ -246,7 +251,7 @@ def choose_eval_demos(cs: ConstraintSet, held_out: Sequence[str], which: str | N
     chosen = [n.strip() for n in which.split(",") if n.strip()]
     unknown = [n for n in chosen if n not in names]
     if unknown:
-        raise UsageError(f"--demos {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}")
+        raise UsageError(f"demos {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}", params=("demos",))
     return chosen, bool(set(chosen) - set(held_out))
 
 
@@ -314,10 +319,6 @@ def reproduce(
     the closed loop the demonstration's own (estimated) task would give. Joint speeds are
     clipped to ``max_speed`` rad/s, as a robot's would be.
     """
-    from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
-    from lwcpl_cli.kinematics import tool_states
-    from lwcpl_cli.regressors import constraint_regressors
-
     q = np.asarray(q0, dtype=float).reshape(1, -1).copy()
     path = np.empty((steps, q.shape[1]))
     for i in range(steps):  # a closed loop: each step needs the state the last one produced
@@ -330,3 +331,24 @@ def reproduce(
         u = task + null_space_projectors(a)[0] @ pi[0]
         q = q + dt * u * min(1.0, max_speed / max(float(np.abs(u).max()), 1e-12))
     return path
+
+
+def load_constraints(path: Path, check_robot: Callable[[dict[str, Any]], None] | None = None) -> ConstraintSet:
+    """The constraints of ``path``: a constraints artifact as stored, or a dataset estimated
+    now (with the defaults of ``estimate-constraints``).
+
+    ``check_robot`` is called with the artifact's robot description before any estimate (to
+    refuse data of another robot than, say, a policy's). ArtifactError for any other file.
+    """
+    kind = artifact_kind(path)
+    if kind == "lwcpl.constraints":
+        cs = read_constraints(path)
+        if check_robot is not None:
+            check_robot(cs.robot)
+        return cs
+    if kind == "lwcpl.dataset":
+        ds = read_dataset(path)
+        if check_robot is not None:
+            check_robot(ds.robot)  # before the estimate, which would take the robot as given
+        return estimate_dataset(ds, robot=robot_from_description(ds.robot, where=str(path)))
+    raise ArtifactError(f"{path} is {'a ' + kind if kind else 'not an lwcpl'} artifact; expected constraints.h5 or dataset.h5")

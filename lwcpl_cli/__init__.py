@@ -46,13 +46,15 @@ _EXPORTS = {
     "simulate": ".sim.run", "SimulationResult": ".sim.run",
     "replay": ".sim.replay", "ReplayOptions": ".sim.replay",
     "open_log": ".logs.reader",
+    # the domain types
+    "Circle": ".demos", "Demo": ".demos", "Dataset": ".demos", "Truth": ".demos", "DemoTruth": ".demos",
+    "Finding": ".findings",
     # artifacts
-    "Circle": ".artifacts.dataset", "Demo": ".artifacts.dataset", "Dataset": ".artifacts.dataset",
     "read_dataset": ".artifacts.dataset", "write_dataset": ".artifacts.dataset",
     "ConstraintSet": ".artifacts.constraints", "DemoConstraint": ".artifacts.constraints",
     "read_constraints": ".artifacts.constraints", "write_constraints": ".artifacts.constraints",
     "read_policy": ".artifacts.policy", "write_policy": ".artifacts.policy",
-    "Truth": ".artifacts.truth", "read_truth": ".artifacts.truth",
+    "read_truth": ".artifacts.truth", "derive_truth": ".synth.truth",
     # errors (each carries its exit code)
     "LwcplError": ".errors", "UsageError": ".errors", "ArtifactError": ".errors", "EstimationError": ".errors",
     "LogError": ".errors", "NotFittedError": ".errors", "SimulationError": ".errors",
@@ -63,11 +65,13 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 if TYPE_CHECKING:  # what the names are, for type checkers and IDEs
     from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint, read_constraints, write_constraints
-    from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo, read_dataset, write_dataset
+    from lwcpl_cli.artifacts.dataset import read_dataset, write_dataset
     from lwcpl_cli.artifacts.policy import read_policy, write_policy
-    from lwcpl_cli.artifacts.truth import Truth, read_truth
+    from lwcpl_cli.artifacts.truth import read_truth
     from lwcpl_cli.constraint_models import estimate
     from lwcpl_cli.constraints import ConstraintEstimate, estimate_constraint
+    from lwcpl_cli.demos import Circle, Dataset, Demo, DemoTruth, Truth
+    from lwcpl_cli.findings import Finding
     from lwcpl_cli.errors import (
         ArtifactError,
         EstimationError,
@@ -86,4 +90,5 @@ if TYPE_CHECKING:  # what the names are, for type checkers and IDEs
     from lwcpl_cli.sim.replay import ReplayOptions, replay
     from lwcpl_cli.sim.run import SimulationResult, simulate
     from lwcpl_cli.workflow.one_shot import PipelineOptions, run_pipeline
+    from lwcpl_cli.synth.truth import derive_truth
     from lwcpl_cli.workflow.steps import Evaluation, FitResult, estimate_dataset, evaluate_policy, fit_policy

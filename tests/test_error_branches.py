@@ -67,7 +67,7 @@ def test_benchmark_sizes_not_integers_exit_2():
 def test_benchmark_sizes_below_one_exit_2():
     # was exit 6 "demonstration: 0 samples, fewer than the 19 regressors": a usage error
     one_line_error(run("benchmark", "--parts", "closed-form", "--trials", "1", "--sizes", "150,0"), 2,
-                   "--sizes must be at least 1 sample each, got '150,0'")
+                   "--sizes must be positive sample counts, got 150, 0")
 
 
 def test_ingest_end_before_start_exit_2_no_output(tmp_path):
@@ -138,10 +138,11 @@ def small_q():
 @pytest.mark.parametrize(
     ("kw", "message"),
     [
-        ({"width": 0.0}, "--width must be positive, got 0.0"),
-        ({"width": -1.0}, "--width must be positive, got -1.0"),
-        ({"max_models": 0}, "--max-models and the initial model count must be at least 1"),
-        ({"initial_models": 0}, "--max-models and the initial model count must be at least 1"),
+        # the library names its parameters; the CLI maps them to flags
+        ({"width": 0.0}, "width must be positive, got 0.0"),
+        ({"width": -1.0}, "width must be positive, got -1.0"),
+        ({"max_models": 0}, "max_models and the initial model count must be at least 1"),
+        ({"initial_models": 0}, "max_models and the initial model count must be at least 1"),
     ],
 )
 def test_policy_parameters(robot, small_q, kw, message):
@@ -283,4 +284,11 @@ def test_dataset_missing_attribute_or_group_exit_4(two_demos, tmp_path, damage, 
     assert str(exc.value) == f"{ds}: {message}"
     out = tmp_path / "c.h5"
     one_line_error(run("estimate-constraints", ds, "-o", out), 4, f"{ds}: {message}")
+    assert not out.exists()
+
+
+def test_fit_width_names_the_flag_on_the_command_line(two_demos, tmp_path):
+    _, cs = two_demos
+    out = tmp_path / "p.h5"
+    one_line_error(run("fit-policy", cs, "-o", out, "--width", "0"), 2, "--width must be positive, got 0.0")
     assert not out.exists()

@@ -228,7 +228,7 @@ def test_stand_in_policy_wipes_a_tilted_start_into_alignment() -> None:
 def test_stand_in_policy_is_the_literal_eq36_policy_of_the_synth_oracle(states) -> None:
     """CirclePolicy (built on the core's wiping regressors) against the independent numpy
     oracle of synth/ground_truth_policy: π = J_ρ⁺ κ + N_ρ k_q (q_home − q)."""
-    from lwcpl_cli.sim.policy_adapter import make_context
+    from lwcpl_cli.locally_weighted import WipingContext
     from lwcpl_cli.synth.ground_truth_policy import PolicyParams, circle_centre_in_tool, kappa, plane_jacobian
     from lwcpl_cli.synth.surface import pinv_rows
 
@@ -240,7 +240,7 @@ def test_stand_in_policy_is_the_literal_eq36_policy_of_the_synth_oracle(states) 
     gam = 0.7 * (Q_HOME - q)
     want = np.einsum("kij,kj->ki", jp, kap) + gam - np.einsum("kij,kjl,kl->ki", jp, j, gam)
     policy = CirclePolicy(ROBOT, Q_HOME, omega=1.3, k=2.5, k_q=0.7)
-    ctx = make_context(centre, radius)
+    ctx = WipingContext(centre=centre, radius=radius)
     np.testing.assert_allclose(policy.predict(q, ctx), want, atol=1e-6)
     one = type(states)(states.position[:1], states.rotation[:1], states.jacobian[:1])
     np.testing.assert_allclose(policy.predict(q[:1], ctx, states=one), want[:1], atol=1e-6)

@@ -8,12 +8,10 @@ everywhere and its help is written once.
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Any
 
 import typer
 
-from lwcpl_cli.errors import UsageError
 from lwcpl_cli.ingest.log_ingest import IngestOptions
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.robots import Robot, load_robot
@@ -60,12 +58,6 @@ def fit_params(*, method: str = "lwcpl", regressors: str = "wiping-tilt", min_we
                               "initial_models": initial_models, "width": width, "ridge": ridge}
     LocallyWeightedPolicy(None, **params).check_params()  # type: ignore[arg-type]  # the robot is not needed to check
     return params
-
-
-def check_trim(trim: float) -> float:
-    if not (math.isfinite(trim) and 0.0 <= trim < 0.5):
-        raise UsageError(f"--trim must be in [0, 0.5), got {trim}")
-    return trim
 
 
 def ingest_options(

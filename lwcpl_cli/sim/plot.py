@@ -10,6 +10,7 @@ import numpy as np
 
 from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.outputs import save_figure
+from lwcpl_cli.sim.metrics import alignment_error_deg
 
 if TYPE_CHECKING:
     from lwcpl_cli.sim.run import SimulationResult
@@ -62,8 +63,6 @@ def _force_panel(ax: Any, r: Any) -> None:
 
 
 def _alignment_panel(ax: Any, r: Any) -> None:
-    from lwcpl_cli.sim.metrics import alignment_error_deg
-
     m = r.metrics
     err = alignment_error_deg(r.rotation, r.position, r.surface)
     ax.plot(r.t, err, lw=0.8)

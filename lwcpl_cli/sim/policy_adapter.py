@@ -25,23 +25,6 @@ class NullSpacePolicy(Protocol):
     def predict(self, q: Array, context: Any = None, *, states: ToolStates | None = None) -> Array: ...
 
 
-@dataclass(frozen=True)
-class CircleContext:
-    """The circle to wipe, as the wiping regressors take it: centre (3,) world m, radius m."""
-
-    centre: Array
-    radius: float
-
-
-def make_context(centre: Array, radius: float) -> Any:
-    """The core library's ``WipingContext`` when it is importable, else :class:`CircleContext`."""
-    try:
-        from lwcpl_cli.locally_weighted import WipingContext
-    except ImportError:
-        return CircleContext(np.asarray(centre, float), float(radius))
-    return WipingContext(centre=np.asarray(centre, float), radius=float(radius))
-
-
 class CirclePolicy:
     """A hand-written wiping policy: π = J_ρ⁺ κ + N_ρ γ (eqs. 30-31, 36).
 

@@ -24,8 +24,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.logs.writers import write_ros2_mcap
 from lwcpl_cli.robots import TOOL_FRAME
-from lwcpl_cli.sim.scene import WORLD_FRAME, Motion, circle_marker, scene_streams, surface_markers
+from lwcpl_cli.sim.metrics import alignment_error_deg
+from lwcpl_cli.sim.scene import WORLD_FRAME, Motion, circle_marker, circle_points, scene_streams, surface_markers
 
 if TYPE_CHECKING:
     from lwcpl_cli.robots import Robot
@@ -37,8 +39,6 @@ __all__ = ["TOOL_FRAME", "WORLD_FRAME", "wiping_circle", "write_mcap"]
 
 def wiping_circle(surface: Surface, centre: NDArray[np.float64], radius: float, n: int = 72) -> NDArray[np.float64]:
     """(n + 1, 3) points of the commanded circle laid on the surface, 1 mm above it."""
-    from lwcpl_cli.sim.scene import circle_points
-
     c = np.asarray(centre, float)
     pts = circle_points(c, radius, surface.normals_at(c[None])[0], n)
     normals = surface.normals_at(pts)
@@ -48,9 +48,6 @@ def wiping_circle(surface: Surface, centre: NDArray[np.float64], radius: float, 
 def write_mcap(path: str | os.PathLike[str], result: SimulationResult, robot: Robot, *, force: bool = False,
                metadata: dict[str, str] | None = None) -> Path:
     """Write the :class:`~lwcpl_cli.sim.run.SimulationResult` ``result`` of ``robot`` as a scene."""
-    from lwcpl_cli.logs.writers import write_ros2_mcap
-    from lwcpl_cli.sim.metrics import alignment_error_deg
-
     motion = Motion(
         t=result.t, q=result.q, u=result.u, position=result.position, quaternion=result.quaternion,
         rotation=result.rotation, wrench=result.wrench, contact=result.contact,

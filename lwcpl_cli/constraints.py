@@ -284,7 +284,7 @@ def estimate_constraint(
         The largest fraction of samples that may be dropped as outliers of the task; the split
         is still computed for every sample.
     check : bool
-        Run the ground-truth-free checks (split-half stability, Φ_A share of W̃'s rows;
+        Run the ground-truth-free checks (split-half disagreement, Φ_A share of W̃'s rows;
         ≈1 ms at K = 2000).
     name : str
         What messages call the demonstration.

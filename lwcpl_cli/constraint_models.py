@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import threadpool_limits
+from lwcpl_cli.blas import one_blas_thread
 
 from lwcpl_cli.constraints import (
     ConstraintEstimate,
@@ -120,7 +120,7 @@ def estimate(
     h_rows = h_columns(phi_a, u, phi_b_val)
     cf_normal = normal_from_w_a(cf.W)
     starts = [s for s in (cf_normal, states.z_axis.mean(axis=0), circle_normal) if s is not None]
-    with threadpool_limits(1, user_api="blas"):
+    with one_blas_thread():
         surf = fit_surface(h_rows, phi_a, trim, starts)
         ratio = cv_ratio(h_rows, surf, cf)
     checks: dict[str, Any] = {

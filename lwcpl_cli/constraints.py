@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import threadpool_limits
+from lwcpl_cli.blas import one_blas_thread
 
 from lwcpl_cli.errors import EstimationError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
@@ -197,10 +197,12 @@ def null_space_projectors(a: Array, damping: float = 1e-15) -> Array:
 
     λ² = ``damping``·trace(ÃÃᵀ)/s, so a well-conditioned Ã gives the exact projector to
     round-off while a singular one (a lost constraint) gives bounded entries, never 1e11.
-    The s×s inverse is a closed-form adjugate for s ≤ 3 (vectorised, no per-sample LAPACK).
+    The s×s inverse is a closed-form adjugate for s ≤ 3 (vectorised, no per-sample LAPACK):
+    at K = 1,950, s = 3 it takes 0.1 ms against 1.0 ms for the batched ``np.linalg.solve``
+    and 0.6 ms for ``np.linalg.inv`` (measured, numpy 2, one thread).
     """
     k, s, n = a.shape
-    gram = np.einsum("ksi,kti->kst", a, a)
+    gram = a @ np.swapaxes(a, 1, 2)  # batched matmul: 1.5× faster than the einsum here
     lam = damping * np.einsum("kss->k", gram) / s + 1e-30
     gram = gram + lam[:, None, None] * np.eye(s)
     inv = _small_inverse(gram)
@@ -217,9 +219,14 @@ def _small_inverse(g: Array) -> Array:
         adj = np.stack([np.stack([g[:, 1, 1], -g[:, 0, 1]], -1), np.stack([-g[:, 1, 0], g[:, 0, 0]], -1)], 1)
         return adj / det[:, None, None]
     if s == 3:
-        c = np.cross(g[:, 1], g[:, 2]), np.cross(g[:, 2], g[:, 0]), np.cross(g[:, 0], g[:, 1])
-        adj = np.stack(c, axis=2)  # columns are the cofactor rows: adj = cofactorᵀ
-        det = np.einsum("ki,ki->k", g[:, 0], c[0])
+        # columns are the cofactor rows (adj = cofactorᵀ): column j = g_{j+1} × g_{j+2}
+        adj = np.empty_like(g)
+        for j in range(3):
+            u, v = g[:, (j + 1) % 3], g[:, (j + 2) % 3]
+            adj[:, 0, j] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+            adj[:, 1, j] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+            adj[:, 2, j] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+        det = np.einsum("ki,ki->k", g[:, 0], np.ascontiguousarray(adj[:, :, 0]))  # contiguous: same sum order
         return adj / det[:, None, None]
     return np.linalg.inv(g)
 
@@ -268,11 +275,11 @@ def estimate_constraint(
         raise EstimationError(f"{name}: {h_rows.shape[0]} samples, fewer than the {h_rows.shape[1]} regressors")
     # w×K problems are too small for threaded LAPACK: on a busy machine OpenBLAS threads
     # spin and a 2000×19 QR takes 100 ms instead of 0.4 ms
-    with threadpool_limits(1, user_api="blas"):
+    with one_blas_thread():
         W, diag, used = _closed_form(h_rows, robot.nq, rank, phi_b, method, expected_rank, trim)
         # by the SVD even with --svd gram: the Gram matrix's squared conditioning blurs the
         # halves of noisy data (measured: twice the false alarms on the benchmark protocol)
-        stability = split_half_stability(h_rows[used], phi_a[used], diag.s_used, "svd") if check else None
+        stability = split_half_stability(h_rows, phi_a, diag.s_used, "svd", rows=used) if check else None
     if check:
         diag = judge_stability(diag, stability, phi_a_share(W, phi_a.shape[1]))
     if not split:
@@ -320,26 +327,32 @@ def _trimmed(
     return ut[ut.shape[0] - diag.s_used :], diag, keep
 
 
-def split_half_stability(h_rows: Array, phi_a: Array, s: int, method: str = "svd", blocks: int = 16, probes: int = 100) -> float | None:
+def split_half_stability(
+    h_rows: Array, phi_a: Array, s: int, method: str = "svd", blocks: int = 16, probes: int = 100,
+    rows: Array | None = None,
+) -> float | None:
     """Largest |Ñ_a − Ñ_b| over up to ``probes`` samples, Ñ_a and Ñ_b estimated from the even
     and the odd of ``blocks`` contiguous blocks of the samples (None when a half would hold
-    fewer than 2w samples).
+    fewer than 2w samples). ``rows`` (K,) bool: use only these samples (all when None);
+    Φ_A is indexed at the probes only, never copied whole.
 
     Each half spans the whole demonstration, so both see the same kinds of motion; if the
     data determine the constraint the two agree to the noise, if not (no spectral gap above
     the noise) they pick different near-null directions of H.
     """
+    index = np.arange(h_rows.shape[0]) if rows is None else np.flatnonzero(rows)
+    h_rows = h_rows if rows is None else h_rows[index]
     k, w = h_rows.shape
     if k < 4 * w:
         return None
     half = (np.arange(k) * blocks // k) % 2 == 0
-    probe = np.linspace(0, k - 1, min(probes, k)).astype(int)
+    probe = index[np.linspace(0, k - 1, min(probes, k)).astype(int)]
     w_a = phi_a.shape[1]
     projectors = []
     for rows in (half, ~half):
         ut = left_singular_vectors(h_rows[rows], method)[1]
         W = np.linalg.qr(ut[ut.shape[0] - s :].T)[0].T
-        projectors.append(null_space_projectors(np.einsum("sa,kan->ksn", W[:, :w_a], phi_a[probe])))
+        projectors.append(null_space_projectors(np.matmul(W[:, :w_a], phi_a[probe])))
     return float(np.abs(projectors[0] - projectors[1]).max())
 
 
@@ -402,14 +415,15 @@ def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array
     s = W.shape[0]
     candidates = [W]
     if k >= 2 * blocks * w:
-        for idx in np.array_split(np.arange(k), blocks):
-            rest = np.ones(k, dtype=bool)
-            rest[idx] = False
-            # through the Gram matrix: a candidate only has to rank the samples, and the
-            # refit on the inliers uses ``method``
-            ut = left_singular_vectors(h_rows[rest], "gram")[1]
-            candidates.append(ut[ut.shape[0] - s :])
-    scores = [float(np.median(np.linalg.norm(h_rows @ c.T, axis=1))) for c in candidates]
+        # through the Gram matrix: a candidate only has to rank the samples, and the refit on
+        # the inliers uses ``method``. The Gram matrix without a block is the whole one minus
+        # the block's: one pass over the samples instead of ``blocks`` copies of 7/8 of them
+        grams = np.stack([h_rows[idx].T @ h_rows[idx] for idx in np.array_split(np.arange(k), blocks)])
+        _, evecs = np.linalg.eigh(grams.sum(axis=0) - grams)  # ascending: the first s span the null space
+        candidates.extend(np.swapaxes(evecs[:, :, s - 1 :: -1] if s else evecs[:, :, :0], 1, 2))
+    # every candidate's residuals in one product (K, candidates · s), their medians in one call
+    resid = (h_rows @ np.concatenate(candidates).T).reshape(k, len(candidates), s)
+    scores = np.median(np.sqrt(np.einsum("kcs,kcs->kc", resid, resid)), axis=0)
     return candidates[int(np.argmin(scores))]
 
 
@@ -439,7 +453,7 @@ def split_with(W: Array, phi_a: Array, phi_b: Array, u: Array, diag: RankDiagnos
     # any invertible mixing of W̃ spans the same rows; orthonormal rows keep ÃÃᵀ well conditioned
     q_w, _ = np.linalg.qr(W.T)
     W = q_w.T
-    a = np.einsum("sa,kan->ksn", W[:, :w_a], phi_a)
+    a = np.matmul(W[:, :w_a], phi_a)  # Ã_k = W̃_A Φ_A(x_k), broadcast over k: 6× faster than einsum
     b = phi_b @ W[:, w_a:].T
     n_proj = null_space_projectors(a)
     ns_u = np.einsum("kij,kj->ki", n_proj, u)

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.cluster.vq import kmeans2
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
-from threadpoolctl import threadpool_limits
+from lwcpl_cli.blas import one_blas_thread
 
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
@@ -182,7 +182,7 @@ def normal_equations(r: Array, y: Array, weights: Array, *, chunk: int = 2048) -
     rhs = np.zeros((w_t.shape[0], p))
     # one BLAS thread: the thousands of tiny products spin threaded OpenBLAS, and on a busy
     # 2-core machine even the big GEMM ran 2-3× slower threaded than on one thread (measured)
-    with threadpool_limits(1, user_api="blas"):
+    with one_blas_thread():
         for lo in range(0, k, chunk):
             rc = r[lo : lo + chunk]
             g_k = np.matmul(np.swapaxes(rc, 1, 2), rc)[:, iu[0], iu[1]]

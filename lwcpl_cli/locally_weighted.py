@@ -110,39 +110,80 @@ def fit_receptive_fields(
     scale = np.maximum(q.std(axis=0), 1e-6)
     z = q / scale
     cap = min(max_models, q.shape[0])
-    centres = _kmeans(z, max(1, min(initial_models, cap)), seed)
     inv_w2 = 1.0 / width**2
-    while True:
-        best = _best_weight(z, centres, inv_w2)
-        if best.min() >= min_weight or centres.shape[0] >= cap:
-            break
-        target = min(cap, max(centres.shape[0] + 1, math.ceil(centres.shape[0] * growth)))
-        added = []
-        while centres.shape[0] + len(added) < target and best.min() < min_weight:
-            i = int(np.argmin(best))
-            added.append(z[i])
-            best = np.maximum(best, np.exp(-0.5 * inv_w2 * np.sum((z - z[i]) ** 2, axis=1)))
-        centres = _kmeans(z, np.vstack([centres, added]), seed, iterations=3)
+    with one_blas_thread():  # K × M products with 7 columns: threads only spin (measured 2× slower)
+        centres = _kmeans(z, max(1, min(initial_models, cap)), seed)
+        d2 = _nearest(z, centres)[1]
+        while True:
+            best = np.exp(-0.5 * inv_w2 * d2)
+            if best.min() >= min_weight or centres.shape[0] >= cap:
+                break
+            target = min(cap, max(centres.shape[0] + 1, math.ceil(centres.shape[0] * growth)))
+            centres, d2 = _lloyd(z, np.vstack([centres, _add_centres(z, best, target - centres.shape[0],
+                                                                      min_weight, inv_w2)]))
     return ReceptiveFields(centres * scale, np.broadcast_to(width * scale, centres.shape).copy())
 
 
-def _best_weight(z: Array, centres: Array, inv_w2: float) -> Array:
-    d2 = np.maximum(cdist_sq(z, centres), 0.0)
-    return np.exp(-0.5 * inv_w2 * d2.min(axis=1))
+def _add_centres(z: Array, best: Array, room: int, min_weight: float, inv_w2: float) -> Array:
+    """Up to ``room`` new centres, each at the worst-covered sample, until every sample has a
+    weight ≥ ``min_weight`` (``best``, shape (K,), is each sample's largest weight).
+
+    Only the samples still below ``min_weight`` are updated: the others can be neither the
+    worst-covered sample nor decide whether one is left, so the choice is the same."""
+    low = np.flatnonzero(best < min_weight)
+    low_z, low_best = z[low], best[low]
+    added: list[Array] = []
+    while len(added) < room and low.size:
+        i = int(np.argmin(low_best))
+        added.append(low_z[i])
+        d = low_z - low_z[i]
+        low_best = np.maximum(low_best, np.exp(-0.5 * inv_w2 * np.einsum("ij,ij->i", d, d)))
+        still = low_best < min_weight
+        low, low_z, low_best = low[still], low_z[still], low_best[still]
+    return np.array(added).reshape(-1, z.shape[1])
 
 
-def cdist_sq(a: Array, b: Array) -> Array:
-    """Squared Euclidean distances, shape (len(a), len(b)), by one GEMM."""
-    return np.einsum("ij,ij->i", a, a)[:, None] - 2.0 * a @ b.T + np.einsum("ij,ij->i", b, b)[None]
+def _nearest(z: Array, centres: Array, chunk: int = 512) -> tuple[Array, Array]:
+    """Each sample's nearest centre and its squared distance, shapes (K,) and (K,).
+
+    The argmin over ‖c‖² − 2 z·c by GEMM in chunks that stay in cache (3× faster than
+    scipy's ``vq`` at K = 23,400, M = 200, measured); the distance to the chosen centre is
+    then computed directly, without the expansion's cancellation."""
+    c_norm = np.einsum("ij,ij->i", centres, centres)
+    minus_2ct = -2.0 * centres.T
+    labels = np.empty(z.shape[0], dtype=np.intp)
+    for lo in range(0, z.shape[0], chunk):
+        d = z[lo : lo + chunk] @ minus_2ct
+        d += c_norm
+        labels[lo : lo + chunk] = d.argmin(axis=1)
+    diff = z - centres[labels]
+    return labels, np.einsum("ij,ij->i", diff, diff)
 
 
-def _kmeans(data: Array, init: int | Array, seed: int, iterations: int = 10) -> Array:
+def _lloyd(z: Array, centres: Array, iterations: int = 3) -> tuple[Array, Array]:
+    """A few k-means (Lloyd) steps from ``centres``, as ``kmeans2(minit="matrix")`` takes them
+    (an empty cluster keeps its centre); clusters left empty are dropped. Returns the centres
+    and each sample's squared distance to the nearest of them."""
+    m, n = centres.shape
+    for _ in range(iterations):
+        labels = _nearest(z, centres)[0]
+        counts = np.bincount(labels, minlength=m)
+        sums = np.stack([np.bincount(labels, weights=z[:, j], minlength=m) for j in range(n)], axis=1)
+        has = counts > 0
+        centres = centres.copy()
+        centres[has] = sums[has] / counts[has, None]
+    labels, d2 = _nearest(z, centres)
+    used = np.unique(labels)
+    if used.size < m:
+        centres = centres[used]
+    return centres, d2
+
+
+def _kmeans(data: Array, k: int, seed: int, iterations: int = 10) -> Array:
+    """k-means++ centres (scipy), empty clusters dropped."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # empty clusters are dropped below
-        if isinstance(init, int):
-            centres, labels = kmeans2(data, init, iter=iterations, minit="++", rng=np.random.default_rng(seed))
-        else:
-            centres, labels = kmeans2(data, init, iter=iterations, minit="matrix")
+        centres, labels = kmeans2(data, k, iter=iterations, minit="++", rng=np.random.default_rng(seed))
     return centres[np.unique(labels)]
 
 
@@ -177,6 +218,7 @@ def normal_equations(r: Array, y: Array, weights: Array, *, chunk: int = 2048) -
     """[Rᵀ W_m R]_m (M, P, P) and [Rᵀ W_m y]_m (M, P) of every model (see solve_local_models)."""
     k, n, p = r.shape
     iu = np.triu_indices(p)
+    upper = iu[0] * p + iu[1]  # the triangle as flat indices: np.take is 1.5× faster than G[:, i, j]
     w_t = np.ascontiguousarray(weights.T)
     tri = np.zeros((w_t.shape[0], iu[0].size))
     rhs = np.zeros((w_t.shape[0], p))
@@ -185,7 +227,7 @@ def normal_equations(r: Array, y: Array, weights: Array, *, chunk: int = 2048) -
     with one_blas_thread():
         for lo in range(0, k, chunk):
             rc = r[lo : lo + chunk]
-            g_k = np.matmul(np.swapaxes(rc, 1, 2), rc)[:, iu[0], iu[1]]
+            g_k = np.take(np.matmul(np.swapaxes(rc, 1, 2), rc).reshape(rc.shape[0], p * p), upper, axis=1)
             tri += w_t[:, lo : lo + chunk] @ g_k
             rhs += w_t[:, lo : lo + chunk] @ np.matmul(y[lo : lo + chunk, None, :], rc)[:, 0]
     gram = np.zeros((w_t.shape[0], p, p))
@@ -210,12 +252,24 @@ def _solve_normal_equations(
     if target is not None:  # both ridges pull towards the target (the global model)
         pull = lam[:, None] if slope is None else lam[:, None] + slope
         rhs = rhs + pull * np.asarray(target, dtype=float)[None, :]
+    try:
+        # the ridge makes every system positive definite: one batched Cholesky checks that,
+        # one batched solve (LAPACK gesv over the stack) answers all M at once
+        np.linalg.cholesky(gram)
+        return np.linalg.solve(gram, rhs[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:
+        pass
     params = np.empty((m, p))
-    for i in range(m):  # M small dense solves
+    singular = 0
+    for i in range(m):  # one model at a time: which ones are singular
         try:
             params[i] = cho_solve(cho_factor(gram[i]), rhs[i])
         except LinAlgError:
+            singular += 1
             params[i] = np.linalg.lstsq(gram[i], rhs[i], rcond=None)[0]
+    if singular:  # as scikit-learn's ridge does: say that least squares replaced the exact solve
+        warnings.warn(f"{singular} of {m} local models have a singular normal matrix (ridge {ridge:g}); "
+                      "using their least-squares solutions instead", stacklevel=3)
     return params
 
 

@@ -49,8 +49,7 @@ def learn_policy(folder: Path) -> Path:
     ds, _ = protocol_dataset(robot, ProtocolConfig(orientations=6, configs=10), seed=0)
     fit = fit_policy(estimate_dataset(ds, robot=robot), robot=robot, width=2.0, max_models=60)
     path = folder / "policy.h5"
-    write_policy(path, fit.policy, train_demos=fit.train, held_out=fit.held_out, demo_circles=fit.circles,
-                 provenance=provenance())
+    write_policy(path, fit.policy, provenance=provenance())
     return path
 
 

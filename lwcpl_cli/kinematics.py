@@ -7,6 +7,7 @@ J̄_T the 6×q geometric Jacobian [v; ω] at the tool point in world axes,
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,15 @@ class ToolStates:
     def z_axis(self) -> NDArray[np.float64]:
         return self.rotation[:, :, 2]
 
+    def take(self, rows: NDArray[np.intp] | NDArray[np.bool_]) -> ToolStates:
+        """The states of the samples ``rows`` (indices or a (K,) mask)."""
+        return ToolStates(self.position[rows], self.rotation[rows], self.jacobian[rows])
+
+    @staticmethod
+    def concat(parts: Sequence[ToolStates]) -> ToolStates:
+        """The states of several sample sets, one after another."""
+        return ToolStates(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("position", "rotation", "jacobian")))
+
     def axis_jacobian(self, axis: int) -> NDArray[np.float64]:
         """∂a/∂q for tool axis ``axis`` (0=x, 1=y, 2=z), shape (K, 3, n)."""
         out = np.empty((self.jacobian.shape[0], 3, self.jacobian.shape[2]))
@@ -68,6 +78,27 @@ def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
         jac[i] = frame_jacobian(model, data, qi, fid, frame)
         pose[i] = tool.homogeneous  # one copy instead of two (translation, rotation)
     return ToolStates(np.ascontiguousarray(pose[:, :3, 3]), np.ascontiguousarray(pose[:, :3, :3]), jac)
+
+
+def tool_positions(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The tool point t_T for every row of ``q`` (K, n), shape (K, 3): forward kinematics only.
+
+    ``pin.framesForwardKinematics`` without the Jacobian: the same positions, bit for bit, as
+    :func:`tool_states` at a fraction of its time and none of its (K, 6, n) memory.
+    """
+    import pinocchio as pin
+
+    q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
+    if q.shape[1] != robot.nq:
+        raise ValueError(f"expected q with {robot.nq} columns, got {q.shape[1]}")
+    model, data, fid = robot.model, robot.new_data(), robot.tool_frame_id
+    forward = pin.framesForwardKinematics
+    tool = data.oMf[fid]  # type: ignore[attr-defined]  # updated in place by every call
+    out = np.empty((q.shape[0], 3))
+    for i, qi in enumerate(q):
+        forward(model, data, qi)
+        out[i] = tool.translation
+    return out
 
 
 def tool_point_jacobian(states: ToolStates) -> NDArray[np.float64]:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -297,10 +298,19 @@ def _context_arrays(k: int, centre: Any, radius: Any, context: WipingContext | N
     return centre, radius
 
 
+#: every attribute :meth:`LocallyWeightedPolicy.fit` sets (and a policy artifact restores)
+FITTED = ("fields_", "params_", "global_params_", "coverage_", "n_models_", "n_samples_", "train_demos_",
+          "held_out_", "demo_circles_")
+
+
 class LocallyWeightedPolicy:
     """LWCPL / LWCCL / DPL policy with linear or wiping regressors (scikit-learn style).
 
-    Parameters are stored by ``__init__`` and checked by ``fit``; learned state ends in ``_``.
+    Parameters (the robot and the settings) are stored by ``__init__`` and checked by ``fit``;
+    ``fit`` sets every learned attribute (:data:`FITTED`, ending in ``_``), including where the
+    data came from: the training and held-out demonstrations' names and their circles, as
+    scikit-learn's ``fit`` records ``feature_names_in_``. So a policy fresh from ``fit`` and one
+    read back from its artifact are the same object to every consumer.
     """
 
     def __init__(
@@ -367,8 +377,18 @@ class LocallyWeightedPolicy:
         centre: Array | None = None,
         radius: Array | float | None = None,
         states: ToolStates | None = None,
+        demos: Sequence[str] = (),
+        held_out: Sequence[str] = (),
+        circles: Mapping[str, WipingContext] | None = None,
     ) -> LocallyWeightedPolicy:
-        """Learn π̃ from q (K, n), targets y (K, n) and projectors P (K, n, n) where needed."""
+        """Learn π̃ from q (K, n), targets y (K, n) and projectors P (K, n, n) where needed.
+
+        ``states``: the tool states of q when the caller has them (no kinematics pass then).
+        ``demos`` / ``held_out``: names of the demonstrations q comes from and of those left out
+        for evaluation; ``circles``: the circle of each demonstration, training and held out
+        (they set the simulator's defaults). Recorded as ``train_demos_``, ``held_out_`` and
+        ``demo_circles_``.
+        """
         self._check_params()
         q, y = np.asarray(q, dtype=float), np.asarray(y, dtype=float)
         if q.shape != y.shape or q.ndim != 2:
@@ -407,6 +427,9 @@ class LocallyWeightedPolicy:
         self.params_ = _solve_normal_equations(gram[:m], rhs[:m], self.ridge, target,
                                                slope=None if slope is None else slope[:m])
         self.n_samples_ = int(q.shape[0])
+        self.train_demos_ = list(demos)
+        self.held_out_ = list(held_out)
+        self.demo_circles_ = dict(circles or {})
         if self.coverage_ < self.min_weight:
             warnings.warn(
                 f"receptive fields reach a coverage of {self.coverage_:.2f} < --min-weight {self.min_weight} "
@@ -437,7 +460,7 @@ class LocallyWeightedPolicy:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         psi = self._psi(q, centre, radius, context, states)
         w = self.fields_.weights(q)
-        g = getattr(self, "global_params_", None)
+        g = self.global_params_
         if g is not None and self.prior_weight > 0:
             # the global model takes part in the normalised mix with the constant weight
             # prior_weight (LWPR's default model): far from every field π̃ becomes it

@@ -132,11 +132,30 @@ def load_robot(
     tool_offset : metres in tip axes; None for the default (0.10 m along z for named robots,
     0 for a URDF).
     """
-    import pinocchio as pin
-
     spec = _resolve_spec(name, urdf, tip_frame)
     if not spec.urdf.is_file():
         raise UsageError(f"URDF not found: {spec.urdf}", path=str(spec.urdf))
+    if tool_offset is None:
+        tool_offset = URDF_TOOL_OFFSET if urdf is not None else DEFAULT_TOOL_OFFSET
+    offset = np.asarray(tool_offset, dtype=float).reshape(3)
+    sha = _sha256(spec.urdf)
+    # one parse per robot and run: the pipeline, the truth, the evaluation and every replay ask
+    # for the same robot (7 URDF parses per run before); a changed URDF has another sha256
+    key = (spec.name, str(spec.urdf.resolve()), sha, spec.tip_frame, spec.arm_joints, urdf is not None,
+           tuple(offset.tolist()))
+    robot = _LOADED.get(key)
+    if robot is None:
+        robot = _LOADED[key] = _build_robot(spec, offset, sha)
+    return robot
+
+
+#: robots built so far, by what defines them (their model is never modified after the build)
+_LOADED: dict[tuple[object, ...], Robot] = {}
+
+
+def _build_robot(spec: RobotSpec, offset: NDArray[np.float64], sha: str) -> Robot:
+    import pinocchio as pin
+
     try:
         model = pin.buildModelFromUrdf(str(spec.urdf))
     except Exception as exc:  # pinocchio raises bare RuntimeError/ValueError on bad URDFs
@@ -149,22 +168,22 @@ def load_robot(
     if model.nq != model.nv:
         raise UsageError(f"{spec.urdf.name}: a joint on the chain to {spec.tip_frame} is multi-DOF "
                          f"(nq {model.nq} ≠ nv {model.nv}); lwcpl needs revolute or prismatic joints")
-    if tool_offset is None:
-        tool_offset = URDF_TOOL_OFFSET if urdf is not None else DEFAULT_TOOL_OFFSET
-    offset = np.asarray(tool_offset, dtype=float).reshape(3)
     frame_id = _add_tool_frame(pin, model, spec, offset)
     names = tuple(model.names[1:])
+    arrays = [offset.copy(), np.array(model.lowerPositionLimit, dtype=float), np.array(model.upperPositionLimit, dtype=float)]
+    for a in arrays:
+        a.setflags(write=False)  # shared by every caller of load_robot
     return Robot(
         name=spec.name,
         urdf=spec.urdf,
-        urdf_sha256=_sha256(spec.urdf),
+        urdf_sha256=sha,
         tip_frame=spec.tip_frame,
-        tool_offset=offset,
+        tool_offset=arrays[0],
         model=model,
         tool_frame_id=frame_id,
         joint_names=names,
-        lower=np.array(model.lowerPositionLimit, dtype=float),
-        upper=np.array(model.upperPositionLimit, dtype=float),
+        lower=arrays[1],
+        upper=arrays[2],
         urdf_ref=spec.ref or str(spec.urdf),
         locked_joints=tuple(n for n in full if n not in names),
     )

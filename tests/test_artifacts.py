@@ -22,8 +22,7 @@ def artifacts(tmp_path_factory, robot, truth_demos):
     cs = estimate_dataset(ds)
     write_constraints(root / "constraints.h5", cs, provenance=provenance([root / "dataset.h5"]))
     res = fit_policy(cs, exclude=["surface_08"])
-    write_policy(root / "policy.h5", res.policy, train_demos=res.train, held_out=res.held_out,
-                 demo_circles=res.circles, provenance=provenance([root / "constraints.h5"], seed=0))
+    write_policy(root / "policy.h5", res.policy, provenance=provenance([root / "constraints.h5"], seed=0))
     return root, ds, cs, res
 
 
@@ -57,7 +56,7 @@ def test_policy_round_trip_predicts_the_same(artifacts, truth_demos):
     d = truth_demos[-1]
     np.testing.assert_array_equal(res.policy.predict(d.q, centre=d.centre, radius=d.radius),
                                   back.predict(d.q, centre=d.centre, radius=d.radius))
-    assert back.held_out_ == ["surface_08"] and back.robot_["robot"] == "iiwa"
+    assert back.held_out_ == ["surface_08"] and back.robot.name == "iiwa"
 
 
 def test_provenance_records_inputs(artifacts):

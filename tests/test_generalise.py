@@ -105,7 +105,7 @@ def test_far_from_every_field_the_prediction_is_the_global_model(robot, with_glo
     c, r = np.array([0.5, 0.0, 0.3]), 0.05
     glob = LocallyWeightedPolicy(robot, regressors=p.regressors)
     glob.fields_ = ReceptiveFields(far.copy(), np.ones_like(far))  # one field, centred there
-    glob.params_ = p.global_params_[None, :]
+    glob.params_, glob.global_params_ = p.global_params_[None, :], None
     np.testing.assert_allclose(p.predict(far, centre=c, radius=r), glob.predict(far, centre=c, radius=r), rtol=0, atol=1e-9)
     # near the data the mix is dominated by the local models (prior weight 0.01)
     near = p.fields_.centres[:1]
@@ -121,8 +121,7 @@ def test_ridge_towards_the_global_model(robot, human):
 
 def test_policy_artifact_round_trip_is_exact_with_the_global_model(tmp_path, robot, human, with_global):
     path = tmp_path / "policy.h5"
-    write_policy(path, with_global, train_demos=["x"], held_out=["wipe_08"], demo_circles={},
-                 provenance={"command": "test", "inputs": "[]", "seed": 0, "lwcpl_version": "test"})
+    write_policy(path, with_global, provenance={"command": "test", "inputs": "[]", "seed": 0, "lwcpl_version": "test"})
     back = read_policy(path)
     for k in ("slope_ridge", "prior_weight", "ridge_target", "ridge", "width", "min_weight"):
         assert getattr(back, k) == getattr(with_global, k), k
@@ -150,8 +149,7 @@ def test_policy_artifact_round_trip_is_exact_with_the_global_model(tmp_path, rob
 def test_policy_artifact_round_trip_with_and_without_a_global_model(tmp_path, robot, human, kw):
     pol = _fit(human, robot, "wipe_08", **kw)
     path = tmp_path / "p.h5"
-    write_policy(path, pol, train_demos=[], held_out=[], demo_circles={},
-                 provenance={"command": "test", "inputs": "[]", "seed": 0, "lwcpl_version": "test"})
+    write_policy(path, pol, provenance={"command": "test", "inputs": "[]", "seed": 0, "lwcpl_version": "test"})
     back = read_policy(path)
     assert (back.global_params_ is None) == bool(kw) and back.slope_ridge == pol.slope_ridge
     if not kw:  # the defaults fit a global model (the posture gains' ridge target)

@@ -121,7 +121,7 @@ def test_far_from_every_field_uses_the_nearest_model(robot, train):
     nearest = int(np.argmin(p.fields_.distances(far)))
     only = LocallyWeightedPolicy(robot, regressors="wiping")
     only.fields_ = ReceptiveFields(p.fields_.centres[nearest : nearest + 1], p.fields_.widths[nearest : nearest + 1])
-    only.params_ = p.params_[nearest : nearest + 1]
+    only.params_, only.global_params_ = p.params_[nearest : nearest + 1], None
     c, r = train["centre"][:1], train["radius"][:1]
     np.testing.assert_allclose(p.predict(far, centre=c, radius=r), only.predict(far, centre=c, radius=r))
 

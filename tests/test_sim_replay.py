@@ -45,6 +45,11 @@ def learned(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     return {"dir": d, "policy": d / "policy.h5", "normals": normals, "dataset": d / "dataset.h5"}
 
 
+def _replay(path: Path, opts: ReplayOptions) -> tuple[object, object]:
+    policy, robot = load_sim_policy(path)
+    return replay(policy, robot, opts), robot
+
+
 def _check_must_show(m: dict[str, float], radius: float) -> None:
     assert m["contact_fraction"] >= 0.995
     assert m["alignment_mean_deg"] <= 1.0
@@ -59,13 +64,13 @@ def test_unseen_orientation_is_not_in_training(learned: dict) -> None:
 
 
 def test_flat_unseen_orientation_meets_the_figures(learned: dict) -> None:
-    res, _ = replay(learned["policy"], ReplayOptions(roll=UNSEEN[0], pitch=UNSEEN[1], duration=4.0))
+    res, _ = _replay(learned["policy"], ReplayOptions(roll=UNSEEN[0], pitch=UNSEEN[1], duration=4.0))
     _check_must_show(res.metrics.as_dict(), res.radius)
     assert res.radius == pytest.approx(0.05)  # the demonstrated radius is the default
 
 
 def test_cylinder_r04_meets_the_figures(learned: dict) -> None:
-    res, _ = replay(learned["policy"], ReplayOptions(surface="cylinder", radius=0.4, duration=4.0))
+    res, _ = _replay(learned["policy"], ReplayOptions(surface="cylinder", radius=0.4, duration=4.0))
     _check_must_show(res.metrics.as_dict(), res.radius)
 
 
@@ -79,14 +84,14 @@ def test_cylinder_r04_meets_the_figures(learned: dict) -> None:
     ids=["cylinder-tilted-40", "sphere-tilted-40", "cylinder-axis-y-start-tilt-30"],
 )
 def test_curved_surfaces_far_from_training(learned: dict, opts: ReplayOptions) -> None:
-    res, _ = replay(learned["policy"], opts)
+    res, _ = _replay(learned["policy"], opts)
     _check_must_show(res.metrics.as_dict(), res.radius)
 
 
 def test_context_from_the_command_line_is_followed(learned: dict) -> None:
-    res0, _ = replay(learned["policy"], ReplayOptions(duration=0.6))
+    res0, _ = _replay(learned["policy"], ReplayOptions(duration=0.6))
     centre = res0.position[res0.first_contact] + np.array([0.01, 0.0, 0.0])
-    res, _ = replay(learned["policy"], ReplayOptions(duration=4.0, centre=tuple(centre), circle_radius=0.04))
+    res, _ = _replay(learned["policy"], ReplayOptions(duration=4.0, centre=tuple(centre), circle_radius=0.04))
     assert np.allclose(res.centre, centre)
     assert res.metrics.circle_radius == pytest.approx(0.04, rel=0.1)
     assert res.metrics.circle_centre_offset < 0.005
@@ -95,7 +100,7 @@ def test_context_from_the_command_line_is_followed(learned: dict) -> None:
 def test_pinv_inverse_keeps_contact_but_shrinks_the_circle(learned: dict) -> None:
     # SIM_NOTES: pinv(J_F) lets alignment rotations slide the tool point; measured here it
     # holds the force but distorts the null-space motion, which is why `right` is the default
-    res, _ = replay(learned["policy"], ReplayOptions(roll=UNSEEN[0], pitch=UNSEEN[1], duration=4.0, inverse="pinv"))
+    res, _ = _replay(learned["policy"], ReplayOptions(roll=UNSEEN[0], pitch=UNSEEN[1], duration=4.0, inverse="pinv"))
     m = res.metrics
     assert m.contact_fraction >= 0.995 and abs(m.force_mean - 10.0) < 0.5
     assert m.circle_radius < 0.9 * res.radius
@@ -103,12 +108,12 @@ def test_pinv_inverse_keeps_contact_but_shrinks_the_circle(learned: dict) -> Non
 
 def test_never_reaching_the_surface_is_a_simulation_error(learned: dict) -> None:
     with pytest.raises(SimulationError, match=r"never reached the flat surface within 0.5 s \(still"):
-        replay(learned["policy"], ReplayOptions(duration=0.5, standoff=0.2))
+        _replay(learned["policy"], ReplayOptions(duration=0.5, standoff=0.2))
 
 
 def test_out_of_reach_surface_is_a_simulation_error(learned: dict) -> None:
     with pytest.raises(SimulationError, match="out of the robot's reach"):
-        replay(learned["policy"], ReplayOptions(duration=0.5, apex=(2.0, 0.0, 0.3)))
+        _replay(learned["policy"], ReplayOptions(duration=0.5, apex=(2.0, 0.0, 0.3)))
 
 
 def test_cli_writes_artifact_mcap_and_plot(learned: dict, tmp_path: Path) -> None:

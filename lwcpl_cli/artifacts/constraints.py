@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.dataset import ROBOT_ATTRS, Circle, read_circle, write_circle
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, json_safe, open_artifact, set_attr, write_artifact
 from lwcpl_cli.constraints import ConstraintEstimate, RankDiagnosis
+from lwcpl_cli.kinematics import ToolStates
 from lwcpl_cli.surface_model import SurfaceEstimate, SurfaceFit
 
 KIND = "constraints"
@@ -29,6 +30,9 @@ class DemoConstraint:
     estimate: ConstraintEstimate
     circle: Circle | None = None
     source: str = ""
+    # the tool states of q, computed once by the estimate and reused by the fit and the
+    # evaluation (never written: an artifact read back recomputes them when needed)
+    states: ToolStates | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass

@@ -21,7 +21,7 @@ import signal
 import sys
 import threading
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from fnmatch import fnmatch
 from functools import cache
 from pathlib import Path
@@ -109,9 +109,12 @@ def check_finite(g: h5py.Group, keys: Sequence[str] | None = None, where: str | 
             )
 
 
-def provenance(inputs: Sequence[PathLike] = (), seed: int | None = None, command: str | None = None) -> dict[str, Any]:
-    """Root attributes recording who made an artifact from what."""
-    files = [{"path": str(p), "sha256": sha256_file(p)} for p in inputs if Path(p).is_file()]
+def provenance(inputs: Sequence[PathLike] = (), seed: int | None = None, command: str | None = None,
+               digests: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """Root attributes recording who made an artifact from what; ``digests`` holds sha256 values
+    already known by path (an ingested log's ``Demo.source_sha256``), which are not recomputed."""
+    known = digests or {}
+    files = [{"path": str(p), "sha256": known.get(str(p)) or sha256_file(p)} for p in inputs if Path(p).is_file()]
     return {
         "lwcpl_version": __version__,
         "command": command if command is not None else " ".join(["lwcpl", *sys.argv[1:]]),

@@ -9,7 +9,7 @@ import numpy as np
 
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, open_artifact, write_artifact
 from lwcpl_cli.errors import ArtifactError, LwcplError
-from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, ReceptiveFields
+from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, ReceptiveFields, WipingContext
 from lwcpl_cli.robots import robot_from_description
 
 KIND = "policy"
@@ -21,22 +21,22 @@ def write_policy(
     path: PathLike,
     policy: LocallyWeightedPolicy,
     *,
-    train_demos: list[str],
-    held_out: list[str],
-    demo_circles: dict[str, dict[str, Any]],
     force: bool = False,
     provenance: dict[str, Any] | None = None,
 ) -> None:
+    """Write a fitted policy: its robot, settings and every fitted attribute (see :func:`read_policy`)."""
     robot = policy.robot.describe()
     attrs: dict[str, Any] = {**(provenance or {}), **{k: robot[k] for k in _ROBOT}}
     attrs.update({k: getattr(policy, k) for k in _PARAMS})
+    circles = {name: {"centre": [float(v) for v in c.centre], "radius": float(c.radius)}
+               for name, c in policy.demo_circles_.items()}
     attrs.update(
         coverage=policy.coverage_,
         n_models=policy.n_models_,
         n_samples=policy.n_samples_,
-        train_demos=train_demos or "[]",
-        held_out=held_out or "[]",
-        demo_circles=demo_circles or "{}",
+        train_demos=policy.train_demos_ or "[]",
+        held_out=policy.held_out_ or "[]",
+        demo_circles=circles or "{}",
     )
 
     def fill(f: h5py.File) -> None:
@@ -44,14 +44,18 @@ def write_policy(
         g.create_dataset("centres", data=policy.fields_.centres)
         g.create_dataset("widths", data=policy.fields_.widths)
         g.create_dataset("params", data=policy.params_)
-        if getattr(policy, "global_params_", None) is not None:
+        if policy.global_params_ is not None:
             g.create_dataset("global_params", data=policy.global_params_)
 
     write_artifact(path, KIND, fill, force=force, attrs=attrs)
 
 
 def read_policy(path: PathLike) -> LocallyWeightedPolicy:
-    """A fitted policy, with its robot loaded and checked against the installed URDF."""
+    """A fitted policy, with its robot loaded and checked against the installed URDF.
+
+    It has exactly the attributes ``LocallyWeightedPolicy.fit`` sets (``locally_weighted.FITTED``)
+    and the settings it was fitted with, so it predicts, evaluates and simulates as the policy
+    that was written."""
     where = str(path)
     with open_artifact(path, KIND) as f:
         attrs = {k: get_attr(f, k) for k in f.attrs}
@@ -83,8 +87,6 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
     policy.train_demos_ = list(attrs.get("train_demos") or [])
     policy.held_out_ = list(attrs.get("held_out") or [])
     policy.demo_circles_ = _circles(attrs.get("demo_circles") or {}, where)
-    policy.robot_ = {k: attrs[k] for k in _ROBOT}
-    policy.attrs_ = attrs
     return policy
 
 
@@ -135,7 +137,7 @@ def _check_attr_types(attrs: dict[str, Any], where: str) -> None:
             raise ArtifactError(f"{where}: attribute {key!r} is {value!r}, not a list of demonstration names", path=where)
 
 
-def _circles(value: Any, where: str) -> dict[str, tuple[np.ndarray, float]]:
+def _circles(value: Any, where: str) -> dict[str, WipingContext]:
     """``demo_circles``: {demo: {centre: [x, y, z], radius: r}}, checked."""
     out = {}
     try:
@@ -143,7 +145,7 @@ def _circles(value: Any, where: str) -> dict[str, tuple[np.ndarray, float]]:
             centre, radius = np.asarray(c["centre"], float), float(c["radius"])
             if centre.shape != (3,) or not (np.isfinite(centre).all() and np.isfinite(radius)):
                 raise ValueError(name)
-            out[str(name)] = (centre, radius)
+            out[str(name)] = WipingContext(centre, radius)
     except (TypeError, ValueError, KeyError, IndexError):
         raise ArtifactError(f"{where}: attribute 'demo_circles' is not {{demo: {{centre: [x, y, z], radius: r}}}}: "
                             f"{str(value)[:80]!r}", path=where) from None

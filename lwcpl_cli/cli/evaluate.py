@@ -46,7 +46,7 @@ def evaluate(
     if truth is None and any(limits[k] is not None for k in ("nUPE", "nCPE", "nCCE")):
         raise UsageError("--max-nupe/--max-ncpe/--max-ncce need --truth; without ground truth use --max-obs-ncpe")
     pol = read_policy(policy)
-    cs = _load_data(data, lambda robot: check_same_robot(pol.robot_, robot, str(policy), str(data)))
+    cs = _load_data(data, lambda robot: check_same_robot(pol.robot.describe(), robot, str(policy), str(data)))
     tr = _load_truth(truth) if truth is not None else None
     ev = evaluate_policy(pol, cs, truth=tr, which=demos)
     # any metric that is not a finite number fails every gate (NaN > limit is false)

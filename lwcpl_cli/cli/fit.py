@@ -47,8 +47,7 @@ def fit_policy(
         cs, exclude=exclude or [], robot=robot, undetermined=undetermined, method=method, regressors=regressors, min_weight=min_weight,
         max_models=max_models, initial_models=initial_models, width=width, ridge=ridge, seed=seed,
     )
-    write_policy(output, res.policy, train_demos=res.train, held_out=res.held_out, demo_circles=res.circles,
-                 force=force, provenance=provenance([constraints], seed=seed))
+    write_policy(output, res.policy, force=force, provenance=provenance([constraints], seed=seed))
     p = res.policy
     out = {"output": str(output), "method": method, "regressors": p.regressors, "models": p.n_models_,
            "coverage": p.coverage_, "samples": p.n_samples_, "train": res.train, "held_out": res.held_out}

@@ -112,16 +112,17 @@ def simulate(
         raise GateFailed("simulation gate failed: " + "; ".join(failures))
 
 
-def _run(policy: Path, opts: Any) -> Any:
-    from lwcpl_cli.sim.replay import replay
+def _run(path: Path, opts: Any) -> Any:
+    from lwcpl_cli.sim.replay import load_sim_policy, replay
 
+    policy, robot = load_sim_policy(path)
     if common.state.quiet or not common.stderr.is_terminal:  # a bar in a pipe is only noise
-        return replay(policy, opts)
+        return replay(policy, robot, opts), robot
     columns = (TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"), TimeRemainingColumn())
     with Progress(*columns, console=common.stderr, transient=True) as bar:
         task = bar.add_task("sim", total=1.0)
-        res = replay(policy, opts, progress=lambda f: bar.update(task, completed=f))
-    return res
+        res = replay(policy, robot, opts, progress=lambda f: bar.update(task, completed=f))
+    return res, robot
 
 
 def _share(fraction: float | None) -> str:

@@ -52,6 +52,7 @@ from lwcpl_cli.ingest.resample import Resampled, StreamResampler, merge_interval
 from lwcpl_cli.ingest.samples import JointMap, JointSamples, WrenchSamples
 from lwcpl_cli.ingest.segment import split_segments
 from lwcpl_cli.ingest.velocity import VELOCITIES, choose_velocity, smooth
+from lwcpl_cli.kinematics import tool_positions
 from lwcpl_cli.logs.errors import BadSamples, EmptyLog
 from lwcpl_cli.logs.reader import LogSource, open_log
 from lwcpl_cli.logs.summary import source_warnings
@@ -610,13 +611,6 @@ def _check_enough(k: int, opts: IngestOptions, report: DemoReport, after_crop: b
         "use a longer log or a wider --start/--end",
         path=report.source,
     )
-
-
-def tool_positions(robot: Robot, q: F64, block: int = 20_000) -> F64:
-    """Tool-point positions (K, 3), computed in blocks to bound memory (Jacobians are big)."""
-    from lwcpl_cli.kinematics import tool_states
-
-    return np.concatenate([tool_states(robot, q[i : i + block]).position for i in range(0, q.shape[0], block)])
 
 
 def sha256_log(path: Path) -> str:

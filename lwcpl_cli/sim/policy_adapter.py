@@ -57,7 +57,7 @@ class CirclePolicy:
     """
 
     def __init__(self, robot: Robot, q_home: Array, *, omega: float = 2 * np.pi / 4, k: float = 2.0, k_q: float = 0.5) -> None:
-        self.robot_ = robot.describe()
+        self.robot = robot
         self.regressors = "wiping"
         self._tool, self.q_home = ToolModel(robot), np.asarray(q_home, float)
         self.omega, self.k, self.k_q = omega, k, k_q
@@ -91,12 +91,11 @@ class PolicyDefaults:
 
 
 def policy_defaults(policy: Any) -> PolicyDefaults:
-    """The demonstrated circle and posture of a learned policy (None where it records none)."""
-    circles = getattr(policy, "demo_circles_", None) or {}
-    centre = np.mean([np.asarray(c, float) for c, _ in circles.values()], axis=0) if circles else None
-    radius = float(np.mean([r for _, r in circles.values()])) if circles else None
-    fields = getattr(policy, "fields_", None)
-    q_seed = np.asarray(fields.centres, float).mean(axis=0) if fields is not None else None
+    """The demonstrated circle and posture of a fitted LocallyWeightedPolicy (None where it records none)."""
+    circles = policy.demo_circles_
+    centre = np.mean([np.asarray(c.centre, float) for c in circles.values()], axis=0) if circles else None
+    radius = float(np.mean([c.radius for c in circles.values()])) if circles else None
+    q_seed = np.asarray(policy.fields_.centres, float).mean(axis=0)
     return PolicyDefaults(centre, radius, q_seed)
 
 
@@ -105,17 +104,14 @@ _ROBOT_KEYS = ("robot", "urdf_sha256", "tip_frame", "joint_names")
 
 def check_policy_robot(policy: Any, robot: Robot, where: str = "the policy") -> None:
     """Refuse a policy whose robot, URDF, tip frame, tool offset or joints differ from ``robot``."""
-    got = getattr(policy, "robot_", None)
-    if not isinstance(got, dict):
-        raise ArtifactError(f"{where} records no robot; re-fit it with this lwcpl")
-    want = robot.describe()
+    got, want = policy.robot.describe(), robot.describe()
     for key in _ROBOT_KEYS:
         if key in got and list_or(got[key]) != list_or(want[key]):
             raise ArtifactError(
                 f"{where} was learned for {key} {got[key]!r}, but the simulator has {want[key]!r}; "
                 "simulate a policy learned on the pybullet_data KUKA iiwa"
             )
-    offset = np.asarray(got.get("tool_offset", want["tool_offset"]), float)
+    offset = np.asarray(got["tool_offset"], float)
     if offset.shape != (3,) or not np.allclose(offset, robot.tool_offset, atol=1e-6):
         raise ArtifactError(
             f"{where} was learned with tool offset {offset.tolist()} m, the simulator's tool is at "

@@ -71,17 +71,21 @@ def load_sim_policy(path: str | os.PathLike[str]) -> tuple[Any, Robot]:
     from lwcpl_cli.artifacts.policy import read_policy
 
     policy = read_policy(path)
-    desc = getattr(policy, "robot_", None) or {}
-    name = desc.get("robot")
+    return policy, sim_robot(policy, where=str(path))
+
+
+def sim_robot(policy: Any, where: str = "the policy") -> Robot:
+    """The simulator's robot for a fitted policy (the iiwa with the policy's tool); refuse others."""
+    name = policy.robot.name
     if name != SIM_ROBOT:
         raise ArtifactError(
-            f"{path} was learned for robot {name!r}; lwcpl simulate has only the KUKA iiwa of pybullet_data "
+            f"{where} was learned for robot {name!r}; lwcpl simulate has only the KUKA iiwa of pybullet_data "
             "(learn the policy from iiwa demonstrations)",
-            path=str(path),
+            path=where if where != "the policy" else None,
         )
-    robot = load_robot(SIM_ROBOT, tool_offset=np.asarray(desc.get("tool_offset", (0.0, 0.0, 0.1)), float))
-    check_policy_robot(policy, robot, where=str(path))
-    return policy, robot
+    robot = load_robot(SIM_ROBOT, tool_offset=np.asarray(policy.robot.tool_offset, float))
+    check_policy_robot(policy, robot, where=where)
+    return robot
 
 
 def build_surface(opts: ReplayOptions, default_apex: Array) -> Surface:
@@ -124,12 +128,11 @@ def _home_point(robot: Robot) -> Array:
 
 
 def replay(
-    policy_path: str | os.PathLike[str], opts: ReplayOptions, *, progress: Callable[[float], None] | None = None
-) -> tuple[SimulationResult, Robot]:
-    """Read the policy at ``policy_path`` and run it under ``opts``."""
+    policy: Any, robot: Robot, opts: ReplayOptions, *, progress: Callable[[float], None] | None = None
+) -> SimulationResult:
+    """Run a fitted policy on ``robot`` (see :func:`sim_robot`) under ``opts``."""
     opts.check()
-    policy, robot = load_sim_policy(policy_path)
-    return simulate(robot, policy, build_config(opts, policy, robot), progress=progress), robot
+    return simulate(robot, policy, build_config(opts, policy, robot), progress=progress)
 
 
 def write_outputs(

@@ -23,10 +23,18 @@ import numpy as np
 from lwcpl_cli.artifacts.constraints import write_constraints
 from lwcpl_cli.artifacts.dataset import Dataset, write_dataset
 from lwcpl_cli.artifacts.hdf5 import json_safe, provenance
-from lwcpl_cli.artifacts.policy import read_policy, write_policy
+from lwcpl_cli.artifacts.policy import write_policy
 from lwcpl_cli.errors import Interrupted, LwcplError, UsageError
-from lwcpl_cli.workflow.steps import estimate_dataset, evaluate_policy, fit_policy, summarise_constraints
+from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.robots import Robot, load_robot
+from lwcpl_cli.workflow.steps import (
+    Reproduction,
+    estimate_dataset,
+    evaluate_policy,
+    fit_policy,
+    reproductions,
+    summarise_constraints,
+)
 
 LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 STEPS = ("ingest", "estimate-constraints", "fit-policy", "evaluate", "simulate flat", "simulate cylinder", "report")
@@ -60,10 +68,13 @@ class PipelineOptions:
 
 @dataclass
 class PipelineResult:
+    """Everything the run computed; the report and the CLI summary only render it."""
+
     out: Path
     files: dict[str, Path] = field(default_factory=dict)
-    figures: dict[str, Any] = field(default_factory=dict)
+    figures: dict[str, Any] = field(default_factory=dict)  # what report.json holds
     data_loss: list[str] = field(default_factory=list)
+    reproductions: dict[str, Reproduction] = field(default_factory=dict)  # the report's paths.png
 
 
 class StepFailed(LwcplError):
@@ -224,8 +235,7 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     ds = _step("ingest", hook, lambda: _ingest(logs, robot, files["dataset"], res, opts))
     cs = _step("estimate-constraints", hook, lambda: _estimate(ds, robot, files["constraints"], opts, out))
     holdout = list(opts.holdout) if opts.holdout else [cs.names()[-1]]
-    _step("fit-policy", hook, lambda: _fit(cs, robot, holdout, files["policy"], opts, out))
-    policy = read_policy(files["policy"])
+    policy = _step("fit-policy", hook, lambda: _fit(cs, robot, holdout, files["policy"], opts, out))
     truth = None
     from lwcpl_cli.artifacts.truth import read_truth
 
@@ -254,7 +264,9 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     sims: dict[str, Any] = {}
     from lwcpl_cli.sim.replay import SIM_ROBOT
 
-    can_simulate = robot.name == SIM_ROBOT  # the test load_sim_policy applies
+    can_simulate = robot.name == SIM_ROBOT  # the test sim_robot applies
+    # the simulations record policy.h5 as their input: hashed once for both
+    sim_provenance = _final_provenance([files["policy"]], out, seed=opts.seed) if opts.simulate and can_simulate else {}
     if opts.simulate and not can_simulate:
         warnings.warn(f"simulation needs the KUKA iiwa of pybullet_data; the policy is for {robot.name}: "
                       "skipping the replays (pass --no-simulate to say so)", stacklevel=2)
@@ -263,13 +275,18 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         if not opts.simulate or not can_simulate:
             hook(step, "skip")
             continue
-        sims[kind] = _step(step, hook, lambda k=kind: _simulate(k, files["policy"], cs, holdout, stage, opts, res, out))
+        sims[kind] = _step(step, hook, lambda k=kind: _simulate(k, policy, files["policy"], cs, holdout, stage, opts, res,
+                                                                 sim_provenance))
     res.figures["simulation"] = {k: v.metrics.as_dict() for k, v in sims.items()}
 
     def _report() -> None:
         from lwcpl_cli.workflow.report import write_report
 
-        write_report(stage, res, ds=ds, cs=cs, policy=policy, robot=robot, sims=sims, holdout=holdout, phi_b=opts.phi_b)
+        shown = [holdout[0], *[n for n in cs.names() if n not in holdout][:2]]
+        res.reproductions = reproductions(cs, policy, robot, shown, opts.phi_b)
+        res.figures["reproduction_radius_error"] = {n: r.radius_error for n, r in res.reproductions.items()}
+        res.figures["reproduction_left_fields_s"] = {n: r.left_fields_s for n, r in res.reproductions.items()}
+        write_report(stage, res, ds=ds, cs=cs, policy=policy, sims=sims, holdout=holdout)
 
     _step("report", hook, _report)
     (stage / "report.json").write_text(json.dumps(json_safe(res.figures), indent=2, default=_plain, allow_nan=False))
@@ -305,7 +322,9 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
     ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions())
     res.data_loss = report.data_loss
     res.figures["ingest"] = [d.as_dict() for d in report.demos]
-    write_dataset(path, ds, force=opts.force, provenance=provenance([p for p in logs if p.is_file()]))
+    # each log was hashed once, by ingest (Demo.source_sha256)
+    known = {d.source: d.source_sha256 for d in ds.demos if d.source_sha256}
+    write_dataset(path, ds, force=opts.force, provenance=provenance([p for p in logs if p.is_file()], digests=known))
     return ds
 
 
@@ -315,10 +334,12 @@ def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out:
     return cs
 
 
-def _fit(cs: Any, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions, out: Path) -> None:
+def _fit(cs: Any, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions, out: Path) -> LocallyWeightedPolicy:
+    """The fitted policy, also written to ``path`` as an output (the run goes on with the one in memory)."""
     fit = fit_policy(cs, exclude=holdout, robot=robot, undetermined=opts.undetermined, method=opts.method, regressors=opts.regressors, seed=opts.seed)
-    write_policy(path, fit.policy, train_demos=fit.train, held_out=fit.held_out, demo_circles=fit.circles,
-                 force=opts.force, provenance=_final_provenance([path.parent / "constraints.h5"], out, seed=opts.seed))
+    write_policy(path, fit.policy, force=opts.force,
+                 provenance=_final_provenance([path.parent / "constraints.h5"], out, seed=opts.seed))
+    return fit.policy
 
 
 def _unseen_normal(cs: Any, holdout: list[str]) -> tuple[float, float, float]:
@@ -329,15 +350,16 @@ def _unseen_normal(cs: Any, holdout: list[str]) -> tuple[float, float, float]:
     return tuple(float(v) for v in n / np.linalg.norm(n))  # type: ignore[return-value]
 
 
-def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], stage: Path, opts: PipelineOptions,
-              res: PipelineResult, out: Path) -> Any:
-    from lwcpl_cli.sim.replay import ReplayOptions, replay, write_outputs
+def _simulate(kind: str, policy: LocallyWeightedPolicy, policy_path: Path, cs: Any, holdout: list[str], stage: Path,
+              opts: PipelineOptions, res: PipelineResult, prov: dict[str, Any]) -> Any:
+    from lwcpl_cli.sim.replay import ReplayOptions, replay, sim_robot, write_outputs
 
     if kind == "flat":
         ro = ReplayOptions(surface="flat", normal=_unseen_normal(cs, holdout), duration=opts.sim_duration, seed=opts.seed)
     else:
         ro = ReplayOptions(surface="cylinder", radius=opts.cylinder_radius, duration=opts.sim_duration, seed=opts.seed)
-    result, robot = replay(policy_path, ro)
+    robot = sim_robot(policy)
+    result = replay(policy, robot, ro)
     paths = {"sim": stage / f"sim_{kind}.h5", "mcap": stage / f"sim_{kind}.mcap", "plot": stage / f"sim_{kind}.png"}
     video, video_opts = None, None
     if kind == "flat" and opts.gif:
@@ -349,7 +371,6 @@ def _simulate(kind: str, policy_path: Path, cs: Any, holdout: list[str], stage: 
         else:
             res.figures["gif_skipped"] = "Pillow is not installed"
     write_outputs(result, robot, output=paths["sim"], mcap=paths["mcap"], plot=paths["plot"], video=video,
-                  video_options=video_opts, force=opts.force,
-                  provenance=_final_provenance([policy_path], out, seed=opts.seed), policy_name=policy_path.name)
+                  video_options=video_opts, force=opts.force, provenance=prov, policy_name=policy_path.name)
     res.files.update({f"sim_{kind}_{k}": v for k, v in paths.items()})
     return result

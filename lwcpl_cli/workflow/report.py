@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from lwcpl_cli.kinematics import tool_states
-from lwcpl_cli.workflow.steps import reproduce
 from lwcpl_cli.locally_weighted import FAR_WEIGHT
-from lwcpl_cli.sim.plot import surface_axes
+from lwcpl_cli.workflow.steps import Reproduction
 
 
 def _pyplot() -> Any:
@@ -41,49 +40,27 @@ def plot_spectra(path: Path, cs: Any) -> Path:
     return path
 
 
-def plot_paths(
-    path: Path, cs: Any, policy: Any, robot: Any, names: list[str], phi_b: str, steps: int = 600
-) -> tuple[Path, dict[str, float], dict[str, float | None]]:
-    """Demonstrated tool paths against paths reproduced by π̃ under each estimated constraint.
-
-    Returns the PNG, each path's median radius error (fraction) and the time (s) at which the
-    reproduction left the policy's receptive fields (None if it never did).
-    """
+def plot_paths(path: Path, paths: Mapping[str, Reproduction]) -> Path:
+    """Demonstrated tool paths against the paths π̃ reproduced (computed by the workflow)."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 4), squeeze=False)
-    errors: dict[str, float] = {}
-    left: dict[str, float | None] = {}
-    for ax, name in zip(axes[0], names):
-        d = next(x for x in cs.demos if x.name == name)
-        dt = float(np.median(np.diff(d.t)))
-        k = min(steps, d.q.shape[0])
-        rep = reproduce(robot, policy, d.estimate.W, d.q[0], centre=d.circle.centre, radius=d.circle.radius,
-                        steps=k, dt=dt, phi_b=phi_b)
-        demo_p = tool_states(robot, d.q[:k]).position
-        rep_p = tool_states(robot, rep).position
-        e1, e2 = surface_axes(np.asarray(d.circle.normal, float) / np.linalg.norm(d.circle.normal))
-        c = d.circle.centre
-        ax.plot((demo_p - c) @ e1 * 1e3, (demo_p - c) @ e2 * 1e3, lw=1, label="demonstrated")
-        ax.plot((rep_p - c) @ e1 * 1e3, (rep_p - c) @ e2 * 1e3, lw=1, label="reproduced")
-        r_rep = np.linalg.norm((rep_p - c) - np.outer((rep_p - c) @ d.circle.normal, d.circle.normal), axis=1)
-        errors[name] = float(np.median(r_rep[k // 4 :]) / d.circle.radius - 1.0)
-        far = np.flatnonzero(policy.fields_.support(rep) < FAR_WEIGHT)
-        left[name] = float(far[0] * dt) if far.size else None
-        if far.size:
-            x = rep_p[far[0]] - c
-            ax.plot([x @ e1 * 1e3], [x @ e2 * 1e3], "kx", label="left the receptive fields")
-        lim = 3 * d.circle.radius * 1e3  # a path that wanders off is shown leaving the frame
+    fig, axes = plt.subplots(1, len(paths), figsize=(4 * len(paths), 4), squeeze=False)
+    for ax, rep in zip(axes[0], paths.values()):
+        ax.plot(rep.demonstrated[:, 0], rep.demonstrated[:, 1], lw=1, label="demonstrated")
+        ax.plot(rep.reproduced[:, 0], rep.reproduced[:, 1], lw=1, label="reproduced")
+        if rep.left_at is not None:
+            ax.plot([rep.left_at[0]], [rep.left_at[1]], "kx", label="left the receptive fields")
+        lim = 3 * rep.circle_radius * 1e3  # a path that wanders off is shown leaving the frame
         ax.set_xlim(-lim, lim)
         ax.set_ylim(-lim, lim)
         ax.set_aspect("equal")
-        ax.set_title(f"{name}" + (" (held out)" if name in getattr(policy, "held_out_", []) else ""))
+        ax.set_title(f"{rep.demo}" + (" (held out)" if rep.held_out else ""))
         ax.set_xlabel("mm in the demonstrated plane")
     for ax in axes[0]:
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return path, errors, left
+    return path
 
 
 def _left_note(left: dict[str, float | None]) -> str:
@@ -102,13 +79,11 @@ def _table(rows: list[list[str]], head: list[str]) -> str:
     return "\n".join(out)
 
 
-def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, robot: Any, sims: dict[str, Any], holdout: list[str], phi_b: str) -> Path:
-    """Write ``out/report.md`` and its PNGs; record the figures in ``res.figures``."""
+def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, sims: dict[str, Any], holdout: list[str]) -> Path:
+    """Write ``out/report.md`` and its PNGs from the run's result ``res`` (only read)."""
     spectra = plot_spectra(out / "spectra.png", cs)
-    shown = [holdout[0], *[n for n in cs.names() if n not in holdout][:2]]
-    paths, radius_err, left = plot_paths(out / "paths.png", cs, policy, robot, shown, phi_b)
-    res.figures["reproduction_radius_error"] = radius_err
-    res.figures["reproduction_left_fields_s"] = left
+    paths = plot_paths(out / "paths.png", res.reproductions)
+    radius_err, left = res.figures["reproduction_radius_error"], res.figures["reproduction_left_fields_s"]
     ev = res.figures["evaluation"]
     lines = [
         "# lwcpl pipeline report",

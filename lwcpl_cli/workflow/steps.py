@@ -17,11 +17,13 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
 from lwcpl_cli.artifacts.dataset import Dataset, describe_loss
 from lwcpl_cli.constraint_models import check_model, estimate
+from lwcpl_cli.constraints import null_space_projectors
+from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
-from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
-from lwcpl_cli.regressors import CIRCLE_FREE
+from lwcpl_cli.locally_weighted import FAR_WEIGHT, LocallyWeightedPolicy, WipingContext
+from lwcpl_cli.regressors import CIRCLE_FREE, constraint_regressors
 from lwcpl_cli.robots import Robot, robot_from_description
 
 Array = NDArray[np.float64]
@@ -49,13 +51,14 @@ def estimate_dataset(
             progress(d.name)
         normal = None if d.circle is None else d.circle.normal
         try:
+            states = tool_states(robot, d.q)  # the one kinematics pass: the fit and evaluation reuse it
             est = estimate(robot, d.q, d.u, model=model, rank=rank, phi_b=phi_b, method=method, trim=trim,
-                           circle_normal=normal, name=f"demo {d.name!r}")
+                           circle_normal=normal, name=f"demo {d.name!r}", states=states)
         except LwcplError as exc:  # a damaged source log is said first
             if (loss := describe_loss(d)) and loss not in exc.message:
                 exc.message = f"{loss}; {exc.message}"
             raise
-        out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source))
+        out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source, states=states))
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)
 
 
@@ -130,10 +133,23 @@ def _inliers(d: DemoConstraint) -> Array:
 
 @dataclass
 class FitResult:
+    """The fitted policy; it records its own training and held-out demonstrations and circles."""
+
     policy: LocallyWeightedPolicy
-    train: list[str]
-    held_out: list[str]
-    circles: dict[str, dict[str, Any]]
+
+    @property
+    def train(self) -> list[str]:
+        return self.policy.train_demos_
+
+    @property
+    def held_out(self) -> list[str]:
+        return self.policy.held_out_
+
+
+def _states_of(demos: Sequence[DemoConstraint], robot: Robot) -> ToolStates:
+    """The demonstrations' tool states, one after another: those the estimate computed, the
+    others (a constraints artifact read from disk) computed here."""
+    return ToolStates.concat([d.states if d.states is not None else tool_states(robot, d.q) for d in demos])
 
 
 UNDETERMINED = ("skip", "learn")
@@ -190,9 +206,12 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     y = np.concatenate([d.u if method == "dpl" else d.estimate.ns_u for d in demos])[keep]
     proj = np.concatenate([d.estimate.N for d in demos])[keep] if method == "lwcpl" else None
     centre, radius = (None if a is None else a[keep] for a in _circle_arrays(demos, params["regressors"]))
-    policy = LocallyWeightedPolicy(robot, **params).fit(q, y, proj, centre=centre, radius=radius)
-    circles = {d.name: {"centre": list(map(float, d.circle.centre)), "radius": float(d.circle.radius)} for d in cs.demos if d.circle}
-    return FitResult(policy, train, held, circles)
+    circles = {d.name: WipingContext(np.asarray(d.circle.centre, float), float(d.circle.radius))
+               for d in cs.demos if d.circle is not None}
+    policy = LocallyWeightedPolicy(robot, **params).fit(
+        q, y, proj, centre=centre, radius=radius, states=_states_of(demos, robot).take(keep),
+        demos=train, held_out=held, circles=circles)
+    return FitResult(policy)
 
 
 def _regressors_for(demos: Sequence[DemoConstraint], regressors: str) -> str:
@@ -246,12 +265,12 @@ def evaluate_policy(
     which: str | None = None,
 ) -> Evaluation:
     """Table II metrics against ``truth`` (a Truth of lwcpl_cli.artifacts.truth) and observed metrics."""
-    names, on_train = choose_eval_demos(cs, getattr(policy, "held_out_", []), which)
+    names, on_train = choose_eval_demos(cs, policy.held_out_, which)
     ev = Evaluation(names, on_training_data=on_train, truth_used=truth is not None)
     pooled: dict[str, list[Array]] = {k: [] for k in ("pi", "ns", "N", "ns_hat", "N_hat", "pi_hat")}
     for d in (cs.demos[cs.names().index(n)] for n in names):
         centre, radius = _circle_arrays([d], policy.regressors)
-        pi_hat = policy.predict(d.q, centre=centre, radius=radius)
+        pi_hat = policy.predict(d.q, centre=centre, radius=radius, states=d.states)
         m = observed_metrics(d.estimate.ns_u, d.estimate.N, pi_hat)
         parts = {"ns_hat": d.estimate.ns_u, "N_hat": d.estimate.N, "pi_hat": pi_hat}
         if truth is not None:
@@ -302,15 +321,22 @@ def reproduce(
     the closed loop the demonstration's own (estimated) task would give. Joint speeds are
     clipped to ``max_speed`` rad/s, as a robot's would be.
     """
-    from lwcpl_cli.constraints import null_space_projectors
-    from lwcpl_cli.kinematics import tool_states
-    from lwcpl_cli.regressors import constraint_regressors
+    return _reproduce(robot, policy, W, q0, centre=centre, radius=radius, steps=steps, dt=dt, phi_b=phi_b,
+                      max_speed=max_speed)[0]
 
+
+def _reproduce(
+    robot: Robot, policy: LocallyWeightedPolicy, W: Array, q0: Array, *, centre: Array, radius: float, steps: int,
+    dt: float, phi_b: str, max_speed: float,
+) -> tuple[Array, Array]:
+    """:func:`reproduce`'s path (steps, n) and its tool positions (steps, 3), from the loop's own kinematics."""
     q = np.asarray(q0, dtype=float).reshape(1, -1).copy()
     path = np.empty((steps, q.shape[1]))
+    positions = np.empty((steps, 3))
     for i in range(steps):  # a closed loop: each step needs the state the last one produced
         path[i] = q[0]
         st = tool_states(robot, q)
+        positions[i] = st.position[0]
         phi_a, phi_bv = constraint_regressors(st, q, phi_b)
         w_a = phi_a.shape[1]
         a = np.einsum("sa,kan->ksn", W[:, :w_a], phi_a)
@@ -319,4 +345,53 @@ def reproduce(
         pi = policy.predict(q, centre=centre, radius=radius, states=st)
         u = task + null_space_projectors(a)[0] @ pi[0]
         q = q + dt * u * min(1.0, max_speed / max(float(np.abs(u).max()), 1e-12))
-    return path
+    return path, positions
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    """A demonstrated tool path beside the one π̃ reproduces from its first state under its
+    estimated constraint (:func:`reproduce`), both in the demonstrated circle's plane: mm from
+    the circle's centre along two in-plane axes, shape (k, 2)."""
+
+    demo: str
+    held_out: bool
+    demonstrated: Array
+    reproduced: Array
+    circle_radius: float  # m
+    radius_error: float  # median over the last 3/4 of the path of r_reproduced / r_circle − 1
+    left_fields_s: float | None  # when the path left the receptive fields (None: never)
+    left_at: Array | None  # (2,) mm: where it did
+
+
+def reproductions(
+    cs: ConstraintSet, policy: LocallyWeightedPolicy, robot: Robot, names: Sequence[str], phi_b: str,
+    steps: int = 600,
+) -> dict[str, Reproduction]:
+    """The report's reproduced paths of demonstrations ``names`` (each needs a circle)."""
+    from lwcpl_cli.sim.plot import surface_axes
+
+    out = {}
+    for name in names:
+        d = cs.demos[cs.names().index(name)]
+        circle = d.circle
+        if circle is None:
+            raise EstimationError(f"demo {name!r} has no fitted circle to reproduce its path in")
+        dt = float(np.median(np.diff(d.t)))
+        k = min(steps, d.q.shape[0])
+        rep, rep_p = _reproduce(robot, policy, d.estimate.W, d.q[0], centre=circle.centre, radius=circle.radius,
+                                steps=k, dt=dt, phi_b=phi_b, max_speed=1.5)
+        demo_p = (d.states.position if d.states is not None else tool_states(robot, d.q[:k]).position)[:k]
+        normal = np.asarray(circle.normal, float)
+        e12 = np.stack(surface_axes(normal / np.linalg.norm(normal)), axis=1)  # (3, 2)
+        rel = rep_p - circle.centre
+        r_rep = np.linalg.norm(rel - np.outer(rel @ circle.normal, circle.normal), axis=1)
+        far = np.flatnonzero(policy.fields_.support(rep) < FAR_WEIGHT)
+        out[name] = Reproduction(
+            demo=name, held_out=name in policy.held_out_, demonstrated=(demo_p - circle.centre) @ e12 * 1e3,
+            reproduced=rel @ e12 * 1e3, circle_radius=float(circle.radius),
+            radius_error=float(np.median(r_rep[k // 4 :]) / circle.radius - 1.0),
+            left_fields_s=float(far[0] * dt) if far.size else None,
+            left_at=rel[far[0]] @ e12 * 1e3 if far.size else None,
+        )
+    return out

@@ -7,6 +7,8 @@ J̄_T the 6×q geometric Jacobian [v; ω] at the tool point in world axes,
 
 from __future__ import annotations
 
+import threading
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -59,6 +61,22 @@ class ToolStates:
         return out
 
 
+_THREAD = threading.local()
+
+
+def _scratch(robot: Robot) -> object:
+    """This thread's pinocchio Data for ``robot``, made once: ``createData`` takes ≈80 µs, as
+    long as 60 samples of kinematics (the report's closed loop calls this 600 times a path).
+    Every call below overwrites what it reads, so reuse gives the same bits."""
+    cache = getattr(_THREAD, "data", None)
+    if cache is None:
+        cache = _THREAD.data = weakref.WeakKeyDictionary()
+    data = cache.get(robot)
+    if data is None:
+        data = cache[robot] = robot.new_data()
+    return data
+
+
 def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
     """Forward kinematics and the tool Jacobian for every row of ``q`` (shape (K, n))."""
     import pinocchio as pin
@@ -67,7 +85,7 @@ def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
     k, n = q.shape
     if n != robot.nq:
         raise ValueError(f"expected q with {robot.nq} columns, got {n}")
-    model, data, fid = robot.model, robot.new_data(), robot.tool_frame_id
+    model, data, fid = robot.model, _scratch(robot), robot.tool_frame_id
     pose = np.empty((k, 4, 4))
     jac = np.empty((k, 6, n))
     frame, frame_jacobian = pin.LOCAL_WORLD_ALIGNED, pin.computeFrameJacobian
@@ -91,7 +109,7 @@ def tool_positions(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64]:
     q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
     if q.shape[1] != robot.nq:
         raise ValueError(f"expected q with {robot.nq} columns, got {q.shape[1]}")
-    model, data, fid = robot.model, robot.new_data(), robot.tool_frame_id
+    model, data, fid = robot.model, _scratch(robot), robot.tool_frame_id
     forward = pin.framesForwardKinematics
     tool = data.oMf[fid]  # type: ignore[attr-defined]  # updated in place by every call
     out = np.empty((q.shape[0], 3))

@@ -58,7 +58,11 @@ def measure(args: argparse.Namespace) -> dict[str, float]:
 
     from lwcpl_cli.constraint_models import estimate
     from lwcpl_cli.constraints import estimate_constraint
-    from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, ReceptiveFields, fit_receptive_fields
+    from lwcpl_cli.locally_weighted import (
+        LocallyWeightedPolicy,
+        ReceptiveFields,
+        fit_receptive_fields,
+    )
     from lwcpl_cli.robots import load_robot
 
     robot = load_robot("iiwa")

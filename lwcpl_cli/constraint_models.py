@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from lwcpl_cli.blas import one_blas_thread
 
+from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.constraints import (
     ConstraintEstimate,
     RankDiagnosis,

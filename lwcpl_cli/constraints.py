@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from lwcpl_cli.blas import one_blas_thread
 
+from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.regressors import constraint_regressors, h_columns

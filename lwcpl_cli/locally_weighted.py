@@ -29,8 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.cluster.vq import kmeans2
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
-from lwcpl_cli.blas import one_blas_thread
 
+from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.regressors import CIRCLE_FREE, PolicyFeatures, check_psi

@@ -18,13 +18,13 @@ from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
 from lwcpl_cli.artifacts.dataset import Dataset, describe_loss
 from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.constraints import null_space_projectors
-from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
-from lwcpl_cli.metrics import observed_metrics, truth_metrics
+from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.locally_weighted import FAR_WEIGHT, LocallyWeightedPolicy, WipingContext
+from lwcpl_cli.metrics import observed_metrics, truth_metrics
 from lwcpl_cli.regressors import CIRCLE_FREE, constraint_regressors
 from lwcpl_cli.robots import Robot, robot_from_description
+from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 
 Array = NDArray[np.float64]
 Progress = Callable[[str], None]

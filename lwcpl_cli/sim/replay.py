@@ -21,13 +21,7 @@ from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.sim.controller import ControllerSpec, check_inverse
 from lwcpl_cli.sim.policy_adapter import check_policy_robot, policy_defaults
 from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, SimulationResult, simulate
-from lwcpl_cli.sim.surfaces import (
-    SURFACE_KINDS,
-    Surface,
-    make_surface,
-    normal_from_roll_pitch,
-    unit,
-)
+from lwcpl_cli.sim.surfaces import SURFACE_KINDS, Surface, make_surface, normal_from_roll_pitch, unit
 from lwcpl_cli.sim.world import SensorSpec
 
 Array = NDArray[np.float64]

@@ -7,13 +7,12 @@ from typing import Any
 import h5py
 import numpy as np
 
-from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, open_artifact, write_artifact
+from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, open_artifact, robot_attrs, write_artifact
 from lwcpl_cli.errors import ArtifactError, LwcplError
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, ReceptiveFields, WipingContext
 from lwcpl_cli.robots import robot_from_description
 
 KIND = "policy"
-_ROBOT = ("robot", "urdf", "urdf_sha256", "tip_frame", "tool_offset", "joint_names")
 _PARAMS = ("method", "regressors", "min_weight", "width", "ridge", "seed", "slope_ridge", "prior_weight", "ridge_target")
 
 
@@ -26,7 +25,7 @@ def write_policy(
 ) -> None:
     """Write a fitted policy: its robot, settings and every fitted attribute (see :func:`read_policy`)."""
     robot = policy.robot.describe()
-    attrs: dict[str, Any] = {**(provenance or {}), **{k: robot[k] for k in _ROBOT}}
+    attrs: dict[str, Any] = {**(provenance or {}), **robot_attrs(robot)}
     attrs.update({k: getattr(policy, k) for k in _PARAMS})
     circles = {name: {"centre": [float(v) for v in c.centre], "radius": float(c.radius)}
                for name, c in policy.demo_circles_.items()}

@@ -9,6 +9,8 @@ from typing import Any
 import numpy as np
 
 from lwcpl_cli.locally_weighted import FAR_WEIGHT
+from lwcpl_cli.outputs import save_figure, write_text
+from lwcpl_cli.sim.metrics import figure_rows
 from lwcpl_cli.workflow.steps import Reproduction
 
 
@@ -35,7 +37,7 @@ def plot_spectra(path: Path, cs: Any) -> Path:
     ax.set_title("spectra of H (dotted: cut at w − s)")
     ax.legend(fontsize=6, ncol=3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -58,7 +60,7 @@ def plot_paths(path: Path, paths: Mapping[str, Reproduction]) -> Path:
     for ax in axes[0]:
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -122,19 +124,11 @@ def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, sims: di
               + ", ".join(f"{n} {100 * e:+.0f} %" for n, e in radius_err.items()) + "." + _left_note(left), "",
               f"![tool paths]({paths.name})", ""]
     for kind, r in sims.items():
-        m = r.metrics.as_dict()
         lines += [f"## Simulation: {kind} ({r.surface.describe().get('kind', kind)})", "",
-                  _table([["contact after first contact", f"{100 * m['contact_fraction']:.2f} %"],
-                          ["alignment error mean / max", f"{m['alignment_mean_deg']:.3f}° / {m['alignment_max_deg']:.3f}°"],
-                          ["normal force", f"{m['force_mean']:.2f} ± {m['force_std']:.2f} N ({m['force_error_pct']:+.2f} %)"],
-                          ["circle radius fitted / asked", f"{100 * m['circle_radius']:.2f} / {100 * m['circle_radius_asked']:.2f} cm"],
-                          ["inside the policy's receptive fields", "–" if m["in_fields_fraction"] is None else f"{100 * m['in_fields_fraction']:.1f} % of the steps"],
-                          ["real-time factor", f"{m['real_time_factor']:.1f}×"]], ["figure", "value"]),
+                  _table([list(row) for row in figure_rows(r.metrics.as_dict())], ["figure", "value"]),
                   "", f"![simulation {kind}](sim_{kind}.png)", ""]
         if f"sim_{kind}_gif" in res.files:
             lines += [f"![the {kind} replay (PyBullet, CPU renderer)]({res.files[f'sim_{kind}_gif'].name})", ""]
         elif kind == "flat" and res.figures.get("gif_skipped"):
             lines += [f"No GIF of the replay: {res.figures['gif_skipped']}.", ""]
-    path = out / "report.md"
-    path.write_text("\n".join(lines))
-    return path
+    return write_text(out / "report.md", "\n".join(lines))

@@ -17,12 +17,13 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
 from lwcpl_cli.artifacts.dataset import Dataset, describe_loss
 from lwcpl_cli.constraint_models import check_model, estimate
-from lwcpl_cli.constraints import null_space_projectors
+from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
+from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.locally_weighted import FAR_WEIGHT, LocallyWeightedPolicy, WipingContext
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
-from lwcpl_cli.regressors import CIRCLE_FREE, constraint_regressors
+from lwcpl_cli.regressors import CIRCLE_FREE, constraint_regressors, per_sample_circles
 from lwcpl_cli.robots import Robot, robot_from_description
 from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 
@@ -122,9 +123,8 @@ def _circle_arrays(demos: Sequence[DemoConstraint], regressors: str = "wiping-ti
             f"demonstrations {', '.join(missing)} have no fitted circle (ingested with --no-circle?), which the {regressors} "
             "regressors need (circle centre and radius): fit with --regressors linear, or ingest circular wipes without --no-circle"
         )
-    centre = np.concatenate([np.tile(d.circle.centre, (len(d.q), 1)) for d in demos])  # type: ignore[union-attr]
-    radius = np.concatenate([np.full(len(d.q), d.circle.radius) for d in demos])  # type: ignore[union-attr]
-    return centre, radius
+    circles = [d.circle for d in demos if d.circle is not None]
+    return per_sample_circles([c.centre for c in circles], [c.radius for c in circles], [len(d.q) for d in demos])
 
 
 def _inliers(d: DemoConstraint) -> Array:
@@ -338,9 +338,7 @@ def _reproduce(
         st = tool_states(robot, q)
         positions[i] = st.position[0]
         phi_a, phi_bv = constraint_regressors(st, q, phi_b)
-        w_a = phi_a.shape[1]
-        a = np.einsum("sa,kan->ksn", W[:, :w_a], phi_a)
-        b = phi_bv @ W[:, w_a:].T
+        a, b = task_matrix(W, phi_a), task_vector(W, phi_bv)
         task = np.linalg.lstsq(a[0], b[0], rcond=1e-8)[0]
         pi = policy.predict(q, centre=centre, radius=radius, states=st)
         u = task + null_space_projectors(a)[0] @ pi[0]
@@ -369,8 +367,6 @@ def reproductions(
     steps: int = 600,
 ) -> dict[str, Reproduction]:
     """The report's reproduced paths of demonstrations ``names`` (each needs a circle)."""
-    from lwcpl_cli.sim.plot import surface_axes
-
     out = {}
     for name in names:
         d = cs.demos[cs.names().index(name)]
@@ -383,7 +379,7 @@ def reproductions(
                                 steps=k, dt=dt, phi_b=phi_b, max_speed=1.5)
         demo_p = (d.states.position if d.states is not None else tool_states(robot, d.q[:k]).position)[:k]
         normal = np.asarray(circle.normal, float)
-        e12 = np.stack(surface_axes(normal / np.linalg.norm(normal)), axis=1)  # (3, 2)
+        e12 = np.stack(perpendicular_axes(normal / np.linalg.norm(normal)), axis=1)  # (3, 2)
         rel = rep_p - circle.centre
         r_rep = np.linalg.norm(rel - np.outer(rel @ circle.normal, circle.normal), axis=1)
         far = np.flatnonzero(policy.fields_.support(rep) < FAR_WEIGHT)

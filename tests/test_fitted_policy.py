@@ -86,3 +86,15 @@ def test_fresh_and_round_trip_simulate_identically(fitted: dict) -> None:
     assert ra.radius == rb.radius and ra.first_contact == rb.first_contact
     assert ra.metrics.reproducible() == rb.metrics.reproducible()
     assert ra.first_contact >= 0 and ra.contact.any()  # the short run does reach the surface
+
+
+def test_the_estimate_carries_its_tool_states_to_the_fit_only_for_its_own_robot(fitted: dict) -> None:
+    from lwcpl_cli.kinematics import tool_states
+    from lwcpl_cli.workflow.steps import carried
+
+    cs, robot = fitted["cs"], fitted["fresh"].robot
+    d = cs.demos[0]
+    assert carried(cs, robot) and d.states is not None
+    np.testing.assert_array_equal(d.states.jacobian, tool_states(robot, d.q).jacobian)  # the one kinematics pass
+    longer_tool = load_robot("iiwa", tool_offset=(0.0, 0.0, 0.2))
+    assert not carried(cs, longer_tool)  # another tool: its states are recomputed, never reused

@@ -146,10 +146,23 @@ class FitResult:
         return self.policy.held_out_
 
 
-def _states_of(demos: Sequence[DemoConstraint], robot: Robot) -> ToolStates:
-    """The demonstrations' tool states, one after another: those the estimate computed, the
-    others (a constraints artifact read from disk) computed here."""
-    return ToolStates.concat([d.states if d.states is not None else tool_states(robot, d.q) for d in demos])
+def carried(cs: ConstraintSet, robot: Robot) -> bool:
+    """Whether the tool states the estimate carried on ``cs``'s demonstrations are ``robot``'s."""
+    if all(d.states is None for d in cs.demos):  # read from disk: nothing carried
+        return False
+
+    def plain(v: Any) -> Any:
+        return [x.item() if isinstance(x, np.generic) else x for x in v] if isinstance(v, list | tuple | np.ndarray) else v
+
+    want = robot.describe()
+    return all(plain(want[k]) == plain(cs.robot.get(k)) for k in want)
+
+
+def _states_of(demos: Sequence[DemoConstraint], robot: Robot, carried: bool) -> ToolStates:
+    """The demonstrations' tool states, one after another: those the estimate computed (when
+    ``carried``: they are of this robot), the others (a constraints artifact read from disk)
+    computed here."""
+    return ToolStates.concat([d.states if carried and d.states is not None else tool_states(robot, d.q) for d in demos])
 
 
 UNDETERMINED = ("skip", "learn")
@@ -209,7 +222,7 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     circles = {d.name: WipingContext(np.asarray(d.circle.centre, float), float(d.circle.radius))
                for d in cs.demos if d.circle is not None}
     policy = LocallyWeightedPolicy(robot, **params).fit(
-        q, y, proj, centre=centre, radius=radius, states=_states_of(demos, robot).take(keep),
+        q, y, proj, centre=centre, radius=radius, states=_states_of(demos, robot, carried(cs, robot)).take(keep),
         demos=train, held_out=held, circles=circles)
     return FitResult(policy)
 
@@ -267,10 +280,11 @@ def evaluate_policy(
     """Table II metrics against ``truth`` (a Truth of lwcpl_cli.artifacts.truth) and observed metrics."""
     names, on_train = choose_eval_demos(cs, policy.held_out_, which)
     ev = Evaluation(names, on_training_data=on_train, truth_used=truth is not None)
+    same = carried(cs, policy.robot)
     pooled: dict[str, list[Array]] = {k: [] for k in ("pi", "ns", "N", "ns_hat", "N_hat", "pi_hat")}
     for d in (cs.demos[cs.names().index(n)] for n in names):
         centre, radius = _circle_arrays([d], policy.regressors)
-        pi_hat = policy.predict(d.q, centre=centre, radius=radius, states=d.states)
+        pi_hat = policy.predict(d.q, centre=centre, radius=radius, states=d.states if same else None)
         m = observed_metrics(d.estimate.ns_u, d.estimate.N, pi_hat)
         parts = {"ns_hat": d.estimate.ns_u, "N_hat": d.estimate.N, "pi_hat": pi_hat}
         if truth is not None:
@@ -368,6 +382,7 @@ def reproductions(
 ) -> dict[str, Reproduction]:
     """The report's reproduced paths of demonstrations ``names`` (each needs a circle)."""
     out = {}
+    same = carried(cs, robot)
     for name in names:
         d = cs.demos[cs.names().index(name)]
         circle = d.circle
@@ -377,7 +392,7 @@ def reproductions(
         k = min(steps, d.q.shape[0])
         rep, rep_p = _reproduce(robot, policy, d.estimate.W, d.q[0], centre=circle.centre, radius=circle.radius,
                                 steps=k, dt=dt, phi_b=phi_b, max_speed=1.5)
-        demo_p = (d.states.position if d.states is not None else tool_states(robot, d.q[:k]).position)[:k]
+        demo_p = (d.states.position if d.states is not None and same else tool_states(robot, d.q[:k]).position)[:k]
         normal = np.asarray(circle.normal, float)
         e12 = np.stack(perpendicular_axes(normal / np.linalg.norm(normal)), axis=1)  # (3, 2)
         rel = rep_p - circle.centre

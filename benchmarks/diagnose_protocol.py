@@ -41,7 +41,7 @@ from lwcpl_cli.bench import trials as T
 from lwcpl_cli.constraints import diagnose_rank, estimate_constraint, left_singular_vectors, split_with
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.metrics import truth_metrics
-from lwcpl_cli.regressors import constraint_regressors, h_columns
+from lwcpl_cli.regressors import constraint_regressors, h_transpose
 from lwcpl_cli.synth.human import HumanConfig, simulate_human
 from lwcpl_cli.synth.protocol import ProtocolConfig, add_noise, observe, simulate_protocol
 
@@ -132,7 +132,7 @@ def closed_form_rows(robot, q: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, n
     columns scaled to unit RMS (the usual TLS preconditioning), and ‖W̃_A‖ of the closed form's rows."""
     states = tool_states(robot, q)
     phi_a, phi_b = constraint_regressors(states, q)
-    h = h_columns(phi_a, u, phi_b)
+    h = h_transpose(phi_a, u, phi_b)
     sv, ut = left_singular_vectors(h)
     w = ut[-3:]
     diag = diagnose_rank(sv, q.shape[1], 3, 3)
@@ -202,6 +202,7 @@ def checks_against_truth(robot, trials: int, seed: int) -> None:
     from pathlib import Path
 
     from lwcpl_cli.artifacts.truth import read_truth
+    from lwcpl_cli.synth.truth import derive_truth
     from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 
     print("5. ground-truth-free checks (split-half ΔÑ, Φ_A share of W̃'s rows) against the truth")
@@ -217,7 +218,7 @@ def checks_against_truth(robot, trials: int, seed: int) -> None:
                 pairs.append((np.abs(est.N - d.N).max() > 0.1, est.diagnosis.undetermined))
     print(f"   protocol, task noise 0-20 %: {_tally(pairs)}")
     logs = Path(__file__).resolve().parents[1] / "sample_logs"
-    truth = read_truth(logs / "truth.h5")
+    truth = derive_truth(read_truth(logs / "truth.h5"))
     for smooth in (0.15, 0.0):
         ds, _ = ingest_logs(sorted(logs.glob("*.mcap")), robot, IngestOptions(smooth_s=smooth))
         pairs = []

@@ -9,16 +9,19 @@ W̃ is known only up to an invertible s × s mixing; Ñ does not depend on it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli import findings as fd
 from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, UsageError
+from lwcpl_cli.findings import Finding
 from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import constraint_regressors, h_columns
+from lwcpl_cli.regressors import constraint_regressors, h_transpose
 from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
@@ -29,7 +32,7 @@ CLEAR_GAP = 10.0
 TRIM_FACTOR = 10.0
 #: two halves of a demonstration whose Ñ differ by more than this (largest entry) do not
 #: determine the constraint
-STABLE = 0.1
+MAX_HALVES_DN = 0.1
 #: σ_min of W̃_A (rows of W̃ orthonormal) below this: some constraint row hardly involves
 #: Φ_A u (the flat task's true rows have 1/√(1 + Kp²) = 0.196 at Kp = 5)
 WEAK_ROW = 0.02
@@ -46,8 +49,9 @@ class RankDiagnosis:
     s_used: int
     warnings: list[str] = field(default_factory=list)
     # largest |Ñ_a − Ñ_b| between the estimates from two interleaved halves of the samples
-    # (None: too few samples to split); a ground-truth-free check that the data fix Ñ
-    stability: float | None = None
+    # (None: too few samples to split); a ground-truth-free check that the data fix Ñ: a
+    # disagreement, bigger is worse (stored, and shown by --json, as "stability")
+    halves_dN: float | None = None
     # σ_min of W̃_A, W̃'s rows orthonormal: near 0 when a "constraint" row is a relation
     # among the Φ_b regressors alone, which no action has to satisfy
     w_a_min: float | None = None
@@ -57,7 +61,7 @@ class RankDiagnosis:
 
     @property
     def halves_disagree(self) -> bool:
-        return self.stability is not None and self.stability > STABLE
+        return self.halves_dN is not None and self.halves_dN > MAX_HALVES_DN
 
     @property
     def weak_row(self) -> bool:
@@ -124,6 +128,13 @@ def check_samples(q: Array, u: Array, w: int, name: str = "demonstration") -> No
         raise EstimationError(f"{name}: every action u is zero; the robot did not move")
 
 
+def check_trim(trim: float) -> float:
+    """Refuse a ``trim`` outside [0, 0.5): dropping half the samples as outliers is no estimate."""
+    if not (math.isfinite(trim) and 0.0 <= trim < 0.5):
+        raise UsageError(f"trim must be in [0, 0.5), got {trim}", params=("trim",))
+    return trim
+
+
 def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Array]:
     """Singular values (w,) of H, descending, and its left singular vectors as rows Uᵀ (w, w).
 
@@ -163,32 +174,35 @@ def diagnose_rank(
     if s_given is None and ratio < CLEAR_GAP and s_expected is not None:
         # noisy demonstrations blur the cut: trust the task's known dimension over a weak gap
         s_used = s_expected
-        notes.append(f"using s = {s_expected}, the dimension of the regressors' task")
+        notes.append(Finding(fd.TASK_RANK, f"using s = {s_expected}, the dimension of the regressors' task"))
     return RankDiagnosis(sv, s_auto, ratio, s_used, notes)
 
 
 def _rank_warnings(w: int, s_auto: int, ratio: float, s_expected: int | None, s_given: int | None) -> list[str]:
     out: list[str] = []
     if ratio < CLEAR_GAP:
-        out.append(
+        out.append(Finding(
+            fd.NO_CLEAR_GAP,
             f"no clear gap in the singular values of H (largest ratio {ratio:.3g} at s = {s_auto}); "
-            "the constraint is poorly determined: check the regressors or give --rank"
-        )
+            "the constraint is poorly determined: check the regressors or give --rank",
+        ))
     target = s_given if s_given is not None else s_expected
     if target is None or ratio < CLEAR_GAP:
         return out
     if s_auto > target:
-        out.append(
+        out.append(Finding(
+            fd.OVER_PARAMETRISED,
             f"H has {s_auto} near-zero singular values, more than the {target} constraints "
             f"(rank(H) = {w - s_auto} < w − s = {w - target}): the regressors are over-parametrised "
-            "or the data are not rich enough (the demonstration never leaves the surface task's zero)"
-        )
+            "or the data are not rich enough (the demonstration never leaves the surface task's zero)",
+        ))
     elif s_auto < target:
-        out.append(
+        out.append(Finding(
+            fd.UNDER_PARAMETRISED,
             f"H has only {s_auto} near-zero singular values, fewer than the {target} constraints "
             f"(rank(H) = {w - s_auto} > w − s = {w - target}): the regressors are under-parametrised or wrong "
-            "(try --phi-b flat+quadratic)"
-        )
+            "(try --phi-b flat+quadratic)",
+        ))
     return out
 
 
@@ -268,7 +282,7 @@ def estimate_constraint(
 
     ``trim`` is the largest fraction of samples that may be dropped as outliers of the task
     (0 keeps every sample); the split is still computed for every sample. ``check`` runs the
-    ground-truth-free checks (split-half stability, Φ_A share of W̃'s rows; ≈1 ms at K = 2000);
+    ground-truth-free checks (split-half disagreement, Φ_A share of W̃'s rows; ≈1 ms at K = 2000);
     ``trim=0, check=False`` is the paper's bare closed form.
     """
     q = np.asarray(q, dtype=float)
@@ -276,14 +290,15 @@ def estimate_constraint(
     if q.ndim == 2 and q.shape[1] != robot.nq:
         raise EstimationError(f"{name}: q has {q.shape[1]} joints, the robot {robot.name} has {robot.nq}")
     if rank is not None and not 1 <= rank < robot.nq:
-        raise UsageError(f"--rank must be between 1 and {robot.nq - 1} (s < n), got {rank}")
+        raise UsageError(f"rank must be between 1 and {robot.nq - 1} (s < n), got {rank}", params=("rank",))
+    check_trim(trim)
     if regressors is None:
         states = states if states is not None else tool_states(robot, q)
         regressors = constraint_regressors(states, q, phi_b)
     phi_a, phi_b_val = regressors
     w = phi_a.shape[1] + phi_b_val.shape[1]
     check_samples(q, u, w, name)
-    h_rows = h_columns(phi_a, u, phi_b_val)
+    h_rows = h_transpose(phi_a, u, phi_b_val)
     if h_rows.shape[0] < h_rows.shape[1]:
         raise EstimationError(f"{name}: {h_rows.shape[0]} samples, fewer than the {h_rows.shape[1]} regressors")
     # w×K problems are too small for threaded LAPACK: on a busy machine OpenBLAS threads
@@ -292,9 +307,9 @@ def estimate_constraint(
         W, diag, used = _closed_form(h_rows, robot.nq, rank, phi_b, method, expected_rank, trim)
         # by the SVD even with --svd gram: the Gram matrix's squared conditioning blurs the
         # halves of noisy data (measured: twice the false alarms on the benchmark protocol)
-        stability = split_half_stability(h_rows, phi_a, diag.s_used, "svd", rows=used) if check else None
+        halves_dN = split_half_disagreement(h_rows, phi_a, diag.s_used, "svd", rows=used) if check else None
     if check:
-        diag = judge_stability(diag, stability, phi_a_share(W, phi_a.shape[1]))
+        diag = judge_stability(diag, halves_dN, phi_a_share(W, phi_a.shape[1]))
     if not split:
         w_a, n = phi_a.shape[1], u.shape[1]
         W = np.linalg.qr(W.T)[0].T
@@ -340,7 +355,7 @@ def _trimmed(
     return ut[ut.shape[0] - diag.s_used :], diag, keep
 
 
-def split_half_stability(
+def split_half_disagreement(
     h_rows: Array, phi_a: Array, s: int, method: str = "svd", blocks: int = 16, probes: int = 100,
     rows: Array | None = None,
 ) -> float | None:
@@ -375,44 +390,47 @@ def phi_a_share(W: Array, w_a: int) -> float:
     return float(np.linalg.svd(q_w[:, :w_a], compute_uv=False)[-1])
 
 
-def judge_stability(diag: RankDiagnosis, stability: float | None, w_a_min: float | None = None) -> RankDiagnosis:
+def judge_stability(diag: RankDiagnosis, halves_dN: float | None, w_a_min: float | None = None) -> RankDiagnosis:
     """Warn when the halves disagree or a row hardly involves Φ_A u; otherwise a weak
     spectral gap is only a note.
 
     The two checks catch different failures: noise that fills the gap makes the halves pick
     different directions; a noise-free relation among the Φ_b columns is picked by both.
     """
-    checked = replace(diag, stability=stability, w_a_min=w_a_min)
+    checked = replace(diag, halves_dN=halves_dN, w_a_min=w_a_min)
     warnings_, notes = list(diag.warnings), list(diag.notes)
     if checked.weak_row:
-        warnings_.append(
+        warnings_.append(Finding(
+            fd.WEAK_ROW,
             f"a constraint row hardly involves the actions (σ_min of W̃_A = {w_a_min:.2g}, rows orthonormal): it is a relation "
             "among the Φ_b regressors, not a constraint on the motion, and Ñ is wrong; smooth u (ingest --smooth), "
-            "record a demonstration that leaves and re-enters the task, or give --rank"
-        )
-    if stability is None:
+            "record a demonstration that leaves and re-enters the task, or give --rank",
+        ))
+    if halves_dN is None:
         return replace(checked, warnings=warnings_)
     # the weak-gap messages of diagnose_rank are folded into the verdict below: one line
     weak_gap = diag.gap_ratio < CLEAR_GAP
     if weak_gap:
-        warnings_ = [m for m in warnings_ if not (m.startswith("no clear gap") or m.startswith("using s ="))]
+        warnings_ = [m for m in warnings_ if getattr(m, "code", "") not in (fd.NO_CLEAR_GAP, fd.TASK_RANK)]
     if checked.halves_disagree:
         gap = (f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}; "
                f"s = {diag.s_used} used) and " if weak_gap else "")
-        warnings_.append(
+        warnings_.append(Finding(
+            fd.HALVES_DISAGREE,
             f"Ñ is poorly determined: {gap}two interleaved halves of the demonstration give null-space projectors "
-            f"that differ by up to {stability:.2g}; smooth u (ingest --smooth), record a longer demonstration that "
-            "leaves and re-enters the task, or check the regressors"
-        )
+            f"that differ by up to {halves_dN:.2g}; smooth u (ingest --smooth), record a longer demonstration that "
+            "leaves and re-enters the task, or check the regressors",
+        ))
     elif weak_gap and checked.weak_row:
-        warnings_.append(f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = "
-                         f"{diag.s_auto}); s = {diag.s_used} used")
+        warnings_.append(Finding(fd.NO_CLEAR_GAP, f"no clear gap in the singular values of H (largest ratio "
+                                 f"{diag.gap_ratio:.3g} at s = {diag.s_auto}); s = {diag.s_used} used"))
     elif weak_gap:
         # the spectrum alone would alarm; the data still fix Ñ, so say so without a warning
-        notes.append(
+        notes.append(Finding(
+            fd.HALVES_AGREE,
             f"no clear gap in the singular values of H (largest ratio {diag.gap_ratio:.3g} at s = {diag.s_auto}), "
-            f"but two interleaved halves of the demonstration agree on Ñ to {stability:.2g}; s = {diag.s_used}"
-        )
+            f"but two interleaved halves of the demonstration agree on Ñ to {halves_dN:.2g}; s = {diag.s_used}",
+        ))
     return replace(checked, warnings=warnings_, notes=notes)
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.errors import UsageError
 from lwcpl_cli.robots import Robot
 
 
@@ -84,7 +85,7 @@ def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
     q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
     k, n = q.shape
     if n != robot.nq:
-        raise ValueError(f"expected q with {robot.nq} columns, got {n}")
+        raise UsageError(f"expected q with {robot.nq} columns, got {n}")
     model, data, fid = robot.model, _scratch(robot), robot.tool_frame_id
     pose = np.empty((k, 4, 4))
     jac = np.empty((k, 6, n))
@@ -108,7 +109,7 @@ def tool_positions(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64]:
 
     q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
     if q.shape[1] != robot.nq:
-        raise ValueError(f"expected q with {robot.nq} columns, got {q.shape[1]}")
+        raise UsageError(f"expected q with {robot.nq} columns, got {q.shape[1]}")
     model, data, fid = robot.model, _scratch(robot), robot.tool_frame_id
     forward = pin.framesForwardKinematics
     tool = data.oMf[fid]  # type: ignore[attr-defined]  # updated in place by every call

@@ -22,7 +22,18 @@ from typer._click.globals import get_current_context
 from typer.core import TyperGroup
 
 from lwcpl_cli.artifacts.hdf5 import json_text
-from lwcpl_cli.errors import EXIT_INTERNAL, EXIT_SIGINT, EXIT_USAGE, Interrupted, LwcplError, UsageError
+from lwcpl_cli.errors import (
+    EXIT_INTERNAL,
+    EXIT_SIGINT,
+    EXIT_USAGE,
+    DataLossError,
+    Interrupted,
+    LwcplError,
+    UsageError,
+    default_flag,
+    flag_text,
+)
+from lwcpl_cli.outputs import same_file
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -102,6 +113,21 @@ def _param_flags() -> dict[str, str]:
     return {p.name: (p.opts[0] if p.opts else p.name) for p in ctx.command.params if p.name}
 
 
+def flag_of(param: str) -> str:
+    """The flag a user gives for the library parameter ``param`` (``rank`` -> ``--rank``): the
+    running command's own option of that name, else the errors.FLAGS table / ``--name``."""
+    return _param_flags().get(param) or default_flag(param)
+
+
+def cli_message(message: str, params: tuple[str, ...] | list[str] = ()) -> str:
+    """A library message as the CLI says it: each parameter it names as its flag."""
+    return flag_text(message, params, flag_of)
+
+
+def error_text(exc: LwcplError) -> str:
+    return cli_message(str(exc), exc.params)
+
+
 def check_options(kwargs: dict[str, Any]) -> None:
     """Checks every command gets: finite numbers, and no output that is an input or another output."""
     flags = _param_flags()
@@ -119,8 +145,6 @@ def check_options(kwargs: dict[str, Any]) -> None:
         if n in OUTPUT_PARAMS:
             continue
         inputs.extend(p for p in (v if isinstance(v, list | tuple) else [v]) if isinstance(p, Path))
-    from lwcpl_cli.outputs import same_file
-
     seen: list[tuple[str, Path]] = []
     for n, out in outputs.items():
         same = same_file(out, inputs)
@@ -148,10 +172,14 @@ def command(fn: F) -> F:
                 return fn(*args, **kwargs)
             except (typer.Exit, typer.Abort):
                 raise
+            except DataLossError as exc:  # completed: what was lost is a warning, not an error
+                for line in exc.lines:
+                    warn(line)
+                raise typer.Exit(exc.exit_code) from None
             except LwcplError as exc:
                 if state.debug:
                     traceback.print_exc()
-                raise fail(str(exc), exc.exit_code) from None
+                raise fail(error_text(exc), exc.exit_code) from None
             except Interrupted as exc:
                 raise fail(str(exc), exc.exit_code) from None
             except KeyboardInterrupt:

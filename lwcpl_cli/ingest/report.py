@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from lwcpl_cli.artifacts.dataset import Circle
+from lwcpl_cli.demos import Circle
 from lwcpl_cli.ingest.crop import Crop
 from lwcpl_cli.ingest.resample import CleanCounts
 
@@ -87,6 +87,7 @@ class Failure:
     source: str
     error: str
     exit_code: int
+    params: tuple[str, ...] = ()  # the library parameters ``error`` names (LwcplError.params)
 
     def as_dict(self) -> dict[str, Any]:
         return {"source": self.source, "error": self.error, "exit_code": self.exit_code}

@@ -10,6 +10,7 @@ import numpy as np
 
 from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.outputs import save_figure
+from lwcpl_cli.sim.metrics import alignment_error_deg
 
 
 def plot_run(path: str | os.PathLike[str], result: Any, *, force: bool = False, title: str = "") -> Path:
@@ -59,8 +60,6 @@ def _force_panel(ax: Any, r: Any) -> None:
 
 
 def _alignment_panel(ax: Any, r: Any) -> None:
-    from lwcpl_cli.sim.metrics import alignment_error_deg
-
     m = r.metrics
     err = alignment_error_deg(r.rotation, r.position, r.surface)
     ax.plot(r.t, err, lw=0.8)

@@ -9,16 +9,19 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
-from lwcpl_cli.artifacts.dataset import Dataset, describe_loss
+from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint, read_constraints
+from lwcpl_cli.artifacts.dataset import read_dataset
+from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
-from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
+from lwcpl_cli.demos import Dataset, describe_loss
+from lwcpl_cli.errors import ArtifactError, EstimationError, LwcplError, UsageError
 from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.ingest.report import Failure
 from lwcpl_cli.kinematics import ToolStates, tool_states
@@ -61,17 +64,17 @@ def estimate_dataset(
             est = estimate(robot, d.q, d.u, model=model, rank=rank, phi_b=phi_b, method=method, trim=trim,
                            circle_normal=normal, name=f"demo {d.name!r}", states=states)
         except LwcplError as exc:  # a damaged source log is said first
-            if (loss := describe_loss(d)) and loss not in exc.message:
-                exc.message = f"{loss}; {exc.message}"
+            loss = describe_loss(d)
+            err = exc.reworded(f"{loss}; {exc.message}") if loss and loss not in exc.message else exc
             if failures is None:
-                raise
-            failures.append(Failure(d.name, exc.message, exc.exit_code))
-            first = first or exc
+                raise err from (exc if err is not exc else None)
+            failures.append(Failure(d.name, err.message, err.exit_code, err.params))
+            first = first or err
             continue
         out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source, states=states))
     if not out and first is not None:
         if failures and len(failures) > 1:
-            first.message += f" (and {len(failures) - 1} other demonstrations failed: nothing to write)"
+            raise first.reworded(f"{first.message} (and {len(failures) - 1} other demonstrations failed: nothing to write)") from first
         raise first
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)
 
@@ -102,7 +105,7 @@ def summarise_constraints(cs: ConstraintSet) -> list[dict[str, Any]]:
             "sigma_below_cut": float(sv[w - s]) if s > 0 else None,
             "sigma_min": float(sv[-1]),
             "singular_values": sv.tolist(),
-            "stability": e.diagnosis.stability,
+            "stability": e.diagnosis.halves_dN,  # the key --json and report.json have always had
             "w_a_min": e.diagnosis.w_a_min,
             "normal": None if normal is None else [float(x) for x in normal],
             "surface_family": None if surf is None else surf.family,
@@ -120,7 +123,7 @@ def select_demos(names: Sequence[str], exclude: Sequence[str]) -> tuple[list[str
     """(train, held out): every name not in ``exclude``; unknown names are an error."""
     unknown = [e for e in exclude if e not in names]
     if unknown:
-        raise UsageError(f"--exclude {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}")
+        raise UsageError(f"exclude {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}", params=("exclude",))
     train = [n for n in names if n not in exclude]
     if not train:
         raise UsageError("every demonstration is excluded; nothing is left to fit")
@@ -183,7 +186,7 @@ UNDETERMINED = ("skip", "learn")
 
 def check_undetermined(value: str) -> str:
     if value not in UNDETERMINED:
-        raise UsageError(f"--undetermined must be one of {', '.join(UNDETERMINED)}, got {value!r}")
+        raise UsageError(f"undetermined must be one of {', '.join(UNDETERMINED)}, got {value!r}", params=("undetermined",))
     return value
 
 
@@ -271,7 +274,7 @@ def choose_eval_demos(cs: ConstraintSet, held_out: Sequence[str], which: str | N
         if chosen:
             return chosen, False
         if which == "held-out":
-            raise UsageError("the policy has no held-out demonstrations in this data; use --demos all")
+            raise UsageError("the policy has no held-out demonstrations in this data; use demos all", params=("demos",))
         warnings.warn("the policy was fitted on every demonstration: evaluating on training data", stacklevel=2)
         return names, True
     if which == "all":
@@ -279,7 +282,7 @@ def choose_eval_demos(cs: ConstraintSet, held_out: Sequence[str], which: str | N
     chosen = [n.strip() for n in which.split(",") if n.strip()]
     unknown = [n for n in chosen if n not in names]
     if unknown:
-        raise UsageError(f"--demos {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}")
+        raise UsageError(f"demos {', '.join(unknown)}: no such demonstration; demonstrations are {', '.join(names)}", params=("demos",))
     return chosen, bool(set(chosen) - set(held_out))
 
 
@@ -419,3 +422,24 @@ def reproductions(
             left_at=rel[far[0]] @ e12 * 1e3 if far.size else None,
         )
     return out
+
+
+def load_constraints(path: Path, check_robot: Callable[[dict[str, Any]], None] | None = None) -> ConstraintSet:
+    """The constraints of ``path``: a constraints artifact as stored, or a dataset estimated
+    now (with the defaults of ``estimate-constraints``).
+
+    ``check_robot`` is called with the artifact's robot description before any estimate (to
+    refuse data of another robot than, say, a policy's). ArtifactError for any other file.
+    """
+    kind = artifact_kind(path)
+    if kind == "lwcpl.constraints":
+        cs = read_constraints(path)
+        if check_robot is not None:
+            check_robot(cs.robot)
+        return cs
+    if kind == "lwcpl.dataset":
+        ds = read_dataset(path)
+        if check_robot is not None:
+            check_robot(ds.robot)  # before the estimate, which would take the robot as given
+        return estimate_dataset(ds, robot=robot_from_description(ds.robot, where=str(path)))
+    raise ArtifactError(f"{path} is {'a ' + kind if kind else 'not an lwcpl'} artifact; expected constraints.h5 or dataset.h5")

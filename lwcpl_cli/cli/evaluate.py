@@ -40,7 +40,7 @@ def evaluate(
     if truth is None and any(gates[k] is not None for k in TRUTH_GATES):
         raise UsageError("--max-nupe/--max-ncpe/--max-ncce need --truth; without ground truth use --max-obs-ncpe")
     pol = read_policy(policy)
-    cs = load_constraints(data, lambda robot: check_same_robot(pol.robot_, robot, str(policy), str(data)))
+    cs = load_constraints(data, lambda robot: check_same_robot(pol.robot.describe(), robot, str(policy), str(data)))
     tr = derive_truth(read_truth(truth)) if truth is not None else None
     ev = evaluate_policy(pol, cs, truth=tr, which=demos)
     failed = failed_gates(ev.pooled, gates)

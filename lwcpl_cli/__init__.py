@@ -7,7 +7,7 @@ The public surface, each name importable from here (``from lwcpl_cli import fit_
     cs = estimate_dataset(ds, robot=robot)                           # Ñ, ns_u, ts_u per demo
     fit = fit_policy(cs, exclude=["wipe_12"], robot=robot)          # π̃ (LocallyWeightedPolicy)
     ev = evaluate_policy(fit.policy, cs)                             # nCPE, nCCE (nUPE with truth)
-    result, robot = replay("policy.h5", ReplayOptions(surface="cylinder"))
+    result = replay(fit.policy, robot, ReplayOptions(surface="cylinder"))  # closed loop, PyBullet
 
 Names load on first use (PEP 562), so ``import lwcpl_cli`` costs what the version look-up
 costs; the subpackages (:mod:`.logs`, :mod:`.ingest`, :mod:`.artifacts`, :mod:`.sim`,

@@ -21,15 +21,16 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.cluster.vq import kmeans2
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
-from threadpoolctl import threadpool_limits
 
+from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.regressors import CIRCLE_FREE, PolicyFeatures, check_psi
@@ -110,39 +111,80 @@ def fit_receptive_fields(
     scale = np.maximum(q.std(axis=0), 1e-6)
     z = q / scale
     cap = min(max_models, q.shape[0])
-    centres = _kmeans(z, max(1, min(initial_models, cap)), seed)
     inv_w2 = 1.0 / width**2
-    while True:
-        best = _best_weight(z, centres, inv_w2)
-        if best.min() >= min_weight or centres.shape[0] >= cap:
-            break
-        target = min(cap, max(centres.shape[0] + 1, math.ceil(centres.shape[0] * growth)))
-        added: list[Array] = []
-        while centres.shape[0] + len(added) < target and best.min() < min_weight:
-            i = int(np.argmin(best))
-            added.append(z[i])
-            best = np.maximum(best, np.exp(-0.5 * inv_w2 * np.sum((z - z[i]) ** 2, axis=1)))
-        centres = _kmeans(z, np.vstack([centres, added]), seed, iterations=3)
+    with one_blas_thread():  # K × M products with 7 columns: threads only spin (measured 2× slower)
+        centres = _kmeans(z, max(1, min(initial_models, cap)), seed)
+        d2 = _nearest(z, centres)[1]
+        while True:
+            best = np.exp(-0.5 * inv_w2 * d2)
+            if best.min() >= min_weight or centres.shape[0] >= cap:
+                break
+            target = min(cap, max(centres.shape[0] + 1, math.ceil(centres.shape[0] * growth)))
+            centres, d2 = _lloyd(z, np.vstack([centres, _add_centres(z, best, target - centres.shape[0],
+                                                                      min_weight, inv_w2)]))
     return ReceptiveFields(centres * scale, np.broadcast_to(width * scale, centres.shape).copy())
 
 
-def _best_weight(z: Array, centres: Array, inv_w2: float) -> Array:
-    d2 = np.maximum(cdist_sq(z, centres), 0.0)
-    return np.exp(-0.5 * inv_w2 * d2.min(axis=1))
+def _add_centres(z: Array, best: Array, room: int, min_weight: float, inv_w2: float) -> Array:
+    """Up to ``room`` new centres, each at the worst-covered sample, until every sample has a
+    weight ≥ ``min_weight`` (``best``, shape (K,), is each sample's largest weight).
+
+    Only the samples still below ``min_weight`` are updated: the others can be neither the
+    worst-covered sample nor decide whether one is left, so the choice is the same."""
+    low = np.flatnonzero(best < min_weight)
+    low_z, low_best = z[low], best[low]
+    added: list[Array] = []
+    while len(added) < room and low.size:
+        i = int(np.argmin(low_best))
+        added.append(low_z[i])
+        d = low_z - low_z[i]
+        low_best = np.maximum(low_best, np.exp(-0.5 * inv_w2 * np.einsum("ij,ij->i", d, d)))
+        still = low_best < min_weight
+        low, low_z, low_best = low[still], low_z[still], low_best[still]
+    return np.array(added).reshape(-1, z.shape[1])
 
 
-def cdist_sq(a: Array, b: Array) -> Array:
-    """Squared Euclidean distances, shape (len(a), len(b)), by one GEMM."""
-    return np.einsum("ij,ij->i", a, a)[:, None] - 2.0 * a @ b.T + np.einsum("ij,ij->i", b, b)[None]
+def _nearest(z: Array, centres: Array, chunk: int = 512) -> tuple[NDArray[np.intp], Array]:
+    """Each sample's nearest centre and its squared distance, shapes (K,) and (K,).
+
+    The argmin over ‖c‖² − 2 z·c by GEMM in chunks that stay in cache (3× faster than
+    scipy's ``vq`` at K = 23,400, M = 200, measured); the distance to the chosen centre is
+    then computed directly, without the expansion's cancellation."""
+    c_norm = np.einsum("ij,ij->i", centres, centres)
+    minus_2ct = -2.0 * centres.T
+    labels = np.empty(z.shape[0], dtype=np.intp)
+    for lo in range(0, z.shape[0], chunk):
+        d = z[lo : lo + chunk] @ minus_2ct
+        d += c_norm
+        labels[lo : lo + chunk] = d.argmin(axis=1)
+    diff = z - centres[labels]
+    return labels, np.einsum("ij,ij->i", diff, diff)
 
 
-def _kmeans(data: Array, init: int | Array, seed: int, iterations: int = 10) -> Array:
+def _lloyd(z: Array, centres: Array, iterations: int = 3) -> tuple[Array, Array]:
+    """A few k-means (Lloyd) steps from ``centres``, as ``kmeans2(minit="matrix")`` takes them
+    (an empty cluster keeps its centre); clusters left empty are dropped. Returns the centres
+    and each sample's squared distance to the nearest of them."""
+    m, n = centres.shape
+    for _ in range(iterations):
+        labels = _nearest(z, centres)[0]
+        counts = np.bincount(labels, minlength=m)
+        sums = np.stack([np.bincount(labels, weights=z[:, j], minlength=m) for j in range(n)], axis=1)
+        has = counts > 0
+        centres = centres.copy()
+        centres[has] = sums[has] / counts[has, None]
+    labels, d2 = _nearest(z, centres)
+    used = np.unique(labels)
+    if used.size < m:
+        centres = centres[used]
+    return centres, d2
+
+
+def _kmeans(data: Array, k: int, seed: int, iterations: int = 10) -> Array:
+    """k-means++ centres (scipy), empty clusters dropped."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # empty clusters are dropped below
-        if isinstance(init, int):
-            centres, labels = kmeans2(data, init, iter=iterations, minit="++", rng=np.random.default_rng(seed))
-        else:
-            centres, labels = kmeans2(data, init, iter=iterations, minit="matrix")
+        centres, labels = kmeans2(data, k, iter=iterations, minit="++", rng=np.random.default_rng(seed))
     return centres[np.unique(labels)]
 
 
@@ -177,15 +219,16 @@ def normal_equations(r: Array, y: Array, weights: Array, *, chunk: int = 2048) -
     """[Rᵀ W_m R]_m (M, P, P) and [Rᵀ W_m y]_m (M, P) of every model (see solve_local_models)."""
     k, n, p = r.shape
     iu = np.triu_indices(p)
+    upper = iu[0] * p + iu[1]  # the triangle as flat indices: np.take is 1.5× faster than G[:, i, j]
     w_t = np.ascontiguousarray(weights.T)
     tri = np.zeros((w_t.shape[0], iu[0].size))
     rhs = np.zeros((w_t.shape[0], p))
     # one BLAS thread: the thousands of tiny products spin threaded OpenBLAS, and on a busy
     # 2-core machine even the big GEMM ran 2-3× slower threaded than on one thread (measured)
-    with threadpool_limits(1, user_api="blas"):
+    with one_blas_thread():
         for lo in range(0, k, chunk):
             rc = r[lo : lo + chunk]
-            g_k = np.matmul(np.swapaxes(rc, 1, 2), rc)[:, iu[0], iu[1]]
+            g_k = np.take(np.matmul(np.swapaxes(rc, 1, 2), rc).reshape(rc.shape[0], p * p), upper, axis=1)
             tri += w_t[:, lo : lo + chunk] @ g_k
             rhs += w_t[:, lo : lo + chunk] @ np.matmul(y[lo : lo + chunk, None, :], rc)[:, 0]
     gram = np.zeros((w_t.shape[0], p, p))
@@ -210,12 +253,24 @@ def _solve_normal_equations(
     if target is not None:  # both ridges pull towards the target (the global model)
         pull = lam[:, None] if slope is None else lam[:, None] + slope
         rhs = rhs + pull * np.asarray(target, dtype=float)[None, :]
+    try:
+        # the ridge makes every system positive definite: one batched Cholesky checks that,
+        # one batched solve (LAPACK gesv over the stack) answers all M at once
+        np.linalg.cholesky(gram)
+        return cast(Array, np.linalg.solve(gram, rhs[:, :, None])[:, :, 0])  # stubs: floating[Any]
+    except np.linalg.LinAlgError:
+        pass
     params = np.empty((m, p))
-    for i in range(m):  # M small dense solves
+    singular = 0
+    for i in range(m):  # one model at a time: which ones are singular
         try:
             params[i] = cho_solve(cho_factor(gram[i]), rhs[i])
         except LinAlgError:
+            singular += 1
             params[i] = np.linalg.lstsq(gram[i], rhs[i], rcond=None)[0]
+    if singular:  # as scikit-learn's ridge does: say that least squares replaced the exact solve
+        warnings.warn(f"{singular} of {m} local models have a singular normal matrix (ridge {ridge:g}); "
+                      "using their least-squares solutions instead", stacklevel=3)
     return params
 
 
@@ -243,18 +298,20 @@ def _context_arrays(k: int, centre: Any, radius: Any, context: WipingContext | N
     return centre, radius
 
 
+#: every attribute :meth:`LocallyWeightedPolicy.fit` sets (and a policy artifact restores)
+FITTED = ("fields_", "params_", "global_params_", "coverage_", "n_models_", "n_samples_", "train_demos_",
+          "held_out_", "demo_circles_")
+
+
 class LocallyWeightedPolicy:
     """LWCPL / LWCCL / DPL policy with linear or wiping regressors (scikit-learn style).
 
-    Parameters are stored by ``__init__`` and checked by ``fit``; learned state ends in ``_``.
+    Parameters (the robot and the settings) are stored by ``__init__`` and checked by ``fit``;
+    ``fit`` sets every learned attribute (:data:`FITTED`, ending in ``_``), including where the
+    data came from: the training and held-out demonstrations' names and their circles, as
+    scikit-learn's ``fit`` records ``feature_names_in_``. So a policy fresh from ``fit`` and one
+    read back from its artifact are the same object to every consumer.
     """
-
-    # set by artifacts.policy.read_policy: what the stored policy was fitted on
-    train_demos_: list[str]
-    held_out_: list[str]
-    demo_circles_: dict[str, tuple[Array, float]]
-    robot_: dict[str, Any]
-    attrs_: dict[str, Any]
 
     def __init__(
         self,
@@ -324,6 +381,9 @@ class LocallyWeightedPolicy:
         centre: Array | None = None,
         radius: Array | float | None = None,
         states: ToolStates | None = None,
+        demos: Sequence[str] = (),
+        held_out: Sequence[str] = (),
+        circles: Mapping[str, WipingContext] | None = None,
     ) -> LocallyWeightedPolicy:
         """Learn π̃: grow the receptive fields over ``q`` and solve every local model (eqs. 17-24).
 
@@ -341,13 +401,20 @@ class LocallyWeightedPolicy:
         radius : float or ndarray of shape (K,), optional
             The wiping circle's radius, m.
         states : ToolStates, optional
-            The tool states at ``q`` when the caller has them already.
+            The tool states at ``q`` when the caller has them already (no kinematics pass then).
+        demos, held_out : sequence of str
+            Names of the demonstrations ``q`` comes from and of those left out for evaluation;
+            recorded as ``train_demos_`` and ``held_out_``.
+        circles : mapping of str to WipingContext, optional
+            The circle of each demonstration, training and held out (they set the simulator's
+            defaults); recorded as ``demo_circles_``.
 
         Returns
         -------
         LocallyWeightedPolicy
             ``self``, with ``fields_`` (M centres and widths (M, n)), ``params_`` (M, p),
-            ``global_params_`` (p,) or None, ``coverage_``, ``n_models_``, ``n_samples_``.
+            ``global_params_`` (p,) or None, ``coverage_``, ``n_models_``, ``n_samples_`` and
+            the three above (:data:`FITTED`).
 
         Raises
         ------
@@ -394,6 +461,9 @@ class LocallyWeightedPolicy:
         self.params_ = _solve_normal_equations(gram[:m], rhs[:m], self.ridge, target,
                                                slope=None if slope is None else slope[:m])
         self.n_samples_ = int(q.shape[0])
+        self.train_demos_ = list(demos)
+        self.held_out_ = list(held_out)
+        self.demo_circles_ = dict(circles or {})
         if self.coverage_ < self.min_weight:
             warnings.warn(
                 f"receptive fields reach a coverage of {self.coverage_:.2f} < --min-weight {self.min_weight} "
@@ -449,7 +519,7 @@ class LocallyWeightedPolicy:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         psi = self._psi(q, centre, radius, context, states)
         w = self.fields_.weights(q)
-        g = getattr(self, "global_params_", None)
+        g = self.global_params_
         if g is not None and self.prior_weight > 0:
             # the global model takes part in the normalised mix with the constant weight
             # prior_weight (LWPR's default model): far from every field π̃ becomes it

@@ -13,6 +13,7 @@ from lwcpl_cli.artifacts.dataset import read_circle, write_circle
 from lwcpl_cli.artifacts.hdf5 import PathLike, check_finite, get_attr, json_safe, open_artifact, read_robot_attrs, robot_attrs, set_attr, write_demos
 from lwcpl_cli.demos import Circle
 from lwcpl_cli.constraints import ConstraintEstimate, RankDiagnosis
+from lwcpl_cli.kinematics import ToolStates
 from lwcpl_cli.surface_model import SurfaceEstimate, SurfaceFit
 
 KIND = "constraints"
@@ -30,6 +31,9 @@ class DemoConstraint:
     estimate: ConstraintEstimate
     circle: Circle | None = None
     source: str = ""
+    # the tool states of q, computed once by the estimate and reused by the fit and the
+    # evaluation (never written: an artifact read back recomputes them when needed)
+    states: ToolStates | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass

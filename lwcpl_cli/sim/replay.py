@@ -23,7 +23,7 @@ from lwcpl_cli.geometry import normal_from_roll_pitch
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.sim.controller import ControllerSpec, check_inverse
 from lwcpl_cli.sim.plot import plot_run
-from lwcpl_cli.sim.policy_adapter import check_policy_robot, policy_defaults
+from lwcpl_cli.sim.policy_adapter import NullSpacePolicy, check_policy_robot, policy_defaults
 from lwcpl_cli.sim.recording import write_mcap
 from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, SimulationResult, simulate
 from lwcpl_cli.sim.surfaces import SURFACE_KINDS, Surface, make_surface, unit
@@ -79,17 +79,21 @@ class ReplayOptions:
 def load_sim_policy(path: str | os.PathLike[str]) -> tuple[Any, Robot]:
     """Read a policy artifact and the simulator's robot for it; refuse other robots."""
     policy = read_policy(path)
-    desc = getattr(policy, "robot_", None) or {}
-    name = desc.get("robot")
+    return policy, sim_robot(policy, where=str(path))
+
+
+def sim_robot(policy: Any, where: str = "the policy") -> Robot:
+    """The simulator's robot for a fitted policy (the iiwa with the policy's tool); refuse others."""
+    name = policy.robot.name
     if name != SIM_ROBOT:
         raise ArtifactError(
-            f"{path} was learned for robot {name!r}; lwcpl simulate has only the KUKA iiwa of pybullet_data "
+            f"{where} was learned for robot {name!r}; lwcpl simulate has only the KUKA iiwa of pybullet_data "
             "(learn the policy from iiwa demonstrations)",
-            path=str(path),
+            path=where if where != "the policy" else None,
         )
-    robot = load_robot(SIM_ROBOT, tool_offset=np.asarray(desc.get("tool_offset", (0.0, 0.0, 0.1)), float))
-    check_policy_robot(policy, robot, where=str(path))
-    return policy, robot
+    robot = load_robot(SIM_ROBOT, tool_offset=np.asarray(policy.robot.tool_offset, float))
+    check_policy_robot(policy, robot, where=where)
+    return robot
 
 
 def build_surface(opts: ReplayOptions, default_apex: Array) -> Surface:
@@ -130,14 +134,17 @@ def _home_point(robot: Robot) -> Array:
 
 
 def replay(
-    policy_path: str | os.PathLike[str], opts: ReplayOptions, *, progress: Callable[[float], None] | None = None
-) -> tuple[SimulationResult, Robot]:
-    """Read the policy at ``policy_path`` and run it in closed loop under ``opts``.
+    policy: NullSpacePolicy, robot: Robot, opts: ReplayOptions, *, progress: Callable[[float], None] | None = None
+) -> SimulationResult:
+    """Run a fitted policy on ``robot`` (see :func:`sim_robot`) in closed loop under ``opts``.
 
     Parameters
     ----------
-    policy_path : str or PathLike
-        A policy artifact (``lwcpl fit-policy``); its robot is loaded and checked.
+    policy : NullSpacePolicy
+        A fitted LocallyWeightedPolicy (in memory, or read by :func:`load_sim_policy`), or
+        any object with its ``predict``.
+    robot : Robot
+        The robot to simulate: the policy's (:func:`sim_robot` loads and checks it).
     opts : ReplayOptions
         Surface kind and shape, duration, gains, noise and seed (checked first).
     progress : callable, optional
@@ -145,14 +152,11 @@ def replay(
 
     Returns
     -------
-    result : SimulationResult
+    SimulationResult
         The recorded run (arrays of K steps) and its metrics.
-    robot : Robot
-        The robot the policy was learned on.
     """
     opts.check()
-    policy, robot = load_sim_policy(policy_path)
-    return simulate(robot, policy, build_config(opts, policy, robot), progress=progress), robot
+    return simulate(robot, policy, build_config(opts, policy, robot), progress=progress)
 
 
 def write_outputs(

@@ -6,17 +6,16 @@ results are gathered in trial order, so ``--jobs`` changes the time, never the f
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
+from functools import partial
 from typing import Any
 
 import numpy as np
 
 from lwcpl_cli.bench.trials import TrialSettings, noise_trial, table1_trial
+from lwcpl_cli.distributed import Counts, ProcessRunner, Progress, Runner, run_tasks
 
 # Table I of the paper, units 10⁻² in the paper, stored as plain fractions.
 PAPER_TABLE1: dict[tuple[str, int, str], tuple[float, float, float]] = {
@@ -46,23 +45,26 @@ class BenchmarkResult:
         return asdict(self)
 
 
-def _init_worker() -> None:
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-
 def _map(fn: Callable[[int, TrialSettings], list[dict[str, Any]]], trials: int, settings: TrialSettings,
-         jobs: int, progress: Callable[[int], None] | None) -> list[dict[str, Any]]:
-    rows: list[dict[str, Any]] = []
-    # Always in spawned workers with one BLAS thread each, even for --jobs 1: the same
-    # floating-point summation order whatever N, so results are bit-identical across N
-    # (and N processes on N cores never oversubscribe).
-    os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), initializer=_init_worker) as pool:
-        for chunk in pool.map(fn, range(trials), [settings] * trials):  # map keeps trial order
-            rows.extend(chunk)
-            if progress:
-                progress(1)
-    return rows
+         runner: Runner, label: str) -> list[dict[str, Any]]:
+    # run_tasks keeps trial order; --jobs runs in spawned workers with one BLAS thread each even
+    # for --jobs 1, Dask workers likewise: the same floating-point summation order whatever N,
+    # so results are bit-identical across N and runners
+    chunks = run_tasks(partial(fn, settings=settings), range(trials), runner, label=label, stop_on_error=True, blas_threads=1)
+    return [row for chunk in chunks for row in chunk]
+
+
+def _advance(progress: Callable[[str, int], None]) -> Progress:
+    """progress(part, n finished since the last call) from the runner's counts."""
+    seen: dict[str, int] = {}
+
+    def report(label: str, counts: Counts) -> None:
+        finished = counts.done + counts.failed
+        if finished > seen.get(label, 0):
+            progress(label, finished - seen.get(label, 0))
+        seen[label] = finished
+
+    return report
 
 
 def summarise(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[str, Any]]:
@@ -90,16 +92,18 @@ def summarise(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> list[dict[st
 
 def run_benchmark(trials: int = 100, *, jobs: int = 1, settings: TrialSettings | None = None,
                   parts: tuple[str, ...] = PARTS, sizes: tuple[int, ...] = (150, 450, 1500, 3750),
-                  progress: Callable[[str, int], None] | None = None) -> BenchmarkResult:
-    """Table I, Fig. 3 and the closed form against the non-convex estimator."""
+                  progress: Callable[[str, int], None] | None = None, runner: Runner | None = None) -> BenchmarkResult:
+    """Table I, Fig. 3 and the closed form against the non-convex estimator; trials on
+    ``runner`` (default: ``jobs`` spawned processes, with ``progress``)."""
     settings = settings or TrialSettings()
-    result = BenchmarkResult(settings=asdict(settings), trials=trials, jobs=jobs)
+    runner = runner or ProcessRunner(jobs, progress=_advance(progress) if progress else None)
+    result = BenchmarkResult(settings=asdict(settings), trials=trials, jobs=runner.workers)
     for part, fn, keys in (("table1", table1_trial, ("estimator", "nc", "method", "regressors")),
                            ("noise", noise_trial, ("estimator", "noise_parts", "noise", "method", "regressors"))):
         if part not in parts:
             continue
         t0 = time.perf_counter()
-        rows = _map(fn, trials, settings, jobs, (lambda n, p=part: progress(p, n)) if progress else None)
+        rows = _map(fn, trials, settings, runner, part)
         result.seconds[part] = time.perf_counter() - t0
         result.raw[part] = rows
         setattr(result, part, summarise(rows, keys))

@@ -11,6 +11,7 @@ from rich.progress import Progress
 from rich.table import Table
 
 from lwcpl_cli.cli import common
+from lwcpl_cli.cli import options as opt
 from lwcpl_cli.errors import UsageError
 
 
@@ -23,6 +24,7 @@ def benchmark(
     max_models: Annotated[int, typer.Option("--max-models", help="Cap on receptive fields per fit.")] = 50,
     sizes: Annotated[str, typer.Option("--sizes", help="closed-form: data sizes K, comma-separated.")] = "150,450,1500,3750",
     estimators: Annotated[str, typer.Option("--estimators", help="Constraint estimators scored side by side in Table I and Fig. 3, comma-separated: closed-form, auto, surface.")] = "closed-form,auto",
+    dask: opt.Dask = None,
     seed: common.Seed = 0,
     force: common.Force = False,
     json_out: common.Json = False,
@@ -44,6 +46,8 @@ def benchmark(
         raise UsageError(f"unknown --parts {', '.join(unknown) or parts!r}; expected some of {', '.join(PARTS)}")
     if trials < 1 or jobs < 1:
         raise UsageError(f"--trials and --jobs must be at least 1, got {trials} and {jobs}")
+    if dask is not None and jobs != 1:
+        raise UsageError("--jobs and --dask exclude each other: --dask runs the trials on the Dask workers")
     try:
         ks = tuple(int(s) for s in sizes.split(","))
     except ValueError:
@@ -56,10 +60,11 @@ def benchmark(
         raise UsageError(f"unknown --estimators {', '.join(bad) or estimators!r}; expected some of {', '.join(MODELS)}")
     files = _outputs(out, force)
     settings = TrialSettings(seed=seed, max_models=max_models, estimators=chosen_est)
-    with Progress(disable=common.state.quiet or json_out, console=common.stderr, transient=True) as bar:
-        tasks = {p: bar.add_task(p, total=trials) for p in chosen if p != "closed-form"}
+    with Progress(disable=common.state.quiet or json_out, console=common.stderr, transient=True) as bar, \
+            opt.task_runner(dask, bar) as runner:
+        tasks = {} if runner else {p: bar.add_task(p, total=trials) for p in chosen if p != "closed-form"}
         result = run_benchmark(trials, jobs=jobs, settings=settings, parts=chosen, sizes=ks,
-                               progress=lambda p, n: bar.advance(tasks[p], n))
+                               progress=lambda p, n: bar.advance(tasks[p], n), runner=runner)
     command = " ".join(["lwcpl", *sys.argv[1:]])
     if files:
         files["md"].write_text(report.markdown(result, command))

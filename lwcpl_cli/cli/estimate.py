@@ -27,6 +27,7 @@ def estimate_constraints(
     phi_b: opt.PhiB = "flat",
     svd: opt.Svd = "svd",
     trim: opt.Trim = 0.05,
+    dask: opt.Dask = None,
     force: common.Force = False,
     json_out: common.Json = False,
     quiet: common.Quiet = False,
@@ -42,8 +43,9 @@ def estimate_constraints(
     opt.check_trim(trim)
     check_model(model)
     robot = robot_from_description(ds.robot, where=str(dataset))
-    cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,
-                          progress=lambda n: common.detail(f"estimating {n}"))
+    with opt.task_runner(dask) as runner:
+        cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,
+                              progress=lambda n: common.detail(f"estimating {n}"), runner=runner)
     write_constraints(output, cs, force=force, provenance=provenance([dataset]))
     rows = summarise_constraints(cs)
     for r in rows:

@@ -60,6 +60,7 @@ def ingest(
     segments: opt.Segments = "all",
     velocity: opt.Velocity = "auto",
     keep_going: opt.KeepGoing = False,
+    dask: opt.Dask = None,
     force: Force = False,
     json: Json = False,
     quiet: Quiet = False,
@@ -77,9 +78,10 @@ def ingest(
         smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
         segments=segments, velocity=velocity, keep_going=keep_going, joint_map=joint_map, wrench_log=wrench_log,
     )
-    with _progress() as bar:
+    with opt.task_runner(dask) as runner, _progress(disable=runner is not None) as bar:
         task = bar.add_task("reading", total=None)
-        ds, report = ingest_logs(logs, model, opts, progress=lambda n, total: bar.update(task, completed=n, total=total or None))
+        ds, report = ingest_logs(logs, model, opts, progress=lambda n, total: bar.update(task, completed=n, total=total or None),
+                                 runner=runner)
     write_dataset(out, ds, force=force, provenance=provenance(inputs=[p for p in logs if p.is_file()]))
     if json:
         robot_json = {**model.describe(), "locked_joints": list(model.locked_joints)}
@@ -90,10 +92,10 @@ def ingest(
     _warnings(report)
 
 
-def _progress() -> Progress:
+def _progress(disable: bool = False) -> Progress:
     return Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=stderr, transient=True, disable=state.quiet or not stderr.is_terminal,
+        console=stderr, transient=True, disable=disable or state.quiet or not stderr.is_terminal,
     )
 
 

@@ -7,11 +7,14 @@ a flag means the same everywhere and its help is written once.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from typing import Annotated
+from collections.abc import Iterator
+from typing import Annotated, Any
 
 import typer
 
+from lwcpl_cli.distributed import Counts, Runner
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.ingest.log_ingest import IngestOptions
 from lwcpl_cli.robots import Robot, load_robot
@@ -34,6 +37,12 @@ Segments = Annotated[str, typer.Option("--segments", help="Contact segments kept
 Velocity = Annotated[str, typer.Option("--velocity", help="u from: auto (the log's velocities when they agree with the derivative of the positions), positions, or log.")]
 WrenchLog = Annotated[str | None, typer.Option("--wrench-log", help="The F/T (WrenchStamped) recording in a log of its own, paired with the joint states by log time.", show_default=False)]
 KeepGoing = Annotated[bool, typer.Option("--keep-going", help="Skip logs that fail (listed in a summary and --json), write the rest, exit 3.")]
+
+Dask = Annotated[str | None, typer.Option(
+    "--dask", metavar="ADDRESS|local[:N]", show_default=False,
+    help="Run the tasks (one per log, demonstration or trial) on Dask: local[:N] starts a LocalCluster of N worker "
+         "processes (default: one per core), or the address of a running scheduler (tcp://host:8786); the workers "
+         "must see the inputs at the same paths. Results are identical to a run without it. Needs lwcpl[dask].")]
 
 Undetermined = Annotated[str, typer.Option("--undetermined", help="Training demonstrations whose constraint the checks cannot determine: skip (unless that leaves none) or learn from them.")]
 PhiB = Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")]
@@ -65,3 +74,30 @@ def robot_model(robot: str, urdf: str | None, tip_frame: str | None, tool_offset
     """The robot of --robot, or of --urdf with --tip-frame, with the tool offset along the tip's z axis."""
     return load_robot(None if urdf else robot, urdf=urdf, tip_frame=tip_frame,
                       tool_offset=None if tool_offset is None else (0.0, 0.0, tool_offset))
+
+
+@contextlib.contextmanager
+def task_runner(dask: str | None, bar: Any = None) -> Iterator[Runner | None]:
+    """The runner of --dask (None without it), its progress drawn as one line per kind of task
+    (done, failed, running) on ``bar`` (a rich Progress; default: one of its own)."""
+    if dask is None:
+        yield None
+        return
+    from rich.progress import Progress
+
+    from lwcpl_cli.cli import common
+    from lwcpl_cli.distributed import dask_runner
+
+    with contextlib.ExitStack() as stack:
+        if bar is None:
+            bar = stack.enter_context(Progress(console=common.stderr, transient=True,
+                                               disable=common.state.quiet or not common.stderr.is_terminal))
+        tasks: dict[str, Any] = {}
+
+        def show(label: str, c: Counts) -> None:
+            text = f"{label}: {c.done} done, {c.failed} failed, {c.running} running"
+            if label not in tasks:
+                tasks[label] = bar.add_task(text, total=c.total)
+            bar.update(tasks[label], completed=c.done + c.failed, description=text)
+
+        yield stack.enter_context(dask_runner(dask, progress=show))

@@ -53,6 +53,7 @@ def pipeline(
     simulate: Annotated[bool, typer.Option("--simulate/--no-simulate", help="Replay the policy in PyBullet (flat unseen orientation and a cylinder).")] = True,
     sim_duration: Annotated[float, typer.Option("--sim-duration", help="Simulated seconds per surface.")] = 8.0,
     gif: Annotated[bool, typer.Option("--gif/--no-gif", help="Render the held-out replay as sim_flat.gif for the report (≈1 s).")] = True,
+    dask: opt.Dask = None,
     seed: common.Seed = 0,
     force: common.Force = False,
     json_out: common.Json = False,
@@ -90,7 +91,9 @@ def pipeline(
                 bar.update(t, completed=1, description=f"[green]{step}" if status == "done" else f"[dim]{step} (skipped)")
                 bar.stop_task(t)
 
-        res = run_pipeline(logs, out, opts, hook)
+        with opt.task_runner(dask, bar) as runner:
+            opts.runner = runner
+            res = run_pipeline(logs, out, opts, hook)
     if json_out:
         common.print_json({"out": str(out), "files": {k: str(v) for k, v in res.files.items()}, "figures": res.figures})
     elif not common.state.quiet:

@@ -35,6 +35,7 @@ import hashlib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
+from lwcpl_cli.distributed import Runner, TaskError, run_tasks
 from lwcpl_cli.errors import LwcplError, TopicError, UsageError
 from lwcpl_cli.ingest.circle import fit_circle
 from lwcpl_cli.ingest.crop import Crop, contact_crops, force_contact, motion_contact, speed
@@ -130,22 +132,22 @@ class Streams:
     velocity: Resampled | None = None
 
 
-def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOptions | None = None, progress: Progress | None = None) -> tuple[Dataset, IngestReport]:
+def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOptions | None = None, progress: Progress | None = None,
+                runner: Runner | None = None) -> tuple[Dataset, IngestReport]:
     """Ingest each log as one demonstration; return the Dataset and the report.
 
     With ``keep_going`` a log that fails is recorded in ``report.failures`` and the others
-    are ingested; when every log fails, the first error is raised.
+    are ingested; when every log fails, the first error is raised. ``runner``: where the
+    logs are read, one task each (default: here, in order; ``progress`` is for that case).
     """
     opts = (options or IngestOptions()).check()
     demos, reports, failures, first = [], [], [], None
-    for path, name in zip(paths, _demo_names(paths), strict=True):
-        try:
-            got = ingest_log(path, robot, opts, name=name, progress=progress)
-        except LwcplError as exc:
-            if not opts.keep_going:
-                raise
-            failures.append(Failure(str(path), exc.message, exc.exit_code))
-            first = first or exc
+    items = list(zip(paths, _demo_names(paths), strict=True))
+    task = partial(_ingest_task, robot=robot, opts=opts, progress=progress if runner is None else None)
+    for (path, _), got in zip(items, run_tasks(task, items, runner, label="ingest", stop_on_error=not opts.keep_going), strict=True):
+        if isinstance(got, TaskError):
+            failures.append(Failure(str(path), got.error.message, got.error.exit_code))
+            first = first or got.error
             continue
         for demo, report in got:
             demos.append(demo)
@@ -156,6 +158,11 @@ def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOption
         raise first
     ds = Dataset(demos=demos, robot=robot.describe(), attrs={})
     return ds, IngestReport(reports, failures)
+
+
+def _ingest_task(item: tuple[str | Path, str], robot: Robot, opts: IngestOptions, progress: Progress | None) -> list[tuple[Demo, DemoReport]]:
+    path, name = item
+    return ingest_log(path, robot, opts, name=name, progress=progress)
 
 
 def _demo_names(paths: Sequence[str | Path]) -> list[str]:

@@ -56,6 +56,7 @@ class PipelineOptions:
     cylinder_radius: float = 0.4
     gif: bool = True  # a GIF of the held-out (flat) replay in the report (Pillow; ≈1 s)
     force: bool = False
+    runner: Any = None  # lwcpl_cli.distributed.Runner of ingest and estimate (None: here, in order)
 
 
 @dataclass
@@ -302,7 +303,7 @@ def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:
 def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opts: PipelineOptions) -> Dataset:
     from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
 
-    ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions())
+    ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions(), runner=opts.runner)
     res.data_loss = report.data_loss
     res.figures["ingest"] = [d.as_dict() for d in report.demos]
     write_dataset(path, ds, force=opts.force, provenance=provenance([p for p in logs if p.is_file()]))
@@ -310,7 +311,8 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
 
 
 def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path) -> Any:
-    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot)
+    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot,
+                         runner=opts.runner)
     write_constraints(path, cs, force=opts.force, provenance=_final_provenance([path.parent / "dataset.h5"], out))
     return cs
 

@@ -9,14 +9,16 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
-from lwcpl_cli.artifacts.dataset import Dataset, describe_loss
+from lwcpl_cli.artifacts.dataset import Dataset, Demo, describe_loss
 from lwcpl_cli.constraint_models import check_model, estimate
+from lwcpl_cli.distributed import Runner, run_tasks
 from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
@@ -38,25 +40,30 @@ def estimate_dataset(
     model: str = "auto",
     robot: Robot | None = None,
     progress: Progress | None = None,
+    runner: Runner | None = None,
 ) -> ConstraintSet:
     """Estimate the constraint of every demonstration of ``ds`` (one constraint each) with
-    ``model`` (auto, closed-form or surface; see :mod:`lwcpl_cli.constraint_models`)."""
+    ``model`` (auto, closed-form or surface; see :mod:`lwcpl_cli.constraint_models`).
+    ``runner``: where, one task per demonstration (default: here, in order)."""
     check_model(model)
     robot = robot or robot_from_description(ds.robot, where="dataset")
-    out = []
-    for d in ds.demos:
-        if progress:
-            progress(d.name)
-        normal = None if d.circle is None else d.circle.normal
-        try:
-            est = estimate(robot, d.q, d.u, model=model, rank=rank, phi_b=phi_b, method=method, trim=trim,
-                           circle_normal=normal, name=f"demo {d.name!r}")
-        except LwcplError as exc:  # a damaged source log is said first
-            if (loss := describe_loss(d)) and loss not in exc.message:
-                exc.message = f"{loss}; {exc.message}"
-            raise
-        out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source))
+    task = partial(_estimate_demo, robot=robot, params={"model": model, "rank": rank, "phi_b": phi_b, "method": method, "trim": trim},
+                   progress=progress if runner is None else None)
+    out = run_tasks(task, ds.demos, runner, label="estimate", stop_on_error=True)
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)
+
+
+def _estimate_demo(d: Demo, robot: Robot, params: dict[str, Any], progress: Progress | None) -> DemoConstraint:
+    if progress:
+        progress(d.name)
+    normal = None if d.circle is None else d.circle.normal
+    try:
+        est = estimate(robot, d.q, d.u, **params, circle_normal=normal, name=f"demo {d.name!r}")
+    except LwcplError as exc:  # a damaged source log is said first
+        if (loss := describe_loss(d)) and loss not in exc.message:
+            exc.message = f"{loss}; {exc.message}"
+        raise
+    return DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source)
 
 
 def summarise_constraints(cs: ConstraintSet) -> list[dict[str, Any]]:

@@ -1,0 +1,354 @@
+"""Where independent tasks run: in this process, in local processes, or on a Dask cluster.
+
+The library maps one function over items (a log, a demonstration, a trial) with
+:func:`run_tasks` and never needs to know where the calls run. Three runners:
+
+- :class:`SerialRunner`: in this process, in order (the default of ``ingest`` and
+  ``estimate-constraints``);
+- :class:`ProcessRunner`: a spawned ``ProcessPoolExecutor`` with one BLAS thread per worker
+  (``benchmark --jobs N``);
+- :class:`DaskRunner`: a ``dask.distributed`` cluster (``--dask ADDRESS|local[:N]``), from a
+  laptop's ``LocalCluster`` to SLURM through dask-jobqueue.
+
+Guarantees, whatever the runner and the number of workers:
+
+- **Same results.** Results come back in item order and each task depends on its item
+  only; on a worker a task runs with one BLAS thread (as ``--jobs`` always did), so the
+  client writes the same artifact bit for bit.
+- **Failures isolated.** A task that raises an lwcpl error (bad input) comes back as a
+  :class:`TaskError` value, reported like any bad input; the other tasks go on. With
+  ``stop_on_error`` the error of the first failing item (in item order, as a serial run
+  would raise it) is raised once the items before it are done; later tasks are cancelled.
+- **Retries.** On Dask, a task that raises anything else (a bug, a transient I/O error) is
+  re-run up to :data:`RETRIES` times; a task whose worker dies (killed, out of memory) is
+  rescheduled on another worker up to :data:`ALLOWED_FAILURES` times by the scheduler, then
+  reported as a failed item (:class:`WorkerLost`), never a hang.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import pickle
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
+from concurrent.futures import wait as wait_futures
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Any
+
+from lwcpl_cli.errors import EXIT_USAGE, InputNotFound, LwcplError, UsageError
+
+RETRIES = 2  # Dask: re-runs of a task that raised something other than an lwcpl error
+ALLOWED_FAILURES = 3  # Dask: reschedules of a task whose worker died, before it counts as failed
+CONNECT_TIMEOUT_S = 10
+POLL_S = 0.25  # how often the progress counts are refreshed while waiting on Dask
+INSTALL_HINT = "pip install 'lwcpl[dask]'"
+
+
+@dataclass
+class Counts:
+    """Progress of one :func:`run_tasks` call."""
+
+    total: int
+    done: int = 0
+    failed: int = 0
+    running: int = 0
+
+
+Progress = Callable[[str, Counts], None]  # (label, counts)
+
+
+@dataclass
+class TaskError:
+    """The outcome of a task that failed with an lwcpl error (instead of its value)."""
+
+    error: LwcplError
+
+
+class WorkerLost(LwcplError):
+    """A task's worker died more often than the scheduler allows (killed, out of memory)."""
+
+    exit_code = EXIT_USAGE
+
+
+class Runner:
+    """Runs ``fn(item)`` for every item; subclasses decide where."""
+
+    workers: int = 1
+    progress: Progress | None = None
+
+    def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
+                 blas_threads: int | None = None) -> Iterator[tuple[int, Any]]:
+        """(index, value or TaskError) in completion order; closing the generator cancels the rest."""
+        raise NotImplementedError
+
+    def _report(self, label: str, counts: Counts) -> None:
+        if self.progress is not None:
+            self.progress(label, counts)
+
+
+def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], runner: Runner | None = None, *,
+              label: str = "tasks", stop_on_error: bool = False, blas_threads: int | None = None) -> list[Any]:
+    """``[fn(item) for item in items]`` on ``runner`` (default: serial, in this process).
+
+    A task that fails with an lwcpl error gives a :class:`TaskError` in its place, or, with
+    ``stop_on_error``, the error of the first failing item is raised. ``blas_threads``: BLAS
+    threads of a task on a Dask worker (default: as many as this process has, so that BLAS
+    sums in the order of a serial run here; :class:`ProcessRunner` always uses one).
+    """
+    runner = runner or SerialRunner()
+    items = list(items)
+    results: list[Any] = [_MISSING] * len(items)
+    first_bad: int | None = None
+    gen = runner.outcomes(fn, items, label, blas_threads)
+    try:
+        for i, out in gen:
+            results[i] = out
+            if stop_on_error and isinstance(out, TaskError) and (first_bad is None or i < first_bad):
+                first_bad = i
+                if isinstance(runner, SerialRunner):
+                    break  # the items before it are done: serial runs in order
+            if first_bad is not None and all(results[j] is not _MISSING for j in range(first_bad)):
+                break
+    finally:
+        gen.close()
+    if first_bad is not None:
+        earlier = [j for j in range(first_bad) if isinstance(results[j], TaskError)]
+        raise results[earlier[0] if earlier else first_bad].error
+    return results
+
+
+_MISSING = object()
+
+
+def _outcome(fn: Callable[[Any], Any], item: Any) -> Any:
+    try:
+        return fn(item)
+    except LwcplError as exc:
+        return TaskError(exc)
+
+
+class SerialRunner(Runner):
+    """In this process, in item order (exceptions other than lwcpl errors propagate)."""
+
+    def __init__(self, progress: Progress | None = None) -> None:
+        self.progress = progress
+
+    def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
+                 blas_threads: int | None = None) -> Iterator[tuple[int, Any]]:
+        counts = Counts(len(items))
+        for i, item in enumerate(items):
+            counts.running = 1
+            self._report(label, counts)
+            out = _outcome(fn, item)
+            counts.running = 0
+            counts.failed += isinstance(out, TaskError)
+            counts.done += not isinstance(out, TaskError)
+            self._report(label, counts)
+            yield i, out
+
+
+def _init_process_worker() -> None:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def _portable_outcome(fn: Callable[[Any], Any], item: Any) -> Any:
+    """On a worker: the outcome, with an error that survives pickling to the client."""
+    out = _outcome(fn, item)
+    if isinstance(out, TaskError):
+        out = TaskError(_portable(out.error))
+    return out
+
+
+def _portable(exc: LwcplError) -> LwcplError:
+    """``exc`` if it pickles back to itself, else a plain LwcplError with its message and exit code."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:  # an error class whose __init__ takes other arguments than its message
+        plain = LwcplError(exc.message, path=exc.path)
+        plain.exit_code = exc.exit_code
+        return plain
+
+
+class ProcessRunner(Runner):
+    """A spawned ProcessPoolExecutor, one BLAS thread per process even for one worker: the same
+    floating-point summation order whatever the number, so results are bit-identical across it
+    (and N processes on N cores never oversubscribe)."""
+
+    def __init__(self, workers: int, progress: Progress | None = None) -> None:
+        self.workers = workers
+        self.progress = progress
+
+    def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
+                 blas_threads: int | None = None) -> Iterator[tuple[int, Any]]:
+        counts = Counts(len(items))
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"  # inherited by the spawned workers
+        with ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
+                                 initializer=_init_process_worker) as pool:
+            pending = {pool.submit(_portable_outcome, fn, item): i for i, item in enumerate(items)}
+            try:
+                while pending:
+                    counts.running = min(len(pending), self.workers)
+                    self._report(label, counts)
+                    done, _ = wait_futures(pending, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        out = f.result()
+                        counts.failed += isinstance(out, TaskError)
+                        counts.done += not isinstance(out, TaskError)
+                        yield pending.pop(f), out
+                counts.running = 0
+                self._report(label, counts)
+            finally:
+                for f in pending:
+                    f.cancel()
+
+
+def parse_dask(spec: str) -> tuple[str, int | None]:
+    """``local`` / ``local:N`` → ("local", N or None: one worker per core); else (address, None)."""
+    spec = spec.strip()
+    if spec == "local" or spec.startswith("local:"):
+        n = spec.partition(":")[2]
+        if not n:
+            return "local", None
+        if not n.isdigit() or int(n) < 1:
+            raise UsageError(f"--dask {spec!r}: expected local, local:N with N >= 1 workers, or a scheduler address")
+        return "local", int(n)
+    if not spec:
+        raise UsageError("--dask needs local, local:N or a scheduler address (tcp://host:8786)")
+    return spec, None
+
+
+def _require_distributed() -> Any:
+    try:
+        import distributed
+    except ImportError:
+        raise UsageError(f"--dask needs dask.distributed, which is not installed: {INSTALL_HINT}") from None
+    return distributed
+
+
+def local_cluster(workers: int | None = None) -> Any:
+    """A LocalCluster of ``workers`` single-threaded worker processes (default: one per core).
+
+    Processes, not threads: each task gets its own interpreter and BLAS (results as on a
+    remote worker), a worker can die without taking the client with it, and pure-Python
+    parts of ingest run in parallel despite the GIL.
+    """
+    distributed = _require_distributed()
+    import dask
+
+    # the scheduler reads this when it starts (in this process for a LocalCluster)
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+        return distributed.LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                        dashboard_address=None, silence_logs=logging.ERROR)
+
+
+@contextlib.contextmanager
+def dask_runner(spec: str, progress: Progress | None = None) -> Iterator[DaskRunner]:
+    """The runner of ``--dask spec``: a LocalCluster started (and stopped) here, or a running scheduler."""
+    distributed = _require_distributed()
+    address, workers = parse_dask(spec)
+    with contextlib.ExitStack() as stack:
+        if address == "local":
+            cluster = stack.enter_context(local_cluster(workers))
+            target: Any = cluster
+        else:
+            target = address
+        try:
+            client = distributed.Client(target, timeout=f"{CONNECT_TIMEOUT_S}s", set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise UsageError(f"--dask {spec}: cannot reach a Dask scheduler there ({type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())}); start one with `dask scheduler`") from None
+        stack.enter_context(client)
+        yield DaskRunner(client, progress)
+
+
+def blas_limits() -> dict[str, int]:
+    """This process's BLAS thread counts, by library (threadpoolctl prefix)."""
+    from threadpoolctl import threadpool_info
+
+    return {i["prefix"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+
+def _on_worker(fn: Callable[[Any], Any], item: Any, blas: int | dict[str, int]) -> Any:
+    """The task as it runs on a Dask worker: with the client's BLAS threads (a sum over threads
+    is ordered by their number: a dot product differs in the last bit between 1 and 2), errors
+    made portable, and a path the worker cannot see named with the worker and the reason."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=blas, user_api="blas" if isinstance(blas, int) else None):
+        out = _portable_outcome(fn, item)
+    if isinstance(out, TaskError) and isinstance(out.error, InputNotFound):
+        from distributed import get_worker
+
+        err = out.error
+        err.message = (f"{err.message} (on Dask worker {get_worker().address}: workers open the inputs by path, "
+                       "so they must see the client's files at the same path, e.g. on a shared filesystem)")
+    return out
+
+
+class DaskRunner(Runner):
+    """Tasks on a dask.distributed cluster: one future per item, results gathered by the client."""
+
+    def __init__(self, client: Any, progress: Progress | None = None) -> None:
+        self.client = client
+        self.progress = progress
+
+    @property
+    def workers(self) -> int:  # type: ignore[override]
+        return max(1, sum(self.client.nthreads().values()))
+
+    def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
+                 blas_threads: int | None = None) -> Iterator[tuple[int, Any]]:
+        from distributed import wait
+        from distributed.scheduler import KilledWorker
+
+        counts = Counts(len(items))
+        blas = blas_threads or blas_limits()
+        token = uuid.uuid4().hex[:8]
+        pending = {
+            self.client.submit(_on_worker, fn, item, blas, key=f"lwcpl-{label}-{token}-{i}", pure=False, retries=RETRIES): i
+            for i, item in enumerate(items)
+        }
+        try:
+            while pending:
+                counts.running = self._running(pending)
+                self._report(label, counts)
+                try:
+                    with self.client.as_current():  # wait() asks for the current client
+                        done = wait(list(pending), timeout=POLL_S, return_when="FIRST_COMPLETED").done
+                except TimeoutError:  # nothing finished yet: refresh the counts
+                    continue
+                for f in done:
+                    i = pending.pop(f)
+                    try:
+                        out = f.result()
+                    except KilledWorker as exc:
+                        out = TaskError(WorkerLost(
+                            f"{label} task {i}: its worker died {ALLOWED_FAILURES + 1} times ({exc}); "
+                            "the worker was killed or ran out of memory"))
+                    counts.failed += isinstance(out, TaskError)
+                    counts.done += not isinstance(out, TaskError)
+                    yield i, out
+            counts.running = 0
+            self._report(label, counts)
+        finally:
+            if pending:
+                self.client.cancel(list(pending))
+
+    def _running(self, pending: dict[Any, int]) -> int:
+        if self.progress is None:
+            return 0
+        keys = {f.key for f in pending}
+        busy = sum(1 for on_worker in self.client.processing().values() for k in on_worker if k in keys)
+        return min(busy, self.workers)
+
+
+def runner_for(dask: str | None, progress: Progress | None = None) -> contextlib.AbstractContextManager[Runner | None]:
+    """The runner of an optional ``--dask`` (None without it: the command's own default)."""
+    if dask is None:
+        return contextlib.nullcontext(None)
+    return dask_runner(dask, progress)

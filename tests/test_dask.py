@@ -1,0 +1,173 @@
+"""`--dask`: the same artifacts as a serial run, failures isolated, a killed worker survived.
+
+One LocalCluster of 2 worker processes serves the module (the commands connect to its
+address); one test starts its own with ``--dask local:2``. Processes, not threads: a
+worker must be killable without killing pytest, and each worker has its own BLAS, as a
+remote worker has.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+from functools import partial
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from lwcpl_cli.cli.app import app
+
+distributed = pytest.importorskip("distributed")
+
+from lwcpl_cli.bench.runner import run_benchmark  # noqa: E402
+from lwcpl_cli.bench.trials import TrialSettings  # noqa: E402
+from lwcpl_cli.distributed import ALLOWED_FAILURES, RETRIES, Counts, DaskRunner, TaskError, local_cluster, run_tasks  # noqa: E402
+from lwcpl_cli.errors import UsageError  # noqa: E402
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs"
+LOGS = sorted(SAMPLE.glob("*.mcap"))
+cli = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with local_cluster(2) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def address(cluster) -> str:
+    return cluster.scheduler_address
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory) -> Path:
+    """Serial ingest and estimate of sample_logs (the reference)."""
+    d = tmp_path_factory.mktemp("serial")
+    run(["ingest", *map(str, LOGS), "-o", str(d / "dataset.h5"), "-q"])
+    run(["estimate-constraints", str(d / "dataset.h5"), "-o", str(d / "constraints.h5"), "-q"])
+    return d
+
+
+def run(args: list[str], code: int = 0):
+    res = cli.invoke(app, args)
+    assert res.exit_code == code, res.output
+    return res
+
+
+def same_bytes(a: Path, b: Path) -> bool:
+    return a.read_bytes() == b.read_bytes()  # provenance holds sys.argv: pytest's, the same for both runs
+
+
+def test_ingest_local_2_and_estimate_on_a_scheduler_write_the_serial_files(serial, address, tmp_path):
+    run(["ingest", *map(str, LOGS), "-o", str(tmp_path / "dataset.h5"), "-q", "--dask", "local:2"])
+    assert same_bytes(tmp_path / "dataset.h5", serial / "dataset.h5")
+    run(["estimate-constraints", str(serial / "dataset.h5"), "-o", str(tmp_path / "constraints.h5"), "-q", "--dask", address])
+    assert same_bytes(tmp_path / "constraints.h5", serial / "constraints.h5")
+
+
+def test_pipeline_on_dask_writes_the_serial_artifacts(address, tmp_path):
+    # the same --out both times: the artifacts' provenance names the files of the run's folder
+    args = ["pipeline", *map(str, LOGS[:6]), "--no-simulate", "--no-gif", "-q", "--out", str(tmp_path / "run")]
+    names = ("dataset.h5", "constraints.h5", "policy.h5", "report.json")
+    run(args)
+    serial = {n: (tmp_path / "run" / n).read_bytes() for n in names}
+    run([*args, "--force", "--dask", address])
+    for n in names:
+        assert (tmp_path / "run" / n).read_bytes() == serial[n], n
+
+
+SMALL = TrialSettings(ncs=(8,), max_models=30)
+
+
+def test_two_trial_benchmark_on_dask_equals_jobs(cluster):
+    reference = run_benchmark(2, jobs=1, settings=SMALL, parts=("table1",))
+    with distributed.Client(cluster, set_as_default=False) as client:
+        on_dask = run_benchmark(2, settings=SMALL, parts=("table1",), runner=DaskRunner(client))
+    assert on_dask.raw["table1"] == reference.raw["table1"] and on_dask.table1 == reference.table1
+    assert on_dask.jobs == 2  # the workers' threads
+
+
+def test_a_failing_log_is_reported_and_the_others_ingested(address, tmp_path):
+    bad = tmp_path / "broken.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + b"not a log" * 100)
+    logs = [str(LOGS[0]), str(bad), str(LOGS[1])]
+    serial = run(["ingest", *logs, "-o", str(tmp_path / "s.h5"), "--keep-going", "--json"], code=3)
+    dask = run(["ingest", *logs, "-o", str(tmp_path / "d.h5"), "--keep-going", "--json", "--dask", address], code=3)
+    out = json.loads(dask.stdout)
+    assert [d["name"] for d in out["demos"]] == ["wipe_01", "wipe_02"]
+    assert [f["source"] for f in out["failed"]] == [str(bad)]
+    assert out | {"output": None} == json.loads(serial.stdout) | {"output": None}
+    assert same_bytes(tmp_path / "d.h5", tmp_path / "s.h5")
+
+
+def test_without_keep_going_the_first_failing_log_stops_the_run_as_serial(address, tmp_path):
+    bad = tmp_path / "broken.mcap"
+    bad.write_bytes(b"not a log at all")
+    logs = [str(LOGS[0]), str(bad), str(LOGS[1])]
+    serial = run(["ingest", *logs, "-o", str(tmp_path / "s.h5")], code=2)
+    dask = run(["ingest", *logs, "-o", str(tmp_path / "d.h5"), "--dask", address], code=2)
+    assert dask.stderr == serial.stderr and dask.stderr.count("\n") == 1 and str(bad) in dask.stderr
+    assert not (tmp_path / "d.h5").exists()
+
+
+def test_a_path_the_workers_cannot_see_is_one_clear_line(address, tmp_path):
+    res = run(["ingest", str(tmp_path / "elsewhere.mcap"), "-o", str(tmp_path / "d.h5"), "--dask", address], code=2)
+    assert res.stderr.count("\n") == 1 and res.stderr.startswith("lwcpl: error: no such log")
+    assert "on Dask worker tcp://" in res.stderr and "same path" in res.stderr
+
+
+def test_usage_errors(address, tmp_path, monkeypatch):
+    monkeypatch.setattr("lwcpl_cli.distributed.CONNECT_TIMEOUT_S", 1)
+    out = str(tmp_path / "d.h5")
+    for spec, msg in (("local:0", "expected local, local:N"), ("tcp://127.0.0.1:1", "cannot reach a Dask scheduler")):
+        res = run(["ingest", str(LOGS[0]), "-o", out, "--dask", spec], code=2)
+        assert res.stderr.count("\n") == 1 and msg in res.stderr
+    res = run(["benchmark", "--trials", "1", "--jobs", "2", "--dask", address], code=2)
+    assert "--jobs and --dask exclude each other" in res.stderr
+
+
+def test_without_dask_installed_the_flag_says_how_to_get_it(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    res = run(["ingest", str(LOGS[0]), "-o", str(tmp_path / "d.h5"), "--dask", "local:2"], code=2)
+    assert res.stderr == "lwcpl: error: --dask needs dask.distributed, which is not installed: pip install 'lwcpl[dask]'\n"
+    assert not (tmp_path / "d.h5").exists()
+
+
+def _square_but_3(x: int) -> int:
+    if x == 3:
+        raise UsageError("3 is bad input")
+    return x * x
+
+
+def test_progress_counts_done_failed_and_running(cluster):
+    seen: list[tuple[str, Counts]] = []
+    with distributed.Client(cluster, set_as_default=False) as client:
+        runner = DaskRunner(client, progress=lambda label, c: seen.append((label, Counts(**vars(c)))))
+        got = run_tasks(_square_but_3, range(8), runner, label="squares")
+    assert got[:3] == [0, 1, 4] and isinstance(got[3], TaskError) and got[3].error.message == "3 is bad input"
+    assert {label for label, _ in seen} == {"squares"}
+    assert seen[-1][1] == Counts(total=8, done=7, failed=1, running=0)
+    finished = [c.done + c.failed for _, c in seen]
+    assert finished == sorted(finished) and all(0 <= c.running <= 2 for _, c in seen)
+
+
+def _die_once(marker: str, x: int) -> int:
+    """Kill this worker process the first time item 1 runs (SIGKILL: no cleanup, as an OOM kill)."""
+    if x == 1 and not os.path.exists(marker):
+        Path(marker).touch()
+        os.kill(os.getpid(), signal.SIGKILL)
+    return 10 * x
+
+
+def test_a_killed_worker_is_retried_and_the_run_completes(cluster, tmp_path):
+    assert (RETRIES, ALLOWED_FAILURES) == (2, 3)
+    with distributed.Client(cluster, set_as_default=False) as client:
+        got = run_tasks(partial(_die_once, str(tmp_path / "killed")), range(6), DaskRunner(client))
+        assert (tmp_path / "killed").exists()  # a worker did die
+        assert got == [0, 10, 20, 30, 40, 50]
+        client.wait_for_workers(2, timeout=60)  # the nanny restarts it
+

@@ -84,14 +84,16 @@ def make_logs(folder: Path, n: int) -> list[Path]:
     return logs
 
 
-def ingest_estimate(logs: list[Path], runner: Any) -> tuple[Any, Any]:
+def ingest_estimate(logs: list[Path], runner: Any) -> tuple[Any, Any, int]:
+    """(dataset, constraints, logs refused) as `lwcpl ingest --keep-going` and `estimate-constraints` make them."""
     from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
     from lwcpl_cli.robots import load_robot
     from lwcpl_cli.workflow.steps import estimate_dataset
 
     robot = load_robot("iiwa")
-    ds, _ = ingest_logs(logs, robot, IngestOptions(), runner=runner)
-    return ds, estimate_dataset(ds, robot=robot, runner=runner)
+    # --keep-going, as a nightly fleet run would: a generated log may be too short a wipe (reported)
+    ds, report = ingest_logs(logs, robot, IngestOptions(keep_going=True), runner=runner)
+    return ds, estimate_dataset(ds, robot=robot, runner=runner), len(report.failures)
 
 
 def write_both(ds: Any, cs: Any, folder: Path) -> float:
@@ -118,18 +120,18 @@ def fleet(logs: list[Path], noop: int, repeat: int, tmp: Path) -> dict[str, Any]
     from lwcpl_cli.distributed import dask_runner, run_tasks
 
     n = len(logs)
-    t_serial, (ds, cs) = best(repeat, lambda: ingest_estimate(logs, None))
+    t_serial, (ds, cs, failed) = best(repeat, lambda: ingest_estimate(logs, None))
     write_s = write_both(ds, cs, tmp / "serial")
     t0 = time.perf_counter()
     with dask_runner("local:2") as runner:
         start_s = time.perf_counter() - t0
-        t_dask, (ds2, cs2) = best(repeat, lambda: ingest_estimate(logs, runner))
+        t_dask, (ds2, cs2, _) = best(repeat, lambda: ingest_estimate(logs, runner))
         write_both(ds2, cs2, tmp / "dask")
         run_tasks(_noop, range(20), runner)  # warm
         t_noop, _ = best(repeat, lambda: run_tasks(_noop, range(noop), runner))
         t_one, _ = best(max(5, repeat), lambda: run_tasks(_noop, [0], runner))
     result_bytes = (sum(len(pickle.dumps(d)) for d in ds.demos) + sum(len(pickle.dumps(d.estimate)) for d in cs.demos)) / n
-    return {"logs": n, "serial_s": t_serial, "dask_s": t_dask, "start_s": start_s,
+    return {"logs": n, "failed": failed, "serial_s": t_serial, "dask_s": t_dask, "start_s": start_s,
             "speedup": t_serial / t_dask, "identical": same_files(tmp / "serial", tmp / "dask"),
             "per_log_s": t_serial / n, "overhead_ms": 1e3 * t_noop / noop, "round_trip_ms": 1e3 * t_one,
             "write_ms": 1e3 * write_s / n, "result_kb": result_bytes / 1e3}
@@ -156,6 +158,7 @@ def main() -> None:
     args = ap.parse_args()
     load0 = os.getloadavg()[0]
     t = table1(args.trials, args.repeat)
+    print(f"table1: {t}", file=sys.stderr)
     with tempfile.TemporaryDirectory() as tmp:
         f = fleet(make_logs(args.logs_dir / str(args.logs), args.logs), args.noop, args.repeat, Path(tmp))
     load1 = os.getloadavg()[0]
@@ -166,7 +169,8 @@ def main() -> None:
           f"{t['dask_s']:.1f} s | {t['ratio']:.2f} × | ≤ 1.1 × | {t['identical']} |")
     print(f"| ingest + estimate, {f['logs']} logs of 10 s (cluster running) | {f['logs'] / f['serial_s']:.2f} logs/s (serial) | "
           f"{f['logs'] / f['dask_s']:.2f} logs/s | {f['speedup']:.2f} × | ≥ 1.7 × | {f['identical']} |")
-    print(f"\n- LocalCluster start (2 worker processes): {f['start_s']:.1f} s")
+    print(f"\n- {f['failed']} of {f['logs']} generated logs refused by ingest (too few laps), reported and skipped in both runs")
+    print(f"- LocalCluster start (2 worker processes): {f['start_s']:.1f} s")
     print(f"- per-log cost, serial (ingest + estimate): {1e3 * f['per_log_s']:.0f} ms")
     print(f"- per-task overhead at full pipeline ({args.noop} no-op tasks): {f['overhead_ms']:.2f} ms; "
           f"one task's round trip: {f['round_trip_ms']:.1f} ms")

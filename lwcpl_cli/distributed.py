@@ -32,6 +32,7 @@ import logging
 import os
 import pickle
 import uuid
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as wait_futures
@@ -263,6 +264,8 @@ def dask_runner(spec: str, progress: Progress | None = None) -> Iterator[DaskRun
             raise UsageError(f"--dask {spec}: cannot reach a Dask scheduler there ({type(exc).__name__}: "
                              f"{' '.join(str(exc).split())}); start one with `dask scheduler`") from None
         stack.enter_context(client)
+        if not client.nthreads():
+            warnings.warn(f"the Dask scheduler at {address} has no workers yet: the tasks wait for them", stacklevel=3)
         yield DaskRunner(client, progress)
 
 

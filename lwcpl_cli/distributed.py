@@ -110,15 +110,13 @@ def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], runner: Runner | N
             results[i] = out
             if stop_on_error and isinstance(out, TaskError) and (first_bad is None or i < first_bad):
                 first_bad = i
-                if isinstance(runner, SerialRunner):
-                    break  # the items before it are done: serial runs in order
+            # an earlier item may still fail: wait for those, not for the later ones
             if first_bad is not None and all(results[j] is not _MISSING for j in range(first_bad)):
                 break
     finally:
-        gen.close()
+        gen.close()  # cancels what is still pending
     if first_bad is not None:
-        earlier = [j for j in range(first_bad) if isinstance(results[j], TaskError)]
-        raise results[earlier[0] if earlier else first_bad].error
+        raise results[first_bad].error
     return results
 
 

@@ -8,10 +8,12 @@ remote worker has.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import sys
+import time
 from functools import partial
 from pathlib import Path
 
@@ -24,7 +26,15 @@ distributed = pytest.importorskip("distributed")
 
 from lwcpl_cli.bench.runner import run_benchmark  # noqa: E402
 from lwcpl_cli.bench.trials import TrialSettings  # noqa: E402
-from lwcpl_cli.distributed import ALLOWED_FAILURES, RETRIES, Counts, DaskRunner, TaskError, local_cluster, run_tasks  # noqa: E402
+from lwcpl_cli.distributed import (  # noqa: E402
+    ALLOWED_FAILURES,
+    RETRIES,
+    Counts,
+    DaskRunner,
+    TaskError,
+    local_cluster,
+    run_tasks,
+)
 from lwcpl_cli.errors import UsageError  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs"
@@ -153,6 +163,24 @@ def test_progress_counts_done_failed_and_running(cluster):
     assert seen[-1][1] == Counts(total=8, done=7, failed=1, running=0)
     finished = [c.done + c.failed for _, c in seen]
     assert finished == sorted(finished) and all(0 <= c.running <= 2 for _, c in seen)
+
+
+def _late_1_fast_3(x: int) -> int:
+    if x == 1:
+        time.sleep(1.0)
+        raise UsageError("item 1")
+    if x == 3:
+        raise UsageError("item 3")
+    return x
+
+
+@pytest.mark.parametrize("where", ["serial", "dask"])
+def test_the_first_failing_item_is_raised_whichever_fails_first(where, cluster):
+    """Item 3 fails at once, item 1 a second later: a serial run raises item 1's error, so every runner does."""
+    with contextlib.ExitStack() as stack:
+        runner = None if where == "serial" else DaskRunner(stack.enter_context(distributed.Client(cluster, set_as_default=False)))
+        with pytest.raises(UsageError, match="item 1"):
+            run_tasks(_late_1_fast_3, range(6), runner, stop_on_error=True)
 
 
 def _die_once(marker: str, x: int) -> int:

@@ -116,30 +116,48 @@ def _noop(x: int) -> int:
     return x
 
 
+def worker_cpu(runner: Any) -> float:
+    """CPU seconds the cluster's worker processes have used so far (tasks and their own upkeep)."""
+    return float(sum(runner.client.run(time.process_time).values()))
+
+
 def fleet(logs: list[Path], noop: int, repeat: int, tmp: Path) -> dict[str, Any]:
     from lwcpl_cli.distributed import dask_runner, run_tasks
 
     n = len(logs)
+    c0 = time.process_time()
     t_serial, (ds, cs, failed) = best(repeat, lambda: ingest_estimate(logs, None))
+    cpu_serial = (time.process_time() - c0) / repeat
     write_s = write_both(ds, cs, tmp / "serial")
     t0 = time.perf_counter()
     with dask_runner("local:2") as runner:
         start_s = time.perf_counter() - t0
+        # fresh workers import lwcpl, numpy, scipy and pinocchio on their first task: paid once per worker
+        warm_s, _ = best(1, lambda: ingest_estimate(logs[:2], runner))
+        cpu = worker_cpu(runner), time.process_time()
         t_dask, (ds2, cs2, _) = best(repeat, lambda: ingest_estimate(logs, runner))
+        cpu_workers, cpu_client = (worker_cpu(runner) - cpu[0]) / repeat, (time.process_time() - cpu[1]) / repeat
         write_both(ds2, cs2, tmp / "dask")
         run_tasks(_noop, range(20), runner)  # warm
         t_noop, _ = best(repeat, lambda: run_tasks(_noop, range(noop), runner))
         t_one, _ = best(max(5, repeat), lambda: run_tasks(_noop, [0], runner))
-    result_bytes = (sum(len(pickle.dumps(d)) for d in ds.demos) + sum(len(pickle.dumps(d.estimate)) for d in cs.demos)) / n
+    blobs = [pickle.dumps(d) for d in ds.demos] + [pickle.dumps(d.estimate) for d in cs.demos]
+    t0 = time.perf_counter()
+    for b in blobs:
+        pickle.loads(b)
+    unpickle_s = time.perf_counter() - t0
     return {"logs": n, "failed": failed, "serial_s": t_serial, "dask_s": t_dask, "start_s": start_s,
             "speedup": t_serial / t_dask, "identical": same_files(tmp / "serial", tmp / "dask"),
             "per_log_s": t_serial / n, "overhead_ms": 1e3 * t_noop / noop, "round_trip_ms": 1e3 * t_one,
-            "write_ms": 1e3 * write_s / n, "result_kb": result_bytes / 1e3}
+            "write_ms": 1e3 * write_s / n, "result_kb": sum(map(len, blobs)) / n / 1e3, "unpickle_ms": 1e3 * unpickle_s / n,
+            "warm_s": warm_s, "cpu_serial_ms": 1e3 * cpu_serial / n, "cpu_workers_ms": 1e3 * cpu_workers / n,
+            "cpu_client_ms": 1e3 * cpu_client / n}
 
 
 def paper(f: dict[str, Any]) -> list[tuple[int, float, str]]:
     """(workers, logs per hour, what limits it) for 10, 100 and 1000 workers."""
-    c, o, w = f["per_log_s"], 2 * f["overhead_ms"] / 1e3, f["write_ms"] / 1e3  # two tasks per log: ingest, estimate
+    # two tasks per log (ingest, estimate); the client unpickles both results and writes the artifacts
+    c, o, w = f["per_log_s"], 2 * f["overhead_ms"] / 1e3, (f["write_ms"] + f["unpickle_ms"]) / 1e3
     rows = []
     for workers in (10, 100, 1000):
         compute = workers * 3600 / (c + o)
@@ -154,19 +172,25 @@ def main() -> None:
     ap.add_argument("--logs", type=int, default=200)
     ap.add_argument("--noop", type=int, default=500, help="no-op tasks for the per-task overhead")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--parts", default="table1,fleet", help="table1, fleet or both")
     ap.add_argument("--logs-dir", type=Path, default=Path(tempfile.gettempdir()) / "lwcpl-bench-dask-logs")
     args = ap.parse_args()
     load0 = os.getloadavg()[0]
-    t = table1(args.trials, args.repeat)
+    t = table1(args.trials, args.repeat) if "table1" in args.parts else None
     print(f"table1: {t}", file=sys.stderr)
-    with tempfile.TemporaryDirectory() as tmp:
-        f = fleet(make_logs(args.logs_dir / str(args.logs), args.logs), args.noop, args.repeat, Path(tmp))
+    f = None
+    if "fleet" in args.parts:
+        with tempfile.TemporaryDirectory() as tmp:
+            f = fleet(make_logs(args.logs_dir / str(args.logs), args.logs), args.noop, args.repeat, Path(tmp))
     load1 = os.getloadavg()[0]
     print(f"\nbench_dask: {os.cpu_count()} cores, load average {load0:.1f} at the start, {load1:.1f} at the end\n")
     print("| measurement | serial / --jobs 2 | --dask local:2 | ratio | target | identical |")
     print("|---|---|---|---|---|---|")
-    print(f"| Table I, {t['trials']} trials (wall, cluster start included) | {t['jobs_s']:.1f} s (--jobs 2) | "
-          f"{t['dask_s']:.1f} s | {t['ratio']:.2f} × | ≤ 1.1 × | {t['identical']} |")
+    if t:
+        print(f"| Table I, {t['trials']} trials (wall, cluster start included) | {t['jobs_s']:.1f} s (--jobs 2) | "
+              f"{t['dask_s']:.1f} s | {t['ratio']:.2f} × | ≤ 1.1 × | {t['identical']} |")
+    if f is None:
+        return
     print(f"| ingest + estimate, {f['logs']} logs of 10 s (cluster running) | {f['logs'] / f['serial_s']:.2f} logs/s (serial) | "
           f"{f['logs'] / f['dask_s']:.2f} logs/s | {f['speedup']:.2f} × | ≥ 1.7 × | {f['identical']} |")
     print(f"\n- {f['failed']} of {f['logs']} generated logs refused by ingest (too few laps), reported and skipped in both runs")
@@ -174,7 +198,12 @@ def main() -> None:
     print(f"- per-log cost, serial (ingest + estimate): {1e3 * f['per_log_s']:.0f} ms")
     print(f"- per-task overhead at full pipeline ({args.noop} no-op tasks): {f['overhead_ms']:.2f} ms; "
           f"one task's round trip: {f['round_trip_ms']:.1f} ms")
-    print(f"- client, per log: results {f['result_kb']:.0f} kB pickled; writing dataset.h5 + constraints.h5 {f['write_ms']:.1f} ms")
+    print(f"- client, per log: results {f['result_kb']:.0f} kB pickled, unpickled in {f['unpickle_ms']:.1f} ms; "
+          f"writing dataset.h5 + constraints.h5 {f['write_ms']:.1f} ms")
+    idle = f["cpu_serial_ms"] / max(f["cpu_workers_ms"] / 2, f["cpu_client_ms"])
+    print(f"- CPU per log: serial {f['cpu_serial_ms']:.0f} ms; on Dask {f['cpu_workers_ms']:.0f} ms in the workers + "
+          f"{f['cpu_client_ms']:.0f} ms in the client (so on 2 idle cores ≈ {idle:.2f} × serial throughput)")
+    print(f"- fresh workers' first tasks (imports), 2 logs: {f['warm_s']:.1f} s, not in the throughput above")
     print("\n| workers | logs per hour (on paper) | limited by |\n|---|---|---|")
     for workers, rate, limit in paper(f):
         print(f"| {workers} | {rate:,.0f} | {limit} |")

@@ -42,7 +42,7 @@ Dask = Annotated[str | None, typer.Option(
     "--dask", metavar="ADDRESS|local[:N]", show_default=False,
     help="Run the tasks (one per log, demonstration or trial) on Dask: local[:N] starts a LocalCluster of N worker "
          "processes (default: one per core), or the address of a running scheduler (tcp://host:8786); the workers "
-         "must see the inputs at the same paths. Results are identical to a run without it. Needs lwcpl[dask].")]
+         "must see the inputs at the same paths. Results are identical to a run without it. Needs the dask extra: pip install 'lwcpl\\[dask]'.")]
 
 Undetermined = Annotated[str, typer.Option("--undetermined", help="Training demonstrations whose constraint the checks cannot determine: skip (unless that leaves none) or learn from them.")]
 PhiB = Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or flat+quadratic (adds q_i q_j, for human demonstrations).")]

@@ -183,6 +183,22 @@ def test_the_first_failing_item_is_raised_whichever_fails_first(where, cluster):
             run_tasks(_late_1_fast_3, range(6), runner, stop_on_error=True)
 
 
+def _flaky(marker: str, x: int) -> int:
+    """Item 2 raises an OSError (not an lwcpl error) on its first RETRIES runs, then succeeds."""
+    runs = Path(f"{marker}.{x}")
+    n = len(runs.read_text()) if runs.exists() else 0
+    if x == 2 and n < RETRIES:
+        runs.write_text("x" * (n + 1))
+        raise OSError("stale NFS handle")
+    return x
+
+
+def test_a_task_that_raises_something_else_is_retried(cluster, tmp_path):
+    with distributed.Client(cluster, set_as_default=False) as client:
+        assert run_tasks(partial(_flaky, str(tmp_path / "runs")), range(4), DaskRunner(client)) == [0, 1, 2, 3]
+    assert (tmp_path / "runs.2").read_text() == "x" * RETRIES
+
+
 def _die_once(marker: str, x: int) -> int:
     """Kill this worker process the first time item 1 runs (SIGKILL: no cleanup, as an OOM kill)."""
     if x == 1 and not os.path.exists(marker):

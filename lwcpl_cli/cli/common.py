@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import json
 import math
 import os
 import signal
@@ -16,14 +15,13 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
-import numpy as np
 import typer
 from rich.console import Console
 from typer import _click as click
 from typer._click.globals import get_current_context
 from typer.core import TyperGroup
 
-from lwcpl_cli.artifacts.hdf5 import json_safe
+from lwcpl_cli.artifacts.hdf5 import json_text
 from lwcpl_cli.errors import EXIT_INTERNAL, EXIT_SIGINT, EXIT_USAGE, Interrupted, LwcplError, UsageError
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -89,22 +87,6 @@ def fail(message: str, code: int) -> typer.Exit:
     return typer.Exit(code)
 
 
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj)}")
-
-
-
-def json_text(obj: Any, indent: int | None = 2) -> str:
-    """Strict JSON (non-finite numbers as null), never the ``NaN`` token."""
-    return json.dumps(json_safe(obj), indent=indent, default=_jsonable, allow_nan=False)
-
-
 def print_json(obj: Any) -> None:
     sys.stdout.write(json_text(obj) + "\n")
 
@@ -137,7 +119,7 @@ def check_options(kwargs: dict[str, Any]) -> None:
         if n in OUTPUT_PARAMS:
             continue
         inputs.extend(p for p in (v if isinstance(v, list | tuple) else [v]) if isinstance(p, Path))
-    from lwcpl_cli.artifacts.hdf5 import same_file
+    from lwcpl_cli.outputs import same_file
 
     seen: list[tuple[str, Path]] = []
     for n, out in outputs.items():

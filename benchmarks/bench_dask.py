@@ -1,7 +1,7 @@
 """`--dask local:2` beside `--jobs 2` and serial, side by side in one run, and the per-task overhead.
 
-    python benchmarks/bench_dask.py                         # the full size (idle machine: ~15 min)
-    python benchmarks/bench_dask.py --trials 10 --logs 20   # a quick check (~3 min)
+    python benchmarks/bench_dask.py                         # the full size (idle machine: ≈30 min, Table I twice)
+    python benchmarks/bench_dask.py --trials 10 --logs 20   # a quick check (10 min on the busy machine)
 
 Figures (wall clock, ``time.perf_counter``; each run in this process, one after the other;
 ``--repeat`` keeps the best of that many):

@@ -114,6 +114,20 @@ def test_a_failing_log_is_reported_and_the_others_ingested(address, tmp_path):
     assert same_bytes(tmp_path / "d.h5", tmp_path / "s.h5")
 
 
+def test_a_failing_estimate_is_reported_and_the_others_estimated(serial, address, tmp_path):
+    from lwcpl_cli.artifacts.dataset import read_dataset, write_dataset
+
+    ds = read_dataset(serial / "dataset.h5")
+    ds.demos[4].u[:] = 0.0  # all-zero actions: no estimate (exit 6)
+    write_dataset(tmp_path / "dataset.h5", ds, provenance={"command": "test", "inputs": "[]", "seed": -1, "lwcpl_version": "test"})
+    args = ["estimate-constraints", str(tmp_path / "dataset.h5"), "--keep-going", "--json", "-o"]
+    on_serial = run([*args, str(tmp_path / "s.h5")], code=3)
+    on_dask = run([*args, str(tmp_path / "d.h5"), "--dask", address], code=3)
+    assert on_dask.stderr == on_serial.stderr and ds.demos[4].name in on_dask.stderr
+    assert len(json.loads(on_dask.stdout)["demos"]) == len(ds.demos) - 1
+    assert same_bytes(tmp_path / "d.h5", tmp_path / "s.h5")
+
+
 def test_without_keep_going_the_first_failing_log_stops_the_run_as_serial(address, tmp_path):
     bad = tmp_path / "broken.mcap"
     bad.write_bytes(b"not a log at all")

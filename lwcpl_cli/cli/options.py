@@ -1,8 +1,9 @@
-"""Options that several commands take, declared once: ingest's, the robot's and the estimate's.
+"""Options that several commands take, declared once: ingest's, the robot's, the estimate's and the fit's.
 
-`lwcpl ingest` and `lwcpl pipeline` take the same ingest and robot options, and
-`estimate-constraints` and `pipeline` the same estimate options, from these declarations, so
-a flag means the same everywhere and its help is written once.
+`lwcpl ingest` and `lwcpl pipeline` take the same ingest and robot options,
+`estimate-constraints` and `pipeline` the same estimate options, and `fit-policy` and
+`pipeline` the same fit options, from these declarations, so a flag means the same
+everywhere and its help is written once.
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ import typer
 from lwcpl_cli.distributed import Counts, Runner
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.ingest.log_ingest import IngestOptions
+from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.robots import Robot, load_robot
 
-JointTopic = Annotated[str | None, typer.Option("--joint-topic", help="JointState topic (default: the only one).")]
+JointTopic = Annotated[list[str] | None, typer.Option("--joint-topic", metavar="TOPIC", help="JointState topic (default: the only one). Repeat it for joints split over several topics: merged by joint name on a common time grid; a joint on two topics is taken from the first only when both agree to 1e-3 rad, else refused (exit 2).", show_default=False)]
 WrenchTopic = Annotated[str | None, typer.Option("--wrench-topic", help="WrenchStamped topic (default: the only one, if any).")]
 Start = Annotated[float | None, typer.Option("--start", help="Window start: seconds from the first message, or absolute ns.")]
 End = Annotated[float | None, typer.Option("--end", help="Window end: seconds from the first message, or absolute ns.")]
@@ -37,6 +39,8 @@ Segments = Annotated[str, typer.Option("--segments", help="Contact segments kept
 Velocity = Annotated[str, typer.Option("--velocity", help="u from: auto (the log's velocities when they agree with the derivative of the positions), positions, or log.")]
 WrenchLog = Annotated[str | None, typer.Option("--wrench-log", help="The F/T (WrenchStamped) recording in a log of its own, paired with the joint states by log time.", show_default=False)]
 KeepGoing = Annotated[bool, typer.Option("--keep-going", help="Skip logs that fail (listed in a summary and --json), write the rest, exit 3.")]
+KeepGoingDemos = Annotated[bool, typer.Option("--keep-going", help="Skip demonstrations whose estimate fails (listed in a summary and --json), write the rest, exit 3.")]
+KeepGoingRun = Annotated[bool, typer.Option("--keep-going", help="Skip logs that fail to ingest and demonstrations whose estimate fails (listed in the warnings and report.json), run the rest, exit 3.")]
 
 Dask = Annotated[str | None, typer.Option(
     "--dask", metavar="ADDRESS|local[:N]", show_default=False,
@@ -49,6 +53,23 @@ PhiB = Annotated[str, typer.Option("--phi-b", help="Φ_b regressors: flat, or fl
 Svd = Annotated[str, typer.Option("--svd", help="svd (economy SVD of Hᵀ, accurate) or gram (eigh of H Hᵀ, faster).")]
 Trim = Annotated[float, typer.Option("--trim", help="Largest fraction of samples dropped as task outliers (touch-down, lift-off); 0 keeps all.")]
 
+Method = Annotated[str, typer.Option("--method", help="lwcpl (default), lwccl or dpl.")]
+Regressors = Annotated[str, typer.Option("--regressors", help="wiping-tilt (default: eq. 34 wiping at constant tool tilt, as people wipe), wiping (eqs. 34-37 literally) or linear ([xᵀ c_ρᵀ 1] ⊗ I; [xᵀ 1] ⊗ I for data ingested with --no-circle).")]
+MinWeight = Annotated[float, typer.Option("--min-weight", help="Add models until every sample has a weight ≥ this.")]
+MaxModels = Annotated[int, typer.Option("--max-models", help="Upper bound on the number of local models.")]
+InitialModels = Annotated[int, typer.Option("--initial-models", help="Models to start from before growing.")]
+Width = Annotated[float, typer.Option("--width", help="Receptive-field width σ in units of the data's std per joint.")]
+Ridge = Annotated[float, typer.Option("--ridge", help="Relative ridge of each local model: directions no demonstration observes go to zero.")]
+
+
+def fit_params(*, method: str = "lwcpl", regressors: str = "wiping-tilt", min_weight: float = 0.7, max_models: int = 300,
+               initial_models: int = 25, width: float = 2.0, ridge: float = 1e-8) -> dict[str, Any]:
+    """The policy parameters of the fit flags above, checked before any work (their defaults are LocallyWeightedPolicy's)."""
+    params: dict[str, Any] = {"method": method, "regressors": regressors, "min_weight": min_weight, "max_models": max_models,
+                              "initial_models": initial_models, "width": width, "ridge": ridge}
+    LocallyWeightedPolicy(None, **params).check_params()  # type: ignore[arg-type]  # the robot is not needed to check
+    return params
+
 
 def check_trim(trim: float) -> float:
     if not (math.isfinite(trim) and 0.0 <= trim < 0.5):
@@ -57,14 +78,14 @@ def check_trim(trim: float) -> float:
 
 
 def ingest_options(
-    *, joint_topic: str | None = None, wrench_topic: str | None = None, start: float | None = None, end: float | None = None,
+    *, joint_topic: str | list[str] | None = None, wrench_topic: str | None = None, start: float | None = None, end: float | None = None,
     time_source: str = "log", rate: float | None = None, smooth: float = 0.15, contact_force: float | None = None,
     crop: bool = True, circle: bool = True, split: bool = False, min_laps: float = 0.5, segments: str = "all",
     velocity: str = "auto", keep_going: bool = False, joint_map: str | None = None, wrench_log: str | None = None,
 ) -> IngestOptions:
     """The checked IngestOptions of the flags above (their defaults are IngestOptions')."""
     return IngestOptions(
-        joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
+        joint_topic=joint_topic or None, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source,
         rate_hz=rate, smooth_s=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps,
         segments=segments, velocity=velocity, keep_going=keep_going, joint_map=joint_map, wrench_log=wrench_log,
     ).check()

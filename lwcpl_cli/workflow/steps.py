@@ -18,9 +18,10 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint
 from lwcpl_cli.artifacts.dataset import Dataset, Demo, describe_loss
 from lwcpl_cli.constraint_models import check_model, estimate
-from lwcpl_cli.distributed import Runner, run_tasks
+from lwcpl_cli.distributed import Runner, TaskError, run_tasks
 from lwcpl_cli.surface_model import angle_deg, normal_from_w_a
 from lwcpl_cli.errors import EstimationError, LwcplError, UsageError
+from lwcpl_cli.ingest.report import Failure
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
 from lwcpl_cli.regressors import CIRCLE_FREE, per_sample_circles
@@ -40,16 +41,31 @@ def estimate_dataset(
     model: str = "auto",
     robot: Robot | None = None,
     progress: Progress | None = None,
+    failures: list[Failure] | None = None,
     runner: Runner | None = None,
 ) -> ConstraintSet:
     """Estimate the constraint of every demonstration of ``ds`` (one constraint each) with
     ``model`` (auto, closed-form or surface; see :mod:`lwcpl_cli.constraint_models`).
+
+    With a ``failures`` list (``--keep-going``), a demonstration whose estimate fails is
+    recorded there and left out; when every one fails, the first error is raised.
     ``runner``: where, one task per demonstration (default: here, in order)."""
     check_model(model)
     robot = robot or robot_from_description(ds.robot, where="dataset")
     task = partial(_estimate_demo, robot=robot, params={"model": model, "rank": rank, "phi_b": phi_b, "method": method, "trim": trim},
                    progress=progress if runner is None else None)
-    out = run_tasks(task, ds.demos, runner, label="estimate", stop_on_error=True)
+    out, first = [], None
+    for d, got in zip(ds.demos, run_tasks(task, ds.demos, runner, label="estimate", stop_on_error=failures is None), strict=True):
+        if isinstance(got, TaskError):
+            assert failures is not None  # without a list the first failure was raised
+            failures.append(Failure(d.name, got.error.message, got.error.exit_code))
+            first = first or got.error
+            continue
+        out.append(got)
+    if not out and first is not None:
+        if failures and len(failures) > 1:
+            first.message += f" (and {len(failures) - 1} other demonstrations failed: nothing to write)"
+        raise first
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
+from lwcpl_cli import findings as fd
 from lwcpl_cli.constraints import (
     ConstraintEstimate,
     RankDiagnosis,
@@ -36,8 +37,9 @@ from lwcpl_cli.constraints import (
     task_inliers,
 )
 from lwcpl_cli.errors import UsageError
+from lwcpl_cli.findings import Finding
 from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import constraint_regressors, h_columns
+from lwcpl_cli.regressors import constraint_regressors, h_transpose
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.surface_model import (
     FAMILIES,
@@ -104,9 +106,9 @@ def estimate(
     q = np.asarray(q, dtype=float)
     u = np.asarray(u, dtype=float)
     if rank is not None and not 0 <= rank < robot.nq:
-        raise UsageError(f"--rank must be between 0 and {robot.nq - 1} (s < n), got {rank}")
+        raise UsageError(f"rank must be between 0 and {robot.nq - 1} (s < n), got {rank}", params=("rank",))
     if rank not in (None, 0, 3) and model == "surface":
-        raise UsageError(f"--model surface fits the flat task's 3 constraints; --rank {rank} needs --model closed-form")
+        raise UsageError(f"model surface fits the flat task's 3 constraints; rank {rank} needs model closed-form", params=("model", "rank"))
     states = states if states is not None else tool_states(robot, q)
     phi_a, phi_b_val = constraint_regressors(states, q, phi_b)
     only_cf = model == "closed-form" or rank not in (None, 0, 3)
@@ -117,14 +119,14 @@ def estimate(
         return no_constraint(cf, u, "--rank 0 was given")
     if only_cf:
         return _with_choice(cf, "closed-form", "--model closed-form" if model == "closed-form" else f"--rank {rank}")
-    h_rows = h_columns(phi_a, u, phi_b_val)
+    h_rows = h_transpose(phi_a, u, phi_b_val)
     cf_normal = normal_from_w_a(cf.W)
     starts = [s for s in (cf_normal, states.z_axis.mean(axis=0), circle_normal) if s is not None]
     with threadpool_limits(1, user_api="blas"):
         surf = fit_surface(h_rows, phi_a, trim, starts)
         ratio = cv_ratio(h_rows, surf, cf)
     checks: dict[str, Any] = {
-        "closed-form": {"halves_dN": cf.diagnosis.stability, "w_a_min": cf.diagnosis.w_a_min,
+        "closed-form": {"halves_dN": cf.diagnosis.halves_dN, "w_a_min": cf.diagnosis.w_a_min,
                         "normal": None if cf_normal is None else cf_normal.tolist()},
         "surface": {"halves_dN": surf.fit.halves_dN, "halves_deg": surf.fit.halves_deg, "w_a_min": phi_a_share(surf.fit.W, phi_a.shape[1]),
                     "family": surf.family, "normal": surf.normal.tolist(), "residual": surf.fit.residual,
@@ -144,10 +146,11 @@ def estimate(
         est = surface_estimate(surf, phi_a, phi_b_val, u, cf.diagnosis, cf.W)
         return _with_choice(est, "surface", "--model surface", checks)
     if ratio is not None and ratio > CLEARLY_WORSE:
-        cf.diagnosis.warnings.append(
+        cf.diagnosis.warnings.append(Finding(
+            fd.NOT_FLAT,
             f"the data do not follow the flat-surface model (eq. 25): its held-out residual is {ratio:.3g}× the closed "
-            "form's; keeping the closed form (a curved surface or another task?)"
-        )
+            "form's; keeping the closed form (a curved surface or another task?)",
+        ))
         kept = _split(cf, phi_a, phi_b_val, u)
         return _with_choice(kept, "closed-form", f"surface model's held-out residual {ratio:.3g}× the closed form's", checks)
     est = surface_estimate(surf, phi_a, phi_b_val, u, cf.diagnosis, cf.W)
@@ -280,20 +283,22 @@ def surface_estimate(surf: SurfaceEstimate, phi_a: Array, phi_b: Array, u: Array
                      cf_W: Array | None = None) -> ConstraintEstimate:
     """The split of u by the surface model, with the closed form's spectrum kept for reference."""
     fit = surf.fit
-    warnings_ = []
+    warnings_: list[str] = []
     ambiguous = fit.rival is not None and fit.rival < RIVAL_RATIO
     if ambiguous:
-        warnings_.append(
+        warnings_.append(Finding(
+            fd.AMBIGUOUS,
             f"Ñ is ambiguous: another normal more than {RIVAL_DEG:g}° away explains the data nearly as well (its "
-            f"residual is {fit.rival:.3g}× this one's); record a longer or richer demonstration"
-        )
+            f"residual is {fit.rival:.3g}× this one's); record a longer or richer demonstration",
+        ))
     if fit.halves_dN is not None and fit.halves_dN > 0.1:
-        warnings_.append(
+        warnings_.append(Finding(
+            fd.SURFACE_HALVES_DISAGREE,
             f"Ñ is poorly determined by the surface model too: two interleaved halves give normals {fit.halves_deg:.2g}° "
-            f"apart (ΔÑ up to {fit.halves_dN:.2g}); smooth u (ingest --smooth) or record a longer demonstration"
-        )
-    notes = [f"surface model: normal {np.array2string(fit.normal, precision=4)}, b family {fit.family}, {surf.reason}"]
-    diag = replace(cf_diag, s_used=3, warnings=warnings_, notes=notes, stability=fit.halves_dN, w_a_min=None,
+            f"apart (ΔÑ up to {fit.halves_dN:.2g}); smooth u (ingest --smooth) or record a longer demonstration",
+        ))
+    notes = [Finding(fd.SURFACE_MODEL, f"surface model: normal {np.array2string(fit.normal, precision=4)}, b family {fit.family}, {surf.reason}")]
+    diag = replace(cf_diag, s_used=3, warnings=warnings_, notes=notes, halves_dN=fit.halves_dN, w_a_min=None,
                    ambiguous=ambiguous)
     est = split_with(fit.W, phi_a, phi_b, u, diag)
     est.inlier = surf.inlier
@@ -342,8 +347,9 @@ def no_constraint(cf: ConstraintEstimate, u: Array, why: str) -> ConstraintEstim
     """Rank 0: Ñ = I, ns_ũ = u, ts_ũ = 0."""
     k, n = u.shape
     w = cf.W.shape[1]
-    diag = replace(cf.diagnosis, s_used=0, stability=None, w_a_min=None,
-                   warnings=[f"no constraint: {why}; the demonstration is free motion (rank 0, Ñ = I)"], notes=[])
+    diag = replace(cf.diagnosis, s_used=0, halves_dN=None, w_a_min=None,
+                   warnings=[Finding(fd.NO_CONSTRAINT, f"no constraint: {why}; the demonstration is free motion (rank 0, Ñ = I)")],
+                   notes=[])
     est = ConstraintEstimate(W=np.zeros((0, w)), w_a=cf.w_a, diagnosis=diag, A=np.zeros((k, 0, n)), b=np.zeros((k, 0)),
                              N=np.broadcast_to(np.eye(n), (k, n, n)).copy(), ns_u=u.copy(), ts_u=np.zeros_like(u),
                              inlier=np.ones(k, dtype=bool))

@@ -168,7 +168,7 @@ def _portable(exc: LwcplError) -> LwcplError:
         pickle.loads(pickle.dumps(exc))
         return exc
     except Exception:  # an error class whose __init__ takes other arguments than its message
-        plain = LwcplError(exc.message, path=exc.path)
+        plain = LwcplError(exc.message, path=exc.path, params=exc.params)
         plain.exit_code = exc.exit_code
         return plain
 
@@ -286,8 +286,9 @@ def _on_worker(fn: Callable[[Any], Any], item: Any, blas: int | dict[str, int]) 
         from distributed import get_worker
 
         err = out.error
-        err.message = (f"{err.message} (on Dask worker {get_worker().address}: workers open the inputs by path, "
-                       "so they must see the client's files at the same path, e.g. on a shared filesystem)")
+        out = TaskError(_portable(err.reworded(
+            f"{err.message} (on Dask worker {get_worker().address}: workers open the inputs by path, "
+            "so they must see the client's files at the same path, e.g. on a shared filesystem)")))
     return out
 
 

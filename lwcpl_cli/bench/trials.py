@@ -27,8 +27,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.dataset import Dataset
-from lwcpl_cli.artifacts.truth import Truth
+from lwcpl_cli.constraint_models import estimate
+from lwcpl_cli.constraints import estimate_constraint
+from lwcpl_cli.demos import Dataset, Truth
+from lwcpl_cli.kinematics import tool_states
+from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, fit_receptive_fields
+from lwcpl_cli.metrics import truth_metrics
 from lwcpl_cli.regressors import per_sample_circles
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
@@ -95,9 +99,6 @@ def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = 
     demonstrations whose checks say the constraint is undetermined are left out, as
     ``fit-policy`` does by default (unless that leaves none); the closed form is the paper's,
     without checks."""
-    from lwcpl_cli.constraint_models import estimate
-    from lwcpl_cli.constraints import estimate_constraint
-
     ests = {}
     for name in names:
         d = ds.demo(name)
@@ -129,10 +130,6 @@ def held_out_truth(truth: Truth, names: list[str]) -> dict[str, Array]:
 def score(robot: Robot, train: Training, test: dict[str, Array], methods: tuple[str, ...],
           regressors: tuple[str, ...], settings: TrialSettings, seed: int) -> list[dict[str, Any]]:
     """Fit every (method, regressors) on ``train`` and score it on ``test`` (Table II)."""
-    from lwcpl_cli.kinematics import tool_states
-    from lwcpl_cli.metrics import truth_metrics
-    from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, fit_receptive_fields
-
     fields = fit_receptive_fields(train.q, min_weight=settings.min_weight, max_models=settings.max_models, seed=seed)
     coverage = fields.coverage(train.q)
     states, test_states = tool_states(robot, train.q), tool_states(robot, test["q"])
@@ -187,7 +184,8 @@ def noise_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
             ds = observe(truth, level, seed, noise_model=settings.noise_model, noise_parts=parts)
             for estimator in settings.estimators:
                 train = training_data(robot, ds, train_names, estimator)
-                assert train.all_n is not None
+                if train.all_n is None:  # training_data keeps every Ñ here
+                    raise RuntimeError("training_data kept no estimates")
                 err = float(np.median([np.abs(n_hat - truth.demos[name].N).max() for name, n_hat in train.all_n.items()]))
                 for row in score(robot, train, test, ("lwcpl",), settings.noise_regressors, settings, seed):
                     rows.append({"trial": trial, "noise_parts": parts, "noise": level, "estimator": estimator,

@@ -12,9 +12,9 @@ from rich.table import Table
 from lwcpl_cli.cli import common
 from lwcpl_cli.cli import options as opt
 from lwcpl_cli.constraint_models import check_model
-from lwcpl_cli.errors import EXIT_DATA_LOSS
+from lwcpl_cli.constraints import check_trim
+from lwcpl_cli.errors import DataLossError
 from lwcpl_cli.workflow.steps import check_undetermined
-from lwcpl_cli.workflow.one_shot import STEPS, PipelineOptions, run_pipeline
 
 
 @common.command
@@ -72,8 +72,12 @@ def pipeline(
     Example: lwcpl pipeline sample_logs/ --out runs/demo
     """
     common.set_verbosity(quiet, verbose)
+    # the whole method's back end (the simulator, the report) is loaded by this command only,
+    # like every command's, so that `lwcpl --help` stays fast
+    from lwcpl_cli.workflow.one_shot import STEPS, PipelineOptions, run_pipeline
+
     check_model(model)  # before any work or folder
-    opt.check_trim(trim)
+    check_trim(trim)
     ingest = opt.ingest_options(
         joint_topic=joint_topic, wrench_topic=wrench_topic, start=start, end=end, time_source=time_source, rate=rate,
         smooth=smooth, contact_force=contact_force, crop=crop, circle=circle, split=split, min_laps=min_laps, segments=segments,
@@ -107,10 +111,8 @@ def pipeline(
         common.print_json({"out": str(out), "files": {k: str(v) for k, v in res.files.items()}, "figures": res.figures})
     elif not common.state.quiet:
         _summary(res)
-    for line in res.data_loss:
-        common.warn(line)
     if res.data_loss:
-        raise typer.Exit(EXIT_DATA_LOSS)
+        raise DataLossError(list(res.data_loss))
 
 
 def _summary(res: object) -> None:

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.dataset import Circle, Dataset, Demo
+from lwcpl_cli.demos import Circle, Dataset, Demo
 from lwcpl_cli.distributed import Runner, TaskError, run_tasks
 from lwcpl_cli.errors import LwcplError, TopicError, UsageError
 from lwcpl_cli.ingest.circle import fit_circle
@@ -62,6 +62,7 @@ from lwcpl_cli.ingest.resample import Resampled, StreamResampler, merge_interval
 from lwcpl_cli.ingest.samples import JointMap, JointSamples, WrenchSamples
 from lwcpl_cli.ingest.segment import split_segments
 from lwcpl_cli.ingest.velocity import VELOCITIES, choose_velocity, smooth
+from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.logs.errors import BadSamples, EmptyLog, JointMismatch
 from lwcpl_cli.logs.reader import LogSource, open_log
 from lwcpl_cli.logs.summary import source_warnings
@@ -120,17 +121,17 @@ class IngestOptions:
 
     def check(self) -> IngestOptions:
         if self.time_source not in TIME_SOURCES:
-            raise UsageError(f"--time-source {self.time_source!r}: expected one of {', '.join(TIME_SOURCES)}")
+            raise UsageError(f"time_source {self.time_source!r}: expected one of {', '.join(TIME_SOURCES)}", params=("time_source",))
         if self.rate_hz is not None and not (math.isfinite(self.rate_hz) and MIN_RATE_HZ <= self.rate_hz <= MAX_RATE_HZ):
-            raise UsageError(f"--rate must be between {MIN_RATE_HZ:g} and {MAX_RATE_HZ:g} Hz, got {self.rate_hz}")
+            raise UsageError(f"rate_hz must be between {MIN_RATE_HZ:g} and {MAX_RATE_HZ:g} Hz, got {self.rate_hz}", params=("rate_hz",))
         if self.start is not None and self.end is not None and self.end <= self.start:
-            raise UsageError(f"--end ({self.end}) must be after --start ({self.start})")
+            raise UsageError(f"end ({self.end}) must be after start ({self.start})", params=("end", "start"))
         if not (math.isfinite(self.smooth_s) and self.smooth_s >= 0) or self.polyorder < 1:
-            raise UsageError(f"--smooth must be a finite window >= 0 s, got {self.smooth_s}")
+            raise UsageError(f"smooth_s must be a finite window >= 0 s, got {self.smooth_s}", params=("smooth_s",))
         if self.segments not in SEGMENTS:
-            raise UsageError(f"--segments {self.segments!r}: expected one of {', '.join(SEGMENTS)}")
+            raise UsageError(f"segments {self.segments!r}: expected one of {', '.join(SEGMENTS)}", params=("segments",))
         if self.velocity not in VELOCITIES:
-            raise UsageError(f"--velocity {self.velocity!r}: expected one of {', '.join(VELOCITIES)}")
+            raise UsageError(f"velocity {self.velocity!r}: expected one of {', '.join(VELOCITIES)}", params=("velocity",))
         if self.joint_map is not None:
             JointMap.parse(self.joint_map)
         twice = sorted({t for t in self.joint_topics if self.joint_topics.count(t) > 1})
@@ -164,7 +165,7 @@ def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOption
     task = partial(_ingest_task, robot=robot, opts=opts, progress=progress if runner is None else None)
     for (path, _), got in zip(items, run_tasks(task, items, runner, label="ingest", stop_on_error=not opts.keep_going), strict=True):
         if isinstance(got, TaskError):
-            failures.append(Failure(str(path), got.error.message, got.error.exit_code))
+            failures.append(Failure(str(path), got.error.message, got.error.exit_code, got.error.params))
             first = first or got.error
             continue
         for demo, report in got:
@@ -172,7 +173,7 @@ def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOption
             reports.append(report)
     if not demos and first is not None:
         if len(failures) > 1:
-            first.message += f" (and {len(failures) - 1} other logs failed: nothing to write)"
+            raise first.reworded(f"{first.message} (and {len(failures) - 1} other logs failed: nothing to write)") from first
         raise first
     ds = Dataset(demos=demos, robot=robot.describe(), attrs={})
     return ds, IngestReport(reports, failures)
@@ -204,21 +205,25 @@ def ingest_log(path: str | Path, robot: Robot, opts: IngestOptions, *, name: str
             streams = read_streams(source, robot, opts, report, progress)
         return _demos_from_streams(streams, robot, opts, report, Path(path))
     except LwcplError as exc:  # say which log, once, and first what it lost
-        if report.data_loss and report.data_loss not in exc.message:
-            exc.message = f"{report.data_loss}; then: {exc.message}"
-        if str(path) not in exc.message:
-            exc.message = f"{path}: {exc.message}"
-        raise
+        message = exc.message
+        if report.data_loss and report.data_loss not in message:
+            message = f"{report.data_loss}; then: {message}"
+        if str(path) not in message:
+            message = f"{path}: {message}"
+        if message == exc.message:
+            raise
+        raise exc.reworded(message) from exc
 
 
 def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: DemoReport, progress: Progress | None = None) -> Streams:
     """Choose the topics, stream the messages, and resample (bounded memory)."""
     shapes = topic_shapes(source)
-    jts = [choose_topic(source, shapes, JOINT, t, "--joint-topic") for t in opts.joint_topics or [None]]
+    jts = [choose_topic(source, shapes, JOINT, t, "joint_topic") for t in opts.joint_topics or [None]]
     # with --wrench-log the wrench comes from that log (and --wrench-topic names its topic there)
-    wt = None if opts.wrench_log else choose_topic(source, shapes, WRENCH, opts.wrench_topic, "--wrench-topic")
-    assert all(jts)  # choose_topic raises for a missing joint topic
-    jt = " + ".join(jts)  # type: ignore[arg-type]
+    wt = None if opts.wrench_log else choose_topic(source, shapes, WRENCH, opts.wrench_topic, "wrench_topic")
+    if not all(jts):  # choose_topic raises for a missing joint topic
+        raise RuntimeError("choose_topic returned no joint topic")
+    jt = " + ".join(t for t in jts if t)
     report.joint_topic, report.wrench_topic = jt, wt
     topics = [t for t in (*jts, wt) if t]
     lo, hi = _window(opts, _first_log_ns(source, topics)) if opts.windowed else (None, None)
@@ -244,8 +249,7 @@ def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: D
     try:
         joints.check_names(robot.name, jt)
     except JointMismatch as exc:
-        exc.message += _other_joint_topics(shapes, jts, robot, rename)
-        raise
+        raise exc.reworded(exc.message + _other_joint_topics(shapes, jts, robot, rename)) from exc
     if rename is not None and rename.unused:
         report.warnings.append(f"--joint-map: {', '.join(rename.unused)} matched no joint on {jt}")
     streams = _finish_streams(source, joints, wrench, report, period)
@@ -375,9 +379,10 @@ def _wrench_from_log(
 ) -> WrenchSamples:
     """The wrench of ``--wrench-log``, on the joint states' grid (grid points are absolute log
     times, so the two logs pair where their clocks agree and only there)."""
-    assert opts.wrench_log is not None
+    if opts.wrench_log is None:
+        raise UsageError("wrench_log is not set: there is no wrench log to read", params=("wrench_log",))
     with open_log(opts.wrench_log) as wsrc:
-        wt = choose_topic(wsrc, topic_shapes(wsrc), WRENCH, opts.wrench_topic, "--wrench-topic")
+        wt = choose_topic(wsrc, topic_shapes(wsrc), WRENCH, opts.wrench_topic, "wrench_topic")
         if wt is None:
             raise TopicError(f"--wrench-log {opts.wrench_log}: no WrenchStamped-shaped topic", path=str(opts.wrench_log))
         lo, hi = bounds
@@ -407,9 +412,8 @@ def _finish_streams(source: LogSource, joints: JointSamples | MergedJoints, wren
         report.data_loss = loss.describe(report.joint_messages + report.wrench_messages)
         report.loss = loss_record(loss, report, jr)
     report.warnings += source_warnings(source)  # a damaged MCAP summary: read in full, but said
-    mismatch = getattr(source, "mismatch", None)
-    if mismatch is not None and mismatch():
-        report.warnings.append("metadata.yaml counts differ from the storage: " + "; ".join(mismatch()))
+    if mismatch := source.mismatch():
+        report.warnings.append("metadata.yaml counts differ from the storage: " + "; ".join(mismatch))
     full = jr.median_period_ns
     if full is not None and report.log_rate_hz and 1e9 / full < 0.95 * report.log_rate_hz:
         report.warnings.append(
@@ -422,7 +426,8 @@ def _finish_streams(source: LogSource, joints: JointSamples | MergedJoints, wren
     if w is not None and w.index.size == 0:
         w = None
     v = joints.velocity.finish() if joints.velocity is not None else None
-    assert jr.first_ns is not None
+    if jr.first_ns is None:  # finish() raised already when no joint state was kept
+        raise RuntimeError("the joint-state resampler kept no sample")
     return Streams(j, w, jr.first_ns, period, v if v is not None and v.index.size else None)
 
 
@@ -572,8 +577,7 @@ def _velocity(s: Streams, gi: NDArray[np.int64], u_pos: F64, q_rows: F64, pieces
     try:
         u, choice = choose_velocity(opts.velocity, v, u_pos, q_rows, pieces, rate, window_s, opts.polyorder, missing=missing)
     except UsageError as exc:
-        exc.message += f" ({report.joint_topic})"
-        raise
+        raise exc.reworded(f"{exc.message} ({report.joint_topic})") from exc
     report.velocity_source, report.velocity_agreement, report.velocity_noise = choice.source, choice.agreement, choice.noise
     report.warnings += choice.warnings
     return u
@@ -595,7 +599,8 @@ def _crops(smp: Samples, has_wrench: bool, opts: IngestOptions, report: DemoRepo
     if not opts.crop:
         return [[Crop(a, b, "none") for a, b in smp.pieces]]
     if has_wrench:
-        assert smp.wrench is not None
+        if smp.wrench is None:  # has_wrench says the samples carry one
+            raise RuntimeError("a crop by force without wrench samples")
         mask, thr = force_contact(smp.wrench[:, 2], threshold=opts.contact_force)
         template, bridge = Crop(0, 0, "force", thr), int(0.2 * rate)
     else:
@@ -652,11 +657,10 @@ def _circle(points: F64, segment: NDArray[np.int32], opts: IngestOptions) -> Cir
             raise NotCircular(f"the tool path circles no more than {1e3 * circle.radius:.2f} mm (at least {1e3 * MIN_RADIUS_M:g} mm needed)")
         return circle
     except NotCircular as exc:
-        exc.message += (
-            "; if the demonstrations are not circles (lines, letters, free wiping), ingest with --no-circle "
+        raise exc.reworded(
+            f"{exc.message}; if the demonstrations are not circles (lines, letters, free wiping), ingest with --no-circle "
             "(and fit with --regressors linear)"
-        )
-        raise
+        ) from exc
 
 
 def _check_enough(k: int, opts: IngestOptions, report: DemoReport, after_crop: bool = False) -> None:
@@ -676,6 +680,4 @@ def _check_enough(k: int, opts: IngestOptions, report: DemoReport, after_crop: b
 
 def tool_positions(robot: Robot, q: F64, block: int = 20_000) -> F64:
     """Tool-point positions (K, 3), computed in blocks to bound memory (Jacobians are big)."""
-    from lwcpl_cli.kinematics import tool_states
-
     return np.concatenate([tool_states(robot, q[i : i + block]).position for i in range(0, q.shape[0], block)])

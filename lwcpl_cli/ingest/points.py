@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.dataset import Demo
+from lwcpl_cli.demos import Demo
 from lwcpl_cli.ingest.circle import drifting_lap_radii, flatness, plane_from_points
 from lwcpl_cli.ingest.crop import Crop, crop_by_motion, speed, spikes
 from lwcpl_cli.ingest.velocity import smooth
@@ -50,7 +50,8 @@ def ingest_points(t_ns: NDArray[np.int64], points: F64, *, rate_hz: float = 50.0
     rs.push(np.asarray(t_ns, dtype=np.int64)[~bad], p[~bad], np.ones((int((~bad).sum()), 3), dtype=bool))
     out = rs.finish()
     q, u = smooth(out.values, rate_hz, smooth_s, 3)
-    assert rs.first_ns is not None
+    if rs.first_ns is None:  # finish() raised already when no point was kept
+        raise RuntimeError("the position resampler kept no sample")
     t = (out.index * int(round(1e9 / rate_hz)) - rs.first_ns) / 1e9
     crop = crop_by_motion(q, speed(q, rate_hz), rate_hz)
     sl = slice(crop.start, crop.stop)

@@ -20,9 +20,9 @@ from typing import Any
 from lwcpl_cli.logs.bag_salvage import Ros1Salvage
 from lwcpl_cli.logs.decoders import DecodeTally, joint_source_adapter
 from lwcpl_cli.logs.errors import NotALog
+from lwcpl_cli.logs.files import require_regular_file
 from lwcpl_cli.logs.mcap_source import McapSource
 from lwcpl_cli.logs.model import ChannelInfo, DataLoss, RawMessage
-from lwcpl_cli.logs.reader import require_regular_file
 from lwcpl_cli.logs.ros import typestore
 
 
@@ -66,6 +66,10 @@ class Ros1BagSource:
             self._adapters = {t: a for _, t in defs if (a := joint_source_adapter(t)) is not None}
         except (ReaderError, TypesysError, OSError, ValueError) as exc:
             raise NotALog(f"cannot read ROS 1 bag {path}: {exc}", path=str(path)) from exc
+
+    def mismatch(self) -> list[str]:
+        """No second count to cross-check the storage against (see Rosbag2Dir.mismatch)."""
+        return []
 
     def close(self) -> None:
         if self._salvage is None:
@@ -219,6 +223,10 @@ class Db3Source:
         if not (lost or notes):
             return None
         return DataLoss(bytes_total=self.path.stat().st_size, undecodable=lost, undecodable_error=self.tally.error(), notes=notes)
+
+    def mismatch(self) -> list[str]:
+        """No second count to cross-check the storage against (see Rosbag2Dir.mismatch)."""
+        return []
 
     def close(self) -> None:
         db = getattr(self, "_db", None)

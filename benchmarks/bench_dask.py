@@ -141,7 +141,7 @@ def fleet(logs: list[Path], noop: int, repeat: int, tmp: Path) -> dict[str, Any]
         run_tasks(_noop, range(20), runner)  # warm
         t_noop, _ = best(repeat, lambda: run_tasks(_noop, range(noop), runner))
         t_one, _ = best(max(5, repeat), lambda: run_tasks(_noop, [0], runner))
-    blobs = [pickle.dumps(d) for d in ds.demos] + [pickle.dumps(d.estimate) for d in cs.demos]
+    blobs = [pickle.dumps(d) for d in ds.demos] + [pickle.dumps(d) for d in cs.demos]  # what comes back from the workers
     t0 = time.perf_counter()
     for b in blobs:
         pickle.loads(b)
@@ -200,7 +200,8 @@ def main() -> None:
           f"one task's round trip: {f['round_trip_ms']:.1f} ms")
     print(f"- client, per log: results {f['result_kb']:.0f} kB pickled, unpickled in {f['unpickle_ms']:.1f} ms; "
           f"writing dataset.h5 + constraints.h5 {f['write_ms']:.1f} ms")
-    idle = f["cpu_serial_ms"] / max(f["cpu_workers_ms"] / 2, f["cpu_client_ms"])
+    # the 2 cores are shared by the two workers and the client (with its scheduler)
+    idle = f["cpu_serial_ms"] / max((f["cpu_workers_ms"] + f["cpu_client_ms"]) / 2, f["cpu_client_ms"])
     print(f"- CPU per log: serial {f['cpu_serial_ms']:.0f} ms; on Dask {f['cpu_workers_ms']:.0f} ms in the workers + "
           f"{f['cpu_client_ms']:.0f} ms in the client (so on 2 idle cores ≈ {idle:.2f} × serial throughput)")
     print(f"- fresh workers' first tasks (imports), 2 logs: {f['warm_s']:.1f} s, not in the throughput above")

@@ -239,8 +239,11 @@ def local_cluster(workers: int | None = None) -> Any:
     distributed = _require_distributed()
     import dask
 
-    # the scheduler reads this when it starts (in this process for a LocalCluster)
-    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+    # the scheduler reads these when it starts (in this process for a LocalCluster), the workers
+    # when the nannies spawn them; the statistical profiler (a stack sample every 10 ms) is off:
+    # it costs the tasks CPU and nothing here reads it
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                          "distributed.worker.profile.enabled": False}):
         return distributed.LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                         dashboard_address=None, silence_logs=logging.ERROR)
 

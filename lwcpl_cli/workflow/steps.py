@@ -9,6 +9,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,8 @@ from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
-from lwcpl_cli.demos import Dataset, describe_loss
+from lwcpl_cli.demos import Dataset, Demo, describe_loss
+from lwcpl_cli.distributed import Runner, TaskError, run_tasks
 from lwcpl_cli.errors import ArtifactError, EstimationError, LwcplError, UsageError
 from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.ingest.report import Failure
@@ -46,37 +48,46 @@ def estimate_dataset(
     robot: Robot | None = None,
     progress: Progress | None = None,
     failures: list[Failure] | None = None,
+    runner: Runner | None = None,
 ) -> ConstraintSet:
     """Estimate the constraint of every demonstration of ``ds`` (one constraint each) with
     ``model`` (auto, closed-form or surface; see :mod:`lwcpl_cli.constraint_models`).
 
     With a ``failures`` list (``--keep-going``), a demonstration whose estimate fails is
-    recorded there and left out; when every one fails, the first error is raised."""
+    recorded there and left out; when every one fails, the first error is raised.
+    ``runner``: where, one task per demonstration (default: here, in order)."""
     check_model(model)
     robot = robot or robot_from_description(ds.robot, where="dataset")
+    task = partial(_estimate_demo, robot=robot, params={"model": model, "rank": rank, "phi_b": phi_b, "method": method, "trim": trim},
+                   progress=progress if runner is None else None)
     out, first = [], None
-    for d in ds.demos:
-        if progress:
-            progress(d.name)
-        normal = None if d.circle is None else d.circle.normal
-        try:
-            states = tool_states(robot, d.q)  # the one kinematics pass: the fit and evaluation reuse it
-            est = estimate(robot, d.q, d.u, model=model, rank=rank, phi_b=phi_b, method=method, trim=trim,
-                           circle_normal=normal, name=f"demo {d.name!r}", states=states)
-        except LwcplError as exc:  # a damaged source log is said first
-            loss = describe_loss(d)
-            err = exc.reworded(f"{loss}; {exc.message}") if loss and loss not in exc.message else exc
-            if failures is None:
-                raise err from (exc if err is not exc else None)
-            failures.append(Failure(d.name, err.message, err.exit_code, err.params))
-            first = first or err
+    for d, got in zip(ds.demos, run_tasks(task, ds.demos, runner, label="estimate", stop_on_error=failures is None), strict=True):
+        if isinstance(got, TaskError):
+            assert failures is not None  # without a list the first failure was raised
+            failures.append(Failure(d.name, got.error.message, got.error.exit_code, got.error.params))
+            first = first or got.error
             continue
-        out.append(DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source, states=states))
+        out.append(got)
     if not out and first is not None:
         if failures and len(failures) > 1:
             raise first.reworded(f"{first.message} (and {len(failures) - 1} other demonstrations failed: nothing to write)") from first
         raise first
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)
+
+
+def _estimate_demo(d: Demo, robot: Robot, params: dict[str, Any], progress: Progress | None) -> DemoConstraint:
+    if progress:
+        progress(d.name)
+    normal = None if d.circle is None else d.circle.normal
+    try:
+        states = tool_states(robot, d.q)  # the one kinematics pass: the fit and evaluation reuse it
+        est = estimate(robot, d.q, d.u, **params, circle_normal=normal, name=f"demo {d.name!r}", states=states)
+    except LwcplError as exc:  # a damaged source log is said first
+        loss = describe_loss(d)
+        if loss and loss not in exc.message:
+            raise exc.reworded(f"{loss}; {exc.message}") from exc
+        raise
+    return DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source, states=states)
 
 
 def summarise_constraints(cs: ConstraintSet) -> list[dict[str, Any]]:

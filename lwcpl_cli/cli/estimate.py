@@ -31,6 +31,7 @@ def estimate_constraints(
     svd: opt.Svd = "svd",
     trim: opt.Trim = 0.05,
     keep_going: opt.KeepGoingDemos = False,
+    dask: opt.Dask = None,
     force: common.Force = False,
     json_out: common.Json = False,
     quiet: common.Quiet = False,
@@ -47,8 +48,9 @@ def estimate_constraints(
     ds = read_dataset(dataset)
     robot = robot_from_description(ds.robot, where=str(dataset))
     failures: list[Failure] | None = [] if keep_going else None
-    cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,
-                          progress=lambda n: common.detail(f"estimating {n}"), failures=failures)
+    with opt.task_runner(dask) as runner:
+        cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,
+                              progress=lambda n: common.detail(f"estimating {n}"), failures=failures, runner=runner)
     write_constraints(output, cs, force=force, provenance=provenance([dataset]))
     rows = summarise_constraints(cs)
     for r in rows:

@@ -82,6 +82,7 @@ class PipelineOptions:
     cylinder_radius: float = 0.4
     gif: bool = True  # a GIF of the held-out (flat) replay in the report (Pillow; ≈1 s)
     force: bool = False
+    runner: Any = None  # lwcpl_cli.distributed.Runner of ingest and estimate (None: here, in order)
 
 
 @dataclass
@@ -303,7 +304,7 @@ def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:
 
 
 def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opts: PipelineOptions) -> Dataset:
-    ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions())
+    ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions(), runner=opts.runner)
     res.data_loss = report.data_loss + [f"--keep-going: skipped log {f.source} (exit {f.exit_code}): {flag_text(f.error, f.params)}"
                                         for f in report.failures]
     res.figures["ingest"] = [d.as_dict() for d in report.demos]
@@ -317,7 +318,7 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
 def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path, res: PipelineResult) -> ConstraintSet:
     failures: list[Failure] | None = [] if opts.keep_going else None
     cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot,
-                          failures=failures)
+                          failures=failures, runner=opts.runner)
     for f in failures or []:
         res.data_loss.append(f"--keep-going: skipped demonstration {f.source} (exit {f.exit_code}): {flag_text(f.error, f.params)}")
         res.figures.setdefault("failed", []).append(f.as_dict() | {"error": flag_text(f.error, f.params)})

@@ -163,7 +163,7 @@ def show(fig: dict[str, float], base: dict[str, float] | None) -> None:
     for key, label, unit, _higher in ROWS:
         if key not in fig:
             continue
-        fmt = (lambda v: f"{v:12,.0f} {unit}") if unit == "samples/s" else (lambda v: f"{v:10.3f} {unit:>4s}")
+        fmt = (lambda v, u=unit: f"{v:12,.0f} {u}") if unit == "samples/s" else (lambda v, u=unit: f"{v:10.3f} {u:>4s}")
         line = f"{label:58s} {fmt(fig[key]):>16s}"
         if base is not None and key in base:
             line += f" {fmt(base[key]):>16s} {fig[key] / base[key]:12.2f}×"

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +24,11 @@ from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.regressors import constraint_regressors, h_transpose
 from lwcpl_cli.robots import Robot
 
+if TYPE_CHECKING:
+    from lwcpl_cli.surface_model import SurfaceEstimate
+
 Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
 
 #: a singular-value gap (ratio) below this is "no clear cut" in the diagnostics
 CLEAR_GAP = 10.0
@@ -86,13 +90,13 @@ class ConstraintEstimate:
     N: Array  # (K, n, n)
     ns_u: Array  # (K, n)
     ts_u: Array  # (K, n)
-    inlier: Array | None = None  # (K,) bool: samples the estimate was computed from
+    inlier: Mask | None = None  # (K,): samples the estimate was computed from
     # which model gave W ("closed-form", "surface", or "none": rank 0) and why it was kept;
     # ``surface`` holds the surface model's fit (lwcpl_cli.surface_model.SurfaceEstimate) and
     # ``checks`` the ground-truth-free checks of both models (lwcpl_cli.constraint_models)
     model: str = "closed-form"
     choice: str = ""
-    surface: Any = None
+    surface: SurfaceEstimate | None = None
     checks: dict[str, Any] = field(default_factory=dict)
     closed_form_W: Array | None = None  # the closed form's W̃ when another model was kept
 
@@ -255,7 +259,7 @@ def _small_inverse(g: Array) -> Array:
             adj[:, 2, j] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
         det = np.einsum("ki,ki->k", g[:, 0], np.ascontiguousarray(adj[:, :, 0]))  # contiguous: same sum order
         return adj / det[:, None, None]
-    return np.linalg.inv(g)
+    return cast(Array, np.linalg.inv(g))  # numpy's stubs say floating[Any]
 
 
 def estimate_constraint(
@@ -274,16 +278,55 @@ def estimate_constraint(
     regressors: tuple[Array, Array] | None = None,
     split: bool = True,
 ) -> ConstraintEstimate:
-    """Closed-form constraint estimate of one demonstration (q, u: shape (K, n)).
+    """Closed-form constraint estimate of one demonstration (paper eqs. 8-16).
 
-    ``regressors``: Φ_A (K, 9, n) and Φ_b (K, w_b) when the caller has them already.
-    ``split=False`` returns W̃ and its diagnosis only (A, b, N and the split empty, K = 0):
-    for a caller that may not keep this estimate (:func:`lwcpl_cli.constraint_models.estimate`).
-
-    ``trim`` is the largest fraction of samples that may be dropped as outliers of the task
-    (0 keeps every sample); the split is still computed for every sample. ``check`` runs the
-    ground-truth-free checks (split-half disagreement, Φ_A share of W̃'s rows; ≈1 ms at K = 2000);
     ``trim=0, check=False`` is the paper's bare closed form.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot the joint configurations belong to (n joints).
+    q : ndarray of shape (K, n)
+        Joint configurations, rad.
+    u : ndarray of shape (K, n)
+        Actions u = q̇ at the same samples, rad/s.
+    rank : int, optional
+        The constraint count s, 1 <= s < n; None picks it from the spectrum of H.
+    phi_b : {"flat", "flat+quadratic"}
+        The b regressors Φ_b (w_b = 4, or 4 + n(n+1)/2 with the products q_i q_j).
+    method : {"svd", "gram"}
+        How the left singular vectors of H are computed.
+    states : ToolStates, optional
+        The tool states at ``q`` when the caller has them already (saves a kinematics pass).
+    expected_rank : int or None
+        The s the task is known to have (3 for wiping on a flat surface), used by the checks.
+    trim : float in [0, 0.5)
+        The largest fraction of samples that may be dropped as outliers of the task; the split
+        is still computed for every sample.
+    check : bool
+        Run the ground-truth-free checks (split-half disagreement, Φ_A share of W̃'s rows;
+        ≈1 ms at K = 2000).
+    name : str
+        What messages call the demonstration.
+    regressors : (ndarray of shape (K, 9, n), ndarray of shape (K, w_b)), optional
+        Φ_A and Φ_b when the caller has them already.
+    split : bool
+        False returns W̃ and its diagnosis only (A, b, N and the split empty, K = 0), for a
+        caller that may not keep this estimate (:func:`lwcpl_cli.constraint_models.estimate`).
+
+    Returns
+    -------
+    ConstraintEstimate
+        W̃ (s, w) with orthonormal rows; Ã (K, s, n), b̃ (K, s), Ñ (K, n, n), ns_u and ts_u
+        (K, n); the diagnosis (rank, spectrum, checks) and the inlier mask (K,).
+
+    Raises
+    ------
+    EstimationError
+        q and u of other shapes, a joint count other than the robot's, NaN or inf, fewer
+        samples than regressors, all-zero u (exit 6).
+    UsageError
+        ``rank`` out of range or an unknown ``method`` (exit 2).
     """
     q = np.asarray(q, dtype=float)
     u = np.asarray(u, dtype=float)
@@ -323,7 +366,7 @@ def estimate_constraint(
 
 def _closed_form(
     h_rows: Array, n: int, rank: int | None, phi_b: str, method: str, expected_rank: int | None, trim: float
-) -> tuple[Array, RankDiagnosis, Array]:
+) -> tuple[Array, RankDiagnosis, Mask]:
     """W̃, its diagnosis and the samples it was fitted to (robust to a few task outliers)."""
     precision = 1e-15 if method == "svd" else 1e-8
     s_expected = expected_rank if phi_b.startswith("flat") else None
@@ -342,7 +385,7 @@ def _closed_form(
 def _trimmed(
     h_rows: Array, W: Array, diag: RankDiagnosis, n: int, s_expected: int | None, rank: int | None, method: str,
     precision: float, trim: float,
-) -> tuple[Array, RankDiagnosis, Array]:
+) -> tuple[Array, RankDiagnosis, Mask]:
     """Drop the task outliers of the fit ``W`` (at most ``trim``) and refit, or keep the fit."""
     used = np.ones(h_rows.shape[0], dtype=bool)
     if trim <= 0:
@@ -357,7 +400,7 @@ def _trimmed(
 
 def split_half_disagreement(
     h_rows: Array, phi_a: Array, s: int, method: str = "svd", blocks: int = 16, probes: int = 100,
-    rows: Array | None = None,
+    rows: Mask | None = None,
 ) -> float | None:
     """Largest |Ñ_a − Ñ_b| over up to ``probes`` samples, Ñ_a and Ñ_b estimated from the even
     and the odd of ``blocks`` contiguous blocks of the samples (None when a half would hold
@@ -369,7 +412,7 @@ def split_half_disagreement(
     the noise) they pick different near-null directions of H.
     """
     every = rows is None or bool(rows.all())
-    index = np.arange(h_rows.shape[0]) if every else np.flatnonzero(rows)  # type: ignore[arg-type]
+    index = np.arange(h_rows.shape[0]) if every or rows is None else np.flatnonzero(rows)
     h_rows = h_rows if every else h_rows[index]
     k, w = h_rows.shape
     if k < 4 * w:
@@ -450,7 +493,7 @@ def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array
         # the inliers uses ``method``. The Gram matrix without a block is the whole one minus
         # the block's: one pass over the samples instead of ``blocks`` copies of 7/8 of them
         edges = [int(idx[0]) for idx in np.array_split(np.arange(k), blocks)] + [k]
-        grams = np.stack([h_rows[lo:hi].T @ h_rows[lo:hi] for lo, hi in zip(edges[:-1], edges[1:])])
+        grams = np.stack([h_rows[lo:hi].T @ h_rows[lo:hi] for lo, hi in zip(edges[:-1], edges[1:], strict=True)])
         _, evecs = np.linalg.eigh(grams.sum(axis=0) - grams)  # ascending: the first s span the null space
         candidates.extend(np.swapaxes(evecs[:, :, s - 1 :: -1] if s else evecs[:, :, :0], 1, 2))
     # every candidate's residuals in one product (K, candidates · s), their medians in one call
@@ -459,7 +502,7 @@ def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array
     return candidates[int(np.argmin(scores))]
 
 
-def task_inliers(h_rows: Array, W: Array, max_fraction: float) -> Array:
+def task_inliers(h_rows: Array, W: Array, max_fraction: float) -> Mask:
     """Samples whose task residual ‖W̃ H_k‖ is within TRIM_FACTOR medians, shape (K,) bool.
 
     Real demonstrations carry a few samples the constant task cannot explain (touch-down,

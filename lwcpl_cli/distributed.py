@@ -33,7 +33,7 @@ import os
 import pickle
 import uuid
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as wait_futures
 from dataclasses import dataclass
@@ -82,7 +82,7 @@ class Runner:
     progress: Progress | None = None
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Iterator[tuple[int, Any]]:
+                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
         """(index, value or TaskError) in completion order; closing the generator cancels the rest."""
         raise NotImplementedError
 
@@ -137,7 +137,7 @@ class SerialRunner(Runner):
         self.progress = progress
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Iterator[tuple[int, Any]]:
+                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
         counts = Counts(len(items))
         for i, item in enumerate(items):
             counts.running = 1
@@ -183,7 +183,7 @@ class ProcessRunner(Runner):
         self.progress = progress
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Iterator[tuple[int, Any]]:
+                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
         counts = Counts(len(items))
         os.environ["OPENBLAS_NUM_THREADS"] = "1"  # inherited by the spawned workers
         with ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
@@ -307,7 +307,7 @@ class DaskRunner(Runner):
         return max(1, sum(self.client.nthreads().values()))
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Iterator[tuple[int, Any]]:
+                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
         from distributed import wait
         from distributed.scheduler import KilledWorker
 

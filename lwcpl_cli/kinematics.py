@@ -11,12 +11,16 @@ import threading
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.robots import Robot
+
+if TYPE_CHECKING:
+    import pinocchio
 
 
 @dataclass(frozen=True)
@@ -65,7 +69,7 @@ class ToolStates:
 _THREAD = threading.local()
 
 
-def _scratch(robot: Robot) -> object:
+def _scratch(robot: Robot) -> pinocchio.Data:
     """This thread's pinocchio Data for ``robot``, made once: ``createData`` takes ≈80 µs, as
     long as 60 samples of kinematics (the report's closed loop calls this 600 times a path).
     Every call below overwrites what it reads, so reuse gives the same bits."""
@@ -92,7 +96,7 @@ def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
     frame, frame_jacobian = pin.LOCAL_WORLD_ALIGNED, pin.computeFrameJacobian
     # a reference into data.oMf, updated in place by every call: indexing oMf per sample
     # cost 1.4 µs, more than the Jacobian itself (measured, pinocchio 4.1)
-    tool = data.oMf[fid]  # type: ignore[attr-defined]
+    tool = data.oMf[fid]
     for i, qi in enumerate(q):  # pinocchio has no batched API; each call is ~1 µs of C++
         jac[i] = frame_jacobian(model, data, qi, fid, frame)
         pose[i] = tool.homogeneous  # one copy instead of two (translation, rotation)
@@ -112,7 +116,7 @@ def tool_positions(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64]:
         raise UsageError(f"expected q with {robot.nq} columns, got {q.shape[1]}")
     model, data, fid = robot.model, _scratch(robot), robot.tool_frame_id
     forward = pin.framesForwardKinematics
-    tool = data.oMf[fid]  # type: ignore[attr-defined]  # updated in place by every call
+    tool = data.oMf[fid]  # updated in place by every call
     out = np.empty((q.shape[0], 3))
     for i, qi in enumerate(q):
         forward(model, data, qi)

@@ -23,7 +23,7 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -144,7 +144,7 @@ def _add_centres(z: Array, best: Array, room: int, min_weight: float, inv_w2: fl
     return np.array(added).reshape(-1, z.shape[1])
 
 
-def _nearest(z: Array, centres: Array, chunk: int = 512) -> tuple[Array, Array]:
+def _nearest(z: Array, centres: Array, chunk: int = 512) -> tuple[NDArray[np.intp], Array]:
     """Each sample's nearest centre and its squared distance, shapes (K,) and (K,).
 
     The argmin over ‖c‖² − 2 z·c by GEMM in chunks that stay in cache (3× faster than
@@ -257,7 +257,7 @@ def _solve_normal_equations(
         # the ridge makes every system positive definite: one batched Cholesky checks that,
         # one batched solve (LAPACK gesv over the stack) answers all M at once
         np.linalg.cholesky(gram)
-        return np.linalg.solve(gram, rhs[:, :, None])[:, :, 0]
+        return cast(Array, np.linalg.solve(gram, rhs[:, :, None])[:, :, 0])  # stubs: floating[Any]
     except np.linalg.LinAlgError:
         pass
     params = np.empty((m, p))
@@ -385,13 +385,43 @@ class LocallyWeightedPolicy:
         held_out: Sequence[str] = (),
         circles: Mapping[str, WipingContext] | None = None,
     ) -> LocallyWeightedPolicy:
-        """Learn π̃ from q (K, n), targets y (K, n) and projectors P (K, n, n) where needed.
+        """Learn π̃: grow the receptive fields over ``q`` and solve every local model (eqs. 17-24).
 
-        ``states``: the tool states of q when the caller has them (no kinematics pass then).
-        ``demos`` / ``held_out``: names of the demonstrations q comes from and of those left out
-        for evaluation; ``circles``: the circle of each demonstration, training and held out
-        (they set the simulator's defaults). Recorded as ``train_demos_``, ``held_out_`` and
-        ``demo_circles_``.
+        Parameters
+        ----------
+        q : ndarray of shape (K, n)
+            Joint configurations, rad.
+        y : ndarray of shape (K, n)
+            Targets, rad/s: the null-space parts ns_u for ``lwcpl`` and ``lwccl``, the actions
+            u for ``dpl``.
+        projectors : ndarray of shape (K, n, n), optional
+            The estimated null-space projectors Ñ; needed by ``lwcpl``, unused otherwise.
+        centre : ndarray of shape (3,) or (K, 3), optional
+            The wiping circle's centre, m, world frame; needed by the wiping regressors.
+        radius : float or ndarray of shape (K,), optional
+            The wiping circle's radius, m.
+        states : ToolStates, optional
+            The tool states at ``q`` when the caller has them already (no kinematics pass then).
+        demos, held_out : sequence of str
+            Names of the demonstrations ``q`` comes from and of those left out for evaluation;
+            recorded as ``train_demos_`` and ``held_out_``.
+        circles : mapping of str to WipingContext, optional
+            The circle of each demonstration, training and held out (they set the simulator's
+            defaults); recorded as ``demo_circles_``.
+
+        Returns
+        -------
+        LocallyWeightedPolicy
+            ``self``, with ``fields_`` (M centres and widths (M, n)), ``params_`` (M, p),
+            ``global_params_`` (p,) or None, ``coverage_``, ``n_models_``, ``n_samples_`` and
+            the three above (:data:`FITTED`).
+
+        Raises
+        ------
+        EstimationError
+            q and y of other shapes, or NaN or inf in them (exit 6).
+        UsageError
+            A parameter out of range, or ``lwcpl`` without ``projectors`` (exit 2).
         """
         self._check_params()
         q, y = np.asarray(q, dtype=float), np.asarray(y, dtype=float)
@@ -458,7 +488,32 @@ class LocallyWeightedPolicy:
         radius: Array | float | None = None,
         states: ToolStates | None = None,
     ) -> Array:
-        """π̃(x) for each row of q (K, n), shape (K, n)."""
+        """π̃(x) at each row of ``q``: the receptive fields' normalised mix of local models.
+
+        Parameters
+        ----------
+        q : ndarray of shape (K, n) or (n,)
+            Joint configurations, rad.
+        context : WipingContext, optional
+            The circle centre (3,) and radius the wiping regressors need; or give ``centre``
+            and ``radius``.
+        centre : ndarray of shape (3,) or (K, 3), optional
+            The wiping circle's centre, m, world frame.
+        radius : float or ndarray of shape (K,), optional
+            The wiping circle's radius, m.
+        states : ToolStates, optional
+            The tool states at ``q`` when the caller has them already.
+
+        Returns
+        -------
+        ndarray of shape (K, n)
+            π̃, rad/s. Far from every field (weights underflow) the nearest field's model.
+
+        Raises
+        ------
+        NotFittedError
+            Before :meth:`fit` (or :func:`~lwcpl_cli.artifacts.policy.read_policy`).
+        """
         if not hasattr(self, "params_"):
             raise NotFittedError("this policy is not fitted yet; call fit() or read a policy artifact")
         q = np.atleast_2d(np.asarray(q, dtype=float))

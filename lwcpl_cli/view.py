@@ -23,7 +23,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,6 +35,9 @@ from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.logs.writers import write_ros2_mcap
 from lwcpl_cli.robots import ROBOT_KEYS, robot_from_description
 from lwcpl_cli.sim.scene import ESTIMATE_RGBA, NORMAL_RGBA, Motion, arrow, circle_marker, circle_points, plane_marker, scene_streams
+
+if TYPE_CHECKING:
+    from lwcpl_cli.artifacts.dataset import Circle
 
 Array = NDArray[np.float64]
 KINDS = {"lwcpl.dataset": "dataset", "lwcpl.constraints": "constraints"}
@@ -51,7 +54,7 @@ class DemoView:
     q: Array
     u: Array
     wrench: Array | None
-    circle: Any  # lwcpl_cli.artifacts.dataset.Circle or None
+    circle: Circle | None
     normal: Array | None  # the estimated constraint's normal, when the artifact has one
     robot: dict[str, Any]
     names: list[str]

@@ -47,7 +47,7 @@ class BenchmarkResult:
         return asdict(self)
 
 
-def _map(fn: Callable[[int, TrialSettings], list[dict[str, Any]]], trials: int, settings: TrialSettings,
+def _map(fn: Callable[..., list[dict[str, Any]]], trials: int, settings: TrialSettings,
          runner: Runner, label: str) -> list[dict[str, Any]]:
     # run_tasks keeps trial order; --jobs runs in spawned workers with one BLAS thread each even
     # for --jobs 1, Dask workers likewise: the same floating-point summation order whatever N,

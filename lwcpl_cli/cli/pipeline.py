@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
@@ -15,6 +15,9 @@ from lwcpl_cli.constraint_models import check_model
 from lwcpl_cli.constraints import check_trim
 from lwcpl_cli.errors import DataLossError
 from lwcpl_cli.workflow.steps import check_undetermined
+
+if TYPE_CHECKING:  # the one-shot run loads the simulator and ingest: only when the command runs
+    from lwcpl_cli.workflow.one_shot import PipelineResult
 
 
 @common.command
@@ -115,9 +118,9 @@ def pipeline(
         raise DataLossError(list(res.data_loss))
 
 
-def _summary(res: object) -> None:
-    figs = res.figures  # type: ignore[attr-defined]
-    t = Table(title=f"lwcpl pipeline → {res.out}/report.md")  # type: ignore[attr-defined]
+def _summary(res: PipelineResult) -> None:
+    figs = res.figures
+    t = Table(title=f"lwcpl pipeline → {res.out}/report.md")
     t.add_column("figure")
     t.add_column("value", justify="right")
     for k, v in figs["evaluation"]["pooled"].items():

@@ -69,7 +69,7 @@ class MergedJoints:
         *, use_header: bool, velocity: bool, rename: JointMap | None, gap_ns: int, period_ns: int,
     ) -> MergedJoints:
         """``first``: topic → its first message, in the order given; ``make(n, label)`` a resampler."""
-        parts, notes, log_names = [], [], set()
+        parts, notes, log_names = [], [], set[str]()
         for topic, msg in first.items():
             names = [str(n) for n in (get(msg, "name") or ())]
             log_names.update(map(rename, names) if rename is not None else names)

@@ -55,7 +55,7 @@ from lwcpl_cli.ingest.crop import (
     speed,
 )
 from lwcpl_cli.ingest.errors import NoContact, NotCircular, TooSparse
-from lwcpl_cli.ingest.joint_topics import MergedJoints, topic_joints
+from lwcpl_cli.ingest.joint_topics import MergedJoints, MergedStream, topic_joints
 from lwcpl_cli.ingest.motion import check_moves, motion_figures, moves
 from lwcpl_cli.ingest.report import DemoReport, Failure, IngestReport
 from lwcpl_cli.ingest.resample import Resampled, StreamResampler, merge_intervals
@@ -153,11 +153,33 @@ class Streams:
 
 def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOptions | None = None, progress: Progress | None = None,
                 runner: Runner | None = None) -> tuple[Dataset, IngestReport]:
-    """Ingest each log as one demonstration; return the Dataset and the report.
+    """Ingest each log as one demonstration (or one per segment with ``segments``).
 
-    With ``keep_going`` a log that fails is recorded in ``report.failures`` and the others
-    are ingested; when every log fails, the first error is raised. ``runner``: where the
-    logs are read, one task each (default: here, in order; ``progress`` is for that case).
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        MCAP files, ROS 1 bags or ROS 2 bag folders.
+    robot : Robot
+        The robot whose joint states the logs hold; joints are put in its model order.
+    options : IngestOptions, optional
+        Topics, time window, rate, smoothing, velocity source, cropping, circle fitting;
+        None for the defaults. With ``keep_going`` a log that fails is recorded in
+        ``report.failures`` and the others are ingested; when every log fails, the first
+        error is raised.
+    progress : callable (done, total), optional
+        Called with the messages read so far (joint states and wrenches) and the number to
+        read; only when the logs are read here, in order.
+    runner : Runner, optional
+        Where the logs are read, one task each (:mod:`lwcpl_cli.distributed`; default: here,
+        in order).
+
+    Returns
+    -------
+    dataset : Dataset
+        One Demo per log (or segment): t (K,) s on a uniform grid, q and u (K, n) rad and
+        rad/s, the fitted circle (centre (3,), radius, normal (3,)) or None.
+    report : IngestReport
+        Per log: what was dropped, cropped, lost or fitted, and the failures.
     """
     opts = (options or IngestOptions()).check()
     demos, reports, failures, first = [], [], [], None
@@ -218,24 +240,23 @@ def ingest_log(path: str | Path, robot: Robot, opts: IngestOptions, *, name: str
 def read_streams(source: LogSource, robot: Robot, opts: IngestOptions, report: DemoReport, progress: Progress | None = None) -> Streams:
     """Choose the topics, stream the messages, and resample (bounded memory)."""
     shapes = topic_shapes(source)
-    jts = [choose_topic(source, shapes, JOINT, t, "joint_topic") for t in opts.joint_topics or [None]]
+    # choose_topic raises for a missing joint topic (None is for an absent wrench)
+    jts = [j for t in opts.joint_topics or [None] if (j := choose_topic(source, shapes, JOINT, t, "joint_topic"))]
     # with --wrench-log the wrench comes from that log (and --wrench-topic names its topic there)
     wt = None if opts.wrench_log else choose_topic(source, shapes, WRENCH, opts.wrench_topic, "wrench_topic")
-    if not all(jts):  # choose_topic raises for a missing joint topic
-        raise RuntimeError("choose_topic returned no joint topic")
-    jt = " + ".join(t for t in jts if t)
+    jt = " + ".join(jts)
     report.joint_topic, report.wrench_topic = jt, wt
     topics = [t for t in (*jts, wt) if t]
     lo, hi = _window(opts, _first_log_ns(source, topics)) if opts.windowed else (None, None)
     # several joint topics: the slowest one sets the rate, the gaps and the sparse-log floor
-    msg_period, slowest = max(((message_period_ns(source, t, lo, hi), t) for t in jts), key=lambda p: p[0] or 0.0)  # type: ignore[arg-type, return-value]
+    msg_period, slowest = max(((message_period_ns(source, t, lo, hi), t) for t in jts), key=lambda p: p[0] or 0.0)
     period = int(round(1e9 / _choose_rate(msg_period, opts, report, slowest)))
     gap = int(max(GAP_PERIODS * (msg_period or period), MIN_GAP_S * 1e9))
     report.gap_s = gap / 1e9
     window = int(opts.reorder_window_s * 1e9)
     header = opts.time_source == "header"
     rename = JointMap.parse(opts.joint_map) if opts.joint_map else None
-    joints, sinks = _joint_samples(shapes, jts, robot, opts, rename, period, gap)  # type: ignore[arg-type]
+    joints, sinks = _joint_samples(shapes, jts, robot, opts, rename, period, gap)
     wrench = None
     if wt:
         wrench = _wrench_samples(source, wt, (lo, hi), period, window, gap, header)
@@ -278,7 +299,7 @@ def _joint_samples(
     return merged, merged.sinks
 
 
-def _other_joint_topics(shapes: list[TopicShape], chosen: list[str | None], robot: Robot, rename: JointMap | None) -> str:
+def _other_joint_topics(shapes: list[TopicShape], chosen: list[str], robot: Robot, rename: JointMap | None) -> str:
     """A hint naming the JointState topics not chosen that carry robot joints (joints split over topics)."""
     others = [(s.channel.topic, topic_joints(s.first, robot.joint_names, rename)) for s in shapes if s.shape == JOINT and s.channel.topic not in chosen]
     others = [(t, j) for t, j in others if j]
@@ -431,7 +452,7 @@ def _finish_streams(source: LogSource, joints: JointSamples | MergedJoints, wren
     return Streams(j, w, jr.first_ns, period, v if v is not None and v.index.size else None)
 
 
-def loss_record(loss: Any, report: DemoReport, jr: StreamResampler) -> dict[str, Any]:
+def loss_record(loss: Any, report: DemoReport, jr: StreamResampler | MergedStream) -> dict[str, Any]:
     """What a damaged log lost, for the dataset: bytes, messages, time spans (s from the first sample)."""
     origin = getattr(loss, "origin_ns", None) or jr.first_ns or 0
     spans = [

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Iterator, Sequence
 from pathlib import Path
 from typing import Protocol
 
@@ -48,7 +48,7 @@ class LogSource(Protocol):
 
     def iter_messages(
         self, topics: Sequence[str] | None = None, start_ns: int | None = None, end_ns: int | None = None, decode: bool = True
-    ) -> Iterator[RawMessage]: ...
+    ) -> Generator[RawMessage, None, None]: ...
 
     def mismatch(self) -> list[str]:
         """Topics whose counts disagree between two records of the log ('topic: a vs b');
@@ -83,7 +83,24 @@ def backend_for(path: Path) -> type:
 
 @contextlib.contextmanager
 def open_log(path: str | os.PathLike[str]) -> Iterator[LogSource]:
-    """Open a log of any supported container; closes it on exit."""
+    """Open a log of any supported container; a context manager that closes it on exit.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        An MCAP file, a ROS 1 bag, or a ROS 2 bag (its folder or its ``.db3``/``.mcap``).
+
+    Yields
+    ------
+    LogSource
+        The channels, summary and messages of the log (``iter_messages`` yields
+        (channel id, topic, type, log time ns, payload) in file order).
+
+    Raises
+    ------
+    LogNotFound, NotALog
+        A missing path, or a file that is no supported log (exit 2).
+    """
     p = Path(path)
     source: LogSource = backend_for(p)(p)
     try:

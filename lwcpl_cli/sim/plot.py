@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -12,8 +12,11 @@ from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.outputs import save_figure
 from lwcpl_cli.sim.metrics import alignment_error_deg
 
+if TYPE_CHECKING:
+    from lwcpl_cli.sim.run import SimulationResult
 
-def plot_run(path: str | os.PathLike[str], result: Any, *, force: bool = False, title: str = "") -> Path:
+
+def plot_run(path: str | os.PathLike[str], result: SimulationResult, *, force: bool = False, title: str = "") -> Path:
     """Write a three-panel PNG of ``result`` (a :class:`lwcpl_cli.sim.run.SimulationResult`)."""
     import matplotlib
 

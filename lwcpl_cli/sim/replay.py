@@ -11,7 +11,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,13 +23,16 @@ from lwcpl_cli.geometry import normal_from_roll_pitch
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.sim.controller import ControllerSpec, check_inverse
 from lwcpl_cli.sim.plot import plot_run
-from lwcpl_cli.sim.policy_adapter import check_policy_robot, policy_defaults
+from lwcpl_cli.sim.policy_adapter import NullSpacePolicy, check_policy_robot, policy_defaults
 from lwcpl_cli.sim.recording import write_mcap
 from lwcpl_cli.sim.run import Q_HOME, SimulationConfig, SimulationResult, simulate
 from lwcpl_cli.sim.surfaces import SURFACE_KINDS, Surface, make_surface, unit
 from lwcpl_cli.sim.tool import ToolModel
 from lwcpl_cli.sim.video import write_video
 from lwcpl_cli.sim.world import SensorSpec
+
+if TYPE_CHECKING:
+    from lwcpl_cli.sim.video import VideoOptions
 
 Array = NDArray[np.float64]
 SIM_ROBOT = "iiwa"
@@ -131,9 +134,27 @@ def _home_point(robot: Robot) -> Array:
 
 
 def replay(
-    policy: Any, robot: Robot, opts: ReplayOptions, *, progress: Callable[[float], None] | None = None
+    policy: NullSpacePolicy, robot: Robot, opts: ReplayOptions, *, progress: Callable[[float], None] | None = None
 ) -> SimulationResult:
-    """Run a fitted policy on ``robot`` (see :func:`sim_robot`) under ``opts``."""
+    """Run a fitted policy on ``robot`` (see :func:`sim_robot`) in closed loop under ``opts``.
+
+    Parameters
+    ----------
+    policy : NullSpacePolicy
+        A fitted LocallyWeightedPolicy (in memory, or read by :func:`load_sim_policy`), or
+        any object with its ``predict``.
+    robot : Robot
+        The robot to simulate: the policy's (:func:`sim_robot` loads and checks it).
+    opts : ReplayOptions
+        Surface kind and shape, duration, gains, noise and seed (checked first).
+    progress : callable, optional
+        Called with the fraction done.
+
+    Returns
+    -------
+    SimulationResult
+        The recorded run (arrays of K steps) and its metrics.
+    """
     opts.check()
     return simulate(robot, policy, build_config(opts, policy, robot), progress=progress)
 
@@ -149,7 +170,7 @@ def write_outputs(
     provenance: dict[str, Any],
     policy_name: str,
     video: Path | None = None,
-    video_options: Any = None,
+    video_options: VideoOptions | None = None,
 ) -> list[Path]:
     """Write the artifact, the MCAP, the PNG and the video that were asked for; returns their paths.
 

@@ -105,7 +105,7 @@ class SimulationResult:
 
     def to_record(self, robot: Robot, policy: str = "") -> SimulationRecord:
         """The artifact form of this run (:mod:`lwcpl_cli.artifacts.simulation`)."""
-        run = {
+        run: dict[str, NDArray[Any]] = {
             "t": self.t, "q": self.q, "u": self.u, "tool_position": self.position,
             "tool_orientation": self.quaternion, "wrench": self.wrench,
             "contact": self.contact.astype(np.uint8), "contact_points": self.contact_points,
@@ -137,7 +137,31 @@ def simulate(
     *,
     progress: Callable[[float], None] | None = None,
 ) -> SimulationResult:
-    """Run the loop for ``config.duration`` s; SimulationError if the tool never touches."""
+    """Run the closed loop u = J_F⁺ b + (I − J_F⁺ J_F) π̃(q) (eqs. 38-39) in PyBullet.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot to simulate (n joints).
+    policy : NullSpacePolicy or None
+        π̃: anything with ``predict(q (1, n), context) -> (1, n)``; None for no null-space
+        motion.
+    config : SimulationConfig
+        Surface, duration and step (s), controller gains, sponge, sensor noise, seed.
+    progress : callable, optional
+        Called with the fraction done, every 240 steps.
+
+    Returns
+    -------
+    SimulationResult
+        K = duration/dt rows: t (K,), q and u (K, n), tool position (K, 3) and rotation
+        (K, 3, 3), wrench (K, 6), contact (K,), and the run's metrics.
+
+    Raises
+    ------
+    SimulationError
+        The tool never touches the surface (exit 7).
+    """
     q0 = start_configuration(robot, config)
     steps = int(round(config.duration / config.dt))
     rec = _Recorder(steps, robot.nq)
@@ -233,7 +257,7 @@ def _never_reached(config: SimulationConfig, rec: _Recorder) -> SimulationError:
 def _result(
     robot: Robot, config: SimulationConfig, rec: _Recorder, loop: _Loop, wall: float, policy: NullSpacePolicy | None
 ) -> SimulationResult:
-    arrays = {"t": rec.t, "position": rec.position, "rotation": rec.rotation, "wrench": rec.wrench, "contact": rec.points > 0}
+    arrays: dict[str, NDArray[Any]] = {"t": rec.t, "position": rec.position, "rotation": rec.rotation, "wrench": rec.wrench, "contact": rec.points > 0}
     fields = getattr(policy, "fields_", None)
     metrics = compute_metrics(
         arrays, config.surface, first=loop.first, force_target=config.controller.force_target,

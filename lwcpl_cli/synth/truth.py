@@ -29,7 +29,8 @@ def derived_arrays(robot: Robot, q: Array, pi: Array, b: Array, normal: Array) -
 def derive_demo(robot: Robot, d: StoredDemoTruth) -> DemoTruth:
     """One demonstration's full truth from what its file stores."""
     stored = {f.name: getattr(d, f.name) for f in fields(StoredDemoTruth)}
-    return DemoTruth(**stored, **derived_arrays(robot, d.q, d.pi, d.b, d.surface_normal))
+    arr = derived_arrays(robot, d.q, d.pi, d.b, d.surface_normal)
+    return DemoTruth(**stored, A=arr["A"], N=arr["N"], ts=arr["ts"], ns=arr["ns"], u=arr["u"])
 
 
 def derive_truth(stored: StoredTruth, robot: Robot | None = None) -> Truth:

@@ -9,6 +9,7 @@ folder as it was.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import shutil
@@ -16,11 +17,11 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from lwcpl_cli.artifacts.constraints import write_constraints
+from lwcpl_cli.artifacts.constraints import ConstraintSet, write_constraints
 from lwcpl_cli.artifacts.dataset import write_dataset
 from lwcpl_cli.artifacts.hdf5 import json_text, provenance
 from lwcpl_cli.artifacts.policy import write_policy
@@ -45,10 +46,16 @@ from lwcpl_cli.workflow.steps import (
     truth_at,
 )
 
+if TYPE_CHECKING:  # the ingest and simulator modules load only when their step runs
+    from lwcpl_cli.artifacts.truth import Truth
+    from lwcpl_cli.ingest.log_ingest import IngestOptions
+    from lwcpl_cli.ingest.report import Failure
+    from lwcpl_cli.sim.run import SimulationResult
+
 LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 STEPS = ("ingest", "estimate-constraints", "fit-policy", "evaluate", "simulate flat", "simulate cylinder", "report")
 StepHook = Callable[[str, str], None]
-GIF = {"fps": 8.0, "width": 240, "height": 180}  # the report's GIF of the held-out replay
+GIF: dict[str, Any] = {"fps": 8.0, "width": 240, "height": 180}  # the report's GIF of the held-out replay
 
 
 @dataclass
@@ -64,7 +71,7 @@ class PipelineOptions:
     trim: float = 0.05
     undetermined: str = "skip"  # fit: skip or learn from demonstrations the checks cannot determine
     keep_going: bool = False  # skip logs that fail to ingest and demonstrations whose estimate fails (listed, exit 3)
-    ingest: Any = None  # lwcpl_cli.ingest.log_ingest.IngestOptions (None: its defaults)
+    ingest: IngestOptions | None = None  # None: its defaults
     robot: Robot | None = None  # None: the iiwa
     method: str = "lwcpl"
     regressors: str = "wiping-tilt"
@@ -111,7 +118,7 @@ def default_truth(inputs: Sequence[Path]) -> Path | None:
     return None
 
 
-def truth_gap(truth: Any, cs: Any) -> str | None:
+def truth_gap(truth: Truth, cs: ConstraintSet) -> str | None:
     """Why ``truth`` does not cover every demonstration of ``cs`` (None when it does)."""
     for d in cs.demos:
         try:
@@ -164,6 +171,9 @@ def run_pipeline(inputs: Sequence[Path], out: Path, opts: PipelineOptions, hook:
     files into ``out`` (replacing those of an earlier run with ``force``), so a failed or
     interrupted run leaves ``out`` as it was.
     """
+    if opts.ingest is not None and not opts.ingest.circle:  # the report draws each path in its circle's plane
+        raise UsageError("the pipeline's report needs the fitted circles: drop --no-circle, or run ingest, "
+                         "estimate-constraints, fit-policy and evaluate one by one")
     created = _check_out(out, inputs, opts.truth, opts.force)
     stage = _stage_dir(out)
     try:
@@ -232,7 +242,8 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     policy = _step("fit-policy", hook, lambda: _fit(cs, robot, holdout, files["policy"], opts, out))
     truth = None
     if truth_path is not None:
-        truth = _step("evaluate", lambda *a: None, lambda: derive_truth(read_truth(truth_path)))
+        given: Path = truth_path  # narrowed, for the lambda
+        truth = _step("evaluate", lambda *a: None, lambda: derive_truth(read_truth(given)))
     elif default is not None:
         # a truth.h5 found beside the logs is used only when it covers every demonstration
         try:
@@ -266,8 +277,8 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         if not opts.simulate or not can_simulate:
             hook(step, "skip")
             continue
-        sims[kind] = _step(step, hook, lambda k=kind: _simulate(k, policy, files["policy"], cs, holdout, stage, opts, res,
-                                                                 sim_provenance))
+        sims[kind] = _step(step, hook, functools.partial(_simulate, kind, policy, files["policy"], cs, holdout, stage, opts,
+                                                         res, sim_provenance))
     res.figures["simulation"] = {k: v.metrics.as_dict() for k, v in sims.items()}
 
     def _report() -> None:
@@ -304,8 +315,8 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
     return ds
 
 
-def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path, res: PipelineResult) -> Any:
-    failures: list[Any] | None = [] if opts.keep_going else None
+def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path, res: PipelineResult) -> ConstraintSet:
+    failures: list[Failure] | None = [] if opts.keep_going else None
     cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot,
                           failures=failures, runner=opts.runner)
     for f in failures or []:
@@ -315,7 +326,7 @@ def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out:
     return cs
 
 
-def _fit(cs: Any, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions, out: Path) -> LocallyWeightedPolicy:
+def _fit(cs: ConstraintSet, robot: Robot, holdout: list[str], path: Path, opts: PipelineOptions, out: Path) -> LocallyWeightedPolicy:
     """The fitted policy, also written to ``path`` as an output (the run goes on with the one in memory)."""
     params = {**opts.fit, "method": opts.method, "regressors": opts.regressors}
     fit = fit_policy(cs, exclude=holdout, robot=robot, undetermined=opts.undetermined, seed=opts.seed, **params)
@@ -324,16 +335,17 @@ def _fit(cs: Any, robot: Robot, holdout: list[str], path: Path, opts: PipelineOp
     return fit.policy
 
 
-def _unseen_normal(cs: Any, holdout: list[str]) -> tuple[float, float, float]:
+def _unseen_normal(cs: ConstraintSet, holdout: list[str]) -> tuple[float, float, float]:
     """The held-out demonstration's plane normal (an orientation not in training), pointing up."""
     d = next(d for d in cs.demos if d.name == holdout[0])
     n = np.asarray(d.circle.normal if d.circle is not None else (0.0, 0.0, 1.0), float)
     n = n if n[2] >= 0 else -n
-    return tuple(float(v) for v in n / np.linalg.norm(n))  # type: ignore[return-value]
+    x, y, z = (float(v) for v in n / np.linalg.norm(n))
+    return x, y, z
 
 
-def _simulate(kind: str, policy: LocallyWeightedPolicy, policy_path: Path, cs: Any, holdout: list[str], stage: Path,
-              opts: PipelineOptions, res: PipelineResult, prov: dict[str, Any]) -> Any:
+def _simulate(kind: str, policy: LocallyWeightedPolicy, policy_path: Path, cs: ConstraintSet, holdout: list[str], stage: Path,
+              opts: PipelineOptions, res: PipelineResult, prov: dict[str, Any]) -> SimulationResult:
     if kind == "flat":
         ro = ReplayOptions(surface="flat", normal=_unseen_normal(cs, holdout), duration=opts.sim_duration, seed=opts.seed)
     else:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -12,6 +12,13 @@ from lwcpl_cli.locally_weighted import FAR_WEIGHT
 from lwcpl_cli.outputs import save_figure, write_text
 from lwcpl_cli.sim.metrics import figure_rows
 from lwcpl_cli.workflow.steps import Reproduction
+
+if TYPE_CHECKING:
+    from lwcpl_cli.artifacts.constraints import ConstraintSet
+    from lwcpl_cli.artifacts.dataset import Dataset
+    from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
+    from lwcpl_cli.sim.run import SimulationResult
+    from lwcpl_cli.workflow.one_shot import PipelineResult
 
 
 def _pyplot() -> Any:
@@ -23,7 +30,7 @@ def _pyplot() -> Any:
     return plt
 
 
-def plot_spectra(path: Path, cs: Any) -> Path:
+def plot_spectra(path: Path, cs: ConstraintSet) -> Path:
     """Singular values of H per demonstration, with the cut at the rank used."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -46,7 +53,7 @@ def plot_paths(path: Path, paths: Mapping[str, Reproduction]) -> Path:
     """Demonstrated tool paths against the paths π̃ reproduced (computed by the workflow)."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(paths), figsize=(4 * len(paths), 4), squeeze=False)
-    for ax, rep in zip(axes[0], paths.values()):
+    for ax, rep in zip(axes[0], paths.values(), strict=True):
         ax.plot(rep.demonstrated[:, 0], rep.demonstrated[:, 1], lw=1, label="demonstrated")
         ax.plot(rep.reproduced[:, 0], rep.reproduced[:, 1], lw=1, label="reproduced")
         if rep.left_at is not None:
@@ -81,7 +88,8 @@ def _table(rows: list[list[str]], head: list[str]) -> str:
     return "\n".join(out)
 
 
-def write_report(out: Path, res: Any, *, ds: Any, cs: Any, policy: Any, sims: dict[str, Any], holdout: list[str]) -> Path:
+def write_report(out: Path, res: PipelineResult, *, ds: Dataset, cs: ConstraintSet, policy: LocallyWeightedPolicy,
+                 sims: dict[str, SimulationResult], holdout: list[str]) -> Path:
     """Write ``out/report.md`` and its PNGs from the run's result ``res`` (only read)."""
     spectra = plot_spectra(out / "spectra.png", cs)
     paths = plot_paths(out / "paths.png", res.reproductions)

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.c_stderr import captured_c_stderr
 from lwcpl_cli.errors import ArtifactError, UsageError
 from lwcpl_cli.logs.model import TOOL_FRAME
 from lwcpl_cli.outputs import sha256_file
@@ -158,9 +159,14 @@ def _build_robot(spec: RobotSpec, offset: NDArray[np.float64], sha: str) -> Robo
     import pinocchio as pin
 
     try:
-        model = pin.buildModelFromUrdf(str(spec.urdf))
+        # urdfdom prints its reasons on fd 2 before pinocchio raises: caught, and the first one
+        # goes into the message (stderr holds one line per error)
+        with captured_c_stderr() as said:
+            model = pin.buildModelFromUrdf(str(spec.urdf))
     except Exception as exc:  # pinocchio raises bare RuntimeError/ValueError on bad URDFs
-        raise UsageError(f"cannot parse URDF {spec.urdf}: {exc}", path=str(spec.urdf)) from exc
+        reason = next((line.removeprefix("Error:").strip() for line in said if line.startswith("Error:")), "")
+        raise UsageError(f"cannot parse URDF {spec.urdf}: {exc}" + (f" ({reason})" if reason else ""),
+                         path=str(spec.urdf)) from exc
     if model.nq != model.nv:  # continuous joints are (cos, sin) pairs in pinocchio: read them as revolute
         model = pin.buildModelFromXML(spec.urdf.read_text().replace('type="continuous"', 'type="revolute"'))
     _check_tip(model, spec)

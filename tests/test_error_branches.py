@@ -211,6 +211,23 @@ def test_urdf_that_does_not_parse(tmp_path):
     assert str(exc.value).startswith(f"cannot parse URDF {bad}: ")
 
 
+def test_urdf_without_joint_limits_is_one_stderr_line_with_urdfdoms_reason(tmp_path):
+    # urdfdom writes its reasons to fd 2 (not sys.stderr), so only a real process shows them
+    import subprocess
+    import sys
+
+    bad = tmp_path / "arm.urdf"
+    bad.write_text('<robot name="x"><link name="a"/><link name="b"/><joint name="j" type="revolute">'
+                   '<parent link="a"/><child link="b"/></joint></robot>')
+    run = subprocess.run([sys.executable, "-m", "lwcpl_cli", "ingest", str(SAMPLE_LOG), "-o", str(tmp_path / "ds.h5"),
+                          "--urdf", str(bad), "--tip-frame", "b"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.splitlines() == [
+        f"lwcpl: error: cannot parse URDF {bad}: The file {bad} does not contain a valid URDF model. "
+        "(Joint [j] is of type REVOLUTE but it does not specify limits)"]
+    assert not (tmp_path / "ds.h5").exists()
+
+
 def test_artifact_robot_with_other_joint_names(robot):
     from lwcpl_cli.robots import robot_from_description
 

@@ -14,11 +14,8 @@ optional.
 
 from __future__ import annotations
 
-import contextlib
-import os
 import re
 import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.c_stderr import quiet_c_stderr
 from lwcpl_cli.errors import SimulationError
 from lwcpl_cli.robots import Robot
 from lwcpl_cli.sim.surfaces import Surface
@@ -104,28 +102,6 @@ def tool_urdf(robot: Robot, sponge: SpongeSpec) -> str:
         f'<child link="{PAD_LINK}"/><origin xyz="0 0 0"/></joint>'
     )
     return text.replace("</robot>", link + "</robot>")
-
-
-@contextlib.contextmanager
-def quiet_c_stderr() -> Iterator[None]:
-    """Send fd 2 to /dev/null: PyBullet's C code prints "pybullet build time: ..." on every
-    import, noise in a CLI whose stderr is meant for one-line diagnostics."""
-    import ctypes
-    import sys
-
-    sys.stderr.flush()
-    saved = os.dup(2)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-            try:
-                yield
-            finally:
-                with contextlib.suppress(Exception):
-                    ctypes.CDLL(None).fflush(None)  # flush C stdio while fd 2 is still /dev/null
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
 
 
 class World:

@@ -240,10 +240,14 @@ def local_cluster(workers: int | None = None) -> Any:
     import dask
 
     # the scheduler reads these when it starts (in this process for a LocalCluster), the workers
-    # when the nannies spawn them; the statistical profiler (a stack sample every 10 ms) is off:
-    # it costs the tasks CPU and nothing here reads it
+    # when the nannies spawn them. The statistical profiler (a stack sample every 10 ms) is off:
+    # it costs the tasks CPU and nothing here reads it. Dask's MALLOC_TRIM_THRESHOLD_=65536 is
+    # unset: it makes glibc mmap and unmap every large numpy temporary, and cost the benchmark's
+    # trials 7-10 % of their time (16 trials: 40.2 / 40.9 s with it, 38.2 / 36.0 s without,
+    # --jobs 2 36.4 / 36.3 s, alternating runs on the idle machine)
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
-                          "distributed.worker.profile.enabled": False}):
+                          "distributed.worker.profile.enabled": False,
+                          "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
         return distributed.LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                         dashboard_address=None, silence_logs=logging.ERROR)
 

@@ -229,3 +229,19 @@ def test_a_killed_worker_is_retried_and_the_run_completes(cluster, tmp_path):
         assert got == [0, 10, 20, 30, 40, 50]
         client.wait_for_workers(2, timeout=60)  # the nanny restarts it
 
+
+
+def _malloc_trim() -> str | None:
+    return os.environ.get("MALLOC_TRIM_THRESHOLD_")
+
+
+def test_local_workers_keep_glibcs_own_malloc_trimming(cluster):
+    # Dask's pre-spawn MALLOC_TRIM_THRESHOLD_=65536 made numpy's large temporaries mmap'd and
+    # unmapped each time: the benchmark's trials ran 7-10 % slower on the workers than in --jobs
+    if "MALLOC_TRIM_THRESHOLD_" in os.environ:
+        pytest.skip("this environment sets MALLOC_TRIM_THRESHOLD_ itself; the workers inherit it")
+    from distributed import Client
+
+    with Client(cluster, set_as_default=False) as client:
+        seen = client.run(_malloc_trim)
+    assert len(seen) == 2 and set(seen.values()) == {None}

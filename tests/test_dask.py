@@ -231,17 +231,21 @@ def test_a_killed_worker_is_retried_and_the_run_completes(cluster, tmp_path):
 
 
 
-def _malloc_trim() -> str | None:
-    return os.environ.get("MALLOC_TRIM_THRESHOLD_")
 
-
-def test_local_workers_keep_glibcs_own_malloc_trimming(cluster):
+def test_local_workers_keep_glibcs_own_malloc_trimming():
     # Dask's pre-spawn MALLOC_TRIM_THRESHOLD_=65536 made numpy's large temporaries mmap'd and
-    # unmapped each time: the benchmark's trials ran 7-10 % slower on the workers than in --jobs
-    if "MALLOC_TRIM_THRESHOLD_" in os.environ:
-        pytest.skip("this environment sets MALLOC_TRIM_THRESHOLD_ itself; the workers inherit it")
-    from distributed import Client
+    # unmapped each time: the benchmark's trials ran 7-10 % slower on the workers than in --jobs.
+    # A fresh process: a nanny copies its pre-spawn variables into the client's own os.environ
+    import subprocess
+    import sys
 
-    with Client(cluster, set_as_default=False) as client:
-        seen = client.run(_malloc_trim)
-    assert len(seen) == 2 and set(seen.values()) == {None}
+    probe = ("import os\n"
+             "from distributed import Client\n"
+             "from lwcpl_cli.distributed import local_cluster\n"
+             "if __name__ == '__main__':\n"
+             "    with local_cluster(1) as c, Client(c, set_as_default=False) as client:\n"
+             "        print(list(client.run(lambda: os.environ.get('MALLOC_TRIM_THRESHOLD_')).values()))\n")
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_TRIM_THRESHOLD_"}
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split() == ["[None]"]

@@ -181,9 +181,10 @@ class MergedStream:
 
     def finish(self) -> Resampled:
         parts = self._m.parts
-        outs = [(p.samples.velocity if self._velocity else p.samples.resampler).finish() for p in parts]  # type: ignore[union-attr]
+        outs = [r.finish() for r in self._resamplers()]
         if self._velocity:
-            if any(o.index.size == 0 for o in outs):  # some topic has no velocities: none for the merged stream
+            # some topic has no velocities: none for the merged stream
+            if len(outs) < len(parts) or any(o.index.size == 0 for o in outs):
                 return Resampled(np.empty(0, dtype=np.int64), np.empty((0, len(self._m.robot_names))))
             return _merge(parts, outs, self._m.robot_names, None)
         _check_overlap(parts, outs, self.first_ns or 0)

@@ -354,10 +354,3 @@ class DaskRunner(Runner):
         keys = {f.key for f in pending}
         busy = sum(1 for on_worker in self.client.processing().values() for k in on_worker if k in keys)
         return min(busy, self.workers)
-
-
-def runner_for(dask: str | None, progress: Progress | None = None) -> contextlib.AbstractContextManager[Runner | None]:
-    """The runner of an optional ``--dask`` (None without it: the command's own default)."""
-    if dask is None:
-        return contextlib.nullcontext(None)
-    return dask_runner(dask, progress)

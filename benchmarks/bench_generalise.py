@@ -213,39 +213,71 @@ def _fields(params: dict[str, Any], q: Any, seed: int) -> Any:
                                 max_models=50, seed=seed)
 
 
+def protocol_replays(robot: Any, policy: Any, demo: Any, W: Any, points: int) -> list[tuple[float, float]]:
+    """(radius error against the demonstrated radius, share inside the fields) of every trajectory of ``demo``.
+
+    Each trajectory (``points`` samples from its own random start) is replayed from its first state
+    for its own length at the demonstration's rate, under the held-out demonstration's estimated
+    constraint, with joint speeds clipped at that trajectory's largest demonstrated speed (the
+    protocol's rollout has no clip: the true π then replays its demonstration to 1e-14). The error is
+    the median radius of the replay over its last three quarters against the demonstration's own
+    median radius over the same samples."""
+    c, r0 = demo.circle.centre, demo.circle.radius
+    n = np.asarray(demo.circle.normal, float) / np.linalg.norm(demo.circle.normal)
+
+    def radius(q: Any) -> Any:
+        p = tool_states(robot, q).position - c
+        return np.linalg.norm(p - np.outer(p @ n, n), axis=1)
+
+    dt = float(demo.t[1] - demo.t[0])
+    out = []
+    for lo in range(0, demo.q.shape[0] - points + 1, points):
+        seg = slice(lo, lo + points)
+        top = float(np.abs(demo.u[seg]).max())
+        rep = reproduce(robot, policy, W, demo.q[lo], centre=c, radius=r0, steps=points, dt=dt, max_speed=top)
+        shown = float(np.median(radius(demo.q[seg])[points // 4 :]))
+        out.append((float(np.median(radius(rep)[points // 4 :])) / shown - 1.0,
+                    float(np.mean(policy.fields_.support(rep) >= FAR_WEIGHT))))
+    return out
+
+
 def part_protocol(robot: Any, data: list[dict[str, Any]], variants: list[str]) -> None:
+    points = ProtocolConfig().points
     print(f"\n## 2. benchmark protocol, Nc = 8, {len(data)} trials: the held-out orientation replayed kinematically\n")
+    print(f"Each of the held-out orientation's trajectories ({points} samples at 50 Hz from its own start) replayed "
+          "from its start for its length under the orientation's closed-form constraint, joint speeds clipped at "
+          "the trajectory's largest demonstrated speed; radius error = median replayed radius / median demonstrated "
+          "radius − 1 over the last three quarters. A trial is within ±10 % when all its trajectories are. "
+          "'old measure': 12 s from the first start against the commanded r = 5 cm (what the protocol's true π "
+          "under its constraint does not wipe: its demonstrations run at 0.7–6.6 r).")
     replays = []
     for d in data:
         name = d["test_names"][0]
         demo = d["ds"].demo(name)
         est = estimate_constraint(robot, demo.q, demo.u, check=False, name=name)
         replays.append((demo, est.W))
-    ref = [replay_figures(robot, TruePolicy(robot, ProtocolConfig().params, _fields({}, d["train"].q, d["seed"])), W,
-                          demo.q[0], demo.circle.centre, demo.circle.normal, demo.circle.radius, STEPS, 0.02, radii=True)
-           for d, (demo, W) in zip(data, replays, strict=True)]
-    print(f"reference, the true π replayed alike: {sum(abs(e) <= 0.1 for e, _, _ in ref)}/{len(ref)} within ±10 % "
-          f"(errors {' '.join(f'{100 * e:+.0f}' for e, _, _ in ref)} %): the protocol's literal eq. 36 policy moves the "
-          "tool point mostly by tilting the wrist, which the surface projects away, so from a start a few cm off its "
-          "circle it does not reach it in the replay; hence also the distance to the true π's replay")
-    print("\n| variant | within ±10 % radius | within 10 % of the true π's replay (median abs(r − r_true) / r) "
-          "| inside the fields for the whole replay | radius errors (%) | CPU s |")
-    print("|---|---|---|---|---|---|")
-    for v in variants:
+    print("\n| variant | trials within ±10 % (all trajectories) | trajectories within ±10 % | trials inside the fields "
+          "all along | worst radius error per trial (%) | old measure: trials within ±10 % of r | CPU s |")
+    print("|---|---|---|---|---|---|---|")
+    rows: list[tuple[str, Any]] = [("true π (reference)", None), *((v, VARIANTS[v]) for v in variants)]
+    for v, params in rows:
         t0 = time.process_time()
-        params = VARIANTS[v]
-        errs, ins, rel = [], [], []
+        worst, traj, ins, old = [], [], [], []
         for d, (demo, W) in zip(data, replays, strict=True):
             tr = d["train"]
-            pol = _policy(robot, "lwcpl", "wiping", params, _fields(params, tr.q, d["seed"]), d["seed"], tr, d["states"])
-            e, i, r = replay_figures(robot, pol, W, demo.q[0], demo.circle.centre, demo.circle.normal, demo.circle.radius,
-                                     STEPS, 0.02, radii=True)
-            errs.append(e)
-            ins.append(i)
-            rel.append(float(np.median(np.abs(r - ref[len(rel)][2])[STEPS // 4 :])) / demo.circle.radius)
-        print(f"| {v} | {sum(abs(e) <= 0.1 for e in errs)}/{len(errs)} | {sum(x <= 0.1 for x in rel)}/{len(rel)} | "
-              f"{sum(i >= 1.0 for i in ins)}/{len(ins)} | "
-              f"{' '.join(f'{100 * e:+.0f}' for e in errs)} | {time.process_time() - t0:.0f} |", flush=True)
+            fields = _fields(params or {}, tr.q, d["seed"])
+            pol = (TruePolicy(robot, ProtocolConfig().params, fields) if params is None
+                   else _policy(robot, "lwcpl", "wiping", params, fields, d["seed"], tr, d["states"]))
+            res = protocol_replays(robot, pol, demo, W, points)
+            errs = [e for e, _ in res]
+            traj += errs
+            worst.append(max(errs, key=abs))
+            ins.append(min(i for _, i in res))
+            old.append(replay_figures(robot, pol, W, demo.q[0], demo.circle.centre, demo.circle.normal,
+                                      demo.circle.radius, STEPS, 0.02)[0])
+        print(f"| {v} | {sum(abs(e) <= 0.1 for e in worst)}/{len(worst)} | {sum(abs(e) <= 0.1 for e in traj)}/{len(traj)} | "
+              f"{sum(i >= 1.0 for i in ins)}/{len(ins)} | {' '.join(f'{100 * e:+.1f}' for e in worst)} | "
+              f"{sum(abs(e) <= 0.1 for e in old)}/{len(old)} | {time.process_time() - t0:.0f} |", flush=True)
 
 
 def part_table1(robot: Any, data: list[dict[str, Any]], variants: list[str], baselines: bool) -> None:

@@ -12,7 +12,8 @@ from lwcpl_cli.cli.app import app
 
 LOGS = sorted((Path(__file__).resolve().parents[1] / "sample_logs").glob("wipe_0[1-3].mcap"))
 FIT = ["--method", "lwcpl", "--regressors", "linear", "--min-weight", "0.5", "--width", "1.5", "--max-models", "40",
-       "--initial-models", "10", "--ridge", "1e-6", "--seed", "3"]
+       "--initial-models", "10", "--ridge", "1e-6", "--slope-ridge", "1e-4", "--ridge-target", "zero",
+       "--prior-weight", "0.01", "--seed", "3"]
 PROVENANCE = {"command", "inputs", "lwcpl_version"}
 runner = CliRunner()
 
@@ -45,15 +46,21 @@ def test_pipeline_fit_options_equal_the_single_commands(tmp_path: Path) -> None:
     _same(got, want)
     # the options took effect (the defaults would give 0.7, 2.0 and 1e-8)
     assert (want["@min_weight"], want["@width"], want["@ridge"], want["@regressors"]) == (0.5, 1.5, 1e-6, "linear")
+    # (the defaults: 1e-5, global, 0)
+    assert (want["@slope_ridge"], want["@ridge_target"], want["@prior_weight"]) == (1e-4, "zero", 0.01)
     default = tmp_path / "default.h5"
     assert runner.invoke(app, ["-q", "fit-policy", str(cs), "-o", str(default), "--exclude", LOGS[-1].stem]).exit_code == 0
-    assert _contents(default)["@width"] == 2.0
+    d = _contents(default)
+    assert (d["@width"], d["@slope_ridge"], d["@ridge_target"], d["@prior_weight"]) == (2.0, 1e-5, "global", 0.0)
 
 
 def test_pipeline_checks_the_fit_options_before_any_work(tmp_path: Path) -> None:
     for bad, msg in ((["--min-weight", "1.5"], "lwcpl: error: --min-weight must be in (0, 1), got 1.5"),
                      (["--width", "0"], "lwcpl: error: --width must be positive, got 0.0"),
                      (["--ridge", "-1"], "lwcpl: error: --ridge must be ≥ 0, got -1.0"),
+                     (["--slope-ridge", "-1"], "lwcpl: error: --slope-ridge must be ≥ 0, got -1.0"),
+                     (["--prior-weight", "-1"], "lwcpl: error: --prior-weight must be ≥ 0, got -1.0"),
+                     (["--ridge-target", "far"], "lwcpl: error: unknown --ridge-target 'far'; expected one of zero, global"),
                      (["--method", "svm"], "lwcpl: error: unknown method 'svm'; expected one of lwcpl, lwccl, dpl")):
         res = runner.invoke(app, ["pipeline", *map(str, LOGS), "--out", str(tmp_path / "bad"), *bad])
         assert (res.exit_code, res.stderr.strip()) == (2, msg)

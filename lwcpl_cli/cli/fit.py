@@ -27,6 +27,9 @@ def fit_policy(
     initial_models: opt.InitialModels = 25,
     width: opt.Width = 2.0,
     ridge: opt.Ridge = 1e-8,
+    slope_ridge: opt.SlopeRidge = opt.DEFAULT_SLOPE_RIDGE,
+    ridge_target: opt.RidgeTarget = "global",
+    prior_weight: opt.PriorWeight = 0.0,
     exclude: Annotated[list[str] | None, typer.Option("--exclude", help="Hold this demonstration out (repeatable); evaluate uses it.")] = None,
     undetermined: opt.Undetermined = "skip",
     seed: common.Seed = 0,
@@ -42,7 +45,8 @@ def fit_policy(
     common.set_verbosity(quiet, verbose)
     check_output(output, force, inputs=[constraints])
     params = opt.fit_params(method=method, regressors=regressors, min_weight=min_weight, max_models=max_models,
-                            initial_models=initial_models, width=width, ridge=ridge)
+                            initial_models=initial_models, width=width, ridge=ridge,
+                            slope_ridge=slope_ridge, ridge_target=ridge_target, prior_weight=prior_weight)
     cs = read_constraints(constraints)
     robot = robot_from_description(cs.robot, where=str(constraints))
     res = fit_policy_step(cs, exclude=exclude or [], robot=robot, undetermined=undetermined, seed=seed, **params)

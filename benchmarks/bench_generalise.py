@@ -126,12 +126,18 @@ def sample_constraints(robot: Any, path: str | None) -> Any:
         return estimate_dataset(ds, robot=robot)
 
 
-def _demo_replay(robot: Any, policy: Any, cs: Any, name: str) -> tuple[float, float]:
+def _demo_replay(robot: Any, policy: Any, cs: Any, name: str, context: float | None = None) -> tuple[float, float]:
+    """The report's replay figures of demo ``name``; ``context``: the radius given to the policy (default: the
+    ingest circle's, as the report does); the error is always against the ingest circle's (the demonstrated) radius."""
     d = next(x for x in cs.demos if x.name == name)
     dt = float(np.median(np.diff(d.t)))
     k = min(600, d.q.shape[0])
-    return replay_figures(robot, policy, d.estimate.W, d.q[0], d.circle.centre, d.circle.normal, d.circle.radius, k, dt,
-                          cs.phi_b)
+    if context is None:
+        return replay_figures(robot, policy, d.estimate.W, d.q[0], d.circle.centre, d.circle.normal, d.circle.radius, k,
+                              dt, cs.phi_b)
+    e, inside = replay_figures(robot, policy, d.estimate.W, d.q[0], d.circle.centre, d.circle.normal, context, k, dt,
+                               cs.phi_b)
+    return (1.0 + e) * context / d.circle.radius - 1.0, inside
 
 
 def _fit(cs: Any, robot: Any, exclude: list[str], params: dict[str, Any]) -> Any:
@@ -150,12 +156,16 @@ def part_sample(robot: Any, cs: Any, variants: list[str], loo: bool) -> None:
     train = [n for n in cs.names() if n != held]
     print("\n## 1. sample_logs: kinematic reproduction (policy fitted without wipe_12)\n")
     ref = TruePolicy(robot, HumanConfig().params, _fit(cs, robot, [held], {}).fields_)
-    figs = [_demo_replay(robot, ref, cs, n) for n in (held, *shown)]
-    print("reference, the true π replayed alike: " + ", ".join(f"{n} {100 * e:+.1f} %" for n, (e, _) in zip((held, *shown), figs, strict=True)))
-    if loo:
-        errs = [_demo_replay(robot, ref, cs, n)[0] for n in train]
-        print(f"reference LOO: {sum(abs(e) <= 0.1 for e in errs)}/{len(errs)} within ±10 %, median |error| "
-              f"{100 * np.median(np.abs(errs)):.1f} %")
+    asked = {n: float(truth.demos[n].circle_radius) for n in cs.names()}
+    for label, ctx in (("the ingest circle's radius as the context, as the report gives the learned policy", False),
+                       ("the radius the demonstrator was asked for (sample_logs/truth.h5) as the context", True)):
+        figs = [_demo_replay(robot, ref, cs, n, asked[n] if ctx else None) for n in (held, *shown)]
+        print(f"reference, the true π replayed alike with {label}: "
+              + ", ".join(f"{n} {100 * e:+.1f} %" for n, (e, _) in zip((held, *shown), figs, strict=True)))
+        if loo:
+            errs = [_demo_replay(robot, ref, cs, n, asked[n] if ctx else None)[0] for n in train]
+            print(f"  LOO: {sum(abs(e) <= 0.1 for e in errs)}/{len(errs)} within ±10 %, median |error| "
+                  f"{100 * np.median(np.abs(errs)):.1f} %")
     print("\n| variant | wipe_12 radius error | wipe_12 inside fields | wipe_12 nUPE | wipe_01 / wipe_02 radius error "
           "| LOO (11 training orientations): within ±10 % / inside all replay / both / median abs error | CPU s |")
     print("|---|---|---|---|---|---|---|")
@@ -280,6 +290,40 @@ def part_protocol(robot: Any, data: list[dict[str, Any]], variants: list[str]) -
               f"{sum(abs(e) <= 0.1 for e in old)}/{len(old)} | {time.process_time() - t0:.0f} |", flush=True)
 
 
+def part_protocol_loo(robot: Any, data: list[dict[str, Any]], variants: list[str]) -> None:
+    """Part 2's measure as a selection figure that never sees the test orientation: in every trial each
+    training orientation is held out in turn (fields and policy fitted on the other training ones)."""
+    points = ProtocolConfig().points
+    print(f"\n## 2b. benchmark protocol, leave-one-orientation-out on the training orientations ({len(data)} trials × 7)\n")
+    print("| variant | orientations within ±10 % (all trajectories) | trajectories within ±10 % | median abs error | CPU s |")
+    print("|---|---|---|---|---|")
+    held: list[list[tuple[Any, Any, Any, Any]]] = []
+    for d in data:
+        names = list(d["train"].names)
+        rows = []
+        for j in names:
+            others = [n for n in names if n != j]
+            sub = T.training_data(robot, d["ds"], others, "closed-form")
+            demo = d["ds"].demo(j)
+            W = estimate_constraint(robot, demo.q, demo.u, check=False, name=j).W
+            rows.append((sub, tool_states(robot, sub.q), demo, W))
+        held.append(rows)
+    rows_v: list[tuple[str, Any]] = [("true π (reference)", None), *((v, VARIANTS[v]) for v in variants)]
+    for v, params in rows_v:
+        t0 = time.process_time()
+        worst, traj = [], []
+        for d, rows in zip(data, held, strict=True):
+            for sub, states, demo, W in rows:
+                fields = _fields(params or {}, sub.q, d["seed"])
+                pol = (TruePolicy(robot, ProtocolConfig().params, fields) if params is None
+                       else _policy(robot, "lwcpl", "wiping", params, fields, d["seed"], sub, states))
+                errs = [e for e, _ in protocol_replays(robot, pol, demo, W, points)]
+                traj += errs
+                worst.append(max(errs, key=abs))
+        print(f"| {v} | {sum(abs(e) <= 0.1 for e in worst)}/{len(worst)} | {sum(abs(e) <= 0.1 for e in traj)}/{len(traj)} | "
+              f"{100 * np.median(np.abs(traj)):.1f} % | {time.process_time() - t0:.0f} |", flush=True)
+
+
 def part_table1(robot: Any, data: list[dict[str, Any]], variants: list[str], baselines: bool) -> None:
     print(f"\n## 3. Table I subset: Nc = 8, trials 0–{len(data) - 1} (units 10⁻²; benchmark's 100-trial figures in "
           "benchmarks/results/benchmark.md)\n")
@@ -306,7 +350,8 @@ def part_table1(robot: Any, data: list[dict[str, Any]], variants: list[str], bas
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", default="before,default", help=f"comma list of: {', '.join(VARIANTS)}; or all")
-    ap.add_argument("--parts", default="sample,protocol,table1")
+    ap.add_argument("--parts", default="sample,protocol,table1", help="comma list of: sample, protocol, protocol-loo "
+                    "(part 2's measure, leave-one-orientation-out on the training orientations), table1")
     ap.add_argument("--trials", type=int, default=10, help="protocol trials replayed (part 2)")
     ap.add_argument("--table1-trials", type=int, default=10, help="Table I trials (part 3)")
     ap.add_argument("--baselines", action="store_true", help="part 3: LWCCL and DPL too")
@@ -324,10 +369,12 @@ def main(argv: list[str] | None = None) -> int:
           + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
     if "sample" in parts:
         part_sample(robot, sample_constraints(robot, args.constraints), variants, not args.no_loo)
-    n = max(args.trials if "protocol" in parts else 0, args.table1_trials if "table1" in parts else 0)
+    n = max(args.trials if {"protocol", "protocol-loo"} & set(parts) else 0, args.table1_trials if "table1" in parts else 0)
     data = [protocol_trial(robot, t) for t in range(n)]
     if "protocol" in parts:
         part_protocol(robot, data[: args.trials], variants)
+    if "protocol-loo" in parts:
+        part_protocol_loo(robot, data[: args.trials], variants)
     if "table1" in parts:
         part_table1(robot, data[: args.table1_trials], variants, args.baselines)
     print(f"\n{time.process_time() - t0:.0f} s of CPU in all")

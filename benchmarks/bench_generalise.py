@@ -1,7 +1,7 @@
 """Issue 12: does the learned policy stay on the demonstrated postures of an unseen orientation?
 
     python benchmarks/bench_generalise.py [--variants before,default,...] [--trials 10] [--table1-trials 10]
-                                          [--parts sample,protocol,table1] [--constraints runs/demo/constraints.h5]
+                                          [--parts sample,protocol,protocol-loo,table1,...] [--constraints runs/demo/constraints.h5]
 
 For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VARIANTS) it prints:
 
@@ -16,18 +16,29 @@ For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VA
    leave-one-orientation-out over the 11 training orientations (fit on 10, replay the 11th):
    how many stay within ±10 % radius and inside the fields for the whole replay, and the
    median |radius error|. The true policy (sample_logs' generator) replayed the same way is
-   printed once as the reference: the replay itself is not exact.
+   printed as the reference twice: given the ingest circle's radius (as the report gives the
+   learned policy) and given the radius the demonstrator was asked for (sample_logs/truth.h5).
 2. ``protocol``: ``--trials`` benchmark-protocol trials at Nc = 8 (the benchmark's own data,
    trial seeds and split: 7 training orientations, 1 held out), LWCPL with wiping regressors,
-   constraints by the closed form (noise-free data); the held-out orientation replayed
-   kinematically for 600 steps (12 s) at 50 Hz from its first sample under its estimated
-   constraint: how many of the trials stay within ±10 % of r = 5 cm (median radius error,
-   last three quarters), within 10 % of the true policy's replay from the same start (median
-   |r − r_true| / r; the true π itself does not reach its circle in most of these replays,
-   see the reference line) and inside the fields.
+   constraints by the closed form (noise-free data); every trajectory of the held-out
+   orientation (150 samples from its own random start) replayed kinematically from its start
+   for its own length at 50 Hz under the orientation's estimated constraint, joint speeds
+   clipped at the trajectory's largest demonstrated speed: how many trials stay within ±10 %
+   of the *demonstrated* radius (median over the last three quarters, the demonstration's own
+   over the same samples; all the trial's trajectories) and inside the fields. The true π
+   replayed so reproduces its demonstrations to 1e-14 (the reference row). The earlier
+   measure (12 s from the first start, against the commanded r = 5 cm) is kept as a column:
+   the protocol's true π does not wipe r under its constraint (its demonstrations run at
+   0.7–6.6 r), so it scored the protocol, not the learning (benchmarks/results/README.md).
+   ``protocol-loo``: the same measure with each *training* orientation held out in turn
+   (fields and policy fitted on the other training ones): a selection figure that never
+   sees the test orientation.
 3. ``table1``: Table I at Nc = 8 on ``--table1-trials`` trials (the benchmark's trials 0 …,
    same data, fields shared by the methods as in `lwcpl benchmark`): nUPE mean / median
    and nCPE mean of LWCPL wiping and linear, and LWCCL / DPL beside them (units 10⁻²).
+   ``table1-loo-wiping`` / ``table1-loo-linear``: the posture-gain ridge chosen per trial
+   among SLOPE_CANDIDATES by leave-one-orientation-out on the training orientations (error
+   on the held-out training orientation's observed ns_ũ), scored beside every fixed value.
 
 Settings are chosen on part 1's leave-one-orientation-out figure only; the held-out figures
 are printed for the record. Timings are process time (the machine may be busy).
@@ -347,11 +358,56 @@ def part_table1(robot: Any, data: list[dict[str, Any]], variants: list[str], bas
                       f"{u['nCPE'].mean():.2f} | {u['nCCE'].mean():.3f} | {time.process_time() - t0:.0f} |", flush=True)
 
 
+SLOPE_CANDIDATES = (0.0, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
+
+
+def part_table1_loo(robot: Any, data: list[dict[str, Any]], regressors: str) -> None:
+    """The posture-gain ridge chosen per trial by leave-one-orientation-out on the training orientations:
+    each candidate fitted without one training orientation at a time (same fields) and scored by its
+    squared error on that orientation's observed ns_ũ = Ñ π; the candidate of least summed error is
+    then scored on the test orientation (Table I's nUPE, units 10⁻²) beside every fixed candidate."""
+    print(f"\n## 3b. Table I subset, LWCPL {regressors}: posture-gain ridge chosen per trial by leave-one-orientation-out "
+          f"on the training orientations (candidates {', '.join(f'{c:g}' for c in SLOPE_CANDIDATES)}; ridge target global)\n")
+    print("| trial | LOO error per candidate | chosen | test nUPE per candidate (10⁻²) |")
+    print("|---|---|---|---|")
+    t0 = time.process_time()
+    fixed: dict[float, list[float]] = {c: [] for c in SLOPE_CANDIDATES}
+    auto = []
+    for t, d in enumerate(data):
+        tr, test = d["train"], d["test"]
+        fields = _fields({}, tr.q, d["seed"])
+        group = np.repeat(np.arange(len(tr.names)), [d["ds"].demo(n).q.shape[0] for n in tr.names])
+        loo = {}
+        for c in SLOPE_CANDIDATES:
+            err = 0.0
+            for j in range(len(tr.names)):
+                keep = group != j
+                sub = T.Training(q=tr.q[keep], u=tr.u[keep], ns=tr.ns[keep], N=tr.N[keep], centre=tr.centre[keep],
+                                 radius=tr.radius[keep])
+                pol = _policy(robot, "lwcpl", regressors, {"slope_ridge": c}, fields, d["seed"], sub,
+                              tool_states(robot, sub.q))
+                ph = pol.predict(tr.q[~keep], centre=tr.centre[~keep], radius=tr.radius[~keep])
+                err += float(np.sum((np.einsum("kij,kj->ki", tr.N[~keep], ph) - tr.ns[~keep]) ** 2))
+            loo[c] = err
+            pol = _policy(robot, "lwcpl", regressors, {"slope_ridge": c}, fields, d["seed"], tr, d["states"])
+            pi_hat = pol.predict(test["q"], centre=test["centre"], radius=test["radius"])
+            fixed[c].append(100 * truth_metrics(test["pi"], test["ns"], test["N"], pi_hat)["nUPE"])
+        best = min(SLOPE_CANDIDATES, key=lambda c: loo[c])
+        auto.append(fixed[best][-1])
+        print(f"| {t} | {' '.join(f'{loo[c]:.3g}' for c in SLOPE_CANDIDATES)} | {best:g} | "
+              f"{' '.join(f'{fixed[c][-1]:.2f}' for c in SLOPE_CANDIDATES)} |", flush=True)
+    print("\n| slope ridge | nUPE mean | nUPE median |\n|---|---|---|")
+    for c in SLOPE_CANDIDATES:
+        print(f"| {c:g} | {np.mean(fixed[c]):.2f} | {np.median(fixed[c]):.2f} |")
+    print(f"| chosen by LOO | {np.mean(auto):.2f} | {np.median(auto):.2f} |\n\n{time.process_time() - t0:.0f} s of CPU for this part")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", default="before,default", help=f"comma list of: {', '.join(VARIANTS)}; or all")
     ap.add_argument("--parts", default="sample,protocol,table1", help="comma list of: sample, protocol, protocol-loo "
-                    "(part 2's measure, leave-one-orientation-out on the training orientations), table1")
+                    "(part 2's measure, leave-one-orientation-out on the training orientations), table1, table1-loo-wiping, "
+                    "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out)")
     ap.add_argument("--trials", type=int, default=10, help="protocol trials replayed (part 2)")
     ap.add_argument("--table1-trials", type=int, default=10, help="Table I trials (part 3)")
     ap.add_argument("--baselines", action="store_true", help="part 3: LWCCL and DPL too")
@@ -369,7 +425,8 @@ def main(argv: list[str] | None = None) -> int:
           + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
     if "sample" in parts:
         part_sample(robot, sample_constraints(robot, args.constraints), variants, not args.no_loo)
-    n = max(args.trials if {"protocol", "protocol-loo"} & set(parts) else 0, args.table1_trials if "table1" in parts else 0)
+    n = max(args.trials if {"protocol", "protocol-loo"} & set(parts) else 0,
+            args.table1_trials if {"table1", "table1-loo-wiping", "table1-loo-linear"} & set(parts) else 0)
     data = [protocol_trial(robot, t) for t in range(n)]
     if "protocol" in parts:
         part_protocol(robot, data[: args.trials], variants)
@@ -377,6 +434,9 @@ def main(argv: list[str] | None = None) -> int:
         part_protocol_loo(robot, data[: args.trials], variants)
     if "table1" in parts:
         part_table1(robot, data[: args.table1_trials], variants, args.baselines)
+    for reg in ("wiping", "linear"):
+        if f"table1-loo-{reg}" in parts:
+            part_table1_loo(robot, data[: args.table1_trials], reg)
     print(f"\n{time.process_time() - t0:.0f} s of CPU in all")
     return 0
 

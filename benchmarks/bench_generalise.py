@@ -37,7 +37,7 @@ For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VA
    same data, fields shared by the methods as in `lwcpl benchmark`): nUPE mean / median
    and nCPE mean of LWCPL wiping and linear, and LWCCL / DPL beside them (units 10⁻²).
    ``table1-loo-wiping`` / ``table1-loo-linear``: the posture-gain ridge chosen per trial
-   among SLOPE_CANDIDATES by leave-one-orientation-out on the training orientations (error
+   among SLOPE_RIDGE_GRID by leave-one-orientation-out on the training orientations (error
    on the held-out training orientation's observed ns_ũ), scored beside every fixed value.
 
 Settings are chosen on part 1's leave-one-orientation-out figure only; the held-out figures
@@ -63,7 +63,12 @@ from lwcpl_cli.constraints import estimate_constraint  # noqa: E402
 from lwcpl_cli.kinematics import tool_states  # noqa: E402
 from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy, reproduce, truth_at  # noqa: E402
 from lwcpl_cli.metrics import truth_metrics  # noqa: E402
-from lwcpl_cli.locally_weighted import FAR_WEIGHT, LocallyWeightedPolicy, fit_receptive_fields  # noqa: E402
+from lwcpl_cli.locally_weighted import (  # noqa: E402
+    FAR_WEIGHT,
+    SLOPE_RIDGE_GRID,
+    LocallyWeightedPolicy,
+    fit_receptive_fields,
+)
 from lwcpl_cli.robots import load_robot  # noqa: E402
 from lwcpl_cli.synth.ground_truth_policy import true_policy  # noqa: E402
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol  # noqa: E402
@@ -92,6 +97,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "slope 1e-6 → global": {**BEFORE, "slope_ridge": 1e-6, "ridge_target": "global"},
     "slope 1e-5 → global": {**BEFORE, "slope_ridge": 1e-5, "ridge_target": "global"},
     "slope 1e-4 → global": {**BEFORE, "slope_ridge": 1e-4, "ridge_target": "global"},
+    # the posture-gain ridge chosen in every fit among SLOPE_RIDGE_GRID by leave-one-orientation-out
+    # on the fit's own training orientations (fit-policy --choose-slope-ridge), towards the global model
+    "slope chosen by LOO": {"choose_slope_ridge": True},
 }
 FIELD_KEYS = ("width", "min_weight")
 STEPS = 600  # protocol replays: 12 s at 50 Hz  # parameters that change the receptive fields
@@ -221,12 +229,15 @@ def protocol_trial(robot: Any, trial: int, nc: int = 8) -> dict[str, Any]:
 
 
 def _policy(robot: Any, method: str, reg: str, params: dict[str, Any], fields: Any, seed: int, tr: Any, states: Any) -> Any:
-    kw = {k: v for k, v in params.items() if k not in FIELD_KEYS}
+    kw = {k: v for k, v in params.items() if k not in (*FIELD_KEYS, "choose_slope_ridge")}
     pol = LocallyWeightedPolicy(robot, method=method, regressors=reg, max_models=50, fields=fields, seed=seed, **kw)
     y = tr.u if method == "dpl" else tr.ns
+    proj = tr.N if method == "lwcpl" else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return pol.fit(tr.q, y, tr.N if method == "lwcpl" else None, centre=tr.centre, radius=tr.radius, states=states)
+        if params.get("choose_slope_ridge"):  # leave-one-orientation-out on the training orientations
+            pol.choose_slope_ridge(tr.q, y, proj, tr.groups, centre=tr.centre, radius=tr.radius, states=states)
+        return pol.fit(tr.q, y, proj, centre=tr.centre, radius=tr.radius, states=states)
 
 
 def _fields(params: dict[str, Any], q: Any, seed: int) -> Any:
@@ -358,48 +369,36 @@ def part_table1(robot: Any, data: list[dict[str, Any]], variants: list[str], bas
                       f"{u['nCPE'].mean():.2f} | {u['nCCE'].mean():.3f} | {time.process_time() - t0:.0f} |", flush=True)
 
 
-SLOPE_CANDIDATES = (0.0, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
-
-
 def part_table1_loo(robot: Any, data: list[dict[str, Any]], regressors: str) -> None:
-    """The posture-gain ridge chosen per trial by leave-one-orientation-out on the training orientations:
-    each candidate fitted without one training orientation at a time (same fields) and scored by its
-    squared error on that orientation's observed ns_ũ = Ñ π; the candidate of least summed error is
-    then scored on the test orientation (Table I's nUPE, units 10⁻²) beside every fixed candidate."""
+    """Per trial: the leave-one-orientation-out error of each posture-gain ridge of SLOPE_RIDGE_GRID on the
+    training orientations (LocallyWeightedPolicy.slope_ridge_errors: each orientation's observed ns_ũ against
+    Ñ π̃ of the models solved without it, same fields), the one chosen, and every one's test nUPE."""
     print(f"\n## 3b. Table I subset, LWCPL {regressors}: posture-gain ridge chosen per trial by leave-one-orientation-out "
-          f"on the training orientations (candidates {', '.join(f'{c:g}' for c in SLOPE_CANDIDATES)}; ridge target global)\n")
-    print("| trial | LOO error per candidate | chosen | test nUPE per candidate (10⁻²) |")
+          f"on the training orientations (grid {', '.join(f'{c:g}' for c in SLOPE_RIDGE_GRID)}; ridge target global)\n")
+    print("| trial | LOO relative error per grid value | chosen | test nUPE per grid value (10⁻²) |")
     print("|---|---|---|---|")
     t0 = time.process_time()
-    fixed: dict[float, list[float]] = {c: [] for c in SLOPE_CANDIDATES}
+    fixed: dict[float, list[float]] = {c: [] for c in SLOPE_RIDGE_GRID}
     auto = []
     for t, d in enumerate(data):
         tr, test = d["train"], d["test"]
         fields = _fields({}, tr.q, d["seed"])
-        group = np.repeat(np.arange(len(tr.names)), [d["ds"].demo(n).q.shape[0] for n in tr.names])
-        loo = {}
-        for c in SLOPE_CANDIDATES:
-            err = 0.0
-            for j in range(len(tr.names)):
-                keep = group != j
-                sub = T.Training(q=tr.q[keep], u=tr.u[keep], ns=tr.ns[keep], N=tr.N[keep], centre=tr.centre[keep],
-                                 radius=tr.radius[keep])
-                pol = _policy(robot, "lwcpl", regressors, {"slope_ridge": c}, fields, d["seed"], sub,
-                              tool_states(robot, sub.q))
-                ph = pol.predict(tr.q[~keep], centre=tr.centre[~keep], radius=tr.radius[~keep])
-                err += float(np.sum((np.einsum("kij,kj->ki", tr.N[~keep], ph) - tr.ns[~keep]) ** 2))
-            loo[c] = err
+        probe = LocallyWeightedPolicy(robot, method="lwcpl", regressors=regressors, max_models=50, fields=fields,
+                                      seed=d["seed"])
+        loo = probe.choose_slope_ridge(tr.q, tr.ns, tr.N, tr.groups, centre=tr.centre, radius=tr.radius,
+                                       states=d["states"])
+        for c in SLOPE_RIDGE_GRID:
             pol = _policy(robot, "lwcpl", regressors, {"slope_ridge": c}, fields, d["seed"], tr, d["states"])
             pi_hat = pol.predict(test["q"], centre=test["centre"], radius=test["radius"])
             fixed[c].append(100 * truth_metrics(test["pi"], test["ns"], test["N"], pi_hat)["nUPE"])
-        best = min(SLOPE_CANDIDATES, key=lambda c: loo[c])
-        auto.append(fixed[best][-1])
-        print(f"| {t} | {' '.join(f'{loo[c]:.3g}' for c in SLOPE_CANDIDATES)} | {best:g} | "
-              f"{' '.join(f'{fixed[c][-1]:.2f}' for c in SLOPE_CANDIDATES)} |", flush=True)
+        auto.append(fixed[probe.slope_ridge][-1])
+        print(f"| {t} | {' '.join(f'{loo[c]:.3g}' for c in SLOPE_RIDGE_GRID)} | {probe.slope_ridge:g} | "
+              f"{' '.join(f'{fixed[c][-1]:.2f}' for c in SLOPE_RIDGE_GRID)} |", flush=True)
     print("\n| slope ridge | nUPE mean | nUPE median |\n|---|---|---|")
-    for c in SLOPE_CANDIDATES:
+    for c in SLOPE_RIDGE_GRID:
         print(f"| {c:g} | {np.mean(fixed[c]):.2f} | {np.median(fixed[c]):.2f} |")
-    print(f"| chosen by LOO | {np.mean(auto):.2f} | {np.median(auto):.2f} |\n\n{time.process_time() - t0:.0f} s of CPU for this part")
+    print(f"| chosen by LOO | {np.mean(auto):.2f} | {np.median(auto):.2f} |\n\n"
+          f"{time.process_time() - t0:.0f} s of CPU for this part")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -51,6 +51,8 @@ GLOBAL_RIDGE = 1e-8
 #: orientations among the settings that pass the test suite (benchmarks/bench_generalise.py,
 #: benchmarks/results/README.md, issue 12), never on the held-out one
 SLOPE_RIDGE = 1e-5
+#: the posture-gain ridges :meth:`LocallyWeightedPolicy.choose_slope_ridge` picks among
+SLOPE_RIDGE_GRID = (0.0, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
 
 
 @dataclass(frozen=True)
@@ -444,22 +446,9 @@ class LocallyWeightedPolicy:
         self.fields_ = fields
         self.coverage_ = float(weights.max(axis=1).min())
         self.n_models_ = fields.n_models
-        w_all = np.hstack([weights, np.ones((q.shape[0], 1))]) if self.uses_global else weights
+        w_all = self._with_global(weights)
         gram, rhs = normal_equations(r, y, w_all)  # one GEMM for the local models and the global one
-        # posture-gain ridge: slope_ridge (rad²) per unit of a model's weight, so a gain of g 1/s
-        # costs as much as a velocity error of g·√slope_ridge rad/s on each of its samples
-        slope = None
-        if self.slope_ridge > 0:
-            slope = self.slope_ridge * w_all.sum(axis=0)[:, None] * slope_columns(self.regressors, q.shape[1])[None, :]
-        m = weights.shape[1]
-        if self.uses_global:
-            self.global_params_ = _solve_normal_equations(gram[m:], rhs[m:], GLOBAL_RIDGE,
-                                                          slope=None if slope is None else slope[m:])[0]
-        else:
-            self.global_params_ = None
-        target = self.global_params_ if self.ridge_target == "global" else None
-        self.params_ = _solve_normal_equations(gram[:m], rhs[:m], self.ridge, target,
-                                               slope=None if slope is None else slope[:m])
+        self.global_params_, self.params_ = self._solve(gram, rhs, w_all.sum(axis=0), self.slope_ridge, q.shape[1])
         self.n_samples_ = int(q.shape[0])
         self.train_demos_ = list(demos)
         self.held_out_ = list(held_out)
@@ -471,6 +460,105 @@ class LocallyWeightedPolicy:
                 stacklevel=2,
             )
         return self
+
+    def choose_slope_ridge(
+        self,
+        q: Array,
+        y: Array,
+        projectors: Array | None,
+        groups: Array,
+        grid: Sequence[float] = SLOPE_RIDGE_GRID,
+        *,
+        centre: Array | None = None,
+        radius: Array | float | None = None,
+        states: ToolStates | None = None,
+    ) -> dict[float, float]:
+        """Set ``slope_ridge`` to the value of ``grid`` with the least leave-one-group-out error
+        (:meth:`slope_ridge_errors`, arguments alike; ties: the smaller ridge) and return the errors."""
+        errors = self.slope_ridge_errors(q, y, projectors, groups, grid, centre=centre, radius=radius, states=states)
+        self.slope_ridge = min(errors, key=lambda c: (errors[c], c))
+        return errors
+
+    def slope_ridge_errors(
+        self,
+        q: Array,
+        y: Array,
+        projectors: Array | None,
+        groups: Array,
+        slope_ridges: Sequence[float],
+        *,
+        centre: Array | None = None,
+        radius: Array | float | None = None,
+        states: ToolStates | None = None,
+    ) -> dict[float, float]:
+        """Leave-one-group-out error of these settings for each posture-gain ridge in ``slope_ridges``.
+
+        The receptive fields are placed on all of ``q`` (as :meth:`fit` does, or ``fields``); then
+        for each group (a training demonstration: one surface orientation) the models are solved
+        without its samples — the full normal equations minus the group's, so every group costs one
+        batched solve, not a refit — and scored on them: Σ‖P_k Ψ_k π̃-parameters − y_k‖² (for
+        ``lwcpl`` the held-out orientation's observed ns_ũ against Ñ π̃), summed over groups and
+        divided by Σ‖y_k‖². Arguments as :meth:`fit`, plus ``groups`` (K,), a label per sample.
+
+        Returns
+        -------
+        dict
+            {slope_ridge: relative held-out error}.
+        """
+        self._check_params()
+        q, y, groups = np.asarray(q, dtype=float), np.asarray(y, dtype=float), np.asarray(groups)
+        if groups.shape != (q.shape[0],) or np.unique(groups).size < 2:
+            raise UsageError("leave-one-group-out needs a group label per sample and at least two groups")
+        psi = self._psi(q, centre, radius, None, states)
+        proj = projection_targets(self.method, y, projectors)
+        r = psi if proj is None else np.matmul(proj, psi)
+        fields = self.fields or fit_receptive_fields(q, min_weight=self.min_weight, initial_models=self.initial_models,
+                                                     max_models=self.max_models, width=self.width, seed=self.seed)
+        weights = fields.weights(q)
+        w_all = self._with_global(weights)
+        parts = [(g, *normal_equations(r[g], y[g], w_all[g]), w_all[g].sum(axis=0))
+                 for g in (groups == label for label in np.unique(groups))]
+        gram, rhs = np.zeros_like(parts[0][1]), np.zeros_like(parts[0][2])
+        for _, gram_g, rhs_g, _ in parts:
+            gram += gram_g
+            rhs += rhs_g
+        sums = w_all.sum(axis=0)
+        out = {}
+        for c in slope_ridges:
+            err = 0.0
+            for g, gram_g, rhs_g, sums_g in parts:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # a field on the held-out group alone has no data left
+                    glob, params = self._solve(gram - gram_g, rhs - rhs_g, sums - sums_g, float(c), q.shape[1])
+                w = weights[g]
+                if glob is not None and self.prior_weight > 0:
+                    mix = (w @ params + self.prior_weight * glob[None, :]) / (w.sum(axis=1, keepdims=True) + self.prior_weight)
+                else:
+                    mix = (w / np.maximum(w.sum(axis=1, keepdims=True), 1e-300)) @ params
+                err += float(np.sum((np.einsum("knp,kp->kn", r[g], mix) - y[g]) ** 2))
+            out[float(c)] = err / float(np.sum(y**2))
+        return out
+
+    def _with_global(self, weights: Array) -> Array:
+        """The weights (K, M) with the global model's (all ones) as column M when one is fitted."""
+        return np.hstack([weights, np.ones((weights.shape[0], 1))]) if self.uses_global else weights
+
+    def _solve(self, gram: Array, rhs: Array, weight_sums: Array, slope_ridge: float, n: int) -> tuple[Array | None, Array]:
+        """(global model (P,) or None, local models (M, P)) from the normal equations of every model
+        (the global one last when fitted), each model's summed weight and the joint count n;
+        ``gram`` is overwritten."""
+        # posture-gain ridge: slope_ridge (rad²) per unit of a model's weight, so a gain of g 1/s
+        # costs as much as a velocity error of g·√slope_ridge rad/s on each of its samples
+        slope = None
+        if slope_ridge > 0:
+            slope = slope_ridge * weight_sums[:, None] * slope_columns(self.regressors, n)[None, :]
+        m = gram.shape[0] - (1 if self.uses_global else 0)
+        glob = None
+        if self.uses_global:
+            glob = _solve_normal_equations(gram[m:], rhs[m:], GLOBAL_RIDGE, slope=None if slope is None else slope[m:])[0]
+        target = glob if self.ridge_target == "global" else None
+        return glob, _solve_normal_equations(gram[:m], rhs[:m], self.ridge, target,
+                                             slope=None if slope is None else slope[:m])
 
     def _psi(self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None) -> Array:
         if self.regressors in CIRCLE_FREE and centre is None and context is None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import h5py
@@ -9,6 +10,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from lwcpl_cli.cli.app import app
+from lwcpl_cli.locally_weighted import SLOPE_RIDGE_GRID
 
 LOGS = sorted((Path(__file__).resolve().parents[1] / "sample_logs").glob("wipe_0[1-3].mcap"))
 FIT = ["--method", "lwcpl", "--regressors", "linear", "--min-weight", "0.5", "--width", "1.5", "--max-models", "40",
@@ -52,6 +54,13 @@ def test_pipeline_fit_options_equal_the_single_commands(tmp_path: Path) -> None:
     assert runner.invoke(app, ["-q", "fit-policy", str(cs), "-o", str(default), "--exclude", LOGS[-1].stem]).exit_code == 0
     d = _contents(default)
     assert (d["@width"], d["@slope_ridge"], d["@ridge_target"], d["@prior_weight"]) == (2.0, 1e-5, "global", 0.0)
+    # --choose-slope-ridge: the value chosen among the grid is the one the policy keeps
+    chosen = tmp_path / "chosen.h5"
+    res = runner.invoke(app, ["-q", "fit-policy", str(cs), "-o", str(chosen), "--exclude", LOGS[-1].stem,
+                              "--choose-slope-ridge", "--json"])
+    assert res.exit_code == 0, res.output
+    value = json.loads(res.stdout)["slope_ridge"]
+    assert value in SLOPE_RIDGE_GRID and _contents(chosen)["@slope_ridge"] == value
 
 
 def test_pipeline_checks_the_fit_options_before_any_work(tmp_path: Path) -> None:

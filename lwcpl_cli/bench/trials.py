@@ -91,6 +91,7 @@ class Training:
     centre: Array
     radius: Array
     names: tuple[str, ...] = ()  # the demonstrations stacked, in order
+    groups: Array | None = None  # (K,): which of ``names`` each sample comes from (leave-one-orientation-out)
     all_n: dict[str, Array] | None = None  # Ñ of every training demonstration, kept or not
 
 
@@ -116,6 +117,7 @@ def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = 
     cat = np.concatenate
     return Training(q=cat([d.q for d in demos]), u=cat([d.u for d in demos]), ns=cat([e.ns_u for e in kept_ests]),
                     N=cat([e.N for e in kept_ests]), centre=centre, radius=radius, names=tuple(kept),
+                    groups=np.repeat(np.arange(len(demos)), [len(d.q) for d in demos]),
                     all_n={n: e.N for n, e in ests.items()})
 
 

@@ -30,6 +30,7 @@ def fit_policy(
     slope_ridge: opt.SlopeRidge = opt.DEFAULT_SLOPE_RIDGE,
     ridge_target: opt.RidgeTarget = "global",
     prior_weight: opt.PriorWeight = 0.0,
+    choose_slope_ridge: opt.ChooseSlopeRidge = False,
     exclude: Annotated[list[str] | None, typer.Option("--exclude", help="Hold this demonstration out (repeatable); evaluate uses it.")] = None,
     undetermined: opt.Undetermined = "skip",
     seed: common.Seed = 0,
@@ -46,13 +47,14 @@ def fit_policy(
     check_output(output, force, inputs=[constraints])
     params = opt.fit_params(method=method, regressors=regressors, min_weight=min_weight, max_models=max_models,
                             initial_models=initial_models, width=width, ridge=ridge,
-                            slope_ridge=slope_ridge, ridge_target=ridge_target, prior_weight=prior_weight)
+                            slope_ridge=slope_ridge, ridge_target=ridge_target, prior_weight=prior_weight,
+                            choose_slope_ridge=choose_slope_ridge)
     cs = read_constraints(constraints)
     robot = robot_from_description(cs.robot, where=str(constraints))
     res = fit_policy_step(cs, exclude=exclude or [], robot=robot, undetermined=undetermined, seed=seed, **params)
     write_policy(output, res.policy, force=force, provenance=provenance([constraints], seed=seed))
     p = res.policy
-    out = {"output": str(output), "method": method, "regressors": p.regressors, "models": p.n_models_,
+    out = {"output": str(output), "method": method, "regressors": p.regressors, "slope_ridge": p.slope_ridge, "models": p.n_models_,
            "coverage": p.coverage_, "samples": p.n_samples_, "train": res.train, "held_out": res.held_out}
     if json_out:
         common.print_json(out)
@@ -61,5 +63,6 @@ def fit_policy(
             f"{method} policy with {p.regressors} regressors: {p.n_models_} local models, coverage {p.coverage_:.3f} "
             f"(min weight {min_weight}), {p.n_samples_} samples from {len(res.train)} demonstrations"
             + (f"; held out: {', '.join(res.held_out)}" if res.held_out else "")
+            + (f"; slope ridge {p.slope_ridge:g} (chosen by leave-one-demonstration-out)" if choose_slope_ridge else "")
         )
         common.info(f"wrote {output}")

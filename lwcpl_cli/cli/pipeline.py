@@ -63,6 +63,7 @@ def pipeline(
     slope_ridge: opt.SlopeRidge = opt.DEFAULT_SLOPE_RIDGE,
     ridge_target: opt.RidgeTarget = "global",
     prior_weight: opt.PriorWeight = 0.0,
+    choose_slope_ridge: opt.ChooseSlopeRidge = False,
     simulate: Annotated[bool, typer.Option("--simulate/--no-simulate", help="Replay the policy in PyBullet (flat unseen orientation and a cylinder).")] = True,
     sim_duration: Annotated[float, typer.Option("--sim-duration", help="Simulated seconds per surface.")] = 8.0,
     gif: Annotated[bool, typer.Option("--gif/--no-gif", help="Render the held-out replay as sim_flat.gif for the report (≈1 s).")] = True,
@@ -93,7 +94,8 @@ def pipeline(
     check_undetermined(undetermined)
     fit = opt.fit_params(method=method, regressors=regressors, min_weight=min_weight, max_models=max_models,
                          initial_models=initial_models, width=width, ridge=ridge,
-                         slope_ridge=slope_ridge, ridge_target=ridge_target, prior_weight=prior_weight)
+                         slope_ridge=slope_ridge, ridge_target=ridge_target, prior_weight=prior_weight,
+                         choose_slope_ridge=choose_slope_ridge)
     opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, svd=svd, trim=trim,
                            undetermined=undetermined, keep_going=keep_going,
                            ingest=ingest, robot=model_robot, method=method, regressors=regressors, fit=fit, seed=seed,

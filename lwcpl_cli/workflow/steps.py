@@ -227,7 +227,7 @@ def check_undetermined(value: str) -> str:
 
 
 def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot | None = None,
-               undetermined: str = "skip", **params: Any) -> FitResult:
+               undetermined: str = "skip", choose_slope_ridge: bool = False, **params: Any) -> FitResult:
     """Fit one policy to the training demonstrations of ``cs``.
 
     The samples the estimator trimmed as task outliers are left out. ``lwcpl`` learns from
@@ -248,6 +248,10 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
         wrong Ñ poisons the local models around its states (measured: the benchmark protocol
         at 10 % noise, 10 trials, LWCPL nUPE mean 0.071 skipping them against 3.07 learning
         from them; 0.0675 without noise).
+    choose_slope_ridge : bool
+        Choose ``slope_ridge`` among ``SLOPE_RIDGE_GRID`` by leave-one-demonstration-out on the
+        training demonstrations (each one an orientation; :meth:`LocallyWeightedPolicy.choose_slope_ridge`)
+        instead of taking the given one; needs two training demonstrations at least.
     **params
         Keyword arguments of :class:`~lwcpl_cli.locally_weighted.LocallyWeightedPolicy`, every
         one optional: ``method`` ("lwcpl", "lwccl", "dpl"), ``regressors`` ("wiping-tilt",
@@ -299,9 +303,15 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     centre, radius = (None if a is None else a[keep] for a in _circle_arrays(demos, params["regressors"]))
     circles = {d.name: WipingContext(np.asarray(d.circle.centre, float), float(d.circle.radius))
                for d in cs.demos if d.circle is not None}
-    policy = LocallyWeightedPolicy(robot, **params).fit(
-        q, y, proj, centre=centre, radius=radius, states=_states_of(demos, robot, carried(cs, robot)).take(keep),
-        demos=train, held_out=held, circles=circles)
+    states = _states_of(demos, robot, carried(cs, robot)).take(keep)
+    policy = LocallyWeightedPolicy(robot, **params)
+    if choose_slope_ridge:
+        if len(demos) < 2:
+            raise UsageError("choosing the slope ridge by leave-one-demonstration-out needs two training "
+                             "demonstrations at least", params=("choose_slope_ridge",))
+        groups = np.repeat(np.arange(len(demos)), [len(d.q) for d in demos])[keep]
+        policy.choose_slope_ridge(q, y, proj, groups, centre=centre, radius=radius, states=states)
+    policy.fit(q, y, proj, centre=centre, radius=radius, states=states, demos=train, held_out=held, circles=circles)
     return FitResult(policy)
 
 

@@ -39,6 +39,10 @@ For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VA
    ``table1-loo-wiping`` / ``table1-loo-linear``: the posture-gain ridge chosen per trial
    among SLOPE_RIDGE_GRID by leave-one-orientation-out on the training orientations (error
    on the held-out training orientation's observed ns_ũ), scored beside every fixed value.
+4. ``tail``: Table I's worst LWCPL wiping trials (``--tail-trials``, default TAIL_TRIALS) taken
+   apart: circle term against posture term, field weights of the test states, the test
+   surface's angle to the nearest training one, the error's share in the test constraint's
+   row space and its spread over samples, and the local models' conditioning.
 
 Settings are chosen on part 1's leave-one-orientation-out figure only; the held-out figures
 are printed for the record. Timings are process time (the machine may be busy).
@@ -68,6 +72,7 @@ from lwcpl_cli.locally_weighted import (  # noqa: E402
     SLOPE_RIDGE_GRID,
     LocallyWeightedPolicy,
     fit_receptive_fields,
+    normal_equations,
 )
 from lwcpl_cli.robots import load_robot  # noqa: E402
 from lwcpl_cli.synth.ground_truth_policy import true_policy  # noqa: E402
@@ -401,14 +406,67 @@ def part_table1_loo(robot: Any, data: list[dict[str, Any]], regressors: str) -> 
           f"{time.process_time() - t0:.0f} s of CPU for this part")
 
 
+#: Table I's five worst LWCPL wiping trials at Nc = 8 (benchmark.json, 100 trials) and five others
+TAIL_TRIALS = (87, 81, 88, 31, 6, 92, 0, 1, 4, 9)
+
+
+def part_tail(robot: Any, trials: list[int]) -> None:
+    """Where Table I's LWCPL wiping error lies on the test orientation, trial by trial (library defaults)."""
+    from lwcpl_cli.metrics import nupe
+    from lwcpl_cli.synth.ground_truth_policy import circle_centre_in_tool, kappa, plane_jacobian
+    from lwcpl_cli.synth.surface import pinv_rows
+
+    params = ProtocolConfig().params
+    home = np.asarray(params.home)
+    print("\n## 4. Table I's heavy tail: LWCPL wiping, Nc = 8, the benchmark's trials (units 10⁻² for nUPE)\n")
+    print("nUPE with the learned circle term and the true posture term / the true circle term and the learned posture "
+          "term; the test states' largest field weight (median / min); angle from the test surface's normal to the "
+          "nearest training one; share of the error in the test constraint's row space; share carried by the 10 % "
+          "worst samples; correlation of the per-sample error with the largest |q − home| / 0.3 (the posture pull's "
+          "saturation) and with the field weight; median over the local models of λ_min / λ_max of the normal matrix\n")
+    print("| trial | nUPE | learned circle + true posture | true circle + learned posture | field weight | angle ° "
+          "| row space | worst 10 % | corr. saturation | corr. weight | λ_min/λ_max | models |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for t in trials:
+        d = protocol_trial(robot, t)
+        tr, test = d["train"], d["test"]
+        fields = _fields({}, tr.q, d["seed"])
+        pol = _policy(robot, "lwcpl", "wiping", {}, fields, d["seed"], tr, d["states"])
+        st = tool_states(robot, test["q"])
+        psi = pol._psi(test["q"], test["centre"], test["radius"], None, st)
+        w = fields.weights(test["q"])
+        mix = (w / w.sum(axis=1, keepdims=True)) @ pol.params_
+        circ_hat = np.einsum("knp,kp->kn", psi[:, :, :2], mix[:, :2])
+        post_hat = np.einsum("knp,kp->kn", psi[:, :, 2:], mix[:, 2:])
+        circ = np.einsum("kij,kj->ki", pinv_rows(plane_jacobian(st)),
+                         kappa(circle_centre_in_tool(st, test["centre"]), test["radius"], params))
+        post = test["pi"] - circ
+        e = circ_hat + post_hat - test["pi"]
+        e_row = e - np.einsum("kij,kj->ki", test["N"], e)
+        e2 = np.sum(e**2, axis=1)
+        sat = np.abs(test["q"] - home).max(axis=1) / params.posture_scale
+        normal = d["truth"].demos[d["test_names"][0]].surface_normal
+        angle = min(np.degrees(np.arccos(min(1.0, abs(normal @ d["truth"].demos[n].surface_normal)))) for n in tr.names)
+        r = np.matmul(tr.N, pol._psi(tr.q, tr.centre, tr.radius, None, d["states"]))
+        ev = np.linalg.eigvalsh(normal_equations(r, tr.ns, fields.weights(tr.q))[0])
+        sup = w.max(axis=1)
+        print(f"| {t} | {100 * nupe(test['pi'], circ_hat + post_hat):.2f} | {100 * nupe(test['pi'], circ_hat + post):.2f} | "
+              f"{100 * nupe(test['pi'], circ + post_hat):.2f} | {np.median(sup):.2f} / {sup.min():.2f} | {angle:.1f} | "
+              f"{np.sum(e_row**2) / np.sum(e**2):.3f} | {np.sort(e2)[::-1][: e2.size // 10].sum() / e2.sum():.2f} | "
+              f"{np.corrcoef(e2, sat)[0, 1]:+.2f} | {np.corrcoef(e2, sup)[0, 1]:+.2f} | "
+              f"{np.median(ev[:, 0] / ev[:, -1]):.1e} | {fields.n_models} |", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", default="before,default", help=f"comma list of: {', '.join(VARIANTS)}; or all")
     ap.add_argument("--parts", default="sample,protocol,table1", help="comma list of: sample, protocol, protocol-loo "
                     "(part 2's measure, leave-one-orientation-out on the training orientations), table1, table1-loo-wiping, "
-                    "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out)")
+                    "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out), tail (Table I's "
+                    "worst trials taken apart)")
     ap.add_argument("--trials", type=int, default=10, help="protocol trials replayed (part 2)")
     ap.add_argument("--table1-trials", type=int, default=10, help="Table I trials (part 3)")
+    ap.add_argument("--tail-trials", default=",".join(map(str, TAIL_TRIALS)), help="part tail: the trials to look at")
     ap.add_argument("--baselines", action="store_true", help="part 3: LWCCL and DPL too")
     ap.add_argument("--no-loo", action="store_true", help="part 1 without the leave-one-orientation-out selection figure")
     ap.add_argument("--constraints", help="sample_logs' constraints.h5 from a pipeline run (default: ingest and estimate)")
@@ -433,6 +491,8 @@ def main(argv: list[str] | None = None) -> int:
         part_protocol_loo(robot, data[: args.trials], variants)
     if "table1" in parts:
         part_table1(robot, data[: args.table1_trials], variants, args.baselines)
+    if "tail" in parts:
+        part_tail(robot, [int(t) for t in args.tail_trials.split(",")])
     for reg in ("wiping", "linear"):
         if f"table1-loo-{reg}" in parts:
             part_table1_loo(robot, data[: args.table1_trials], reg)

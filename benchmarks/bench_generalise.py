@@ -30,7 +30,8 @@ For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VA
    measure (12 s from the first start, against the commanded r = 5 cm) is kept as a column:
    the protocol's true π does not wipe r under its constraint (its demonstrations run at
    0.7–6.6 r), so it scored the protocol, not the learning (benchmarks/results/README.md).
-   ``protocol-loo``: the same measure with each *training* orientation held out in turn
+   ``protocol-why``: the true π's replays taken apart (demonstrated radii, where its long replay
+   settles, what the 1.5 rad/s clip does). ``protocol-loo``: the same measure with each *training* orientation held out in turn
    (fields and policy fitted on the other training ones): a selection figure that never
    sees the test orientation.
 3. ``table1``: Table I at Nc = 8 on ``--table1-trials`` trials (the benchmark's trials 0 …,
@@ -317,6 +318,40 @@ def part_protocol(robot: Any, data: list[dict[str, Any]], variants: list[str]) -
               f"{sum(abs(e) <= 0.1 for e in old)}/{len(old)} | {time.process_time() - t0:.0f} |", flush=True)
 
 
+def part_protocol_why(robot: Any, data: list[dict[str, Any]]) -> None:
+    """Why the old protocol measure failed the true π: per trial, the held-out orientation's demonstrated
+    radii, where the true π's long replay settles, and what the 1.5 rad/s clip does to its replays."""
+    points = ProtocolConfig().points
+    print(f"\n## 2c. benchmark protocol, the true π's replays of the held-out orientation ({len(data)} trials)\n")
+    print("| trial | demonstrated radius / r per trajectory | 60-s replay from the first start: median radius / r over "
+          "its last 20 s | worst radius error of the trajectory replays with the 1.5 rad/s clip / with the demonstrated "
+          "speeds | largest demonstrated joint speed, rad/s |")
+    print("|---|---|---|---|---|")
+    for t, d in enumerate(data):
+        name = d["test_names"][0]
+        demo = d["ds"].demo(name)
+        W = estimate_constraint(robot, demo.q, demo.u, check=False, name=name).W
+        truth = TruePolicy(robot, ProtocolConfig().params, _fields({}, d["train"].q, d["seed"]))
+        c, r0 = demo.circle.centre, demo.circle.radius
+        n = np.asarray(demo.circle.normal, float) / np.linalg.norm(demo.circle.normal)
+
+        def radius(q: Any) -> Any:
+            p = tool_states(robot, q).position - c  # noqa: B023  (used within this iteration only)
+            return np.linalg.norm(p - np.outer(p @ n, n), axis=1)  # noqa: B023
+
+        shown = [float(np.median(radius(demo.q[lo : lo + points])[points // 4 :])) / r0
+                 for lo in range(0, demo.q.shape[0] - points + 1, points)]
+        long = reproduce(robot, truth, W, demo.q[0], centre=c, radius=r0, steps=3000, dt=0.02)
+        clipped = []
+        for lo in range(0, demo.q.shape[0] - points + 1, points):
+            rep = reproduce(robot, truth, W, demo.q[lo], centre=c, radius=r0, steps=points, dt=0.02, max_speed=1.5)
+            clipped.append(float(np.median(radius(rep)[points // 4 :])) / (shown[lo // points] * r0) - 1.0)
+        exact = [e for e, _ in protocol_replays(robot, truth, demo, W, points)]
+        print(f"| {t} | {' '.join(f'{x:.2f}' for x in shown)} | {np.median(radius(long)[2000:]) / r0:.2f} | "
+              f"{100 * max(clipped, key=abs):+.1f} % / {100 * max(exact, key=abs):+.1e} % | "
+              f"{np.abs(demo.u).max():.2f} |", flush=True)
+
+
 def part_protocol_loo(robot: Any, data: list[dict[str, Any]], variants: list[str]) -> None:
     """Part 2's measure as a selection figure that never sees the test orientation: in every trial each
     training orientation is held out in turn (fields and policy fitted on the other training ones)."""
@@ -460,7 +495,7 @@ def part_tail(robot: Any, trials: list[int]) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", default="before,default", help=f"comma list of: {', '.join(VARIANTS)}; or all")
-    ap.add_argument("--parts", default="sample,protocol,table1", help="comma list of: sample, protocol, protocol-loo "
+    ap.add_argument("--parts", default="sample,protocol,table1", help="comma list of: sample, protocol, protocol-why (why the old measure failed the true π), protocol-loo "
                     "(part 2's measure, leave-one-orientation-out on the training orientations), table1, table1-loo-wiping, "
                     "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out), tail (Table I's "
                     "worst trials taken apart)")
@@ -482,11 +517,13 @@ def main(argv: list[str] | None = None) -> int:
           + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
     if "sample" in parts:
         part_sample(robot, sample_constraints(robot, args.constraints), variants, not args.no_loo)
-    n = max(args.trials if {"protocol", "protocol-loo"} & set(parts) else 0,
+    n = max(args.trials if {"protocol", "protocol-loo", "protocol-why"} & set(parts) else 0,
             args.table1_trials if {"table1", "table1-loo-wiping", "table1-loo-linear"} & set(parts) else 0)
     data = [protocol_trial(robot, t) for t in range(n)]
     if "protocol" in parts:
         part_protocol(robot, data[: args.trials], variants)
+    if "protocol-why" in parts:
+        part_protocol_why(robot, data[: args.trials])
     if "protocol-loo" in parts:
         part_protocol_loo(robot, data[: args.trials], variants)
     if "table1" in parts:

@@ -496,9 +496,11 @@ class LocallyWeightedPolicy:
         The receptive fields are placed on all of ``q`` (as :meth:`fit` does, or ``fields``); then
         for each group (a training demonstration: one surface orientation) the models are solved
         without its samples — the full normal equations minus the group's, so every group costs one
-        batched solve, not a refit — and scored on them: Σ‖P_k Ψ_k π̃-parameters − y_k‖² (for
-        ``lwcpl`` the held-out orientation's observed ns_ũ against Ñ π̃), summed over groups and
-        divided by Σ‖y_k‖². Arguments as :meth:`fit`, plus ``groups`` (K,), a label per sample.
+        batched solve, not a refit — and scored on them: Σ‖P_k Ψ_k b̄_k − y_k‖², b̄_k the fields'
+        mix of the models at sample k (for ``lwcpl``: the held-out orientation's observed ns_ũ
+        against Ñ π̃), summed over groups and divided by Σ‖y_k‖². The fields are placed once, so
+        with ``choose_slope_ridge`` and no ``fields`` :meth:`fit` places them a second time.
+        Arguments as :meth:`fit`, plus ``groups`` (K,), a label per sample.
 
         Returns
         -------

@@ -67,6 +67,7 @@ class ToolStates:
 
 
 _THREAD = threading.local()
+_VIEW_MIN_SAMPLES = 32
 
 
 def _scratch(robot: Robot) -> pinocchio.Data:
@@ -91,15 +92,54 @@ def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
     if n != robot.nq:
         raise UsageError(f"expected q with {robot.nq} columns, got {n}")
     model, data, fid = robot.model, _scratch(robot), robot.tool_frame_id
-    pose = np.empty((k, 4, 4))
     jac = np.empty((k, 6, n))
     frame, frame_jacobian = pin.LOCAL_WORLD_ALIGNED, pin.computeFrameJacobian
     # a reference into data.oMf, updated in place by every call: indexing oMf per sample
     # cost 1.4 µs, more than the Jacobian itself (measured, pinocchio 4.1)
     tool = data.oMf[fid]
-    for i, qi in enumerate(q):  # pinocchio has no batched API; each call is ~1 µs of C++
-        jac[i] = frame_jacobian(model, data, qi, fid, frame)
-        pose[i] = tool.homogeneous  # one copy instead of two (translation, rotation)
+    # the view's checks cost ≈10 µs: not worth it for the controller's few samples a call
+    raw = _pose_view(tool) if k >= _VIEW_MIN_SAMPLES else None
+    if raw is None:
+        return _tool_states_copying(model, data, fid, tool, q, jac)
+    pose = np.empty((k, 12))
+    # zip over row views: ``jac[i] = ...`` parses an index per sample (measured 0.03 µs slower)
+    for qi, ji, pi in zip(q, jac, pose, strict=True):  # pinocchio has no batched API; each call is ~1 µs of C++
+        ji[...] = frame_jacobian(model, data, qi, fid, frame)
+        pi[...] = raw  # a copy of 12 doubles, no 4×4 ``homogeneous`` array built (0.24 µs a sample)
+    rotation = np.ascontiguousarray(pose[:, :9].reshape(k, 3, 3).transpose(0, 2, 1))  # stored column-major
+    return ToolStates(np.ascontiguousarray(pose[:, 9:]), rotation, jac)
+
+
+def _pose_view(tool: pinocchio.SE3) -> NDArray[np.float64] | None:
+    """The 12 doubles of the SE3 ``tool`` (its rotation column-major, then its translation) as
+    one live view into pinocchio's memory, or None where pinocchio does not lay them out so.
+
+    eigenpy hands out ``rotation`` and ``translation`` as views of the C++ object, and Eigen
+    stores SE3's 3×3 rotation column-major with the translation right after it; the checks
+    below make sure of both before anything is read through the wider view.
+    """
+    from numpy.lib.stride_tricks import as_strided
+
+    rot, trans = tool.rotation, tool.translation
+    start = rot.__array_interface__["data"][0]
+    if (rot.flags.owndata or trans.flags.owndata or rot.strides != (8, 24) or trans.strides != (8,)
+            or trans.__array_interface__["data"][0] != start + 9 * 8):
+        return None
+    view = as_strided(rot, shape=(12,), strides=(8,), writeable=False)
+    if not (np.array_equal(view[:9], rot.ravel(order="F")) and np.array_equal(view[9:], trans)):
+        return None
+    return view
+
+
+def _tool_states_copying(model: pinocchio.Model, data: pinocchio.Data, fid: int, tool: pinocchio.SE3,
+                         q: NDArray[np.float64], jac: NDArray[np.float64]) -> ToolStates:
+    """:func:`tool_states` through ``homogeneous`` (a new 4×4 array a sample): the same bits."""
+    import pinocchio as pin
+
+    pose = np.empty((q.shape[0], 4, 4))
+    for i, qi in enumerate(q):
+        jac[i] = pin.computeFrameJacobian(model, data, qi, fid, pin.LOCAL_WORLD_ALIGNED)
+        pose[i] = tool.homogeneous
     return ToolStates(np.ascontiguousarray(pose[:, :3, 3]), np.ascontiguousarray(pose[:, :3, :3]), jac)
 
 

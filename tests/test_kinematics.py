@@ -72,3 +72,24 @@ def test_an_unknown_demonstration_is_a_usage_error_and_a_key_error():
         ds.demo("c")
     assert isinstance(exc.value, KeyError) and isinstance(exc.value, UsageError)
     assert str(exc.value) == "no demonstration 'c'; the dataset has a, b"  # not KeyError's quoted repr
+
+
+@pytest.mark.parametrize("name", ["iiwa", "panda"])
+def test_batched_states_are_pinocchios_own_bits(name):
+    # many samples take the 12-double view of the tool pose; compare with pinocchio called
+    # sample by sample, fresh Data each time (independent of the cached scratch Data)
+    robot = load_robot(name)
+    q = np.random.default_rng(7).uniform(-3, 3, (200, robot.nq))
+    st = tool_states(robot, q)
+    data, fid = robot.new_data(), robot.tool_frame_id
+    for i in range(0, 200, 13):
+        jac = pin.computeFrameJacobian(robot.model, data, q[i], fid, pin.LOCAL_WORLD_ALIGNED)
+        pose = data.oMf[fid]
+        assert np.array_equal(st.jacobian[i], jac)
+        assert np.array_equal(st.rotation[i], pose.rotation)
+        assert np.array_equal(st.position[i], pose.translation)
+    assert st.rotation.flags.c_contiguous and st.position.flags.c_contiguous
+    # few samples (the copying path) give the same bits as many
+    few = tool_states(robot, q[:5])
+    for f in ("position", "rotation", "jacobian"):
+        assert np.array_equal(getattr(few, f), getattr(st, f)[:5])

@@ -85,14 +85,16 @@ def make_logs(folder: Path, n: int) -> list[Path]:
 
 def ingest_estimate(logs: list[Path], runner: Any) -> tuple[Any, Any, int]:
     """(dataset, constraints, logs refused) as `lwcpl ingest --keep-going` and `estimate-constraints` make them."""
-    from lwcpl_cli.ingest.log_ingest import IngestOptions, ingest_logs
+    from lwcpl_cli.ingest.log_ingest import IngestOptions
     from lwcpl_cli.robots import load_robot
-    from lwcpl_cli.workflow.steps import estimate_dataset
+    from lwcpl_cli.workflow.steps import ingest_and_estimate
 
     robot = load_robot("iiwa")
-    # --keep-going, as a nightly fleet run would: a generated log may be too short a wipe (reported)
-    ds, report = ingest_logs(logs, robot, IngestOptions(keep_going=True), runner=runner)
-    return ds, estimate_dataset(ds, robot=robot, runner=runner), len(report.failures)
+    # --keep-going, as a nightly fleet run would: a generated log may be too short a wipe (reported).
+    # As `lwcpl pipeline --dask` runs them: serial, ingest_logs then estimate_dataset; on Dask one
+    # task per log that reads it and estimates its demonstrations there
+    ds, report, cs = ingest_and_estimate(logs, robot, IngestOptions(keep_going=True), runner=runner)
+    return ds, cs, len(report.failures)
 
 
 def write_both(ds: Any, cs: Any, folder: Path) -> float:

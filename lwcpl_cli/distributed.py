@@ -154,6 +154,12 @@ def _init_process_worker() -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
+def outcome(fn: Callable[[Any], Any], item: Any) -> Any:
+    """``fn(item)``, or a :class:`TaskError` (that pickles) when it raises an lwcpl error: for a
+    task that runs several steps and reports each one's failure on its own."""
+    return _portable_outcome(fn, item)
+
+
 def _portable_outcome(fn: Callable[[Any], Any], item: Any) -> Any:
     """On a worker: the outcome, with an error that survives pickling to the client."""
     out = _outcome(fn, item)

@@ -182,10 +182,26 @@ def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOption
         Per log: what was dropped, cropped, lost or fitted, and the failures.
     """
     opts = (options or IngestOptions()).check()
-    demos, reports, failures, first = [], [], [], None
-    items = list(zip(paths, _demo_names(paths), strict=True))
+    items = ingest_items(paths)
     task = partial(_ingest_task, robot=robot, opts=opts, progress=progress if runner is None else None)
-    for (path, _), got in zip(items, run_tasks(task, items, runner, label="ingest", stop_on_error=not opts.keep_going), strict=True):
+    return collect_ingested(items, run_tasks(task, items, runner, label="ingest", stop_on_error=not opts.keep_going), robot)
+
+
+def ingest_items(paths: Sequence[str | Path]) -> list[tuple[str | Path, str]]:
+    """(path, demonstration name) of each log: the items of :func:`ingest_logs`'s tasks."""
+    return list(zip(paths, _demo_names(paths), strict=True))
+
+
+def ingest_task(robot: Robot, opts: IngestOptions) -> Callable[[tuple[str | Path, str]], list[tuple[Demo, DemoReport]]]:
+    """The task of one item of :func:`ingest_items`: its demonstrations and their reports."""
+    return partial(_ingest_task, robot=robot, opts=opts.check(), progress=None)
+
+
+def collect_ingested(items: Sequence[tuple[str | Path, str]], outcomes: Sequence[Any], robot: Robot) -> tuple[Dataset, IngestReport]:
+    """The dataset and report of :func:`ingest_logs` from each item's outcome (its
+    demonstrations, or a TaskError), in item order."""
+    demos, reports, failures, first = [], [], [], None
+    for (path, _), got in zip(items, outcomes, strict=True):
         if isinstance(got, TaskError):
             failures.append(Failure(str(path), got.error.message, got.error.exit_code, got.error.params))
             first = first or got.error

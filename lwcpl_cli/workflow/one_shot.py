@@ -38,9 +38,11 @@ from lwcpl_cli.synth.truth import derive_truth
 from lwcpl_cli.workflow.report import write_report
 from lwcpl_cli.workflow.steps import (
     Reproduction,
+    collect_estimates,
     estimate_dataset,
     evaluate_policy,
     fit_policy,
+    read_and_estimate,
     reproductions,
     summarise_constraints,
     truth_at,
@@ -236,8 +238,8 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
     truth_path = opts.truth
     default = default_truth(inputs) if truth_path is None else None
 
-    ds = _step("ingest", hook, lambda: _ingest(logs, robot, files["dataset"], res, opts))
-    cs = _step("estimate-constraints", hook, lambda: _estimate(ds, robot, files["constraints"], opts, out, res))
+    ds, estimates = _step("ingest", hook, lambda: _ingest(logs, robot, files["dataset"], res, opts))
+    cs = _step("estimate-constraints", hook, lambda: _estimate(ds, robot, files["constraints"], opts, out, res, estimates))
     holdout = list(opts.holdout) if opts.holdout else [cs.names()[-1]]
     policy = _step("fit-policy", hook, lambda: _fit(cs, robot, holdout, files["policy"], opts, out))
     truth = None
@@ -303,8 +305,15 @@ def _step(name: str, hook: StepHook, fn: Callable[[], Any]) -> Any:
     return value
 
 
-def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opts: PipelineOptions) -> Dataset:
-    ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions(), runner=opts.runner)
+def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opts: PipelineOptions) -> tuple[Dataset, list[Any] | None]:
+    """The dataset (written to ``path``); with a runner also each demonstration's estimate
+    outcome, made in the same task as its log's ingest (the estimate step collects them)."""
+    estimates = None
+    if opts.runner is None:
+        ds, report = ingest_logs(logs, robot, opts.ingest or IngestOptions())
+    else:
+        params = {"model": opts.model, "rank": opts.rank, "phi_b": opts.phi_b, "method": opts.svd, "trim": opts.trim}
+        ds, report, estimates = read_and_estimate(logs, robot, opts.ingest or IngestOptions(), params, opts.runner)
     res.data_loss = report.data_loss + [f"--keep-going: skipped log {f.source} (exit {f.exit_code}): {flag_text(f.error, f.params)}"
                                         for f in report.failures]
     res.figures["ingest"] = [d.as_dict() for d in report.demos]
@@ -312,13 +321,17 @@ def _ingest(logs: list[Path], robot: Robot, path: Path, res: PipelineResult, opt
     # each log was hashed once, by ingest (Demo.source_sha256)
     known = {d.source: d.source_sha256 for d in ds.demos if d.source_sha256}
     write_dataset(path, ds, force=opts.force, provenance=provenance([p for p in logs if p.is_file()], digests=known))
-    return ds
+    return ds, estimates
 
 
-def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path, res: PipelineResult) -> ConstraintSet:
+def _estimate(ds: Dataset, robot: Robot, path: Path, opts: PipelineOptions, out: Path, res: PipelineResult,
+              estimates: list[Any] | None) -> ConstraintSet:
     failures: list[Failure] | None = [] if opts.keep_going else None
-    cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot,
-                          failures=failures, runner=opts.runner)
+    if estimates is None:
+        cs = estimate_dataset(ds, rank=opts.rank, phi_b=opts.phi_b, model=opts.model, method=opts.svd, trim=opts.trim, robot=robot,
+                              failures=failures)
+    else:
+        cs = collect_estimates(ds, estimates, failures, phi_b=opts.phi_b, method=opts.svd, model=opts.model)
     for f in failures or []:
         res.data_loss.append(f"--keep-going: skipped demonstration {f.source} (exit {f.exit_code}): {flag_text(f.error, f.params)}")
         res.figures.setdefault("failed", []).append(f.as_dict() | {"error": flag_text(f.error, f.params)})

@@ -22,10 +22,11 @@ from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
 from lwcpl_cli.demos import Dataset, Demo, describe_loss
-from lwcpl_cli.distributed import Runner, TaskError, run_tasks
+from lwcpl_cli.distributed import Runner, TaskError, outcome, run_tasks
 from lwcpl_cli.errors import ArtifactError, EstimationError, LwcplError, UsageError
 from lwcpl_cli.geometry import perpendicular_axes
-from lwcpl_cli.ingest.report import Failure
+from lwcpl_cli.ingest.log_ingest import IngestOptions, collect_ingested, ingest_items, ingest_logs, ingest_task
+from lwcpl_cli.ingest.report import DemoReport, Failure, IngestReport
 from lwcpl_cli.kinematics import ToolStates, tool_states
 from lwcpl_cli.locally_weighted import FAR_WEIGHT, LocallyWeightedPolicy, WipingContext
 from lwcpl_cli.metrics import observed_metrics, truth_metrics
@@ -85,8 +86,74 @@ def estimate_dataset(
     robot = robot or robot_from_description(ds.robot, where="dataset")
     task = partial(_estimate_demo, robot=robot, params={"model": model, "rank": rank, "phi_b": phi_b, "method": method, "trim": trim},
                    progress=progress if runner is None else None)
+    outcomes = run_tasks(task, ds.demos, runner, label="estimate", stop_on_error=failures is None)
+    return collect_estimates(ds, outcomes, failures, phi_b=phi_b, method=method, model=model)
+
+
+def ingest_and_estimate(
+    paths: Sequence[str | Path],
+    robot: Robot,
+    options: IngestOptions | None = None,
+    *,
+    rank: int | None = None,
+    phi_b: str = "flat",
+    method: str = "svd",
+    trim: float = 0.05,
+    model: str = "auto",
+    failures: list[Failure] | None = None,
+    runner: Runner | None = None,
+) -> tuple[Dataset, IngestReport, ConstraintSet]:
+    """:func:`lwcpl_cli.ingest.log_ingest.ingest_logs`, then :func:`estimate_dataset` of its
+    dataset: the same dataset, report and constraints, bit for bit.
+
+    With a ``runner``, one task per log reads it and estimates its demonstrations where they
+    were read: a demonstration travels once (back to the client, for the dataset) instead of
+    three times, and the scheduler handles one task per log instead of two. A log that fails
+    to ingest is handled as by ``ingest_logs`` (``options.keep_going``); a demonstration
+    whose estimate fails as by ``estimate_dataset`` (``failures``).
+    """
+    params = {"model": model, "rank": rank, "phi_b": phi_b, "method": method, "trim": trim}
+    opts = (options or IngestOptions()).check()
+    if runner is None:
+        ds, report = ingest_logs(paths, robot, opts)
+        return ds, report, estimate_dataset(ds, rank=rank, phi_b=phi_b, method=method, trim=trim, model=model, robot=robot,
+                                            failures=failures)
+    ds, report, outcomes = read_and_estimate(paths, robot, opts, params, runner)
+    return ds, report, collect_estimates(ds, outcomes, failures, phi_b=phi_b, method=method, model=model)
+
+
+def read_and_estimate(paths: Sequence[str | Path], robot: Robot, options: IngestOptions, params: dict[str, Any],
+                      runner: Runner | None) -> tuple[Dataset, IngestReport, list[Any]]:
+    """The dataset and report of ``ingest_logs`` and each demonstration's estimate outcome (a
+    DemoConstraint or a TaskError), one task per log (:func:`ingest_and_estimate`); ``params``
+    as :func:`estimate_dataset`'s keywords (model, rank, phi_b, method, trim)."""
+    check_model(params["model"])
+    opts = options.check()
+    items = ingest_items(paths)
+    task = partial(_ingest_estimate_log, ingest=ingest_task(robot, opts), estimate=partial(_estimate_demo, robot=robot, params=params, progress=None))
+    outcomes = run_tasks(task, items, runner, label="ingest+estimate", stop_on_error=not opts.keep_going)
+    read = [got if isinstance(got, TaskError) else [(d, r) for d, r, _ in got] for got in outcomes]
+    ds, report = collect_ingested(items, read, robot)
+    return ds, report, [e for got in outcomes if not isinstance(got, TaskError) for _, _, e in got]
+
+
+def _ingest_estimate_log(item: tuple[str | Path, str], ingest: Callable[[Any], list[tuple[Demo, DemoReport]]],
+                         estimate: Callable[[Demo], DemoConstraint]) -> list[tuple[Demo, DemoReport, Any]]:
+    """One log's demonstrations, their reports and their estimates (each a DemoConstraint or a TaskError)."""
+    return [(d, r, outcome(estimate, d)) for d, r in ingest(item)]
+
+
+def collect_estimates(ds: Dataset, outcomes: Sequence[Any], failures: list[Failure] | None, *, phi_b: str, method: str,
+                      model: str) -> ConstraintSet:
+    """The ConstraintSet of :func:`estimate_dataset` from each demonstration's outcome (a
+    DemoConstraint or a TaskError, recorded in ``failures``), in ``ds``'s order; without a
+    ``failures`` list the first TaskError, in that order, is raised."""
+    if failures is None:
+        for got in outcomes:
+            if isinstance(got, TaskError):
+                raise got.error
     out, first = [], None
-    for d, got in zip(ds.demos, run_tasks(task, ds.demos, runner, label="estimate", stop_on_error=failures is None), strict=True):
+    for d, got in zip(ds.demos, outcomes, strict=True):
         if isinstance(got, TaskError):
             assert failures is not None  # without a list the first failure was raised
             failures.append(Failure(d.name, got.error.message, got.error.exit_code, got.error.params))

@@ -249,3 +249,55 @@ def test_local_workers_keep_glibcs_own_malloc_trimming():
     run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=120)
     assert run.returncode == 0, run.stderr
     assert run.stdout.split() == ["[None]"]
+
+
+def _artifact_bytes(ds, cs, folder: Path) -> tuple[bytes, bytes]:
+    from lwcpl_cli.artifacts.constraints import write_constraints
+    from lwcpl_cli.artifacts.dataset import write_dataset
+
+    prov = {"command": "test", "inputs": "[]", "seed": -1, "lwcpl_version": "test"}
+    folder.mkdir()
+    write_dataset(folder / "dataset.h5", ds, provenance=prov)
+    write_constraints(folder / "constraints.h5", cs, provenance=prov)
+    return (folder / "dataset.h5").read_bytes(), (folder / "constraints.h5").read_bytes()
+
+
+def test_one_task_per_log_ingests_and_estimates_as_the_two_steps(cluster, tmp_path):
+    from lwcpl_cli.ingest.log_ingest import IngestOptions
+    from lwcpl_cli.robots import load_robot
+    from lwcpl_cli.workflow.steps import ingest_and_estimate
+
+    robot = load_robot("iiwa")
+    bad = tmp_path / "broken.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + b"not a log" * 100)
+    logs = [LOGS[0], bad, *LOGS[1:4]]
+    opts = IngestOptions(keep_going=True)
+    ds, report, cs = ingest_and_estimate(logs, robot, opts)  # serial: ingest_logs, then estimate_dataset
+    with distributed.Client(cluster, set_as_default=False) as client:
+        ds2, report2, cs2 = ingest_and_estimate(logs, robot, opts, runner=DaskRunner(client))
+        with pytest.raises(Exception, match="broken.mcap") as on_dask:
+            ingest_and_estimate(logs, robot, IngestOptions(), runner=DaskRunner(client))
+    with pytest.raises(Exception, match="broken.mcap") as on_serial:
+        ingest_and_estimate(logs, robot, IngestOptions())
+    assert str(on_dask.value) == str(on_serial.value) and type(on_dask.value) is type(on_serial.value)
+    assert [f.source for f in report2.failures] == [f.source for f in report.failures] == [str(bad)]
+    assert [d.as_dict() for d in report2.demos] == [d.as_dict() for d in report.demos]
+    assert _artifact_bytes(ds2, cs2, tmp_path / "dask") == _artifact_bytes(ds, cs, tmp_path / "serial")
+
+
+def test_collected_estimates_raise_the_first_failure_or_record_each():
+    from lwcpl_cli.demos import Dataset
+    from lwcpl_cli.errors import EstimationError
+    from lwcpl_cli.workflow.steps import collect_estimates
+
+    class D:
+        def __init__(self, name):
+            self.name = name
+
+    ds = Dataset(demos=[D("a"), D("b"), D("c")], robot={}, attrs={})  # type: ignore[list-item]
+    outcomes = ["est a", TaskError(EstimationError("b failed")), TaskError(EstimationError("c failed"))]
+    with pytest.raises(EstimationError, match="b failed"):
+        collect_estimates(ds, outcomes, None, phi_b="flat", method="svd", model="auto")
+    failures: list = []
+    cs = collect_estimates(ds, outcomes, failures, phi_b="flat", method="svd", model="auto")
+    assert cs.demos == ["est a"] and [(f.source, f.error) for f in failures] == [("b", "b failed"), ("c", "c failed")]

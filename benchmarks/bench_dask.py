@@ -157,8 +157,8 @@ def fleet(logs: list[Path], noop: int, repeat: int, tmp: Path) -> dict[str, Any]
 
 def paper(f: dict[str, Any]) -> list[tuple[int, float, str]]:
     """(workers, logs per hour, what limits it) for 10, 100 and 1000 workers."""
-    # two tasks per log (ingest, estimate); the client unpickles both results and writes the artifacts
-    c, o, w = f["per_log_s"], 2 * f["overhead_ms"] / 1e3, (f["write_ms"] + f["unpickle_ms"]) / 1e3
+    # one task per log (ingest_and_estimate); the client unpickles its results and writes the artifacts
+    c, o, w = f["per_log_s"], f["overhead_ms"] / 1e3, (f["write_ms"] + f["unpickle_ms"]) / 1e3
     rows = []
     for workers in (10, 100, 1000):
         compute = workers * 3600 / (c + o)

@@ -1,5 +1,6 @@
-"""What the client pays per Dask task, by how it waits: lwcpl's run_tasks (wait FIRST_COMPLETED,
-for progress and item-order errors), distributed.as_completed, and a bare client.map + gather.
+"""What the client pays per Dask task, by how it waits: lwcpl's run_tasks (one client.map, results
+through done callbacks, for progress and item-order errors), distributed.as_completed, and a bare
+client.map + gather.
 
     python benchmarks/bench_dask_loop.py [--tasks 500]
 
@@ -37,7 +38,7 @@ def main() -> None:
                 for f in as_completed(client.map(_noop, range(n), pure=False)):
                     f.result()
 
-        ways = {"run_tasks (wait FIRST_COMPLETED)": lambda: run_tasks(_noop, range(n), runner),
+        ways = {"run_tasks (map, done callbacks)": lambda: run_tasks(_noop, range(n), runner),
                 "distributed.as_completed": with_as_completed,
                 "client.map + gather": lambda: client.gather(client.map(_noop, range(n), pure=False))}
         print(f"| {n} no-op tasks, local:2 | wall ms a task | client CPU ms a task |\n|---|---|---|")

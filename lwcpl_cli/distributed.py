@@ -28,9 +28,11 @@ Guarantees, whatever the runner and the number of workers:
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import os
 import pickle
+import queue
 import uuid
 import warnings
 from collections.abc import Callable, Generator, Iterator, Sequence
@@ -287,13 +289,21 @@ def blas_limits() -> dict[str, int]:
     return {i["prefix"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
 
 
+@functools.lru_cache(maxsize=1)
+def _worker_blas() -> Any:
+    """This worker process's BLAS controller, built once: ``threadpool_limits`` rescans the
+    loaded libraries at every call (1.1 ms a task with pinocchio loaded, measured), the
+    controller's ``limit`` does not (0.02 ms). scipy's BLAS is loaded first so that it is seen."""
+    from lwcpl_cli.blas import ThreadpoolController  # imports scipy.linalg, as the estimate does
+
+    return ThreadpoolController()
+
+
 def _on_worker(fn: Callable[[Any], Any], item: Any, blas: int | dict[str, int]) -> Any:
     """The task as it runs on a Dask worker: with the client's BLAS threads (a sum over threads
     is ordered by their number: a dot product differs in the last bit between 1 and 2), errors
     made portable, and a path the worker cannot see named with the worker and the reason."""
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=blas, user_api="blas" if isinstance(blas, int) else None):
+    with _worker_blas().limit(limits=blas, user_api="blas" if isinstance(blas, int) else None):
         out = _portable_outcome(fn, item)
     if isinstance(out, TaskError) and isinstance(out.error, InputNotFound):
         from distributed import get_worker
@@ -318,26 +328,34 @@ class DaskRunner(Runner):
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
                  blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
-        from distributed import wait
         from distributed.scheduler import KilledWorker
 
         counts = Counts(len(items))
         blas = blas_threads or blas_limits()
         token = uuid.uuid4().hex[:8]
-        pending = {
-            self.client.submit(_on_worker, fn, item, blas, key=f"lwcpl-{label}-{token}-{i}", pure=False, retries=RETRIES): i
-            for i, item in enumerate(items)
-        }
+        # one map: one graph update for the scheduler, not one message a task
+        futures = self.client.map(functools.partial(_on_worker, fn, blas=blas), items, pure=False, retries=RETRIES,
+                                  key=[f"lwcpl-{label}-{token}-{i}" for i in range(len(items))])
+        pending = {f: i for i, f in enumerate(futures)}
+        # finished futures arrive through their done callbacks: O(1) a task, where a wait() over
+        # the pending ones cost O(pending) each time (3.0 against 2.1 ms of client CPU a task)
+        finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        for f in futures:
+            f.add_done_callback(finished.put)
+        poll = POLL_S if self.progress is not None else 1.0  # without progress: wake for results (and Ctrl-C)
         try:
             while pending:
                 counts.running = self._running(pending)
                 self._report(label, counts)
                 try:
-                    with self.client.as_current():  # wait() asks for the current client
-                        done = wait(list(pending), timeout=POLL_S, return_when="FIRST_COMPLETED").done
-                except TimeoutError:  # nothing finished yet: refresh the counts
+                    done = [finished.get(timeout=poll)]
+                except queue.Empty:  # nothing finished yet: refresh the counts
                     continue
+                while not finished.empty():
+                    done.append(finished.get())
                 for f in done:
+                    if f not in pending:
+                        continue
                     i = pending.pop(f)
                     try:
                         out = f.result()

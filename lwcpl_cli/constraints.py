@@ -423,12 +423,16 @@ def split_half_disagreement(
         return None
     half = (np.arange(k) * blocks // k) % 2 == 0
     probe = index[np.linspace(0, k - 1, min(probes, k)).astype(int)]
-    projectors = []
+    phi_probe = phi_a[probe]
+    tasks = []
     for rows in (half, ~half):
         ut = left_singular_vectors(h_rows[rows], method)[1]
         W = np.linalg.qr(ut[ut.shape[0] - s :].T)[0].T
-        projectors.append(null_space_projectors(task_matrix(W, phi_a[probe])))
-    return float(np.abs(projectors[0] - projectors[1]).max())
+        tasks.append(task_matrix(W, phi_probe))
+    # both halves' projectors in one call (each sample's Ñ is computed on its own, so the same
+    # bits): its fixed cost, ≈0.13 ms, is paid once
+    projectors = null_space_projectors(np.concatenate(tasks))
+    return float(np.abs(projectors[: len(probe)] - projectors[len(probe) :]).max())
 
 
 def phi_a_share(W: Array, w_a: int) -> float:

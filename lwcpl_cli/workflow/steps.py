@@ -111,6 +111,30 @@ def ingest_and_estimate(
     three times, and the scheduler handles one task per log instead of two. A log that fails
     to ingest is handled as by ``ingest_logs`` (``options.keep_going``); a demonstration
     whose estimate fails as by ``estimate_dataset`` (``failures``).
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        The logs, as for ``ingest_logs``.
+    robot : Robot
+        The robot whose joint states the logs hold.
+    options : IngestOptions, optional
+        As for ``ingest_logs`` (None: the defaults).
+    rank, phi_b, method, trim, model
+        As for :func:`estimate_dataset`.
+    failures : list of Failure, optional
+        With a list (``--keep-going``), a demonstration whose estimate fails is recorded there.
+    runner : Runner, optional
+        Where the logs are read and estimated, one task each (default: here, in order).
+
+    Returns
+    -------
+    dataset : Dataset
+        One Demo per log (or segment), as ``ingest_logs`` returns it.
+    report : IngestReport
+        Per log: what was dropped, cropped, lost or fitted, and the failures.
+    constraints : ConstraintSet
+        One DemoConstraint per demonstration that did not fail, in the dataset's order.
     """
     params = {"model": model, "rank": rank, "phi_b": phi_b, "method": method, "trim": trim}
     opts = (options or IngestOptions()).check()

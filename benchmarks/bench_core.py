@@ -1,7 +1,7 @@
 """Core throughput: estimate-constraints (kinematics included) and fit-policy, beside their floors.
 
     python benchmarks/bench_core.py [--samples 24000] [--models 100] [--repeat 5] [--cpu]
-                                    [--baseline DIR] [--pipeline]
+                                    [--baseline DIR [--rounds N]] [--pipeline] [--estimate-only]
 
 Prints, in one run:
 - closed-form estimation samples/s (FK + Jacobians + Φ + SVD of H + Ñ + split) beside the
@@ -15,7 +15,9 @@ Prints, in one run:
 
 ``--baseline DIR`` runs the same measurements, in the same session, on the lwcpl_cli of
 another checkout (``git worktree add --detach DIR COMMIT``) and prints both side by side;
-``--pipeline`` adds ``lwcpl pipeline sample_logs --out TMP`` (wall and CPU time of the child).
+``--rounds N`` measures both N times, alternating, each in a fresh child process, and keeps each
+figure's best (a busy machine's load drifts; alternating gives both the same share of it);
+``--estimate-only`` skips the fit figures; ``--pipeline`` adds ``lwcpl pipeline sample_logs --out TMP`` (wall and CPU time of the child).
 ``--cpu`` times with the process's CPU clock, for a busy machine.
 """
 
@@ -82,6 +84,8 @@ def measure(args: argparse.Namespace) -> dict[str, float]:
     fig["plain"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, trim=0.0), args.repeat)
     fig["surface"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="surface"), args.repeat)
     fig["auto"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="auto"), args.repeat)
+    if args.estimate_only:
+        return fig
 
     ests = [estimate_constraint(robot, d.q, d.u) for d in demos]
     ns = np.concatenate([e.ns_u for e in ests])[: args.samples]
@@ -150,12 +154,13 @@ ROWS = [
 
 def show(fig: dict[str, float], base: dict[str, float] | None) -> None:
     for f in (fig, base):
-        if f is not None:
+        if f is not None and "fit_grown" in f:
             f["grown_over_gemm1"] = f["fit_grown"] / f.get("gemm1_grown", f["gemm1"])
-    print(f"# estimate-constraints: one surface of K = {fig['K1']:.0f} samples (kinematics included); "
-          f"fit-policy: K = {fig['K']:.0f} samples, q = 7, M = {fig['M']:.0f} models, P = {fig['P']:.0f} wiping "
-          f"parameters; GEMM {fig['M']:.0f}×{fig['K']:.0f} @ {fig['K']:.0f}×{fig['tri']:.0f}; "
-          f"grown fields: {fig['grown_models']:.0f} models; clock: {'CPU' if CLOCK is time.process_time else 'wall'}")
+    fit = (f"fit-policy: K = {fig['K']:.0f} samples, q = 7, M = {fig['M']:.0f} models, P = {fig['P']:.0f} wiping "
+           f"parameters; GEMM {fig['M']:.0f}×{fig['K']:.0f} @ {fig['K']:.0f}×{fig['tri']:.0f}; "
+           f"grown fields: {fig['grown_models']:.0f} models; " if "K" in fig else "")
+    print(f"# estimate-constraints: one surface of K = {fig['K1']:.0f} samples (kinematics included); {fit}"
+          f"clock: {'CPU' if CLOCK is time.process_time else 'wall'}")
     head = f"{'figure':58s} {'this checkout':>16s}"
     if base is not None:
         head += f" {'baseline':>16s} {'after/before':>13s}"
@@ -170,6 +175,12 @@ def show(fig: dict[str, float], base: dict[str, float] | None) -> None:
         print(line)
 
 
+def _best_of(runs: list[dict[str, float]]) -> dict[str, float]:
+    """Each figure's best over the rounds: the most samples/s, the fewest seconds."""
+    higher = {key for key, _label, _unit, up in ROWS if up}
+    return {k: (max if k in higher else min)(r[k] for r in runs) for k in runs[0]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", type=int, default=24000)
@@ -178,6 +189,8 @@ def main() -> None:
     ap.add_argument("--cpu", action="store_true", help="time with the process's CPU clock (a busy machine)")
     ap.add_argument("--baseline", type=Path, help="a checkout whose lwcpl_cli is measured in the same run")
     ap.add_argument("--pipeline", action="store_true", help="also time lwcpl pipeline sample_logs")
+    ap.add_argument("--rounds", type=int, default=1, help="with --baseline: alternating rounds, best of each kept")
+    ap.add_argument("--estimate-only", action="store_true", help="only the estimate-constraints figures")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # a baseline child's output
     args = ap.parse_args()
     global CLOCK
@@ -190,11 +203,24 @@ def main() -> None:
         child = [a for a in sys.argv[1:] if a not in ("--pipeline",)]
         i = child.index("--baseline")
         del child[i : i + 2]
-        env = dict(os.environ, PYTHONPATH=str(args.baseline.resolve()))
-        out = subprocess.run([sys.executable, __file__, *child, "--json"], env=env, check=True,
-                             capture_output=True, text=True).stdout
-        base = json.loads(out.strip().splitlines()[-1])
-    fig = measure(args)
+
+        def run_child(pythonpath: Path) -> dict[str, float]:
+            env = dict(os.environ, PYTHONPATH=str(pythonpath.resolve()))
+            out = subprocess.run([sys.executable, __file__, *child, "--json"], env=env, check=True,
+                                 capture_output=True, text=True).stdout
+            return json.loads(out.strip().splitlines()[-1])
+
+        if args.rounds > 1:
+            runs: dict[str, list[dict[str, float]]] = {"base": [], "this": []}
+            for _ in range(args.rounds):
+                runs["base"].append(run_child(args.baseline))
+                runs["this"].append(run_child(ROOT))
+            base, fig = (_best_of(runs[k]) for k in ("base", "this"))
+        else:
+            base = run_child(args.baseline)
+            fig = measure(args)
+    else:
+        fig = measure(args)
     if args.pipeline:
         fig.update(pipeline_time(str(ROOT)))
         if base is not None:

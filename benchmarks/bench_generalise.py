@@ -73,6 +73,7 @@ from lwcpl_cli.locally_weighted import (  # noqa: E402
     SLOPE_RIDGE_GRID,
     LocallyWeightedPolicy,
     fit_receptive_fields,
+    kmeans_receptive_fields,
     normal_equations,
 )
 from lwcpl_cli.robots import load_robot  # noqa: E402
@@ -106,8 +107,22 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # the posture-gain ridge chosen in every fit among SLOPE_RIDGE_GRID by leave-one-orientation-out
     # on the fit's own training orientations (fit-policy --choose-slope-ridge), towards the global model
     "slope chosen by LOO": {"choose_slope_ridge": True},
+    # third session, on top of the default: receptive fields by k-means (max_models centres, not grown) with
+    # widths from the data (`width` × each cluster's spread per joint, or width / 2 × the nearest-centre distance);
+    # 50 centres, the protocol parts' max_models (the growth reaches 27 on sample_logs, 32–50 in the protocol)
+    "kmeans spread": {"placement": "kmeans-spread", "width": 2.0, "max_models": 50},
+    "kmeans spread ×1": {"placement": "kmeans-spread", "width": 1.0, "max_models": 50},
+    "kmeans nearest": {"placement": "kmeans-nearest", "width": 2.0, "max_models": 50},
+    "kmeans nearest ×1": {"placement": "kmeans-nearest", "width": 1.0, "max_models": 50},
+    # a ridge per local model: relative ridge × median(Σw) / Σw_m, or the least that bounds λ_min / λ_max
+    "ridge/count 1e-4": {"ridge_per_model": "count", "ridge": 1e-4},
+    "ridge/count 1e-3": {"ridge_per_model": "count", "ridge": 1e-3},
+    "ridge/count 1e-2": {"ridge_per_model": "count", "ridge": 1e-2},
+    "ridge/cond 1e-6": {"ridge_per_model": "condition", "ridge": 1e-6},
+    "ridge/cond 1e-5": {"ridge_per_model": "condition", "ridge": 1e-5},
+    "ridge/cond 1e-4": {"ridge_per_model": "condition", "ridge": 1e-4},
 }
-FIELD_KEYS = ("width", "min_weight")
+FIELD_KEYS = ("width", "min_weight", "placement")
 STEPS = 600  # protocol replays: 12 s at 50 Hz  # parameters that change the receptive fields
 
 
@@ -235,8 +250,8 @@ def protocol_trial(robot: Any, trial: int, nc: int = 8) -> dict[str, Any]:
 
 
 def _policy(robot: Any, method: str, reg: str, params: dict[str, Any], fields: Any, seed: int, tr: Any, states: Any) -> Any:
-    kw = {k: v for k, v in params.items() if k not in (*FIELD_KEYS, "choose_slope_ridge")}
-    pol = LocallyWeightedPolicy(robot, method=method, regressors=reg, max_models=50, fields=fields, seed=seed, **kw)
+    kw = {"max_models": 50, **{k: v for k, v in params.items() if k not in (*FIELD_KEYS, "choose_slope_ridge")}}
+    pol = LocallyWeightedPolicy(robot, method=method, regressors=reg, fields=fields, seed=seed, **kw)
     y = tr.u if method == "dpl" else tr.ns
     proj = tr.N if method == "lwcpl" else None
     with warnings.catch_warnings():
@@ -247,6 +262,10 @@ def _policy(robot: Any, method: str, reg: str, params: dict[str, Any], fields: A
 
 
 def _fields(params: dict[str, Any], q: Any, seed: int) -> Any:
+    placement = params.get("placement", "grow")
+    if placement != "grow":
+        return kmeans_receptive_fields(q, models=50, widths=placement.split("-")[1], width=params.get("width", 2.0),
+                                       seed=seed)
     return fit_receptive_fields(q, min_weight=params.get("min_weight", 0.7), width=params.get("width", 2.0),
                                 max_models=50, seed=seed)
 
@@ -541,7 +560,7 @@ def _defaults() -> dict[str, Any]:
     import inspect
 
     sig = inspect.signature(LocallyWeightedPolicy.__init__)
-    keys = ("width", "min_weight", "ridge", "ridge_target", "prior_weight", "slope_ridge")
+    keys = ("width", "min_weight", "ridge", "ridge_target", "prior_weight", "slope_ridge", "placement", "ridge_per_model")
     return {k: sig.parameters[k].default for k in keys if k in sig.parameters}
 
 

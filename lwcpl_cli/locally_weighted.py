@@ -127,6 +127,79 @@ def fit_receptive_fields(
     return ReceptiveFields(centres * scale, np.broadcast_to(width * scale, centres.shape).copy())
 
 
+#: how :class:`LocallyWeightedPolicy` places its receptive fields: ``grow`` (fit_receptive_fields:
+#: widths width · std(q), models added until coverage ≥ min_weight) or k-means with ``max_models``
+#: centres and widths from the data (:func:`kmeans_receptive_fields`)
+PLACEMENTS = ("grow", "kmeans-spread", "kmeans-nearest")
+#: how each local model's ridge is set: ``fit`` (one relative ridge for all), ``count`` (scaled by
+#: the median summed weight over the model's own) or ``condition`` (the least that bounds the
+#: model's λ_min / λ_max below by ``ridge``); see :func:`local_ridges`
+RIDGE_PER_MODEL = ("fit", "count", "condition")
+
+
+def kmeans_receptive_fields(q: Array, *, models: int, widths: str = "spread", width: float = 2.0,
+                            seed: int = 0) -> ReceptiveFields:
+    """k-means centres on q (standardised per joint) with widths from the data, not grown.
+
+    ``widths="spread"``: σ_mj = width · the RMS distance of the cluster's members to its centre
+    along joint j, floored at half the median of that over clusters (a cluster of one sample has
+    no spread); ``widths="nearest"``: isotropic (in the standardised joints) σ_m = width / 2 ·
+    the distance to the nearest other centre, so that with width = 2 the midpoint between two
+    neighbours has weight exp(−1/8) ≈ 0.88. No coverage is enforced: :meth:`ReceptiveFields.coverage`
+    says what it reached.
+    """
+    if widths not in ("spread", "nearest"):
+        raise UsageError(f"unknown kmeans widths {widths!r}; expected spread or nearest")
+    if models < 1 or width <= 0:
+        raise UsageError(f"kmeans fields need models ≥ 1 and width > 0, got {models} and {width}")
+    scale = np.maximum(q.std(axis=0), 1e-6)
+    z = q / scale
+    with one_blas_thread():
+        centres = _kmeans(z, max(1, min(models, q.shape[0])), seed)
+        labels = _nearest(z, centres)[0]
+    m, n = centres.shape
+    if widths == "spread":
+        counts = np.bincount(labels, minlength=m)
+        sq = np.stack([np.bincount(labels, weights=(z[:, j] - centres[labels, j]) ** 2, minlength=m)
+                       for j in range(n)], axis=1)
+        spread = np.sqrt(sq / np.maximum(counts, 1)[:, None])
+        floor = 0.5 * np.median(spread, axis=0)
+        sigma = width * np.maximum(spread, np.maximum(floor, 1e-3))
+    elif m > 1:
+        d2 = np.sum((centres[:, None, :] - centres[None, :, :]) ** 2, axis=2)
+        np.fill_diagonal(d2, np.inf)
+        sigma = np.repeat(0.5 * width * np.sqrt(d2.min(axis=1))[:, None], n, axis=1)
+    else:  # one centre: the data's own spread
+        sigma = np.full((1, n), width)
+    return ReceptiveFields(centres * scale, sigma * scale)
+
+
+def local_ridges(gram: Array, weight_sums: Array, ridge: float, mode: str, *, slope: Array | None = None) -> Array:
+    """The absolute ridge λ_m of each local model (M,), from its normal matrix ``gram`` (M, P, P),
+    its summed weight (M,) and the posture-gain penalty ``slope`` (M, P) that will sit beside it.
+
+    ``fit``: λ_m = ridge · tr(G_m) / P, the relative ridge of :func:`_solve_normal_equations`;
+    ``count``: that times median(Σw) / Σw_m, so a model with few samples pays more relative to
+    its data; ``condition``: the least λ_m ≥ 0 with (λ_min + λ_m) / (λ_max + λ_m) ≥ ridge (< 1),
+    the eigenvalues those of G_m + diag(slope_m).
+    """
+    p = gram.shape[1]
+    rel = ridge * (np.einsum("mpp->m", gram) / p + 1e-12)
+    if mode == "fit":
+        return cast(Array, rel)
+    if mode == "count":
+        sums = np.maximum(weight_sums, 1e-12)
+        return cast(Array, rel * np.median(weight_sums) / sums)
+    if mode == "condition":
+        if not 0.0 <= ridge < 1.0:
+            raise UsageError(f"ridge_per_model condition needs ridge in [0, 1), got {ridge}", params=("ridge",))
+        g = gram if slope is None else gram + np.einsum("mp,pq->mpq", slope, np.eye(p))
+        ev = np.linalg.eigvalsh(g)
+        return cast(Array, np.maximum(0.0, (ridge * ev[:, -1] - ev[:, 0]) / (1.0 - ridge)))
+    raise UsageError(f"unknown ridge_per_model {mode!r}; expected one of {', '.join(RIDGE_PER_MODEL)}",
+                     params=("ridge_per_model",))
+
+
 def _add_centres(z: Array, best: Array, room: int, min_weight: float, inv_w2: float) -> Array:
     """Up to ``room`` new centres, each at the worst-covered sample, until every sample has a
     weight ≥ ``min_weight`` (``best``, shape (K,), is each sample's largest weight).
@@ -331,6 +404,8 @@ class LocallyWeightedPolicy:
         prior_weight: float = 0.0,
         ridge_target: str = "global",
         slope_ridge: float = SLOPE_RIDGE,
+        placement: str = "grow",
+        ridge_per_model: str = "fit",
     ) -> None:
         self.robot = robot
         self.method = method
@@ -345,6 +420,8 @@ class LocallyWeightedPolicy:
         self.prior_weight = prior_weight
         self.ridge_target = ridge_target
         self.slope_ridge = slope_ridge
+        self.placement = placement
+        self.ridge_per_model = ridge_per_model
 
     def check_params(self) -> None:
         """Raise UsageError for a parameter no fit can use (the same check as :meth:`fit`'s)."""
@@ -368,6 +445,15 @@ class LocallyWeightedPolicy:
             raise UsageError(f"ridge must be ≥ 0, got {self.ridge}", params=("ridge",))
         if not (math.isfinite(self.slope_ridge) and self.slope_ridge >= 0):
             raise UsageError(f"slope_ridge must be ≥ 0, got {self.slope_ridge}", params=("slope_ridge",))
+        if self.placement not in PLACEMENTS:
+            raise UsageError(f"unknown placement {self.placement!r}; expected one of {', '.join(PLACEMENTS)}",
+                             params=("placement",))
+        if self.ridge_per_model not in RIDGE_PER_MODEL:
+            raise UsageError(f"unknown ridge_per_model {self.ridge_per_model!r}; expected one of "
+                             f"{', '.join(RIDGE_PER_MODEL)}", params=("ridge_per_model",))
+        if self.ridge_per_model == "condition" and self.ridge >= 1:
+            raise UsageError(f"ridge_per_model condition needs ridge < 1 (a bound on λ_min / λ_max), got {self.ridge}",
+                             params=("ridge",))
 
     @property
     def uses_global(self) -> bool:
@@ -434,14 +520,7 @@ class LocallyWeightedPolicy:
         psi = self._psi(q, centre, radius, None, states)
         proj = projection_targets(self.method, y, projectors)
         r = psi if proj is None else np.matmul(proj, psi)
-        fields = self.fields or fit_receptive_fields(
-            q,
-            min_weight=self.min_weight,
-            initial_models=self.initial_models,
-            max_models=self.max_models,
-            width=self.width,
-            seed=self.seed,
-        )
+        fields = self.fields or self._place_fields(q)
         weights = fields.weights(q)
         self.fields_ = fields
         self.coverage_ = float(weights.max(axis=1).min())
@@ -514,8 +593,7 @@ class LocallyWeightedPolicy:
         psi = self._psi(q, centre, radius, None, states)
         proj = projection_targets(self.method, y, projectors)
         r = psi if proj is None else np.matmul(proj, psi)
-        fields = self.fields or fit_receptive_fields(q, min_weight=self.min_weight, initial_models=self.initial_models,
-                                                     max_models=self.max_models, width=self.width, seed=self.seed)
+        fields = self.fields or self._place_fields(q)
         weights = fields.weights(q)
         w_all = self._with_global(weights)
         parts = [(g, *normal_equations(r[g], y[g], w_all[g]), w_all[g].sum(axis=0))
@@ -541,6 +619,14 @@ class LocallyWeightedPolicy:
             out[float(c)] = err / float(np.sum(y**2))
         return out
 
+    def _place_fields(self, q: Array) -> ReceptiveFields:
+        """The receptive fields over ``q`` by ``placement``."""
+        if self.placement == "grow":
+            return fit_receptive_fields(q, min_weight=self.min_weight, initial_models=self.initial_models,
+                                        max_models=self.max_models, width=self.width, seed=self.seed)
+        return kmeans_receptive_fields(q, models=self.max_models, widths=self.placement.split("-")[1],
+                                       width=self.width, seed=self.seed)
+
     def _with_global(self, weights: Array) -> Array:
         """The weights (K, M) with the global model's (all ones) as column M when one is fitted."""
         return np.hstack([weights, np.ones((weights.shape[0], 1))]) if self.uses_global else weights
@@ -559,8 +645,14 @@ class LocallyWeightedPolicy:
         if self.uses_global:
             glob = _solve_normal_equations(gram[m:], rhs[m:], GLOBAL_RIDGE, slope=None if slope is None else slope[m:])[0]
         target = glob if self.ridge_target == "global" else None
-        return glob, _solve_normal_equations(gram[:m], rhs[:m], self.ridge, target,
-                                             slope=None if slope is None else slope[:m])
+        local_slope = None if slope is None else slope[:m]
+        if self.ridge_per_model == "fit":
+            return glob, _solve_normal_equations(gram[:m], rhs[:m], self.ridge, target, slope=local_slope)
+        # a ridge per local model: an absolute diagonal penalty beside the posture gains' (both pulled
+        # towards the target, as the relative ridge is), the relative ridge off
+        lam = local_ridges(gram[:m], weight_sums[:m], self.ridge, self.ridge_per_model, slope=local_slope)
+        extra = lam[:, None] + (0.0 if local_slope is None else local_slope)
+        return glob, _solve_normal_equations(gram[:m], rhs[:m], 0.0, target, slope=np.broadcast_to(extra, rhs[:m].shape))
 
     def _psi(self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None) -> Array:
         if self.regressors in CIRCLE_FREE and centre is None and context is None:

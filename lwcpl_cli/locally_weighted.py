@@ -13,6 +13,9 @@ multiply q), where b_0 is a global model fitted the same way on every sample wit
 (its gains pulled to zero) when ``ridge_target`` is "global", and zero otherwise. With
 ``prior_weight`` w_0 > 0 the global model also enters the mix,
 π̃ = (Σ w_m Ψ b_m + w_0 Ψ b_0) / (Σ w_m + w_0), so far from every field π̃ is the global model.
+Two options measured for issue 12 and off by default (benchmarks/results/README.md): fields placed
+by k-means with widths from the data (``placement``, :func:`kmeans_receptive_fields`) and a ridge
+per local model (``ridge_per_model``, :func:`local_ridges`).
 
 Shapes: K samples, n joints, M local models, P parameters per model (Ψ has shape (K, n, P)).
 """

@@ -14,7 +14,7 @@
 
 "No constraint": when the closed form's spectrum has no gap (``FREE_GAP``) and no normal explains
 the motion (the kept normal's residual is more than ``FREE_CONTRAST`` of a typical
-direction's), the answer is rank 0, Ñ = I.
+direction's, per b family), the answer is rank 0, Ñ = I.
 """
 
 from __future__ import annotations
@@ -61,12 +61,14 @@ MODELS = ("auto", "closed-form", "surface")
 #: the surface model's held-out residual above this many times the closed form's: the data
 #: do not follow eq. 25
 CLEARLY_WORSE = 3.0
-#: no constraint when the kept normal's residual is above FREE_CONTRAST of a typical
-#: direction's (square root of the ratio) and H's spectrum has no gap above FREE_GAP.
-#: Measured (benchmarks/bench_estimators.py): free motion (10 random smooth joint paths)
-#: contrast 0.66-0.94, gap 1.35-1.82; the benchmark protocol at 0-20 % noise contrast
-#: ≤ 0.68, gap ≥ 3.3; human-mode sample_logs contrast ≤ 0.17
-FREE_CONTRAST = 0.5
+#: no constraint when the kept normal's residual is above FREE_CONTRAST[family] of a typical
+#: direction's (square root of the ratio; the restricted family's residual is its unexplained
+#: share, surface_model.family_contrast) and H's spectrum has no gap above FREE_GAP.
+#: Measured (benchmarks/bench_estimators.py, /tmp diagnostics): free motion (10 random smooth
+#: joint paths) restricted contrast 0.996-1.000, gap 1.29-2.01; the Fig. 3 protocol at 20 %
+#: noise (1100 training orientations) restricted contrast median 0.45, 99 % ≤ 0.80; human-mode
+#: sample_logs (full family) contrast ≤ 0.17
+FREE_CONTRAST = {"restricted": 0.95, "full": 0.5}
 FREE_GAP = 2.5
 #: a rival normal whose residual is below this many times the kept one's makes Ñ ambiguous
 RIVAL_RATIO = 1.5
@@ -137,10 +139,10 @@ def estimate(
         "contrast": surf.contrast,
         "gap_ratio": cf.diagnosis.gap_ratio,
     }
-    if rank is None and cf.diagnosis.gap_ratio < FREE_GAP and surf.contrast > FREE_CONTRAST:
+    if rank is None and cf.diagnosis.gap_ratio < FREE_GAP and surf.contrast > FREE_CONTRAST[surf.family]:
         est = no_constraint(cf, u, f"no gap in the spectrum of H (largest ratio {cf.diagnosis.gap_ratio:.3g} < {FREE_GAP}) and "
                                    f"no normal explains the motion (its residual is {surf.contrast:.2f} of a typical "
-                                   f"direction's, > {FREE_CONTRAST})")
+                                   f"direction's, > {FREE_CONTRAST[surf.family]})")
         est.checks, est.surface = checks, surf
         return est
     if model == "surface":

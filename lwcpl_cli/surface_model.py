@@ -55,7 +55,7 @@ class SurfaceFit:
     halves_deg: float | None = None  # angle between the normals of two interleaved halves
     halves_dN: float | None = None  # largest |Ñ_a − Ñ_b| of those halves at probe samples
     held_out: float | None = None  # two-fold held-out residual (row-weighted sum of squares)
-    rival: float | None = None  # cost of the best other normal (> RIVAL_DEG away) over this one's
+    rival: float | None = None  # unexplained share of the best other normal (> RIVAL_DEG away) over this one's
 
 
 @dataclass
@@ -127,6 +127,23 @@ class RestrictedProblem:
     def cost(self, n: Array) -> Array:
         return np.sum(self.residual(n) ** 2, axis=(-2, -1))
 
+    def unexplained(self, n: Array) -> Array:
+        """Σ_r FVU_r at normals n (..., 3) -> (...): each row's residual over its own variation
+        (A_r(n)u with the constant projected out), 1 − R² of the row's P-controller fit.
+
+        Free of the row weights and of how much the normal's rows move: a normal that turns
+        the task rows into directions the demonstration hardly moves in (rotation about the
+        surface normal, in-plane translation) has a small least-squares cost but explains
+        little of its rows' motion. Task noise in u makes the true normal's cost the noise
+        energy, which such a normal does not see; that is why the least-squares minimum can
+        be ~90° off at 20 % protocol noise while the true basin is still a local minimum."""
+        y, a, beta = self._parts(n)
+        res = y - beta[..., None] * a
+        total = (y * y).sum(axis=-1)
+        # a row with no variation at all explains nothing and leaves nothing unexplained: 0,
+        # as at the truth on noise-free data (1e-300: no division by zero)
+        return np.sum((res * res).sum(axis=-1) / np.maximum(total, 1e-300), axis=-1)
+
     def coefficients(self, n: Array) -> Array:
         """(3, 2): b_r = coef_r · [e_r(n), 1] with e = [n·t_T, n·x_T, n·y_T]."""
         _, _, beta = self._parts(n)
@@ -138,14 +155,18 @@ class RestrictedProblem:
 
 def family_contrast(r: Array, weights: Array, family: str, n: Array) -> float:
     """√(cost at n / median cost over the hemisphere): ≪ 1 when the normal n explains the
-    motion far better than a typical direction; ≈ 1 for free motion."""
+    motion far better than a typical direction; ≈ 1 for free motion. The restricted family's
+    cost here is the unexplained share (:meth:`RestrictedProblem.unexplained`, as its fit
+    chooses): its least-squares cost at the true normal is the task noise's energy, which at
+    20 % protocol noise reaches 0.6 of a typical direction's (measured) and passed for free
+    motion; free motion's unexplained share is that of every direction (contrast ≥ 0.996)."""
     grid = fibonacci_hemisphere()
     if family == "full":
         m = full_form(r, weights)
         at, over_grid = float(n @ m @ n), np.einsum("gi,ij,gj->g", grid, m, grid)
     else:
         problem = RestrictedProblem(r, weights)
-        at, over_grid = float(problem.cost(n)), problem.cost(grid)
+        at, over_grid = float(problem.unexplained(n)), problem.unexplained(grid)
     return float(np.sqrt(max(at, 0.0) / max(float(np.median(over_grid)), 1e-300)))
 
 
@@ -226,27 +247,32 @@ def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int 
     """The restricted family's normal from the given starts and the best ``grid`` points of a
     coarse grid on the hemisphere (0: the starts alone).
 
+    Every start is polished by least squares (Levenberg-Marquardt); among the minima reached,
+    the one whose rows' P-controllers explain most of their own motion is kept
+    (:meth:`RestrictedProblem.unexplained`), not the one of least cost: under task noise the
+    least-squares minimum can be a normal ~90° off that sees none of the noise (measured: the
+    Fig. 3 protocol at 20 %, 100 trials × 11 training orientations, normals > 5° off 157 of
+    1100 by least cost, 13 by this choice). The polish keeps least squares' precision.
+
     A start within ``_SAME_DEG`` of a normal already reached is not polished again, and a grid
-    point only when its cost is within ``_GRID_MARGIN`` of the best so far (another basin that
+    point only when its cost is within ``_GRID_MARGIN`` of the least so far (another basin that
     could be deeper): on clear data one polish, on ambiguous data every basin. ``rival``, when
-    given, receives the cost of the best minimum more than ``RIVAL_DEG`` from the result over
-    the result's cost (inf when there is none): near 1, the data do not tell two normals apart.
+    given, receives the unexplained share of the best minimum more than ``RIVAL_DEG`` from the
+    result over the result's (inf when there is none): near 1, the data do not tell two
+    normals apart.
     """
     problem = RestrictedProblem(r, weights)
-    best, best_cost = None, np.inf
+    least = np.inf
     reached: list[Array] = []
-    costs: list[float] = []
 
     def polish(c: Array) -> None:
-        nonlocal best, best_cost
+        nonlocal least
         c = c / np.linalg.norm(c)
         if any(angle_deg(c, m) < _SAME_DEG for m in reached):
             return
         n, value = _polish(problem, c)
         reached.append(n)
-        costs.append(value)
-        if value < best_cost:
-            best, best_cost = n, value
+        least = min(least, value)
 
     for s in starts:
         polish(np.asarray(s, float))
@@ -254,13 +280,16 @@ def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int 
         points = fibonacci_hemisphere()
         cost = problem.cost(points)
         for i in np.argsort(cost)[:grid]:
-            if best is None or cost[i] <= _GRID_MARGIN * best_cost:
+            if not reached or cost[i] <= _GRID_MARGIN * least:
                 polish(points[i])
-    if best is None:  # the grid always polishes its best point: a bug if not
+    if not reached:  # the grid always polishes its best point: a bug if not
         raise RuntimeError("the surface fit polished no start point")
+    share = [float(problem.unexplained(n)) for n in reached]
+    i_best = int(np.argmin(share))
+    best = reached[i_best]
     if rival is not None:
-        others = [c for m, c in zip(reached, costs, strict=True) if angle_deg(m, best) > RIVAL_DEG]
-        rival.append(min(others) / max(best_cost, 1e-300) if others else np.inf)
+        others = [v for m, v in zip(reached, share, strict=True) if angle_deg(m, best) > RIVAL_DEG]
+        rival.append(min(others) / max(share[i_best], 1e-300) if others else np.inf)
     return _canonical(best)
 
 

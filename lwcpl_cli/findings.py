@@ -23,6 +23,10 @@ AMBIGUOUS = "ambiguous"  # another normal explains the data nearly as well
 SURFACE_HALVES_DISAGREE = "surface-halves-disagree"  # the surface model's halves disagree
 SURFACE_MODEL = "surface-model"  # the surface model's fit (a note)
 NO_CONSTRAINT = "no-constraint"  # rank 0: free motion
+# fit-policy's choice of training demonstrations (lwcpl_cli.workflow.steps, consistency)
+UNDETERMINED = "undetermined"  # left out: the checks say the data do not determine Ñ
+INCONSISTENT = "inconsistent"  # left out: Ñ disagrees with the policy the others teach
+CONSISTENT = "consistent"  # flagged by the checks, learned from: Ñ agrees with the others
 
 
 class Finding(str):

@@ -258,16 +258,41 @@ def test_pipeline_takes_the_ingest_robot_and_estimate_options(tmp_path):
         assert not (tmp_path / "bad").exists()
 
 
-def test_a_rival_normal_is_flagged(robot):
-    """15 % noise, 300 samples: the data prefer a normal 80° from the truth in both halves (the
-    halves check passes); a second basin nearly as deep says the estimate is ambiguous."""
+def test_the_least_squares_minimum_far_from_the_truth_is_not_kept(robot):
+    """15 % noise, 300 samples: the restricted family's least-squares minimum is a normal ~80°
+    from the truth (task noise costs the true normal its whole energy; a normal along the surface
+    sees none of it), but its rows explain little of their own motion: the fit keeps the basin
+    at the truth, whose P-controllers explain most of theirs."""
+    from lwcpl_cli.surface_model import RestrictedProblem, _polish, fibonacci_hemisphere, r_factor, row_weights
+
     truth = simulate_protocol(robot, ProtocolConfig(orientations=12), seed=102)
+    t = truth.demos["orient_11"]
     d = observe(truth, 0.15, seed=102).demo("orient_11")
     est = estimate(robot, d.q, d.u)
-    assert np.abs(est.N - truth.demos["orient_11"].N).max() > 0.1  # broken, and:
-    assert est.diagnosis.undetermined and est.diagnosis.ambiguous
+    assert est.model == "surface" and np.abs(est.N - t.N).max() < 1e-2 and not est.diagnosis.undetermined
+    states = tool_states(robot, d.q)
+    phi_a, phi_b = constraint_regressors(states, d.q, "flat")
+    r = r_factor(h_transpose(phi_a, d.u, phi_b))
+    problem = RestrictedProblem(r, row_weights(r))
+    grid = fibonacci_hemisphere(4000)
+    far = grid[[angle_deg(g, t.surface_normal) > 60 for g in grid]]
+    rival, rival_cost = _polish(problem, far[np.argmin(problem.cost(far))])
+    # the premise: a normal ~80° off costs less than the true one in least squares
+    assert angle_deg(rival, t.surface_normal) > 60
+    near, near_cost = _polish(problem, t.surface_normal)
+    assert angle_deg(near, t.surface_normal) < 2 and rival_cost < near_cost
+    assert problem.unexplained(est.surface.normal) < problem.unexplained(far).min()
+
+
+def test_a_rival_normal_is_flagged(robot):
+    """15 % noise, 300 samples: a second basin more than 10° away explains the data nearly as
+    well (unexplained share within 1.5×): the estimate is ambiguous, and it is off."""
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=12), seed=101)
+    d = observe(truth, 0.15, seed=101).demo("orient_06")
+    est = estimate(robot, d.q, d.u)
+    assert est.diagnosis.undetermined and est.diagnosis.ambiguous and est.surface.fit.rival < 1.5
     assert has(est.warnings, fd.AMBIGUOUS)
-    assert est.diagnosis.halves_dN < 0.1  # the halves alone would not have said so
+    assert np.abs(est.N - truth.demos["orient_06"].N).max() > 0.05
     clean = observe(truth, 0.05, seed=102).demo("orient_00")
     ok = estimate(robot, clean.q, clean.u)
     assert not ok.diagnosis.undetermined and np.abs(ok.N - truth.demos["orient_00"].N).max() < 1e-2

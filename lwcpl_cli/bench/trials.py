@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.constraint_models import estimate
+from lwcpl_cli.consistency import choose, projected_residual
 from lwcpl_cli.constraints import estimate_constraint
 from lwcpl_cli.demos import Dataset, Truth
 from lwcpl_cli.kinematics import tool_states
@@ -94,11 +95,14 @@ class Training:
     all_n: dict[str, Array] | None = None  # Ñ of every training demonstration, kept or not
 
 
-def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = "closed-form") -> Training:
+def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = "closed-form",
+                  settings: TrialSettings | None = None, seed: int = 0) -> Training:
     """The estimator's split of every training demonstration. With ``auto`` or ``surface`` the
     demonstrations whose checks say the constraint is undetermined are left out, as
-    ``fit-policy`` does by default (unless that leaves none); the closed form is the paper's,
-    without checks."""
+    ``fit-policy`` does by default (unless that leaves none), and with ``settings`` the choice
+    is then revised by the demonstrations' consistency with each other, as ``fit-policy``'s
+    for lwcpl (:mod:`lwcpl_cli.consistency`, an LWCPL policy with the wiping regressors and
+    the run's fields settings); the closed form is the paper's, without checks."""
     ests = {}
     for name in names:
         d = ds.demo(name)
@@ -108,6 +112,8 @@ def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = 
             ests[name] = estimate(robot, d.q, d.u, model=estimator, circle_normal=d.circle.normal if d.circle else None,
                                   name=name)
     kept = [n for n in names if not (estimator != "closed-form" and ests[n].diagnosis.undetermined)] or list(names)
+    if estimator != "closed-form" and settings is not None:
+        kept = _consistent(robot, ds, names, kept, ests, settings, seed)
     demos, kept_ests = [ds.demo(n) for n in kept], [ests[n] for n in kept]
     circles = [d.circle for d in demos if d.circle is not None]
     if len(circles) < len(demos):
@@ -117,6 +123,34 @@ def training_data(robot: Robot, ds: Dataset, names: list[str], estimator: str = 
     return Training(q=cat([d.q for d in demos]), u=cat([d.u for d in demos]), ns=cat([e.ns_u for e in kept_ests]),
                     N=cat([e.N for e in kept_ests]), centre=centre, radius=radius, names=tuple(kept),
                     all_n={n: e.N for n, e in ests.items()})
+
+
+def _consistent(robot: Robot, ds: Dataset, names: list[str], trusted: list[str], ests: dict[str, Any],
+                settings: TrialSettings, seed: int) -> list[str]:
+    """The training demonstrations consistent with each other (:func:`lwcpl_cli.consistency.choose`)."""
+    demos = {n: ds.demo(n) for n in names}
+
+    def fit(chosen: list[str]) -> LocallyWeightedPolicy:
+        ds_ = [demos[n] for n in chosen]
+        q = np.concatenate([d.q for d in ds_])
+        centre, radius = per_sample_circles([d.circle.centre for d in ds_ if d.circle], [d.circle.radius for d in ds_ if d.circle],
+                                            [len(d.q) for d in ds_])
+        fields = fit_receptive_fields(q, min_weight=settings.min_weight, max_models=settings.max_models, seed=seed)
+        policy = LocallyWeightedPolicy(robot, method="lwcpl", regressors="wiping", min_weight=settings.min_weight,
+                                       max_models=settings.max_models, fields=fields, seed=seed)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # coverage below min_weight is reported, not warned per fit
+            return policy.fit(q, np.concatenate([ests[n].ns_u for n in chosen]), np.concatenate([ests[n].N for n in chosen]),
+                              centre=centre, radius=radius)
+
+    def residual(policy: LocallyWeightedPolicy, name: str) -> float:
+        d, k = demos[name], len(demos[name].q)
+        if d.circle is None:
+            raise RuntimeError("a benchmark demonstration has no circle")  # the synthetic protocol always gives one
+        pi_hat = policy.predict(d.q, centre=np.tile(d.circle.centre, (k, 1)), radius=np.full(k, d.circle.radius))
+        return projected_residual(ests[name].ns_u, ests[name].N, pi_hat)
+
+    return choose(names, trusted, fit, residual).kept
 
 
 def held_out_truth(truth: Truth, names: list[str]) -> dict[str, Array]:
@@ -160,7 +194,7 @@ def table1_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
         ds = observe(truth, 0.0, seed)
         train_names, test_names = split_orientations(list(truth.demos), np.random.default_rng(seed))
         for estimator in settings.estimators:
-            train = training_data(robot, ds, train_names, estimator)
+            train = training_data(robot, ds, train_names, estimator, settings, seed)
             for row in score(robot, train, held_out_truth(truth, test_names), METHODS, REGRESSORS, settings, seed):
                 rows.append({"trial": trial, "nc": nc, "estimator": estimator, **row})
     return rows
@@ -183,7 +217,7 @@ def noise_trial(trial: int, settings: TrialSettings) -> list[dict[str, Any]]:
         for level in settings.noise_levels:
             ds = observe(truth, level, seed, noise_model=settings.noise_model, noise_parts=parts)
             for estimator in settings.estimators:
-                train = training_data(robot, ds, train_names, estimator)
+                train = training_data(robot, ds, train_names, estimator, settings, seed)
                 if train.all_n is None:  # training_data keeps every Ñ here
                     raise RuntimeError("training_data kept no estimates")
                 err = float(np.median([np.abs(n_hat - truth.demos[name].N).max() for name, n_hat in train.all_n.items()]))

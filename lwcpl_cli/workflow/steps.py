@@ -19,11 +19,14 @@ from numpy.typing import NDArray
 from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint, read_constraints
 from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import artifact_kind
+from lwcpl_cli import findings as fd
+from lwcpl_cli.consistency import FACTOR, FLOOR, Consensus, choose, projected_residual
 from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
 from lwcpl_cli.demos import Dataset, Demo, describe_loss
 from lwcpl_cli.distributed import Runner, TaskError, run_tasks
 from lwcpl_cli.errors import ArtifactError, EstimationError, LwcplError, UsageError
+from lwcpl_cli.findings import Finding
 from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.ingest.report import Failure
 from lwcpl_cli.kinematics import ToolStates, tool_states
@@ -185,9 +188,12 @@ def _inliers(d: DemoConstraint) -> NDArray[np.bool_]:
 
 @dataclass
 class FitResult:
-    """The fitted policy; it records its own training and held-out demonstrations and circles."""
+    """The fitted policy; it records its own training and held-out demonstrations and circles.
+    ``left_out``: the training demonstrations it did not learn from, each with the Finding code
+    of why (``undetermined``: the checks flag it; ``inconsistent``: it disagrees with the others)."""
 
     policy: LocallyWeightedPolicy
+    left_out: dict[str, str] = field(default_factory=dict)
 
     @property
     def train(self) -> list[str]:
@@ -268,15 +274,8 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     demos = [d for d in cs.demos if d.name in train]
     method = params.get("method", "lwcpl")
     bad = [d.name for d in demos if d.estimate.diagnosis.undetermined] if method != "dpl" else []
-    if bad and undetermined == "skip" and len(bad) < len(demos):
-        warnings.warn(
-            f"leaving out {len(bad)} of {len(demos)} training demonstrations whose constraint their data do not "
-            f"determine ({', '.join(bad)}: see estimate-constraints); --undetermined learn keeps them",
-            stacklevel=2,
-        )
-        demos = [d for d in demos if d.name not in bad]
-        train = [n for n in train if n not in bad]
-    elif bad:
+    skip = bool(bad) and undetermined == "skip" and len(bad) < len(demos)
+    if bad and not skip:
         warnings.warn(
             f"{len(bad)} of {len(demos)} training demonstrations have a constraint their data do not determine "
             f"({', '.join(bad)}: see estimate-constraints); their projections are learned from anyway"
@@ -292,17 +291,71 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
             stacklevel=2,
         )
     params["regressors"] = _regressors_for(demos, params.get("regressors", "wiping-tilt"))
-    keep = np.concatenate([_inliers(d) for d in demos])  # task outliers carry no clean null-space motion
-    q = np.concatenate([d.q for d in demos])[keep]
-    y = np.concatenate([d.u if method == "dpl" else d.estimate.ns_u for d in demos])[keep]
-    proj = np.concatenate([d.estimate.N for d in demos])[keep] if method == "lwcpl" else None
-    centre, radius = (None if a is None else a[keep] for a in _circle_arrays(demos, params["regressors"]))
+    by_name = {d.name: d for d in demos}
+    own = carried(cs, robot)
+    states = {d.name: _states_of([d], robot, own).take(_inliers(d)) for d in demos}  # of the inliers
     circles = {d.name: WipingContext(np.asarray(d.circle.centre, float), float(d.circle.radius))
                for d in cs.demos if d.circle is not None}
-    policy = LocallyWeightedPolicy(robot, **params).fit(
-        q, y, proj, centre=centre, radius=radius, states=_states_of(demos, robot, carried(cs, robot)).take(keep),
-        demos=train, held_out=held, circles=circles)
-    return FitResult(policy)
+
+    def fit(names: list[str]) -> LocallyWeightedPolicy:
+        chosen = [by_name[n] for n in names]
+        keep = np.concatenate([_inliers(d) for d in chosen])  # task outliers carry no clean null-space motion
+        q = np.concatenate([d.q for d in chosen])[keep]
+        y = np.concatenate([d.u if method == "dpl" else d.estimate.ns_u for d in chosen])[keep]
+        proj = np.concatenate([d.estimate.N for d in chosen])[keep] if method == "lwcpl" else None
+        centre, radius = (None if a is None else a[keep] for a in _circle_arrays(chosen, params["regressors"]))
+        return LocallyWeightedPolicy(robot, **params).fit(
+            q, y, proj, centre=centre, radius=radius, states=ToolStates.concat([states[n] for n in names]),
+            demos=names, held_out=held, circles=circles)
+
+    def residual(policy: LocallyWeightedPolicy, name: str) -> float:
+        d, keep = by_name[name], _inliers(by_name[name])
+        centre, radius = (None if a is None else a[keep] for a in _circle_arrays([d], params["regressors"]))
+        pi_hat = policy.predict(d.q[keep], centre=centre, radius=radius, states=states[name])
+        return projected_residual(d.estimate.ns_u[keep], d.estimate.N[keep], pi_hat)
+
+    trusted = [n for n in train if n not in bad] if skip else list(train)
+    left_out: dict[str, str] = {}
+    if method == "lwcpl" and undetermined == "skip" and len(train) >= MIN_CONSENSUS:
+        consensus = choose(train, trusted, fit, residual)
+        policy, kept = consensus.policy, consensus.kept
+        _warn_consensus(consensus, len(train))
+        left_out.update({n: fd.INCONSISTENT for n in consensus.dropped})
+    else:
+        kept = trusted
+        policy = fit(kept)
+    skipped = [n for n in bad if n not in kept] if skip else []
+    if skipped:
+        warnings.warn(
+            f"leaving out {len(skipped)} of {len(demos)} training demonstrations whose constraint their data do not "
+            f"determine ({', '.join(skipped)}: see estimate-constraints); --undetermined learn keeps them",
+            stacklevel=2,
+        )
+        left_out.update({n: fd.UNDETERMINED for n in skipped})
+    return FitResult(policy, left_out)
+
+
+#: fewest training demonstrations whose consistency with each other is checked (with two, the
+#: median of the trusted ones is one of the two)
+MIN_CONSENSUS = 3
+
+
+def _warn_consensus(c: Consensus[LocallyWeightedPolicy], total: int) -> None:
+    """Say which demonstrations the consistency check left out or took back, and why."""
+    bar = max(FACTOR * c.reference, FLOOR)
+    if c.dropped:
+        warnings.warn(Finding(
+            fd.INCONSISTENT,
+            f"leaving out {len(c.dropped)} of {total} training demonstrations whose constraint disagrees with the policy the "
+            f"others teach ({', '.join(f'{n}: ρ = {c.residual[n]:.3g}' for n in c.dropped)} > {bar:.3g}, {FACTOR:g}× the "
+            "median ρ = Σ‖ns_ũ − Ñ π̃‖² / Σ‖ns_ũ‖²); their checks passed; --undetermined learn keeps them",
+        ), stacklevel=3)
+    if c.rescued:
+        warnings.warn(Finding(
+            fd.CONSISTENT,
+            f"learning from {len(c.rescued)} training demonstrations whose checks flag their constraint but whose Ñ agrees with "
+            f"the policy the others teach ({', '.join(f'{n}: ρ = {c.residual[n]:.3g}' for n in c.rescued)} ≤ {bar:.3g})",
+        ), stacklevel=3)
 
 
 def _regressors_for(demos: Sequence[DemoConstraint], regressors: str) -> str:

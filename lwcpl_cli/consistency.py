@@ -1,0 +1,85 @@
+"""Which training demonstrations' constraints agree with each other: a robust choice at fit time.
+
+One wrong Ñ poisons the local models around its states, and the per-demonstration checks
+(two halves, a rival normal, the Φ_A share) see one demonstration at a time: at 20 % Fig. 3
+noise they pass a few normals ~90° off and flag right ones, whose loss costs the policy the
+states only they cover. The demonstrations have one thing in common that no single one has:
+one unconstrained policy π, of which each shows its own projection. A demonstration whose Ñ
+is right is consistent with the policy learned from the others, ns_ũ ≈ Ñ π̃; one whose Ñ is
+wrong is not, whatever its own data say.
+
+:func:`choose` learns π̃ from the demonstrations the checks pass (the trusted ones), scores
+every demonstration by its projected residual
+
+    ρ_d = Σ_k ‖ns_ũ,k − Ñ_k π̃(x_k)‖² / Σ_k ‖ns_ũ,k‖²      (over d's samples)
+
+and keeps those within ``FACTOR`` of the trusted ones' median ρ: a trusted demonstration
+above it is left out (its checks passed a wrong Ñ), a flagged one below it is learned from
+(its Ñ agrees with the others'). It is robust fitting on the training data alone, as a
+RANSAC consensus set is: no ground truth, no held-out data. The trusted ones' residuals are
+in-sample (their own samples shaped π̃) and so are the lower ones; a flagged one has to meet
+that bar out of sample.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Generic, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+P = TypeVar("P")
+
+#: a demonstration is consistent when its ρ is at most FACTOR × the trusted ones' median ρ,
+#: or at most FLOOR. Chosen on the Fig. 3 protocol with another seed than the benchmark's
+#: (TrialSettings seed 1, 30 trials × 11 training orientations at 0, 10 and 20 % noise;
+#: /tmp diagnostics, figures in benchmarks/results/README.md): at 10-20 % the trusted right
+#: normals (max|Ñ − N| ≤ 0.1) have ρ ≤ 2× the median, the flagged right ones 0.9-9.9×
+#: (24 of 27 ≤ 3×), the wrong ones 4.6× and 55×
+FACTOR = 3.0
+#: ρ at or below this is consistent whatever the median: noise-free, ρ is the policy's own
+#: approximation error (median 5e-4, up to 9× that, measured as above), not a wrong Ñ
+FLOOR = 0.02
+
+
+@dataclass
+class Consensus(Generic[P]):
+    """The demonstrations kept, and why the others were left out or taken back."""
+
+    kept: list[str]
+    policy: P
+    residual: dict[str, float] = field(default_factory=dict)  # ρ of every demonstration scored
+    reference: float = float("nan")  # the trusted ones' median ρ
+    dropped: list[str] = field(default_factory=list)  # trusted, but inconsistent with the others
+    rescued: list[str] = field(default_factory=list)  # flagged by the checks, but consistent
+
+
+def projected_residual(ns: Array, projectors: Array, pi_hat: Array) -> float:
+    """ρ = Σ ‖ns − Ñ π̃‖² / Σ ‖ns‖² over one demonstration's samples (ns, π̃: (K, n); Ñ: (K, n, n))."""
+    diff = ns - np.einsum("kij,kj->ki", projectors, pi_hat)
+    total = float(np.einsum("ki,ki->", ns, ns))
+    return float(np.einsum("ki,ki->", diff, diff)) / total if total > 0 else 0.0
+
+
+def choose(names: Sequence[str], trusted: Sequence[str], fit: Callable[[list[str]], P],
+           residual: Callable[[P, str], float], factor: float = FACTOR) -> Consensus[P]:
+    """The consistent demonstrations among ``names`` (see the module docstring).
+
+    ``fit(names)`` learns a policy from those demonstrations; ``residual(policy, name)`` is one
+    demonstration's ρ under it. One fit when every verdict matches the checks', two otherwise.
+    ``trusted`` empty: every demonstration is trusted.
+    """
+    names = list(names)
+    base = [n for n in names if n in set(trusted)] or names
+    policy = fit(base)
+    rho = {n: residual(policy, n) for n in names}
+    ref = float(np.median([rho[n] for n in base]))
+    kept = [n for n in names if rho[n] <= max(factor * ref, FLOOR)]
+    out = Consensus(kept=kept, policy=policy, residual=rho, reference=ref,
+                    dropped=[n for n in base if n not in kept], rescued=[n for n in kept if n not in base])
+    if kept != base:
+        out.policy = fit(kept)
+    return out

@@ -1,0 +1,116 @@
+"""The cross-demonstration consistency check at fit time (lwcpl_cli.consistency, fit_policy)."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from lwcpl_cli import findings as fd
+from lwcpl_cli.consistency import FACTOR, FLOOR, choose, projected_residual
+from lwcpl_cli.constraints import null_space_projectors
+from lwcpl_cli.constraint_models import surface_a
+from lwcpl_cli.kinematics import tool_states
+from lwcpl_cli.regressors import constraint_regressors
+from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
+from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy
+
+
+def _stub(rho):
+    calls = []
+
+    def fit(names):
+        calls.append(list(names))
+        return tuple(names)
+
+    return calls, fit, lambda policy, name: rho[name]
+
+
+def test_choose_drops_the_inconsistent_and_takes_back_the_consistent():
+    rho = {"a": 0.04, "b": 0.05, "c": 0.03, "d": 0.5, "e": 0.06}  # d trusted but off; e flagged but in line
+    calls, fit, residual = _stub(rho)
+    c = choose(list(rho), ["a", "b", "c", "d"], fit, residual)
+    assert c.reference == pytest.approx(0.045)  # median of the trusted ones
+    assert c.kept == ["a", "b", "c", "e"] and c.dropped == ["d"] and c.rescued == ["e"]
+    assert calls == [["a", "b", "c", "d"], ["a", "b", "c", "e"]] and c.policy == ("a", "b", "c", "e")
+
+
+def test_choose_fits_once_when_the_checks_were_right():
+    rho = {"a": 0.04, "b": 0.05, "c": 0.03, "e": 1.0}
+    calls, fit, residual = _stub(rho)
+    c = choose(list(rho), ["a", "b", "c"], fit, residual)
+    assert c.kept == ["a", "b", "c"] and not c.dropped and not c.rescued and len(calls) == 1
+    # the bar is FACTOR × the median: 3 × 0.04 = 0.12 keeps 0.11, not 0.13
+    for value, kept in ((0.99 * FACTOR * 0.04, True), (1.01 * FACTOR * 0.04, False)):
+        c = choose(["a", "b", "c", "e"], ["a", "b", "c"], *_stub({**rho, "e": value})[1:])
+        assert ("e" in c.kept) is kept
+
+
+def test_choose_keeps_everything_below_the_floor():
+    """Noise-free, ρ is the policy's own approximation error: spread over orders of magnitude,
+    all of it consistent."""
+    rho = {"a": 1e-6, "b": 1e-5, "c": 1e-4, "d": 0.5 * FLOOR}
+    c = choose(list(rho), list(rho), *_stub(rho)[1:])
+    assert c.kept == list(rho)
+
+
+def test_projected_residual():
+    rng = np.random.default_rng(0)
+    ns = rng.standard_normal((5, 3))
+    eye = np.broadcast_to(np.eye(3), (5, 3, 3))
+    assert projected_residual(ns, eye, ns) == 0.0
+    assert projected_residual(ns, eye, np.zeros_like(ns)) == pytest.approx(1.0)
+    assert projected_residual(ns, np.zeros_like(eye), ns) == pytest.approx(1.0)
+    assert projected_residual(np.zeros_like(ns), eye, ns) == 0.0
+
+
+@pytest.fixture(scope="module")
+def protocol(robot):
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=6, configs=12), seed=7)
+    return truth, estimate_dataset(observe(truth, 0.05, seed=7), robot=robot)
+
+
+def _wrong_normal(robot, d):
+    """Replace the estimate of ``d`` by the projectors of a normal 90° from the truth, its
+    checks passing: independent truth that this Ñ is wrong."""
+    states = tool_states(robot, d.q)
+    phi_a, _ = constraint_regressors(states, d.q, "flat")
+    n = d.estimate.surface.normal
+    wrong = np.cross(n, np.eye(3)[int(np.argmin(np.abs(n)))])
+    N = null_space_projectors(surface_a(phi_a, wrong / np.linalg.norm(wrong)))
+    d.estimate.N, d.estimate.ns_u = N, np.einsum("kij,kj->ki", N, d.u)
+
+
+def test_fit_leaves_out_a_wrong_normal_the_checks_passed(robot, protocol):
+    truth, cs = protocol
+    assert not any(d.estimate.diagnosis.undetermined for d in cs.demos)
+    assert max(np.abs(d.estimate.N - truth.demos[d.name].N).max() for d in cs.demos) < 1e-2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        clean = fit_policy(cs, robot=robot, regressors="wiping", max_models=200)  # right normals: nothing to say
+    assert clean.train == cs.names() and clean.left_out == {}
+    _wrong_normal(robot, cs.demos[2])
+    with pytest.warns(UserWarning, match=r"leaving out 1 of 6 training demonstrations whose constraint disagrees with the "
+                                         r"policy the others teach \(orient_02: ρ = ") as rec:
+        res = fit_policy(cs, robot=robot, regressors="wiping", max_models=200)
+    assert any(getattr(w.message.args[0], "code", None) == fd.INCONSISTENT for w in rec)
+    assert res.train == [n for n in cs.names() if n != "orient_02"] and res.left_out == {"orient_02": fd.INCONSISTENT}
+    kept = fit_policy(cs, robot=robot, regressors="wiping", max_models=200, undetermined="learn")
+    assert kept.train == cs.names() and kept.left_out == {}
+
+
+def test_fit_learns_from_a_flagged_demonstration_whose_normal_agrees(robot, protocol):
+    truth, cs = protocol
+    d = cs.demos[4]
+    d.estimate.diagnosis.ambiguous = True  # the checks flag it; its Ñ is right (checked above)
+    try:
+        with pytest.warns(UserWarning, match=r"learning from 1 training demonstrations whose checks flag their constraint "
+                                             r"but whose Ñ agrees with the policy the others teach \(orient_04"):
+            res = fit_policy(cs, robot=robot, regressors="wiping", max_models=200)
+        assert "orient_04" in res.train and "orient_04" not in res.left_out
+        # lwccl keeps the checks' verdict
+        with pytest.warns(UserWarning, match=r"leaving out 1 of 6 training demonstrations whose constraint their data do not "
+                                             r"determine \(orient_04"):
+            lwccl = fit_policy(cs, robot=robot, method="lwccl", regressors="wiping", max_models=200)
+        assert "orient_04" not in lwccl.train and lwccl.left_out == {"orient_04": fd.UNDETERMINED}
+    finally:
+        d.estimate.diagnosis.ambiguous = False

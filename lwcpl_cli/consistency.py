@@ -8,17 +8,18 @@ one unconstrained policy π, of which each shows its own projection. A demonstra
 is right is consistent with the policy learned from the others, ns_ũ ≈ Ñ π̃; one whose Ñ is
 wrong is not, whatever its own data say.
 
-:func:`choose` learns π̃ from the demonstrations the checks pass (the trusted ones), scores
+:func:`choose` learns π̃ from the demonstrations the checks pass (the trusted ones) and scores
 every demonstration by its projected residual
 
-    ρ_d = Σ_k ‖ns_ũ,k − Ñ_k π̃(x_k)‖² / Σ_k ‖ns_ũ,k‖²      (over d's samples)
+    ρ_d = Σ_k ‖ns_ũ,k − Ñ_k π̃(x_k)‖² / Σ_k ‖ns_ũ,k‖²      (over d's samples).
 
-and keeps those within ``FACTOR`` of the trusted ones' median ρ: a trusted demonstration
-above it is left out (its checks passed a wrong Ñ), a flagged one below it is learned from
-(its Ñ agrees with the others'). It is robust fitting on the training data alone, as a
-RANSAC consensus set is: no ground truth, no held-out data. The trusted ones' residuals are
-in-sample (their own samples shaped π̃) and so are the lower ones; a flagged one has to meet
-that bar out of sample.
+The bar is ``FACTOR`` × the trusted ones' median ρ (at least ``FLOOR``). A flagged
+demonstration below it is learned from (its Ñ agrees with the others', out of sample). A
+trusted one above it may be a wrong Ñ or the neighbour of one (a wrong Ñ in the fit bends π̃
+around its states), so the trusted ones are left out one at a time, and the one whose absence
+lowers the others' mean ρ most is dropped when it is itself above the bar of the policy the
+others teach. It is robust fitting on the training data alone, as a RANSAC consensus set is:
+no ground truth, no held-out data.
 """
 
 from __future__ import annotations
@@ -69,17 +70,46 @@ def choose(names: Sequence[str], trusted: Sequence[str], fit: Callable[[list[str
     """The consistent demonstrations among ``names`` (see the module docstring).
 
     ``fit(names)`` learns a policy from those demonstrations; ``residual(policy, name)`` is one
-    demonstration's ρ under it. One fit when every verdict matches the checks', two otherwise.
-    ``trusted`` empty: every demonstration is trusted.
+    demonstration's ρ under it. ``trusted`` empty: every demonstration is trusted.
+
+    A wrong Ñ among the trusted ones shapes π̃ too, and can show up as a high ρ of a neighbour
+    rather than its own: when a trusted demonstration is above the bar, each trusted one is
+    left out in turn and the one whose absence brings the others' mean ρ down most is
+    dropped if it is itself above the bar of that policy (it disagrees with the others, not
+    they with it); repeated while a trusted one is above the bar, at most a third of them. One
+    fit when every verdict matches the checks', more otherwise.
     """
     names = list(names)
     base = [n for n in names if n in set(trusted)] or names
     policy = fit(base)
     rho = {n: residual(policy, n) for n in names}
+    dropped: list[str] = []
+    for _ in range(len(base) // 3):
+        ref = float(np.median([rho[n] for n in base]))
+        if all(rho[n] <= _bar(ref, factor) for n in base):
+            break
+        trials = []
+        for j in base:
+            others = [n for n in base if n != j]
+            p_j = fit(others)
+            rho_j = {n: residual(p_j, n) for n in names}
+            trials.append((float(np.mean([rho_j[n] for n in others])), j, p_j, rho_j))
+        _, j, p_j, rho_j = min(trials, key=lambda t: t[0])
+        ref_j = float(np.median([rho_j[n] for n in base if n != j]))
+        if rho_j[j] <= _bar(ref_j, factor):
+            break  # the demonstration above the bar is not an outlier of the others' policy
+        base = [n for n in base if n != j]
+        dropped.append(j)
+        policy, rho = p_j, rho_j
     ref = float(np.median([rho[n] for n in base]))
-    kept = [n for n in names if rho[n] <= max(factor * ref, FLOOR)]
-    out = Consensus(kept=kept, policy=policy, residual=rho, reference=ref,
-                    dropped=[n for n in base if n not in kept], rescued=[n for n in kept if n not in base])
+    bar = _bar(ref, factor)
+    kept = [n for n in names if n in base or (n not in dropped and rho[n] <= bar)]
+    out = Consensus(kept=kept, policy=policy, residual=rho, reference=ref, dropped=dropped,
+                    rescued=[n for n in kept if n not in base])
     if kept != base:
         out.policy = fit(kept)
     return out
+
+
+def _bar(reference: float, factor: float) -> float:
+    return max(factor * reference, FLOOR)

@@ -29,9 +29,28 @@ def test_choose_drops_the_inconsistent_and_takes_back_the_consistent():
     rho = {"a": 0.04, "b": 0.05, "c": 0.03, "d": 0.5, "e": 0.06}  # d trusted but off; e flagged but in line
     calls, fit, residual = _stub(rho)
     c = choose(list(rho), ["a", "b", "c", "d"], fit, residual)
-    assert c.reference == pytest.approx(0.045)  # median of the trusted ones
+    assert c.reference == pytest.approx(0.04)  # median of the trusted ones kept
     assert c.kept == ["a", "b", "c", "e"] and c.dropped == ["d"] and c.rescued == ["e"]
-    assert calls == [["a", "b", "c", "d"], ["a", "b", "c", "e"]] and c.policy == ("a", "b", "c", "e")
+    # one fit on the trusted ones, one without each of them (d is above the bar), the last on the kept
+    assert calls[0] == ["a", "b", "c", "d"] and len(calls) == 6 and calls[-1] == ["a", "b", "c", "e"]
+    assert c.policy == ("a", "b", "c", "e")
+
+
+def test_choose_does_not_drop_a_neighbour_of_a_wrong_normal():
+    """A wrong Ñ (w) in the fit raises its neighbour's ρ (v) more than its own: leaving each one
+    out in turn finds w, and v is kept."""
+    def residual(policy, name):
+        clean = "w" not in policy
+        return {"v": 0.04 if clean else 0.8, "w": 0.9 if clean else 0.1}.get(name, 0.04 if clean else 0.06)
+
+    calls = []
+
+    def fit(names):
+        calls.append(list(names))
+        return tuple(names)
+
+    c = choose(["a", "b", "c", "v", "w"], ["a", "b", "c", "v", "w"], fit, residual)
+    assert c.kept == ["a", "b", "c", "v"] and c.dropped == ["w"] and not c.rescued
 
 
 def test_choose_fits_once_when_the_checks_were_right():

@@ -49,7 +49,8 @@ def fit_policy(
     write_policy(output, res.policy, force=force, provenance=provenance([constraints], seed=seed))
     p = res.policy
     out = {"output": str(output), "method": method, "regressors": p.regressors, "models": p.n_models_,
-           "coverage": p.coverage_, "samples": p.n_samples_, "train": res.train, "held_out": res.held_out}
+           "coverage": p.coverage_, "samples": p.n_samples_, "train": res.train, "held_out": res.held_out,
+           "left_out": res.left_out}
     if json_out:
         common.print_json(out)
     else:

@@ -253,7 +253,11 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
         do not determine: ``skip`` them (unless that leaves none) or ``learn`` from them. One
         wrong Ñ poisons the local models around its states (measured: the benchmark protocol
         at 10 % noise, 10 trials, LWCPL nUPE mean 0.071 skipping them against 3.07 learning
-        from them; 0.0675 without noise).
+        from them; 0.0675 without noise). With ``skip`` and ``lwcpl`` the choice is then
+        revised by the demonstrations' consistency with each other
+        (:func:`lwcpl_cli.consistency.choose`): a flagged one whose Ñ agrees with the policy the
+        others teach is learned from, a trusted one that disagrees is left out; each with a
+        warning. ``FitResult.left_out`` says which were left out and why.
     **params
         Keyword arguments of :class:`~lwcpl_cli.locally_weighted.LocallyWeightedPolicy`, every
         one optional: ``method`` ("lwcpl", "lwccl", "dpl"), ``regressors`` ("wiping-tilt",

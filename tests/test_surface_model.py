@@ -296,3 +296,21 @@ def test_a_rival_normal_is_flagged(robot):
     clean = observe(truth, 0.05, seed=102).demo("orient_00")
     ok = estimate(robot, clean.q, clean.u)
     assert not ok.diagnosis.undetermined and np.abs(ok.N - truth.demos["orient_00"].N).max() < 1e-2
+
+def test_noisy_constrained_motion_is_not_called_free(robot):
+    """20 % protocol noise, 450 samples: H's spectrum has no gap (the closed form cannot tell),
+    and by least squares the true normal's residual was 0.57 of a typical direction's (task noise
+    costs it its whole energy), which passed for free motion. By the unexplained share the
+    normal still explains the motion: rank 3, the right normal."""
+    from lwcpl_cli.bench.trials import trial_seed
+    from lwcpl_cli.constraint_models import FREE_CONTRAST, FREE_GAP
+
+    seed = trial_seed(0, 26, 1012)  # the benchmark's Fig. 3 trial 26
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=12), seed=seed)
+    d = observe(truth, 0.2, seed=seed).demo("orient_00")
+    est = estimate(robot, d.q, d.u)
+    assert est.checks["gap_ratio"] < FREE_GAP  # the premise
+    assert est.rank == 3 and est.model == "surface" and est.surface.family == "restricted"
+    assert est.surface.contrast < FREE_CONTRAST["restricted"]
+    assert np.abs(est.N - truth.demos["orient_00"].N).max() < 0.05
+    assert angle_deg(est.surface.normal, truth.demos["orient_00"].surface_normal) < 2

@@ -63,6 +63,7 @@ def test_chain_json(chain):
     assert [d["rank"] for d in est["demos"]] == [3] * 9
     assert all(d["sigma_below_cut"] < 1e-9 * d["sigma_above_cut"] for d in est["demos"])
     assert fit["held_out"] == ["surface_08"] and fit["coverage"] >= 0.7 and fit["models"] >= 25
+    assert fit["left_out"] == {} and len(fit["train"]) == 8  # noise-free: every training demonstration is consistent
 
 
 def test_fit_alias(chain, tmp_path):

@@ -177,3 +177,27 @@ def test_new_options_are_checked(robot, kw, msg, param):
     with pytest.raises(UsageError, match=msg) as exc:
         LocallyWeightedPolicy(robot, method="dpl", regressors="linear-no-circle", fields=fields, **kw).fit(q, y)
     assert exc.value.params == (param,)
+
+
+def test_policy_artifact_keeps_the_new_settings_and_reads_old_files_as_the_defaults(robot, tmp_path):
+    import h5py
+
+    from lwcpl_cli.artifacts.policy import read_policy, write_policy
+
+    q, y, fields = _problem(robot)
+    pol = LocallyWeightedPolicy(robot, method="dpl", regressors="linear-no-circle", fields=fields, ridge=1e-2,
+                                ridge_per_model="count", placement="kmeans-nearest").fit(q, y)
+    write_policy(tmp_path / "p.h5", pol)
+    back = read_policy(tmp_path / "p.h5")
+    assert (back.placement, back.ridge_per_model) == ("kmeans-nearest", "count")
+    np.testing.assert_array_equal(back.predict(q[:5]), pol.predict(q[:5]))
+    with h5py.File(tmp_path / "p.h5", "r+") as f:  # a policy written before the two settings existed
+        del f.attrs["placement"], f.attrs["ridge_per_model"]
+    old = read_policy(tmp_path / "p.h5")
+    assert (old.placement, old.ridge_per_model) == ("grow", "fit")
+    with h5py.File(tmp_path / "p.h5", "r+") as f:
+        f.attrs["placement"] = 3
+    from lwcpl_cli.errors import ArtifactError
+
+    with pytest.raises(ArtifactError, match="attribute 'placement' is 3, not a name"):
+        read_policy(tmp_path / "p.h5")

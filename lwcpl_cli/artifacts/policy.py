@@ -14,6 +14,8 @@ from lwcpl_cli.robots import robot_from_description
 
 KIND = "policy"
 _PARAMS = ("method", "regressors", "min_weight", "width", "ridge", "seed", "slope_ridge", "prior_weight", "ridge_target")
+#: settings added after schema 2 was first written: optional, and a policy without them was fitted with the default
+_OPTIONAL_PARAMS = {"placement": "grow", "ridge_per_model": "fit"}
 
 
 def write_policy(
@@ -26,7 +28,7 @@ def write_policy(
     """Write a fitted policy: its robot, settings and every fitted attribute (see :func:`read_policy`)."""
     robot = policy.robot.describe()
     attrs: dict[str, Any] = {**(provenance or {}), **robot_attrs(robot)}
-    attrs.update({k: getattr(policy, k) for k in _PARAMS})
+    attrs.update({k: getattr(policy, k) for k in (*_PARAMS, *_OPTIONAL_PARAMS)})
     circles = {name: {"centre": [float(v) for v in c.centre], "radius": float(c.radius)}
                for name, c in policy.demo_circles_.items()}
     attrs.update(
@@ -64,7 +66,8 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
     _check_attr_types(attrs, where)
     robot = robot_from_description(attrs, where=where)
     try:
-        policy = LocallyWeightedPolicy(robot, **{k: attrs[k] for k in _PARAMS})
+        policy = LocallyWeightedPolicy(robot, **{k: attrs[k] for k in _PARAMS},
+                                       **{k: attrs.get(k, default) for k, default in _OPTIONAL_PARAMS.items()})
         policy._check_params()
     except LwcplError as exc:
         raise ArtifactError(f"{where}: {exc}", path=where) from None
@@ -127,7 +130,9 @@ def _check_attr_types(attrs: dict[str, Any], where: str) -> None:
             raise ArtifactError(f"{where}: attribute {key!r} is {value!r}, not {'an integer' if kind is int else 'a number'}",
                                 path=where)
         attrs[key] = kind(value)
-    for key in ("method", "regressors", "ridge_target"):
+    for key in ("method", "regressors", "ridge_target", *_OPTIONAL_PARAMS):
+        if key in _OPTIONAL_PARAMS and key not in attrs:
+            continue
         if not isinstance(attrs.get(key), str):
             raise ArtifactError(f"{where}: attribute {key!r} is {attrs.get(key)!r}, not a name", path=where)
     for key in ("train_demos", "held_out"):

@@ -13,13 +13,27 @@ every demonstration by its projected residual
 
     ρ_d = Σ_k ‖ns_ũ,k − Ñ_k π̃(x_k)‖² / Σ_k ‖ns_ũ,k‖²      (over d's samples).
 
-The bar is ``FACTOR`` × the trusted ones' median ρ (at least ``FLOOR``). A flagged
-demonstration below it is learned from (its Ñ agrees with the others', out of sample). A
-trusted one above it may be a wrong Ñ or the neighbour of one (a wrong Ñ in the fit bends π̃
-around its states), so the trusted ones are left out one at a time, and the one whose absence
-lowers the others' mean ρ most is dropped when it is itself above the bar of the policy the
-others teach. It is robust fitting on the training data alone, as a RANSAC consensus set is:
-no ground truth, no held-out data.
+The bar is ``FACTOR`` × a reference ρ of the trusted ones (at least ``FLOOR``), compared like
+with like:
+
+- A flagged demonstration's ρ is out of sample (π̃ was learned without it), so its reference
+  is the trusted ones' median *leave-one-out* ρ: each trusted one scored by the π̃ the other
+  trusted ones teach. Their in-sample ρ is lower by construction (π̃ fitted their own noise
+  too), and a right Ñ just above 3× it was left out (seed-0 trial 46 at 20 %: 3.85×). A
+  flagged demonstration below the bar is learned from (its Ñ agrees with the others'). The
+  leave-one-out fits (one per trusted demonstration) run only when some demonstration is flagged.
+- A trusted one's ρ is in sample, so whether any trusted one is above the bar is asked of the
+  trusted ones' median in-sample ρ. One above it may be a wrong Ñ or the neighbour of one (a
+  wrong Ñ in the fit bends π̃ around its states), so the trusted ones are left out one at a
+  time, and the one whose absence lowers the others' mean ρ most is dropped when it is itself
+  above the bar of the policy the others teach. That last comparison (its out-of-sample ρ
+  against the others' in-sample median) is left as it was: it errs towards dropping, which is
+  the safe side for a demonstration the fit already suspects (a wrong Ñ kept poisons the
+  policy; a right one lost costs only its states), and a leave-one-out reference there would
+  cost a fit per pair of trusted demonstrations.
+
+It is robust fitting on the training data alone, as a RANSAC consensus set is: no ground
+truth, no held-out data.
 """
 
 from __future__ import annotations
@@ -39,7 +53,8 @@ P = TypeVar("P")
 #: (TrialSettings seed 1, 30 trials × 11 training orientations at 0, 10 and 20 % noise;
 #: /tmp diagnostics, figures in benchmarks/results/README.md): at 10-20 % the trusted right
 #: normals (max|Ñ − N| ≤ 0.1) have ρ ≤ 2× the median, the flagged right ones 0.9-9.9×
-#: (24 of 27 ≤ 3×), the wrong ones 4.6× and 55×
+#: (24 of 27 ≤ 3×), the wrong ones 4.6× and 55×. Those ratios are to the in-sample median;
+#: FACTOR was kept as it was when the flagged ones' reference became the held-out median
 FACTOR = 3.0
 #: ρ at or below this is consistent whatever the median: noise-free, ρ is the policy's own
 #: approximation error (median 5e-4, up to 9× that, measured as above), not a wrong Ñ
@@ -53,7 +68,10 @@ class Consensus(Generic[P]):
     kept: list[str]
     policy: P
     residual: dict[str, float] = field(default_factory=dict)  # ρ of every demonstration scored
-    reference: float = float("nan")  # the trusted ones' median ρ
+    reference: float = float("nan")  # the trusted ones' median ρ (in sample: π̃ learned with them)
+    #: the trusted ones' median leave-one-out ρ, the bar's reference for the flagged ones
+    #: (computed only when some demonstration is flagged; NaN otherwise)
+    held_out_reference: float = float("nan")
     dropped: list[str] = field(default_factory=list)  # trusted, but inconsistent with the others
     rescued: list[str] = field(default_factory=list)  # flagged by the checks, but consistent
 
@@ -76,8 +94,10 @@ def choose(names: Sequence[str], trusted: Sequence[str], fit: Callable[[list[str
     rather than its own: when a trusted demonstration is above the bar, each trusted one is
     left out in turn and the one whose absence brings the others' mean ρ down most is
     dropped if it is itself above the bar of that policy (it disagrees with the others, not
-    they with it); repeated while a trusted one is above the bar, at most a third of them. One
-    fit when every verdict matches the checks', more otherwise.
+    they with it); repeated while a trusted one is above the bar, at most a third of them.
+    Flagged demonstrations are compared with the trusted ones' median leave-one-out ρ (one fit
+    per trusted demonstration, only when some are flagged). One fit when none is flagged and
+    every trusted one is within the bar, more otherwise.
     """
     names = list(names)
     base = [n for n in names if n in set(trusted)] or names
@@ -102,13 +122,24 @@ def choose(names: Sequence[str], trusted: Sequence[str], fit: Callable[[list[str
         dropped.append(j)
         policy, rho = p_j, rho_j
     ref = float(np.median([rho[n] for n in base]))
-    bar = _bar(ref, factor)
-    kept = [n for n in names if n in base or (n not in dropped and rho[n] <= bar)]
+    flagged = [n for n in names if n not in base and n not in dropped]
+    loo = _held_out_reference(base, fit, residual) if flagged else float("nan")
+    bar = _bar(ref if np.isnan(loo) else loo, factor)
+    kept = [n for n in names if n in base or (n in flagged and rho[n] <= bar)]
     out = Consensus(kept=kept, policy=policy, residual=rho, reference=ref, dropped=dropped,
-                    rescued=[n for n in kept if n not in base])
+                    rescued=[n for n in kept if n not in base], held_out_reference=loo)
     if kept != base:
         out.policy = fit(kept)
     return out
+
+
+def _held_out_reference(base: list[str], fit: Callable[[list[str]], P],
+                        residual: Callable[[P, str], float]) -> float:
+    """The trusted ones' median ρ, each scored by the policy the other trusted ones teach: the
+    like of a flagged demonstration's ρ, which π̃ was learned without. NaN with fewer than two."""
+    if len(base) < 2:
+        return float("nan")
+    return float(np.median([residual(fit([m for m in base if m != n]), n) for n in base]))
 
 
 def _bar(reference: float, factor: float) -> float:

@@ -30,9 +30,12 @@ def test_choose_drops_the_inconsistent_and_takes_back_the_consistent():
     calls, fit, residual = _stub(rho)
     c = choose(list(rho), ["a", "b", "c", "d"], fit, residual)
     assert c.reference == pytest.approx(0.04)  # median of the trusted ones kept
+    assert c.held_out_reference == pytest.approx(0.04)  # this stub's ρ does not depend on the fit
     assert c.kept == ["a", "b", "c", "e"] and c.dropped == ["d"] and c.rescued == ["e"]
-    # one fit on the trusted ones, one without each of them (d is above the bar), the last on the kept
-    assert calls[0] == ["a", "b", "c", "d"] and len(calls) == 6 and calls[-1] == ["a", "b", "c", "e"]
+    # one fit on the trusted ones, one without each of them (d is above the bar), one without
+    # each trusted one left (e is flagged: the held-out reference), the last on the kept
+    assert calls[0] == ["a", "b", "c", "d"] and len(calls) == 9 and calls[-1] == ["a", "b", "c", "e"]
+    assert sorted(map(tuple, calls[5:8])) == [("a", "b"), ("a", "c"), ("b", "c")]
     assert c.policy == ("a", "b", "c", "e")
 
 
@@ -55,13 +58,41 @@ def test_choose_does_not_drop_a_neighbour_of_a_wrong_normal():
 
 def test_choose_fits_once_when_the_checks_were_right():
     rho = {"a": 0.04, "b": 0.05, "c": 0.03, "e": 1.0}
+    calls, fit, residual = _stub({n: rho[n] for n in "abc"})
+    c = choose(["a", "b", "c"], ["a", "b", "c"], fit, residual)
+    assert c.kept == ["a", "b", "c"] and len(calls) == 1 and np.isnan(c.held_out_reference)
+    # a flagged one: one fit more per trusted one, for the held-out reference
     calls, fit, residual = _stub(rho)
     c = choose(list(rho), ["a", "b", "c"], fit, residual)
-    assert c.kept == ["a", "b", "c"] and not c.dropped and not c.rescued and len(calls) == 1
+    assert c.kept == ["a", "b", "c"] and not c.dropped and not c.rescued and len(calls) == 4
     # the bar is FACTOR × the median: 3 × 0.04 = 0.12 keeps 0.11, not 0.13
     for value, kept in ((0.99 * FACTOR * 0.04, True), (1.01 * FACTOR * 0.04, False)):
         c = choose(["a", "b", "c", "e"], ["a", "b", "c"], *_stub({**rho, "e": value})[1:])
         assert ("e" in c.kept) is kept
+
+
+def test_choose_compares_a_flagged_demonstration_with_the_trusted_ones_held_out():
+    """A flagged demonstration's ρ is out of sample (π̃ learned without it); the trusted ones'
+    in-sample ρ is lower by construction. Here every demonstration has ρ = 0.03 in sample and
+    0.06 out of sample; the flagged right one e (0.15, out of sample) is within 3 × 0.06 = 0.18
+    but not within 3 × 0.03 = 0.09, the flagged wrong one w (0.5) within neither."""
+    out = {"a": 0.06, "b": 0.06, "c": 0.06, "d": 0.06, "e": 0.15, "w": 0.5}
+
+    def residual(policy, name):
+        return 0.03 if name in policy else out[name]
+
+    calls = []
+
+    def fit(names):
+        calls.append(list(names))
+        return tuple(names)
+
+    c = choose(list(out), ["a", "b", "c", "d"], fit, residual)
+    assert c.reference == pytest.approx(0.03) and c.held_out_reference == pytest.approx(0.06)
+    assert c.kept == ["a", "b", "c", "d", "e"] and c.rescued == ["e"] and not c.dropped
+    assert c.policy == ("a", "b", "c", "d", "e")
+    assert len(calls) == 1 + 4 + 1  # the trusted ones, each of them left out, the kept
+    assert 0.15 > FACTOR * c.reference  # the in-sample reference would have left e out
 
 
 def test_choose_keeps_everything_below_the_floor():

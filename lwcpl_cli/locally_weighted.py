@@ -23,6 +23,7 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cache
 from typing import Any, cast
 
 import numpy as np
@@ -33,7 +34,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import CIRCLE_FREE, PolicyFeatures, check_psi
+from lwcpl_cli.regressors import CIRCLE_FREE, FactoredPsi, PolicyFeatures, check_psi, psi_factors
 from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
@@ -215,8 +216,14 @@ def solve_local_models(
     return _solve_normal_equations(gram, rhs, ridge, target)
 
 
-def normal_equations(r: Array, y: Array, weights: Array, *, chunk: int = 2048) -> tuple[Array, Array]:
-    """[Rᵀ W_m R]_m (M, P, P) and [Rᵀ W_m y]_m (M, P) of every model (see solve_local_models)."""
+def normal_equations(r: Array | FactoredPsi, y: Array, weights: Array, *, chunk: int = 2048) -> tuple[Array, Array]:
+    """[Rᵀ W_m R]_m (M, P, P) and [Rᵀ W_m y]_m (M, P) of every model (see solve_local_models).
+
+    ``r`` is R (K, n, P), or R in factors [H, φᵀ ⊗ B] (:class:`FactoredPsi`): then the
+    per-sample products are HᵀH, φ ⊗ HᵀB and (φφᵀ)_{a≤b} ⊗ (BᵀB)_{j≤l} — 1,123 numbers a sample
+    for the wiping regressors instead of R_kᵀR_k's 1,711 — and the GEMM shrinks with them."""
+    if isinstance(r, FactoredPsi):
+        return _factored_normal_equations(r, y, weights, chunk)
     k, n, p = r.shape
     iu = np.triu_indices(p)
     upper = iu[0] * p + iu[1]  # the triangle as flat indices: np.take is 1.5× faster than G[:, i, j]
@@ -235,6 +242,105 @@ def normal_equations(r: Array, y: Array, weights: Array, *, chunk: int = 2048) -
     gram[:, iu[0], iu[1]] = tri
     gram[:, iu[1], iu[0]] = tri
     return gram, rhs
+
+
+def _factored_normal_equations(r: FactoredPsi, y: Array, weights: Array, chunk: int) -> tuple[Array, Array]:
+    """normal_equations for R in factors: one GEMM of the weights with the per-sample products
+    (the normal matrices' distinct entries and the right-hand sides), then a gather into place."""
+    k, n, h = r.head.shape
+    gram_src, rhs_src, width = _factored_layout(h, r.phi.shape[1], n, r.basis is None)
+    acc = np.zeros((weights.shape[1], width + 1))  # the last column stays zero: entries BᵀB = I leaves out
+    buffer = np.empty((min(chunk, k), width))  # reused: first-touching a new one per chunk costs
+    with one_blas_thread():  # see normal_equations
+        for lo in range(0, k, chunk):
+            acc[:, :width] += weights[lo : lo + chunk].T @ _factored_products(r, y, lo, lo + chunk, buffer)
+    return acc[:, gram_src], acc[:, rhs_src]
+
+
+def _factored_products(r: FactoredPsi, y: Array, lo: int, hi: int, buffer: Array) -> Array:
+    """The products of samples lo…hi whose weighted sums are the normal equations, (K', width)
+    in :func:`_factored_layout`'s order, written into the first rows of ``buffer``."""
+    head, phi, yc = r.head[lo:hi], r.phi[lo:hi], y[lo:hi]
+    basis = None if r.basis is None else r.basis[lo:hi]
+    kc, n, h = head.shape
+    f = phi.shape[1]
+    ia, ib = np.triu_indices(f)
+    phi2 = np.take(phi, ia, axis=1) * np.take(phi, ib, axis=1)
+    sizes = [h * (h + 1) // 2, h * f * n, phi2.shape[1] * (n * (n + 1) // 2 if basis is not None else 1), h, f * n]
+    out = buffer[:kc]
+    # each block is written in place: concatenating the broadcast products (not C-ordered)
+    # cost 7× the products themselves
+    blocks = iter(np.split(out, np.cumsum(sizes)[:-1], axis=1))
+
+    def block(*shape: int) -> Array:
+        view = next(blocks)
+        view.shape = (kc, *shape)  # raises rather than copies: the writes must land in ``out``
+        return view
+
+    if h:
+        hu = np.triu_indices(h)
+        hth = block(sizes[0])
+        hth[:] = np.take(np.matmul(np.swapaxes(head, 1, 2), head).reshape(kc, h * h), hu[0] * h + hu[1], axis=1)
+        htb = np.swapaxes(head, 1, 2) if basis is None else np.matmul(np.swapaxes(head, 1, 2), basis)
+        np.einsum("kcj,ka->kcaj", htb, phi, out=block(h, f, n))
+    else:
+        next(blocks), next(blocks)
+    if basis is None:
+        block(phi2.shape[1])[:] = phi2
+    else:
+        ju, lu = np.triu_indices(n)
+        btb = np.take(np.matmul(np.swapaxes(basis, 1, 2), basis).reshape(kc, n * n), ju * n + lu, axis=1)
+        np.einsum("ka,kb->kab", phi2, btb, out=block(phi2.shape[1], btb.shape[1]))
+    if h:
+        block(h)[:] = np.matmul(yc[:, None, :], head)[:, 0]
+    else:
+        next(blocks)
+    bty = yc if basis is None else np.matmul(yc[:, None, :], basis)[:, 0]
+    np.einsum("ka,kj->kaj", phi, bty, out=block(f, n))
+    return out
+
+
+@cache
+def _factored_layout(h: int, f: int, n: int, identity: bool) -> tuple[NDArray[np.intp], NDArray[np.intp], int]:
+    """Where each entry of the normal matrix (P, P) and of the right-hand side (P,) sits among
+    :func:`_factored_products`' columns (``width``, the count, for an entry that is zero).
+
+    Column h + a·n + j of R is φ_a B[:, j], so [RᵀR]_{(a,j),(b,l)} = φ_a φ_b [BᵀB]_{jl}: the
+    same product fills (a,j),(b,l) and (a,l),(b,j) and their transposes."""
+    p = h + f * n
+
+    def col(a: int, j: int) -> int:
+        return h + a * n + j
+
+    src = np.full((p, p), -1, dtype=np.intp)
+    idx = 0
+    for c in range(h):
+        for d in range(c, h):
+            src[c, d] = src[d, c] = idx
+            idx += 1
+    for c in range(h):
+        for a in range(f):
+            for j in range(n):
+                src[c, col(a, j)] = src[col(a, j), c] = idx
+                idx += 1
+    pairs = [(a, b) for a in range(f) for b in range(a, f)]  # np.triu_indices' order
+    for a, b in pairs:
+        if identity:
+            for j in range(n):
+                src[col(a, j), col(b, j)] = src[col(b, j), col(a, j)] = idx
+            idx += 1
+            continue
+        for j in range(n):
+            for m in range(j, n):
+                for x, z in ((col(a, j), col(b, m)), (col(a, m), col(b, j))):
+                    src[x, z] = src[z, x] = idx
+                idx += 1
+    rhs = np.arange(idx, idx + p, dtype=np.intp)
+    width = idx + p
+    src[src < 0] = width
+    src.flags.writeable = False
+    rhs.flags.writeable = False
+    return src, rhs, width
 
 
 def _solve_normal_equations(
@@ -431,7 +537,7 @@ class LocallyWeightedPolicy:
             raise EstimationError("training data hold NaN or infinite values")
         psi = self._psi(q, centre, radius, None, states)
         proj = projection_targets(self.method, y, projectors)
-        r = psi if proj is None else np.matmul(proj, psi)
+        r = psi.project(proj)
         fields = self.fields or fit_receptive_fields(
             q,
             min_weight=self.min_weight,
@@ -472,12 +578,13 @@ class LocallyWeightedPolicy:
             )
         return self
 
-    def _psi(self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None) -> Array:
+    def _psi(self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None) -> FactoredPsi:
         if self.regressors in CIRCLE_FREE and centre is None and context is None:
             centre = np.zeros(3)  # not used by these regressors
         centre_a, radius_a = _context_arrays(q.shape[0], centre, radius, context)
         states = states if states is not None else tool_states(self.robot, q)
-        return check_psi(self.regressors)(PolicyFeatures(q, states, centre_a, radius_a))
+        # in factors: R = PΨ, the normal equations and π̃ never need the dense Kronecker block
+        return psi_factors(self.regressors)(PolicyFeatures(q, states, centre_a, radius_a))
 
     def predict(
         self,
@@ -524,7 +631,7 @@ class LocallyWeightedPolicy:
             # the global model takes part in the normalised mix with the constant weight
             # prior_weight (LWPR's default model): far from every field π̃ becomes it
             mix = (w @ self.params_ + self.prior_weight * g[None, :]) / (w.sum(axis=1, keepdims=True) + self.prior_weight)
-            return np.einsum("knp,kp->kn", psi, mix)
+            return psi.apply(mix)
         total = w.sum(axis=1, keepdims=True)
         # far from every centre the normalised mix is 0/0: fall back to the nearest model
         far = total[:, 0] < 1e-300
@@ -532,4 +639,4 @@ class LocallyWeightedPolicy:
             w[far] = np.eye(w.shape[1])[np.argmin(self.fields_.distances(q[far]), axis=1)]
             total = w.sum(axis=1, keepdims=True)
         mix = (w / total) @ self.params_
-        return np.einsum("knp,kp->kn", psi, mix)
+        return psi.apply(mix)

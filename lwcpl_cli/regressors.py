@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cache
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -116,18 +117,101 @@ def per_sample_circles(centres: Sequence[Array], radii: Sequence[float], lengths
     return centre, np.repeat(np.asarray(radii, dtype=float), counts)
 
 
-def linear_psi(f: PolicyFeatures) -> Array:
-    """Ψ = [xᵀ c_ρᵀ 1] ⊗ I_n, shape (K, n, n(n+3))."""
+@dataclass(frozen=True)
+class FactoredPsi:
+    """Ψ = [H, φᵀ ⊗ B] kept in its factors: the Kronecker block is never formed.
+
+    ``head`` H (K, n, h) holds the columns before the block (wiping: J⁺Ψ_κ, h = 2; linear:
+    none), ``phi`` φ (K, f) the features and ``basis`` B (K, n, n) the matrix they multiply,
+    None for the identity (Ψ_γ = φᵀ ⊗ I). Column h + a·n + j of Ψ is φ_a B[:, j]. The policy's
+    normal equations and π̃ need only small products of the factors (B b, BᵀB, HᵀB), which
+    is where the fit's time went when Ψ was dense (issue 13).
+    """
+
+    head: Array
+    phi: Array
+    basis: Array | None
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """The dense Ψ's shape (K, n, P)."""
+        k, n, h = self.head.shape
+        return k, n, h + self.phi.shape[1] * n
+
+    def dense(self) -> Array:
+        """Ψ itself, shape (K, n, P)."""
+        k, n, _ = self.head.shape
+        if self.basis is None:
+            block = np.einsum("kp,ij->kipj", self.phi, _eye(n)).reshape(k, n, -1)
+        else:
+            block = (self.basis[:, :, None, :] * self.phi[:, None, :, None]).reshape(k, n, -1)
+        return np.concatenate([self.head, block], axis=2) if self.head.shape[2] else block
+
+    def project(self, p: Array | None) -> FactoredPsi:
+        """P_k Ψ_k for projectors P (K, n, n), or Ψ itself when ``p`` is None: P (φᵀ ⊗ B) = φᵀ ⊗ (P B)."""
+        if p is None:
+            return self
+        basis = p if self.basis is None else np.matmul(p, self.basis)
+        return FactoredPsi(np.matmul(p, self.head), self.phi, basis)
+
+    def apply(self, b: Array) -> Array:
+        """Ψ_k b_k for one parameter vector per sample ``b`` (K, P), shape (K, n):
+        H b_H + B Θ φ with Θ (n, f) the block's parameters."""
+        k, n, h = self.head.shape
+        v = np.einsum("kf,kfn->kn", self.phi, b[:, h:].reshape(k, self.phi.shape[1], n))
+        if self.basis is not None:
+            v = np.einsum("kij,kj->ki", self.basis, v)
+        if h:
+            v += np.einsum("kih,kh->ki", self.head, b[:, :h])
+        return cast(Array, v)
+
+
+def linear_factors(f: PolicyFeatures) -> FactoredPsi:
+    """Ψ = [xᵀ c_ρᵀ 1] ⊗ I_n in factors, P = n(n+3)."""
     k, n = f.q.shape
     phi = np.concatenate([f.q, circle_in_tool_plane(f.states, f.centre), np.ones((k, 1))], axis=1)
-    return np.einsum("kp,ij->kipj", phi, np.eye(n)).reshape(k, n, -1)
+    return FactoredPsi(np.zeros((k, n, 0)), phi, None)
+
+
+def linear_no_circle_factors(f: PolicyFeatures) -> FactoredPsi:
+    """Ψ = [xᵀ 1] ⊗ I_n in factors, P = n(n+1): no circle context."""
+    k, n = f.q.shape
+    return FactoredPsi(np.zeros((k, n, 0)), np.concatenate([f.q, np.ones((k, 1))], axis=1), None)
+
+
+def wiping_factors(f: PolicyFeatures) -> FactoredPsi:
+    """Ψ = [J_ρ⁺ Ψ_κ, N_ρ Ψ_γ] (eqs. 34-37) in factors, P = 2 + n(n+1)."""
+    n = f.q.shape[1]
+    j_rho = tool_plane_jacobian(f.states)
+    j_pinv = damped_pinv(j_rho)
+    n_rho = np.eye(n) - j_pinv @ j_rho
+    psi_k = j_pinv @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
+    return FactoredPsi(psi_k, _posture_phi(f.q), n_rho)
+
+
+def wiping_tilt_factors(f: PolicyFeatures) -> FactoredPsi:
+    """Ψ = [J_τ⁺ [Ψ_κ; 0], N_τ Ψ_γ] in factors (see :func:`wiping_tilt_psi`)."""
+    n = f.q.shape[1]
+    j_tau = tilt_holding_jacobian(f.states)
+    j_pinv = damped_pinv(j_tau)
+    n_tau = np.eye(n) - j_pinv @ j_tau
+    psi_k = j_pinv[:, :, :2] @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
+    return FactoredPsi(psi_k, _posture_phi(f.q), n_tau)
+
+
+def _posture_phi(q: Array) -> Array:
+    """φ = [q; 1] of Ψ_γ = φᵀ ⊗ I_n, shape (K, n + 1)."""
+    return np.concatenate([q, np.ones((q.shape[0], 1))], axis=1)
+
+
+def linear_psi(f: PolicyFeatures) -> Array:
+    """Ψ = [xᵀ c_ρᵀ 1] ⊗ I_n, shape (K, n, n(n+3))."""
+    return linear_factors(f).dense()
 
 
 def linear_no_circle_psi(f: PolicyFeatures) -> Array:
     """Ψ = [xᵀ 1] ⊗ I_n, shape (K, n, n(n+1)): the linear regressors without a circle centre."""
-    k, n = f.q.shape
-    phi = np.concatenate([f.q, np.ones((k, 1))], axis=1)
-    return np.einsum("kp,ij->kipj", phi, np.eye(n)).reshape(k, n, -1)
+    return linear_no_circle_factors(f).dense()
 
 
 def kappa_psi(c_rho: Array, radius: Array) -> Array:
@@ -140,20 +224,7 @@ def kappa_psi(c_rho: Array, radius: Array) -> Array:
 
 def wiping_psi(f: PolicyFeatures) -> Array:
     """Ψ = [J_ρ⁺ Ψ_κ, N_ρ Ψ_γ] (eqs. 34-37), shape (K, n, 2 + n(n+1))."""
-    n = f.q.shape[1]
-    j_rho = tool_plane_jacobian(f.states)
-    j_pinv = damped_pinv(j_rho)
-    n_rho = np.eye(n) - j_pinv @ j_rho
-    psi_k = j_pinv @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
-    return np.concatenate([psi_k, _posture_psi(n_rho, f.q)], axis=2)
-
-
-def _posture_psi(n_proj: Array, q: Array) -> Array:
-    """N Ψ_γ with Ψ_γ = φᵀ ⊗ I_n, φ = [q; 1]: shape (K, n, n(n+1)), for the null-space projector N (K, n, n)."""
-    k, n = q.shape
-    phi = np.concatenate([q, np.ones((k, 1))], axis=1)
-    # N (φᵀ ⊗ I) = φᵀ ⊗ N, built without forming the Kronecker product
-    return (n_proj[:, :, None, :] * phi[:, None, :, None]).reshape(k, n, -1)
+    return wiping_factors(f).dense()
 
 
 def tilt_holding_jacobian(states: ToolStates) -> Array:
@@ -168,12 +239,7 @@ def wiping_tilt_psi(f: PolicyFeatures) -> Array:
     The literal J_ρ⁺ moves the tool point mostly by tilting the wrist, which a surface then
     projects away; a person wiping keeps the tool flat. Same parameter count as ``wiping``.
     """
-    n = f.q.shape[1]
-    j_tau = tilt_holding_jacobian(f.states)
-    j_pinv = damped_pinv(j_tau)
-    n_tau = np.eye(n) - j_pinv @ j_tau
-    psi_k = j_pinv[:, :, :2] @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
-    return np.concatenate([psi_k, _posture_psi(n_tau, f.q)], axis=2)
+    return wiping_tilt_factors(f).dense()
 
 
 PSI: dict[str, Callable[[PolicyFeatures], Array]] = {
@@ -184,9 +250,22 @@ PSI: dict[str, Callable[[PolicyFeatures], Array]] = {
 }
 #: regressors that use no circle context (centre, radius)
 CIRCLE_FREE = frozenset({"linear-no-circle"})
+#: the same regressors in factors (:class:`FactoredPsi`), as the policy fits and predicts with them
+PSI_FACTORS: dict[str, Callable[[PolicyFeatures], FactoredPsi]] = {
+    "linear": linear_factors,
+    "wiping": wiping_factors,
+    "wiping-tilt": wiping_tilt_factors,
+    "linear-no-circle": linear_no_circle_factors,
+}
 
 
 def check_psi(name: str) -> Callable[[PolicyFeatures], Array]:
     if name not in PSI:
         raise UsageError(f"unknown policy regressors {name!r}; expected one of {', '.join(PSI)}")
     return PSI[name]
+
+
+def psi_factors(name: str) -> Callable[[PolicyFeatures], FactoredPsi]:
+    """The named regressors' builder in factors (UsageError for an unknown name, as :func:`check_psi`)."""
+    check_psi(name)
+    return PSI_FACTORS[name]

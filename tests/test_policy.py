@@ -181,3 +181,23 @@ def test_fit_leaves_out_undetermined_demonstrations(robot):
     assert kept.train == ["orient_00", "orient_01", "orient_02", "orient_03"]
     with pytest.raises(UsageError, match=r"^undetermined must be one of skip, learn, got 'drop'$"):
         fit_policy(clean, robot=robot, undetermined="drop")
+
+
+@pytest.mark.parametrize("identity", [False, True])
+@pytest.mark.parametrize("h", [0, 2])
+def test_factored_normal_equations_match_the_dense_ones(identity, h):
+    """R in factors [H, φᵀ ⊗ B] gives the normal equations of its dense form (and so the
+    per-model least squares above), with B = I (linear regressors, DPL) or not."""
+    from lwcpl_cli.locally_weighted import normal_equations
+    from lwcpl_cli.regressors import FactoredPsi
+
+    rng = np.random.default_rng(2)
+    k, n, f = 301, 3, 4
+    r = FactoredPsi(rng.normal(size=(k, n, h)), rng.normal(size=(k, f)), None if identity else rng.normal(size=(k, n, n)))
+    y = rng.normal(size=(k, n))
+    w = rng.uniform(0, 1, size=(k, 5))
+    gram, rhs = normal_equations(r, y, w, chunk=64)
+    dense = r.dense()
+    assert gram.shape == (5, h + f * n, h + f * n)
+    np.testing.assert_allclose(gram, np.einsum("km,kip,kiq->mpq", w, dense, dense), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(rhs, np.einsum("km,kip,ki->mp", w, dense, y), rtol=1e-12, atol=1e-12)

@@ -72,3 +72,26 @@ def test_per_sample_circles_repeat_each_demonstration_s_circle():
     centre, radius = per_sample_circles([np.array([1.0, 2, 3]), np.array([4.0, 5, 6])], [0.1, 0.2], [2, 3])
     np.testing.assert_array_equal(centre, [[1, 2, 3], [1, 2, 3], [4, 5, 6], [4, 5, 6], [4, 5, 6]])
     np.testing.assert_array_equal(radius, [0.1, 0.1, 0.2, 0.2, 0.2])
+
+
+def test_factored_psi_is_the_dense_psi_and_applies_like_it(robot):
+    """Ψ in factors [H, φᵀ ⊗ B]: the dense form is column h + a·n + j = φ_a B[:, j] (built here
+    with np.kron), and Ψ b, (PΨ) and the shape agree with the dense matrix."""
+    from lwcpl_cli.regressors import PSI, psi_factors
+
+    f = _features(robot, k=5)
+    rng = np.random.default_rng(1)
+    proj = rng.normal(size=(5, 7, 7))
+    for name in PSI:
+        fac = psi_factors(name)(f)
+        dense = PSI[name](f)
+        assert fac.shape == dense.shape
+        h = fac.head.shape[2]
+        for i in range(5):
+            basis = np.eye(7) if fac.basis is None else fac.basis[i]
+            np.testing.assert_array_equal(dense[i][:, h:], np.kron(fac.phi[i][None], basis))
+            np.testing.assert_array_equal(dense[i][:, :h], fac.head[i])
+        b = rng.normal(size=(5, dense.shape[2]))
+        np.testing.assert_allclose(fac.apply(b), np.einsum("knp,kp->kn", dense, b), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fac.project(proj).dense(), proj @ dense, rtol=1e-12, atol=1e-12)
+        assert fac.project(None) is fac

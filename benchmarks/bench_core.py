@@ -1,7 +1,7 @@
 """Core throughput: estimate-constraints (kinematics included) and fit-policy, beside their floors.
 
     python benchmarks/bench_core.py [--samples 24000] [--models 100] [--repeat 5] [--cpu]
-                                    [--baseline DIR] [--pipeline]
+                                    [--baseline DIR] [--pipeline] [--fit-only]
 
 Prints, in one run:
 - closed-form estimation samples/s (FK + Jacobians + Φ + SVD of H + Ñ + split) beside the
@@ -16,7 +16,8 @@ Prints, in one run:
 ``--baseline DIR`` runs the same measurements, in the same session, on the lwcpl_cli of
 another checkout (``git worktree add --detach DIR COMMIT``) and prints both side by side;
 ``--pipeline`` adds ``lwcpl pipeline sample_logs --out TMP`` (wall and CPU time of the child).
-``--cpu`` times with the process's CPU clock, for a busy machine.
+``--cpu`` times with the process's CPU clock, for a busy machine; ``--fit-only`` skips the
+estimate-constraints figures.
 """
 
 from __future__ import annotations
@@ -76,12 +77,13 @@ def measure(args: argparse.Namespace) -> dict[str, float]:
 
     model, data, fid = robot.model, robot.new_data(), robot.tool_frame_id
     qs = np.ascontiguousarray(one.q)
-    fig["floor"] = k1 / best(lambda: [pin.computeFrameJacobian(model, data, x, fid, pin.LOCAL_WORLD_ALIGNED) for x in qs], args.repeat)
-    fig["svd"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u), args.repeat)
-    fig["gram"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, method="gram"), args.repeat)
-    fig["plain"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, trim=0.0), args.repeat)
-    fig["surface"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="surface"), args.repeat)
-    fig["auto"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="auto"), args.repeat)
+    if not args.fit_only:
+        fig["floor"] = k1 / best(lambda: [pin.computeFrameJacobian(model, data, x, fid, pin.LOCAL_WORLD_ALIGNED) for x in qs], args.repeat)
+        fig["svd"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u), args.repeat)
+        fig["gram"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, method="gram"), args.repeat)
+        fig["plain"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, trim=0.0), args.repeat)
+        fig["surface"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="surface"), args.repeat)
+        fig["auto"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="auto"), args.repeat)
 
     ests = [estimate_constraint(robot, d.q, d.u) for d in demos]
     ns = np.concatenate([e.ns_u for e in ests])[: args.samples]
@@ -178,6 +180,7 @@ def main() -> None:
     ap.add_argument("--cpu", action="store_true", help="time with the process's CPU clock (a busy machine)")
     ap.add_argument("--baseline", type=Path, help="a checkout whose lwcpl_cli is measured in the same run")
     ap.add_argument("--pipeline", action="store_true", help="also time lwcpl pipeline sample_logs")
+    ap.add_argument("--fit-only", action="store_true", help="only the fit-policy figures")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # a baseline child's output
     args = ap.parse_args()
     global CLOCK

@@ -201,3 +201,14 @@ def test_factored_normal_equations_match_the_dense_ones(identity, h):
     assert gram.shape == (5, h + f * n, h + f * n)
     np.testing.assert_allclose(gram, np.einsum("km,kip,kiq->mpq", w, dense, dense), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(rhs, np.einsum("km,kip,ki->mp", w, dense, y), rtol=1e-12, atol=1e-12)
+
+
+def test_weights_and_distances_in_chunks_match_the_definition():
+    """More rows than one chunk (the one-BLAS-thread path) and a single row (predict's path)."""
+    rng = np.random.default_rng(3)
+    f = ReceptiveFields(rng.normal(size=(9, 4)), rng.uniform(0.5, 2.0, size=(9, 4)))
+    q = rng.normal(size=(2500, 4))
+    d2 = (((q[:, None, :] - f.centres[None]) / f.widths[None]) ** 2).sum(axis=2)
+    np.testing.assert_allclose(f.distances(q), d2, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(f.weights(q), np.exp(-0.5 * d2), rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(f.weights(q[7]), np.exp(-0.5 * d2[7:8]), rtol=1e-12)

@@ -176,10 +176,11 @@ def _nearest(z: Array, centres: Array, chunk: int = 512) -> tuple[NDArray[np.int
     c_norm = np.einsum("ij,ij->i", centres, centres)
     minus_2ct = -2.0 * centres.T
     labels = np.empty(z.shape[0], dtype=np.intp)
+    buffer = np.empty((min(chunk, z.shape[0]), centres.shape[0]))  # one, reused: no page faults per chunk
     for lo in range(0, z.shape[0], chunk):
-        d = z[lo : lo + chunk] @ minus_2ct
+        d = np.matmul(z[lo : lo + chunk], minus_2ct, out=buffer[: min(chunk, z.shape[0] - lo)])
         d += c_norm
-        labels[lo : lo + chunk] = d.argmin(axis=1)
+        np.argmin(d, axis=1, out=labels[lo : lo + chunk])
     diff = z - centres[labels]
     return labels, np.einsum("ij,ij->i", diff, diff)
 

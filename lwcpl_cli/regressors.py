@@ -216,10 +216,12 @@ def linear_no_circle_psi(f: PolicyFeatures) -> Array:
 
 def kappa_psi(c_rho: Array, radius: Array) -> Array:
     """Ψ_κ of eq. 36: [c⊥_ρ, c_ρ (1 − r/‖c_ρ‖)], shape (K, 2, 2)."""
-    norm = np.maximum(np.linalg.norm(c_rho, axis=1), 1e-9)
-    perp = np.stack([-c_rho[:, 1], c_rho[:, 0]], axis=1)
-    radial = c_rho * (1.0 - radius / norm)[:, None]
-    return np.stack([perp, radial], axis=2)
+    x, y = c_rho[:, 0], c_rho[:, 1]
+    norm = np.maximum(np.sqrt(x * x + y * y), 1e-9)  # np.linalg.norm's sum, without its overhead
+    out = np.empty((c_rho.shape[0], 2, 2))
+    out[:, 0, 0], out[:, 1, 0] = -y, x
+    out[:, :, 1] = c_rho * (1.0 - radius / norm)[:, None]
+    return out
 
 
 def wiping_psi(f: PolicyFeatures) -> Array:

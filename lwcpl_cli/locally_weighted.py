@@ -558,7 +558,7 @@ class LocallyWeightedPolicy:
             raise EstimationError(f"expected q and y of the same shape (K, n), got {q.shape} and {y.shape}")
         if not (np.isfinite(q).all() and np.isfinite(y).all()):
             raise EstimationError("training data hold NaN or infinite values")
-        psi = self._psi(q, centre, radius, None, states)
+        psi = self._psi_factors(q, centre, radius, None, states)
         proj = projection_targets(self.method, y, projectors)
         r = psi.project(proj)
         fields = self.fields or fit_receptive_fields(
@@ -601,12 +601,19 @@ class LocallyWeightedPolicy:
             )
         return self
 
-    def _psi(self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None) -> FactoredPsi:
+    def _psi(self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None) -> Array:
+        """Ψ at ``q``, shape (K, n, P)."""
+        return self._psi_factors(q, centre, radius, context, states).dense()
+
+    def _psi_factors(
+        self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None
+    ) -> FactoredPsi:
+        """Ψ at ``q`` in its factors: R = PΨ, the normal equations and π̃ never need the dense
+        Kronecker block (issue 13)."""
         if self.regressors in CIRCLE_FREE and centre is None and context is None:
             centre = np.zeros(3)  # not used by these regressors
         centre_a, radius_a = _context_arrays(q.shape[0], centre, radius, context)
         states = states if states is not None else tool_states(self.robot, q)
-        # in factors: R = PΨ, the normal equations and π̃ never need the dense Kronecker block
         return psi_factors(self.regressors)(PolicyFeatures(q, states, centre_a, radius_a))
 
     def predict(
@@ -647,7 +654,7 @@ class LocallyWeightedPolicy:
         if not hasattr(self, "params_"):
             raise NotFittedError("this policy is not fitted yet; call fit() or read a policy artifact")
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        psi = self._psi(q, centre, radius, context, states)
+        psi = self._psi_factors(q, centre, radius, context, states)
         w = self.fields_.weights(q)
         g = self.global_params_
         if g is not None and self.prior_weight > 0:

@@ -1,5 +1,5 @@
-"""The domain types every layer shares: a circle, a demonstration, a dataset of them, and
-the ground truth of synthetic demonstrations.
+"""The domain types every layer shares: a circle, a demonstration, a dataset of them, the
+ground truth of synthetic demonstrations, and a recorded simulation run.
 
 Pure data (numpy only): ingest, the estimators and the simulator build and read these; the
 artifact layer (:mod:`lwcpl_cli.artifacts.dataset`) only writes and reads them as HDF5.
@@ -182,3 +182,29 @@ class Truth:
 def _interp(t0: NDArray[np.float64], values: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
     """``values`` (K, ...) at times ``t`` (M,), linear between the times ``t0`` (K,), held beyond its ends."""
     return np.asarray(make_interp_spline(t0, values, k=1, axis=0)(np.clip(t, t0[0], t0[-1])))
+
+
+@dataclass
+class SimulationRecord:
+    """A closed-loop run as recorded: ``run`` maps the names of
+    :data:`lwcpl_cli.artifacts.simulation.RUN_DATASETS` to arrays (K rows).
+
+    ``surface``, ``controller`` and ``metrics`` are plain dicts (JSON in the file); ``robot``
+    holds the attributes of ``Robot.describe()``.
+    """
+
+    run: dict[str, NDArray[Any]]
+    robot: dict[str, Any]
+    surface: dict[str, Any]
+    controller: dict[str, Any]
+    metrics: dict[str, Any]
+    circle_centre: NDArray[np.float64]
+    circle_radius: float
+    first_contact: int
+    dt: float
+    policy: str = ""
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.run["t"].shape[0])

@@ -15,7 +15,7 @@ from lwcpl_cli.errors import DataLossError, EstimationError, LwcplError, TopicEr
 NUMERICS = [
     "lwcpl_cli.demos", "lwcpl_cli.ingest.circle", "lwcpl_cli.ingest.crop", "lwcpl_cli.ingest.points",
     "lwcpl_cli.ingest.report", "lwcpl_cli.constraints", "lwcpl_cli.constraint_models", "lwcpl_cli.locally_weighted",
-    "lwcpl_cli.metrics", "lwcpl_cli.sim.metrics", "lwcpl_cli.synth.truth", "lwcpl_cli.synth.protocol",
+    "lwcpl_cli.metrics", "lwcpl_cli.sim.metrics", "lwcpl_cli.sim.run", "lwcpl_cli.synth.truth", "lwcpl_cli.synth.protocol",
 ]
 
 

@@ -2,43 +2,19 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import h5py
 import numpy as np
-from numpy.typing import NDArray
 
 from lwcpl_cli.artifacts.hdf5 import PathLike, get_attr, open_artifact, robot_attrs, set_attr, write_artifact
 from lwcpl_cli.artifacts.hdf5 import provenance as default_provenance
+from lwcpl_cli.demos import SimulationRecord
+
+__all__ = ["RUN_DATASETS", "SimulationRecord", "read_simulation", "write_simulation"]
 
 KIND = "simulation"
 RUN_DATASETS = ("t", "q", "u", "tool_position", "tool_orientation", "wrench", "contact", "contact_points", "alignment_deg")
-
-
-@dataclass
-class SimulationRecord:
-    """A run as stored: ``run`` maps the names of :data:`RUN_DATASETS` to arrays (K rows).
-
-    ``surface``, ``controller`` and ``metrics`` are plain dicts (JSON in the file); ``robot``
-    holds the attributes of ``Robot.describe()``.
-    """
-
-    run: dict[str, NDArray[Any]]
-    robot: dict[str, Any]
-    surface: dict[str, Any]
-    controller: dict[str, Any]
-    metrics: dict[str, Any]
-    circle_centre: NDArray[np.float64]
-    circle_radius: float
-    first_contact: int
-    dt: float
-    policy: str = ""
-    attrs: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def n_steps(self) -> int:
-        return int(self.run["t"].shape[0])
 
 
 _DTYPES = {"contact": np.uint8, "contact_points": np.int32}

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.artifacts.simulation import SimulationRecord
+from lwcpl_cli.demos import SimulationRecord
 from lwcpl_cli.errors import SimulationError, UsageError
 from lwcpl_cli.geometry import perpendicular_axes
 from lwcpl_cli.kinematics import ToolStates

@@ -137,7 +137,7 @@ def fit_receptive_fields(
     inv_w2 = 1.0 / width**2
     with one_blas_thread():  # K × M products with 7 columns: threads only spin (measured 2× slower)
         centres = _kmeans(z, max(1, min(initial_models, cap)), seed)
-        d2 = _nearest(z, centres)[1]
+        d2 = cast(Array, _nearest(z, centres)[1])
         while True:
             best = np.exp(-0.5 * inv_w2 * d2)
             if best.min() >= min_weight or centres.shape[0] >= cap:
@@ -167,7 +167,7 @@ def _add_centres(z: Array, best: Array, room: int, min_weight: float, inv_w2: fl
     return np.array(added).reshape(-1, z.shape[1])
 
 
-def _nearest(z: Array, centres: Array, chunk: int = 512) -> tuple[NDArray[np.intp], Array]:
+def _nearest(z: Array, centres: Array, chunk: int = 512, *, distances: bool = True) -> tuple[NDArray[np.intp], Array | None]:
     """Each sample's nearest centre and its squared distance, shapes (K,) and (K,).
 
     The argmin over ‖c‖² − 2 z·c by GEMM in chunks that stay in cache (3× faster than
@@ -185,6 +185,8 @@ def _nearest(z: Array, centres: Array, chunk: int = 512) -> tuple[NDArray[np.int
         d = np.matmul(z[lo : lo + chunk], minus_2ct, out=buffer[:n])
         np.add(d, c_norm_rows[:n], out=d)
         np.argmin(d, axis=1, out=labels[lo : lo + chunk])
+    if not distances:  # a Lloyd step needs the labels only
+        return labels, None
     diff = z - centres[labels]
     return labels, np.einsum("ij,ij->i", diff, diff)
 
@@ -194,10 +196,11 @@ def _lloyd(z: Array, centres: Array, iterations: int = 3) -> tuple[Array, Array]
     (an empty cluster keeps its centre); clusters left empty are dropped. Returns the centres
     and each sample's squared distance to the nearest of them."""
     m, n = centres.shape
+    columns = np.ascontiguousarray(z.T)  # bincount would copy each strided column at every step
     for _ in range(iterations):
-        labels = _nearest(z, centres)[0]
+        labels = _nearest(z, centres, distances=False)[0]
         counts = np.bincount(labels, minlength=m)
-        sums = np.stack([np.bincount(labels, weights=z[:, j], minlength=m) for j in range(n)], axis=1)
+        sums = np.stack([np.bincount(labels, weights=columns[j], minlength=m) for j in range(n)], axis=1)
         has = counts > 0
         centres = centres.copy()
         centres[has] = sums[has] / counts[has, None]
@@ -205,7 +208,7 @@ def _lloyd(z: Array, centres: Array, iterations: int = 3) -> tuple[Array, Array]
     used = np.unique(labels)
     if used.size < m:
         centres = centres[used]
-    return centres, d2
+    return centres, cast(Array, d2)
 
 
 def _kmeans(data: Array, k: int, seed: int, iterations: int = 10) -> Array:

@@ -168,7 +168,8 @@ def _add_centres(z: Array, best: Array, room: int, min_weight: float, inv_w2: fl
 
 
 def _nearest(z: Array, centres: Array, chunk: int = 512, *, distances: bool = True) -> tuple[NDArray[np.intp], Array | None]:
-    """Each sample's nearest centre and its squared distance, shapes (K,) and (K,).
+    """Each sample's nearest centre and its squared distance, shapes (K,) and (K,) (None
+    with ``distances=False``).
 
     The argmin over ‖c‖² − 2 z·c by GEMM in chunks that stay in cache (3× faster than
     scipy's ``vq`` at K = 23,400, M = 200, measured); the distance to the chosen centre is

@@ -212,3 +212,28 @@ def test_weights_and_distances_in_chunks_match_the_definition():
     np.testing.assert_allclose(f.distances(q), d2, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(f.weights(q), np.exp(-0.5 * d2), rtol=1e-12, atol=1e-300)
     np.testing.assert_allclose(f.weights(q[7]), np.exp(-0.5 * d2[7:8]), rtol=1e-12)
+
+
+def test_nearest_centres_and_lloyd_steps_match_direct_computation():
+    """The chunked nearest-centre search (a ragged last chunk included) against brute-force
+    distances, and the Lloyd steps against scipy's kmeans2 from the same centres."""
+    import warnings as _w
+
+    from scipy.cluster.vq import kmeans2
+
+    from lwcpl_cli.locally_weighted import _lloyd, _nearest
+
+    rng = np.random.default_rng(4)
+    z = rng.normal(size=(1000, 7))
+    c = rng.normal(size=(13, 7))
+    d2_all = ((z[:, None, :] - c[None]) ** 2).sum(axis=2)
+    labels, d2 = _nearest(z, c, chunk=64)
+    np.testing.assert_array_equal(labels, d2_all.argmin(axis=1))
+    np.testing.assert_allclose(d2, d2_all.min(axis=1), rtol=1e-12)
+    assert _nearest(z, c, chunk=64, distances=False)[1] is None
+    centres, d2 = _lloyd(z, c, iterations=3)
+    with _w.catch_warnings():
+        _w.simplefilter("ignore")
+        ref, _ = kmeans2(z, c, iter=3, minit="matrix")
+    np.testing.assert_allclose(centres, ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(d2, ((z[:, None, :] - ref[None]) ** 2).sum(axis=2).min(axis=1), rtol=1e-9)

@@ -1,7 +1,7 @@
 """Issue 12: does the learned policy stay on the demonstrated postures of an unseen orientation?
 
     python benchmarks/bench_generalise.py [--variants before,default,...] [--trials 10] [--table1-trials 10]
-                                          [--parts sample,protocol,table1] [--constraints runs/demo/constraints.h5]
+                                          [--parts sample,protocol,protocol-loo,table1,...] [--constraints runs/demo/constraints.h5]
 
 For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VARIANTS) it prints:
 
@@ -16,18 +16,34 @@ For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VA
    leave-one-orientation-out over the 11 training orientations (fit on 10, replay the 11th):
    how many stay within ±10 % radius and inside the fields for the whole replay, and the
    median |radius error|. The true policy (sample_logs' generator) replayed the same way is
-   printed once as the reference: the replay itself is not exact.
+   printed as the reference twice: given the ingest circle's radius (as the report gives the
+   learned policy) and given the radius the demonstrator was asked for (sample_logs/truth.h5).
 2. ``protocol``: ``--trials`` benchmark-protocol trials at Nc = 8 (the benchmark's own data,
    trial seeds and split: 7 training orientations, 1 held out), LWCPL with wiping regressors,
-   constraints by the closed form (noise-free data); the held-out orientation replayed
-   kinematically for 600 steps (12 s) at 50 Hz from its first sample under its estimated
-   constraint: how many of the trials stay within ±10 % of r = 5 cm (median radius error,
-   last three quarters), within 10 % of the true policy's replay from the same start (median
-   |r − r_true| / r; the true π itself does not reach its circle in most of these replays,
-   see the reference line) and inside the fields.
+   constraints by the closed form (noise-free data); every trajectory of the held-out
+   orientation (150 samples from its own random start) replayed kinematically from its start
+   for its own length at 50 Hz under the orientation's estimated constraint, joint speeds
+   clipped at the trajectory's largest demonstrated speed: how many trials stay within ±10 %
+   of the *demonstrated* radius (median over the last three quarters, the demonstration's own
+   over the same samples; all the trial's trajectories) and inside the fields. The true π
+   replayed so reproduces its demonstrations to 1e-14 (the reference row). The earlier
+   measure (12 s from the first start, against the commanded r = 5 cm) is kept as a column:
+   the protocol's true π does not wipe r under its constraint (its demonstrations run at
+   0.7–6.6 r), so it scored the protocol, not the learning (benchmarks/results/README.md).
+   ``protocol-why``: the true π's replays taken apart (demonstrated radii, where its long replay
+   settles, what the 1.5 rad/s clip does). ``protocol-loo``: the same measure with each *training* orientation held out in turn
+   (fields and policy fitted on the other training ones): a selection figure that never
+   sees the test orientation.
 3. ``table1``: Table I at Nc = 8 on ``--table1-trials`` trials (the benchmark's trials 0 …,
    same data, fields shared by the methods as in `lwcpl benchmark`): nUPE mean / median
    and nCPE mean of LWCPL wiping and linear, and LWCCL / DPL beside them (units 10⁻²).
+   ``table1-loo-wiping`` / ``table1-loo-linear``: the posture-gain ridge chosen per trial
+   among SLOPE_RIDGE_GRID by leave-one-orientation-out on the training orientations (error
+   on the held-out training orientation's observed ns_ũ), scored beside every fixed value.
+4. ``tail``: Table I's worst LWCPL wiping trials (``--tail-trials``, default TAIL_TRIALS) taken
+   apart: circle term against posture term, field weights of the test states, the test
+   surface's angle to the nearest training one, the error's share in the test constraint's
+   row space and its spread over samples, and the local models' conditioning.
 
 Settings are chosen on part 1's leave-one-orientation-out figure only; the held-out figures
 are printed for the record. Timings are process time (the machine may be busy).
@@ -52,7 +68,13 @@ from lwcpl_cli.constraints import estimate_constraint  # noqa: E402
 from lwcpl_cli.kinematics import tool_states  # noqa: E402
 from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy, reproduce, truth_at  # noqa: E402
 from lwcpl_cli.metrics import truth_metrics  # noqa: E402
-from lwcpl_cli.locally_weighted import FAR_WEIGHT, LocallyWeightedPolicy, fit_receptive_fields  # noqa: E402
+from lwcpl_cli.locally_weighted import (  # noqa: E402
+    FAR_WEIGHT,
+    SLOPE_RIDGE_GRID,
+    LocallyWeightedPolicy,
+    fit_receptive_fields,
+    normal_equations,
+)
 from lwcpl_cli.robots import load_robot  # noqa: E402
 from lwcpl_cli.synth.ground_truth_policy import true_policy  # noqa: E402
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol  # noqa: E402
@@ -81,6 +103,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "slope 1e-6 → global": {**BEFORE, "slope_ridge": 1e-6, "ridge_target": "global"},
     "slope 1e-5 → global": {**BEFORE, "slope_ridge": 1e-5, "ridge_target": "global"},
     "slope 1e-4 → global": {**BEFORE, "slope_ridge": 1e-4, "ridge_target": "global"},
+    # the posture-gain ridge chosen in every fit among SLOPE_RIDGE_GRID by leave-one-orientation-out
+    # on the fit's own training orientations (fit-policy --choose-slope-ridge), towards the global model
+    "slope chosen by LOO": {"choose_slope_ridge": True},
 }
 FIELD_KEYS = ("width", "min_weight")
 STEPS = 600  # protocol replays: 12 s at 50 Hz  # parameters that change the receptive fields
@@ -126,12 +151,18 @@ def sample_constraints(robot: Any, path: str | None) -> Any:
         return estimate_dataset(ds, robot=robot)
 
 
-def _demo_replay(robot: Any, policy: Any, cs: Any, name: str) -> tuple[float, float]:
+def _demo_replay(robot: Any, policy: Any, cs: Any, name: str, context: float | None = None) -> tuple[float, float]:
+    """The report's replay figures of demo ``name``; ``context``: the radius given to the policy (default: the
+    ingest circle's, as the report does); the error is always against the ingest circle's (the demonstrated) radius."""
     d = next(x for x in cs.demos if x.name == name)
     dt = float(np.median(np.diff(d.t)))
     k = min(600, d.q.shape[0])
-    return replay_figures(robot, policy, d.estimate.W, d.q[0], d.circle.centre, d.circle.normal, d.circle.radius, k, dt,
-                          cs.phi_b)
+    if context is None:
+        return replay_figures(robot, policy, d.estimate.W, d.q[0], d.circle.centre, d.circle.normal, d.circle.radius, k,
+                              dt, cs.phi_b)
+    e, inside = replay_figures(robot, policy, d.estimate.W, d.q[0], d.circle.centre, d.circle.normal, context, k, dt,
+                               cs.phi_b)
+    return (1.0 + e) * context / d.circle.radius - 1.0, inside
 
 
 def _fit(cs: Any, robot: Any, exclude: list[str], params: dict[str, Any]) -> Any:
@@ -150,12 +181,16 @@ def part_sample(robot: Any, cs: Any, variants: list[str], loo: bool) -> None:
     train = [n for n in cs.names() if n != held]
     print("\n## 1. sample_logs: kinematic reproduction (policy fitted without wipe_12)\n")
     ref = TruePolicy(robot, HumanConfig().params, _fit(cs, robot, [held], {}).fields_)
-    figs = [_demo_replay(robot, ref, cs, n) for n in (held, *shown)]
-    print("reference, the true π replayed alike: " + ", ".join(f"{n} {100 * e:+.1f} %" for n, (e, _) in zip((held, *shown), figs, strict=True)))
-    if loo:
-        errs = [_demo_replay(robot, ref, cs, n)[0] for n in train]
-        print(f"reference LOO: {sum(abs(e) <= 0.1 for e in errs)}/{len(errs)} within ±10 %, median |error| "
-              f"{100 * np.median(np.abs(errs)):.1f} %")
+    asked = {n: float(truth.demos[n].circle_radius) for n in cs.names()}
+    for label, ctx in (("the ingest circle's radius as the context, as the report gives the learned policy", False),
+                       ("the radius the demonstrator was asked for (sample_logs/truth.h5) as the context", True)):
+        figs = [_demo_replay(robot, ref, cs, n, asked[n] if ctx else None) for n in (held, *shown)]
+        print(f"reference, the true π replayed alike with {label}: "
+              + ", ".join(f"{n} {100 * e:+.1f} %" for n, (e, _) in zip((held, *shown), figs, strict=True)))
+        if loo:
+            errs = [_demo_replay(robot, ref, cs, n, asked[n] if ctx else None)[0] for n in train]
+            print(f"  LOO: {sum(abs(e) <= 0.1 for e in errs)}/{len(errs)} within ±10 %, median |error| "
+                  f"{100 * np.median(np.abs(errs)):.1f} %")
     print("\n| variant | wipe_12 radius error | wipe_12 inside fields | wipe_12 nUPE | wipe_01 / wipe_02 radius error "
           "| LOO (11 training orientations): within ±10 % / inside all replay / both / median abs error | CPU s |")
     print("|---|---|---|---|---|---|---|")
@@ -200,12 +235,15 @@ def protocol_trial(robot: Any, trial: int, nc: int = 8) -> dict[str, Any]:
 
 
 def _policy(robot: Any, method: str, reg: str, params: dict[str, Any], fields: Any, seed: int, tr: Any, states: Any) -> Any:
-    kw = {k: v for k, v in params.items() if k not in FIELD_KEYS}
+    kw = {k: v for k, v in params.items() if k not in (*FIELD_KEYS, "choose_slope_ridge")}
     pol = LocallyWeightedPolicy(robot, method=method, regressors=reg, max_models=50, fields=fields, seed=seed, **kw)
     y = tr.u if method == "dpl" else tr.ns
+    proj = tr.N if method == "lwcpl" else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return pol.fit(tr.q, y, tr.N if method == "lwcpl" else None, centre=tr.centre, radius=tr.radius, states=states)
+        if params.get("choose_slope_ridge"):  # leave-one-orientation-out on the training orientations
+            pol.choose_slope_ridge(tr.q, y, proj, tr.groups, centre=tr.centre, radius=tr.radius, states=states)
+        return pol.fit(tr.q, y, proj, centre=tr.centre, radius=tr.radius, states=states)
 
 
 def _fields(params: dict[str, Any], q: Any, seed: int) -> Any:
@@ -213,39 +251,139 @@ def _fields(params: dict[str, Any], q: Any, seed: int) -> Any:
                                 max_models=50, seed=seed)
 
 
+def protocol_replays(robot: Any, policy: Any, demo: Any, W: Any, points: int) -> list[tuple[float, float]]:
+    """(radius error against the demonstrated radius, share inside the fields) of every trajectory of ``demo``.
+
+    Each trajectory (``points`` samples from its own random start) is replayed from its first state
+    for its own length at the demonstration's rate, under the held-out demonstration's estimated
+    constraint, with joint speeds clipped at that trajectory's largest demonstrated speed (the
+    protocol's rollout has no clip: the true π then replays its demonstration to 1e-14). The error is
+    the median radius of the replay over its last three quarters against the demonstration's own
+    median radius over the same samples."""
+    c, r0 = demo.circle.centre, demo.circle.radius
+    n = np.asarray(demo.circle.normal, float) / np.linalg.norm(demo.circle.normal)
+
+    def radius(q: Any) -> Any:
+        p = tool_states(robot, q).position - c
+        return np.linalg.norm(p - np.outer(p @ n, n), axis=1)
+
+    dt = float(demo.t[1] - demo.t[0])
+    out = []
+    for lo in range(0, demo.q.shape[0] - points + 1, points):
+        seg = slice(lo, lo + points)
+        top = float(np.abs(demo.u[seg]).max())
+        rep = reproduce(robot, policy, W, demo.q[lo], centre=c, radius=r0, steps=points, dt=dt, max_speed=top)
+        shown = float(np.median(radius(demo.q[seg])[points // 4 :]))
+        out.append((float(np.median(radius(rep)[points // 4 :])) / shown - 1.0,
+                    float(np.mean(policy.fields_.support(rep) >= FAR_WEIGHT))))
+    return out
+
+
 def part_protocol(robot: Any, data: list[dict[str, Any]], variants: list[str]) -> None:
+    points = ProtocolConfig().points
     print(f"\n## 2. benchmark protocol, Nc = 8, {len(data)} trials: the held-out orientation replayed kinematically\n")
+    print(f"Each of the held-out orientation's trajectories ({points} samples at 50 Hz from its own start) replayed "
+          "from its start for its length under the orientation's closed-form constraint, joint speeds clipped at "
+          "the trajectory's largest demonstrated speed; radius error = median replayed radius / median demonstrated "
+          "radius − 1 over the last three quarters. A trial is within ±10 % when all its trajectories are. "
+          "'old measure': 12 s from the first start against the commanded r = 5 cm (what the protocol's true π "
+          "under its constraint does not wipe: its demonstrations run at 0.7–6.6 r).")
     replays = []
     for d in data:
         name = d["test_names"][0]
         demo = d["ds"].demo(name)
         est = estimate_constraint(robot, demo.q, demo.u, check=False, name=name)
         replays.append((demo, est.W))
-    ref = [replay_figures(robot, TruePolicy(robot, ProtocolConfig().params, _fields({}, d["train"].q, d["seed"])), W,
-                          demo.q[0], demo.circle.centre, demo.circle.normal, demo.circle.radius, STEPS, 0.02, radii=True)
-           for d, (demo, W) in zip(data, replays, strict=True)]
-    print(f"reference, the true π replayed alike: {sum(abs(e) <= 0.1 for e, _, _ in ref)}/{len(ref)} within ±10 % "
-          f"(errors {' '.join(f'{100 * e:+.0f}' for e, _, _ in ref)} %): the protocol's literal eq. 36 policy moves the "
-          "tool point mostly by tilting the wrist, which the surface projects away, so from a start a few cm off its "
-          "circle it does not reach it in the replay; hence also the distance to the true π's replay")
-    print("\n| variant | within ±10 % radius | within 10 % of the true π's replay (median abs(r − r_true) / r) "
-          "| inside the fields for the whole replay | radius errors (%) | CPU s |")
-    print("|---|---|---|---|---|---|")
-    for v in variants:
+    print("\n| variant | trials within ±10 % (all trajectories) | trajectories within ±10 % | trials inside the fields "
+          "all along | worst radius error per trial (%) | old measure: trials within ±10 % of r | CPU s |")
+    print("|---|---|---|---|---|---|---|")
+    rows: list[tuple[str, Any]] = [("true π (reference)", None), *((v, VARIANTS[v]) for v in variants)]
+    for v, params in rows:
         t0 = time.process_time()
-        params = VARIANTS[v]
-        errs, ins, rel = [], [], []
+        worst, traj, ins, old = [], [], [], []
         for d, (demo, W) in zip(data, replays, strict=True):
             tr = d["train"]
-            pol = _policy(robot, "lwcpl", "wiping", params, _fields(params, tr.q, d["seed"]), d["seed"], tr, d["states"])
-            e, i, r = replay_figures(robot, pol, W, demo.q[0], demo.circle.centre, demo.circle.normal, demo.circle.radius,
-                                     STEPS, 0.02, radii=True)
-            errs.append(e)
-            ins.append(i)
-            rel.append(float(np.median(np.abs(r - ref[len(rel)][2])[STEPS // 4 :])) / demo.circle.radius)
-        print(f"| {v} | {sum(abs(e) <= 0.1 for e in errs)}/{len(errs)} | {sum(x <= 0.1 for x in rel)}/{len(rel)} | "
-              f"{sum(i >= 1.0 for i in ins)}/{len(ins)} | "
-              f"{' '.join(f'{100 * e:+.0f}' for e in errs)} | {time.process_time() - t0:.0f} |", flush=True)
+            fields = _fields(params or {}, tr.q, d["seed"])
+            pol = (TruePolicy(robot, ProtocolConfig().params, fields) if params is None
+                   else _policy(robot, "lwcpl", "wiping", params, fields, d["seed"], tr, d["states"]))
+            res = protocol_replays(robot, pol, demo, W, points)
+            errs = [e for e, _ in res]
+            traj += errs
+            worst.append(max(errs, key=abs))
+            ins.append(min(i for _, i in res))
+            old.append(replay_figures(robot, pol, W, demo.q[0], demo.circle.centre, demo.circle.normal,
+                                      demo.circle.radius, STEPS, 0.02)[0])
+        print(f"| {v} | {sum(abs(e) <= 0.1 for e in worst)}/{len(worst)} | {sum(abs(e) <= 0.1 for e in traj)}/{len(traj)} | "
+              f"{sum(i >= 1.0 for i in ins)}/{len(ins)} | {' '.join(f'{100 * e:+.1f}' for e in worst)} | "
+              f"{sum(abs(e) <= 0.1 for e in old)}/{len(old)} | {time.process_time() - t0:.0f} |", flush=True)
+
+
+def part_protocol_why(robot: Any, data: list[dict[str, Any]]) -> None:
+    """Why the old protocol measure failed the true π: per trial, the held-out orientation's demonstrated
+    radii, where the true π's long replay settles, and what the 1.5 rad/s clip does to its replays."""
+    points = ProtocolConfig().points
+    print(f"\n## 2c. benchmark protocol, the true π's replays of the held-out orientation ({len(data)} trials)\n")
+    print("| trial | demonstrated radius / r per trajectory | 60-s replay from the first start: median radius / r over "
+          "its last 20 s | worst radius error of the trajectory replays with the 1.5 rad/s clip / with the demonstrated "
+          "speeds | largest demonstrated joint speed, rad/s |")
+    print("|---|---|---|---|---|")
+    for t, d in enumerate(data):
+        name = d["test_names"][0]
+        demo = d["ds"].demo(name)
+        W = estimate_constraint(robot, demo.q, demo.u, check=False, name=name).W
+        truth = TruePolicy(robot, ProtocolConfig().params, _fields({}, d["train"].q, d["seed"]))
+        c, r0 = demo.circle.centre, demo.circle.radius
+        n = np.asarray(demo.circle.normal, float) / np.linalg.norm(demo.circle.normal)
+
+        def radius(q: Any) -> Any:
+            p = tool_states(robot, q).position - c  # noqa: B023  (used within this iteration only)
+            return np.linalg.norm(p - np.outer(p @ n, n), axis=1)  # noqa: B023
+
+        shown = [float(np.median(radius(demo.q[lo : lo + points])[points // 4 :])) / r0
+                 for lo in range(0, demo.q.shape[0] - points + 1, points)]
+        long = reproduce(robot, truth, W, demo.q[0], centre=c, radius=r0, steps=3000, dt=0.02)
+        clipped = []
+        for lo in range(0, demo.q.shape[0] - points + 1, points):
+            rep = reproduce(robot, truth, W, demo.q[lo], centre=c, radius=r0, steps=points, dt=0.02, max_speed=1.5)
+            clipped.append(float(np.median(radius(rep)[points // 4 :])) / (shown[lo // points] * r0) - 1.0)
+        exact = [e for e, _ in protocol_replays(robot, truth, demo, W, points)]
+        print(f"| {t} | {' '.join(f'{x:.2f}' for x in shown)} | {np.median(radius(long)[2000:]) / r0:.2f} | "
+              f"{100 * max(clipped, key=abs):+.1f} % / {100 * max(exact, key=abs):+.1e} % | "
+              f"{np.abs(demo.u).max():.2f} |", flush=True)
+
+
+def part_protocol_loo(robot: Any, data: list[dict[str, Any]], variants: list[str]) -> None:
+    """Part 2's measure as a selection figure that never sees the test orientation: in every trial each
+    training orientation is held out in turn (fields and policy fitted on the other training ones)."""
+    points = ProtocolConfig().points
+    print(f"\n## 2b. benchmark protocol, leave-one-orientation-out on the training orientations ({len(data)} trials × 7)\n")
+    print("| variant | orientations within ±10 % (all trajectories) | trajectories within ±10 % | median abs error | CPU s |")
+    print("|---|---|---|---|---|")
+    held: list[list[tuple[Any, Any, Any, Any]]] = []
+    for d in data:
+        names = list(d["train"].names)
+        rows = []
+        for j in names:
+            others = [n for n in names if n != j]
+            sub = T.training_data(robot, d["ds"], others, "closed-form")
+            demo = d["ds"].demo(j)
+            W = estimate_constraint(robot, demo.q, demo.u, check=False, name=j).W
+            rows.append((sub, tool_states(robot, sub.q), demo, W))
+        held.append(rows)
+    rows_v: list[tuple[str, Any]] = [("true π (reference)", None), *((v, VARIANTS[v]) for v in variants)]
+    for v, params in rows_v:
+        t0 = time.process_time()
+        worst, traj = [], []
+        for d, rows in zip(data, held, strict=True):
+            for sub, states, demo, W in rows:
+                fields = _fields(params or {}, sub.q, d["seed"])
+                pol = (TruePolicy(robot, ProtocolConfig().params, fields) if params is None
+                       else _policy(robot, "lwcpl", "wiping", params, fields, d["seed"], sub, states))
+                errs = [e for e, _ in protocol_replays(robot, pol, demo, W, points)]
+                traj += errs
+                worst.append(max(errs, key=abs))
+        print(f"| {v} | {sum(abs(e) <= 0.1 for e in worst)}/{len(worst)} | {sum(abs(e) <= 0.1 for e in traj)}/{len(traj)} | "
+              f"{100 * np.median(np.abs(traj)):.1f} % | {time.process_time() - t0:.0f} |", flush=True)
 
 
 def part_table1(robot: Any, data: list[dict[str, Any]], variants: list[str], baselines: bool) -> None:
@@ -271,12 +409,99 @@ def part_table1(robot: Any, data: list[dict[str, Any]], variants: list[str], bas
                       f"{u['nCPE'].mean():.2f} | {u['nCCE'].mean():.3f} | {time.process_time() - t0:.0f} |", flush=True)
 
 
+def part_table1_loo(robot: Any, data: list[dict[str, Any]], regressors: str) -> None:
+    """Per trial: the leave-one-orientation-out error of each posture-gain ridge of SLOPE_RIDGE_GRID on the
+    training orientations (LocallyWeightedPolicy.slope_ridge_errors: each orientation's observed ns_ũ against
+    Ñ π̃ of the models solved without it, same fields), the one chosen, and every one's test nUPE."""
+    print(f"\n## 3b. Table I subset, LWCPL {regressors}: posture-gain ridge chosen per trial by leave-one-orientation-out "
+          f"on the training orientations (grid {', '.join(f'{c:g}' for c in SLOPE_RIDGE_GRID)}; ridge target global)\n")
+    print("| trial | LOO relative error per grid value | chosen | test nUPE per grid value (10⁻²) |")
+    print("|---|---|---|---|")
+    t0 = time.process_time()
+    fixed: dict[float, list[float]] = {c: [] for c in SLOPE_RIDGE_GRID}
+    auto = []
+    for t, d in enumerate(data):
+        tr, test = d["train"], d["test"]
+        fields = _fields({}, tr.q, d["seed"])
+        probe = LocallyWeightedPolicy(robot, method="lwcpl", regressors=regressors, max_models=50, fields=fields,
+                                      seed=d["seed"])
+        loo = probe.choose_slope_ridge(tr.q, tr.ns, tr.N, tr.groups, centre=tr.centre, radius=tr.radius,
+                                       states=d["states"])
+        for c in SLOPE_RIDGE_GRID:
+            pol = _policy(robot, "lwcpl", regressors, {"slope_ridge": c}, fields, d["seed"], tr, d["states"])
+            pi_hat = pol.predict(test["q"], centre=test["centre"], radius=test["radius"])
+            fixed[c].append(100 * truth_metrics(test["pi"], test["ns"], test["N"], pi_hat)["nUPE"])
+        auto.append(fixed[probe.slope_ridge][-1])
+        print(f"| {t} | {' '.join(f'{loo[c]:.3g}' for c in SLOPE_RIDGE_GRID)} | {probe.slope_ridge:g} | "
+              f"{' '.join(f'{fixed[c][-1]:.2f}' for c in SLOPE_RIDGE_GRID)} |", flush=True)
+    print("\n| slope ridge | nUPE mean | nUPE median |\n|---|---|---|")
+    for c in SLOPE_RIDGE_GRID:
+        print(f"| {c:g} | {np.mean(fixed[c]):.2f} | {np.median(fixed[c]):.2f} |")
+    print(f"| chosen by LOO | {np.mean(auto):.2f} | {np.median(auto):.2f} |\n\n"
+          f"{time.process_time() - t0:.0f} s of CPU for this part")
+
+
+#: Table I's five worst LWCPL wiping trials at Nc = 8 (benchmark.json, 100 trials) and five others
+TAIL_TRIALS = (87, 81, 88, 31, 6, 92, 0, 1, 4, 9)
+
+
+def part_tail(robot: Any, trials: list[int]) -> None:
+    """Where Table I's LWCPL wiping error lies on the test orientation, trial by trial (library defaults)."""
+    from lwcpl_cli.metrics import nupe
+    from lwcpl_cli.synth.ground_truth_policy import circle_centre_in_tool, kappa, plane_jacobian
+    from lwcpl_cli.synth.surface import pinv_rows
+
+    params = ProtocolConfig().params
+    home = np.asarray(params.home)
+    print("\n## 4. Table I's heavy tail: LWCPL wiping, Nc = 8, the benchmark's trials (units 10⁻² for nUPE)\n")
+    print("nUPE with the learned circle term and the true posture term / the true circle term and the learned posture "
+          "term; the test states' largest field weight (median / min); angle from the test surface's normal to the "
+          "nearest training one; share of the error in the test constraint's row space; share carried by the 10 % "
+          "worst samples; correlation of the per-sample error with the largest |q − home| / 0.3 (the posture pull's "
+          "saturation) and with the field weight; median over the local models of λ_min / λ_max of the normal matrix\n")
+    print("| trial | nUPE | learned circle + true posture | true circle + learned posture | field weight | angle ° "
+          "| row space | worst 10 % | corr. saturation | corr. weight | λ_min/λ_max | models |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for t in trials:
+        d = protocol_trial(robot, t)
+        tr, test = d["train"], d["test"]
+        fields = _fields({}, tr.q, d["seed"])
+        pol = _policy(robot, "lwcpl", "wiping", {}, fields, d["seed"], tr, d["states"])
+        st = tool_states(robot, test["q"])
+        psi = pol._psi(test["q"], test["centre"], test["radius"], None, st)
+        w = fields.weights(test["q"])
+        mix = (w / w.sum(axis=1, keepdims=True)) @ pol.params_
+        circ_hat = np.einsum("knp,kp->kn", psi[:, :, :2], mix[:, :2])
+        post_hat = np.einsum("knp,kp->kn", psi[:, :, 2:], mix[:, 2:])
+        circ = np.einsum("kij,kj->ki", pinv_rows(plane_jacobian(st)),
+                         kappa(circle_centre_in_tool(st, test["centre"]), test["radius"], params))
+        post = test["pi"] - circ
+        e = circ_hat + post_hat - test["pi"]
+        e_row = e - np.einsum("kij,kj->ki", test["N"], e)
+        e2 = np.sum(e**2, axis=1)
+        sat = np.abs(test["q"] - home).max(axis=1) / params.posture_scale
+        normal = d["truth"].demos[d["test_names"][0]].surface_normal
+        angle = min(np.degrees(np.arccos(min(1.0, abs(normal @ d["truth"].demos[n].surface_normal)))) for n in tr.names)
+        r = np.matmul(tr.N, pol._psi(tr.q, tr.centre, tr.radius, None, d["states"]))
+        ev = np.linalg.eigvalsh(normal_equations(r, tr.ns, fields.weights(tr.q))[0])
+        sup = w.max(axis=1)
+        print(f"| {t} | {100 * nupe(test['pi'], circ_hat + post_hat):.2f} | {100 * nupe(test['pi'], circ_hat + post):.2f} | "
+              f"{100 * nupe(test['pi'], circ + post_hat):.2f} | {np.median(sup):.2f} / {sup.min():.2f} | {angle:.1f} | "
+              f"{np.sum(e_row**2) / np.sum(e**2):.3f} | {np.sort(e2)[::-1][: e2.size // 10].sum() / e2.sum():.2f} | "
+              f"{np.corrcoef(e2, sat)[0, 1]:+.2f} | {np.corrcoef(e2, sup)[0, 1]:+.2f} | "
+              f"{np.median(ev[:, 0] / ev[:, -1]):.1e} | {fields.n_models} |", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", default="before,default", help=f"comma list of: {', '.join(VARIANTS)}; or all")
-    ap.add_argument("--parts", default="sample,protocol,table1")
+    ap.add_argument("--parts", default="sample,protocol,table1", help="comma list of: sample, protocol, protocol-why (why the old measure failed the true π), protocol-loo "
+                    "(part 2's measure, leave-one-orientation-out on the training orientations), table1, table1-loo-wiping, "
+                    "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out), tail (Table I's "
+                    "worst trials taken apart)")
     ap.add_argument("--trials", type=int, default=10, help="protocol trials replayed (part 2)")
     ap.add_argument("--table1-trials", type=int, default=10, help="Table I trials (part 3)")
+    ap.add_argument("--tail-trials", default=",".join(map(str, TAIL_TRIALS)), help="part tail: the trials to look at")
     ap.add_argument("--baselines", action="store_true", help="part 3: LWCCL and DPL too")
     ap.add_argument("--no-loo", action="store_true", help="part 1 without the leave-one-orientation-out selection figure")
     ap.add_argument("--constraints", help="sample_logs' constraints.h5 from a pipeline run (default: ingest and estimate)")
@@ -292,12 +517,22 @@ def main(argv: list[str] | None = None) -> int:
           + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
     if "sample" in parts:
         part_sample(robot, sample_constraints(robot, args.constraints), variants, not args.no_loo)
-    n = max(args.trials if "protocol" in parts else 0, args.table1_trials if "table1" in parts else 0)
+    n = max(args.trials if {"protocol", "protocol-loo", "protocol-why"} & set(parts) else 0,
+            args.table1_trials if {"table1", "table1-loo-wiping", "table1-loo-linear"} & set(parts) else 0)
     data = [protocol_trial(robot, t) for t in range(n)]
     if "protocol" in parts:
         part_protocol(robot, data[: args.trials], variants)
+    if "protocol-why" in parts:
+        part_protocol_why(robot, data[: args.trials])
+    if "protocol-loo" in parts:
+        part_protocol_loo(robot, data[: args.trials], variants)
     if "table1" in parts:
         part_table1(robot, data[: args.table1_trials], variants, args.baselines)
+    if "tail" in parts:
+        part_tail(robot, [int(t) for t in args.tail_trials.split(",")])
+    for reg in ("wiping", "linear"):
+        if f"table1-loo-{reg}" in parts:
+            part_table1_loo(robot, data[: args.table1_trials], reg)
     print(f"\n{time.process_time() - t0:.0f} s of CPU in all")
     return 0
 

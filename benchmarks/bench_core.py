@@ -1,7 +1,7 @@
 """Core throughput: estimate-constraints (kinematics included) and fit-policy, beside their floors.
 
     python benchmarks/bench_core.py [--samples 24000] [--models 100] [--repeat 5] [--cpu]
-                                    [--baseline DIR [--rounds N]] [--pipeline] [--estimate-only]
+                                    [--baseline DIR [--rounds N]] [--pipeline] [--estimate-only | --fit-only]
 
 Prints, in one run:
 - closed-form estimation samples/s (FK + Jacobians + Φ + SVD of H + Ñ + split) beside the
@@ -17,7 +17,8 @@ Prints, in one run:
 another checkout (``git worktree add --detach DIR COMMIT``) and prints both side by side;
 ``--rounds N`` measures both N times, alternating, each in a fresh child process, and keeps each
 figure's best (a busy machine's load drifts; alternating gives both the same share of it);
-``--estimate-only`` skips the fit figures; ``--pipeline`` adds ``lwcpl pipeline sample_logs --out TMP`` (wall and CPU time of the child).
+``--estimate-only`` skips the fit figures, ``--fit-only`` the estimate-constraints ones;
+``--pipeline`` adds ``lwcpl pipeline sample_logs --out TMP`` (wall and CPU time of the child).
 ``--cpu`` times with the process's CPU clock, for a busy machine.
 """
 
@@ -78,12 +79,13 @@ def measure(args: argparse.Namespace) -> dict[str, float]:
 
     model, data, fid = robot.model, robot.new_data(), robot.tool_frame_id
     qs = np.ascontiguousarray(one.q)
-    fig["floor"] = k1 / best(lambda: [pin.computeFrameJacobian(model, data, x, fid, pin.LOCAL_WORLD_ALIGNED) for x in qs], args.repeat)
-    fig["svd"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u), args.repeat)
-    fig["gram"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, method="gram"), args.repeat)
-    fig["plain"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, trim=0.0), args.repeat)
-    fig["surface"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="surface"), args.repeat)
-    fig["auto"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="auto"), args.repeat)
+    if not args.fit_only:
+        fig["floor"] = k1 / best(lambda: [pin.computeFrameJacobian(model, data, x, fid, pin.LOCAL_WORLD_ALIGNED) for x in qs], args.repeat)
+        fig["svd"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u), args.repeat)
+        fig["gram"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, method="gram"), args.repeat)
+        fig["plain"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, trim=0.0), args.repeat)
+        fig["surface"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="surface"), args.repeat)
+        fig["auto"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="auto"), args.repeat)
     if args.estimate_only:
         return fig
 
@@ -191,6 +193,7 @@ def main() -> None:
     ap.add_argument("--pipeline", action="store_true", help="also time lwcpl pipeline sample_logs")
     ap.add_argument("--rounds", type=int, default=1, help="with --baseline: alternating rounds, best of each kept")
     ap.add_argument("--estimate-only", action="store_true", help="only the estimate-constraints figures")
+    ap.add_argument("--fit-only", action="store_true", help="only the fit-policy figures")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # a baseline child's output
     args = ap.parse_args()
     global CLOCK

@@ -181,3 +181,59 @@ def test_fit_leaves_out_undetermined_demonstrations(robot):
     assert kept.train == ["orient_00", "orient_01", "orient_02", "orient_03"]
     with pytest.raises(UsageError, match=r"^undetermined must be one of skip, learn, got 'drop'$"):
         fit_policy(clean, robot=robot, undetermined="drop")
+
+
+@pytest.mark.parametrize("identity", [False, True])
+@pytest.mark.parametrize("h", [0, 2])
+def test_factored_normal_equations_match_the_dense_ones(identity, h):
+    """R in factors [H, φᵀ ⊗ B] gives the normal equations of its dense form (and so the
+    per-model least squares above), with B = I (linear regressors, DPL) or not."""
+    from lwcpl_cli.locally_weighted import normal_equations
+    from lwcpl_cli.regressors import FactoredPsi
+
+    rng = np.random.default_rng(2)
+    k, n, f = 301, 3, 4
+    r = FactoredPsi(rng.normal(size=(k, n, h)), rng.normal(size=(k, f)), None if identity else rng.normal(size=(k, n, n)))
+    y = rng.normal(size=(k, n))
+    w = rng.uniform(0, 1, size=(k, 5))
+    gram, rhs = normal_equations(r, y, w, chunk=64)
+    dense = r.dense()
+    assert gram.shape == (5, h + f * n, h + f * n)
+    np.testing.assert_allclose(gram, np.einsum("km,kip,kiq->mpq", w, dense, dense), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(rhs, np.einsum("km,kip,ki->mp", w, dense, y), rtol=1e-12, atol=1e-12)
+
+
+def test_weights_and_distances_in_chunks_match_the_definition():
+    """More rows than one chunk (the one-BLAS-thread path) and a single row (predict's path)."""
+    rng = np.random.default_rng(3)
+    f = ReceptiveFields(rng.normal(size=(9, 4)), rng.uniform(0.5, 2.0, size=(9, 4)))
+    q = rng.normal(size=(2500, 4))
+    d2 = (((q[:, None, :] - f.centres[None]) / f.widths[None]) ** 2).sum(axis=2)
+    np.testing.assert_allclose(f.distances(q), d2, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(f.weights(q), np.exp(-0.5 * d2), rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(f.weights(q[7]), np.exp(-0.5 * d2[7:8]), rtol=1e-12)
+
+
+def test_nearest_centres_and_lloyd_steps_match_direct_computation():
+    """The chunked nearest-centre search (a ragged last chunk included) against brute-force
+    distances, and the Lloyd steps against scipy's kmeans2 from the same centres."""
+    import warnings as _w
+
+    from scipy.cluster.vq import kmeans2
+
+    from lwcpl_cli.locally_weighted import _lloyd, _nearest
+
+    rng = np.random.default_rng(4)
+    z = rng.normal(size=(1000, 7))
+    c = rng.normal(size=(13, 7))
+    d2_all = ((z[:, None, :] - c[None]) ** 2).sum(axis=2)
+    labels, d2 = _nearest(z, c, chunk=64)
+    np.testing.assert_array_equal(labels, d2_all.argmin(axis=1))
+    np.testing.assert_allclose(d2, d2_all.min(axis=1), rtol=1e-12)
+    assert _nearest(z, c, chunk=64, distances=False)[1] is None
+    centres, d2 = _lloyd(z, c, iterations=3)
+    with _w.catch_warnings():
+        _w.simplefilter("ignore")
+        ref, _ = kmeans2(z, c, iter=3, minit="matrix")
+    np.testing.assert_allclose(centres, ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(d2, ((z[:, None, :] - ref[None]) ** 2).sum(axis=2).min(axis=1), rtol=1e-9)

@@ -22,10 +22,12 @@ Shapes: K samples, n joints, M local models, P parameters per model (Ψ has shap
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cache
 from typing import Any, cast
 
 import numpy as np
@@ -36,7 +38,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import CIRCLE_FREE, PolicyFeatures, check_psi
+from lwcpl_cli.regressors import CIRCLE_FREE, FactoredPsi, PolicyFeatures, check_psi, psi_factors
 from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
@@ -78,14 +80,12 @@ class ReceptiveFields:
         return int(self.centres.shape[0])
 
     def distances(self, q: Array) -> Array:
-        """Squared Mahalanobis distances to every centre, shape (K, M), expanded into two GEMMs."""
-        inv2 = 1.0 / self.widths**2
-        d2 = (q * q) @ inv2.T - 2.0 * q @ (self.centres * inv2).T + np.sum(self.centres**2 * inv2, axis=1)
-        return np.maximum(d2, 0.0)
+        """Squared Mahalanobis distances to every centre, shape (K, M), expanded into one GEMM."""
+        return _mahalanobis(q, self.centres, self.widths, gaussian=False)
 
     def weights(self, q: Array) -> Array:
         """w_m(x_k), shape (K, M)."""
-        return np.exp(-0.5 * self.distances(q))
+        return _mahalanobis(q, self.centres, self.widths, gaussian=True)
 
     def support(self, q: Array) -> Array:
         """The largest weight any model gives each sample, shape (K,)."""
@@ -94,6 +94,29 @@ class ReceptiveFields:
     def coverage(self, q: Array) -> float:
         """The smallest, over samples, of the largest weight any model gives it."""
         return float(self.support(q).min())
+
+
+def _mahalanobis(q: Array, centres: Array, widths: Array, *, gaussian: bool, chunk: int = 1024) -> Array:
+    """(K, M) squared distances Σ_j (q_j − c_j)²/σ_j², or their weights exp(−½ ·), as one GEMM
+    [q², q] @ [σ⁻²; −2cσ⁻²] + Σ c²σ⁻², a chunk of rows at a time so that the clipping and the
+    exp run while the chunk is in cache (4× faster than three full-size passes, measured)."""
+    q = np.atleast_2d(q)
+    inv2 = 1.0 / widths**2
+    factors = np.concatenate([inv2, -2.0 * centres * inv2], axis=1).T
+    const = np.sum(centres**2 * inv2, axis=1)
+    out = np.empty((q.shape[0], centres.shape[0]))
+    # one BLAS thread for the big case (threads spin on these thin products: 2× slower on
+    # a busy machine); a few rows (predict in a closed loop) skip the context's cost
+    with one_blas_thread() if q.shape[0] > chunk else contextlib.nullcontext():
+        for lo in range(0, q.shape[0], chunk):
+            rows, o = q[lo : lo + chunk], out[lo : lo + chunk]
+            np.matmul(np.concatenate([rows * rows, rows], axis=1), factors, out=o)
+            o += const
+            np.maximum(o, 0.0, out=o)
+            if gaussian:
+                o *= -0.5
+                np.exp(o, out=o)
+    return out
 
 
 def fit_receptive_fields(
@@ -119,7 +142,7 @@ def fit_receptive_fields(
     inv_w2 = 1.0 / width**2
     with one_blas_thread():  # K × M products with 7 columns: threads only spin (measured 2× slower)
         centres = _kmeans(z, max(1, min(initial_models, cap)), seed)
-        d2 = _nearest(z, centres)[1]
+        d2 = cast(Array, _nearest(z, centres)[1])
         while True:
             best = np.exp(-0.5 * inv_w2 * d2)
             if best.min() >= min_weight or centres.shape[0] >= cap:
@@ -222,8 +245,9 @@ def _add_centres(z: Array, best: Array, room: int, min_weight: float, inv_w2: fl
     return np.array(added).reshape(-1, z.shape[1])
 
 
-def _nearest(z: Array, centres: Array, chunk: int = 512) -> tuple[NDArray[np.intp], Array]:
-    """Each sample's nearest centre and its squared distance, shapes (K,) and (K,).
+def _nearest(z: Array, centres: Array, chunk: int = 512, *, distances: bool = True) -> tuple[NDArray[np.intp], Array | None]:
+    """Each sample's nearest centre and its squared distance, shapes (K,) and (K,) (None
+    with ``distances=False``).
 
     The argmin over ‖c‖² − 2 z·c by GEMM in chunks that stay in cache (3× faster than
     scipy's ``vq`` at K = 23,400, M = 200, measured); the distance to the chosen centre is
@@ -231,10 +255,17 @@ def _nearest(z: Array, centres: Array, chunk: int = 512) -> tuple[NDArray[np.int
     c_norm = np.einsum("ij,ij->i", centres, centres)
     minus_2ct = -2.0 * centres.T
     labels = np.empty(z.shape[0], dtype=np.intp)
+    rows = min(chunk, z.shape[0])
+    buffer = np.empty((rows, centres.shape[0]))  # one, reused: no page faults per chunk
+    # ‖c‖² tiled to the chunk: the same sums as broadcasting it, in one flat loop (15 % faster)
+    c_norm_rows = np.tile(c_norm, (rows, 1))
     for lo in range(0, z.shape[0], chunk):
-        d = z[lo : lo + chunk] @ minus_2ct
-        d += c_norm
-        labels[lo : lo + chunk] = d.argmin(axis=1)
+        n = min(chunk, z.shape[0] - lo)
+        d = np.matmul(z[lo : lo + chunk], minus_2ct, out=buffer[:n])
+        np.add(d, c_norm_rows[:n], out=d)
+        np.argmin(d, axis=1, out=labels[lo : lo + chunk])
+    if not distances:  # a Lloyd step needs the labels only
+        return labels, None
     diff = z - centres[labels]
     return labels, np.einsum("ij,ij->i", diff, diff)
 
@@ -244,10 +275,11 @@ def _lloyd(z: Array, centres: Array, iterations: int = 3) -> tuple[Array, Array]
     (an empty cluster keeps its centre); clusters left empty are dropped. Returns the centres
     and each sample's squared distance to the nearest of them."""
     m, n = centres.shape
+    columns = np.ascontiguousarray(z.T)  # bincount would copy each strided column at every step
     for _ in range(iterations):
-        labels = _nearest(z, centres)[0]
+        labels = _nearest(z, centres, distances=False)[0]
         counts = np.bincount(labels, minlength=m)
-        sums = np.stack([np.bincount(labels, weights=z[:, j], minlength=m) for j in range(n)], axis=1)
+        sums = np.stack([np.bincount(labels, weights=columns[j], minlength=m) for j in range(n)], axis=1)
         has = counts > 0
         centres = centres.copy()
         centres[has] = sums[has] / counts[has, None]
@@ -255,7 +287,7 @@ def _lloyd(z: Array, centres: Array, iterations: int = 3) -> tuple[Array, Array]
     used = np.unique(labels)
     if used.size < m:
         centres = centres[used]
-    return centres, d2
+    return centres, cast(Array, d2)
 
 
 def _kmeans(data: Array, k: int, seed: int, iterations: int = 10) -> Array:
@@ -293,8 +325,14 @@ def solve_local_models(
     return _solve_normal_equations(gram, rhs, ridge, target)
 
 
-def normal_equations(r: Array, y: Array, weights: Array, *, chunk: int = 2048) -> tuple[Array, Array]:
-    """[Rᵀ W_m R]_m (M, P, P) and [Rᵀ W_m y]_m (M, P) of every model (see solve_local_models)."""
+def normal_equations(r: Array | FactoredPsi, y: Array, weights: Array, *, chunk: int = 2048) -> tuple[Array, Array]:
+    """[Rᵀ W_m R]_m (M, P, P) and [Rᵀ W_m y]_m (M, P) of every model (see solve_local_models).
+
+    ``r`` is R (K, n, P), or R in factors [H, φᵀ ⊗ B] (:class:`FactoredPsi`): then the
+    per-sample products are HᵀH, φ ⊗ HᵀB and (φφᵀ)_{a≤b} ⊗ (BᵀB)_{j≤l} — 1,123 numbers a sample
+    for the wiping regressors instead of R_kᵀR_k's 1,711 — and the GEMM shrinks with them."""
+    if isinstance(r, FactoredPsi):
+        return _factored_normal_equations(r, y, weights, chunk)
     k, n, p = r.shape
     iu = np.triu_indices(p)
     upper = iu[0] * p + iu[1]  # the triangle as flat indices: np.take is 1.5× faster than G[:, i, j]
@@ -313,6 +351,105 @@ def normal_equations(r: Array, y: Array, weights: Array, *, chunk: int = 2048) -
     gram[:, iu[0], iu[1]] = tri
     gram[:, iu[1], iu[0]] = tri
     return gram, rhs
+
+
+def _factored_normal_equations(r: FactoredPsi, y: Array, weights: Array, chunk: int) -> tuple[Array, Array]:
+    """normal_equations for R in factors: one GEMM of the weights with the per-sample products
+    (the normal matrices' distinct entries and the right-hand sides), then a gather into place."""
+    k, n, h = r.head.shape
+    gram_src, rhs_src, width = _factored_layout(h, r.phi.shape[1], n, r.basis is None)
+    acc = np.zeros((weights.shape[1], width + 1))  # the last column stays zero: entries BᵀB = I leaves out
+    buffer = np.empty((min(chunk, k), width))  # reused: first-touching a new one per chunk costs
+    with one_blas_thread():  # see normal_equations
+        for lo in range(0, k, chunk):
+            acc[:, :width] += weights[lo : lo + chunk].T @ _factored_products(r, y, lo, lo + chunk, buffer)
+    return acc[:, gram_src], acc[:, rhs_src]
+
+
+def _factored_products(r: FactoredPsi, y: Array, lo: int, hi: int, buffer: Array) -> Array:
+    """The products of samples lo…hi whose weighted sums are the normal equations, (K', width)
+    in :func:`_factored_layout`'s order, written into the first rows of ``buffer``."""
+    head, phi, yc = r.head[lo:hi], r.phi[lo:hi], y[lo:hi]
+    basis = None if r.basis is None else r.basis[lo:hi]
+    kc, n, h = head.shape
+    f = phi.shape[1]
+    ia, ib = np.triu_indices(f)
+    phi2 = np.take(phi, ia, axis=1) * np.take(phi, ib, axis=1)
+    sizes = [h * (h + 1) // 2, h * f * n, phi2.shape[1] * (n * (n + 1) // 2 if basis is not None else 1), h, f * n]
+    out = buffer[:kc]
+    # each block is written in place: concatenating the broadcast products (not C-ordered)
+    # cost 7× the products themselves
+    blocks = iter(np.split(out, np.cumsum(sizes)[:-1], axis=1))
+
+    def block(*shape: int) -> Array:
+        view = next(blocks)
+        view.shape = (kc, *shape)  # raises rather than copies: the writes must land in ``out``
+        return view
+
+    if h:
+        hu = np.triu_indices(h)
+        hth = block(sizes[0])
+        hth[:] = np.take(np.matmul(np.swapaxes(head, 1, 2), head).reshape(kc, h * h), hu[0] * h + hu[1], axis=1)
+        htb = np.swapaxes(head, 1, 2) if basis is None else np.matmul(np.swapaxes(head, 1, 2), basis)
+        np.einsum("kcj,ka->kcaj", htb, phi, out=block(h, f, n))
+    else:
+        next(blocks), next(blocks)
+    if basis is None:
+        block(phi2.shape[1])[:] = phi2
+    else:
+        ju, lu = np.triu_indices(n)
+        btb = np.take(np.matmul(np.swapaxes(basis, 1, 2), basis).reshape(kc, n * n), ju * n + lu, axis=1)
+        np.einsum("ka,kb->kab", phi2, btb, out=block(phi2.shape[1], btb.shape[1]))
+    if h:
+        block(h)[:] = np.matmul(yc[:, None, :], head)[:, 0]
+    else:
+        next(blocks)
+    bty = yc if basis is None else np.matmul(yc[:, None, :], basis)[:, 0]
+    np.einsum("ka,kj->kaj", phi, bty, out=block(f, n))
+    return out
+
+
+@cache
+def _factored_layout(h: int, f: int, n: int, identity: bool) -> tuple[NDArray[np.intp], NDArray[np.intp], int]:
+    """Where each entry of the normal matrix (P, P) and of the right-hand side (P,) sits among
+    :func:`_factored_products`' columns (``width``, the count, for an entry that is zero).
+
+    Column h + a·n + j of R is φ_a B[:, j], so [RᵀR]_{(a,j),(b,l)} = φ_a φ_b [BᵀB]_{jl}: the
+    same product fills (a,j),(b,l) and (a,l),(b,j) and their transposes."""
+    p = h + f * n
+
+    def col(a: int, j: int) -> int:
+        return h + a * n + j
+
+    src = np.full((p, p), -1, dtype=np.intp)
+    idx = 0
+    for c in range(h):
+        for d in range(c, h):
+            src[c, d] = src[d, c] = idx
+            idx += 1
+    for c in range(h):
+        for a in range(f):
+            for j in range(n):
+                src[c, col(a, j)] = src[col(a, j), c] = idx
+                idx += 1
+    pairs = [(a, b) for a in range(f) for b in range(a, f)]  # np.triu_indices' order
+    for a, b in pairs:
+        if identity:
+            for j in range(n):
+                src[col(a, j), col(b, j)] = src[col(b, j), col(a, j)] = idx
+            idx += 1
+            continue
+        for j in range(n):
+            for m in range(j, n):
+                for x, z in ((col(a, j), col(b, m)), (col(a, m), col(b, j))):
+                    src[x, z] = src[z, x] = idx
+                idx += 1
+    rhs = np.arange(idx, idx + p, dtype=np.intp)
+    width = idx + p
+    src[src < 0] = width
+    src.flags.writeable = False
+    rhs.flags.writeable = False
+    return src, rhs, width
 
 
 def _solve_normal_equations(
@@ -520,9 +657,9 @@ class LocallyWeightedPolicy:
             raise EstimationError(f"expected q and y of the same shape (K, n), got {q.shape} and {y.shape}")
         if not (np.isfinite(q).all() and np.isfinite(y).all()):
             raise EstimationError("training data hold NaN or infinite values")
-        psi = self._psi(q, centre, radius, None, states)
+        psi = self._psi_factors(q, centre, radius, None, states)
         proj = projection_targets(self.method, y, projectors)
-        r = psi if proj is None else np.matmul(proj, psi)
+        r = psi.project(proj)
         fields = self.fields or self._place_fields(q)
         weights = fields.weights(q)
         self.fields_ = fields
@@ -658,11 +795,19 @@ class LocallyWeightedPolicy:
         return glob, _solve_normal_equations(gram[:m], rhs[:m], 0.0, target, slope=np.broadcast_to(extra, rhs[:m].shape))
 
     def _psi(self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None) -> Array:
+        """Ψ at ``q``, shape (K, n, P)."""
+        return self._psi_factors(q, centre, radius, context, states).dense()
+
+    def _psi_factors(
+        self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None
+    ) -> FactoredPsi:
+        """Ψ at ``q`` in its factors: R = PΨ, the normal equations and π̃ never need the dense
+        Kronecker block (issue 13)."""
         if self.regressors in CIRCLE_FREE and centre is None and context is None:
             centre = np.zeros(3)  # not used by these regressors
         centre_a, radius_a = _context_arrays(q.shape[0], centre, radius, context)
         states = states if states is not None else tool_states(self.robot, q)
-        return check_psi(self.regressors)(PolicyFeatures(q, states, centre_a, radius_a))
+        return psi_factors(self.regressors)(PolicyFeatures(q, states, centre_a, radius_a))
 
     def predict(
         self,
@@ -702,14 +847,14 @@ class LocallyWeightedPolicy:
         if not hasattr(self, "params_"):
             raise NotFittedError("this policy is not fitted yet; call fit() or read a policy artifact")
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        psi = self._psi(q, centre, radius, context, states)
+        psi = self._psi_factors(q, centre, radius, context, states)
         w = self.fields_.weights(q)
         g = self.global_params_
         if g is not None and self.prior_weight > 0:
             # the global model takes part in the normalised mix with the constant weight
             # prior_weight (LWPR's default model): far from every field π̃ becomes it
             mix = (w @ self.params_ + self.prior_weight * g[None, :]) / (w.sum(axis=1, keepdims=True) + self.prior_weight)
-            return np.einsum("knp,kp->kn", psi, mix)
+            return psi.apply(mix)
         total = w.sum(axis=1, keepdims=True)
         # far from every centre the normalised mix is 0/0: fall back to the nearest model
         far = total[:, 0] < 1e-300
@@ -717,4 +862,4 @@ class LocallyWeightedPolicy:
             w[far] = np.eye(w.shape[1])[np.argmin(self.fields_.distances(q[far]), axis=1)]
             total = w.sum(axis=1, keepdims=True)
         mix = (w / total) @ self.params_
-        return np.einsum("knp,kp->kn", psi, mix)
+        return psi.apply(mix)

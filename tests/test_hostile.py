@@ -492,12 +492,21 @@ def _lwcpl(args: list[Any], *, signal_at: tuple[str, int] | None = None, timeout
     else:
         cmd = [sys.executable, "-c", SIGNAL_RUNNER, signal_at[0], str(signal_at[1]), *map(str, args)]
     try:
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env, preexec_fn=preexec, cwd=cwd)
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env,
+                              preexec_fn=preexec or _terminal_sigint, cwd=cwd)
     except subprocess.TimeoutExpired as exc:
         raise AssertionError(f"lwcpl {' '.join(map(str, args))} hung for {timeout} s") from exc
 
 
+def _terminal_sigint() -> None:
+    """The child starts with SIGINT as a terminal gives it: a suite started in the background
+    (`pytest &`, nohup) hands its children SIGINT ignored, and lwcpl keeps an ignored signal
+    ignored (tested below), which would turn the Ctrl-C cases into no-ops."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _fsize_limit() -> None:
+    _terminal_sigint()
     import resource
 
     resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))

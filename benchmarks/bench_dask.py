@@ -21,7 +21,7 @@ Figures (wall clock, ``time.perf_counter``; each run in this process, one after 
 
 Every pair of runs is checked for identical results (raw benchmark rows; the artifacts'
 bytes), and the table ends with logs per hour on paper for 10, 100 and 1000 workers:
-min(W / (c + o), 1 / w) with c the per-log cost on one worker, o the per-task overhead and
+min(W / (c + o), 1 / (w + o)) with c the per-log cost on one worker, o the per-task overhead and
 w the client's per-log cost (receive + write, serial by design: one artifact).
 """
 

@@ -72,6 +72,7 @@ class Consensus(Generic[P]):
     #: the trusted ones' median leave-one-out ρ, the bar's reference for the flagged ones
     #: (computed only when some demonstration is flagged; NaN otherwise)
     held_out_reference: float = float("nan")
+    rescue_bar: float = float("nan")  # the ρ a flagged demonstration had to stay within to be taken back
     dropped: list[str] = field(default_factory=list)  # trusted, but inconsistent with the others
     rescued: list[str] = field(default_factory=list)  # flagged by the checks, but consistent
 
@@ -104,6 +105,7 @@ def choose(names: Sequence[str], trusted: Sequence[str], fit: Callable[[list[str
     policy = fit(base)
     rho = {n: residual(policy, n) for n in names}
     dropped: list[str] = []
+    loo_rho: list[float] | None = None  # each trusted one's ρ under the others' policy, when already fitted
     for _ in range(len(base) // 3):
         ref = float(np.median([rho[n] for n in base]))
         if all(rho[n] <= _bar(ref, factor) for n in base):
@@ -117,17 +119,23 @@ def choose(names: Sequence[str], trusted: Sequence[str], fit: Callable[[list[str
         _, j, p_j, rho_j = min(trials, key=lambda t: t[0])
         ref_j = float(np.median([rho_j[n] for n in base if n != j]))
         if rho_j[j] <= _bar(ref_j, factor):
+            loo_rho = [t[3][t[1]] for t in trials]  # base is unchanged: its leave-one-out fits are these
             break  # the demonstration above the bar is not an outlier of the others' policy
         base = [n for n in base if n != j]
         dropped.append(j)
         policy, rho = p_j, rho_j
     ref = float(np.median([rho[n] for n in base]))
     flagged = [n for n in names if n not in base and n not in dropped]
-    loo = _held_out_reference(base, fit, residual) if flagged else float("nan")
+    if not flagged:
+        loo = float("nan")
+    elif loo_rho is not None and len(base) >= 2:
+        loo = float(np.median(loo_rho))
+    else:
+        loo = _held_out_reference(base, fit, residual)
     bar = _bar(ref if np.isnan(loo) else loo, factor)
     kept = [n for n in names if n in base or (n in flagged and rho[n] <= bar)]
     out = Consensus(kept=kept, policy=policy, residual=rho, reference=ref, dropped=dropped,
-                    rescued=[n for n in kept if n not in base], held_out_reference=loo)
+                    rescued=[n for n in kept if n not in base], held_out_reference=loo, rescue_bar=bar)
     if kept != base:
         out.policy = fit(kept)
     return out

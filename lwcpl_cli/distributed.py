@@ -157,13 +157,9 @@ def _init_process_worker() -> None:
 
 
 def outcome(fn: Callable[[Any], Any], item: Any) -> Any:
-    """``fn(item)``, or a :class:`TaskError` (that pickles) when it raises an lwcpl error: for a
-    task that runs several steps and reports each one's failure on its own."""
-    return _portable_outcome(fn, item)
-
-
-def _portable_outcome(fn: Callable[[Any], Any], item: Any) -> Any:
-    """On a worker: the outcome, with an error that survives pickling to the client."""
+    """``fn(item)``, or a :class:`TaskError` whose error survives pickling to the client when it
+    raises an lwcpl error: what a worker returns, also for a task that runs several steps and
+    reports each one's failure on its own."""
     out = _outcome(fn, item)
     if isinstance(out, TaskError):
         out = TaskError(_portable(out.error))
@@ -196,7 +192,7 @@ class ProcessRunner(Runner):
         os.environ["OPENBLAS_NUM_THREADS"] = "1"  # inherited by the spawned workers
         with ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
                                  initializer=_init_process_worker) as pool:
-            pending = {pool.submit(_portable_outcome, fn, item): i for i, item in enumerate(items)}
+            pending = {pool.submit(outcome, fn, item): i for i, item in enumerate(items)}
             try:
                 while pending:
                     counts.running = min(len(pending), self.workers)
@@ -304,7 +300,7 @@ def _on_worker(fn: Callable[[Any], Any], item: Any, blas: int | dict[str, int]) 
     is ordered by their number: a dot product differs in the last bit between 1 and 2), errors
     made portable, and a path the worker cannot see named with the worker and the reason."""
     with _worker_blas().limit(limits=blas, user_api="blas" if isinstance(blas, int) else None):
-        out = _portable_outcome(fn, item)
+        out = outcome(fn, item)
     if isinstance(out, TaskError) and isinstance(out.error, InputNotFound):
         from distributed import get_worker
 

@@ -59,12 +59,6 @@ class ToolStates:
         """The states of several sample sets, one after another."""
         return ToolStates(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("position", "rotation", "jacobian")))
 
-    def axis_jacobian(self, axis: int) -> NDArray[np.float64]:
-        """∂a/∂q for tool axis ``axis`` (0=x, 1=y, 2=z), shape (K, 3, n)."""
-        out = np.empty((self.jacobian.shape[0], 3, self.jacobian.shape[2]))
-        _cross_columns(self.jacobian[:, 3:, :], self.rotation[:, :, axis], out)
-        return out
-
 
 _THREAD = threading.local()
 _VIEW_MIN_SAMPLES = 32

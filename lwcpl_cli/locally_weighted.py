@@ -730,33 +730,31 @@ class LocallyWeightedPolicy:
         q, y, groups = np.asarray(q, dtype=float), np.asarray(y, dtype=float), np.asarray(groups)
         if groups.shape != (q.shape[0],) or np.unique(groups).size < 2:
             raise UsageError("leave-one-group-out needs a group label per sample and at least two groups")
-        psi = self._psi(q, centre, radius, None, states)
-        proj = projection_targets(self.method, y, projectors)
-        r = psi if proj is None else np.matmul(proj, psi)
+        r = self._psi_factors(q, centre, radius, None, states).project(projection_targets(self.method, y, projectors))
         fields = self.fields or self._place_fields(q)
         weights = fields.weights(q)
         w_all = self._with_global(weights)
-        parts = [(g, *normal_equations(r[g], y[g], w_all[g]), w_all[g].sum(axis=0))
-                 for g in (groups == label for label in np.unique(groups))]
-        gram, rhs = np.zeros_like(parts[0][1]), np.zeros_like(parts[0][2])
-        for _, gram_g, rhs_g, _ in parts:
-            gram += gram_g
-            rhs += rhs_g
+        masks = [groups == label for label in np.unique(groups)]
+        rows = [r.take(g) for g in masks]
+        sums_of = [normal_equations(r_g, y[g], w_all[g]) for r_g, g in zip(rows, masks, strict=True)]
+        gram, rhs = (np.sum([e[i] for e in sums_of], axis=0) for i in (0, 1))
+        parts = [(g, r_g, gram_g, rhs_g, w_all[g].sum(axis=0))
+                 for g, r_g, (gram_g, rhs_g) in zip(masks, rows, sums_of, strict=True)]
         sums = w_all.sum(axis=0)
         out = {}
-        for c in slope_ridges:
-            err = 0.0
-            for g, gram_g, rhs_g, sums_g in parts:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")  # a field on the held-out group alone has no data left
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a field on the held-out group alone has no data left
+            for c in slope_ridges:
+                err = 0.0
+                for g, r_g, gram_g, rhs_g, sums_g in parts:
                     glob, params = self._solve(gram - gram_g, rhs - rhs_g, sums - sums_g, float(c), q.shape[1])
-                w = weights[g]
-                if glob is not None and self.prior_weight > 0:
-                    mix = (w @ params + self.prior_weight * glob[None, :]) / (w.sum(axis=1, keepdims=True) + self.prior_weight)
-                else:
-                    mix = (w / np.maximum(w.sum(axis=1, keepdims=True), 1e-300)) @ params
-                err += float(np.sum((np.einsum("knp,kp->kn", r[g], mix) - y[g]) ** 2))
-            out[float(c)] = err / float(np.sum(y**2))
+                    w = weights[g]
+                    if glob is not None and self.prior_weight > 0:
+                        mix = (w @ params + self.prior_weight * glob[None, :]) / (w.sum(axis=1, keepdims=True) + self.prior_weight)
+                    else:
+                        mix = (w / np.maximum(w.sum(axis=1, keepdims=True), 1e-300)) @ params
+                    err += float(np.sum((r_g.apply(mix) - y[g]) ** 2))
+                out[float(c)] = err / float(np.sum(y**2))
         return out
 
     def _place_fields(self, q: Array) -> ReceptiveFields:

@@ -147,6 +147,10 @@ class FactoredPsi:
             block = (self.basis[:, :, None, :] * self.phi[:, None, :, None]).reshape(k, n, -1)
         return np.concatenate([self.head, block], axis=2) if self.head.shape[2] else block
 
+    def take(self, rows: NDArray[np.bool_]) -> FactoredPsi:
+        """The factors of the samples ``rows`` (a (K,) mask)."""
+        return FactoredPsi(self.head[rows], self.phi[rows], None if self.basis is None else self.basis[rows])
+
     def project(self, p: Array | None) -> FactoredPsi:
         """P_k Ψ_k for projectors P (K, n, n), or Ψ itself when ``p`` is None: P (φᵀ ⊗ B) = φᵀ ⊗ (P B)."""
         if p is None:

@@ -1,5 +1,6 @@
 """The cross-demonstration consistency check at fit time (lwcpl_cli.consistency, fit_policy)."""
 
+import copy
 import warnings
 
 import numpy as np
@@ -138,6 +139,7 @@ def test_fit_leaves_out_a_wrong_normal_the_checks_passed(robot, protocol):
         warnings.simplefilter("error", UserWarning)
         clean = fit_policy(cs, robot=robot, regressors="wiping", max_models=200)  # right normals: nothing to say
     assert clean.train == cs.names() and clean.left_out == {}
+    cs = copy.deepcopy(cs)  # the module's fixture stays right for the tests after this one
     _wrong_normal(robot, cs.demos[2])
     with pytest.warns(UserWarning, match=r"leaving out 1 of 6 training demonstrations whose constraint disagrees with the "
                                          r"policy the others teach \(orient_02: ρ = ") as rec:

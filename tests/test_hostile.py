@@ -493,7 +493,7 @@ def _lwcpl(args: list[Any], *, signal_at: tuple[str, int] | None = None, timeout
         cmd = [sys.executable, "-c", SIGNAL_RUNNER, signal_at[0], str(signal_at[1]), *map(str, args)]
     try:
         return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env,
-                              preexec_fn=preexec or _terminal_sigint, cwd=cwd)
+                              preexec_fn=lambda: _child_setup(preexec), cwd=cwd)
     except subprocess.TimeoutExpired as exc:
         raise AssertionError(f"lwcpl {' '.join(map(str, args))} hung for {timeout} s") from exc
 
@@ -505,8 +505,13 @@ def _terminal_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _fsize_limit() -> None:
+def _child_setup(preexec: Callable[[], None] | None) -> None:
     _terminal_sigint()
+    if preexec is not None:  # after it: a case may ignore SIGINT on purpose
+        preexec()
+
+
+def _fsize_limit() -> None:
     import resource
 
     resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))

@@ -89,6 +89,9 @@ def test_batched_states_are_pinocchios_own_bits(name):
         assert np.array_equal(st.rotation[i], pose.rotation)
         assert np.array_equal(st.position[i], pose.translation)
     assert st.rotation.flags.c_contiguous and st.position.flags.c_contiguous
+    from lwcpl_cli.kinematics import _pose_view, _scratch
+
+    assert _pose_view(_scratch(robot).oMf[fid]) is not None  # the view path is the one taken above
     # few samples (the copying path) give the same bits as many
     few = tool_states(robot, q[:5])
     for f in ("position", "rotation", "jacobian"):

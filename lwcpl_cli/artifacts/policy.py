@@ -63,11 +63,12 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
         check_finite(f["model"], ("centres", "widths", "params", "global_params"), where)
         centres, widths, params = (f["model"][k][()] for k in ("centres", "widths", "params"))
         global_params = f["model"]["global_params"][()] if "global_params" in f["model"] else None
+    for key, default in _OPTIONAL_PARAMS.items():  # a policy written before the setting existed had its default
+        attrs.setdefault(key, default)
     _check_attr_types(attrs, where)
     robot = robot_from_description(attrs, where=where)
     try:
-        policy = LocallyWeightedPolicy(robot, **{k: attrs[k] for k in _PARAMS},
-                                       **{k: attrs.get(k, default) for k, default in _OPTIONAL_PARAMS.items()})
+        policy = LocallyWeightedPolicy(robot, **{k: attrs[k] for k in (*_PARAMS, *_OPTIONAL_PARAMS)})
         policy._check_params()
     except LwcplError as exc:
         raise ArtifactError(f"{where}: {exc}", path=where) from None
@@ -131,8 +132,6 @@ def _check_attr_types(attrs: dict[str, Any], where: str) -> None:
                                 path=where)
         attrs[key] = kind(value)
     for key in ("method", "regressors", "ridge_target", *_OPTIONAL_PARAMS):
-        if key in _OPTIONAL_PARAMS and key not in attrs:
-            continue
         if not isinstance(attrs.get(key), str):
             raise ArtifactError(f"{where}: attribute {key!r} is {attrs.get(key)!r}, not a name", path=where)
     for key in ("train_demos", "held_out"):

@@ -137,9 +137,8 @@ def _consistent(robot: Robot, ds: Dataset, names: list[str], trusted: list[str],
         q = np.concatenate([d.q for d in ds_])
         centre, radius = per_sample_circles([d.circle.centre for d in ds_ if d.circle], [d.circle.radius for d in ds_ if d.circle],
                                             [len(d.q) for d in ds_])
-        fields = fit_receptive_fields(q, min_weight=settings.min_weight, max_models=settings.max_models, seed=seed)
         policy = LocallyWeightedPolicy(robot, method="lwcpl", regressors="wiping", min_weight=settings.min_weight,
-                                       max_models=settings.max_models, fields=fields, seed=seed)
+                                       max_models=settings.max_models, seed=seed)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # coverage below min_weight is reported, not warned per fit
             return policy.fit(q, np.concatenate([ests[n].ns_u for n in chosen]), np.concatenate([ests[n].N for n in chosen]),

@@ -27,7 +27,7 @@ def fit_policy(
     initial_models: opt.InitialModels = 25,
     width: opt.Width = 2.0,
     ridge: opt.Ridge = 1e-8,
-    slope_ridge: opt.SlopeRidge = opt.DEFAULT_SLOPE_RIDGE,
+    slope_ridge: opt.SlopeRidge = opt.SLOPE_RIDGE,
     ridge_target: opt.RidgeTarget = "global",
     prior_weight: opt.PriorWeight = 0.0,
     choose_slope_ridge: opt.ChooseSlopeRidge = False,

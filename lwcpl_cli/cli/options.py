@@ -61,8 +61,6 @@ Ridge = Annotated[float, typer.Option("--ridge", help="Relative ridge of each lo
 SlopeRidge = Annotated[float, typer.Option("--slope-ridge", help="Ridge on each local model's posture gains (the parameters that multiply q), rad² per unit of weight: gains along joint directions the demonstrations hardly move go to the --ridge-target instead of to noise (0: none).")]
 RidgeTarget = Annotated[str, typer.Option("--ridge-target", help="What both ridges pull each local model towards: global (a model fitted on all samples, its posture gains pulled to zero) or zero.")]
 ChooseSlopeRidge = Annotated[bool, typer.Option("--choose-slope-ridge", help="Choose --slope-ridge among 0, 1e-6, 1e-5 … 0.1 by leave-one-demonstration-out on the training demonstrations (each one an orientation: the value whose models, solved without a demonstration, best predict its null-space motion), instead of taking the given one.")]
-#: the library's default --slope-ridge, for the commands' signatures
-DEFAULT_SLOPE_RIDGE: float = SLOPE_RIDGE
 PriorWeight = Annotated[float, typer.Option("--prior-weight", help="Weight of the global model in the mix of local models (LWPR's default model): far from every field the policy becomes it (0: not in the mix).")]
 
 

@@ -48,9 +48,8 @@ from lwcpl_cli.workflow.steps import (
     truth_at,
 )
 
-if TYPE_CHECKING:  # the ingest and simulator modules load only when their step runs
+if TYPE_CHECKING:  # types only
     from lwcpl_cli.artifacts.truth import Truth
-    from lwcpl_cli.ingest.log_ingest import IngestOptions
     from lwcpl_cli.ingest.report import Failure
     from lwcpl_cli.sim.run import SimulationResult
 

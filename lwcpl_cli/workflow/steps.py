@@ -463,7 +463,7 @@ def _warn_consensus(c: Consensus[LocallyWeightedPolicy], total: int) -> None:
             fd.CONSISTENT,
             f"learning from {len(c.rescued)} training demonstrations whose checks flag their constraint but whose Ñ agrees with "
             f"the policy the others teach ({', '.join(f'{n}: ρ = {c.residual[n]:.3g}' for n in c.rescued)} ≤ "
-            f"{max(FACTOR * c.held_out_reference, FLOOR):.3g}, {FACTOR:g}× the trusted ones' median ρ left out in turn)",
+            f"{c.rescue_bar:.3g}, {FACTOR:g}× the trusted ones' median ρ left out in turn)",
         ), stacklevel=3)
 
 

@@ -233,6 +233,29 @@ def _require_distributed() -> Any:
     return distributed
 
 
+# Dask settings of the clusters lwcpl starts itself (``local:N``), never of a scheduler it is
+# pointed at. Nothing reads what these monitors collect without a dashboard, and on 2 cores
+# their upkeep is taken from the tasks (measured: an idle local:2 cluster, client and workers,
+# used 6.5-7.4 % of a core with Dask's defaults, 1.5-1.6 % with these):
+LOCAL_CONFIG: dict[str, Any] = {
+    # the statistical profiler (a stack sample of every thread every 10 ms)
+    "distributed.worker.profile.enabled": False,
+    # the event loop's health tick, 50 a second in the scheduler, each nanny and each worker:
+    # a loop blocked longer than distributed.admin.tick.limit (3 s) is still logged
+    "distributed.admin.tick.interval": "1s",
+    # the CPU, memory, network and disk sample of every server (for the dashboard), 2 a second
+    "distributed.admin.system-monitor.interval": "5s",
+    # the memory limits' check (spill, pause, and the nanny's terminate at 95 %), 10 a second in
+    # each worker and nanny; twice a second still stops a worker long before a fleet task's
+    # results (≈1 MB a log) fill its memory
+    "distributed.worker.memory.monitor-interval": "500ms",
+    # Dask's MALLOC_TRIM_THRESHOLD_=65536 makes glibc mmap and unmap every large numpy
+    # temporary; it cost the benchmark's trials 7-10 % of their time (16 trials: 40.2 / 40.9 s
+    # with it, 38.2 / 36.0 s without, --jobs 2 36.4 / 36.3 s, alternating runs, idle machine)
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+}
+
+
 def local_cluster(workers: int | None = None) -> Any:
     """A LocalCluster of ``workers`` single-threaded worker processes (default: one per core).
 
@@ -244,14 +267,8 @@ def local_cluster(workers: int | None = None) -> Any:
     import dask
 
     # the scheduler reads these when it starts (in this process for a LocalCluster), the workers
-    # when the nannies spawn them. The statistical profiler (a stack sample every 10 ms) is off:
-    # it costs the tasks CPU and nothing here reads it. Dask's MALLOC_TRIM_THRESHOLD_=65536 is
-    # unset: it makes glibc mmap and unmap every large numpy temporary, and cost the benchmark's
-    # trials 7-10 % of their time (16 trials: 40.2 / 40.9 s with it, 38.2 / 36.0 s without,
-    # --jobs 2 36.4 / 36.3 s, alternating runs on the idle machine)
-    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
-                          "distributed.worker.profile.enabled": False,
-                          "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+    # when the nannies spawn them (LOCAL_CONFIG says why each one).
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES, **LOCAL_CONFIG}):
         return distributed.LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                         dashboard_address=None, silence_logs=logging.ERROR)
 

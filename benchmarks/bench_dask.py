@@ -13,7 +13,10 @@ Figures (wall clock, ``time.perf_counter``; each run in this process, one after 
    generator, contact shortened so that a log is ≈10 s: 1.6–2.4 s approach, 6–6.5 s of
    wiping, 1.4–2 s retreat, 100 Hz), serial in this process against the 2-worker cluster.
    Throughput in logs/s with the cluster already running (a fleet keeps one), and the
-   cluster's start. Target: ≥ 1.7 × serial.
+   cluster's start. Target: ≥ 1.7 × serial. The client writes dataset.h5 and constraints.h5,
+   as ``ingest`` + ``estimate-constraints`` do, so the estimates' tool states (never written)
+   stay on the workers (``keep_states=False``); a second Dask run carries them back, as
+   ``pipeline --dask`` does for its fit.
 3. **Overhead**: ``run_tasks`` of ``--noop`` no-op tasks on the cluster: ms per task at full
    pipeline (what the client and scheduler add to every log), and the round trip of a single
    task. Plus what the client alone does per log: receiving the results (their pickled size)
@@ -83,7 +86,7 @@ def make_logs(folder: Path, n: int) -> list[Path]:
     return logs
 
 
-def ingest_estimate(logs: list[Path], runner: Any) -> tuple[Any, Any, int]:
+def ingest_estimate(logs: list[Path], runner: Any, keep_states: bool = False) -> tuple[Any, Any, int]:
     """(dataset, constraints, logs refused) as `lwcpl ingest --keep-going` and `estimate-constraints` make them."""
     from lwcpl_cli.ingest.log_ingest import IngestOptions
     from lwcpl_cli.robots import load_robot
@@ -92,8 +95,8 @@ def ingest_estimate(logs: list[Path], runner: Any) -> tuple[Any, Any, int]:
     robot = load_robot("iiwa")
     # --keep-going, as a nightly fleet run would: a generated log may be too short a wipe (reported).
     # As `lwcpl pipeline --dask` runs them: serial, ingest_logs then estimate_dataset; on Dask one
-    # task per log that reads it and estimates its demonstrations there
-    ds, report, cs = ingest_and_estimate(logs, robot, IngestOptions(keep_going=True), runner=runner)
+    # task per log that reads it and estimates its demonstrations there (a few logs a task)
+    ds, report, cs = ingest_and_estimate(logs, robot, IngestOptions(keep_going=True), runner=runner, keep_states=keep_states)
     return ds, cs, len(report.failures)
 
 
@@ -139,10 +142,15 @@ def fleet(logs: list[Path], noop: int, repeat: int, tmp: Path) -> dict[str, Any]
         t_dask, (ds2, cs2, _) = best(repeat, lambda: ingest_estimate(logs, runner))
         cpu_workers, cpu_client = (worker_cpu(runner) - cpu[0]) / repeat, (time.process_time() - cpu[1]) / repeat
         write_both(ds2, cs2, tmp / "dask")
+        cpu = worker_cpu(runner), time.process_time()
+        t_carry, _ = best(repeat, lambda: ingest_estimate(logs, runner, keep_states=True))
+        carry_workers, carry_client = (worker_cpu(runner) - cpu[0]) / repeat, (time.process_time() - cpu[1]) / repeat
         run_tasks(_noop, range(20), runner)  # warm
         t_noop, _ = best(repeat, lambda: run_tasks(_noop, range(noop), runner))
         t_one, _ = best(max(5, repeat), lambda: run_tasks(_noop, [0], runner))
-    blobs = [pickle.dumps(d) for d in ds.demos] + [pickle.dumps(d) for d in cs.demos]  # what comes back from the workers
+    # what comes back from the workers: a log's demonstration and its estimate, in one message (q, u, t once)
+    estimates = {c.name: c for c in cs.demos}
+    blobs = [pickle.dumps((d, estimates.get(d.name))) for d in ds.demos]
     t0 = time.perf_counter()
     for b in blobs:
         pickle.loads(b)
@@ -152,7 +160,8 @@ def fleet(logs: list[Path], noop: int, repeat: int, tmp: Path) -> dict[str, Any]
             "per_log_s": t_serial / n, "overhead_ms": 1e3 * t_noop / noop, "round_trip_ms": 1e3 * t_one,
             "write_ms": 1e3 * write_s / n, "result_kb": sum(map(len, blobs)) / n / 1e3, "unpickle_ms": 1e3 * unpickle_s / n,
             "warm_s": warm_s, "cpu_serial_ms": 1e3 * cpu_serial / n, "cpu_workers_ms": 1e3 * cpu_workers / n,
-            "cpu_client_ms": 1e3 * cpu_client / n}
+            "cpu_client_ms": 1e3 * cpu_client / n, "carry_speedup": t_serial / t_carry,
+            "carry_workers_ms": 1e3 * carry_workers / n, "carry_client_ms": 1e3 * carry_client / n}
 
 
 def paper(f: dict[str, Any]) -> list[tuple[int, float, str]]:
@@ -194,6 +203,8 @@ def main() -> None:
         return
     print(f"| ingest + estimate, {f['logs']} logs of 10 s (cluster running) | {f['logs'] / f['serial_s']:.2f} logs/s (serial) | "
           f"{f['logs'] / f['dask_s']:.2f} logs/s | {f['speedup']:.2f} × | ≥ 1.7 × | {f['identical']} |")
+    print(f"| the same, tool states carried back (as pipeline --dask, for its fit) | | "
+          f"{f['logs'] / f['dask_s'] / f['speedup'] * f['carry_speedup']:.2f} logs/s | {f['carry_speedup']:.2f} × | | |")
     print(f"\n- {f['failed']} of {f['logs']} generated logs refused by ingest (too few laps), reported and skipped in both runs")
     print(f"- LocalCluster start (2 worker processes): {f['start_s']:.1f} s")
     print(f"- per-log cost, serial (ingest + estimate): {1e3 * f['per_log_s']:.0f} ms")
@@ -204,7 +215,8 @@ def main() -> None:
     # the 2 cores are shared by the two workers and the client (with its scheduler)
     idle = f["cpu_serial_ms"] / max((f["cpu_workers_ms"] + f["cpu_client_ms"]) / 2, f["cpu_client_ms"])
     print(f"- CPU per log: serial {f['cpu_serial_ms']:.0f} ms; on Dask {f['cpu_workers_ms']:.0f} ms in the workers + "
-          f"{f['cpu_client_ms']:.0f} ms in the client (so on 2 idle cores ≈ {idle:.2f} × serial throughput)")
+          f"{f['cpu_client_ms']:.0f} ms in the client (so on 2 idle cores ≈ {idle:.2f} × serial throughput); "
+          f"tool states carried: {f['carry_workers_ms']:.0f} + {f['carry_client_ms']:.0f} ms")
     print(f"- fresh workers' first tasks (imports), 2 logs: {f['warm_s']:.1f} s, not in the throughput above")
     print("\n| workers | logs per hour (on paper) | limited by |\n|---|---|---|")
     for workers, rate, limit in paper(f):

@@ -29,10 +29,12 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import itertools
 import logging
 import os
 import pickle
 import queue
+import time
 import uuid
 import warnings
 from collections.abc import Callable, Generator, Iterator, Sequence
@@ -47,7 +49,7 @@ from lwcpl_cli.errors import EXIT_USAGE, InputNotFound, LwcplError, UsageError
 RETRIES = 2  # Dask: re-runs of a task that raised something other than an lwcpl error
 ALLOWED_FAILURES = 3  # Dask: reschedules of a task whose worker died, before it counts as failed
 CONNECT_TIMEOUT_S = 10
-POLL_S = 0.25  # how often the progress counts are refreshed while waiting on Dask
+POLL_S = 0.25  # how often the progress counts are refreshed (and the scheduler asked what runs) on Dask
 INSTALL_HINT = "pip install 'lwcpl[dask]'"
 
 
@@ -84,7 +86,7 @@ class Runner:
     progress: Progress | None = None
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
+                 blas_threads: int | None = None, batch: bool = False) -> Generator[tuple[int, Any], None, None]:
         """(index, value or TaskError) in completion order; closing the generator cancels the rest."""
         raise NotImplementedError
 
@@ -94,19 +96,23 @@ class Runner:
 
 
 def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], runner: Runner | None = None, *,
-              label: str = "tasks", stop_on_error: bool = False, blas_threads: int | None = None) -> list[Any]:
+              label: str = "tasks", stop_on_error: bool = False, blas_threads: int | None = None,
+              batch: bool = False) -> list[Any]:
     """``[fn(item) for item in items]`` on ``runner`` (default: serial, in this process).
 
     A task that fails with an lwcpl error gives a :class:`TaskError` in its place, or, with
     ``stop_on_error``, the error of the first failing item is raised. ``blas_threads``: BLAS
     threads of a task on a Dask worker (default: as many as this process has, so that BLAS
     sums in the order of a serial run here; :class:`ProcessRunner` always uses one).
+    ``batch``: the calls are short (a log, a demonstration: tens of ms), so that a Dask task
+    may run several items one after the other (:func:`batch_sizes`); each item's outcome is
+    still its own.
     """
     runner = runner or SerialRunner()
     items = list(items)
     results: list[Any] = [_MISSING] * len(items)
     first_bad: int | None = None
-    gen = runner.outcomes(fn, items, label, blas_threads)
+    gen = runner.outcomes(fn, items, label, blas_threads, batch)
     try:
         for i, out in gen:
             results[i] = out
@@ -139,7 +145,7 @@ class SerialRunner(Runner):
         self.progress = progress
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
+                 blas_threads: int | None = None, batch: bool = False) -> Generator[tuple[int, Any], None, None]:
         counts = Counts(len(items))
         for i, item in enumerate(items):
             counts.running = 1
@@ -187,7 +193,7 @@ class ProcessRunner(Runner):
         self.progress = progress
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
+                 blas_threads: int | None = None, batch: bool = False) -> Generator[tuple[int, Any], None, None]:
         counts = Counts(len(items))
         os.environ["OPENBLAS_NUM_THREADS"] = "1"  # inherited by the spawned workers
         with ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
@@ -312,12 +318,17 @@ def _worker_blas() -> Any:
     return ThreadpoolController()
 
 
-def _on_worker(fn: Callable[[Any], Any], item: Any, blas: int | dict[str, int]) -> Any:
-    """The task as it runs on a Dask worker: with the client's BLAS threads (a sum over threads
-    is ordered by their number: a dot product differs in the last bit between 1 and 2), errors
-    made portable, and a path the worker cannot see named with the worker and the reason."""
+def _on_worker(fn: Callable[[Any], Any], items: Sequence[Any], blas: int | dict[str, int]) -> list[Any]:
+    """The task as it runs on a Dask worker, one outcome per item: with the client's BLAS
+    threads (a sum over threads is ordered by their number: a dot product differs in the last
+    bit between 1 and 2), errors made portable, and a path the worker cannot see named with
+    the worker and the reason."""
     with _worker_blas().limit(limits=blas, user_api="blas" if isinstance(blas, int) else None):
-        out = outcome(fn, item)
+        return [_worker_outcome(fn, item) for item in items]
+
+
+def _worker_outcome(fn: Callable[[Any], Any], item: Any) -> Any:
+    out = outcome(fn, item)
     if isinstance(out, TaskError) and isinstance(out.error, InputNotFound):
         from distributed import get_worker
 
@@ -328,8 +339,30 @@ def _on_worker(fn: Callable[[Any], Any], item: Any, blas: int | dict[str, int]) 
     return out
 
 
+MAX_BATCH = 4  # items of one Dask task at most (run_tasks(batch=True))
+TASKS_PER_WORKER = 4  # a batch is at most 1 / TASKS_PER_WORKER of what is left per worker
+
+
+def batch_sizes(n: int, workers: int) -> list[int]:
+    """How many items each Dask task of a ``batch`` call runs, in item order.
+
+    A task costs the client, the scheduler and the worker ≈3.5 ms of CPU whatever it does
+    (no-op tasks on local:2), and a task's result is sent in one message: a few items per task
+    save most of that on items of ≈100 ms. The sizes shrink towards the end (as guided
+    self-scheduling does) so that every worker stays busy until the last items: a batch is at
+    most what is left divided by ``workers * TASKS_PER_WORKER``, and at most MAX_BATCH.
+    """
+    sizes, left = [], n
+    while left:
+        size = max(1, min(MAX_BATCH, left // (workers * TASKS_PER_WORKER)))
+        sizes.append(size)
+        left -= size
+    return sizes
+
+
 class DaskRunner(Runner):
-    """Tasks on a dask.distributed cluster: one future per item, results gathered by the client."""
+    """Tasks on a dask.distributed cluster: one future per item (or per batch of items),
+    results gathered by the client."""
 
     def __init__(self, client: Any, progress: Progress | None = None) -> None:
         self.client = client
@@ -340,25 +373,31 @@ class DaskRunner(Runner):
         return max(1, sum(self.client.nthreads().values()))
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
+                 blas_threads: int | None = None, batch: bool = False) -> Generator[tuple[int, Any], None, None]:
         from distributed.scheduler import KilledWorker
 
         counts = Counts(len(items))
         blas = blas_threads or blas_limits()
         token = uuid.uuid4().hex[:8]
+        ends = list(itertools.accumulate(batch_sizes(len(items), self.workers) if batch else [1] * len(items)))
+        chunks = [range(start, end) for start, end in zip([0, *ends], ends, strict=False)]
         # one map: one graph update for the scheduler, not one message a task
-        futures = self.client.map(functools.partial(_on_worker, fn, blas=blas), items, pure=False, retries=RETRIES,
-                                  key=[f"lwcpl-{label}-{token}-{i}" for i in range(len(items))])
-        pending = {f: i for i, f in enumerate(futures)}
+        futures = self.client.map(functools.partial(_on_worker, fn, blas=blas), [[items[i] for i in c] for c in chunks],
+                                  pure=False, retries=RETRIES, key=[f"lwcpl-{label}-{token}-{c.start}" for c in chunks])
+        pending = dict(zip(futures, chunks, strict=True))
         # finished futures arrive through their done callbacks: O(1) a task, where a wait() over
         # the pending ones cost O(pending) each time (3.0 against 2.1 ms of client CPU a task)
         finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
         for f in futures:
             f.add_done_callback(finished.put)
         poll = POLL_S if self.progress is not None else 1.0  # without progress: wake for results (and Ctrl-C)
+        asked = -POLL_S
         try:
             while pending:
-                counts.running = self._running(pending)
+                # what runs is a question to the scheduler: asked at most every POLL_S, not at every result
+                if self.progress is not None and time.monotonic() - asked >= POLL_S:
+                    counts.running, asked = self._running(pending), time.monotonic()
+                counts.running = min(counts.running, len(pending))
                 self._report(label, counts)
                 try:
                     done = [finished.get(timeout=poll)]
@@ -369,25 +408,24 @@ class DaskRunner(Runner):
                 for f in done:
                     if f not in pending:
                         continue
-                    i = pending.pop(f)
+                    chunk = pending.pop(f)
                     try:
-                        out = f.result()
+                        outs = f.result()
                     except KilledWorker as exc:
-                        out = TaskError(WorkerLost(
+                        outs = [TaskError(WorkerLost(
                             f"{label} task {i}: its worker died {ALLOWED_FAILURES + 1} times ({exc}); "
-                            "the worker was killed or ran out of memory"))
-                    counts.failed += isinstance(out, TaskError)
-                    counts.done += not isinstance(out, TaskError)
-                    yield i, out
+                            "the worker was killed or ran out of memory")) for i in chunk]
+                    for i, out in zip(chunk, outs, strict=True):
+                        counts.failed += isinstance(out, TaskError)
+                        counts.done += not isinstance(out, TaskError)
+                        yield i, out
             counts.running = 0
             self._report(label, counts)
         finally:
             if pending:
                 self.client.cancel(list(pending))
 
-    def _running(self, pending: dict[Any, int]) -> int:
-        if self.progress is None:
-            return 0
+    def _running(self, pending: dict[Any, range]) -> int:
         keys = {f.key for f in pending}
         busy = sum(1 for on_worker in self.client.processing().values() for k in on_worker if k in keys)
         return min(busy, self.workers)

@@ -17,6 +17,7 @@ import time
 from functools import partial
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -28,10 +29,13 @@ from lwcpl_cli.bench.runner import run_benchmark  # noqa: E402
 from lwcpl_cli.bench.trials import TrialSettings  # noqa: E402
 from lwcpl_cli.distributed import (  # noqa: E402
     ALLOWED_FAILURES,
+    MAX_BATCH,
     RETRIES,
+    TASKS_PER_WORKER,
     Counts,
     DaskRunner,
     TaskError,
+    batch_sizes,
     local_cluster,
     run_tasks,
 )
@@ -221,13 +225,54 @@ def _die_once(marker: str, x: int) -> int:
     return 10 * x
 
 
-def test_a_killed_worker_is_retried_and_the_run_completes(cluster, tmp_path):
+@pytest.mark.parametrize("batch", [False, True])
+def test_a_killed_worker_is_retried_and_the_run_completes(cluster, tmp_path, batch):
     assert (RETRIES, ALLOWED_FAILURES) == (2, 3)
+    n = 40 if batch else 6  # batched: item 1 is in a task of MAX_BATCH items, which is rerun whole
     with distributed.Client(cluster, set_as_default=False) as client:
-        got = run_tasks(partial(_die_once, str(tmp_path / "killed")), range(6), DaskRunner(client))
+        got = run_tasks(partial(_die_once, str(tmp_path / "killed")), range(n), DaskRunner(client), batch=batch)
         assert (tmp_path / "killed").exists()  # a worker did die
-        assert got == [0, 10, 20, 30, 40, 50]
+        assert got == [10 * x for x in range(n)]
         client.wait_for_workers(2, timeout=60)  # the nanny restarts it
+
+
+def test_batches_shrink_to_one_item_so_that_no_worker_idles_at_the_end():
+    assert batch_sizes(0, 2) == [] and batch_sizes(5, 2) == [1] * 5
+    for n, workers in ((200, 2), (37, 3), (1000, 16), (9, 1)):
+        sizes = batch_sizes(n, workers)
+        assert sum(sizes) == n and all(1 <= s <= MAX_BATCH for s in sizes) and sizes == sorted(sizes, reverse=True)
+        # what is left before each batch is at least workers * TASKS_PER_WORKER batches of its size
+        left = n - np.cumsum([0, *sizes[:-1]])
+        assert all(s == 1 or lf >= s * workers * TASKS_PER_WORKER for s, lf in zip(sizes, left, strict=True))
+        assert sizes[-workers * TASKS_PER_WORKER:] == [1] * min(n, workers * TASKS_PER_WORKER)
+    # 200 logs on local:2: 4 a task while 32 or more are left (172 in 43 tasks), then 28 // 8 = 3
+    # twice, 22 // 8 = 2 four times, and the last 14 one by one
+    assert batch_sizes(200, 2) == [4] * 43 + [3] * 2 + [2] * 4 + [1] * 14
+
+
+def _key_of(x: int) -> tuple[int, str]:
+    from distributed import get_worker
+
+    if x == 5:
+        raise UsageError("5 is bad input")
+    return x * x, get_worker().get_current_task()
+
+
+def test_a_batched_run_gives_each_item_its_own_outcome_in_fewer_tasks(cluster):
+    seen: list[Counts] = []
+    with distributed.Client(cluster, set_as_default=False) as client:
+        runner = DaskRunner(client, progress=lambda label, c: seen.append(Counts(**vars(c))))
+        got = run_tasks(_key_of, range(60), runner, batch=True)
+        assert run_tasks(_key_of, range(60), DaskRunner(client), batch=True, stop_on_error=False)[5].error.message == "5 is bad input"
+        with pytest.raises(UsageError, match="5 is bad input"):
+            run_tasks(_key_of, range(60), DaskRunner(client), batch=True, stop_on_error=True)
+    assert isinstance(got[5], TaskError) and got[5].error.message == "5 is bad input"
+    assert [v for v, _ in got[:5] + got[6:]] == [x * x for x in range(60) if x != 5]
+    keys = [k for _, k in got[:5] + got[6:]]
+    assert len(set(keys)) == len(batch_sizes(60, 2)) < 60  # one task per batch
+    assert keys[:3] == [keys[0]] * 3 and keys[-1] != keys[-2]  # 4 items a task at first, 1 at the end
+    assert seen[-1] == Counts(total=60, done=59, failed=1, running=0)
+    assert [c.done + c.failed for c in seen] == sorted(c.done + c.failed for c in seen)
 
 
 
@@ -283,6 +328,11 @@ def test_one_task_per_log_ingests_and_estimates_as_the_two_steps(cluster, tmp_pa
     assert [f.source for f in report2.failures] == [f.source for f in report.failures] == [str(bad)]
     assert [d.as_dict() for d in report2.demos] == [d.as_dict() for d in report.demos]
     assert _artifact_bytes(ds2, cs2, tmp_path / "dask") == _artifact_bytes(ds, cs, tmp_path / "serial")
+    assert all(d.states is not None for d in cs2.demos)  # carried back for a fit
+    with distributed.Client(cluster, set_as_default=False) as client:
+        ds3, _, cs3 = ingest_and_estimate(logs, robot, opts, runner=DaskRunner(client), keep_states=False)
+    assert all(d.states is None for d in cs3.demos)  # left on the workers: the artifacts do not hold them
+    assert _artifact_bytes(ds3, cs3, tmp_path / "dask-no-states") == _artifact_bytes(ds, cs, tmp_path / "serial")
 
 
 def test_collected_estimates_raise_the_first_failure_or_record_each():

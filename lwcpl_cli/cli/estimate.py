@@ -50,7 +50,8 @@ def estimate_constraints(
     failures: list[Failure] | None = [] if keep_going else None
     with opt.task_runner(dask) as runner:
         cs = estimate_dataset(ds, rank=rank, phi_b=phi_b, method=svd, trim=trim, model=model, robot=robot,
-                              progress=lambda n: common.detail(f"estimating {n}"), failures=failures, runner=runner)
+                              progress=lambda n: common.detail(f"estimating {n}"), failures=failures, runner=runner,
+                              keep_states=False)  # only the artifact is written: the tool states need not travel
     write_constraints(output, cs, force=force, provenance=provenance([dataset]))
     rows = summarise_constraints(cs)
     for r in rows:

@@ -184,7 +184,7 @@ def ingest_logs(paths: Sequence[str | Path], robot: Robot, options: IngestOption
     opts = (options or IngestOptions()).check()
     items = ingest_items(paths)
     task = partial(_ingest_task, robot=robot, opts=opts, progress=progress if runner is None else None)
-    return collect_ingested(items, run_tasks(task, items, runner, label="ingest", stop_on_error=not opts.keep_going), robot)
+    return collect_ingested(items, run_tasks(task, items, runner, label="ingest", stop_on_error=not opts.keep_going, batch=True), robot)
 
 
 def ingest_items(paths: Sequence[str | Path]) -> list[tuple[str | Path, str]]:

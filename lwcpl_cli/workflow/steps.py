@@ -56,6 +56,7 @@ def estimate_dataset(
     progress: Progress | None = None,
     failures: list[Failure] | None = None,
     runner: Runner | None = None,
+    keep_states: bool = True,
 ) -> ConstraintSet:
     """Estimate the constraint of every demonstration of ``ds`` (one constraint each).
 
@@ -78,6 +79,10 @@ def estimate_dataset(
     runner : Runner, optional
         Where the estimates run, one task per demonstration (:mod:`lwcpl_cli.distributed`;
         default: here, in order).
+    keep_states : bool
+        Whether each DemoConstraint carries the tool states its estimate computed (for a fit
+        that follows). They are never written; without them a fit recomputes them. False
+        when only the artifact is wanted: on a runner a third of each result is not sent.
 
     Returns
     -------
@@ -88,8 +93,8 @@ def estimate_dataset(
     check_model(model)
     robot = robot or robot_from_description(ds.robot, where="dataset")
     task = partial(_estimate_demo, robot=robot, params={"model": model, "rank": rank, "phi_b": phi_b, "method": method, "trim": trim},
-                   progress=progress if runner is None else None)
-    outcomes = run_tasks(task, ds.demos, runner, label="estimate", stop_on_error=failures is None)
+                   progress=progress if runner is None else None, keep_states=keep_states)
+    outcomes = run_tasks(task, ds.demos, runner, label="estimate", stop_on_error=failures is None, batch=True)
     return collect_estimates(ds, outcomes, failures, phi_b=phi_b, method=method, model=model)
 
 
@@ -105,6 +110,7 @@ def ingest_and_estimate(
     model: str = "auto",
     failures: list[Failure] | None = None,
     runner: Runner | None = None,
+    keep_states: bool = True,
 ) -> tuple[Dataset, IngestReport, ConstraintSet]:
     """:func:`lwcpl_cli.ingest.log_ingest.ingest_logs`, then :func:`estimate_dataset` of its
     dataset: the same dataset, report and constraints, bit for bit.
@@ -129,6 +135,8 @@ def ingest_and_estimate(
         With a list (``--keep-going``), a demonstration whose estimate fails is recorded there.
     runner : Runner, optional
         Where the logs are read and estimated, one task each (default: here, in order).
+    keep_states : bool
+        As for :func:`estimate_dataset`.
 
     Returns
     -------
@@ -144,21 +152,23 @@ def ingest_and_estimate(
     if runner is None:
         ds, report = ingest_logs(paths, robot, opts)
         return ds, report, estimate_dataset(ds, rank=rank, phi_b=phi_b, method=method, trim=trim, model=model, robot=robot,
-                                            failures=failures)
-    ds, report, outcomes = read_and_estimate(paths, robot, opts, params, runner)
+                                            failures=failures, keep_states=keep_states)
+    ds, report, outcomes = read_and_estimate(paths, robot, opts, params, runner, keep_states=keep_states)
     return ds, report, collect_estimates(ds, outcomes, failures, phi_b=phi_b, method=method, model=model)
 
 
 def read_and_estimate(paths: Sequence[str | Path], robot: Robot, options: IngestOptions, params: dict[str, Any],
-                      runner: Runner | None) -> tuple[Dataset, IngestReport, list[Any]]:
+                      runner: Runner | None, *, keep_states: bool = True) -> tuple[Dataset, IngestReport, list[Any]]:
     """The dataset and report of ``ingest_logs`` and each demonstration's estimate outcome (a
     DemoConstraint or a TaskError), one task per log (:func:`ingest_and_estimate`); ``params``
-    as :func:`estimate_dataset`'s keywords (model, rank, phi_b, method, trim)."""
+    as :func:`estimate_dataset`'s keywords (model, rank, phi_b, method, trim), ``keep_states``
+    as its keyword."""
     check_model(params["model"])
     opts = options.check()
     items = ingest_items(paths)
-    task = partial(_ingest_estimate_log, ingest=ingest_task(robot, opts), estimate=partial(_estimate_demo, robot=robot, params=params, progress=None))
-    outcomes = run_tasks(task, items, runner, label="ingest+estimate", stop_on_error=not opts.keep_going)
+    estimate = partial(_estimate_demo, robot=robot, params=params, progress=None, keep_states=keep_states)
+    task = partial(_ingest_estimate_log, ingest=ingest_task(robot, opts), estimate=estimate)
+    outcomes = run_tasks(task, items, runner, label="ingest+estimate", stop_on_error=not opts.keep_going, batch=True)
     read = [got if isinstance(got, TaskError) else [(d, r) for d, r, _ in got] for got in outcomes]
     ds, report = collect_ingested(items, read, robot)
     return ds, report, [e for got in outcomes if not isinstance(got, TaskError) for _, _, e in got]
@@ -194,7 +204,8 @@ def collect_estimates(ds: Dataset, outcomes: Sequence[Any], failures: list[Failu
     return ConstraintSet(out, robot=ds.robot, phi_b=phi_b, svd_method=method, model=model)
 
 
-def _estimate_demo(d: Demo, robot: Robot, params: dict[str, Any], progress: Progress | None) -> DemoConstraint:
+def _estimate_demo(d: Demo, robot: Robot, params: dict[str, Any], progress: Progress | None,
+                   keep_states: bool = True) -> DemoConstraint:
     if progress:
         progress(d.name)
     normal = None if d.circle is None else d.circle.normal
@@ -206,7 +217,7 @@ def _estimate_demo(d: Demo, robot: Robot, params: dict[str, Any], progress: Prog
         if loss and loss not in exc.message:
             raise exc.reworded(f"{loss}; {exc.message}") from exc
         raise
-    return DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source, states=states)
+    return DemoConstraint(d.name, d.t, d.q, d.u, est, d.circle, d.source, states=states if keep_states else None)
 
 
 def summarise_constraints(cs: ConstraintSet) -> list[dict[str, Any]]:

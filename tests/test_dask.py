@@ -307,7 +307,7 @@ def _artifact_bytes(ds, cs, folder: Path) -> tuple[bytes, bytes]:
     return (folder / "dataset.h5").read_bytes(), (folder / "constraints.h5").read_bytes()
 
 
-def test_one_task_per_log_ingests_and_estimates_as_the_two_steps(cluster, tmp_path):
+def test_one_task_per_log_ingests_and_estimates_as_the_two_steps(cluster, tmp_path, monkeypatch):
     from lwcpl_cli.ingest.log_ingest import IngestOptions
     from lwcpl_cli.robots import load_robot
     from lwcpl_cli.workflow.steps import ingest_and_estimate
@@ -318,6 +318,8 @@ def test_one_task_per_log_ingests_and_estimates_as_the_two_steps(cluster, tmp_pa
     logs = [LOGS[0], bad, *LOGS[1:4]]
     opts = IngestOptions(keep_going=True)
     ds, report, cs = ingest_and_estimate(logs, robot, opts)  # serial: ingest_logs, then estimate_dataset
+    # batches of 2 logs, the broken one with LOGS[0]: 5 // (2 workers * 1) = 2, then 3 // 2 = 1
+    monkeypatch.setattr("lwcpl_cli.distributed.TASKS_PER_WORKER", 1)
     with distributed.Client(cluster, set_as_default=False) as client:
         ds2, report2, cs2 = ingest_and_estimate(logs, robot, opts, runner=DaskRunner(client))
         with pytest.raises(Exception, match="broken.mcap") as on_dask:
@@ -327,12 +329,13 @@ def test_one_task_per_log_ingests_and_estimates_as_the_two_steps(cluster, tmp_pa
     assert str(on_dask.value) == str(on_serial.value) and type(on_dask.value) is type(on_serial.value)
     assert [f.source for f in report2.failures] == [f.source for f in report.failures] == [str(bad)]
     assert [d.as_dict() for d in report2.demos] == [d.as_dict() for d in report.demos]
-    assert _artifact_bytes(ds2, cs2, tmp_path / "dask") == _artifact_bytes(ds, cs, tmp_path / "serial")
+    serial = _artifact_bytes(ds, cs, tmp_path / "serial")
+    assert _artifact_bytes(ds2, cs2, tmp_path / "dask") == serial
     assert all(d.states is not None for d in cs2.demos)  # carried back for a fit
     with distributed.Client(cluster, set_as_default=False) as client:
         ds3, _, cs3 = ingest_and_estimate(logs, robot, opts, runner=DaskRunner(client), keep_states=False)
     assert all(d.states is None for d in cs3.demos)  # left on the workers: the artifacts do not hold them
-    assert _artifact_bytes(ds3, cs3, tmp_path / "dask-no-states") == _artifact_bytes(ds, cs, tmp_path / "serial")
+    assert _artifact_bytes(ds3, cs3, tmp_path / "dask-no-states") == serial
 
 
 def test_collected_estimates_raise_the_first_failure_or_record_each():

@@ -27,6 +27,7 @@ Guarantees, whatever the runner and the number of workers:
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import functools
 import itertools
@@ -381,15 +382,27 @@ class DaskRunner(Runner):
         token = uuid.uuid4().hex[:8]
         ends = list(itertools.accumulate(batch_sizes(len(items), self.workers) if batch else [1] * len(items)))
         chunks = [range(start, end) for start, end in zip([0, *ends], ends, strict=False)]
+        task = functools.partial(_on_worker, fn, blas=blas)
         # one map: one graph update for the scheduler, not one message a task
-        futures = self.client.map(functools.partial(_on_worker, fn, blas=blas), [[items[i] for i in c] for c in chunks],
-                                  pure=False, retries=RETRIES, key=[f"lwcpl-{label}-{token}-{c.start}" for c in chunks])
+        futures = self.client.map(task, [[items[i] for i in c] for c in chunks], pure=False, retries=RETRIES,
+                                  key=[f"lwcpl-{label}-{token}-{c.start}" for c in chunks])
         pending = dict(zip(futures, chunks, strict=True))
         # finished futures arrive through their done callbacks: O(1) a task, where a wait() over
         # the pending ones cost O(pending) each time (3.0 against 2.1 ms of client CPU a task)
         finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
         for f in futures:
             f.add_done_callback(finished.put)
+        # the items of a batch whose worker died too often, rerun one task at a time, so that only the
+        # item that kills its worker fails (and not the items of a task beside it on that worker)
+        alone: collections.deque[int] = collections.deque()
+
+        def next_alone() -> None:
+            if alone:
+                i = alone.popleft()
+                f = self.client.submit(task, [items[i]], pure=False, retries=RETRIES, key=f"lwcpl-{label}-{token}-{i}-alone")
+                pending[f] = range(i, i + 1)
+                f.add_done_callback(finished.put)
+
         poll = POLL_S if self.progress is not None else 1.0  # without progress: wake for results (and Ctrl-C)
         asked = -POLL_S
         try:
@@ -409,9 +422,16 @@ class DaskRunner(Runner):
                     if f not in pending:
                         continue
                     chunk = pending.pop(f)
+                    if str(f.key).endswith("-alone"):
+                        next_alone()
                     try:
                         outs = f.result()
                     except KilledWorker as exc:
+                        if len(chunk) > 1:  # which item killed its worker? Each one alone: only that one fails
+                            alone.extend(chunk)
+                            if not any(str(g.key).endswith("-alone") for g in pending):
+                                next_alone()
+                            continue
                         outs = [TaskError(WorkerLost(
                             f"{label} task {i}: its worker died {ALLOWED_FAILURES + 1} times ({exc}); "
                             "the worker was killed or ran out of memory")) for i in chunk]

@@ -236,6 +236,29 @@ def test_a_killed_worker_is_retried_and_the_run_completes(cluster, tmp_path, bat
         client.wait_for_workers(2, timeout=60)  # the nanny restarts it
 
 
+def _item_3_kills(x: int) -> int:
+    if x == 3:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return 10 * x
+
+
+def test_an_item_that_always_kills_its_worker_fails_alone_not_its_batch(monkeypatch):
+    from lwcpl_cli.distributed import WorkerLost
+
+    import dask
+
+    monkeypatch.setattr("lwcpl_cli.distributed.ALLOWED_FAILURES", 0)  # the cluster's allowed-failures: one death is lost
+    # one task at a time on a worker: the poisoned batch dies alone (a task queued behind it on
+    # its worker would be counted as lost with it: the scheduler cannot tell which one killed it)
+    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}), local_cluster(2) as c, \
+            distributed.Client(c, set_as_default=False) as client:
+        assert batch_sizes(40, 2)[0] == MAX_BATCH  # items 0-3 share a task
+        got = run_tasks(_item_3_kills, range(40), DaskRunner(client), batch=True)
+    assert isinstance(got[3], TaskError) and isinstance(got[3].error, WorkerLost)
+    assert "task 3: its worker died 1 times" in got[3].error.message
+    assert got[:3] + got[4:] == [10 * x for x in range(40) if x != 3], got
+
+
 def test_batches_shrink_to_one_item_so_that_no_worker_idles_at_the_end():
     assert batch_sizes(0, 2) == [] and batch_sizes(5, 2) == [1] * 5
     for n, workers in ((200, 2), (37, 3), (1000, 16), (9, 1)):

@@ -242,6 +242,7 @@ def _item_3_kills(x: int) -> int:
     return 10 * x
 
 
+@pytest.mark.filterwarnings("ignore:Port 8787 is already in use")  # the module's cluster has it
 def test_an_item_that_always_kills_its_worker_fails_alone_not_its_batch(monkeypatch):
     from lwcpl_cli.distributed import WorkerLost
 

@@ -121,8 +121,14 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "ridge/cond 1e-6": {"ridge_per_model": "condition", "ridge": 1e-6},
     "ridge/cond 1e-5": {"ridge_per_model": "condition", "ridge": 1e-5},
     "ridge/cond 1e-4": {"ridge_per_model": "condition", "ridge": 1e-4},
+    # fourth session, on top of the default: the wiping regressors learn how the context radius enters
+    # (wiping → wiping-radius, wiping-tilt → wiping-tilt-radius: Ψ_κ = [c⊥, c(1 − r/‖c‖), −c/‖c‖, −c r/‖c‖],
+    # r_eff = r₀ + α r; γ, the gain on r, under the posture-gain ridge); linear regressors unchanged
+    "radius": {"learn_radius": True},
 }
 FIELD_KEYS = ("width", "min_weight", "placement")
+#: variant keys that are not LocallyWeightedPolicy parameters
+OWN_KEYS = ("choose_slope_ridge", "learn_radius")
 STEPS = 600  # protocol replays: 12 s at 50 Hz  # parameters that change the receptive fields
 
 
@@ -180,10 +186,18 @@ def _demo_replay(robot: Any, policy: Any, cs: Any, name: str, context: float | N
     return (1.0 + e) * context / d.circle.radius - 1.0, inside
 
 
+def _regressors(reg: str, params: dict[str, Any]) -> str:
+    """The regressors a variant fits in place of ``reg``: the radius-learning family of a wiping one."""
+    return f"{reg}-radius" if params.get("learn_radius") and reg.startswith("wiping") else reg
+
+
 def _fit(cs: Any, robot: Any, exclude: list[str], params: dict[str, Any]) -> Any:
+    kw = {k: v for k, v in params.items() if k != "learn_radius"}
+    if params.get("learn_radius"):
+        kw["regressors"] = _regressors("wiping-tilt", params)  # fit_policy's default, as `lwcpl pipeline`'s
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return fit_policy(cs, exclude=exclude, robot=robot, **params).policy
+        return fit_policy(cs, exclude=exclude, robot=robot, **kw).policy
 
 
 def part_sample(robot: Any, cs: Any, variants: list[str], loo: bool) -> None:
@@ -250,8 +264,8 @@ def protocol_trial(robot: Any, trial: int, nc: int = 8) -> dict[str, Any]:
 
 
 def _policy(robot: Any, method: str, reg: str, params: dict[str, Any], fields: Any, seed: int, tr: Any, states: Any) -> Any:
-    kw = {"max_models": 50, **{k: v for k, v in params.items() if k not in (*FIELD_KEYS, "choose_slope_ridge")}}
-    pol = LocallyWeightedPolicy(robot, method=method, regressors=reg, fields=fields, seed=seed, **kw)
+    kw = {"max_models": 50, **{k: v for k, v in params.items() if k not in (*FIELD_KEYS, *OWN_KEYS)}}
+    pol = LocallyWeightedPolicy(robot, method=method, regressors=_regressors(reg, params), fields=fields, seed=seed, **kw)
     y = tr.u if method == "dpl" else tr.ns
     proj = tr.N if method == "lwcpl" else None
     with warnings.catch_warnings():

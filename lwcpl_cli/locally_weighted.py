@@ -38,7 +38,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import CIRCLE_FREE, FactoredPsi, PolicyFeatures, check_psi, psi_factors
+from lwcpl_cli.regressors import CIRCLE_FREE, RADIUS_LEARNT, FactoredPsi, PolicyFeatures, check_psi, psi_factors
 from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
@@ -493,13 +493,18 @@ def slope_columns(regressors: str, n: int) -> Array:
     """Which of Ψ's columns multiply a joint position (the posture gains), a boolean mask (P,).
 
     ``wiping`` / ``wiping-tilt``: Ψ = [Ψ_κ (2), (φᵀ ⊗ N) with φ = (q, 1)] → columns 2 … 2 + n²;
+    ``wiping-radius`` / ``wiping-tilt-radius``: Ψ_κ has 4 columns (ω, k, β, γ) → columns 4 … 4 + n²
+    and γ (column 3), the gain on the context radius r as G is on q: where the contexts hardly
+    vary (one demonstration's r in a local model) it is pulled towards eq. 36's γ = 0 (or the
+    global model's), not fitted to noise;
     ``linear`` / ``linear-no-circle``: Ψ = φᵀ ⊗ I with φ = (q, [c_ρ,] 1) → columns 0 … n².
     """
-    p = {"wiping": 2 + n * (n + 1), "wiping-tilt": 2 + n * (n + 1), "linear": n * (n + 3),
-         "linear-no-circle": n * (n + 1)}[regressors]
-    start = 2 if regressors.startswith("wiping") else 0
+    head = 4 if regressors in RADIUS_LEARNT else 2 if regressors.startswith("wiping") else 0
+    p = {"linear": n * (n + 3), "linear-no-circle": n * (n + 1)}.get(regressors, head + n * (n + 1))
     mask = np.zeros(p, dtype=bool)
-    mask[start : start + n * n] = True
+    mask[head : head + n * n] = True
+    if regressors in RADIUS_LEARNT:
+        mask[3] = True
     return mask
 
 

@@ -10,6 +10,8 @@ Notation: K samples, n joints, x = q. Tool frame from :mod:`lwcpl_cli.kinematics
 - c_ρ = [x_Tᵀ (c − t_T), y_Tᵀ (c − t_T)], the circle centre in the tool plane, (K, 2)
 - linear Ψ = [xᵀ c_ρᵀ 1] ⊗ I_n, wiping Ψ = [J_ρ⁺ Ψ_κ, N_ρ Ψ_γ]         (eqs. 34-37)
 - linear-no-circle Ψ = [xᵀ 1] ⊗ I_n: no circle context (lines, letters, free motion)
+- wiping-radius / wiping-tilt-radius: Ψ_κ of eq. 36 with two more columns, [c⊥, c(1 − r/‖c‖), −c/‖c‖, −c r/‖c‖]
+  (weights ω, k, β, γ): the circle wiped has the learnt radius r_eff = r + (β + γ r)/k (issue 12)
 """
 
 from __future__ import annotations
@@ -185,21 +187,40 @@ def linear_no_circle_factors(f: PolicyFeatures) -> FactoredPsi:
 
 def wiping_factors(f: PolicyFeatures) -> FactoredPsi:
     """Ψ = [J_ρ⁺ Ψ_κ, N_ρ Ψ_γ] (eqs. 34-37) in factors, P = 2 + n(n+1)."""
-    n = f.q.shape[1]
-    j_rho = tool_plane_jacobian(f.states)
-    j_pinv = damped_pinv(j_rho)
-    n_rho = np.eye(n) - j_pinv @ j_rho
-    psi_k = j_pinv @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
-    return FactoredPsi(psi_k, _posture_phi(f.q), n_rho)
+    return _plane_factors(f, kappa_psi)
 
 
 def wiping_tilt_factors(f: PolicyFeatures) -> FactoredPsi:
     """Ψ = [J_τ⁺ [Ψ_κ; 0], N_τ Ψ_γ] in factors (see :func:`wiping_tilt_psi`)."""
+    return _tilt_factors(f, kappa_psi)
+
+
+def wiping_radius_factors(f: PolicyFeatures) -> FactoredPsi:
+    """``wiping`` with Ψ_κ of :func:`kappa_radius_psi` in factors, P = 4 + n(n+1)."""
+    return _plane_factors(f, kappa_radius_psi)
+
+
+def wiping_tilt_radius_factors(f: PolicyFeatures) -> FactoredPsi:
+    """``wiping-tilt`` with Ψ_κ of :func:`kappa_radius_psi` in factors, P = 4 + n(n+1)."""
+    return _tilt_factors(f, kappa_radius_psi)
+
+
+def _plane_factors(f: PolicyFeatures, kappa: Callable[[Array, Array], Array]) -> FactoredPsi:
+    """[J_ρ⁺ Ψ_κ, N_ρ Ψ_γ] for the circle regressors ``kappa`` (c_ρ, r) -> (K, 2, h)."""
+    n = f.q.shape[1]
+    j_rho = tool_plane_jacobian(f.states)
+    j_pinv = damped_pinv(j_rho)
+    n_rho = np.eye(n) - j_pinv @ j_rho
+    return FactoredPsi(j_pinv @ kappa(circle_in_tool_plane(f.states, f.centre), f.radius), _posture_phi(f.q), n_rho)
+
+
+def _tilt_factors(f: PolicyFeatures, kappa: Callable[[Array, Array], Array]) -> FactoredPsi:
+    """[J_τ⁺ [Ψ_κ; 0], N_τ Ψ_γ] for the circle regressors ``kappa`` (c_ρ, r) -> (K, 2, h)."""
     n = f.q.shape[1]
     j_tau = tilt_holding_jacobian(f.states)
     j_pinv = damped_pinv(j_tau)
     n_tau = np.eye(n) - j_pinv @ j_tau
-    psi_k = j_pinv[:, :, :2] @ kappa_psi(circle_in_tool_plane(f.states, f.centre), f.radius)
+    psi_k = j_pinv[:, :, :2] @ kappa(circle_in_tool_plane(f.states, f.centre), f.radius)
     return FactoredPsi(psi_k, _posture_phi(f.q), n_tau)
 
 
@@ -228,6 +249,32 @@ def kappa_psi(c_rho: Array, radius: Array) -> Array:
     return out
 
 
+def kappa_radius_psi(c_rho: Array, radius: Array) -> Array:
+    """Ψ_κ of eq. 36 with the radius learnt: [c⊥_ρ, c_ρ (1 − r/‖c_ρ‖), −c_ρ/‖c_ρ‖, −c_ρ r/‖c_ρ‖], shape (K, 2, 4).
+
+    With weights (ω, k, β, γ), Ψ_κ b = ω c⊥ + k c (1 − r_eff/‖c‖): circles of radius
+    r_eff = r₀ + α r, r₀ = β/k, α = 1 + γ/k (:func:`learnt_radius`). A demonstrated circle's
+    radius already holds the constraint's offset from the radius the demonstrator was asked
+    for, so how the context radius enters is left to the data. The extra weights are zero for
+    data that follow eq. 36, and a ridge on them pulls towards eq. 36 (β = γ = 0), not towards
+    r_eff = 0 as the weights (k r₀, k α) of [c⊥, c, −c/‖c‖, −c r/‖c‖] (the same span) would.
+    """
+    out = np.empty((c_rho.shape[0], 2, 4))
+    out[:, :, :2] = kappa_psi(c_rho, radius)
+    x, y = c_rho[:, 0], c_rho[:, 1]
+    unit = c_rho / np.maximum(np.sqrt(x * x + y * y), 1e-9)[:, None]
+    out[:, :, 2] = -unit
+    out[:, :, 3] = -unit * np.asarray(radius, dtype=float)[:, None]
+    return out
+
+
+def learnt_radius(params: Array) -> tuple[Array, Array]:
+    """(r₀, α) of r_eff = r₀ + α r from the circle weights (ω, k, β, γ) of the radius regressors,
+    ``params`` shape (..., P) with those four first; shapes (...)."""
+    k = params[..., 1]
+    return params[..., 2] / k, 1.0 + params[..., 3] / k
+
+
 def wiping_psi(f: PolicyFeatures) -> Array:
     """Ψ = [J_ρ⁺ Ψ_κ, N_ρ Ψ_γ] (eqs. 34-37), shape (K, n, 2 + n(n+1))."""
     return wiping_factors(f).dense()
@@ -248,11 +295,23 @@ def wiping_tilt_psi(f: PolicyFeatures) -> Array:
     return wiping_tilt_factors(f).dense()
 
 
+def wiping_radius_psi(f: PolicyFeatures) -> Array:
+    """``wiping`` with the radius learnt (:func:`kappa_radius_psi`), shape (K, n, 4 + n(n+1))."""
+    return wiping_radius_factors(f).dense()
+
+
+def wiping_tilt_radius_psi(f: PolicyFeatures) -> Array:
+    """``wiping-tilt`` with the radius learnt (:func:`kappa_radius_psi`), shape (K, n, 4 + n(n+1))."""
+    return wiping_tilt_radius_factors(f).dense()
+
+
 PSI: dict[str, Callable[[PolicyFeatures], Array]] = {
     "linear": linear_psi,
     "wiping": wiping_psi,
     "wiping-tilt": wiping_tilt_psi,
     "linear-no-circle": linear_no_circle_psi,
+    "wiping-radius": wiping_radius_psi,
+    "wiping-tilt-radius": wiping_tilt_radius_psi,
 }
 #: regressors that use no circle context (centre, radius)
 CIRCLE_FREE = frozenset({"linear-no-circle"})
@@ -262,7 +321,11 @@ PSI_FACTORS: dict[str, Callable[[PolicyFeatures], FactoredPsi]] = {
     "wiping": wiping_factors,
     "wiping-tilt": wiping_tilt_factors,
     "linear-no-circle": linear_no_circle_factors,
+    "wiping-radius": wiping_radius_factors,
+    "wiping-tilt-radius": wiping_tilt_radius_factors,
 }
+#: regressors whose circle term learns the radius (:func:`kappa_radius_psi`): 4 circle weights, not 2
+RADIUS_LEARNT = frozenset({"wiping-radius", "wiping-tilt-radius"})
 
 
 def check_psi(name: str) -> Callable[[PolicyFeatures], Array]:

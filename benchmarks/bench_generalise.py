@@ -52,11 +52,14 @@ are printed for the record. Timings are process time (the machine may be busy).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import os
 import sys
 import time
 import warnings
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -68,6 +71,7 @@ from lwcpl_cli.constraints import estimate_constraint  # noqa: E402
 from lwcpl_cli.kinematics import tool_states  # noqa: E402
 from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy, reproduce, truth_at  # noqa: E402
 from lwcpl_cli.metrics import truth_metrics  # noqa: E402
+from lwcpl_cli import locally_weighted as LW  # noqa: E402
 from lwcpl_cli.locally_weighted import (  # noqa: E402
     FAR_WEIGHT,
     SLOPE_RIDGE_GRID,
@@ -123,12 +127,14 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "ridge/cond 1e-4": {"ridge_per_model": "condition", "ridge": 1e-4},
     # fourth session, on top of the default: the wiping regressors learn how the context radius enters
     # (wiping → wiping-radius, wiping-tilt → wiping-tilt-radius: Ψ_κ = [c⊥, c(1 − r/‖c‖), −c/‖c‖, −c r/‖c‖],
-    # r_eff = r₀ + α r; γ, the gain on r, under the posture-gain ridge); linear regressors unchanged
-    "radius": {"learn_radius": True},
+    # r_eff = r₀ + α r); linear regressors unchanged. "+ γ ridge": γ, the gain on r, also under the posture-gain
+    # ridge (slope_columns(radius_gain=True), patched in for this variant only: not a library option)
+    "learnt radius": {"learn_radius": True},
+    "learnt radius + γ ridge": {"learn_radius": True, "ridge_radius_gain": True},
 }
 FIELD_KEYS = ("width", "min_weight", "placement")
 #: variant keys that are not LocallyWeightedPolicy parameters
-OWN_KEYS = ("choose_slope_ridge", "learn_radius")
+OWN_KEYS = ("choose_slope_ridge", "learn_radius", "ridge_radius_gain")
 STEPS = 600  # protocol replays: 12 s at 50 Hz  # parameters that change the receptive fields
 
 
@@ -142,6 +148,33 @@ class TruePolicy:
         q = np.atleast_2d(q)
         st = states if states is not None else tool_states(self.robot, q)
         return true_policy(st, q, centre, radius, self.robot.lower, self.robot.upper, self.params)
+
+
+class SplitPolicy:
+    """π̃'s circle term (Ψ's head columns) and its posture term, one of them swapped for the true π's:
+    ``learnt="circle"`` replays the learned circle term with the true posture term, ``"posture"`` the other way."""
+
+    def __init__(self, learned: Any, params: Any, learnt: str) -> None:
+        self.learned, self.params, self.learnt = learned, params, learnt
+        self.robot, self.fields_ = learned.robot, learned.fields_
+
+    def predict(self, q: Any, context: Any = None, *, centre: Any = None, radius: Any = None, states: Any = None) -> Any:
+        from lwcpl_cli.synth.ground_truth_policy import circle_centre_in_tool, kappa, plane_jacobian, tilt_plane_jacobian
+        from lwcpl_cli.synth.surface import pinv_rows
+
+        q = np.atleast_2d(q)
+        st = states if states is not None else tool_states(self.robot, q)
+        fac = self.learned._psi_factors(q, centre, radius, None, st)
+        w = self.fields_.weights(q)
+        mix = (w / np.maximum(w.sum(axis=1, keepdims=True), 1e-300)) @ self.learned.params_
+        h = fac.head.shape[2]
+        circle_hat = np.einsum("knh,kh->kn", fac.head, mix[:, :h])
+        post_hat = fac.apply(mix) - circle_hat
+        jac = (tilt_plane_jacobian if self.params.hold_tilt else plane_jacobian)(st)
+        circle = np.einsum("kij,kj->ki", pinv_rows(jac)[:, :, :2],
+                           kappa(circle_centre_in_tool(st, centre), radius, self.params))
+        post = true_policy(st, q, centre, radius, self.robot.lower, self.robot.upper, self.params) - circle
+        return circle_hat + post if self.learnt == "circle" else circle + post_hat
 
 
 def replay_figures(robot: Any, policy: Any, W: Any, q0: Any, centre: Any, normal: Any, radius: float, steps: int,
@@ -191,11 +224,25 @@ def _regressors(reg: str, params: dict[str, Any]) -> str:
     return f"{reg}-radius" if params.get("learn_radius") and reg.startswith("wiping") else reg
 
 
+@contextlib.contextmanager
+def _radius_gain(params: dict[str, Any]) -> Iterator[None]:
+    """With ``ridge_radius_gain``: the posture-gain ridge also on γ, the radius family's gain on r."""
+    if not params.get("ridge_radius_gain"):
+        yield
+        return
+    plain = LW.slope_columns
+    LW.slope_columns = functools.partial(plain, radius_gain=True)  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        LW.slope_columns = plain
+
+
 def _fit(cs: Any, robot: Any, exclude: list[str], params: dict[str, Any]) -> Any:
-    kw = {k: v for k, v in params.items() if k != "learn_radius"}
+    kw = {k: v for k, v in params.items() if k not in OWN_KEYS or k == "choose_slope_ridge"}
     if params.get("learn_radius"):
         kw["regressors"] = _regressors("wiping-tilt", params)  # fit_policy's default, as `lwcpl pipeline`'s
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _radius_gain(params):
         warnings.simplefilter("ignore")
         return fit_policy(cs, exclude=exclude, robot=robot, **kw).policy
 
@@ -268,7 +315,7 @@ def _policy(robot: Any, method: str, reg: str, params: dict[str, Any], fields: A
     pol = LocallyWeightedPolicy(robot, method=method, regressors=_regressors(reg, params), fields=fields, seed=seed, **kw)
     y = tr.u if method == "dpl" else tr.ns
     proj = tr.N if method == "lwcpl" else None
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _radius_gain(params):
         warnings.simplefilter("ignore")
         if params.get("choose_slope_ridge"):  # leave-one-orientation-out on the training orientations
             pol.choose_slope_ridge(tr.q, y, proj, tr.groups, centre=tr.centre, radius=tr.radius, states=states)
@@ -349,6 +396,34 @@ def part_protocol(robot: Any, data: list[dict[str, Any]], variants: list[str]) -
         print(f"| {v} | {sum(abs(e) <= 0.1 for e in worst)}/{len(worst)} | {sum(abs(e) <= 0.1 for e in traj)}/{len(traj)} | "
               f"{sum(i >= 1.0 for i in ins)}/{len(ins)} | {' '.join(f'{100 * e:+.1f}' for e in worst)} | "
               f"{sum(abs(e) <= 0.1 for e in old)}/{len(old)} | {time.process_time() - t0:.0f} |", flush=True)
+
+
+def part_protocol_split(robot: Any, data: list[dict[str, Any]], variants: list[str]) -> None:
+    """Part 2's replays with one of π̃'s two terms (circle, posture) replaced by the true π's: which term
+    the held-out misses come from."""
+    points = ProtocolConfig().points
+    print(f"\n## 2d. benchmark protocol, part 2's replays with π̃'s circle or posture term swapped for the true one "
+          f"({len(data)} trials)\n")
+    print("| variant | replayed | trials within ±10 % | trajectories within ±10 % | worst radius error per trial (%) |")
+    print("|---|---|---|---|---|")
+    for v in variants:
+        params = VARIANTS[v]
+        pols = []
+        for d in data:
+            fields = _fields(params, d["train"].q, d["seed"])
+            pols.append(_policy(robot, "lwcpl", "wiping", params, fields, d["seed"], d["train"], d["states"]))
+        for label, make in (("π̃", lambda p: p), ("learnt circle + true posture", lambda p: SplitPolicy(p, ProtocolConfig().params, "circle")),
+                            ("true circle + learnt posture", lambda p: SplitPolicy(p, ProtocolConfig().params, "posture"))):
+            worst, traj = [], []
+            for d, pol in zip(data, pols, strict=True):
+                name = d["test_names"][0]
+                demo = d["ds"].demo(name)
+                W = estimate_constraint(robot, demo.q, demo.u, check=False, name=name).W
+                errs = [e for e, _ in protocol_replays(robot, make(pol), demo, W, points)]
+                traj += errs
+                worst.append(max(errs, key=abs))
+            print(f"| {v} | {label} | {sum(abs(e) <= 0.1 for e in worst)}/{len(worst)} | "
+                  f"{sum(abs(e) <= 0.1 for e in traj)}/{len(traj)} | {' '.join(f'{100 * e:+.1f}' for e in worst)} |", flush=True)
 
 
 def part_protocol_why(robot: Any, data: list[dict[str, Any]]) -> None:
@@ -528,7 +603,8 @@ def part_tail(robot: Any, trials: list[int]) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", default="before,default", help=f"comma list of: {', '.join(VARIANTS)}; or all")
-    ap.add_argument("--parts", default="sample,protocol,table1", help="comma list of: sample, protocol, protocol-why (why the old measure failed the true π), protocol-loo "
+    ap.add_argument("--parts", default="sample,protocol,table1", help="comma list of: sample, protocol, protocol-why (why the old measure failed the true π), protocol-split "
+                    "(part 2 with π̃'s circle or posture term swapped for the true one), protocol-loo "
                     "(part 2's measure, leave-one-orientation-out on the training orientations), table1, table1-loo-wiping, "
                     "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out), tail (Table I's "
                     "worst trials taken apart)")
@@ -550,11 +626,13 @@ def main(argv: list[str] | None = None) -> int:
           + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
     if "sample" in parts:
         part_sample(robot, sample_constraints(robot, args.constraints), variants, not args.no_loo)
-    n = max(args.trials if {"protocol", "protocol-loo", "protocol-why"} & set(parts) else 0,
+    n = max(args.trials if {"protocol", "protocol-loo", "protocol-why", "protocol-split"} & set(parts) else 0,
             args.table1_trials if {"table1", "table1-loo-wiping", "table1-loo-linear"} & set(parts) else 0)
     data = [protocol_trial(robot, t) for t in range(n)]
     if "protocol" in parts:
         part_protocol(robot, data[: args.trials], variants)
+    if "protocol-split" in parts:
+        part_protocol_split(robot, data[: args.trials], variants)
     if "protocol-why" in parts:
         part_protocol_why(robot, data[: args.trials])
     if "protocol-loo" in parts:

@@ -489,21 +489,25 @@ def _solve_normal_equations(
     return params
 
 
-def slope_columns(regressors: str, n: int) -> Array:
+def slope_columns(regressors: str, n: int, *, radius_gain: bool = False) -> Array:
     """Which of Ψ's columns multiply a joint position (the posture gains), a boolean mask (P,).
 
     ``wiping`` / ``wiping-tilt``: Ψ = [Ψ_κ (2), (φᵀ ⊗ N) with φ = (q, 1)] → columns 2 … 2 + n²;
-    ``wiping-radius`` / ``wiping-tilt-radius``: Ψ_κ has 4 columns (ω, k, β, γ) → columns 4 … 4 + n²
-    and γ (column 3), the gain on the context radius r as G is on q: where the contexts hardly
-    vary (one demonstration's r in a local model) it is pulled towards eq. 36's γ = 0 (or the
-    global model's), not fitted to noise;
+    ``wiping-radius`` / ``wiping-tilt-radius``: Ψ_κ has 4 columns (ω, k, β, γ) → columns 4 … 4 + n²;
+    with ``radius_gain`` also γ (column 3), the gain on the context radius r as G is on q.
     ``linear`` / ``linear-no-circle``: Ψ = φᵀ ⊗ I with φ = (q, [c_ρ,] 1) → columns 0 … n².
+
+    γ is left out by default: ridged like a posture gain it shrinks sample_logs' global model from
+    α = 0.01 (the demonstrators' law: one asked radius for all) to α = 0.23, and the
+    leave-one-orientation-out replays preferred it free (benchmarks/results/README.md, issue 12);
+    where one local model sees one context radius the relative ridge still sends the undetermined
+    split of β and γ to the global model's.
     """
     head = 4 if regressors in RADIUS_LEARNT else 2 if regressors.startswith("wiping") else 0
     p = {"linear": n * (n + 3), "linear-no-circle": n * (n + 1)}.get(regressors, head + n * (n + 1))
     mask = np.zeros(p, dtype=bool)
     mask[head : head + n * n] = True
-    if regressors in RADIUS_LEARNT:
+    if radius_gain and regressors in RADIUS_LEARNT:
         mask[3] = True
     return mask
 

@@ -30,6 +30,8 @@ For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VA
    measure (12 s from the first start, against the commanded r = 5 cm) is kept as a column:
    the protocol's true π does not wipe r under its constraint (its demonstrations run at
    0.7–6.6 r), so it scored the protocol, not the learning (benchmarks/results/README.md).
+   ``protocol-split``: part 2's replays with π̃'s circle term or its posture term swapped for the true π's
+   (which term the misses come from), and per trial the learned posture term on the test states.
    ``protocol-why``: the true π's replays taken apart (demonstrated radii, where its long replay
    settles, what the 1.5 rad/s clip does). ``protocol-loo``: the same measure with each *training* orientation held out in turn
    (fields and policy fitted on the other training ones): a selection figure that never
@@ -44,6 +46,9 @@ For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VA
    apart: circle term against posture term, field weights of the test states, the test
    surface's angle to the nearest training one, the error's share in the test constraint's
    row space and its spread over samples, and the local models' conditioning.
+
+Variant ``learnt radius`` fits the wiping regressors that learn how the context radius enters
+(``wiping-radius`` / ``wiping-tilt-radius``, :func:`lwcpl_cli.regressors.kappa_radius_psi`).
 
 Settings are chosen on part 1's leave-one-orientation-out figure only; the held-out figures
 are printed for the record. Timings are process time (the machine may be busy).
@@ -400,30 +405,60 @@ def part_protocol(robot: Any, data: list[dict[str, Any]], variants: list[str]) -
 
 def part_protocol_split(robot: Any, data: list[dict[str, Any]], variants: list[str]) -> None:
     """Part 2's replays with one of π̃'s two terms (circle, posture) replaced by the true π's: which term
-    the held-out misses come from."""
-    points = ProtocolConfig().points
+    the held-out misses come from; then, per trial, what the learned posture term does on the test states."""
+    points, params = ProtocolConfig().points, ProtocolConfig().params
     print(f"\n## 2d. benchmark protocol, part 2's replays with π̃'s circle or posture term swapped for the true one "
           f"({len(data)} trials)\n")
     print("| variant | replayed | trials within ±10 % | trajectories within ±10 % | worst radius error per trial (%) |")
     print("|---|---|---|---|---|")
+    modes = (("π̃", None), ("learnt circle + true posture", "circle"), ("true circle + learnt posture", "posture"))
+    per_trial: dict[str, list[str]] = {}
     for v in variants:
-        params = VARIANTS[v]
-        pols = []
-        for d in data:
-            fields = _fields(params, d["train"].q, d["seed"])
-            pols.append(_policy(robot, "lwcpl", "wiping", params, fields, d["seed"], d["train"], d["states"]))
-        for label, make in (("π̃", lambda p: p), ("learnt circle + true posture", lambda p: SplitPolicy(p, ProtocolConfig().params, "circle")),
-                            ("true circle + learnt posture", lambda p: SplitPolicy(p, ProtocolConfig().params, "posture"))):
+        pols = [_policy(robot, "lwcpl", "wiping", VARIANTS[v], _fields(VARIANTS[v], d["train"].q, d["seed"]), d["seed"],
+                        d["train"], d["states"]) for d in data]
+        worst_of: dict[str, list[float]] = {}
+        for label, mode in modes:
             worst, traj = [], []
             for d, pol in zip(data, pols, strict=True):
-                name = d["test_names"][0]
-                demo = d["ds"].demo(name)
-                W = estimate_constraint(robot, demo.q, demo.u, check=False, name=name).W
-                errs = [e for e, _ in protocol_replays(robot, make(pol), demo, W, points)]
+                demo = d["ds"].demo(d["test_names"][0])
+                W = estimate_constraint(robot, demo.q, demo.u, check=False, name=demo.name).W
+                errs = [e for e, _ in protocol_replays(robot, pol if mode is None else SplitPolicy(pol, params, mode),
+                                                       demo, W, points)]
                 traj += errs
                 worst.append(max(errs, key=abs))
+            worst_of[label] = worst
             print(f"| {v} | {label} | {sum(abs(e) <= 0.1 for e in worst)}/{len(worst)} | "
                   f"{sum(abs(e) <= 0.1 for e in traj)}/{len(traj)} | {' '.join(f'{100 * e:+.1f}' for e in worst)} |", flush=True)
+        per_trial[v] = [f"| {v} | {t} | " + " / ".join(f"{100 * worst_of[label][t]:+.1f}" for label, _ in modes)
+                        + " | " + _posture_on_test(robot, pol, d, params) + " |"
+                        for t, (d, pol) in enumerate(zip(data, pols, strict=True))]
+    print("\nPer trial: worst radius error (%) of π̃ / learnt circle + true posture / true circle + learnt posture; the "
+          "learned posture term's error on the test orientation's states (true circle term beside it): its nCPE "
+          "‖Ñ(π̃ − π)‖² / ‖Ñπ‖², the tool-plane velocity it adds along c_ρ/‖c_ρ‖ (towards the circle's centre: "
+          "the circle shrinks), mean over the samples / median tool-plane speed of Ñπ, the median of the largest "
+          "|q − home| / posture_scale (the true pull's tanh saturates beyond 1) and the median largest field weight\n")
+    print("| variant | trial | worst error π̃ / circle learnt / posture learnt | posture nCPE | radial push | saturation | field weight |")
+    print("|---|---|---|---|---|---|---|")
+    for rows in per_trial.values():
+        print("\n".join(rows), flush=True)
+
+
+def _posture_on_test(robot: Any, pol: Any, d: dict[str, Any], params: Any) -> str:
+    """The learned posture term on the trial's test states: nCPE, radial push, saturation, field weight (cells)."""
+    from lwcpl_cli.regressors import circle_in_tool_plane, tool_plane_jacobian
+
+    test = d["test"]
+    st = tool_states(robot, test["q"])
+    e = SplitPolicy(pol, params, "posture").predict(test["q"], centre=test["centre"], radius=test["radius"], states=st)
+    ns_e = np.einsum("kij,kj->ki", test["N"], e - test["pi"])
+    ns_pi = np.einsum("kij,kj->ki", test["N"], test["pi"])
+    jac = tool_plane_jacobian(st)
+    c = circle_in_tool_plane(st, test["centre"])
+    radial = np.einsum("kan,kn,ka->k", jac, ns_e, c / np.linalg.norm(c, axis=1, keepdims=True))
+    speed = np.median(np.linalg.norm(np.einsum("kan,kn->ka", jac, ns_pi), axis=1))
+    sat = np.abs(test["q"] - np.asarray(params.home)).max(axis=1) / params.posture_scale
+    return (f"{np.sum(ns_e**2) / np.sum(ns_pi**2):.4f} | {np.mean(radial) / speed:+.3f} | {np.median(sat):.2f} | "
+            f"{np.median(pol.fields_.weights(test['q']).max(axis=1)):.2f}")
 
 
 def part_protocol_why(robot: Any, data: list[dict[str, Any]]) -> None:

@@ -52,7 +52,7 @@ Svd = Annotated[str, typer.Option("--svd", help="svd (economy SVD of Hᵀ, accur
 Trim = Annotated[float, typer.Option("--trim", help="Largest fraction of samples dropped as task outliers (touch-down, lift-off); 0 keeps all.")]
 
 Method = Annotated[str, typer.Option("--method", help="lwcpl (default), lwccl or dpl.")]
-Regressors = Annotated[str, typer.Option("--regressors", help="wiping-tilt (default: eq. 34 wiping at constant tool tilt, as people wipe), wiping (eqs. 34-37 literally) or linear ([xᵀ c_ρᵀ 1] ⊗ I; [xᵀ 1] ⊗ I for data ingested with --no-circle).")]
+Regressors = Annotated[str, typer.Option("--regressors", help="wiping-tilt (default: eq. 34 wiping at constant tool tilt, as people wipe), wiping (eqs. 34-37 literally), linear ([xᵀ c_ρᵀ 1] ⊗ I; [xᵀ 1] ⊗ I for data ingested with --no-circle), or wiping-tilt-radius / wiping-radius (the circle's radius learnt, r_eff = r₀ + α r, instead of taken from the context).")]
 MinWeight = Annotated[float, typer.Option("--min-weight", help="Add models until every sample has a weight ≥ this.")]
 MaxModels = Annotated[int, typer.Option("--max-models", help="Upper bound on the number of local models.")]
 InitialModels = Annotated[int, typer.Option("--initial-models", help="Models to start from before growing.")]

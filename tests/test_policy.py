@@ -101,7 +101,7 @@ def test_predict_before_fit(robot):
     ("kw", "msg"),
     [
         ({"method": "gpr"}, "unknown method 'gpr'; expected one of lwcpl, lwccl, dpl"),
-        ({"regressors": "rbf"}, "^unknown policy regressors 'rbf'; expected one of linear, wiping, wiping-tilt, linear-no-circle$"),
+        ({"regressors": "rbf"}, "^unknown policy regressors 'rbf'; expected one of linear, wiping, wiping-tilt, linear-no-circle, wiping-radius, wiping-tilt-radius$"),
         ({"min_weight": 1.5}, r"^min_weight must be in \(0, 1\)"),
     ],
 )

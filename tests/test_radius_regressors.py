@@ -158,7 +158,7 @@ def fitted(robot, truth_demos):
     from conftest import dataset_from_truth
 
     cs = estimate_dataset(dataset_from_truth(robot, truth_demos))
-    return cs, fit_policy(cs, exclude=["surface_08"], regressors="wiping-tilt-radius", max_models=60).policy
+    return cs, fit_policy(cs, exclude=["surface_08"], regressors="wiping-tilt-radius", max_models=100).policy
 
 
 def test_policy_artifact_round_trip_with_the_radius_family(tmp_path, truth_demos, fitted):
@@ -180,7 +180,7 @@ def test_cli_accepts_the_radius_family_and_rejects_an_unknown_one_with_exit_2(tm
     cs, _ = fitted
     write_constraints(tmp_path / "cs.h5", cs, provenance=provenance())
     res = runner.invoke(app, ["fit-policy", str(tmp_path / "cs.h5"), "-o", str(tmp_path / "p.h5"), "--exclude",
-                              "surface_08", "--regressors", "wiping-radius", "--max-models", "60", "--json"])
+                              "surface_08", "--regressors", "wiping-radius", "--max-models", "100", "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["regressors"] == "wiping-radius"
     assert read_policy(tmp_path / "p.h5").regressors == "wiping-radius"

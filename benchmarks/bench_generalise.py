@@ -136,6 +136,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # ridge (slope_columns(radius_gain=True), patched in for this variant only: not a library option)
     "learnt radius": {"learn_radius": True},
     "learnt radius + γ ridge": {"learn_radius": True, "ridge_radius_gain": True},
+    # the smallest variant: only a radius offset learnt, α = 1 (Ψ_κ = [c⊥, c(1 − r/‖c‖), −c/‖c‖], r_eff = r + β/k),
+    # so a commanded radius still counts; registered here (wiping-offset, wiping-tilt-offset), not a library family
+    "learnt offset": {"learn_radius": "offset"},
 }
 FIELD_KEYS = ("width", "min_weight", "placement")
 #: variant keys that are not LocallyWeightedPolicy parameters
@@ -226,7 +229,28 @@ def _demo_replay(robot: Any, policy: Any, cs: Any, name: str, context: float | N
 
 def _regressors(reg: str, params: dict[str, Any]) -> str:
     """The regressors a variant fits in place of ``reg``: the radius-learning family of a wiping one."""
-    return f"{reg}-radius" if params.get("learn_radius") and reg.startswith("wiping") else reg
+    learn = params.get("learn_radius")
+    if not learn or not reg.startswith("wiping"):
+        return reg
+    if learn == "offset":
+        _register_offset_family()
+        return f"{reg}-offset"
+    return f"{reg}-radius"
+
+
+def _register_offset_family() -> None:
+    """wiping-offset / wiping-tilt-offset: the radius family without its γ column (α = 1), registered in
+    this process when variant ``learnt offset`` is fitted (never at import: the library's tables stay its own)."""
+    from lwcpl_cli import regressors as R
+
+    def kappa_offset(c_rho: Any, radius: Any) -> Any:
+        return R.kappa_radius_psi(c_rho, radius)[:, :, :3]
+
+    for name, build in (("wiping-offset", R._plane_factors), ("wiping-tilt-offset", R._tilt_factors)):
+        factors = functools.partial(build, kappa=kappa_offset)
+        R.PSI_FACTORS[name] = factors
+        R.PSI[name] = lambda f, factors=factors: factors(f).dense()
+        R.CIRCLE_COLUMNS[name] = 3
 
 
 @contextlib.contextmanager

@@ -38,7 +38,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import CIRCLE_FREE, RADIUS_LEARNT, FactoredPsi, PolicyFeatures, check_psi, psi_factors
+from lwcpl_cli.regressors import CIRCLE_COLUMNS, CIRCLE_FREE, RADIUS_LEARNT, FactoredPsi, PolicyFeatures, check_psi, psi_factors
 from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
@@ -503,7 +503,7 @@ def slope_columns(regressors: str, n: int, *, radius_gain: bool = False) -> Arra
     where one local model sees one context radius the relative ridge still sends the undetermined
     split of β and γ to the global model's.
     """
-    head = 4 if regressors in RADIUS_LEARNT else 2 if regressors.startswith("wiping") else 0
+    head = CIRCLE_COLUMNS.get(regressors, 0)
     p = {"linear": n * (n + 3), "linear-no-circle": n * (n + 1)}.get(regressors, head + n * (n + 1))
     mask = np.zeros(p, dtype=bool)
     mask[head : head + n * n] = True

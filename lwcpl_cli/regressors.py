@@ -326,6 +326,8 @@ PSI_FACTORS: dict[str, Callable[[PolicyFeatures], FactoredPsi]] = {
 }
 #: regressors whose circle term learns the radius (:func:`kappa_radius_psi`): 4 circle weights, not 2
 RADIUS_LEARNT = frozenset({"wiping-radius", "wiping-tilt-radius"})
+#: how many of Ψ's first columns are the circle term's (the factors' head) for the regressors that have one
+CIRCLE_COLUMNS = {"wiping": 2, "wiping-tilt": 2, "wiping-radius": 4, "wiping-tilt-radius": 4}
 
 
 def check_psi(name: str) -> Callable[[PolicyFeatures], Array]:

@@ -44,3 +44,46 @@ def test_the_true_policy_reproduces_its_held_out_demonstrations(bench: ModuleTyp
                         d["train"], d["states"])
     errs = [e for e, _ in bench.protocol_replays(robot, pol, demo, W, ProtocolConfig().points)]
     assert np.all(np.isfinite(errs)) and max(abs(e) for e in errs) > 1e-3
+
+
+@pytest.mark.parametrize("variant", ["default", "learnt radius"])
+def test_the_split_policy_swaps_one_term_and_the_two_swaps_add_up(bench: ModuleType, robot, variant: str) -> None:
+    """Part 2d's replays: learnt circle + true posture plus true circle + learnt posture is π̃ + π, and the
+    circle term taken from the learned policy is the one its Ψ's head columns give (the true π replayed
+    through both swaps with itself would be π)."""
+    from lwcpl_cli.kinematics import tool_states
+
+    d = bench.protocol_trial(robot, 0)
+    params = bench.VARIANTS[variant]
+    pol = bench._policy(robot, "lwcpl", "wiping", params, bench._fields(params, d["train"].q, d["seed"]), d["seed"],
+                        d["train"], d["states"])
+    assert pol.regressors == ("wiping-radius" if variant == "learnt radius" else "wiping")
+    test = d["test"]
+    q = test["q"][:40]
+    kw = {"centre": test["centre"][:40], "radius": test["radius"][:40], "states": tool_states(robot, q)}
+    cfg = ProtocolConfig().params
+    circle = bench.SplitPolicy(pol, cfg, "circle").predict(q, **kw)
+    posture = bench.SplitPolicy(pol, cfg, "posture").predict(q, **kw)
+    np.testing.assert_allclose(circle + posture, pol.predict(q, **kw) + test["pi"][:40], atol=1e-9)
+    assert np.abs(circle - test["pi"][:40]).max() > 1e-6 and np.abs(posture - test["pi"][:40]).max() > 1e-6
+
+
+def test_the_offset_variant_registers_its_family_only_when_fitted(bench: ModuleType, robot) -> None:
+    """``learnt offset``'s family is the radius family without γ's column, and exists only once used."""
+    from lwcpl_cli import regressors as R
+    from lwcpl_cli.kinematics import tool_states
+
+    assert "wiping-offset" not in R.PSI  # importing the benchmark leaves the library's tables alone
+    assert bench._regressors("wiping", bench.VARIANTS["learnt radius"]) == "wiping-radius"
+    assert bench._regressors("linear", bench.VARIANTS["learnt radius"]) == "linear"
+    try:
+        assert bench._regressors("wiping-tilt", bench.VARIANTS["learnt offset"]) == "wiping-tilt-offset"
+        assert R.CIRCLE_COLUMNS["wiping-tilt-offset"] == 3
+        q = np.random.default_rng(0).uniform(-1, 1, (4, 7))
+        st = tool_states(robot, q)
+        f = R.PolicyFeatures(q, st, np.tile(st.position[0] + [0.03, -0.02, 0.0], (4, 1)), np.full(4, 0.05))
+        np.testing.assert_array_equal(R.PSI["wiping-tilt-offset"](f), np.delete(R.PSI["wiping-tilt-radius"](f), 3, axis=2))
+    finally:
+        for name in ("wiping-offset", "wiping-tilt-offset"):
+            for table in (R.PSI, R.PSI_FACTORS, R.CIRCLE_COLUMNS):
+                table.pop(name, None)

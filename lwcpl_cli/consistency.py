@@ -45,6 +45,9 @@ from typing import Generic, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from lwcpl_cli.constraint_models import surface_a
+from lwcpl_cli.constraints import null_space_projectors
+
 Array = NDArray[np.float64]
 P = TypeVar("P")
 
@@ -75,6 +78,9 @@ class Consensus(Generic[P]):
     rescue_bar: float = float("nan")  # the ρ a flagged demonstration had to stay within to be taken back
     dropped: list[str] = field(default_factory=list)  # trusted, but inconsistent with the others
     rescued: list[str] = field(default_factory=list)  # flagged by the checks, but consistent
+    #: of the rescued, those above the bar whose other normals the policy rejects: the least ρ
+    #: of those normals (see the module docstring)
+    arbitrated: dict[str, float] = field(default_factory=dict)
 
 
 def projected_residual(ns: Array, projectors: Array, pi_hat: Array) -> float:
@@ -85,7 +91,8 @@ def projected_residual(ns: Array, projectors: Array, pi_hat: Array) -> float:
 
 
 def choose(names: Sequence[str], trusted: Sequence[str], fit: Callable[[list[str]], P],
-           residual: Callable[[P, str], float], factor: float = FACTOR) -> Consensus[P]:
+           residual: Callable[[P, str], float], factor: float = FACTOR,
+           alternatives: Callable[[P, str], list[float]] | None = None) -> Consensus[P]:
     """The consistent demonstrations among ``names`` (see the module docstring).
 
     ``fit(names)`` learns a policy from those demonstrations; ``residual(policy, name)`` is one
@@ -99,6 +106,10 @@ def choose(names: Sequence[str], trusted: Sequence[str], fit: Callable[[list[str
     Flagged demonstrations are compared with the trusted ones' median leave-one-out ρ (one fit
     per trusted demonstration, only when some are flagged). One fit when none is flagged and
     every trusted one is within the bar, more otherwise.
+
+    ``alternatives(policy, name)``, when given, is the ρ of a flagged demonstration under each
+    other normal its checks raised (its halves', its rival basin's; empty when none): one
+    above the bar is taken back when every one of them is more than ``factor`` × its own ρ.
     """
     names = list(names)
     base = [n for n in names if n in set(trusted)] or names
@@ -133,11 +144,37 @@ def choose(names: Sequence[str], trusted: Sequence[str], fit: Callable[[list[str
     else:
         loo = _held_out_reference(base, fit, residual)
     bar = _bar(ref if np.isnan(loo) else loo, factor)
-    kept = [n for n in names if n in base or (n in flagged and rho[n] <= bar)]
+    arbitrated = _arbitrate([n for n in flagged if rho[n] > bar], rho, policy, alternatives, factor)
+    kept = [n for n in names if n in base or (n in flagged and (rho[n] <= bar or n in arbitrated))]
     out = Consensus(kept=kept, policy=policy, residual=rho, reference=ref, dropped=dropped,
-                    rescued=[n for n in kept if n not in base], held_out_reference=loo, rescue_bar=bar)
+                    rescued=[n for n in kept if n not in base], held_out_reference=loo, rescue_bar=bar,
+                    arbitrated=arbitrated)
     if kept != base:
         out.policy = fit(kept)
+    return out
+
+
+def _arbitrate(above: list[str], rho: dict[str, float], policy: P,
+               alternatives: Callable[[P, str], list[float]] | None, factor: float) -> dict[str, float]:
+    """The flagged demonstrations above the bar whose other normals the trusted ones' policy
+    rejects (each one's ρ more than ``factor`` × the demonstration's own): name -> the least."""
+    out: dict[str, float] = {}
+    if alternatives is None:
+        return out
+    for n in above:
+        alt = alternatives(policy, n)
+        if alt and min(alt) > factor * rho[n]:
+            out[n] = float(min(alt))
+    return out
+
+
+def alternative_residuals(u: Array, phi_a: Array, normals: Sequence[Array], pi_hat: Array) -> list[float]:
+    """ρ of one demonstration (u, π̃: (K, n); Φ_A: (K, 9, n)) with Ñ from each of ``normals``
+    (the surface model's A(x) of that normal), ns_ũ = Ñ u as the estimate's."""
+    out = []
+    for n in normals:
+        proj = null_space_projectors(surface_a(phi_a, np.asarray(n, float)))
+        out.append(projected_residual(np.einsum("kij,kj->ki", proj, u), proj, pi_hat))
     return out
 
 

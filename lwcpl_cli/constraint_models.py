@@ -44,6 +44,7 @@ from lwcpl_cli.robots import Robot
 from lwcpl_cli.surface_model import (
     FAMILIES,
     RIVAL_DEG,
+    SAME_DEG,
     SurfaceEstimate,
     SurfaceFit,
     angle_deg,
@@ -134,6 +135,7 @@ def estimate(
         "surface": {"halves_dN": surf.fit.halves_dN, "halves_deg": surf.fit.halves_deg, "w_a_min": phi_a_share(surf.fit.W, phi_a.shape[1]),
                     "family": surf.family, "normal": surf.normal.tolist(), "residual": surf.fit.residual,
                     "rival_ratio": surf.fit.rival,
+                    "alternatives": [n.tolist() for n in alternative_normals(surf.fit)],
                     **{f"{f}_halves_deg": surf.fits[f].halves_deg for f in FAMILIES}},
         "cv_ratio": ratio,
         "contrast": surf.contrast,
@@ -197,7 +199,8 @@ def fit_surface(h_rows: Array, phi_a: Array, trim: float, starts: list[Array]) -
         keep = _trim(h_rows, first, family, weights, trim, leave_out)
         fits[family] = first if keep.all() else fit_family(r_factor(h_rows[keep]), int(keep.sum()), family, weights,
                                                            [first.normal, *starts], grid=0)
-        fits[family].rival = first.rival  # the search for other basins ran on all samples
+        # the search for other basins ran on all samples
+        fits[family].rival, fits[family].rival_normal = first.rival, first.rival_normal
         inliers[family] = keep
     common = inliers["restricted"] & inliers["full"]
     halves = _half_factors(h_rows[common])
@@ -272,9 +275,30 @@ def _halves(h_rows: Array, phi_a: Array, fit: SurfaceFit, weights: Array,
     probe = np.linspace(0, k - 1, min(probes, k)).astype(int)
     proj = [null_space_projectors(surface_a(phi_a[probe], f.normal)) for f in folds]
     fit.halves_deg = angle_deg(folds[0].normal, folds[1].normal)
+    fit.halves_normals = (folds[0].normal, folds[1].normal)
     fit.halves_dN = float(np.abs(proj[0] - proj[1]).max())
     # each fold's rows on the other half: ‖W R_other‖ = ‖W H_otherᵀ‖
     return sum(float(np.sum(((f.W * weights[:, None]) @ r.T) ** 2)) for f, r in zip(folds, (r_b, r_a), strict=True))
+
+
+def alternative_normals(fit: SurfaceFit) -> list[Array]:
+    """The other normals the checks raised: the two halves' and the rival basin's, those more
+    than ``SAME_DEG`` from ``fit``'s normal and from each other (closer, the fit itself counts
+    them as one normal). The consistency step asks the policy the other demonstrations teach
+    which of these and ``fit``'s normal their projection agrees with."""
+    out: list[Array] = []
+    for n in (*(fit.halves_normals or ()), *(() if fit.rival_normal is None else (fit.rival_normal,))):
+        if all(angle_deg(n, m) > SAME_DEG for m in (fit.normal, *out)):
+            out.append(np.asarray(n, float))
+    return out
+
+
+def kept_alternatives(est: ConstraintEstimate) -> list[Array]:
+    """:func:`alternative_normals` of the surface fit that gave ``est`` (stored in its checks,
+    so also after a reload); none when another model was kept."""
+    if est.model != "surface":
+        return []
+    return [np.asarray(n, float) for n in (est.checks.get("surface") or {}).get("alternatives") or []]
 
 
 def surface_a(phi_a: Array, n: Array) -> Array:

@@ -56,6 +56,8 @@ class SurfaceFit:
     halves_dN: float | None = None  # largest |Ñ_a − Ñ_b| of those halves at probe samples
     held_out: float | None = None  # two-fold held-out residual (row-weighted sum of squares)
     rival: float | None = None  # unexplained share of the best other normal (> RIVAL_DEG away) over this one's
+    rival_normal: Array | None = None  # that other normal (restricted family; None when there is none)
+    halves_normals: tuple[Array, Array] | None = None  # the two interleaved halves' normals
 
 
 @dataclass
@@ -243,7 +245,7 @@ def fit_full(r: Array, weights: Array) -> Array:
 
 
 def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int = 3,
-                   rival: list[float] | None = None) -> Array:
+                   rival: list[float] | None = None, rival_normal: list[Array] | None = None) -> Array:
     """The restricted family's normal from the given starts and the best ``grid`` points of a
     coarse grid on the hemisphere (0: the starts alone).
 
@@ -254,12 +256,12 @@ def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int 
     Fig. 3 protocol at 20 %, 100 trials × 11 training orientations, normals > 5° off 157 of
     1100 by least cost, 13 by this choice). The polish keeps least squares' precision.
 
-    A start within ``_SAME_DEG`` of a normal already reached is not polished again, and a grid
+    A start within ``SAME_DEG`` of a normal already reached is not polished again, and a grid
     point only when its cost is within ``_GRID_MARGIN`` of the least so far (another basin that
     could be deeper): on clear data one polish, on ambiguous data every basin. ``rival``, when
     given, receives the unexplained share of the best minimum more than ``RIVAL_DEG`` from the
     result over the result's (inf when there is none): near 1, the data do not tell two
-    normals apart.
+    normals apart; ``rival_normal`` receives that minimum's normal (nothing when there is none).
     """
     problem = RestrictedProblem(r, weights)
     least = np.inf
@@ -268,7 +270,7 @@ def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int 
     def polish(c: Array) -> None:
         nonlocal least
         c = c / np.linalg.norm(c)
-        if any(angle_deg(c, m) < _SAME_DEG for m in reached):
+        if any(angle_deg(c, m) < SAME_DEG for m in reached):
             return
         n, value = _polish(problem, c)
         reached.append(n)
@@ -287,16 +289,18 @@ def fit_restricted(r: Array, weights: Array, starts: Sequence[Array], grid: int 
     share = [float(problem.unexplained(n)) for n in reached]
     i_best = int(np.argmin(share))
     best = reached[i_best]
+    others = [(v, m) for m, v in zip(reached, share, strict=True) if angle_deg(m, best) > RIVAL_DEG]
     if rival is not None:
-        others = [v for m, v in zip(reached, share, strict=True) if angle_deg(m, best) > RIVAL_DEG]
-        rival.append(min(others) / max(share[i_best], 1e-300) if others else np.inf)
+        rival.append(min(v for v, _ in others) / max(share[i_best], 1e-300) if others else np.inf)
+    if rival_normal is not None and others:
+        rival_normal.append(_canonical(min(others, key=lambda o: o[0])[1]))
     return _canonical(best)
 
 
 #: another minimum further than this from the best counts as a rival normal, degrees
 RIVAL_DEG = 10.0
 #: starts closer than this to a normal already reached are not polished again, degrees
-_SAME_DEG = 2.0
+SAME_DEG = 2.0
 #: a grid point is polished when its cost is at most this many times the best polished cost
 _GRID_MARGIN = 3.0
 
@@ -331,11 +335,13 @@ def structured_w(n: Array, coef: Array, family: str, w: int) -> Array:
 def fit_family(r: Array, k: int, family: str, weights: Array, starts: Sequence[Array] = (), grid: int = 3) -> SurfaceFit:
     """One family's fit on R (of the ``k`` samples R was made of)."""
     rival: list[float] = []
-    n = fit_full(r, weights) if family == "full" else fit_restricted(r, weights, starts, grid, rival)
+    rival_n: list[Array] = []
+    n = fit_full(r, weights) if family == "full" else fit_restricted(r, weights, starts, grid, rival, rival_n)
     coef = coefficients(r, n, family, weights)
     W = structured_w(n, coef, family, r.shape[1])
     resid = float(np.linalg.norm((W * weights[:, None]) @ r.T) / np.sqrt(3 * max(k, 1)))
-    return SurfaceFit(family, n, coef, resid, W, rival=rival[0] if rival else None)
+    return SurfaceFit(family, n, coef, resid, W, rival=rival[0] if rival else None,
+                      rival_normal=rival_n[0] if rival_n else None)
 
 
 def angle_deg(a: Array, b: Array) -> float:

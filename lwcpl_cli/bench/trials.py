@@ -27,14 +27,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.constraint_models import estimate
-from lwcpl_cli.consistency import choose, projected_residual
+from lwcpl_cli.constraint_models import estimate, kept_alternatives
+from lwcpl_cli.consistency import alternative_residuals, choose, projected_residual
 from lwcpl_cli.constraints import estimate_constraint
 from lwcpl_cli.demos import Dataset, Truth
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, fit_receptive_fields
 from lwcpl_cli.metrics import truth_metrics
-from lwcpl_cli.regressors import per_sample_circles
+from lwcpl_cli.regressors import constraint_regressors, per_sample_circles
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 
@@ -144,14 +144,24 @@ def _consistent(robot: Robot, ds: Dataset, names: list[str], trusted: list[str],
             return policy.fit(q, np.concatenate([ests[n].ns_u for n in chosen]), np.concatenate([ests[n].N for n in chosen]),
                               centre=centre, radius=radius)
 
-    def residual(policy: LocallyWeightedPolicy, name: str) -> float:
+    def predict(policy: LocallyWeightedPolicy, name: str) -> Array:
         d, k = demos[name], len(demos[name].q)
         if d.circle is None:
             raise RuntimeError("a benchmark demonstration has no circle")  # the synthetic protocol always gives one
-        pi_hat = policy.predict(d.q, centre=np.tile(d.circle.centre, (k, 1)), radius=np.full(k, d.circle.radius))
-        return projected_residual(ests[name].ns_u, ests[name].N, pi_hat)
+        return policy.predict(d.q, centre=np.tile(d.circle.centre, (k, 1)), radius=np.full(k, d.circle.radius))
 
-    return choose(names, trusted, fit, residual).kept
+    def residual(policy: LocallyWeightedPolicy, name: str) -> float:
+        return projected_residual(ests[name].ns_u, ests[name].N, predict(policy, name))
+
+    def alternatives(policy: LocallyWeightedPolicy, name: str) -> list[float]:
+        normals = kept_alternatives(ests[name])
+        if not normals:
+            return []
+        d = demos[name]
+        phi_a, _ = constraint_regressors(tool_states(robot, d.q), d.q, "flat")
+        return alternative_residuals(d.u, phi_a, normals, predict(policy, name))
+
+    return choose(names, trusted, fit, residual, alternatives=alternatives).kept
 
 
 def held_out_truth(truth: Truth, names: list[str]) -> dict[str, Array]:

@@ -20,8 +20,8 @@ from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint, read_
 from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli import findings as fd
-from lwcpl_cli.consistency import FACTOR, FLOOR, Consensus, choose, projected_residual
-from lwcpl_cli.constraint_models import check_model, estimate
+from lwcpl_cli.consistency import FACTOR, FLOOR, Consensus, alternative_residuals, choose, projected_residual
+from lwcpl_cli.constraint_models import check_model, estimate, kept_alternatives
 from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
 from lwcpl_cli.demos import Dataset, Demo, describe_loss
 from lwcpl_cli.distributed import Runner, TaskError, outcome, run_tasks
@@ -411,11 +411,22 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
             policy.choose_slope_ridge(q, y, proj, groups, centre=centre, radius=radius, states=st)
         return policy.fit(q, y, proj, centre=centre, radius=radius, states=st, demos=names, held_out=held, circles=circles)
 
-    def residual(policy: LocallyWeightedPolicy, name: str) -> float:
+    def predict(policy: LocallyWeightedPolicy, name: str) -> Array:
         d, keep = by_name[name], _inliers(by_name[name])
         centre, radius = (None if a is None else a[keep] for a in _circle_arrays([d], params["regressors"]))
-        pi_hat = policy.predict(d.q[keep], centre=centre, radius=radius, states=states[name])
-        return projected_residual(d.estimate.ns_u[keep], d.estimate.N[keep], pi_hat)
+        return policy.predict(d.q[keep], centre=centre, radius=radius, states=states[name])
+
+    def residual(policy: LocallyWeightedPolicy, name: str) -> float:
+        d, keep = by_name[name], _inliers(by_name[name])
+        return projected_residual(d.estimate.ns_u[keep], d.estimate.N[keep], predict(policy, name))
+
+    def alternatives(policy: LocallyWeightedPolicy, name: str) -> list[float]:
+        d, keep = by_name[name], _inliers(by_name[name])
+        normals = kept_alternatives(d.estimate)
+        if not normals:
+            return []
+        phi_a, _ = constraint_regressors(states[name], d.q[keep], "flat")
+        return alternative_residuals(d.u[keep], phi_a, normals, predict(policy, name))
 
     if choose_slope_ridge and len(demos) < 2:
         raise UsageError("choosing the slope ridge by leave-one-demonstration-out needs two training "
@@ -423,7 +434,7 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     trusted = [n for n in train if n not in bad] if skip else list(train)
     left_out: dict[str, str] = {}
     if method == "lwcpl" and undetermined == "skip" and len(train) >= MIN_CONSENSUS:
-        consensus = choose(train, trusted, fit, residual)
+        consensus = choose(train, trusted, fit, residual, alternatives=alternatives)
         policy, kept = consensus.policy, consensus.kept
         _warn_consensus(consensus, len(train))
         left_out.update({n: fd.INCONSISTENT for n in consensus.dropped})
@@ -458,12 +469,21 @@ def _warn_consensus(c: Consensus[LocallyWeightedPolicy], total: int) -> None:
             f"others teach ({', '.join(f'{n}: ρ = {c.residual[n]:.3g}' for n in c.dropped)} > {bar:.3g}, {FACTOR:g}× the "
             "median ρ = Σ‖ns_ũ − Ñ π̃‖² / Σ‖ns_ũ‖²); their checks passed; --undetermined learn keeps them",
         ), stacklevel=3)
-    if c.rescued:
+    within = [n for n in c.rescued if n not in c.arbitrated]
+    if within:
         warnings.warn(Finding(
             fd.CONSISTENT,
-            f"learning from {len(c.rescued)} training demonstrations whose checks flag their constraint but whose Ñ agrees with "
-            f"the policy the others teach ({', '.join(f'{n}: ρ = {c.residual[n]:.3g}' for n in c.rescued)} ≤ "
+            f"learning from {len(within)} training demonstrations whose checks flag their constraint but whose Ñ agrees with "
+            f"the policy the others teach ({', '.join(f'{n}: ρ = {c.residual[n]:.3g}' for n in within)} ≤ "
             f"{c.rescue_bar:.3g}, {FACTOR:g}× the trusted ones' median ρ left out in turn)",
+        ), stacklevel=3)
+    if c.arbitrated:
+        warnings.warn(Finding(
+            fd.CONSISTENT,
+            f"learning from {len(c.arbitrated)} training demonstrations whose checks flag their constraint and whose ρ is "
+            f"above {c.rescue_bar:.3g}, but whose other normals (their halves', their rival's) the policy the others teach "
+            f"rejects ({', '.join(f'{n}: ρ = {c.residual[n]:.3g}, the other normals ≥ {v:.3g}' for n, v in c.arbitrated.items())}"
+            f", over {FACTOR:g}× as much)",
         ), stacklevel=3)
 
 

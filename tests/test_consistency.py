@@ -7,9 +7,12 @@ import numpy as np
 import pytest
 
 from lwcpl_cli import findings as fd
-from lwcpl_cli.consistency import FACTOR, FLOOR, choose, projected_residual
+from lwcpl_cli.artifacts.constraints import read_constraints, write_constraints
+from lwcpl_cli.consistency import FACTOR, FLOOR, alternative_residuals, choose, projected_residual
 from lwcpl_cli.constraints import null_space_projectors
-from lwcpl_cli.constraint_models import surface_a
+from lwcpl_cli.constraint_models import kept_alternatives, surface_a
+from lwcpl_cli.surface_model import RIVAL_DEG, angle_deg
+from lwcpl_cli.workflow import steps
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.regressors import constraint_regressors
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
@@ -96,6 +99,31 @@ def test_choose_compares_a_flagged_demonstration_with_the_trusted_ones_held_out(
     assert 0.15 > FACTOR * c.reference  # the in-sample reference would have left e out
 
 
+def test_choose_takes_back_a_flagged_one_whose_other_normals_the_policy_rejects():
+    """Above the bar (3 × 0.04 = 0.12), a flagged demonstration is taken back when every other
+    normal its checks raised has ρ more than FACTOR × its own under the trusted ones' policy:
+    r (right, ρ 0.2; its other normal 0.61 > 0.6) is, w (wrong, ρ 0.2; its other normal, the
+    truth, 0.05) is not, nor x (0.58 < 0.6: not rejected enough) nor y (no other normal).
+    Within the bar nobody's alternatives are asked for."""
+    rho = {"a": 0.04, "b": 0.04, "c": 0.04, "r": 0.2, "w": 0.2, "x": 0.2, "y": 0.2, "e": 0.1}
+    alt = {"r": [0.61, 0.9], "w": [0.9, 0.05], "x": [0.58], "y": []}
+    asked = []
+
+    def alternatives(policy, name):
+        asked.append((policy, name))
+        return alt[name]
+
+    c = choose(list(rho), ["a", "b", "c"], *_stub(rho)[1:], alternatives=alternatives)
+    assert c.rescue_bar == pytest.approx(FACTOR * 0.04)
+    assert c.kept == ["a", "b", "c", "r", "e"] and c.rescued == ["r", "e"] and not c.dropped
+    assert c.arbitrated == {"r": pytest.approx(0.61)}
+    assert sorted(n for _, n in asked) == ["r", "w", "x", "y"]  # e is within the bar
+    assert all(p == ("a", "b", "c") for p, _ in asked)  # scored by the trusted ones' policy
+    assert c.policy == ("a", "b", "c", "r", "e")
+    # without the callback the rule is as before
+    assert choose(list(rho), ["a", "b", "c"], *_stub(rho)[1:]).kept == ["a", "b", "c", "e"]
+
+
 def test_choose_keeps_everything_below_the_floor():
     """Noise-free, ρ is the policy's own approximation error: spread over orders of magnitude,
     all of it consistent."""
@@ -166,3 +194,69 @@ def test_fit_learns_from_a_flagged_demonstration_whose_normal_agrees(robot, prot
         assert "orient_04" not in lwccl.train and lwccl.left_out == {"orient_04": fd.UNDETERMINED}
     finally:
         d.estimate.diagnosis.ambiguous = False
+
+
+@pytest.fixture(scope="module")
+def noisy(robot):
+    """6 orientations at 20 % protocol noise (task and null-space parts): orient_01's Ñ is right
+    (checked against the truth) but its two halves disagree by ~76°, so its checks flag it."""
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=6, configs=12), seed=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return truth, estimate_dataset(observe(truth, 0.2, seed=1), robot=robot)
+
+
+def test_the_policy_of_the_others_rejects_the_other_normal_of_a_right_estimate(robot, noisy, tmp_path):
+    truth, cs = noisy
+    d = _demo(cs, "orient_01")
+    assert d.estimate.diagnosis.undetermined and d.estimate.diagnosis.halves_disagree
+    assert np.abs(d.estimate.N - truth.demos["orient_01"].N).max() < 1e-2  # independent truth: right
+    alts = kept_alternatives(d.estimate)
+    assert alts and all(angle_deg(a, d.estimate.surface.normal) > RIVAL_DEG for a in alts)
+    assert all(angle_deg(a, truth.demos["orient_01"].surface_normal) > RIVAL_DEG for a in alts)
+    write_constraints(tmp_path / "c.h5", cs)  # stored with the checks: the same after a reload
+    back = kept_alternatives(_demo(read_constraints(tmp_path / "c.h5"), "orient_01").estimate)
+    assert np.allclose(np.array(back), np.array(alts))
+    # the policy learned from the other five, as fit_policy's consistency fits do
+    others = steps.fit_policy(cs, robot=robot, regressors="wiping", max_models=200, exclude=["orient_01"]).policy
+    phi_a, _ = constraint_regressors(tool_states(robot, d.q), d.q, "flat")
+    centre, radius = np.tile(d.circle.centre, (len(d.q), 1)), np.full(len(d.q), d.circle.radius)
+    pi_hat = others.predict(d.q, centre=centre, radius=radius)
+    own = alternative_residuals(d.u, phi_a, [d.estimate.surface.normal], pi_hat)[0]
+    assert own == pytest.approx(projected_residual(d.estimate.ns_u, d.estimate.N, pi_hat), rel=0.05)
+    assert min(alternative_residuals(d.u, phi_a, alts, pi_hat)) > FACTOR * own
+    # a wrong Ñ whose other normal is the right one: that one is the more consistent
+    wrong = np.cross(d.estimate.surface.normal, np.eye(3)[0])
+    rho_wrong, rho_right = alternative_residuals(d.u, phi_a, [wrong / np.linalg.norm(wrong), d.estimate.surface.normal], pi_hat)
+    assert rho_right * FACTOR < rho_wrong
+
+
+def test_fit_takes_back_a_right_normal_above_the_bar_and_not_a_wrong_one(robot, noisy):
+    """orient_01 with more null-space motion than the others' policy predicts (u += Ñ ξ, ξ white,
+    0.3 × the mean ‖ns_ũ‖): its ρ is above the bar though its Ñ is right — what a demonstration
+    far from the others' postures meets, where π̃ extrapolates. It is learned from because the
+    others' policy rejects its halves' other normal; with a wrong Ñ (90° off, its estimate's
+    normal as the other normal) it is left out."""
+    truth, cs = noisy
+    cs = copy.deepcopy(cs)
+    d = _demo(cs, "orient_01")
+    xi = 0.3 * np.linalg.norm(d.estimate.ns_u, axis=1).mean() * np.random.default_rng(0).standard_normal(d.u.shape)
+    extra = np.einsum("kij,kj->ki", d.estimate.N, xi)
+    d.u, d.estimate.ns_u = d.u + extra, d.estimate.ns_u + extra
+    with pytest.warns(UserWarning, match=r"whose other normals \(their halves', their rival's\) the policy the others teach "
+                                         r"rejects \(orient_01: ρ = (\S+), the other normals ≥ (\S+), over 3× as much\)") as rec:
+        res = steps.fit_policy(cs, robot=robot, regressors="wiping", max_models=200)
+    assert "orient_01" in res.train and "orient_01" not in res.left_out
+    assert not any("orient_01: ρ" in str(w.message) and "≤" in str(w.message) for w in rec)  # not within the bar
+    right = d.estimate.surface.normal.copy()
+    _wrong_normal(robot, d)
+    d.estimate.checks["surface"]["alternatives"] = [right.tolist()]
+    assert np.abs(d.estimate.N - truth.demos["orient_01"].N).max() > 0.1
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = steps.fit_policy(cs, robot=robot, regressors="wiping", max_models=200)
+    assert "orient_01" not in res.train and res.left_out == {"orient_01": fd.UNDETERMINED}
+
+
+def _demo(cs, name):
+    return next(d for d in cs.demos if d.name == name)

@@ -293,6 +293,15 @@ def test_a_rival_normal_is_flagged(robot):
     assert est.diagnosis.undetermined and est.diagnosis.ambiguous and est.surface.fit.rival < 1.5
     assert has(est.warnings, fd.AMBIGUOUS)
     assert np.abs(est.N - truth.demos["orient_06"].N).max() > 0.05
+    # its other normals for the consistency step: the rival basin among them, each > 2° away
+    from lwcpl_cli.constraint_models import kept_alternatives
+    from lwcpl_cli.surface_model import SAME_DEG
+    rival = est.surface.fit.rival_normal
+    assert rival is not None and angle_deg(rival, est.surface.normal) > 10
+    alts = kept_alternatives(est)
+    assert any(angle_deg(a, rival) < 1e-9 for a in alts)
+    assert all(angle_deg(a, est.surface.normal) > SAME_DEG for a in alts)
+    assert all(angle_deg(a, b) > SAME_DEG for i, a in enumerate(alts) for b in alts[:i])
     clean = observe(truth, 0.05, seed=102).demo("orient_00")
     ok = estimate(robot, clean.q, clean.u)
     assert not ok.diagnosis.undetermined and np.abs(ok.N - truth.demos["orient_00"].N).max() < 1e-2
@@ -314,3 +323,19 @@ def test_noisy_constrained_motion_is_not_called_free(robot):
     assert est.surface.contrast < FREE_CONTRAST["restricted"]
     assert np.abs(est.N - truth.demos["orient_00"].N).max() < 0.05
     assert angle_deg(est.surface.normal, truth.demos["orient_00"].surface_normal) < 2
+
+
+def test_alternative_normals_leave_out_the_estimate_and_repeats():
+    from lwcpl_cli.constraint_models import alternative_normals
+    from lwcpl_cli.surface_model import SurfaceFit
+
+    n = np.array([0.0, 0.0, 1.0])
+    tilt = lambda deg: np.array([np.sin(np.radians(deg)), 0.0, np.cos(np.radians(deg))])  # noqa: E731
+    fit = SurfaceFit("restricted", n, np.zeros((3, 2)), 0.0, np.zeros((3, 19)),
+                     halves_normals=(tilt(1.0), tilt(80.0)), rival_normal=-tilt(81.0))
+    alts = alternative_normals(fit)  # the half 1° off is the estimate; the rival 1° from the other half is that half
+    assert len(alts) == 1 and angle_deg(alts[0], tilt(80.0)) < 1e-12
+    fit.rival_normal = tilt(40.0)
+    assert [round(angle_deg(a, n)) for a in alternative_normals(fit)] == [80, 40]
+    fit.halves_normals, fit.rival_normal = None, None
+    assert alternative_normals(fit) == []

@@ -32,6 +32,26 @@ with like:
   policy; a right one lost costs only its states), and a leave-one-out reference there would
   cost a fit per pair of trusted demonstrations.
 
+A flagged demonstration above the bar is not yet lost: ρ mixes "Ñ is wrong" with "π̃
+extrapolates poorly to this demonstration's postures", and the second is no fault of its Ñ.
+What its checks flagged is a choice its own data could not make: its halves found another
+normal, or another basin explains the data nearly as well (the surface model's
+``alternatives``, :func:`lwcpl_cli.constraint_models.alternative_normals`). The policy the
+trusted ones teach makes that choice: the demonstration is scored with Ñ from each other
+normal too (:func:`alternative_residuals`; the same π̃, so its extrapolation error is common to
+every candidate), and it is taken back when every one of them is more than ``FACTOR`` × its
+own ρ, the same factor that tells a consistent demonstration from an inconsistent one. A
+wrong Ñ whose halves or rival found the right normal loses that comparison (the right one
+fits the others' policy better); a right one whose half fell into another basin wins it.
+Measured on the Fig. 3 protocol with seed 1 (50 trials × 11 training orientations; the
+benchmark's seed 0 was not used to choose it): at 20 % noise the flagged right normals taken
+back 38 → 41 of 44, the flagged wrong ones (max|Ñ − N| > 0.1) kept 0 → 0 of 4; at 10 %, 6 of 6
+as before; at 0 % none is flagged. Why right normals are flagged there: a 300-sample
+orientation is two trajectories, and both approaches (where e, hence the P-controllers, vary)
+fall into the even blocks of the interleaved halves; the odd half holds only wiping, where
+the true normal's rows are noise around a constant (unexplained share 2.16 of 3, median), so
+that half's fit slides into another basin (halves 60-90° apart).
+
 It is robust fitting on the training data alone, as a RANSAC consensus set is: no ground
 truth, no held-out data.
 """

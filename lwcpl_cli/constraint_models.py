@@ -12,6 +12,11 @@
   ``CLEARLY_WORSE`` times the closed form's: the data do not follow eq. 25 (a curved
   surface, another task), and a warning says so.
 
+The surface checks also store the other normals the fit's checks raised (``alternatives``:
+the two halves' and the rival basin's, those more than ``SAME_DEG`` from the kept one): for a
+flagged demonstration, the consistency step at fit time asks the policy the other
+demonstrations teach which of them agrees (:mod:`lwcpl_cli.consistency`).
+
 "No constraint": when the closed form's spectrum has no gap (``FREE_GAP``) and no normal explains
 the motion (the kept normal's residual is more than ``FREE_CONTRAST`` of a typical
 direction's, per b family), the answer is rank 0, Ñ = I.

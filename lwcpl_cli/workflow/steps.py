@@ -347,7 +347,8 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
         from them; 0.0675 without noise). With ``skip`` and ``lwcpl`` the choice is then
         revised by the demonstrations' consistency with each other
         (:func:`lwcpl_cli.consistency.choose`): a flagged one whose Ñ agrees with the policy the
-        others teach is learned from, a trusted one that disagrees is left out; each with a
+        others teach is learned from (or whose other normals, its halves' and its rival's,
+        that policy rejects), a trusted one that disagrees is left out; each with a
         warning. ``FitResult.left_out`` says which were left out and why.
     choose_slope_ridge : bool
         Choose ``slope_ridge`` among ``SLOPE_RIDGE_GRID`` by leave-one-demonstration-out on the

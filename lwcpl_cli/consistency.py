@@ -178,14 +178,8 @@ def _arbitrate(above: list[str], rho: dict[str, float], policy: P,
                alternatives: Callable[[P, str], list[float]] | None, factor: float) -> dict[str, float]:
     """The flagged demonstrations above the bar whose other normals the trusted ones' policy
     rejects (each one's ρ more than ``factor`` × the demonstration's own): name -> the least."""
-    out: dict[str, float] = {}
-    if alternatives is None:
-        return out
-    for n in above:
-        alt = alternatives(policy, n)
-        if alt and min(alt) > factor * rho[n]:
-            out[n] = float(min(alt))
-    return out
+    asked = {n: alternatives(policy, n) for n in above} if alternatives is not None else {}
+    return {n: float(min(alt)) for n, alt in asked.items() if alt and min(alt) > factor * rho[n]}
 
 
 def alternative_residuals(u: Array, phi_a: Array, normals: Sequence[Array], pi_hat: Array) -> list[float]:

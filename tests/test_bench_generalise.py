@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import importlib.util
 from pathlib import Path
 from types import ModuleType
@@ -66,6 +67,13 @@ def test_the_split_policy_swaps_one_term_and_the_two_swaps_add_up(bench: ModuleT
     posture = bench.SplitPolicy(pol, cfg, "posture").predict(q, **kw)
     np.testing.assert_allclose(circle + posture, pol.predict(q, **kw) + test["pi"][:40], atol=1e-9)
     assert np.abs(circle - test["pi"][:40]).max() > 1e-6 and np.abs(posture - test["pi"][:40]).max() > 1e-6
+    # the sum above holds whichever columns a mode takes; this pins which: a change to the head's
+    # (circle) parameters reaches the "circle" replay only
+    altered = copy.deepcopy(pol)
+    h = 4 if variant == "learnt radius" else 2
+    altered.params_[:, :h] *= 1.5
+    np.testing.assert_allclose(bench.SplitPolicy(altered, cfg, "posture").predict(q, **kw), posture, atol=1e-12)
+    assert np.abs(bench.SplitPolicy(altered, cfg, "circle").predict(q, **kw) - circle).max() > 1e-6
 
 
 def test_the_offset_variant_registers_its_family_only_when_fitted(bench: ModuleType, robot) -> None:

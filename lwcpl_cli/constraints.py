@@ -221,8 +221,9 @@ def null_space_projectors(a: Array, damping: float = 1e-15) -> Array:
     """
     k, s, n = a.shape
     gram = _gram_rows(a)
+    diagonal = np.einsum("kss->ks", gram)  # a writeable view
     lam = damping * np.einsum("kss->k", gram) / s + 1e-30
-    gram += lam[:, None, None] * np.eye(s)
+    diagonal += lam[:, None]  # only the diagonal: adding λ·I added K·s² zeros
     inv = _small_inverse(gram)
     out = np.swapaxes(a, 1, 2) @ (inv @ a)  # batched matmul: BLAS-free, no einsum path search
     # in place: ``np.eye(n) - out`` allocated a second (K, n, n) array and took 3× as long
@@ -394,7 +395,8 @@ def _trimmed(
     used = np.ones(h_rows.shape[0], dtype=bool)
     if trim <= 0:
         return W, diag, used
-    keep = task_inliers(h_rows, robust_start(h_rows, W, method), trim)
+    start, residuals = _robust_start(h_rows, W)
+    keep = task_inliers(h_rows, start, trim, residuals)
     if keep.all() or keep.sum() < h_rows.shape[1]:
         return W, diag, used
     sv, ut = left_singular_vectors(h_rows[keep], method)
@@ -493,6 +495,12 @@ def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array
     A few transient samples (a touch-down, a lift-off) can tilt the fit to all data so far
     that they no longer stand out; the fit without their block shows them.
     """
+    return _robust_start(h_rows, W, blocks)[0]
+
+
+def _robust_start(h_rows: Array, W: Array, blocks: int = 8) -> tuple[Array, Array]:
+    """:func:`robust_start`'s rows and their task residual ‖W̃ H_k‖ at every sample (K,), which
+    :func:`task_inliers` would otherwise compute again."""
     k, w = h_rows.shape
     s = W.shape[0]
     candidates = [W]
@@ -500,31 +508,58 @@ def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array
         # through the Gram matrix: a candidate only has to rank the samples, and the refit on
         # the inliers uses ``method``. The Gram matrix without a block is the whole one minus
         # the block's: one pass over the samples instead of ``blocks`` copies of 7/8 of them
-        edges = [int(idx[0]) for idx in np.array_split(np.arange(k), blocks)] + [k]
+        edges = _split_edges(k, blocks)
         grams = np.stack([h_rows[lo:hi].T @ h_rows[lo:hi] for lo, hi in zip(edges[:-1], edges[1:], strict=True)])
         _, evecs = np.linalg.eigh(grams.sum(axis=0) - grams)  # ascending: the first s span the null space
         candidates.extend(np.swapaxes(evecs[:, :, s - 1 :: -1] if s else evecs[:, :, :0], 1, 2))
     # every candidate's residuals in one product (K, candidates · s), their medians in one call
     resid = (h_rows @ np.concatenate(candidates).T).reshape(k, len(candidates), s)
-    scores = np.median(np.sqrt(np.einsum("kcs,kcs->ck", resid, resid)), axis=1)  # (candidates, K): rows contiguous
-    return candidates[int(np.argmin(scores))]
+    squares = np.einsum("kcs,kcs->ck", resid, resid)  # (candidates, K): rows contiguous
+    best = int(np.argmin(_median_of_roots(squares)))
+    return candidates[best], np.sqrt(squares[best])
 
 
-def task_inliers(h_rows: Array, W: Array, max_fraction: float) -> Mask:
+def _split_edges(k: int, blocks: int) -> list[int]:
+    """The first index of each of ``np.array_split(range(k), blocks)``'s parts, then k: the
+    first k % blocks parts hold one sample more."""
+    size, extra = divmod(k, blocks)
+    return [i * size + min(i, extra) for i in range(blocks)] + [k]
+
+
+def _median_of_roots(squares: Array) -> Array:
+    """``np.median(np.sqrt(squares), axis=1)``, bit for bit, from one partition of the squares:
+    the root is monotone, so the middle elements are the same samples; only they are rooted
+    (the median's two partitions and 2·K roots took 2.5× as long)."""
+    k = squares.shape[1]
+    mid = k // 2
+    part = np.partition(squares, mid, axis=1)
+    upper = np.sqrt(part[:, mid])
+    if k % 2:
+        return upper
+    return (np.sqrt(part[:, :mid].max(axis=1)) + upper) / 2
+
+
+def task_inliers(h_rows: Array, W: Array, max_fraction: float, residuals: Array | None = None) -> Mask:
     """Samples whose task residual ‖W̃ H_k‖ is within TRIM_FACTOR medians, shape (K,) bool.
 
     Real demonstrations carry a few samples the constant task cannot explain (touch-down,
     lift-off, a smoothing window reaching out of contact); left in, they tilt the smallest
-    singular directions. At most ``max_fraction`` of the samples are dropped.
+    singular directions. At most ``max_fraction`` of the samples are dropped (the largest
+    residuals first). ``residuals`` (K,): ‖W̃ H_k‖ when the caller has them.
     """
     k = h_rows.shape[0]
     keep = np.ones(k, dtype=bool)
     n_max = int(max_fraction * k)
     if n_max == 0:
         return keep
-    r = np.linalg.norm(h_rows @ W.T, axis=1)
+    r = np.linalg.norm(h_rows @ W.T, axis=1) if residuals is None else residuals
     scale = float(np.sqrt(np.mean(np.einsum("kw,kw->k", h_rows, h_rows))))
     threshold = max(TRIM_FACTOR * float(np.median(r)), 1e-9 * scale)
+    over = r > threshold
+    if np.count_nonzero(over) <= n_max:
+        # all of them are among the n_max largest: no sort needed
+        keep[over] = False
+        return keep
     worst = np.argsort(r)[::-1][:n_max]
     keep[worst[r[worst] > threshold]] = False
     return keep

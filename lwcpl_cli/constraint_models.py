@@ -113,15 +113,18 @@ def estimate(
     if rank not in (None, 0, 3) and model == "surface":
         raise UsageError(f"model surface fits the flat task's 3 constraints; rank {rank} needs model closed-form", params=("model", "rank"))
     states = states if states is not None else tool_states(robot, q)
-    phi_a, phi_b_val = constraint_regressors(states, q, phi_b)
     only_cf = model == "closed-form" or rank not in (None, 0, 3)
+    # the closed form alone builds its own regressors (Φ_A in its reusable workspace); the
+    # surface model needs them too, and the closed form then shares them
+    regressors = None if only_cf else constraint_regressors(states, q, phi_b)
     cf = estimate_constraint(robot, q, u, rank=rank if rank else None, phi_b=phi_b, method=method, trim=trim,
-                             name=name, regressors=(phi_a, phi_b_val), split=only_cf)
+                             name=name, states=states, regressors=regressors, split=only_cf)
     cf.model = "closed-form"
     if rank == 0:
         return no_constraint(cf, u, "--rank 0 was given")
-    if only_cf:
+    if regressors is None:
         return _with_choice(cf, "closed-form", "--model closed-form" if model == "closed-form" else f"--rank {rank}")
+    phi_a, phi_b_val = regressors
     h_rows = h_transpose(phi_a, u, phi_b_val)
     cf_normal = normal_from_w_a(cf.W)
     starts = [s for s in (cf_normal, states.z_axis.mean(axis=0), circle_normal) if s is not None]

@@ -158,10 +158,10 @@ def tool_positions(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
-def tool_point_jacobian(states: ToolStates) -> NDArray[np.float64]:
-    """Φ_A of eq. 27: [∂t_T/∂q; ∂x_T/∂q; ∂y_T/∂q], shape (K, 9, n)."""
+def tool_point_jacobian(states: ToolStates, out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """Φ_A of eq. 27: [∂t_T/∂q; ∂x_T/∂q; ∂y_T/∂q], shape (K, 9, n), written into ``out`` when given."""
     jac = states.jacobian
-    out = np.empty((jac.shape[0], 9, jac.shape[2]))
+    out = np.empty((jac.shape[0], 9, jac.shape[2])) if out is None else out
     out[:, :3] = jac[:, :3]
     _cross_columns(jac[:, 3:], states.rotation[:, :, 0], out[:, 3:6])
     _cross_columns(jac[:, 3:], states.rotation[:, :, 1], out[:, 6:9])

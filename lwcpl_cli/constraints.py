@@ -129,7 +129,7 @@ def check_samples(q: Array, u: Array, w: int, name: str = "demonstration") -> No
         raise EstimationError(
             f"{name}: {q.shape[0]} samples, fewer than the {w} regressors (w); record a longer demonstration"
         )
-    if not np.any(np.abs(u) > 0):
+    if not np.any(u):  # NaN is refused above; −0.0 counts as zero either way
         raise EstimationError(f"{name}: every action u is zero; the robot did not move")
 
 
@@ -354,27 +354,27 @@ def estimate_constraint(
         # halves of noisy data (measured: twice the false alarms on the benchmark protocol)
         halves_dN = split_half_disagreement(h_rows, phi_a, diag.s_used, "svd", rows=used) if check else None
     del h_rows  # the split below allocates about as much: let it reuse this memory
+    W = _orthonormal_rows(W)  # once, for the check and the split
     if check:
-        diag = judge_stability(diag, halves_dN, phi_a_share(W, phi_a.shape[1]))
+        diag = judge_stability(diag, halves_dN, _smallest_sv(W[:, : phi_a.shape[1]]))
     if not split:
         w_a, n = phi_a.shape[1], u.shape[1]
-        W = np.linalg.qr(W.T)[0].T
         est = ConstraintEstimate(W=W, w_a=w_a, diagnosis=diag, A=np.zeros((0, W.shape[0], n)), b=np.zeros((0, W.shape[0])),
                                  N=np.zeros((0, n, n)), ns_u=np.zeros((0, n)), ts_u=np.zeros((0, n)))
     else:
-        est = split_with(W, phi_a, phi_b_val, u, diag)
+        est = _split_orthonormal(W, phi_a, phi_b_val, u, diag)
     est.inlier = used
     return est
 
 
 def _own_regressors(robot: Robot, q: Array, phi_b: str, states: ToolStates | None) -> tuple[Array, Array]:
-    """Φ_A and Φ_b of an estimate that was not handed them, Φ_A in this thread's workspace:
-    nothing of it leaves the estimate (Ã, Ñ and the split are new arrays)."""
-    # states made here are not kept: their 0.8 MB (K = 2000) is freed as soon as the
-    # regressors exist and serves what follows, instead of fresh pages
-    st = states if states is not None else tool_states(robot, q)
+    """Φ_A and Φ_b of an estimate that was not handed them, Φ_A (and the Jacobians of states
+    made here) in this thread's workspaces: nothing of them leaves the estimate (Ã, Ñ and
+    the split are new arrays)."""
+    jac = _workspace("jacobian", (q.shape[0], 6, robot.nq)) if states is None and q.ndim == 2 else None
+    st = states if states is not None else tool_states(robot, q, jacobian=jac)
     k, _, n = st.jacobian.shape
-    return tool_point_jacobian(st, out=_workspace((k, 9, n))), check_phi_b(phi_b)(st, q)
+    return tool_point_jacobian(st, out=_workspace("phi_a", (k, 9, n))), check_phi_b(phi_b)(st, q)
 
 
 _WORK = threading.local()
@@ -383,8 +383,9 @@ _WORK = threading.local()
 WORKSPACE_MAX = 2 * 1024 * 1024
 
 
-def _workspace(shape: tuple[int, int, int]) -> Array:
-    """This thread's scratch array of ``shape`` (contents undefined), the same memory at every call.
+def _workspace(name: str, shape: tuple[int, int, int]) -> Array:
+    """This thread's scratch array ``name`` of ``shape`` (contents undefined), the same memory
+    at every call.
 
     A fresh Φ_A (1 MB at K = 1,950) grew the heap past the allocator's trim threshold and was
     handed back to the system at the end of every estimate: the next one paid ≈630 page faults
@@ -394,9 +395,10 @@ def _workspace(shape: tuple[int, int, int]) -> Array:
     size = math.prod(shape)
     if size > WORKSPACE_MAX:
         return np.empty(shape)
-    buf = getattr(_WORK, "buf", None)
+    work = _WORK.__dict__
+    buf = work.get(name)
     if buf is None or buf.size < size:
-        buf = _WORK.buf = np.empty(size)
+        buf = work[name] = np.empty(size)
     return cast(Array, buf[:size].reshape(shape))
 
 
@@ -470,8 +472,16 @@ def split_half_disagreement(
 
 def phi_a_share(W: Array, w_a: int) -> float:
     """σ_min of W̃_A once W̃'s rows are orthonormal: near 0 when a row hardly involves Φ_A u."""
-    q_w = np.linalg.qr(W.T)[0].T
-    return float(np.linalg.svd(q_w[:, :w_a], compute_uv=False)[-1])
+    return _smallest_sv(_orthonormal_rows(W)[:, :w_a])
+
+
+def _orthonormal_rows(W: Array) -> Array:
+    """Rows spanning the same space as W's, orthonormal (Qᵀ of W's QR)."""
+    return cast(Array, np.linalg.qr(W.T)[0].T)
+
+
+def _smallest_sv(m: Array) -> float:
+    return float(np.linalg.svd(m, compute_uv=False)[-1])
 
 
 def judge_stability(diag: RankDiagnosis, halves_dN: float | None, w_a_min: float | None = None) -> RankDiagnosis:
@@ -614,10 +624,13 @@ def task_vector(W: Array, phi_b: Array) -> Array:
 
 def split_with(W: Array, phi_a: Array, phi_b: Array, u: Array, diag: RankDiagnosis) -> ConstraintEstimate:
     """Ã, b̃, Ñ and the split of u for given constraint rows W̃ (eqs. 5-7, 14-16)."""
-    w_a = phi_a.shape[1]
     # any invertible mixing of W̃ spans the same rows; orthonormal rows keep ÃÃᵀ well conditioned
-    q_w, _ = np.linalg.qr(W.T)
-    W = q_w.T
+    return _split_orthonormal(_orthonormal_rows(W), phi_a, phi_b, u, diag)
+
+
+def _split_orthonormal(W: Array, phi_a: Array, phi_b: Array, u: Array, diag: RankDiagnosis) -> ConstraintEstimate:
+    """:func:`split_with` for rows W̃ that are orthonormal already."""
+    w_a = phi_a.shape[1]
     a, b = task_matrix(W, phi_a), task_vector(W, phi_b)
     n_proj = null_space_projectors(a)
     ns_u = np.einsum("kij,kj->ki", n_proj, u)

@@ -77,8 +77,9 @@ def _scratch(robot: Robot) -> pinocchio.Data:
     return data
 
 
-def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
-    """Forward kinematics and the tool Jacobian for every row of ``q`` (shape (K, n))."""
+def tool_states(robot: Robot, q: NDArray[np.float64], jacobian: NDArray[np.float64] | None = None) -> ToolStates:
+    """Forward kinematics and the tool Jacobian for every row of ``q`` (shape (K, n)); the
+    Jacobians are written into ``jacobian`` (K, 6, n) when given."""
     import pinocchio as pin
 
     q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
@@ -86,7 +87,7 @@ def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
     if n != robot.nq:
         raise UsageError(f"expected q with {robot.nq} columns, got {n}")
     model, data, fid = robot.model, _scratch(robot), robot.tool_frame_id
-    jac = np.empty((k, 6, n))
+    jac = np.empty((k, 6, n)) if jacobian is None else jacobian
     frame, frame_jacobian = pin.LOCAL_WORLD_ALIGNED, pin.computeFrameJacobian
     # a reference into data.oMf, updated in place by every call: indexing oMf per sample
     # cost 1.4 µs, more than the Jacobian itself (measured, pinocchio 4.1)

@@ -174,8 +174,15 @@ def _cross_columns(omega: NDArray[np.float64], a: NDArray[np.float64], out: NDAr
 
     The same products and differences as ``np.cross(omega, a[:, :, None], axis=1)`` (so the
     same bits), without its axis moves and temporaries: 3× faster at K = 2000 (measured).
+    Where each component of ω and ``out`` is one run of K·n doubles (component-major memory),
+    a's components are spread over the n columns first: broadcast, they made numpy loop n
+    values at a time (2× slower, measured).
     """
-    a0, a1, a2 = (a[:, i, None] for i in range(3))
+    k, _, n = omega.shape
+    if omega[:, 0].flags.c_contiguous and out[:, 0].flags.c_contiguous:
+        a0, a1, a2 = (np.repeat(a[:, i], n).reshape(k, n) for i in range(3))
+    else:
+        a0, a1, a2 = (a[:, i, None] for i in range(3))
     np.subtract(omega[:, 1] * a2, omega[:, 2] * a1, out=out[:, 0])
     np.subtract(omega[:, 2] * a0, omega[:, 0] * a2, out=out[:, 1])
     np.subtract(omega[:, 0] * a1, omega[:, 1] * a0, out=out[:, 2])

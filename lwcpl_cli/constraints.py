@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dgeqrf
 
 from lwcpl_cli import findings as fd
 from lwcpl_cli.blas import one_blas_thread
@@ -150,13 +151,26 @@ def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Ar
     if method == "svd":
         # Hᵀ = QR, then the SVD of the w×w R: the singular values and right vectors of Hᵀ
         # without forming its K×w left factor (backward stable, like the economy SVD)
-        r = np.linalg.qr(h_rows, mode="r")
-        _, sv, vh = np.linalg.svd(r)
+        _, sv, vh = np.linalg.svd(_r_factor(h_rows))
         return sv, vh
     if method == "gram":
         evals, evecs = np.linalg.eigh(h_rows.T @ h_rows)
         return np.sqrt(np.clip(evals[::-1], 0.0, None)), evecs[:, ::-1].T
     raise UsageError(f"unknown SVD method {method!r}; expected one of {', '.join(METHODS)}")
+
+
+def _r_factor(h_rows: Array) -> Array:
+    """R of Hᵀ = QR, shape (min(K, w), w), upper triangular: ``np.linalg.qr(h_rows, mode="r")``.
+
+    scipy's LAPACK dgeqrf on one Fortran-ordered copy, where numpy copies twice: 0.12 against
+    0.18 ms at K = 1,950 (measured). The same bits as numpy's (both wheels bundle OpenBLAS'
+    dgeqrf; checked by tests/test_constraints_speed.py and on every constraints.h5 array of
+    issue 13's check)."""
+    work = np.asfortranarray(h_rows)
+    qr, _tau, _work, info = dgeqrf(work, overwrite_a=work is not h_rows)  # never the caller's array
+    if info != 0:
+        raise np.linalg.LinAlgError(f"dgeqrf failed (info {info})")
+    return np.triu(qr[: min(h_rows.shape)])
 
 
 def diagnose_rank(

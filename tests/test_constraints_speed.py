@@ -112,3 +112,15 @@ def test_tool_states_write_the_jacobians_into_a_given_array(robot, demo):
     assert np.array_equal(out, ref.jacobian) and np.array_equal(st.rotation, ref.rotation)
     phi = np.empty((9, len(q), robot.nq)).transpose(1, 0, 2)
     assert np.array_equal(tool_point_jacobian(st, out=phi), tool_point_jacobian(ref))
+
+
+@pytest.mark.parametrize("k", [19, 20, 300, 1950])
+def test_r_factor_is_numpys_qr(k):
+    rng = np.random.default_rng(k)
+    h = rng.normal(size=(k, 19)) * np.logspace(-3, 3, 19)
+    h[:, -3:] = h[:, :3] @ rng.normal(size=(3, 3))  # an exact null space, as the task's
+    rows = rng.random(k) < 0.6
+    for x in (h, np.asfortranarray(h), h[rows], h[:, ::-1]):
+        before = x.copy()
+        assert np.array_equal(C._r_factor(x), np.linalg.qr(before, mode="r"))
+        assert np.array_equal(x, before)  # the caller's array untouched

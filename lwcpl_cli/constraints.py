@@ -572,9 +572,11 @@ def _robust_start(h_rows: Array, W: Array, blocks: int = 8) -> tuple[Array, Arra
         grams = np.stack([h_rows[lo:hi].T @ h_rows[lo:hi] for lo, hi in zip(edges[:-1], edges[1:], strict=True)])
         _, evecs = np.linalg.eigh(grams.sum(axis=0) - grams)  # ascending: the first s span the null space
         candidates.extend(np.swapaxes(evecs[:, :, s - 1 :: -1] if s else evecs[:, :, :0], 1, 2))
-    # every candidate's residuals in one product (K, candidates · s), their medians in one call
-    resid = (h_rows @ np.concatenate(candidates).T).reshape(k, len(candidates), s)
-    squares = np.einsum("kcs,kcs->ck", resid, resid)  # (candidates, K): rows contiguous
+    # every candidate's residuals in one product (K, candidates · s), their medians in one call;
+    # both in workspaces (nothing of them is returned: fresh pages cost more than the product)
+    c = len(candidates)
+    resid = np.matmul(h_rows, np.concatenate(candidates).T, out=_workspace("residuals", (k, c * s))).reshape(k, c, s)
+    squares = np.einsum("kcs,kcs->ck", resid, resid, out=_workspace("squares", (c, k)))  # rows contiguous
     best = int(np.argmin(_median_of_roots(squares)))
     return candidates[best], np.sqrt(squares[best])
 
@@ -592,7 +594,9 @@ def _median_of_roots(squares: Array) -> Array:
     (the median's two partitions and 2·K roots took 2.5× as long)."""
     k = squares.shape[1]
     mid = k // 2
-    part = np.partition(squares, mid, axis=1)
+    part = _workspace("partition", squares.shape)
+    part[...] = squares
+    part.partition(mid, axis=1)
     upper = np.sqrt(part[:, mid])
     if k % 2:
         return upper

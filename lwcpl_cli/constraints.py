@@ -162,12 +162,14 @@ def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Ar
 def _r_factor(h_rows: Array) -> Array:
     """R of Hᵀ = QR, shape (min(K, w), w), upper triangular: ``np.linalg.qr(h_rows, mode="r")``.
 
-    scipy's LAPACK dgeqrf on one Fortran-ordered copy, where numpy copies twice: 0.12 against
+    scipy's LAPACK dgeqrf on one Fortran-ordered copy (in a workspace), where numpy copies twice: 0.12 against
     0.18 ms at K = 1,950 (measured). The same bits as numpy's (both wheels bundle OpenBLAS'
     dgeqrf; checked by tests/test_constraints_speed.py and on every constraints.h5 array of
     issue 13's check)."""
-    work = np.asfortranarray(h_rows)
-    qr, _tau, _work, info = dgeqrf(work, overwrite_a=work is not h_rows)  # never the caller's array
+    k, w = h_rows.shape
+    work = _workspace("qr", (w, k)).T  # Fortran order; dgeqrf overwrites it, never the caller's array
+    work[...] = h_rows
+    qr, _tau, _work, info = dgeqrf(work, overwrite_a=True)
     if info != 0:
         raise np.linalg.LinAlgError(f"dgeqrf failed (info {info})")
     return np.triu(qr[: min(h_rows.shape)])
@@ -235,21 +237,23 @@ def null_space_projectors(a: Array, damping: float = 1e-15) -> Array:
     and 0.6 ms for ``np.linalg.inv`` (measured, numpy 2, one thread).
     """
     k, s, n = a.shape
-    gram = _gram_rows(a)
+    # the s×s intermediates in workspaces: only Ñ leaves, and fresh pages cost more than the products
+    gram = _gram_rows(a, _workspace("gram", (k, s, s)))
     diagonal = np.einsum("kss->ks", gram)  # a writeable view
     lam = damping * np.einsum("kss->k", gram) / s + 1e-30
     diagonal += lam[:, None]  # only the diagonal: adding λ·I added K·s² zeros
-    inv = _small_inverse(gram)
-    out = np.swapaxes(a, 1, 2) @ (inv @ a)  # batched matmul: BLAS-free, no einsum path search
+    mixed = np.matmul(_small_inverse(gram), a, out=_workspace("mixed", (k, s, n)))
+    out = np.swapaxes(a, 1, 2) @ mixed  # batched matmul: BLAS-free, no einsum path search
     # in place: ``np.eye(n) - out`` allocated a second (K, n, n) array and took 3× as long
     return np.subtract(np.eye(n), out, out=out)
 
 
-def _gram_rows(a: Array) -> Array:
+def _gram_rows(a: Array, out: Array | None = None) -> Array:
     """ÃÃᵀ of a stack (K, s, n), shape (K, s, s): each of the s(s+1)/2 entries by one dot
-    product over n (the same sums as ``einsum("ksi,kti->kst")``, bit for bit, 3× faster)."""
+    product over n (the same sums as ``einsum("ksi,kti->kst")``, bit for bit, 3× faster), into
+    ``out`` when given."""
     k, s, _ = a.shape
-    gram = np.empty((k, s, s))
+    gram = np.empty((k, s, s)) if out is None else out
     for i in range(s):
         for j in range(i, s):
             gram[:, i, j] = gram[:, j, i] = np.einsum("ki,ki->k", a[:, i], a[:, j])
@@ -257,7 +261,8 @@ def _gram_rows(a: Array) -> Array:
 
 
 def _small_inverse(g: Array) -> Array:
-    """Inverse of a stack of symmetric positive definite s×s matrices."""
+    """Inverse of a stack of symmetric positive definite s×s matrices (s = 3: in a workspace,
+    valid until the next call)."""
     s = g.shape[1]
     if s == 1:
         return 1.0 / g
@@ -267,7 +272,7 @@ def _small_inverse(g: Array) -> Array:
         return adj / det[:, None, None]
     if s == 3:
         # columns are the cofactor rows (adj = cofactorᵀ): column j = g_{j+1} × g_{j+2}
-        adj = np.empty_like(g)
+        adj = _workspace("inverse", g.shape)
         for j in range(3):
             u, v = g[:, (j + 1) % 3], g[:, (j + 2) % 3]
             adj[:, 0, j] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]

@@ -402,19 +402,20 @@ def _own_regressors(robot: Robot, q: Array, phi_b: str, states: ToolStates | Non
 
 
 _WORK = threading.local()
-#: the largest workspace kept between calls, in doubles (16 MB: Φ_A of K ≈ 33,000 samples at
-#: n = 7); a larger one is allocated per call
-WORKSPACE_MAX = 2 * 1024 * 1024
+#: the largest workspace kept between calls, in doubles (8 MB: Φ_A of K ≈ 16,600 samples at
+#: n = 7); a larger one is allocated per call. A thread keeps at most ≈25 MB of them
+WORKSPACE_MAX = 2**20
 
 
 def _workspace(name: str, shape: tuple[int, ...]) -> Array:
     """This thread's scratch array ``name`` of ``shape`` (contents undefined), the same memory
-    at every call.
+    at every call: for arrays that never leave the call that asked for them.
 
     A fresh Φ_A (1 MB at K = 1,950) grew the heap past the allocator's trim threshold and was
     handed back to the system at the end of every estimate: the next one paid ≈630 page faults
-    on the memory, 0.8 ms of its 6.5 (measured; with the workspace, none). Only for arrays
-    that never leave the call.
+    on the memory, 0.8 ms of its 6.5 (measured; with this workspace, none). The other
+    intermediates of the closed form (the QR's copy, the trimming's residuals, Ñ's s × s
+    products) gain less, 0.1-0.3 ms together (measured, issue 13).
     """
     size = math.prod(shape)
     if size > WORKSPACE_MAX:

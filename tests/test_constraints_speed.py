@@ -58,10 +58,19 @@ def test_an_estimate_keeps_its_arrays_when_the_workspace_is_reused(robot, truth_
 
 
 def test_a_workspace_too_large_to_keep_is_a_fresh_array():
-    big = C._workspace("test", (3, C.WORKSPACE_MAX))
-    assert big.base is None and big.shape == (3, C.WORKSPACE_MAX)
+    big = C._workspace("test", (C.WORKSPACE_MAX + 1,))
+    assert big.base is None and big.shape == (C.WORKSPACE_MAX + 1,)
     small, again = C._workspace("test", (4, 5)), C._workspace("test", (2, 10))
     assert np.shares_memory(small, again)
+
+
+@pytest.mark.parametrize("s", [1, 2, 3, 4])
+def test_projectors_leave_nothing_in_their_workspaces(s):
+    rng = np.random.default_rng(s)
+    first = C.null_space_projectors(rng.normal(size=(500, s, 7)))
+    kept = first.copy()
+    second = C.null_space_projectors(rng.normal(size=(500, s, 7)))
+    assert np.array_equal(first, kept) and not np.shares_memory(first, second)
 
 
 @pytest.mark.parametrize("k", [1, 2, 7, 1950, 1951])

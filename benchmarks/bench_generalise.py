@@ -30,6 +30,8 @@ For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VA
    measure (12 s from the first start, against the commanded r = 5 cm) is kept as a column:
    the protocol's true π does not wipe r under its constraint (its demonstrations run at
    0.7–6.6 r), so it scored the protocol, not the learning (benchmarks/results/README.md).
+   ``protocol-split``: part 2's replays with π̃'s circle term or its posture term swapped for the true π's
+   (which term the misses come from), and per trial the learned posture term on the test states.
    ``protocol-why``: the true π's replays taken apart (demonstrated radii, where its long replay
    settles, what the 1.5 rad/s clip does). ``protocol-loo``: the same measure with each *training* orientation held out in turn
    (fields and policy fitted on the other training ones): a selection figure that never
@@ -45,6 +47,9 @@ For each policy variant (a set of LocallyWeightedPolicy parameters, listed in VA
    surface's angle to the nearest training one, the error's share in the test constraint's
    row space and its spread over samples, and the local models' conditioning.
 
+Variant ``learnt radius`` fits the wiping regressors that learn how the context radius enters
+(``wiping-radius`` / ``wiping-tilt-radius``, :func:`lwcpl_cli.regressors.kappa_radius_psi`).
+
 Settings are chosen on part 1's leave-one-orientation-out figure only; the held-out figures
 are printed for the record. Timings are process time (the machine may be busy).
 """
@@ -52,11 +57,14 @@ are printed for the record. Timings are process time (the machine may be busy).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import os
 import sys
 import time
 import warnings
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -68,6 +76,7 @@ from lwcpl_cli.constraints import estimate_constraint  # noqa: E402
 from lwcpl_cli.kinematics import tool_states  # noqa: E402
 from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy, reproduce, truth_at  # noqa: E402
 from lwcpl_cli.metrics import truth_metrics  # noqa: E402
+from lwcpl_cli import locally_weighted as LW  # noqa: E402
 from lwcpl_cli.locally_weighted import (  # noqa: E402
     FAR_WEIGHT,
     SLOPE_RIDGE_GRID,
@@ -121,8 +130,19 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "ridge/cond 1e-6": {"ridge_per_model": "condition", "ridge": 1e-6},
     "ridge/cond 1e-5": {"ridge_per_model": "condition", "ridge": 1e-5},
     "ridge/cond 1e-4": {"ridge_per_model": "condition", "ridge": 1e-4},
+    # fourth session, on top of the default: the wiping regressors learn how the context radius enters
+    # (wiping → wiping-radius, wiping-tilt → wiping-tilt-radius: Ψ_κ = [c⊥, c(1 − r/‖c‖), −c/‖c‖, −c r/‖c‖],
+    # r_eff = r₀ + α r); linear regressors unchanged. "+ γ ridge": γ, the gain on r, also under the posture-gain
+    # ridge (slope_columns(radius_gain=True), patched in for this variant only: not a library option)
+    "learnt radius": {"learn_radius": True},
+    "learnt radius + γ ridge": {"learn_radius": True, "ridge_radius_gain": True},
+    # the smallest variant: only a radius offset learnt, α = 1 (Ψ_κ = [c⊥, c(1 − r/‖c‖), −c/‖c‖], r_eff = r + β/k),
+    # so a commanded radius still counts; registered here (wiping-offset, wiping-tilt-offset), not a library family
+    "learnt offset": {"learn_radius": "offset"},
 }
 FIELD_KEYS = ("width", "min_weight", "placement")
+#: variant keys that are not LocallyWeightedPolicy parameters
+OWN_KEYS = ("choose_slope_ridge", "learn_radius", "ridge_radius_gain")
 STEPS = 600  # protocol replays: 12 s at 50 Hz  # parameters that change the receptive fields
 
 
@@ -136,6 +156,33 @@ class TruePolicy:
         q = np.atleast_2d(q)
         st = states if states is not None else tool_states(self.robot, q)
         return true_policy(st, q, centre, radius, self.robot.lower, self.robot.upper, self.params)
+
+
+class SplitPolicy:
+    """π̃'s circle term (Ψ's head columns) and its posture term, one of them swapped for the true π's:
+    ``learnt="circle"`` replays the learned circle term with the true posture term, ``"posture"`` the other way."""
+
+    def __init__(self, learned: Any, params: Any, learnt: str) -> None:
+        self.learned, self.params, self.learnt = learned, params, learnt
+        self.robot, self.fields_ = learned.robot, learned.fields_
+
+    def predict(self, q: Any, context: Any = None, *, centre: Any = None, radius: Any = None, states: Any = None) -> Any:
+        from lwcpl_cli.synth.ground_truth_policy import circle_centre_in_tool, kappa, plane_jacobian, tilt_plane_jacobian
+        from lwcpl_cli.synth.surface import pinv_rows
+
+        q = np.atleast_2d(q)
+        st = states if states is not None else tool_states(self.robot, q)
+        fac = self.learned._psi_factors(q, centre, radius, None, st)
+        w = self.fields_.weights(q)
+        mix = (w / np.maximum(w.sum(axis=1, keepdims=True), 1e-300)) @ self.learned.params_
+        h = fac.head.shape[2]
+        circle_hat = np.einsum("knh,kh->kn", fac.head, mix[:, :h])
+        post_hat = fac.apply(mix) - circle_hat
+        jac = (tilt_plane_jacobian if self.params.hold_tilt else plane_jacobian)(st)
+        circle = np.einsum("kij,kj->ki", pinv_rows(jac)[:, :, :2],
+                           kappa(circle_centre_in_tool(st, centre), radius, self.params))
+        post = true_policy(st, q, centre, radius, self.robot.lower, self.robot.upper, self.params) - circle
+        return circle_hat + post if self.learnt == "circle" else circle + post_hat
 
 
 def replay_figures(robot: Any, policy: Any, W: Any, q0: Any, centre: Any, normal: Any, radius: float, steps: int,
@@ -180,10 +227,53 @@ def _demo_replay(robot: Any, policy: Any, cs: Any, name: str, context: float | N
     return (1.0 + e) * context / d.circle.radius - 1.0, inside
 
 
+def _regressors(reg: str, params: dict[str, Any]) -> str:
+    """The regressors a variant fits in place of ``reg``: the radius-learning family of a wiping one."""
+    learn = params.get("learn_radius")
+    if not learn or not reg.startswith("wiping"):
+        return reg
+    if learn == "offset":
+        _register_offset_family()
+        return f"{reg}-offset"
+    return f"{reg}-radius"
+
+
+def _register_offset_family() -> None:
+    """wiping-offset / wiping-tilt-offset: the radius family without its γ column (α = 1), registered in
+    this process when variant ``learnt offset`` is fitted (never at import: the library's tables stay its own)."""
+    from lwcpl_cli import regressors as R
+
+    def kappa_offset(c_rho: Any, radius: Any) -> Any:
+        return R.kappa_radius_psi(c_rho, radius)[:, :, :3]
+
+    for name, build in (("wiping-offset", R._plane_factors), ("wiping-tilt-offset", R._tilt_factors)):
+        factors = functools.partial(build, kappa=kappa_offset)
+        R.PSI_FACTORS[name] = factors
+        R.PSI[name] = lambda f, factors=factors: factors(f).dense()
+        R.CIRCLE_COLUMNS[name] = 3
+
+
+@contextlib.contextmanager
+def _radius_gain(params: dict[str, Any]) -> Iterator[None]:
+    """With ``ridge_radius_gain``: the posture-gain ridge also on γ, the radius family's gain on r."""
+    if not params.get("ridge_radius_gain"):
+        yield
+        return
+    plain = LW.slope_columns
+    LW.slope_columns = functools.partial(plain, radius_gain=True)  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        LW.slope_columns = plain
+
+
 def _fit(cs: Any, robot: Any, exclude: list[str], params: dict[str, Any]) -> Any:
-    with warnings.catch_warnings():
+    kw = {k: v for k, v in params.items() if k not in OWN_KEYS or k == "choose_slope_ridge"}
+    if params.get("learn_radius"):
+        kw["regressors"] = _regressors("wiping-tilt", params)  # fit_policy's default, as `lwcpl pipeline`'s
+    with warnings.catch_warnings(), _radius_gain(params):
         warnings.simplefilter("ignore")
-        return fit_policy(cs, exclude=exclude, robot=robot, **params).policy
+        return fit_policy(cs, exclude=exclude, robot=robot, **kw).policy
 
 
 def part_sample(robot: Any, cs: Any, variants: list[str], loo: bool) -> None:
@@ -250,11 +340,11 @@ def protocol_trial(robot: Any, trial: int, nc: int = 8) -> dict[str, Any]:
 
 
 def _policy(robot: Any, method: str, reg: str, params: dict[str, Any], fields: Any, seed: int, tr: Any, states: Any) -> Any:
-    kw = {"max_models": 50, **{k: v for k, v in params.items() if k not in (*FIELD_KEYS, "choose_slope_ridge")}}
-    pol = LocallyWeightedPolicy(robot, method=method, regressors=reg, fields=fields, seed=seed, **kw)
+    kw = {"max_models": 50, **{k: v for k, v in params.items() if k not in (*FIELD_KEYS, *OWN_KEYS)}}
+    pol = LocallyWeightedPolicy(robot, method=method, regressors=_regressors(reg, params), fields=fields, seed=seed, **kw)
     y = tr.u if method == "dpl" else tr.ns
     proj = tr.N if method == "lwcpl" else None
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _radius_gain(params):
         warnings.simplefilter("ignore")
         if params.get("choose_slope_ridge"):  # leave-one-orientation-out on the training orientations
             pol.choose_slope_ridge(tr.q, y, proj, tr.groups, centre=tr.centre, radius=tr.radius, states=states)
@@ -335,6 +425,64 @@ def part_protocol(robot: Any, data: list[dict[str, Any]], variants: list[str]) -
         print(f"| {v} | {sum(abs(e) <= 0.1 for e in worst)}/{len(worst)} | {sum(abs(e) <= 0.1 for e in traj)}/{len(traj)} | "
               f"{sum(i >= 1.0 for i in ins)}/{len(ins)} | {' '.join(f'{100 * e:+.1f}' for e in worst)} | "
               f"{sum(abs(e) <= 0.1 for e in old)}/{len(old)} | {time.process_time() - t0:.0f} |", flush=True)
+
+
+def part_protocol_split(robot: Any, data: list[dict[str, Any]], variants: list[str]) -> None:
+    """Part 2's replays with one of π̃'s two terms (circle, posture) replaced by the true π's: which term
+    the held-out misses come from; then, per trial, what the learned posture term does on the test states."""
+    points, params = ProtocolConfig().points, ProtocolConfig().params
+    print(f"\n## 2d. benchmark protocol, part 2's replays with π̃'s circle or posture term swapped for the true one "
+          f"({len(data)} trials)\n")
+    print("| variant | replayed | trials within ±10 % | trajectories within ±10 % | worst radius error per trial (%) |")
+    print("|---|---|---|---|---|")
+    modes = (("π̃", None), ("learnt circle + true posture", "circle"), ("true circle + learnt posture", "posture"))
+    per_trial: dict[str, list[str]] = {}
+    for v in variants:
+        pols = [_policy(robot, "lwcpl", "wiping", VARIANTS[v], _fields(VARIANTS[v], d["train"].q, d["seed"]), d["seed"],
+                        d["train"], d["states"]) for d in data]
+        worst_of: dict[str, list[float]] = {}
+        for label, mode in modes:
+            worst, traj = [], []
+            for d, pol in zip(data, pols, strict=True):
+                demo = d["ds"].demo(d["test_names"][0])
+                W = estimate_constraint(robot, demo.q, demo.u, check=False, name=demo.name).W
+                errs = [e for e, _ in protocol_replays(robot, pol if mode is None else SplitPolicy(pol, params, mode),
+                                                       demo, W, points)]
+                traj += errs
+                worst.append(max(errs, key=abs))
+            worst_of[label] = worst
+            print(f"| {v} | {label} | {sum(abs(e) <= 0.1 for e in worst)}/{len(worst)} | "
+                  f"{sum(abs(e) <= 0.1 for e in traj)}/{len(traj)} | {' '.join(f'{100 * e:+.1f}' for e in worst)} |", flush=True)
+        per_trial[v] = [f"| {v} | {t} | " + " / ".join(f"{100 * worst_of[label][t]:+.1f}" for label, _ in modes)
+                        + " | " + _posture_on_test(robot, pol, d, params) + " |"
+                        for t, (d, pol) in enumerate(zip(data, pols, strict=True))]
+    print("\nPer trial: worst radius error (%) of π̃ / learnt circle + true posture / true circle + learnt posture; the "
+          "learned posture term's error on the test orientation's states (true circle term beside it): its nCPE "
+          "‖Ñ(π̃ − π)‖² / ‖Ñπ‖², the tool-plane velocity it adds along c_ρ/‖c_ρ‖ (towards the circle's centre: "
+          "the circle shrinks), mean over the samples / median tool-plane speed of Ñπ, the median of the largest "
+          "|q − home| / posture_scale (the true pull's tanh saturates beyond 1) and the median largest field weight\n")
+    print("| variant | trial | worst error π̃ / circle learnt / posture learnt | posture nCPE | radial push | saturation | field weight |")
+    print("|---|---|---|---|---|---|---|")
+    for rows in per_trial.values():
+        print("\n".join(rows), flush=True)
+
+
+def _posture_on_test(robot: Any, pol: Any, d: dict[str, Any], params: Any) -> str:
+    """The learned posture term on the trial's test states: nCPE, radial push, saturation, field weight (cells)."""
+    from lwcpl_cli.regressors import circle_in_tool_plane, tool_plane_jacobian
+
+    test = d["test"]
+    st = tool_states(robot, test["q"])
+    e = SplitPolicy(pol, params, "posture").predict(test["q"], centre=test["centre"], radius=test["radius"], states=st)
+    ns_e = np.einsum("kij,kj->ki", test["N"], e - test["pi"])
+    ns_pi = np.einsum("kij,kj->ki", test["N"], test["pi"])
+    jac = tool_plane_jacobian(st)
+    c = circle_in_tool_plane(st, test["centre"])
+    radial = np.einsum("kan,kn,ka->k", jac, ns_e, c / np.linalg.norm(c, axis=1, keepdims=True))
+    speed = np.median(np.linalg.norm(np.einsum("kan,kn->ka", jac, ns_pi), axis=1))
+    sat = np.abs(test["q"] - np.asarray(params.home)).max(axis=1) / params.posture_scale
+    return (f"{np.sum(ns_e**2) / np.sum(ns_pi**2):.4f} | {np.mean(radial) / speed:+.3f} | {np.median(sat):.2f} | "
+            f"{np.median(pol.fields_.weights(test['q']).max(axis=1)):.2f}")
 
 
 def part_protocol_why(robot: Any, data: list[dict[str, Any]]) -> None:
@@ -514,7 +662,8 @@ def part_tail(robot: Any, trials: list[int]) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", default="before,default", help=f"comma list of: {', '.join(VARIANTS)}; or all")
-    ap.add_argument("--parts", default="sample,protocol,table1", help="comma list of: sample, protocol, protocol-why (why the old measure failed the true π), protocol-loo "
+    ap.add_argument("--parts", default="sample,protocol,table1", help="comma list of: sample, protocol, protocol-why (why the old measure failed the true π), protocol-split "
+                    "(part 2 with π̃'s circle or posture term swapped for the true one), protocol-loo "
                     "(part 2's measure, leave-one-orientation-out on the training orientations), table1, table1-loo-wiping, "
                     "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out), tail (Table I's "
                     "worst trials taken apart)")
@@ -536,11 +685,13 @@ def main(argv: list[str] | None = None) -> int:
           + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
     if "sample" in parts:
         part_sample(robot, sample_constraints(robot, args.constraints), variants, not args.no_loo)
-    n = max(args.trials if {"protocol", "protocol-loo", "protocol-why"} & set(parts) else 0,
+    n = max(args.trials if {"protocol", "protocol-loo", "protocol-why", "protocol-split"} & set(parts) else 0,
             args.table1_trials if {"table1", "table1-loo-wiping", "table1-loo-linear"} & set(parts) else 0)
     data = [protocol_trial(robot, t) for t in range(n)]
     if "protocol" in parts:
         part_protocol(robot, data[: args.trials], variants)
+    if "protocol-split" in parts:
+        part_protocol_split(robot, data[: args.trials], variants)
     if "protocol-why" in parts:
         part_protocol_why(robot, data[: args.trials])
     if "protocol-loo" in parts:

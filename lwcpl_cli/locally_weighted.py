@@ -38,7 +38,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import CIRCLE_FREE, FactoredPsi, PolicyFeatures, check_psi, psi_factors
+from lwcpl_cli.regressors import CIRCLE_COLUMNS, CIRCLE_FREE, RADIUS_LEARNT, FactoredPsi, PolicyFeatures, check_psi, psi_factors
 from lwcpl_cli.robots import Robot
 
 Array = NDArray[np.float64]
@@ -489,17 +489,26 @@ def _solve_normal_equations(
     return params
 
 
-def slope_columns(regressors: str, n: int) -> Array:
+def slope_columns(regressors: str, n: int, *, radius_gain: bool = False) -> Array:
     """Which of Ψ's columns multiply a joint position (the posture gains), a boolean mask (P,).
 
     ``wiping`` / ``wiping-tilt``: Ψ = [Ψ_κ (2), (φᵀ ⊗ N) with φ = (q, 1)] → columns 2 … 2 + n²;
+    ``wiping-radius`` / ``wiping-tilt-radius``: Ψ_κ has 4 columns (ω, k, β, γ) → columns 4 … 4 + n²;
+    with ``radius_gain`` also γ (column 3), the gain on the context radius r as G is on q.
     ``linear`` / ``linear-no-circle``: Ψ = φᵀ ⊗ I with φ = (q, [c_ρ,] 1) → columns 0 … n².
+
+    γ is left out by default: ridged like a posture gain it shrinks sample_logs' global model from
+    α = 0.01 (the demonstrators' law: one asked radius for all) to α = 0.23, and the
+    leave-one-orientation-out replays preferred it free (benchmarks/results/README.md, issue 12);
+    where one local model sees one context radius the relative ridge still sends the undetermined
+    split of β and γ to the global model's.
     """
-    p = {"wiping": 2 + n * (n + 1), "wiping-tilt": 2 + n * (n + 1), "linear": n * (n + 3),
-         "linear-no-circle": n * (n + 1)}[regressors]
-    start = 2 if regressors.startswith("wiping") else 0
+    head = CIRCLE_COLUMNS.get(regressors, 0)
+    p = {"linear": n * (n + 3), "linear-no-circle": n * (n + 1)}.get(regressors, head + n * (n + 1))
     mask = np.zeros(p, dtype=bool)
-    mask[start : start + n * n] = True
+    mask[head : head + n * n] = True
+    if radius_gain and regressors in RADIUS_LEARNT:
+        mask[3] = True
     return mask
 
 

@@ -118,19 +118,21 @@ def estimate(
         raise UsageError(f"rank must be between 0 and {robot.nq - 1} (s < n), got {rank}", params=("rank",))
     if rank not in (None, 0, 3) and model == "surface":
         raise UsageError(f"model surface fits the flat task's 3 constraints; rank {rank} needs model closed-form", params=("model", "rank"))
+    if model == "closed-form" or rank not in (None, 0, 3):
+        # the closed form alone makes its own states and regressors (in its reusable workspaces);
+        # q of another width is refused by the kinematics' usage error, as in the other models
+        if states is None and q.ndim == 2 and q.shape[1] != robot.nq:
+            tool_states(robot, q)
+        cf = estimate_constraint(robot, q, u, rank=rank if rank else None, phi_b=phi_b, method=method, trim=trim,
+                                 name=name, states=states)
+        return _closed_form_only(cf, u, rank, "--model closed-form" if model == "closed-form" else f"--rank {rank}")
     states = states if states is not None else tool_states(robot, q)
-    only_cf = model == "closed-form" or rank not in (None, 0, 3)
-    # the closed form alone builds its own regressors (Φ_A in its reusable workspace); the
-    # surface model needs them too, and the closed form then shares them
-    regressors = None if only_cf else constraint_regressors(states, q, phi_b)
+    phi_a, phi_b_val = constraint_regressors(states, q, phi_b)  # the surface model's too
     cf = estimate_constraint(robot, q, u, rank=rank if rank else None, phi_b=phi_b, method=method, trim=trim,
-                             name=name, states=states, regressors=regressors, split=only_cf)
+                             name=name, regressors=(phi_a, phi_b_val), split=False)
     cf.model = "closed-form"
     if rank == 0:
         return no_constraint(cf, u, "--rank 0 was given")
-    if regressors is None:
-        return _with_choice(cf, "closed-form", "--model closed-form" if model == "closed-form" else f"--rank {rank}")
-    phi_a, phi_b_val = regressors
     h_rows = h_transpose(phi_a, u, phi_b_val)
     cf_normal = normal_from_w_a(cf.W)
     starts = [s for s in (cf_normal, states.z_axis.mean(axis=0), circle_normal) if s is not None]
@@ -169,6 +171,14 @@ def estimate(
     est = surface_estimate(surf, phi_a, phi_b_val, u, cf.diagnosis, cf.W)
     why = "held-out residual " + ("n/a" if ratio is None else f"{ratio:.3g}× the closed form's")
     return _with_choice(est, "surface", f"{why}; {surf.reason}", checks)
+
+
+def _closed_form_only(cf: ConstraintEstimate, u: Array, rank: int | None, why: str) -> ConstraintEstimate:
+    """The closed form's estimate as the answer (rank 0: no constraint)."""
+    cf.model = "closed-form"
+    if rank == 0:
+        return no_constraint(cf, u, "--rank 0 was given")
+    return _with_choice(cf, "closed-form", why)
 
 
 def _split(cf: ConstraintEstimate, phi_a: Array, phi_b: Array, u: Array) -> ConstraintEstimate:

@@ -133,3 +133,25 @@ def test_r_factor_is_numpys_qr(k):
         before = x.copy()
         assert np.array_equal(C._r_factor(x), np.linalg.qr(before, mode="r"))
         assert np.array_equal(x, before)  # the caller's array untouched
+
+
+def test_model_closed_form_is_the_closed_form_with_or_without_states(robot, demo):
+    from lwcpl_cli.constraint_models import estimate
+
+    u = _noisy(demo, 7)
+    ref = estimate_constraint(robot, demo.q, u)
+    for states in (None, tool_states(robot, demo.q)):
+        est = estimate(robot, demo.q, u, model="closed-form", states=states)
+        assert est.model == "closed-form" and est.choice == "--model closed-form"
+        for attr in ("W", "A", "N", "ns_u", "inlier"):
+            assert np.array_equal(getattr(est, attr), getattr(ref, attr)), attr
+    assert estimate(robot, demo.q, u, model="closed-form", rank=0).model == "none"
+
+
+@pytest.mark.parametrize("model", ["closed-form", "auto"])
+def test_q_of_another_width_is_the_same_usage_error_for_every_model(robot, model):
+    from lwcpl_cli.constraint_models import estimate
+    from lwcpl_cli.errors import UsageError
+
+    with pytest.raises(UsageError, match=r"^expected q with 7 columns, got 6$"):
+        estimate(robot, np.zeros((30, 6)), np.ones((30, 6)), model=model)

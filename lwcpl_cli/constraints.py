@@ -10,18 +10,20 @@ W̃ is known only up to an invertible s × s mixing; Ñ does not depend on it.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dgeqrf
 
 from lwcpl_cli import findings as fd
 from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, UsageError
 from lwcpl_cli.findings import Finding
-from lwcpl_cli.kinematics import ToolStates, tool_states
-from lwcpl_cli.regressors import constraint_regressors, h_transpose
+from lwcpl_cli.kinematics import ToolStates, tool_point_jacobian, tool_states
+from lwcpl_cli.regressors import check_phi_b, h_transpose
 from lwcpl_cli.robots import Robot
 
 if TYPE_CHECKING:
@@ -128,7 +130,7 @@ def check_samples(q: Array, u: Array, w: int, name: str = "demonstration") -> No
         raise EstimationError(
             f"{name}: {q.shape[0]} samples, fewer than the {w} regressors (w); record a longer demonstration"
         )
-    if not np.any(np.abs(u) > 0):
+    if not np.any(u):  # NaN is refused above; −0.0 counts as zero either way
         raise EstimationError(f"{name}: every action u is zero; the robot did not move")
 
 
@@ -149,13 +151,28 @@ def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Ar
     if method == "svd":
         # Hᵀ = QR, then the SVD of the w×w R: the singular values and right vectors of Hᵀ
         # without forming its K×w left factor (backward stable, like the economy SVD)
-        r = np.linalg.qr(h_rows, mode="r")
-        _, sv, vh = np.linalg.svd(r)
+        _, sv, vh = np.linalg.svd(_r_factor(h_rows))
         return sv, vh
     if method == "gram":
         evals, evecs = np.linalg.eigh(h_rows.T @ h_rows)
         return np.sqrt(np.clip(evals[::-1], 0.0, None)), evecs[:, ::-1].T
     raise UsageError(f"unknown SVD method {method!r}; expected one of {', '.join(METHODS)}")
+
+
+def _r_factor(h_rows: Array) -> Array:
+    """R of Hᵀ = QR, shape (min(K, w), w), upper triangular: ``np.linalg.qr(h_rows, mode="r")``.
+
+    scipy's LAPACK dgeqrf on one Fortran-ordered copy (in a workspace), where numpy copies twice: 0.12 against
+    0.18 ms at K = 1,950 (measured). The same bits as numpy's (both wheels bundle OpenBLAS'
+    dgeqrf; checked by tests/test_constraints_speed.py and on every constraints.h5 array of
+    issue 13's check)."""
+    k, w = h_rows.shape
+    work = _workspace("qr", (w, k)).T  # Fortran order; dgeqrf overwrites it, never the caller's array
+    work[...] = h_rows
+    qr, _tau, _work, info = dgeqrf(work, overwrite_a=True)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"dgeqrf failed (info {info})")
+    return np.triu(qr[: min(h_rows.shape)])
 
 
 def diagnose_rank(
@@ -220,20 +237,23 @@ def null_space_projectors(a: Array, damping: float = 1e-15) -> Array:
     and 0.6 ms for ``np.linalg.inv`` (measured, numpy 2, one thread).
     """
     k, s, n = a.shape
-    gram = _gram_rows(a)
+    # the s×s intermediates in workspaces: only Ñ leaves, and fresh pages cost more than the products
+    gram = _gram_rows(a, _workspace("gram", (k, s, s)))
+    diagonal = np.einsum("kss->ks", gram)  # a writeable view
     lam = damping * np.einsum("kss->k", gram) / s + 1e-30
-    gram += lam[:, None, None] * np.eye(s)
-    inv = _small_inverse(gram)
-    out = np.swapaxes(a, 1, 2) @ (inv @ a)  # batched matmul: BLAS-free, no einsum path search
+    diagonal += lam[:, None]  # only the diagonal: adding λ·I added K·s² zeros
+    mixed = np.matmul(_small_inverse(gram), a, out=_workspace("mixed", (k, s, n)))
+    out = np.swapaxes(a, 1, 2) @ mixed  # batched matmul: BLAS-free, no einsum path search
     # in place: ``np.eye(n) - out`` allocated a second (K, n, n) array and took 3× as long
     return np.subtract(np.eye(n), out, out=out)
 
 
-def _gram_rows(a: Array) -> Array:
+def _gram_rows(a: Array, out: Array | None = None) -> Array:
     """ÃÃᵀ of a stack (K, s, n), shape (K, s, s): each of the s(s+1)/2 entries by one dot
-    product over n (the same sums as ``einsum("ksi,kti->kst")``, bit for bit, 3× faster)."""
+    product over n (the same sums as ``einsum("ksi,kti->kst")``, bit for bit, 3× faster), into
+    ``out`` when given."""
     k, s, _ = a.shape
-    gram = np.empty((k, s, s))
+    gram = np.empty((k, s, s)) if out is None else out
     for i in range(s):
         for j in range(i, s):
             gram[:, i, j] = gram[:, j, i] = np.einsum("ki,ki->k", a[:, i], a[:, j])
@@ -241,7 +261,8 @@ def _gram_rows(a: Array) -> Array:
 
 
 def _small_inverse(g: Array) -> Array:
-    """Inverse of a stack of symmetric positive definite s×s matrices."""
+    """Inverse of a stack of symmetric positive definite s×s matrices (s = 3: in a workspace,
+    valid until the next call)."""
     s = g.shape[1]
     if s == 1:
         return 1.0 / g
@@ -251,7 +272,7 @@ def _small_inverse(g: Array) -> Array:
         return adj / det[:, None, None]
     if s == 3:
         # columns are the cofactor rows (adj = cofactorᵀ): column j = g_{j+1} × g_{j+2}
-        adj = np.empty_like(g)
+        adj = _workspace("inverse", g.shape)
         for j in range(3):
             u, v = g[:, (j + 1) % 3], g[:, (j + 2) % 3]
             adj[:, 0, j] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
@@ -337,10 +358,7 @@ def estimate_constraint(
         raise UsageError(f"rank must be between 1 and {robot.nq - 1} (s < n), got {rank}", params=("rank",))
     check_trim(trim)
     if regressors is None:
-        # states made here are not kept: their 0.8 MB (K = 2000) is freed as soon as the
-        # regressors exist and serves what follows, instead of fresh pages (a page fault every
-        # 4 kB; 210 fewer an estimate, ≈0.3 ms, measured)
-        regressors = constraint_regressors(states if states is not None else tool_states(robot, q), q, phi_b)
+        regressors = _own_regressors(robot, q, phi_b, states)
     phi_a, phi_b_val = regressors
     w = phi_a.shape[1] + phi_b_val.shape[1]
     check_samples(q, u, w, name)
@@ -355,17 +373,58 @@ def estimate_constraint(
         # halves of noisy data (measured: twice the false alarms on the benchmark protocol)
         halves_dN = split_half_disagreement(h_rows, phi_a, diag.s_used, "svd", rows=used) if check else None
     del h_rows  # the split below allocates about as much: let it reuse this memory
+    W = _orthonormal_rows(W)  # once, for the check and the split
     if check:
-        diag = judge_stability(diag, halves_dN, phi_a_share(W, phi_a.shape[1]))
+        diag = judge_stability(diag, halves_dN, _smallest_sv(W[:, : phi_a.shape[1]]))
     if not split:
         w_a, n = phi_a.shape[1], u.shape[1]
-        W = np.linalg.qr(W.T)[0].T
         est = ConstraintEstimate(W=W, w_a=w_a, diagnosis=diag, A=np.zeros((0, W.shape[0], n)), b=np.zeros((0, W.shape[0])),
                                  N=np.zeros((0, n, n)), ns_u=np.zeros((0, n)), ts_u=np.zeros((0, n)))
     else:
-        est = split_with(W, phi_a, phi_b_val, u, diag)
+        est = _split_orthonormal(W, phi_a, phi_b_val, u, diag)
     est.inlier = used
     return est
+
+
+def _own_regressors(robot: Robot, q: Array, phi_b: str, states: ToolStates | None) -> tuple[Array, Array]:
+    """Φ_A and Φ_b of an estimate that was not handed them, Φ_A (and the Jacobians of states
+    made here) in this thread's workspaces: nothing of them leaves the estimate (Ã, Ñ and
+    the split are new arrays).
+
+    Both are laid out component-major, (K, 9, n) views of (9, K, n) memory: each component
+    is one run of K·n doubles, so the cross products of Φ_A and the einsums of
+    :func:`task_matrix` loop over K·n at once instead of n at a time (the same sums, bit for
+    bit; 0.4 ms less at K = 1,950, measured)."""
+    jac = _workspace("jacobian", (6, q.shape[0], robot.nq)).transpose(1, 0, 2) if states is None and q.ndim == 2 else None
+    st = states if states is not None else tool_states(robot, q, jacobian=jac)
+    k, _, n = st.jacobian.shape
+    return tool_point_jacobian(st, out=_workspace("phi_a", (9, k, n)).transpose(1, 0, 2)), check_phi_b(phi_b)(st, q)
+
+
+_WORK = threading.local()
+#: the largest workspace kept between calls, in doubles (8 MB: Φ_A of K ≈ 16,600 samples at
+#: n = 7); a larger one is allocated per call. A thread keeps at most ≈25 MB of them
+WORKSPACE_MAX = 2**20
+
+
+def _workspace(name: str, shape: tuple[int, ...]) -> Array:
+    """This thread's scratch array ``name`` of ``shape`` (contents undefined), the same memory
+    at every call: for arrays that never leave the call that asked for them.
+
+    A fresh Φ_A (1 MB at K = 1,950) grew the heap past the allocator's trim threshold and was
+    handed back to the system at the end of every estimate: the next one paid ≈630 page faults
+    on the memory, 0.8 ms of its 6.5 (measured; with this workspace, none). The other
+    intermediates of the closed form (the QR's copy, the trimming's residuals, Ñ's s × s
+    products) gain less, 0.1-0.3 ms together (measured, issue 13).
+    """
+    size = math.prod(shape)
+    if size > WORKSPACE_MAX:
+        return np.empty(shape)
+    work = _WORK.__dict__
+    buf = work.get(name)
+    if buf is None or buf.size < size:
+        buf = work[name] = np.empty(size)
+    return cast(Array, buf[:size].reshape(shape))
 
 
 def _closed_form(
@@ -394,7 +453,8 @@ def _trimmed(
     used = np.ones(h_rows.shape[0], dtype=bool)
     if trim <= 0:
         return W, diag, used
-    keep = task_inliers(h_rows, robust_start(h_rows, W, method), trim)
+    start, residuals = _robust_start(h_rows, W)
+    keep = task_inliers(h_rows, start, trim, residuals)
     if keep.all() or keep.sum() < h_rows.shape[1]:
         return W, diag, used
     sv, ut = left_singular_vectors(h_rows[keep], method)
@@ -437,8 +497,16 @@ def split_half_disagreement(
 
 def phi_a_share(W: Array, w_a: int) -> float:
     """σ_min of W̃_A once W̃'s rows are orthonormal: near 0 when a row hardly involves Φ_A u."""
-    q_w = np.linalg.qr(W.T)[0].T
-    return float(np.linalg.svd(q_w[:, :w_a], compute_uv=False)[-1])
+    return _smallest_sv(_orthonormal_rows(W)[:, :w_a])
+
+
+def _orthonormal_rows(W: Array) -> Array:
+    """Rows spanning the same space as W's, orthonormal (Qᵀ of W's QR)."""
+    return cast(Array, np.linalg.qr(W.T)[0].T)
+
+
+def _smallest_sv(m: Array) -> float:
+    return float(np.linalg.svd(m, compute_uv=False)[-1])
 
 
 def judge_stability(diag: RankDiagnosis, halves_dN: float | None, w_a_min: float | None = None) -> RankDiagnosis:
@@ -493,6 +561,12 @@ def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array
     A few transient samples (a touch-down, a lift-off) can tilt the fit to all data so far
     that they no longer stand out; the fit without their block shows them.
     """
+    return _robust_start(h_rows, W, blocks)[0]
+
+
+def _robust_start(h_rows: Array, W: Array, blocks: int = 8) -> tuple[Array, Array]:
+    """:func:`robust_start`'s rows and their task residual ‖W̃ H_k‖ at every sample (K,), which
+    :func:`task_inliers` would otherwise compute again."""
     k, w = h_rows.shape
     s = W.shape[0]
     candidates = [W]
@@ -500,31 +574,62 @@ def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array
         # through the Gram matrix: a candidate only has to rank the samples, and the refit on
         # the inliers uses ``method``. The Gram matrix without a block is the whole one minus
         # the block's: one pass over the samples instead of ``blocks`` copies of 7/8 of them
-        edges = [int(idx[0]) for idx in np.array_split(np.arange(k), blocks)] + [k]
+        edges = _split_edges(k, blocks)
         grams = np.stack([h_rows[lo:hi].T @ h_rows[lo:hi] for lo, hi in zip(edges[:-1], edges[1:], strict=True)])
         _, evecs = np.linalg.eigh(grams.sum(axis=0) - grams)  # ascending: the first s span the null space
         candidates.extend(np.swapaxes(evecs[:, :, s - 1 :: -1] if s else evecs[:, :, :0], 1, 2))
-    # every candidate's residuals in one product (K, candidates · s), their medians in one call
-    resid = (h_rows @ np.concatenate(candidates).T).reshape(k, len(candidates), s)
-    scores = np.median(np.sqrt(np.einsum("kcs,kcs->ck", resid, resid)), axis=1)  # (candidates, K): rows contiguous
-    return candidates[int(np.argmin(scores))]
+    # every candidate's residuals in one product (K, candidates · s), their medians in one call;
+    # both in workspaces (nothing of them is returned: fresh pages cost more than the product)
+    c = len(candidates)
+    resid = np.matmul(h_rows, np.concatenate(candidates).T, out=_workspace("residuals", (k, c * s))).reshape(k, c, s)
+    squares = np.einsum("kcs,kcs->ck", resid, resid, out=_workspace("squares", (c, k)))  # rows contiguous
+    best = int(np.argmin(_median_of_roots(squares)))
+    return candidates[best], np.sqrt(squares[best])
 
 
-def task_inliers(h_rows: Array, W: Array, max_fraction: float) -> Mask:
+def _split_edges(k: int, blocks: int) -> list[int]:
+    """The first index of each of ``np.array_split(range(k), blocks)``'s parts, then k: the
+    first k % blocks parts hold one sample more."""
+    size, extra = divmod(k, blocks)
+    return [i * size + min(i, extra) for i in range(blocks)] + [k]
+
+
+def _median_of_roots(squares: Array) -> Array:
+    """``np.median(np.sqrt(squares), axis=1)``, bit for bit, from one partition of the squares:
+    the root is monotone, so the middle elements are the same samples; only they are rooted
+    (the median's two partitions and 2·K roots took 2.5× as long)."""
+    k = squares.shape[1]
+    mid = k // 2
+    part = _workspace("partition", squares.shape)
+    part[...] = squares
+    part.partition(mid, axis=1)
+    upper = np.sqrt(part[:, mid])
+    if k % 2:
+        return upper
+    return (np.sqrt(part[:, :mid].max(axis=1)) + upper) / 2
+
+
+def task_inliers(h_rows: Array, W: Array, max_fraction: float, residuals: Array | None = None) -> Mask:
     """Samples whose task residual ‖W̃ H_k‖ is within TRIM_FACTOR medians, shape (K,) bool.
 
     Real demonstrations carry a few samples the constant task cannot explain (touch-down,
     lift-off, a smoothing window reaching out of contact); left in, they tilt the smallest
-    singular directions. At most ``max_fraction`` of the samples are dropped.
+    singular directions. At most ``max_fraction`` of the samples are dropped (the largest
+    residuals first). ``residuals`` (K,): ‖W̃ H_k‖ when the caller has them.
     """
     k = h_rows.shape[0]
     keep = np.ones(k, dtype=bool)
     n_max = int(max_fraction * k)
     if n_max == 0:
         return keep
-    r = np.linalg.norm(h_rows @ W.T, axis=1)
+    r = np.linalg.norm(h_rows @ W.T, axis=1) if residuals is None else residuals
     scale = float(np.sqrt(np.mean(np.einsum("kw,kw->k", h_rows, h_rows))))
     threshold = max(TRIM_FACTOR * float(np.median(r)), 1e-9 * scale)
+    over = r > threshold
+    if np.count_nonzero(over) <= n_max:
+        # all of them are among the n_max largest: no sort needed
+        keep[over] = False
+        return keep
     worst = np.argsort(r)[::-1][:n_max]
     keep[worst[r[worst] > threshold]] = False
     return keep
@@ -548,10 +653,13 @@ def task_vector(W: Array, phi_b: Array) -> Array:
 
 def split_with(W: Array, phi_a: Array, phi_b: Array, u: Array, diag: RankDiagnosis) -> ConstraintEstimate:
     """Ã, b̃, Ñ and the split of u for given constraint rows W̃ (eqs. 5-7, 14-16)."""
-    w_a = phi_a.shape[1]
     # any invertible mixing of W̃ spans the same rows; orthonormal rows keep ÃÃᵀ well conditioned
-    q_w, _ = np.linalg.qr(W.T)
-    W = q_w.T
+    return _split_orthonormal(_orthonormal_rows(W), phi_a, phi_b, u, diag)
+
+
+def _split_orthonormal(W: Array, phi_a: Array, phi_b: Array, u: Array, diag: RankDiagnosis) -> ConstraintEstimate:
+    """:func:`split_with` for rows W̃ that are orthonormal already."""
+    w_a = phi_a.shape[1]
     a, b = task_matrix(W, phi_a), task_vector(W, phi_b)
     n_proj = null_space_projectors(a)
     ns_u = np.einsum("kij,kj->ki", n_proj, u)

@@ -77,8 +77,9 @@ def _scratch(robot: Robot) -> pinocchio.Data:
     return data
 
 
-def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
-    """Forward kinematics and the tool Jacobian for every row of ``q`` (shape (K, n))."""
+def tool_states(robot: Robot, q: NDArray[np.float64], jacobian: NDArray[np.float64] | None = None) -> ToolStates:
+    """Forward kinematics and the tool Jacobian for every row of ``q`` (shape (K, n)); the
+    Jacobians are written into ``jacobian`` (K, 6, n) when given."""
     import pinocchio as pin
 
     q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
@@ -86,7 +87,7 @@ def tool_states(robot: Robot, q: NDArray[np.float64]) -> ToolStates:
     if n != robot.nq:
         raise UsageError(f"expected q with {robot.nq} columns, got {n}")
     model, data, fid = robot.model, _scratch(robot), robot.tool_frame_id
-    jac = np.empty((k, 6, n))
+    jac = np.empty((k, 6, n)) if jacobian is None else jacobian
     frame, frame_jacobian = pin.LOCAL_WORLD_ALIGNED, pin.computeFrameJacobian
     # a reference into data.oMf, updated in place by every call: indexing oMf per sample
     # cost 1.4 µs, more than the Jacobian itself (measured, pinocchio 4.1)
@@ -158,10 +159,10 @@ def tool_positions(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
-def tool_point_jacobian(states: ToolStates) -> NDArray[np.float64]:
-    """Φ_A of eq. 27: [∂t_T/∂q; ∂x_T/∂q; ∂y_T/∂q], shape (K, 9, n)."""
+def tool_point_jacobian(states: ToolStates, out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """Φ_A of eq. 27: [∂t_T/∂q; ∂x_T/∂q; ∂y_T/∂q], shape (K, 9, n), written into ``out`` when given."""
     jac = states.jacobian
-    out = np.empty((jac.shape[0], 9, jac.shape[2]))
+    out = np.empty((jac.shape[0], 9, jac.shape[2])) if out is None else out
     out[:, :3] = jac[:, :3]
     _cross_columns(jac[:, 3:], states.rotation[:, :, 0], out[:, 3:6])
     _cross_columns(jac[:, 3:], states.rotation[:, :, 1], out[:, 6:9])
@@ -173,8 +174,15 @@ def _cross_columns(omega: NDArray[np.float64], a: NDArray[np.float64], out: NDAr
 
     The same products and differences as ``np.cross(omega, a[:, :, None], axis=1)`` (so the
     same bits), without its axis moves and temporaries: 3× faster at K = 2000 (measured).
+    Where each component of ω and ``out`` is one run of K·n doubles (component-major memory),
+    a's components are spread over the n columns first: broadcast, they made numpy loop n
+    values at a time (2× slower, measured).
     """
-    a0, a1, a2 = (a[:, i, None] for i in range(3))
+    k, _, n = omega.shape
+    if omega[:, 0].flags.c_contiguous and out[:, 0].flags.c_contiguous:
+        a0, a1, a2 = (np.repeat(a[:, i], n).reshape(k, n) for i in range(3))
+    else:
+        a0, a1, a2 = (a[:, i, None] for i in range(3))
     np.subtract(omega[:, 1] * a2, omega[:, 2] * a1, out=out[:, 0])
     np.subtract(omega[:, 2] * a0, omega[:, 0] * a2, out=out[:, 1])
     np.subtract(omega[:, 0] * a1, omega[:, 1] * a0, out=out[:, 2])

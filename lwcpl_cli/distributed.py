@@ -27,12 +27,15 @@ Guarantees, whatever the runner and the number of workers:
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import functools
+import itertools
 import logging
 import os
 import pickle
 import queue
+import time
 import uuid
 import warnings
 from collections.abc import Callable, Generator, Iterator, Sequence
@@ -47,7 +50,7 @@ from lwcpl_cli.errors import EXIT_USAGE, InputNotFound, LwcplError, UsageError
 RETRIES = 2  # Dask: re-runs of a task that raised something other than an lwcpl error
 ALLOWED_FAILURES = 3  # Dask: reschedules of a task whose worker died, before it counts as failed
 CONNECT_TIMEOUT_S = 10
-POLL_S = 0.25  # how often the progress counts are refreshed while waiting on Dask
+POLL_S = 0.25  # how often the progress counts are refreshed (and the scheduler asked what runs) on Dask
 INSTALL_HINT = "pip install 'lwcpl[dask]'"
 
 
@@ -84,7 +87,7 @@ class Runner:
     progress: Progress | None = None
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
+                 blas_threads: int | None = None, batch: bool = False) -> Generator[tuple[int, Any], None, None]:
         """(index, value or TaskError) in completion order; closing the generator cancels the rest."""
         raise NotImplementedError
 
@@ -94,19 +97,23 @@ class Runner:
 
 
 def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], runner: Runner | None = None, *,
-              label: str = "tasks", stop_on_error: bool = False, blas_threads: int | None = None) -> list[Any]:
+              label: str = "tasks", stop_on_error: bool = False, blas_threads: int | None = None,
+              batch: bool = False) -> list[Any]:
     """``[fn(item) for item in items]`` on ``runner`` (default: serial, in this process).
 
     A task that fails with an lwcpl error gives a :class:`TaskError` in its place, or, with
     ``stop_on_error``, the error of the first failing item is raised. ``blas_threads``: BLAS
     threads of a task on a Dask worker (default: as many as this process has, so that BLAS
     sums in the order of a serial run here; :class:`ProcessRunner` always uses one).
+    ``batch``: the calls are short (a log, a demonstration: tens of ms), so that a Dask task
+    may run several items one after the other (:func:`batch_sizes`); each item's outcome is
+    still its own.
     """
     runner = runner or SerialRunner()
     items = list(items)
     results: list[Any] = [_MISSING] * len(items)
     first_bad: int | None = None
-    gen = runner.outcomes(fn, items, label, blas_threads)
+    gen = runner.outcomes(fn, items, label, blas_threads, batch)
     try:
         for i, out in gen:
             results[i] = out
@@ -139,7 +146,7 @@ class SerialRunner(Runner):
         self.progress = progress
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
+                 blas_threads: int | None = None, batch: bool = False) -> Generator[tuple[int, Any], None, None]:
         counts = Counts(len(items))
         for i, item in enumerate(items):
             counts.running = 1
@@ -187,7 +194,7 @@ class ProcessRunner(Runner):
         self.progress = progress
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
+                 blas_threads: int | None = None, batch: bool = False) -> Generator[tuple[int, Any], None, None]:
         counts = Counts(len(items))
         os.environ["OPENBLAS_NUM_THREADS"] = "1"  # inherited by the spawned workers
         with ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
@@ -233,6 +240,29 @@ def _require_distributed() -> Any:
     return distributed
 
 
+# Dask settings of the clusters lwcpl starts itself (``local:N``), never of a scheduler it is
+# pointed at. Nothing reads what these monitors collect without a dashboard, and on 2 cores
+# their upkeep is taken from the tasks (measured: an idle local:2 cluster, client and workers,
+# used 6.5-7.4 % of a core with Dask's defaults, 1.5-1.6 % with these):
+LOCAL_CONFIG: dict[str, Any] = {
+    # the statistical profiler (a stack sample of every thread every 10 ms)
+    "distributed.worker.profile.enabled": False,
+    # the event loop's health tick, 50 a second in the scheduler, each nanny and each worker:
+    # a loop blocked longer than distributed.admin.tick.limit (3 s) is still logged
+    "distributed.admin.tick.interval": "1s",
+    # the CPU, memory, network and disk sample of every server (for the dashboard), 2 a second
+    "distributed.admin.system-monitor.interval": "5s",
+    # the memory limits' check (spill, pause, and the nanny's terminate at 95 %), 10 a second in
+    # each worker and nanny; twice a second still stops a worker long before a fleet task's
+    # results (≈1 MB a log) fill its memory
+    "distributed.worker.memory.monitor-interval": "500ms",
+    # Dask's MALLOC_TRIM_THRESHOLD_=65536 makes glibc mmap and unmap every large numpy
+    # temporary; it cost the benchmark's trials 7-10 % of their time (16 trials: 40.2 / 40.9 s
+    # with it, 38.2 / 36.0 s without, --jobs 2 36.4 / 36.3 s, alternating runs, idle machine)
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+}
+
+
 def local_cluster(workers: int | None = None) -> Any:
     """A LocalCluster of ``workers`` single-threaded worker processes (default: one per core).
 
@@ -244,14 +274,8 @@ def local_cluster(workers: int | None = None) -> Any:
     import dask
 
     # the scheduler reads these when it starts (in this process for a LocalCluster), the workers
-    # when the nannies spawn them. The statistical profiler (a stack sample every 10 ms) is off:
-    # it costs the tasks CPU and nothing here reads it. Dask's MALLOC_TRIM_THRESHOLD_=65536 is
-    # unset: it makes glibc mmap and unmap every large numpy temporary, and cost the benchmark's
-    # trials 7-10 % of their time (16 trials: 40.2 / 40.9 s with it, 38.2 / 36.0 s without,
-    # --jobs 2 36.4 / 36.3 s, alternating runs on the idle machine)
-    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
-                          "distributed.worker.profile.enabled": False,
-                          "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+    # when the nannies spawn them (LOCAL_CONFIG says why each one).
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES, **LOCAL_CONFIG}):
         return distributed.LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                         dashboard_address=None, silence_logs=logging.ERROR)
 
@@ -295,12 +319,17 @@ def _worker_blas() -> Any:
     return ThreadpoolController()
 
 
-def _on_worker(fn: Callable[[Any], Any], item: Any, blas: int | dict[str, int]) -> Any:
-    """The task as it runs on a Dask worker: with the client's BLAS threads (a sum over threads
-    is ordered by their number: a dot product differs in the last bit between 1 and 2), errors
-    made portable, and a path the worker cannot see named with the worker and the reason."""
+def _on_worker(fn: Callable[[Any], Any], items: Sequence[Any], blas: int | dict[str, int]) -> list[Any]:
+    """The task as it runs on a Dask worker, one outcome per item: with the client's BLAS
+    threads (a sum over threads is ordered by their number: a dot product differs in the last
+    bit between 1 and 2), errors made portable, and a path the worker cannot see named with
+    the worker and the reason."""
     with _worker_blas().limit(limits=blas, user_api="blas" if isinstance(blas, int) else None):
-        out = outcome(fn, item)
+        return [_worker_outcome(fn, item) for item in items]
+
+
+def _worker_outcome(fn: Callable[[Any], Any], item: Any) -> Any:
+    out = outcome(fn, item)
     if isinstance(out, TaskError) and isinstance(out.error, InputNotFound):
         from distributed import get_worker
 
@@ -311,8 +340,30 @@ def _on_worker(fn: Callable[[Any], Any], item: Any, blas: int | dict[str, int]) 
     return out
 
 
+MAX_BATCH = 4  # items of one Dask task at most (run_tasks(batch=True))
+TASKS_PER_WORKER = 4  # a batch is at most 1 / TASKS_PER_WORKER of what is left per worker
+
+
+def batch_sizes(n: int, workers: int) -> list[int]:
+    """How many items each Dask task of a ``batch`` call runs, in item order.
+
+    A task costs the client, the scheduler and the worker ≈3.5 ms of CPU whatever it does
+    (no-op tasks on local:2), and a task's result is sent in one message: a few items per task
+    save most of that on items of ≈100 ms. The sizes shrink towards the end (as guided
+    self-scheduling does) so that every worker stays busy until the last items: a batch is at
+    most what is left divided by ``workers * TASKS_PER_WORKER``, and at most MAX_BATCH.
+    """
+    sizes, left = [], n
+    while left:
+        size = max(1, min(MAX_BATCH, left // (workers * TASKS_PER_WORKER)))
+        sizes.append(size)
+        left -= size
+    return sizes
+
+
 class DaskRunner(Runner):
-    """Tasks on a dask.distributed cluster: one future per item, results gathered by the client."""
+    """Tasks on a dask.distributed cluster: one future per item (or per batch of items),
+    results gathered by the client."""
 
     def __init__(self, client: Any, progress: Progress | None = None) -> None:
         self.client = client
@@ -323,25 +374,43 @@ class DaskRunner(Runner):
         return max(1, sum(self.client.nthreads().values()))
 
     def outcomes(self, fn: Callable[[Any], Any], items: Sequence[Any], label: str,
-                 blas_threads: int | None = None) -> Generator[tuple[int, Any], None, None]:
+                 blas_threads: int | None = None, batch: bool = False) -> Generator[tuple[int, Any], None, None]:
         from distributed.scheduler import KilledWorker
 
         counts = Counts(len(items))
         blas = blas_threads or blas_limits()
         token = uuid.uuid4().hex[:8]
+        ends = list(itertools.accumulate(batch_sizes(len(items), self.workers) if batch else [1] * len(items)))
+        chunks = [range(start, end) for start, end in zip([0, *ends], ends, strict=False)]
+        task = functools.partial(_on_worker, fn, blas=blas)
         # one map: one graph update for the scheduler, not one message a task
-        futures = self.client.map(functools.partial(_on_worker, fn, blas=blas), items, pure=False, retries=RETRIES,
-                                  key=[f"lwcpl-{label}-{token}-{i}" for i in range(len(items))])
-        pending = {f: i for i, f in enumerate(futures)}
+        futures = self.client.map(task, [[items[i] for i in c] for c in chunks], pure=False, retries=RETRIES,
+                                  key=[f"lwcpl-{label}-{token}-{c.start}" for c in chunks])
+        pending = dict(zip(futures, chunks, strict=True))
         # finished futures arrive through their done callbacks: O(1) a task, where a wait() over
         # the pending ones cost O(pending) each time (3.0 against 2.1 ms of client CPU a task)
         finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
         for f in futures:
             f.add_done_callback(finished.put)
+        # the items of a batch whose worker died too often, rerun one task at a time, so that only the
+        # item that kills its worker fails (and not the items of a task beside it on that worker)
+        alone: collections.deque[int] = collections.deque()
+
+        def next_alone() -> None:
+            if alone:
+                i = alone.popleft()
+                f = self.client.submit(task, [items[i]], pure=False, retries=RETRIES, key=f"lwcpl-{label}-{token}-{i}-alone")
+                pending[f] = range(i, i + 1)
+                f.add_done_callback(finished.put)
+
         poll = POLL_S if self.progress is not None else 1.0  # without progress: wake for results (and Ctrl-C)
+        asked = -POLL_S
         try:
             while pending:
-                counts.running = self._running(pending)
+                # what runs is a question to the scheduler: asked at most every POLL_S, not at every result
+                if self.progress is not None and time.monotonic() - asked >= POLL_S:
+                    counts.running, asked = self._running(pending), time.monotonic()
+                counts.running = min(counts.running, len(pending))
                 self._report(label, counts)
                 try:
                     done = [finished.get(timeout=poll)]
@@ -352,25 +421,31 @@ class DaskRunner(Runner):
                 for f in done:
                     if f not in pending:
                         continue
-                    i = pending.pop(f)
+                    chunk = pending.pop(f)
+                    if str(f.key).endswith("-alone"):
+                        next_alone()
                     try:
-                        out = f.result()
+                        outs = f.result()
                     except KilledWorker as exc:
-                        out = TaskError(WorkerLost(
+                        if len(chunk) > 1:  # which item killed its worker? Each one alone: only that one fails
+                            alone.extend(chunk)
+                            if not any(str(g.key).endswith("-alone") for g in pending):
+                                next_alone()
+                            continue
+                        outs = [TaskError(WorkerLost(
                             f"{label} task {i}: its worker died {ALLOWED_FAILURES + 1} times ({exc}); "
-                            "the worker was killed or ran out of memory"))
-                    counts.failed += isinstance(out, TaskError)
-                    counts.done += not isinstance(out, TaskError)
-                    yield i, out
+                            "the worker was killed or ran out of memory")) for i in chunk]
+                    for i, out in zip(chunk, outs, strict=True):
+                        counts.failed += isinstance(out, TaskError)
+                        counts.done += not isinstance(out, TaskError)
+                        yield i, out
             counts.running = 0
             self._report(label, counts)
         finally:
             if pending:
                 self.client.cancel(list(pending))
 
-    def _running(self, pending: dict[Any, int]) -> int:
-        if self.progress is None:
-            return 0
+    def _running(self, pending: dict[Any, range]) -> int:
         keys = {f.key for f in pending}
         busy = sum(1 for on_worker in self.client.processing().values() for k in on_worker if k in keys)
         return min(busy, self.workers)

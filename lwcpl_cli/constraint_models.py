@@ -38,6 +38,7 @@ from lwcpl_cli.constraints import (
     estimate_constraint,
     null_space_projectors,
     phi_a_share,
+    r_factor,
     split_with,
     task_inliers,
 )
@@ -56,7 +57,6 @@ from lwcpl_cli.surface_model import (
     family_contrast,
     fit_family,
     normal_from_w_a,
-    r_factor,
     row_weights,
 )
 

@@ -151,7 +151,7 @@ def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Ar
     if method == "svd":
         # Hᵀ = QR, then the SVD of the w×w R: the singular values and right vectors of Hᵀ
         # without forming its K×w left factor (backward stable, like the economy SVD)
-        _, sv, vh = np.linalg.svd(_r_factor(h_rows))
+        _, sv, vh = np.linalg.svd(r_factor(h_rows))
         return sv, vh
     if method == "gram":
         evals, evecs = np.linalg.eigh(h_rows.T @ h_rows)
@@ -159,7 +159,7 @@ def left_singular_vectors(h_rows: Array, method: str = "svd") -> tuple[Array, Ar
     raise UsageError(f"unknown SVD method {method!r}; expected one of {', '.join(METHODS)}")
 
 
-def _r_factor(h_rows: Array) -> Array:
+def r_factor(h_rows: Array) -> Array:
     """R of Hᵀ = QR, shape (min(K, w), w), upper triangular: ``np.linalg.qr(h_rows, mode="r")``.
 
     scipy's LAPACK dgeqrf on one Fortran-ordered copy (in a workspace), where numpy copies twice: 0.12 against
@@ -453,7 +453,7 @@ def _trimmed(
     used = np.ones(h_rows.shape[0], dtype=bool)
     if trim <= 0:
         return W, diag, used
-    start, residuals = _robust_start(h_rows, W)
+    start, residuals = robust_start(h_rows, W)
     keep = task_inliers(h_rows, start, trim, residuals)
     if keep.all() or keep.sum() < h_rows.shape[1]:
         return W, diag, used
@@ -487,7 +487,7 @@ def split_half_disagreement(
     tasks = []
     for rows in (half, ~half):
         ut = left_singular_vectors(h_rows[rows], method)[1]
-        W = np.linalg.qr(ut[ut.shape[0] - s :].T)[0].T
+        W = _orthonormal_rows(ut[ut.shape[0] - s :])
         tasks.append(task_matrix(W, phi_probe))
     # both halves' projectors in one call (each sample's Ñ is computed on its own, so the same
     # bits): its fixed cost, ≈0.13 ms, is paid once
@@ -553,20 +553,15 @@ def judge_stability(diag: RankDiagnosis, halves_dN: float | None, w_a_min: float
     return replace(checked, warnings=warnings_, notes=notes)
 
 
-def robust_start(h_rows: Array, W: Array, method: str, blocks: int = 8) -> Array:
+def robust_start(h_rows: Array, W: Array, blocks: int = 8) -> tuple[Array, Array]:
     """The constraint rows, among the fit to all samples and the fits that leave out one of
     ``blocks`` contiguous blocks, whose median task residual over all samples is least
-    (least median of squares).
+    (least median of squares), and their task residual ‖W̃ H_k‖ at every sample (K,), which
+    :func:`task_inliers` would otherwise compute again.
 
     A few transient samples (a touch-down, a lift-off) can tilt the fit to all data so far
     that they no longer stand out; the fit without their block shows them.
     """
-    return _robust_start(h_rows, W, blocks)[0]
-
-
-def _robust_start(h_rows: Array, W: Array, blocks: int = 8) -> tuple[Array, Array]:
-    """:func:`robust_start`'s rows and their task residual ‖W̃ H_k‖ at every sample (K,), which
-    :func:`task_inliers` would otherwise compute again."""
     k, w = h_rows.shape
     s = W.shape[0]
     candidates = [W]

@@ -19,8 +19,8 @@ Guarantees, whatever the runner and the number of workers:
   :class:`TaskError` value, reported like any bad input; the other tasks go on. With
   ``stop_on_error`` the error of the first failing item (in item order, as a serial run
   would raise it) is raised once the items before it are done; later tasks are cancelled.
-- **Retries.** On Dask, a task that raises anything else (a bug, a transient I/O error) is
-  re-run up to :data:`RETRIES` times; a task whose worker dies (killed, out of memory) is
+- **Retries.** On Dask, a task (a batch of up to a few short items, see :func:`batch_sizes`) that
+  raises anything else (a bug, a transient I/O error) is re-run whole up to :data:`RETRIES` times; a task whose worker dies (killed, out of memory) is
   rescheduled on another worker up to :data:`ALLOWED_FAILURES` times by the scheduler, then
   reported as a failed item (:class:`WorkerLost`), never a hang.
 """

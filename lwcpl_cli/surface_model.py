@@ -84,11 +84,6 @@ class SurfaceEstimate:
 # --- the geometry of one fit, on R ---------------------------------------------------------
 
 
-def r_factor(h_rows: Array) -> Array:
-    """R (w × w) of Hᵀ = QR: ‖Hᵀ c‖ = ‖R c‖ for every c."""
-    return cast(Array, np.linalg.qr(h_rows, mode="r"))  # numpy's stubs miss the mode="r" overload
-
-
 def row_weights(r: Array) -> Array:
     """1/‖Φ_A,r u‖ for the three task rows (m/s for the distance row, rad/s for the tilt rows),
     so that each row's residual is relative to its own motion."""

@@ -103,7 +103,7 @@ def test_trimming_drops_the_samples_a_full_sort_drops(n_bad):
     h = rng.normal(size=(1000, 16)) @ rng.normal(size=(16, 19)) + 1e-3 * rng.normal(size=(1000, 19))  # 3 near-null directions
     W = np.linalg.svd(h, full_matrices=False)[2][-3:]
     h[rng.choice(1000, n_bad, replace=False)] += rng.normal(size=(n_bad, 19))  # samples off the task
-    start, residuals = C._robust_start(h, W)
+    start, residuals = C.robust_start(h, W)
     np.testing.assert_allclose(residuals, np.linalg.norm(h @ start.T, axis=1), rtol=1e-12, atol=1e-14 * np.abs(h).max())
     for trim in (0.01, 0.05, 0.2):
         expected = _inliers_by_sorting(h, start, trim)
@@ -131,7 +131,7 @@ def test_r_factor_is_numpys_qr(k):
     rows = rng.random(k) < 0.6
     for x in (h, np.asfortranarray(h), h[rows], h[:, ::-1]):
         before = x.copy()
-        assert np.array_equal(C._r_factor(x), np.linalg.qr(before, mode="r"))
+        assert np.array_equal(C.r_factor(x), np.linalg.qr(before, mode="r"))
         assert np.array_equal(x, before)  # the caller's array untouched
 
 

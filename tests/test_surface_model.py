@@ -263,7 +263,8 @@ def test_the_least_squares_minimum_far_from_the_truth_is_not_kept(robot):
     from the truth (task noise costs the true normal its whole energy; a normal along the surface
     sees none of it), but its rows explain little of their own motion: the fit keeps the basin
     at the truth, whose P-controllers explain most of theirs."""
-    from lwcpl_cli.surface_model import RestrictedProblem, _polish, fibonacci_hemisphere, r_factor, row_weights
+    from lwcpl_cli.constraints import r_factor
+    from lwcpl_cli.surface_model import RestrictedProblem, _polish, fibonacci_hemisphere, row_weights
 
     truth = simulate_protocol(robot, ProtocolConfig(orientations=12), seed=102)
     t = truth.demos["orient_11"]

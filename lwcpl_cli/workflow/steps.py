@@ -210,7 +210,9 @@ def _estimate_demo(d: Demo, robot: Robot, params: dict[str, Any], progress: Prog
         progress(d.name)
     normal = None if d.circle is None else d.circle.normal
     try:
-        states = tool_states(robot, d.q)  # the one kinematics pass: the fit and evaluation reuse it
+        # the one kinematics pass, kept when the fit and evaluation reuse it; otherwise the
+        # estimate makes its own (the closed form in its workspace)
+        states = tool_states(robot, d.q) if keep_states else None
         est = estimate(robot, d.q, d.u, **params, circle_normal=normal, name=f"demo {d.name!r}", states=states)
     except LwcplError as exc:  # a damaged source log is said first
         loss = describe_loss(d)

@@ -61,6 +61,7 @@ def measure(args: argparse.Namespace) -> dict[str, float]:
 
     from lwcpl_cli.constraint_models import estimate
     from lwcpl_cli.constraints import estimate_constraint
+    from lwcpl_cli.kinematics import tool_states
     from lwcpl_cli.locally_weighted import (
         LocallyWeightedPolicy,
         ReceptiveFields,
@@ -84,6 +85,12 @@ def measure(args: argparse.Namespace) -> dict[str, float]:
         fig["svd"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u), args.repeat)
         fig["gram"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, method="gram"), args.repeat)
         fig["plain"] = k1 / best(lambda: estimate_constraint(robot, one.q, one.u, trim=0.0), args.repeat)
+        # the call `lwcpl estimate-constraints --model closed-form` makes for each demonstration
+        # (it keeps no tool states, so the estimate makes its own), and the pipeline's (one
+        # kinematics pass, kept for the fit, then the estimate given it)
+        fig["cli"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="closed-form"), args.repeat)
+        fig["cli_states"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="closed-form",
+                                                       states=tool_states(robot, one.q)), args.repeat)
         fig["surface"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="surface"), args.repeat)
         fig["auto"] = k1 / best(lambda: estimate(robot, one.q, one.u, model="auto"), args.repeat)
     if args.estimate_only:
@@ -140,6 +147,8 @@ ROWS = [
     ("svd", "closed form, economy SVD of H", "samples/s", True),
     ("gram", "closed form, Gram eigendecomposition", "samples/s", True),
     ("plain", "closed form, SVD without outlier trimming", "samples/s", True),
+    ("cli", "closed form as estimate-constraints calls it", "samples/s", True),
+    ("cli_states", "the same, tool states made first and kept (pipeline)", "samples/s", True),
     ("surface", "surface model (eq. 25 fitted; closed form included)", "samples/s", True),
     ("auto", "auto (both, held-out comparison)", "samples/s", True),
     ("fit", "fit, receptive fields given (Ψ, R = ÑΨ, normal equations)", "s", False),

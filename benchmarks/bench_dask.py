@@ -24,8 +24,9 @@ Figures (wall clock, ``time.perf_counter``; each run in this process, one after 
 
 Every pair of runs is checked for identical results (raw benchmark rows; the artifacts'
 bytes), and the table ends with logs per hour on paper for 10, 100 and 1000 workers:
-min(W / (c + o), 1 / (w + o)) with c the per-log cost on one worker, o the per-task overhead and
-w the client's per-log cost (receive + write, serial by design: one artifact).
+min(W / (c + o), 1 / (w + o)) with c the per-log cost on one worker, o the per-task overhead shared
+by the logs of a batch (o / MAX_BATCH a log) and w the client's per-log cost (receive + write, serial
+by design: one artifact).
 """
 
 from __future__ import annotations
@@ -166,8 +167,11 @@ def fleet(logs: list[Path], noop: int, repeat: int, tmp: Path) -> dict[str, Any]
 
 def paper(f: dict[str, Any]) -> list[tuple[int, float, str]]:
     """(workers, logs per hour, what limits it) for 10, 100 and 1000 workers."""
-    # one task per log (ingest_and_estimate); the client unpickles its results and writes the artifacts
-    c, o, w = f["per_log_s"], f["overhead_ms"] / 1e3, (f["write_ms"] + f["unpickle_ms"]) / 1e3
+    # one task per MAX_BATCH logs (ingest_and_estimate, batched: a fleet of many logs runs nearly all
+    # its tasks full), so a log pays o / MAX_BATCH; the client unpickles its results and writes the artifacts
+    from lwcpl_cli.distributed import MAX_BATCH
+
+    c, o, w = f["per_log_s"], f["overhead_ms"] / 1e3 / MAX_BATCH, (f["write_ms"] + f["unpickle_ms"]) / 1e3
     rows = []
     for workers in (10, 100, 1000):
         compute = workers * 3600 / (c + o)

@@ -118,21 +118,20 @@ def estimate(
         raise UsageError(f"rank must be between 0 and {robot.nq - 1} (s < n), got {rank}", params=("rank",))
     if rank not in (None, 0, 3) and model == "surface":
         raise UsageError(f"model surface fits the flat task's 3 constraints; rank {rank} needs model closed-form", params=("model", "rank"))
-    if model == "closed-form" or rank not in (None, 0, 3):
+    if model == "closed-form" or rank not in (None, 3):
         # the closed form alone makes its own states and regressors (in its reusable workspaces);
-        # q of another width is refused by the kinematics' usage error, as in the other models
+        # q of another width is refused by the kinematics' usage error, as in the other models.
+        # Rank 0 comes here for every model: its answer (no constraint) replaces the split
         if states is None and q.ndim == 2 and q.shape[1] != robot.nq:
             tool_states(robot, q)
         cf = estimate_constraint(robot, q, u, rank=rank if rank else None, phi_b=phi_b, method=method, trim=trim,
-                                 name=name, states=states)
+                                 name=name, states=states, split=rank != 0)
         return _closed_form_only(cf, u, rank, "--model closed-form" if model == "closed-form" else f"--rank {rank}")
     states = states if states is not None else tool_states(robot, q)
     phi_a, phi_b_val = constraint_regressors(states, q, phi_b)  # the surface model's too
     cf = estimate_constraint(robot, q, u, rank=rank if rank else None, phi_b=phi_b, method=method, trim=trim,
                              name=name, regressors=(phi_a, phi_b_val), split=False)
     cf.model = "closed-form"
-    if rank == 0:
-        return no_constraint(cf, u, "--rank 0 was given")
     h_rows = h_transpose(phi_a, u, phi_b_val)
     cf_normal = normal_from_w_a(cf.W)
     starts = [s for s in (cf_normal, states.z_axis.mean(axis=0), circle_normal) if s is not None]

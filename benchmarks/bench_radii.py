@@ -1,6 +1,6 @@
 """Issue 12: demonstrations asked for several radii — does the radius family learn α ≈ 1 and the offset?
 
-    python benchmarks/bench_radii.py [--work runs/bench_radii] [--no-loo]
+    python benchmarks/bench_radii.py [--work runs/bench_radii] [--no-loo] [--loo-set r05] [--regressors wiping-tilt,...]
 
 sample_logs' 12 demonstrators were all asked for 5.00 cm, so ``wiping-tilt-radius`` learns α ≈ 0.007 and
 the policy ignores ``--circle-radius``. Here the data are asked for three radii (the design,
@@ -110,6 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", default=str(ROOT / "runs" / "bench_radii"), help="folder for the synth sets and policies")
     ap.add_argument("--no-loo", action="store_true", help="skip the leave-one-out over the training demonstrations")
+    ap.add_argument("--loo-set", default="", help="LOO: replay only the training demonstrations of this set (r04, r05, r06; "
+                    "each still fitted on the other 34)")
+    ap.add_argument("--regressors", default=",".join(REGRESSORS), help="comma list of regressors to measure")
     args = ap.parse_args(argv)
     work = Path(args.work)
     robot = load_robot("iiwa")
@@ -123,10 +126,11 @@ def main(argv: list[str] | None = None) -> int:
         rs = [100 * v for k, v in radii.items() if k.startswith(tag)]
         print(f"ingest radii of {tag}: {min(rs):.2f}–{max(rs):.2f} cm (median {np.median(rs):.2f})")
     train = [n for n in cs.names() if n != HELD]
-    print("\n| regressors | held-out radius error | inside fields | nUPE | LOO (35): within ±10 % / inside / both / "
+    loo_names = [n for n in train if n.startswith(args.loo_set)]
+    print(f"\n| regressors | held-out radius error | inside fields | nUPE | LOO ({len(loo_names)} of the 35): within ±10 % / inside / both / "
           "median abs error | r₀ (cm), α | PyBullet --circle-radius 0.04 / 0.07: wiped (cm) | CPU s |")
     print("|---|---|---|---|---|---|---|---|")
-    for reg in REGRESSORS:
+    for reg in args.regressors.split(","):
         t1 = time.process_time()
         pol = fit(cs, robot, [HELD], reg)
         err, inside = _demo_replay(robot, pol, cs, HELD)
@@ -137,8 +141,8 @@ def main(argv: list[str] | None = None) -> int:
             law = f"{100 * float(np.ravel(r0)[0]):.2f}, {float(np.ravel(alpha)[0]):.3f}"
         loo = "–"
         if not args.no_loo:
-            res = [_demo_replay(robot, fit(cs, robot, [HELD, j], reg), cs, j) for j in train]
-            worst = sorted(((abs(e), j, e) for (e, _), j in zip(res, train, strict=True)), reverse=True)[:3]
+            res = [_demo_replay(robot, fit(cs, robot, [HELD, j], reg), cs, j) for j in loo_names]
+            worst = sorted(((abs(e), j, e) for (e, _), j in zip(res, loo_names, strict=True)), reverse=True)[:3]
             loo = (f"{sum(abs(e) <= 0.1 for e, _ in res)}/{len(res)} / {sum(i >= 1.0 for _, i in res)}/{len(res)} / "
                    f"**{sum(abs(e) <= 0.1 and i >= 1.0 for e, i in res)}/{len(res)}** / "
                    f"{100 * np.median([abs(e) for e, _ in res]):.1f} % (worst "

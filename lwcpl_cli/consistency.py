@@ -65,8 +65,10 @@ from typing import Generic, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.constraint_models import surface_a
-from lwcpl_cli.constraints import null_space_projectors
+from lwcpl_cli.constraint_models import kept_alternatives, surface_a
+from lwcpl_cli.constraints import ConstraintEstimate, null_space_projectors
+from lwcpl_cli.kinematics import ToolStates
+from lwcpl_cli.regressors import constraint_regressors
 
 Array = NDArray[np.float64]
 P = TypeVar("P")
@@ -180,6 +182,18 @@ def _arbitrate(above: list[str], rho: dict[str, float], policy: P,
     rejects (each one's ρ more than ``factor`` × the demonstration's own): name -> the least."""
     asked = {n: alternatives(policy, n) for n in above} if alternatives is not None else {}
     return {n: float(min(alt)) for n, alt in asked.items() if alt and min(alt) > factor * rho[n]}
+
+
+def demonstration_alternatives(est: ConstraintEstimate, states: ToolStates, q: Array, u: Array,
+                               pi_hat: Callable[[], Array]) -> list[float]:
+    """:func:`alternative_residuals` of one demonstration (q, u: (K, n), its ``states``) under the
+    other normals its estimate's surface fit raised (:func:`kept_alternatives`; empty when none);
+    ``pi_hat()`` gives π̃ at its samples, asked only when there is a normal to score."""
+    normals = kept_alternatives(est)
+    if not normals:
+        return []
+    phi_a, _ = constraint_regressors(states, q, "flat")
+    return alternative_residuals(u, phi_a, normals, pi_hat())
 
 
 def alternative_residuals(u: Array, phi_a: Array, normals: Sequence[Array], pi_hat: Array) -> list[float]:

@@ -27,14 +27,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lwcpl_cli.constraint_models import estimate, kept_alternatives
-from lwcpl_cli.consistency import alternative_residuals, choose, projected_residual
+from lwcpl_cli.constraint_models import estimate
+from lwcpl_cli.consistency import choose, demonstration_alternatives, projected_residual
 from lwcpl_cli.constraints import estimate_constraint
 from lwcpl_cli.demos import Dataset, Truth
 from lwcpl_cli.kinematics import tool_states
 from lwcpl_cli.locally_weighted import LocallyWeightedPolicy, fit_receptive_fields
 from lwcpl_cli.metrics import truth_metrics
-from lwcpl_cli.regressors import constraint_regressors, per_sample_circles
+from lwcpl_cli.regressors import per_sample_circles
 from lwcpl_cli.robots import Robot, load_robot
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
 
@@ -154,12 +154,8 @@ def _consistent(robot: Robot, ds: Dataset, names: list[str], trusted: list[str],
         return projected_residual(ests[name].ns_u, ests[name].N, predict(policy, name))
 
     def alternatives(policy: LocallyWeightedPolicy, name: str) -> list[float]:
-        normals = kept_alternatives(ests[name])
-        if not normals:
-            return []
-        d = demos[name]
-        phi_a, _ = constraint_regressors(tool_states(robot, d.q), d.q, "flat")
-        return alternative_residuals(d.u, phi_a, normals, predict(policy, name))
+        d = demos[name]  # asked only for a flagged demonstration above the bar: a few a trial
+        return demonstration_alternatives(ests[name], tool_states(robot, d.q), d.q, d.u, lambda: predict(policy, name))
 
     return choose(names, trusted, fit, residual, alternatives=alternatives).kept
 

@@ -20,8 +20,8 @@ from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint, read_
 from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli import findings as fd
-from lwcpl_cli.consistency import FACTOR, FLOOR, Consensus, alternative_residuals, choose, projected_residual
-from lwcpl_cli.constraint_models import check_model, estimate, kept_alternatives
+from lwcpl_cli.consistency import FACTOR, FLOOR, Consensus, choose, demonstration_alternatives, projected_residual
+from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
 from lwcpl_cli.demos import Dataset, Demo, describe_loss
 from lwcpl_cli.distributed import Runner, TaskError, outcome, run_tasks
@@ -436,11 +436,7 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
 
     def alternatives(policy: LocallyWeightedPolicy, name: str) -> list[float]:
         d, keep = by_name[name], _inliers(by_name[name])
-        normals = kept_alternatives(d.estimate)
-        if not normals:
-            return []
-        phi_a, _ = constraint_regressors(states[name], d.q[keep], "flat")
-        return alternative_residuals(d.u[keep], phi_a, normals, predict(policy, name))
+        return demonstration_alternatives(d.estimate, states[name], d.q[keep], d.u[keep], lambda: predict(policy, name))
 
     if choose_slope_ridge and len(demos) < 2:
         raise UsageError("choosing the slope ridge by leave-one-demonstration-out needs two training "

@@ -139,6 +139,17 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # the smallest variant: only a radius offset learnt, α = 1 (Ψ_κ = [c⊥, c(1 − r/‖c‖), −c/‖c‖], r_eff = r + β/k),
     # so a commanded radius still counts; registered here (wiping-offset, wiping-tilt-offset), not a library family
     "learnt offset": {"learn_radius": "offset"},
+    # fifth session: the global model's posture gains pulled towards −g·I, g fitted on the same data (the
+    # restricted model "pull towards one rest posture at one rate"), instead of towards zero; each local
+    # model's gains towards the global model's as before, by the posture-gain ridge
+    "pull prior slope 1e-5": {"posture_prior": "pull", "slope_ridge": 1e-5},
+    "pull prior slope 1e-4": {"posture_prior": "pull", "slope_ridge": 1e-4},
+    "pull prior slope 1e-3": {"posture_prior": "pull", "slope_ridge": 1e-3},
+    "pull prior slope 1e-2": {"posture_prior": "pull", "slope_ridge": 1e-2},
+    "pull prior slope 3e-2": {"posture_prior": "pull", "slope_ridge": 3e-2},
+    "pull prior slope 1e-1": {"posture_prior": "pull", "slope_ridge": 1e-1},
+    "zero prior slope 1e-2": {"posture_prior": "zero", "slope_ridge": 1e-2},
+    "zero prior slope 1e-1": {"posture_prior": "zero", "slope_ridge": 1e-1},
 }
 FIELD_KEYS = ("width", "min_weight", "placement")
 #: variant keys that are not LocallyWeightedPolicy parameters
@@ -328,9 +339,13 @@ def _truth_args(truth: Any, d: Any, pol: Any) -> dict[str, Any]:
 # --- parts 2 and 3: the benchmark protocol -----------------------------------------------
 
 
+#: the benchmark's seed (0); ``--trial-seed`` sets another for validation data
+TRIAL_SEED = [0]
+
+
 def protocol_trial(robot: Any, trial: int, nc: int = 8) -> dict[str, Any]:
     """The benchmark's Table I data of one trial at ``nc`` (same seeds, same split)."""
-    seed = T.trial_seed(0, trial, nc)
+    seed = T.trial_seed(TRIAL_SEED[0], trial, nc)
     truth = simulate_protocol(robot, ProtocolConfig(orientations=nc), seed)
     ds = observe(truth, 0.0, seed)
     train_names, test_names = T.split_orientations(list(truth.demos), np.random.default_rng(seed))
@@ -608,6 +623,43 @@ def part_table1_loo(robot: Any, data: list[dict[str, Any]], regressors: str) -> 
           f"{time.process_time() - t0:.0f} s of CPU for this part")
 
 
+#: the posture-gain ridges the pooled leave-one-orientation-out figure compares (part 3c)
+POOLED_GRID = (0.0, 1e-5, 1e-4, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0)
+
+
+def part_table1_loo_pooled(robot: Any, data: list[dict[str, Any]], regressors: str) -> None:
+    """One setting for all fits, chosen on training orientations only: for each posture prior and
+    posture-gain ridge, the leave-one-orientation-out error (as part 3b's, each training orientation's
+    observed ns_ũ against Ñ π̃ of the models solved without it, the trial's own fields) summed over the
+    trials; the trials' test nUPE beside it for the record."""
+    print(f"\n## 3c. Table I subset, LWCPL {regressors}: posture prior and posture-gain ridge by the leave-one-"
+          f"orientation-out error summed over {len(data)} trials (training orientations only)\n")
+    print("| posture prior | slope ridge | summed LOO relative error | test nUPE mean | test nUPE median | CPU s |")
+    print("|---|---|---|---|---|---|")
+    for prior in ("zero", "pull"):
+        loo = {c: 0.0 for c in POOLED_GRID}
+        test_e: dict[float, list[float]] = {c: [] for c in POOLED_GRID}
+        t0 = time.process_time()
+        for d in data:
+            tr, test = d["train"], d["test"]
+            fields = _fields({}, tr.q, d["seed"])
+            probe = LocallyWeightedPolicy(robot, method="lwcpl", regressors=regressors, max_models=50, fields=fields,
+                                          seed=d["seed"], posture_prior=prior)
+            errs = probe.slope_ridge_errors(tr.q, tr.ns, tr.N, tr.groups, POOLED_GRID, centre=tr.centre,
+                                            radius=tr.radius, states=d["states"])
+            for c in POOLED_GRID:
+                loo[c] += errs[c]
+                pol = _policy(robot, "lwcpl", regressors, {"slope_ridge": c, "posture_prior": prior}, fields, d["seed"],
+                              tr, d["states"])
+                pi_hat = pol.predict(test["q"], centre=test["centre"], radius=test["radius"])
+                test_e[c].append(100 * truth_metrics(test["pi"], test["ns"], test["N"], pi_hat)["nUPE"])
+        best = min(loo, key=lambda c: (loo[c], c))
+        for c in POOLED_GRID:
+            mark = " (least)" if c == best else ""
+            print(f"| {prior} | {c:g}{mark} | {loo[c]:.4f} | {np.mean(test_e[c]):.2f} | {np.median(test_e[c]):.2f} | "
+                  f"{time.process_time() - t0:.0f} |", flush=True)
+
+
 #: Table I's five worst LWCPL wiping trials at Nc = 8 (benchmark.json, 100 trials) and five others
 TAIL_TRIALS = (87, 81, 88, 31, 6, 92, 0, 1, 4, 9)
 
@@ -666,7 +718,9 @@ def main(argv: list[str] | None = None) -> int:
                     "(part 2 with π̃'s circle or posture term swapped for the true one), protocol-loo "
                     "(part 2's measure, leave-one-orientation-out on the training orientations), table1, table1-loo-wiping, "
                     "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out), tail (Table I's "
-                    "worst trials taken apart)")
+                    "worst trials taken apart), table1-pooled-wiping, table1-pooled-linear (posture prior and ridge by the "
+                    "leave-one-orientation-out error summed over the trials)")
+    ap.add_argument("--trial-seed", type=int, default=0, help="the trials' base seed (0: the benchmark's own)")
     ap.add_argument("--trials", type=int, default=10, help="protocol trials replayed (part 2)")
     ap.add_argument("--table1-trials", type=int, default=10, help="Table I trials (part 3)")
     ap.add_argument("--tail-trials", default=",".join(map(str, TAIL_TRIALS)), help="part tail: the trials to look at")
@@ -680,13 +734,15 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown variants {unknown}; known: {', '.join(VARIANTS)}")
     parts = args.parts.split(",")
     robot = load_robot("iiwa")
+    TRIAL_SEED[0] = args.trial_seed
     t0 = time.process_time()
     print(f"# bench_generalise: variants {', '.join(variants)}; library defaults: "
           + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
     if "sample" in parts:
         part_sample(robot, sample_constraints(robot, args.constraints), variants, not args.no_loo)
     n = max(args.trials if {"protocol", "protocol-loo", "protocol-why", "protocol-split"} & set(parts) else 0,
-            args.table1_trials if {"table1", "table1-loo-wiping", "table1-loo-linear"} & set(parts) else 0)
+            args.table1_trials if {"table1", "table1-loo-wiping", "table1-loo-linear", "table1-pooled-wiping",
+                                       "table1-pooled-linear"} & set(parts) else 0)
     data = [protocol_trial(robot, t) for t in range(n)]
     if "protocol" in parts:
         part_protocol(robot, data[: args.trials], variants)
@@ -703,6 +759,8 @@ def main(argv: list[str] | None = None) -> int:
     for reg in ("wiping", "linear"):
         if f"table1-loo-{reg}" in parts:
             part_table1_loo(robot, data[: args.table1_trials], reg)
+        if f"table1-pooled-{reg}" in parts:
+            part_table1_loo_pooled(robot, data[: args.table1_trials], reg)
     print(f"\n{time.process_time() - t0:.0f} s of CPU in all")
     return 0
 
@@ -711,7 +769,8 @@ def _defaults() -> dict[str, Any]:
     import inspect
 
     sig = inspect.signature(LocallyWeightedPolicy.__init__)
-    keys = ("width", "min_weight", "ridge", "ridge_target", "prior_weight", "slope_ridge", "placement", "ridge_per_model")
+    keys = ("width", "min_weight", "ridge", "ridge_target", "prior_weight", "slope_ridge", "placement", "ridge_per_model",
+            "posture_prior")
     return {k: sig.parameters[k].default for k in keys if k in sig.parameters}
 
 

@@ -48,6 +48,9 @@ METHODS = ("lwcpl", "lwccl", "dpl")
 FAR_WEIGHT = 0.01
 #: what the ridge of each local model pulls its parameters towards
 RIDGE_TARGETS = ("zero", "global")
+#: what the global model's posture gains are pulled towards: zero, or the gains −g·I of the
+#: restricted model "pull towards one rest posture at one rate g", fitted on the same data
+POSTURE_PRIORS = ("zero", "pull")
 #: relative ridge of the global model (all samples, weight 1)
 GLOBAL_RIDGE = 1e-8
 #: default ridge on the posture gains (Ψ's columns that multiply q), rad² per unit of weight,
@@ -512,6 +515,33 @@ def slope_columns(regressors: str, n: int, *, radius_gain: bool = False) -> Arra
     return mask
 
 
+def posture_pull_gains(gram: Array, rhs: Array, regressors: str, n: int) -> Array:
+    """The prior mean (P,) of the global model for ``posture_prior="pull"``: zero but for the
+    posture gains, set to −g·I, where g comes from fitting the restricted model "every posture
+    gain matrix is −g·I" (a pull towards one rest posture at one rate; every other parameter
+    free) to the global model's normal equations ``gram`` (P, P), ``rhs`` (P,).
+
+    Why: under a surface constraint each sample shows π only in the surface's null space, and a
+    test surface's postures are visited only by demonstrations on nearby surfaces, which hide the
+    same directions; the n² gains are not determined there, while the one rate g is determined by
+    every sample. The paper's tertiary task "reach a comfortable configuration" (Section IV) is
+    this restricted model; the posture-gain ridge lets each model's data move away from it.
+    """
+    gains = slope_columns(regressors, n)
+    p = gains.size
+    diagonal = np.flatnonzero(gains)[:: n + 1]  # gain columns are q_j-major: (j, j) is every (n+1)-th
+    free = np.flatnonzero(~gains)
+    t = np.zeros((p, free.size + 1))
+    t[free, np.arange(free.size)] = 1.0
+    t[diagonal, free.size] = -1.0
+    g_r = t.T @ gram @ t
+    g_r[np.diag_indices_from(g_r)] += GLOBAL_RIDGE * (np.trace(g_r) / g_r.shape[0] + 1e-12)
+    rate = float(np.linalg.solve(g_r, t.T @ rhs)[-1])
+    out = np.zeros(p)
+    out[diagonal] = -rate
+    return out
+
+
 def _context_arrays(k: int, centre: Any, radius: Any, context: WipingContext | None) -> tuple[Array, Array]:
     if context is not None:
         centre, radius = context.centre, context.radius
@@ -555,6 +585,7 @@ class LocallyWeightedPolicy:
         slope_ridge: float = SLOPE_RIDGE,
         placement: str = "grow",
         ridge_per_model: str = "fit",
+        posture_prior: str = "zero",
     ) -> None:
         self.robot = robot
         self.method = method
@@ -571,6 +602,7 @@ class LocallyWeightedPolicy:
         self.slope_ridge = slope_ridge
         self.placement = placement
         self.ridge_per_model = ridge_per_model
+        self.posture_prior = posture_prior
 
     def check_params(self) -> None:
         """Raise UsageError for a parameter no fit can use (the same check as :meth:`fit`'s)."""
@@ -588,6 +620,12 @@ class LocallyWeightedPolicy:
             raise UsageError(f"width must be positive, got {self.width}", params=("width",))
         if not (math.isfinite(self.prior_weight) and self.prior_weight >= 0):
             raise UsageError(f"prior_weight must be ≥ 0, got {self.prior_weight}", params=("prior_weight",))
+        if self.posture_prior not in POSTURE_PRIORS:
+            raise UsageError(f"unknown posture_prior {self.posture_prior!r}; expected one of {', '.join(POSTURE_PRIORS)}",
+                             params=("posture_prior",))
+        if self.posture_prior == "pull" and self.ridge_target != "global":
+            raise UsageError("posture_prior 'pull' acts through the global model: it needs ridge_target 'global'",
+                             params=("posture_prior", "ridge_target"))
         if self.ridge_target not in RIDGE_TARGETS:
             raise UsageError(f"unknown ridge_target {self.ridge_target!r}; expected one of {', '.join(RIDGE_TARGETS)}", params=("ridge_target",))
         if not (math.isfinite(self.ridge) and self.ridge >= 0):
@@ -790,7 +828,9 @@ class LocallyWeightedPolicy:
         m = gram.shape[0] - (1 if self.uses_global else 0)
         glob = None
         if self.uses_global:
-            glob = _solve_normal_equations(gram[m:], rhs[m:], GLOBAL_RIDGE, slope=None if slope is None else slope[m:])[0]
+            prior = posture_pull_gains(gram[m], rhs[m], self.regressors, n) if self.posture_prior == "pull" else None
+            glob = _solve_normal_equations(gram[m:], rhs[m:], GLOBAL_RIDGE, prior,
+                                           slope=None if slope is None else slope[m:])[0]
         target = glob if self.ridge_target == "global" else None
         local_slope = None if slope is None else slope[:m]
         if self.ridge_per_model == "fit":

@@ -51,6 +51,8 @@ RIDGE_TARGETS = ("zero", "global")
 #: what the global model's posture gains are pulled towards: zero, or the gains −g·I of the
 #: restricted model "pull towards one rest posture at one rate g", fitted on the same data
 POSTURE_PRIORS = ("zero", "pull")
+#: the default posture prior (benchmarks/results/README.md, issue 12)
+POSTURE_PRIOR = "zero"
 #: relative ridge of the global model (all samples, weight 1)
 GLOBAL_RIDGE = 1e-8
 #: default ridge on the posture gains (Ψ's columns that multiply q), rad² per unit of weight,
@@ -585,7 +587,7 @@ class LocallyWeightedPolicy:
         slope_ridge: float = SLOPE_RIDGE,
         placement: str = "grow",
         ridge_per_model: str = "fit",
-        posture_prior: str = "zero",
+        posture_prior: str = POSTURE_PRIOR,
     ) -> None:
         self.robot = robot
         self.method = method
@@ -623,9 +625,6 @@ class LocallyWeightedPolicy:
         if self.posture_prior not in POSTURE_PRIORS:
             raise UsageError(f"unknown posture_prior {self.posture_prior!r}; expected one of {', '.join(POSTURE_PRIORS)}",
                              params=("posture_prior",))
-        if self.posture_prior == "pull" and self.ridge_target != "global":
-            raise UsageError("posture_prior 'pull' acts through the global model: it needs ridge_target 'global'",
-                             params=("posture_prior", "ridge_target"))
         if self.ridge_target not in RIDGE_TARGETS:
             raise UsageError(f"unknown ridge_target {self.ridge_target!r}; expected one of {', '.join(RIDGE_TARGETS)}", params=("ridge_target",))
         if not (math.isfinite(self.ridge) and self.ridge >= 0):

@@ -15,7 +15,7 @@ from lwcpl_cli.robots import robot_from_description
 KIND = "policy"
 _PARAMS = ("method", "regressors", "min_weight", "width", "ridge", "seed", "slope_ridge", "prior_weight", "ridge_target")
 #: settings added after schema 2 was first written: optional, and a policy without them was fitted with the default
-_OPTIONAL_PARAMS = {"placement": "grow", "ridge_per_model": "fit"}
+_OPTIONAL_PARAMS = {"placement": "grow", "ridge_per_model": "fit", "posture_prior": "zero"}
 
 
 def write_policy(

@@ -16,7 +16,7 @@ import typer
 
 from lwcpl_cli.distributed import Counts, Runner
 from lwcpl_cli.ingest.log_ingest import IngestOptions
-from lwcpl_cli.locally_weighted import SLOPE_RIDGE, LocallyWeightedPolicy
+from lwcpl_cli.locally_weighted import POSTURE_PRIOR, SLOPE_RIDGE, LocallyWeightedPolicy
 from lwcpl_cli.robots import Robot, load_robot
 
 JointTopic = Annotated[list[str] | None, typer.Option("--joint-topic", metavar="TOPIC", help="JointState topic (default: the only one). Repeat it for joints split over several topics: merged by joint name on a common time grid; a joint on two topics is taken from the first only when both agree to 1e-3 rad, else refused (exit 2).", show_default=False)]
@@ -61,16 +61,18 @@ Ridge = Annotated[float, typer.Option("--ridge", help="Relative ridge of each lo
 SlopeRidge = Annotated[float, typer.Option("--slope-ridge", help="Ridge on each local model's posture gains (the parameters that multiply q), rad² per unit of weight: gains along joint directions the demonstrations hardly move go to the --ridge-target instead of to noise (0: none).")]
 RidgeTarget = Annotated[str, typer.Option("--ridge-target", help="What both ridges pull each local model towards: global (a model fitted on all samples, its posture gains pulled to zero) or zero.")]
 ChooseSlopeRidge = Annotated[bool, typer.Option("--choose-slope-ridge", help="Choose --slope-ridge among 0, 1e-6, 1e-5 … 0.1 by leave-one-demonstration-out on the training demonstrations (each one an orientation: the value whose models, solved without a demonstration, best predict its null-space motion), instead of taking the given one.")]
+PosturePrior = Annotated[str, typer.Option("--posture-prior", help="What the global model's posture gains are pulled towards: pull (−g·I, the rate g of one pull towards a rest posture fitted on the same data, so that postures the demonstrations' surfaces hide are pulled back as the visible ones are) or zero. It acts through the global model: no effect with --ridge-target zero and --prior-weight 0.")]
 PriorWeight = Annotated[float, typer.Option("--prior-weight", help="Weight of the global model in the mix of local models (LWPR's default model): far from every field the policy becomes it (0: not in the mix).")]
 
 
 def fit_params(*, method: str = "lwcpl", regressors: str = "wiping-tilt", min_weight: float = 0.7, max_models: int = 300,
                initial_models: int = 25, width: float = 2.0, ridge: float = 1e-8, slope_ridge: float = SLOPE_RIDGE,
-               ridge_target: str = "global", prior_weight: float = 0.0, choose_slope_ridge: bool = False) -> dict[str, Any]:
+               ridge_target: str = "global", prior_weight: float = 0.0, choose_slope_ridge: bool = False,
+               posture_prior: str = POSTURE_PRIOR) -> dict[str, Any]:
     """The policy parameters of the fit flags above, checked before any work (their defaults are LocallyWeightedPolicy's)."""
     params: dict[str, Any] = {"method": method, "regressors": regressors, "min_weight": min_weight, "max_models": max_models,
                               "initial_models": initial_models, "width": width, "ridge": ridge, "slope_ridge": slope_ridge,
-                              "ridge_target": ridge_target, "prior_weight": prior_weight}
+                              "ridge_target": ridge_target, "prior_weight": prior_weight, "posture_prior": posture_prior}
     LocallyWeightedPolicy(None, **params).check_params()  # type: ignore[arg-type]  # the robot is not needed to check
     return {**params, "choose_slope_ridge": choose_slope_ridge}  # the last is fit_policy's, not the policy's
 

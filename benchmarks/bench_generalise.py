@@ -90,11 +90,14 @@ from lwcpl_cli.synth.ground_truth_policy import true_policy  # noqa: E402
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-BEFORE = {"slope_ridge": 0.0, "prior_weight": 0.0, "ridge_target": "zero", "ridge": 1e-8, "width": 2.0, "min_weight": 0.7}
+BEFORE = {"slope_ridge": 0.0, "prior_weight": 0.0, "ridge_target": "zero", "ridge": 1e-8, "width": 2.0, "min_weight": 0.7,
+          "posture_prior": "zero"}
 #: name -> LocallyWeightedPolicy parameters ("default" is whatever the library's defaults are)
 VARIANTS: dict[str, dict[str, Any]] = {
     "before": BEFORE,
     "default": {},
+    # the library's default from the second to the fourth session (the figures of those sessions' "default" rows)
+    "old default (slope 1e-5 zero prior)": {"slope_ridge": 1e-5, "posture_prior": "zero"},
     "prior 0.01": {**BEFORE, "prior_weight": 0.01},
     "global only": {**BEFORE, "prior_weight": 1e6},
     "ridge→global 1e-2": {**BEFORE, "ridge_target": "global", "ridge": 1e-2},
@@ -341,12 +344,14 @@ def _truth_args(truth: Any, d: Any, pol: Any) -> dict[str, Any]:
 
 #: the benchmark's seed (0); ``--trial-seed`` sets another for validation data
 TRIAL_SEED = [0]
+#: the protocol's layout ("split", the benchmark's); ``--layout shared`` runs every orientation from every start
+LAYOUT = ["split"]
 
 
 def protocol_trial(robot: Any, trial: int, nc: int = 8) -> dict[str, Any]:
     """The benchmark's Table I data of one trial at ``nc`` (same seeds, same split)."""
     seed = T.trial_seed(TRIAL_SEED[0], trial, nc)
-    truth = simulate_protocol(robot, ProtocolConfig(orientations=nc), seed)
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=nc, layout=LAYOUT[0]), seed)
     ds = observe(truth, 0.0, seed)
     train_names, test_names = T.split_orientations(list(truth.demos), np.random.default_rng(seed))
     train = T.training_data(robot, ds, train_names, "closed-form")
@@ -660,6 +665,36 @@ def part_table1_loo_pooled(robot: Any, data: list[dict[str, Any]], regressors: s
                   f"{time.process_time() - t0:.0f} |", flush=True)
 
 
+def part_floor(robot: Any, trials: list[int]) -> None:
+    """What the regressors and fields could reach if π were seen whole: the same fields and regressors
+    fitted (as DPL, no projection) on the true π at the training states, scored on the test orientation."""
+    import copy
+
+    print(f"\n## 5. Table I, Nc = 8: the fully observed fit against the learned one ({len(trials)} trials, layout "
+          f"{LAYOUT[0]}, units 10⁻²)\n")
+    print("| regressors | LWCPL nUPE mean / median | LWCPL nCPE mean | fully observed nUPE mean / median | "
+          "fully observed nCPE mean | CPU s |")
+    print("|---|---|---|---|---|---|")
+    data = [protocol_trial(robot, t) for t in trials]
+    for reg in ("wiping", "linear"):
+        t0 = time.process_time()
+        got: dict[str, list[tuple[float, float]]] = {"lwcpl": [], "whole": []}
+        for d in data:
+            tr, test = d["train"], d["test"]
+            fields = _fields({}, tr.q, d["seed"])
+            whole = copy.copy(tr)
+            whole.u = np.concatenate([d["truth"].demos[n].pi for n in tr.names])
+            for key, method, data_ in (("lwcpl", "lwcpl", tr), ("whole", "dpl", whole)):
+                pol = _policy(robot, method, reg, {}, fields, d["seed"], data_, d["states"])
+                m = truth_metrics(test["pi"], test["ns"], test["N"],
+                                  pol.predict(test["q"], centre=test["centre"], radius=test["radius"]))
+                got[key].append((100 * m["nUPE"], 100 * m["nCPE"]))
+        a, b = np.array(got["lwcpl"]), np.array(got["whole"])
+        print(f"| {reg} | {a[:, 0].mean():.2f} / {np.median(a[:, 0]):.2f} | {a[:, 1].mean():.2f} | "
+              f"{b[:, 0].mean():.2f} / {np.median(b[:, 0]):.2f} | {b[:, 1].mean():.2f} | {time.process_time() - t0:.0f} |",
+              flush=True)
+
+
 #: Table I's five worst LWCPL wiping trials at Nc = 8 (benchmark.json, 100 trials) and five others
 TAIL_TRIALS = (87, 81, 88, 31, 6, 92, 0, 1, 4, 9)
 
@@ -719,8 +754,10 @@ def main(argv: list[str] | None = None) -> int:
                     "(part 2's measure, leave-one-orientation-out on the training orientations), table1, table1-loo-wiping, "
                     "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out), tail (Table I's "
                     "worst trials taken apart), table1-pooled-wiping, table1-pooled-linear (posture prior and ridge by the "
-                    "leave-one-orientation-out error summed over the trials)")
+                    "leave-one-orientation-out error summed over the trials), floor (the fit to the true π seen whole beside LWCPL's)")
     ap.add_argument("--trial-seed", type=int, default=0, help="the trials' base seed (0: the benchmark's own)")
+    ap.add_argument("--layout", default="split", choices=("split", "shared"), help="the protocol's layout (split: the benchmark's)")
+    ap.add_argument("--floor-trials", default="", help="part floor: the trials (default: 0 … --table1-trials − 1)")
     ap.add_argument("--trials", type=int, default=10, help="protocol trials replayed (part 2)")
     ap.add_argument("--table1-trials", type=int, default=10, help="Table I trials (part 3)")
     ap.add_argument("--tail-trials", default=",".join(map(str, TAIL_TRIALS)), help="part tail: the trials to look at")
@@ -735,6 +772,7 @@ def main(argv: list[str] | None = None) -> int:
     parts = args.parts.split(",")
     robot = load_robot("iiwa")
     TRIAL_SEED[0] = args.trial_seed
+    LAYOUT[0] = args.layout
     t0 = time.process_time()
     print(f"# bench_generalise: variants {', '.join(variants)}; library defaults: "
           + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
@@ -756,6 +794,8 @@ def main(argv: list[str] | None = None) -> int:
         part_table1(robot, data[: args.table1_trials], variants, args.baselines)
     if "tail" in parts:
         part_tail(robot, [int(t) for t in args.tail_trials.split(",")])
+    if "floor" in parts:
+        part_floor(robot, [int(t) for t in args.floor_trials.split(",")] if args.floor_trials else list(range(args.table1_trials)))
     for reg in ("wiping", "linear"):
         if f"table1-loo-{reg}" in parts:
             part_table1_loo(robot, data[: args.table1_trials], reg)

@@ -51,7 +51,10 @@ RIDGE_TARGETS = ("zero", "global")
 #: what the global model's posture gains are pulled towards: zero, or the gains −g·I of the
 #: restricted model "pull towards one rest posture at one rate g", fitted on the same data
 POSTURE_PRIORS = ("zero", "pull")
-#: the default posture prior (benchmarks/results/README.md, issue 12)
+#: the default posture prior: "pull" with slope_ridge 1e-3 is the choice of the pooled
+#: leave-one-orientation-out figure on the benchmark protocol's validation seeds, but it biases
+#: small-motion data and fails human-mode held-out cases the default passes, so it is an option
+#: (benchmarks/results/README.md, issue 12)
 POSTURE_PRIOR = "zero"
 #: relative ridge of the global model (all samples, weight 1)
 GLOBAL_RIDGE = 1e-8
@@ -532,7 +535,7 @@ def posture_pull_gains(gram: Array, rhs: Array, regressors: str, n: int) -> Arra
     gains = slope_columns(regressors, n)
     p = gains.size
     diagonal = np.flatnonzero(gains)[:: n + 1]  # gain columns are q_j-major: (j, j) is every (n+1)-th
-    free = np.flatnonzero(~gains)
+    free = np.flatnonzero(np.logical_not(gains))
     t = np.zeros((p, free.size + 1))
     t[free, np.arange(free.size)] = 1.0
     t[diagonal, free.size] = -1.0

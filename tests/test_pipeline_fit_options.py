@@ -15,7 +15,7 @@ from lwcpl_cli.locally_weighted import SLOPE_RIDGE_GRID
 LOGS = sorted((Path(__file__).resolve().parents[1] / "sample_logs").glob("wipe_0[1-3].mcap"))
 FIT = ["--method", "lwcpl", "--regressors", "linear", "--min-weight", "0.5", "--width", "1.5", "--max-models", "40",
        "--initial-models", "10", "--ridge", "1e-6", "--slope-ridge", "1e-4", "--ridge-target", "zero",
-       "--prior-weight", "0.01", "--seed", "3"]
+       "--prior-weight", "0.01", "--posture-prior", "pull", "--seed", "3"]
 PROVENANCE = {"command", "inputs", "lwcpl_version"}
 runner = CliRunner()
 
@@ -50,10 +50,12 @@ def test_pipeline_fit_options_equal_the_single_commands(tmp_path: Path) -> None:
     assert (want["@min_weight"], want["@width"], want["@ridge"], want["@regressors"]) == (0.5, 1.5, 1e-6, "linear")
     # (the defaults: 1e-5, global, 0)
     assert (want["@slope_ridge"], want["@ridge_target"], want["@prior_weight"]) == (1e-4, "zero", 0.01)
+    assert want["@posture_prior"] == "pull"
     default = tmp_path / "default.h5"
     assert runner.invoke(app, ["-q", "fit-policy", str(cs), "-o", str(default), "--exclude", LOGS[-1].stem]).exit_code == 0
     d = _contents(default)
     assert (d["@width"], d["@slope_ridge"], d["@ridge_target"], d["@prior_weight"]) == (2.0, 1e-5, "global", 0.0)
+    assert d["@posture_prior"] == "zero"
     # --choose-slope-ridge: the value chosen among the grid is the one the policy keeps
     chosen = tmp_path / "chosen.h5"
     res = runner.invoke(app, ["-q", "fit-policy", str(cs), "-o", str(chosen), "--exclude", LOGS[-1].stem,

@@ -90,11 +90,14 @@ from lwcpl_cli.synth.ground_truth_policy import true_policy  # noqa: E402
 from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-BEFORE = {"slope_ridge": 0.0, "prior_weight": 0.0, "ridge_target": "zero", "ridge": 1e-8, "width": 2.0, "min_weight": 0.7}
+BEFORE = {"slope_ridge": 0.0, "prior_weight": 0.0, "ridge_target": "zero", "ridge": 1e-8, "width": 2.0, "min_weight": 0.7,
+          "posture_prior": "zero"}
 #: name -> LocallyWeightedPolicy parameters ("default" is whatever the library's defaults are)
 VARIANTS: dict[str, dict[str, Any]] = {
     "before": BEFORE,
     "default": {},
+    # the library's default from the second to the fourth session (the figures of those sessions' "default" rows)
+    "old default (slope 1e-5 zero prior)": {"slope_ridge": 1e-5, "posture_prior": "zero"},
     "prior 0.01": {**BEFORE, "prior_weight": 0.01},
     "global only": {**BEFORE, "prior_weight": 1e6},
     "ridge→global 1e-2": {**BEFORE, "ridge_target": "global", "ridge": 1e-2},
@@ -139,6 +142,17 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # the smallest variant: only a radius offset learnt, α = 1 (Ψ_κ = [c⊥, c(1 − r/‖c‖), −c/‖c‖], r_eff = r + β/k),
     # so a commanded radius still counts; registered here (wiping-offset, wiping-tilt-offset), not a library family
     "learnt offset": {"learn_radius": "offset"},
+    # fifth session: the global model's posture gains pulled towards −g·I, g fitted on the same data (the
+    # restricted model "pull towards one rest posture at one rate"), instead of towards zero; each local
+    # model's gains towards the global model's as before, by the posture-gain ridge
+    "pull prior slope 1e-5": {"posture_prior": "pull", "slope_ridge": 1e-5},
+    "pull prior slope 1e-4": {"posture_prior": "pull", "slope_ridge": 1e-4},
+    "pull prior slope 1e-3": {"posture_prior": "pull", "slope_ridge": 1e-3},
+    "pull prior slope 1e-2": {"posture_prior": "pull", "slope_ridge": 1e-2},
+    "pull prior slope 3e-2": {"posture_prior": "pull", "slope_ridge": 3e-2},
+    "pull prior slope 1e-1": {"posture_prior": "pull", "slope_ridge": 1e-1},
+    "zero prior slope 1e-2": {"posture_prior": "zero", "slope_ridge": 1e-2},
+    "zero prior slope 1e-1": {"posture_prior": "zero", "slope_ridge": 1e-1},
 }
 FIELD_KEYS = ("width", "min_weight", "placement")
 #: variant keys that are not LocallyWeightedPolicy parameters
@@ -328,10 +342,16 @@ def _truth_args(truth: Any, d: Any, pol: Any) -> dict[str, Any]:
 # --- parts 2 and 3: the benchmark protocol -----------------------------------------------
 
 
+#: the benchmark's seed (0); ``--trial-seed`` sets another for validation data
+TRIAL_SEED = [0]
+#: the protocol's layout ("split", the benchmark's); ``--layout shared`` runs every orientation from every start
+LAYOUT = ["split"]
+
+
 def protocol_trial(robot: Any, trial: int, nc: int = 8) -> dict[str, Any]:
     """The benchmark's Table I data of one trial at ``nc`` (same seeds, same split)."""
-    seed = T.trial_seed(0, trial, nc)
-    truth = simulate_protocol(robot, ProtocolConfig(orientations=nc), seed)
+    seed = T.trial_seed(TRIAL_SEED[0], trial, nc)
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=nc, layout=LAYOUT[0]), seed)
     ds = observe(truth, 0.0, seed)
     train_names, test_names = T.split_orientations(list(truth.demos), np.random.default_rng(seed))
     train = T.training_data(robot, ds, train_names, "closed-form")
@@ -608,6 +628,73 @@ def part_table1_loo(robot: Any, data: list[dict[str, Any]], regressors: str) -> 
           f"{time.process_time() - t0:.0f} s of CPU for this part")
 
 
+#: the posture-gain ridges the pooled leave-one-orientation-out figure compares (part 3c)
+POOLED_GRID = (0.0, 1e-5, 1e-4, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0)
+
+
+def part_table1_loo_pooled(robot: Any, data: list[dict[str, Any]], regressors: str) -> None:
+    """One setting for all fits, chosen on training orientations only: for each posture prior and
+    posture-gain ridge, the leave-one-orientation-out error (as part 3b's, each training orientation's
+    observed ns_ũ against Ñ π̃ of the models solved without it, the trial's own fields) summed over the
+    trials; the trials' test nUPE beside it for the record."""
+    print(f"\n## 3c. Table I subset, LWCPL {regressors}: posture prior and posture-gain ridge by the leave-one-"
+          f"orientation-out error summed over {len(data)} trials (training orientations only)\n")
+    print("| posture prior | slope ridge | summed LOO relative error | test nUPE mean | test nUPE median | CPU s |")
+    print("|---|---|---|---|---|---|")
+    for prior in ("zero", "pull"):
+        loo = {c: 0.0 for c in POOLED_GRID}
+        test_e: dict[float, list[float]] = {c: [] for c in POOLED_GRID}
+        t0 = time.process_time()
+        for d in data:
+            tr, test = d["train"], d["test"]
+            fields = _fields({}, tr.q, d["seed"])
+            probe = LocallyWeightedPolicy(robot, method="lwcpl", regressors=regressors, max_models=50, fields=fields,
+                                          seed=d["seed"], posture_prior=prior)
+            errs = probe.slope_ridge_errors(tr.q, tr.ns, tr.N, tr.groups, POOLED_GRID, centre=tr.centre,
+                                            radius=tr.radius, states=d["states"])
+            for c in POOLED_GRID:
+                loo[c] += errs[c]
+                pol = _policy(robot, "lwcpl", regressors, {"slope_ridge": c, "posture_prior": prior}, fields, d["seed"],
+                              tr, d["states"])
+                pi_hat = pol.predict(test["q"], centre=test["centre"], radius=test["radius"])
+                test_e[c].append(100 * truth_metrics(test["pi"], test["ns"], test["N"], pi_hat)["nUPE"])
+        best = min(loo, key=lambda c: (loo[c], c))
+        for c in POOLED_GRID:
+            mark = " (least)" if c == best else ""
+            print(f"| {prior} | {c:g}{mark} | {loo[c]:.4f} | {np.mean(test_e[c]):.2f} | {np.median(test_e[c]):.2f} | "
+                  f"{time.process_time() - t0:.0f} |", flush=True)
+
+
+def part_floor(robot: Any, trials: list[int]) -> None:
+    """What the regressors and fields could reach if π were seen whole: the same fields and regressors
+    fitted (as DPL, no projection) on the true π at the training states, scored on the test orientation."""
+    import copy
+
+    print(f"\n## 5. Table I, Nc = 8: the fully observed fit against the learned one ({len(trials)} trials, layout "
+          f"{LAYOUT[0]}, units 10⁻²)\n")
+    print("| regressors | LWCPL nUPE mean / median | LWCPL nCPE mean | fully observed nUPE mean / median | "
+          "fully observed nCPE mean | CPU s |")
+    print("|---|---|---|---|---|---|")
+    data = [protocol_trial(robot, t) for t in trials]
+    for reg in ("wiping", "linear"):
+        t0 = time.process_time()
+        got: dict[str, list[tuple[float, float]]] = {"lwcpl": [], "whole": []}
+        for d in data:
+            tr, test = d["train"], d["test"]
+            fields = _fields({}, tr.q, d["seed"])
+            whole = copy.copy(tr)
+            whole.u = np.concatenate([d["truth"].demos[n].pi for n in tr.names])
+            for key, method, data_ in (("lwcpl", "lwcpl", tr), ("whole", "dpl", whole)):
+                pol = _policy(robot, method, reg, {}, fields, d["seed"], data_, d["states"])
+                m = truth_metrics(test["pi"], test["ns"], test["N"],
+                                  pol.predict(test["q"], centre=test["centre"], radius=test["radius"]))
+                got[key].append((100 * m["nUPE"], 100 * m["nCPE"]))
+        a, b = np.array(got["lwcpl"]), np.array(got["whole"])
+        print(f"| {reg} | {a[:, 0].mean():.2f} / {np.median(a[:, 0]):.2f} | {a[:, 1].mean():.2f} | "
+              f"{b[:, 0].mean():.2f} / {np.median(b[:, 0]):.2f} | {b[:, 1].mean():.2f} | {time.process_time() - t0:.0f} |",
+              flush=True)
+
+
 #: Table I's five worst LWCPL wiping trials at Nc = 8 (benchmark.json, 100 trials) and five others
 TAIL_TRIALS = (87, 81, 88, 31, 6, 92, 0, 1, 4, 9)
 
@@ -666,7 +753,11 @@ def main(argv: list[str] | None = None) -> int:
                     "(part 2 with π̃'s circle or posture term swapped for the true one), protocol-loo "
                     "(part 2's measure, leave-one-orientation-out on the training orientations), table1, table1-loo-wiping, "
                     "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out), tail (Table I's "
-                    "worst trials taken apart)")
+                    "worst trials taken apart), table1-pooled-wiping, table1-pooled-linear (posture prior and ridge by the "
+                    "leave-one-orientation-out error summed over the trials), floor (the fit to the true π seen whole beside LWCPL's)")
+    ap.add_argument("--trial-seed", type=int, default=0, help="the trials' base seed (0: the benchmark's own)")
+    ap.add_argument("--layout", default="split", choices=("split", "shared"), help="the protocol's layout (split: the benchmark's)")
+    ap.add_argument("--floor-trials", default="", help="part floor: the trials (default: 0 … --table1-trials − 1)")
     ap.add_argument("--trials", type=int, default=10, help="protocol trials replayed (part 2)")
     ap.add_argument("--table1-trials", type=int, default=10, help="Table I trials (part 3)")
     ap.add_argument("--tail-trials", default=",".join(map(str, TAIL_TRIALS)), help="part tail: the trials to look at")
@@ -680,13 +771,16 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown variants {unknown}; known: {', '.join(VARIANTS)}")
     parts = args.parts.split(",")
     robot = load_robot("iiwa")
+    TRIAL_SEED[0] = args.trial_seed
+    LAYOUT[0] = args.layout
     t0 = time.process_time()
     print(f"# bench_generalise: variants {', '.join(variants)}; library defaults: "
           + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
     if "sample" in parts:
         part_sample(robot, sample_constraints(robot, args.constraints), variants, not args.no_loo)
     n = max(args.trials if {"protocol", "protocol-loo", "protocol-why", "protocol-split"} & set(parts) else 0,
-            args.table1_trials if {"table1", "table1-loo-wiping", "table1-loo-linear"} & set(parts) else 0)
+            args.table1_trials if {"table1", "table1-loo-wiping", "table1-loo-linear", "table1-pooled-wiping",
+                                       "table1-pooled-linear"} & set(parts) else 0)
     data = [protocol_trial(robot, t) for t in range(n)]
     if "protocol" in parts:
         part_protocol(robot, data[: args.trials], variants)
@@ -700,9 +794,13 @@ def main(argv: list[str] | None = None) -> int:
         part_table1(robot, data[: args.table1_trials], variants, args.baselines)
     if "tail" in parts:
         part_tail(robot, [int(t) for t in args.tail_trials.split(",")])
+    if "floor" in parts:
+        part_floor(robot, [int(t) for t in args.floor_trials.split(",")] if args.floor_trials else list(range(args.table1_trials)))
     for reg in ("wiping", "linear"):
         if f"table1-loo-{reg}" in parts:
             part_table1_loo(robot, data[: args.table1_trials], reg)
+        if f"table1-pooled-{reg}" in parts:
+            part_table1_loo_pooled(robot, data[: args.table1_trials], reg)
     print(f"\n{time.process_time() - t0:.0f} s of CPU in all")
     return 0
 
@@ -711,7 +809,8 @@ def _defaults() -> dict[str, Any]:
     import inspect
 
     sig = inspect.signature(LocallyWeightedPolicy.__init__)
-    keys = ("width", "min_weight", "ridge", "ridge_target", "prior_weight", "slope_ridge", "placement", "ridge_per_model")
+    keys = ("width", "min_weight", "ridge", "ridge_target", "prior_weight", "slope_ridge", "placement", "ridge_per_model",
+            "posture_prior")
     return {k: sig.parameters[k].default for k in keys if k in sig.parameters}
 
 

@@ -260,3 +260,17 @@ def test_fit_takes_back_a_right_normal_above_the_bar_and_not_a_wrong_one(robot, 
 
 def _demo(cs, name):
     return next(d for d in cs.demos if d.name == name)
+
+
+@pytest.mark.parametrize("settings", [{"posture_prior": "pull", "slope_ridge": 1e-3}, {"slope_ridge": 0.1}, {"ridge": 1e-2}])
+def test_the_check_does_not_depend_on_the_policy_settings(robot, protocol, settings):
+    """The consistency check compares ρ with bars calibrated under its own settings: the user's fit settings
+    (stronger ridges, the posture prior) change the policy that is written, not which demonstrations agree."""
+    truth, cs = protocol
+    cs = copy.deepcopy(cs)
+    _wrong_normal(robot, cs.demos[2])
+    with pytest.warns(UserWarning, match=r"leaving out 1 of 6 training demonstrations whose constraint disagrees"):
+        res = fit_policy(cs, robot=robot, regressors="wiping", max_models=200, **settings)
+    assert res.left_out == {"orient_02": fd.INCONSISTENT}
+    for key, value in settings.items():  # the policy written is the user's
+        assert getattr(res.policy, key) == value

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lwcpl_cli.constraint_models import estimate
-from lwcpl_cli.consistency import choose, demonstration_alternatives, projected_residual
+from lwcpl_cli.consistency import CHECK_SETTINGS, choose, demonstration_alternatives, projected_residual
 from lwcpl_cli.constraints import estimate_constraint
 from lwcpl_cli.demos import Dataset, Truth
 from lwcpl_cli.kinematics import tool_states
@@ -138,7 +138,7 @@ def _consistent(robot: Robot, ds: Dataset, names: list[str], trusted: list[str],
         centre, radius = per_sample_circles([d.circle.centre for d in ds_ if d.circle], [d.circle.radius for d in ds_ if d.circle],
                                             [len(d.q) for d in ds_])
         policy = LocallyWeightedPolicy(robot, method="lwcpl", regressors="wiping", min_weight=settings.min_weight,
-                                       max_models=settings.max_models, seed=seed)
+                                       max_models=settings.max_models, seed=seed, **CHECK_SETTINGS)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # coverage below min_weight is reported, not warned per fit
             return policy.fit(q, np.concatenate([ests[n].ns_u for n in chosen]), np.concatenate([ests[n].N for n in chosen]),

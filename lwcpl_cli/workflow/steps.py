@@ -20,7 +20,7 @@ from lwcpl_cli.artifacts.constraints import ConstraintSet, DemoConstraint, read_
 from lwcpl_cli.artifacts.dataset import read_dataset
 from lwcpl_cli.artifacts.hdf5 import artifact_kind
 from lwcpl_cli import findings as fd
-from lwcpl_cli.consistency import FACTOR, FLOOR, Consensus, choose, demonstration_alternatives, projected_residual
+from lwcpl_cli.consistency import CHECK_SETTINGS, FACTOR, FLOOR, Consensus, choose, demonstration_alternatives, projected_residual
 from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
 from lwcpl_cli.demos import Dataset, Demo, describe_loss
@@ -368,6 +368,9 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
         training demonstrations (each one an orientation; :meth:`LocallyWeightedPolicy.choose_slope_ridge`)
         instead of taking the given one; needs two training demonstrations at least. It is chosen
         once, on the demonstrations kept (the consistency fits use the given one).
+        The consistency fits use :data:`lwcpl_cli.consistency.CHECK_SETTINGS` for the ridges and
+        the posture prior (its bars were calibrated with them); the policy returned is then fitted
+        with the given ones on the demonstrations kept.
     **params
         Keyword arguments of :class:`~lwcpl_cli.locally_weighted.LocallyWeightedPolicy`, every
         one optional: ``method`` ("lwcpl", "lwccl", "dpl"), ``regressors`` ("wiping-tilt",
@@ -411,7 +414,9 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     circles = {d.name: WipingContext(np.asarray(d.circle.centre, float), float(d.circle.radius))
                for d in cs.demos if d.circle is not None}
 
-    def fit(names: list[str], choose_ridge: bool = False) -> LocallyWeightedPolicy:
+    check_params = {**params, **CHECK_SETTINGS}
+
+    def fit(names: list[str], choose_ridge: bool = False, settings: dict[str, Any] = params) -> LocallyWeightedPolicy:
         chosen = [by_name[n] for n in names]
         keep = np.concatenate([_inliers(d) for d in chosen])  # task outliers carry no clean null-space motion
         q = np.concatenate([d.q for d in chosen])[keep]
@@ -419,7 +424,7 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
         proj = np.concatenate([d.estimate.N for d in chosen])[keep] if method == "lwcpl" else None
         centre, radius = (None if a is None else a[keep] for a in _circle_arrays(chosen, params["regressors"]))
         st = ToolStates.concat([states[n] for n in names])
-        policy = LocallyWeightedPolicy(robot, **params)
+        policy = LocallyWeightedPolicy(robot, **settings)
         if choose_ridge:
             groups = np.repeat(np.arange(len(chosen)), [len(d.q) for d in chosen])[keep]
             policy.choose_slope_ridge(q, y, proj, groups, centre=centre, radius=radius, states=st)
@@ -444,12 +449,14 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     trusted = [n for n in train if n not in bad] if skip else list(train)
     left_out: dict[str, str] = {}
     if method == "lwcpl" and undetermined == "skip" and len(train) >= MIN_CONSENSUS:
-        consensus = choose(train, trusted, fit, residual, alternatives=alternatives)
+        consensus = choose(train, trusted, lambda names: fit(names, settings=check_params), residual,
+                           alternatives=alternatives)
         policy, kept = consensus.policy, consensus.kept
         _warn_consensus(consensus, len(train))
         left_out.update({n: fd.INCONSISTENT for n in consensus.dropped})
-        if choose_slope_ridge:
-            policy = fit(kept, choose_ridge=True)
+        asked = LocallyWeightedPolicy(robot, **params)
+        if choose_slope_ridge or any(getattr(asked, k) != v for k, v in CHECK_SETTINGS.items()):
+            policy = fit(kept, choose_ridge=choose_slope_ridge)  # the run's own settings, on the demonstrations kept
     else:
         kept = trusted
         policy = fit(kept, choose_ridge=choose_slope_ridge)

@@ -132,3 +132,44 @@ def test_posture_prior_round_trips_and_old_policies_read_as_zero(tmp_path: Path,
     with h5py.File(path, "a") as f:  # a policy written before the setting existed
         del f.attrs["posture_prior"]
     assert read_policy(path).posture_prior == "zero"
+
+
+def test_benchmark_scores_with_the_asked_prior_and_ridge(robot) -> None:
+    """run_benchmark's Table I cell equals a fit made directly with the same data and settings, and differs
+    from the default's."""
+    import warnings
+
+    from lwcpl_cli.bench import trials as T
+    from lwcpl_cli.bench.runner import run_benchmark
+    from lwcpl_cli.metrics import truth_metrics
+    from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol
+
+    asked = T.TrialSettings(ncs=(8,), estimators=("closed-form",), posture_prior="pull", slope_ridge=1e-3)
+    rows = {s: run_benchmark(1, settings=s, parts=("table1",)).raw["table1"]
+            for s in (asked, T.TrialSettings(ncs=(8,), estimators=("closed-form",)))}
+    cell = {s: next(r for r in rs if (r["method"], r["regressors"]) == ("lwcpl", "wiping")) for s, rs in rows.items()}
+    seed = T.trial_seed(0, 0, 8)
+    truth = simulate_protocol(robot, ProtocolConfig(orientations=8), seed)
+    ds = observe(truth, 0.0, seed)
+    train_names, test_names = T.split_orientations(list(truth.demos), np.random.default_rng(seed))
+    tr = T.training_data(robot, ds, train_names, "closed-form")
+    test = T.held_out_truth(truth, test_names)
+    fields = T.fit_receptive_fields(tr.q, min_weight=0.7, max_models=50, seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pol = LocallyWeightedPolicy(robot, regressors="wiping", max_models=50, fields=fields, seed=seed,
+                                    posture_prior="pull", slope_ridge=1e-3).fit(tr.q, tr.ns, tr.N, centre=tr.centre,
+                                                                                 radius=tr.radius)
+    want = truth_metrics(test["pi"], test["ns"], test["N"], pol.predict(test["q"], centre=test["centre"],
+                                                                        radius=test["radius"]))["nUPE"]
+    assert cell[asked]["nUPE"] == pytest.approx(want, rel=1e-9)
+    assert abs(cell[asked]["nUPE"] - [c for s, c in cell.items() if s is not asked][0]["nUPE"]) > 1e-6
+
+
+def test_benchmark_rejects_a_bad_prior_before_any_folder(tmp_path: Path) -> None:
+    out = tmp_path / "bench"
+    res = CliRunner().invoke(app, ["benchmark", "--trials", "1", "--parts", "table1", "-o", str(out),
+                                   "--posture-prior", "towards"])
+    assert res.exit_code == 2
+    assert res.output == "lwcpl: error: unknown --posture-prior 'towards'; expected one of zero, pull\n"
+    assert not out.exists()

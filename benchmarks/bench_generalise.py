@@ -774,7 +774,8 @@ def main(argv: list[str] | None = None) -> int:
     TRIAL_SEED[0] = args.trial_seed
     LAYOUT[0] = args.layout
     t0 = time.process_time()
-    print(f"# bench_generalise: variants {', '.join(variants)}; library defaults: "
+    print(f"# bench_generalise: parts {', '.join(parts)}; trial seed {args.trial_seed}, layout {args.layout}; "
+          f"variants {', '.join(variants)}; library defaults: "
           + ", ".join(f"{k}={v!r}" for k, v in _defaults().items()))
     if "sample" in parts:
         part_sample(robot, sample_constraints(robot, args.constraints), variants, not args.no_loo)

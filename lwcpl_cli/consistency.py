@@ -80,17 +80,17 @@ P = TypeVar("P")
 #: normals (max|Ñ − N| ≤ 0.1) have ρ ≤ 2× the median, the flagged right ones 0.9-9.9×
 #: (24 of 27 ≤ 3×), the wrong ones 4.6× and 55×. Those ratios are to the in-sample median;
 #: FACTOR was kept as it was when the flagged ones' reference became the held-out median
+FACTOR = 3.0
+#: ρ at or below this is consistent whatever the median: noise-free, ρ is the policy's own
+#: approximation error (median 5e-4, up to 9× that, measured as above), not a wrong Ñ
+FLOOR = 0.02
+
 #: the policy settings FACTOR and FLOOR were calibrated with (the library's defaults of issue 17's
 #: sessions): the check fits its policies with these, whatever the run's own, so that a stronger
 #: ridge or the posture prior (which bring a wrong Ñ's ρ down towards the others') change the policy
 #: that is written, not which demonstrations agree
 CHECK_SETTINGS: dict[str, Any] = {"ridge": 1e-8, "slope_ridge": 1e-5, "ridge_target": "global",
-                                     "prior_weight": 0.0, "posture_prior": "zero", "ridge_per_model": "fit"}
-
-FACTOR = 3.0
-#: ρ at or below this is consistent whatever the median: noise-free, ρ is the policy's own
-#: approximation error (median 5e-4, up to 9× that, measured as above), not a wrong Ñ
-FLOOR = 0.02
+                                  "prior_weight": 0.0, "posture_prior": "zero", "ridge_per_model": "fit"}
 
 
 @dataclass

@@ -524,7 +524,8 @@ def posture_pull_gains(gram: Array, rhs: Array, regressors: str, n: int) -> Arra
     """The prior mean (P,) of the global model for ``posture_prior="pull"``: zero but for the
     posture gains, set to −g·I, where g comes from fitting the restricted model "every posture
     gain matrix is −g·I" (a pull towards one rest posture at one rate; every other parameter
-    free) to the global model's normal equations ``gram`` (P, P), ``rhs`` (P,).
+    free) to the global model's normal equations ``gram`` (P, P), ``rhs`` (P,); g < 0 (data that
+    push away from every posture) gives the zero prior.
 
     Why: under a surface constraint each sample shows π only in the surface's null space, and a
     test surface's postures are visited only by demonstrations on nearby surfaces, which hide the
@@ -532,18 +533,16 @@ def posture_pull_gains(gram: Array, rhs: Array, regressors: str, n: int) -> Arra
     every sample. The paper's tertiary task "reach a comfortable configuration" (Section IV) is
     this restricted model; the posture-gain ridge lets each model's data move away from it.
     """
-    gains = slope_columns(regressors, n)
-    p = gains.size
-    diagonal = np.flatnonzero(gains)[:: n + 1]  # gain columns are q_j-major: (j, j) is every (n+1)-th
-    free = np.flatnonzero(np.logical_not(gains))
+    p = rhs.shape[0]
+    head = CIRCLE_COLUMNS.get(regressors, 0)  # the gains are columns head … head + n², q_j-major
+    diagonal = head + (n + 1) * np.arange(n)
+    free = np.setdiff1d(np.arange(p), head + np.arange(n * n))
     t = np.zeros((p, free.size + 1))
     t[free, np.arange(free.size)] = 1.0
     t[diagonal, free.size] = -1.0
-    g_r = t.T @ gram @ t
-    g_r[np.diag_indices_from(g_r)] += GLOBAL_RIDGE * (np.trace(g_r) / g_r.shape[0] + 1e-12)
-    rate = float(np.linalg.solve(g_r, t.T @ rhs)[-1])
+    reduced = _solve_normal_equations((t.T @ gram @ t)[None], (t.T @ rhs)[None], GLOBAL_RIDGE)[0]
     out = np.zeros(p)
-    out[diagonal] = -rate
+    out[diagonal] = -max(float(reduced[-1]), 0.0)
     return out
 
 
@@ -643,6 +642,9 @@ class LocallyWeightedPolicy:
         if self.ridge_per_model == "condition" and self.ridge >= 1:
             raise UsageError(f"ridge_per_model condition needs ridge < 1 (a bound on λ_min / λ_max), got {self.ridge}",
                              params=("ridge",))
+        if self.posture_prior == "pull" and not self.uses_global:
+            raise UsageError("posture_prior 'pull' acts through the global model, which is fitted only with "
+                             "ridge_target 'global' or prior_weight > 0", params=("posture_prior",))
 
     @property
     def uses_global(self) -> bool:

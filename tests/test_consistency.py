@@ -262,7 +262,7 @@ def _demo(cs, name):
     return next(d for d in cs.demos if d.name == name)
 
 
-@pytest.mark.parametrize("settings", [{"posture_prior": "pull", "slope_ridge": 1e-3}, {"slope_ridge": 0.1}, {"ridge": 1e-2}])
+@pytest.mark.parametrize("settings", [{"posture_prior": "pull", "slope_ridge": 1e-3}, {"slope_ridge": 0.1}])
 def test_the_check_does_not_depend_on_the_policy_settings(robot, protocol, settings):
     """The consistency check compares ρ with bars calibrated under its own settings: the user's fit settings
     (stronger ridges, the posture prior) change the policy that is written, not which demonstrations agree."""

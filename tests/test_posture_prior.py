@@ -48,24 +48,63 @@ def _features(q: np.ndarray):  # the linear-no-circle family reads only q
     return PolicyFeatures(q=q, states=None, centre=None, radius=None)  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize("projected", [False, True])
-def test_pull_gains_are_the_rate_of_a_truth_in_the_restricted_family(projected: bool) -> None:
-    """π = −g (q − q₀): the restricted fit gives −g on the diagonal of the gains, 0 elsewhere, exactly,
-    whether π is seen whole or only through rank-4 null-space projectors."""
+FAMILIES = ("linear-no-circle", "linear", "wiping", "wiping-tilt", "wiping-radius", "wiping-tilt-radius")
+
+
+@pytest.fixture(scope="module")
+def features(robot):
+    """Random postures about home with their tool states, and a circle context per sample."""
+    from lwcpl_cli.kinematics import tool_states
+    from lwcpl_cli.regressors import PolicyFeatures
+
     rng = np.random.default_rng(4)
-    k, g = 600, 0.37
-    q0 = rng.uniform(-1, 1, N)
-    q = q0 + rng.uniform(-0.3, 0.3, (k, N))
-    pi = -g * (q - q0)
+    k = 500
+    q = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0]) + rng.uniform(-0.4, 0.4, (k, N))
+    st = tool_states(robot, q)
+    return PolicyFeatures(q=q, states=st, centre=st.position + rng.normal(0, 0.03, (k, 3)),
+                          radius=rng.uniform(0.03, 0.07, k))
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("projected", [False, True])
+def test_pull_gains_are_the_rate_of_a_truth_in_the_restricted_family(features, family: str, projected: bool) -> None:
+    """A truth whose posture gains are −g·I (every other parameter random): the restricted fit gives
+    −g on the gains' diagonal, 0 elsewhere, for every regressor family, whether π is seen whole or
+    only through rank-4 null-space projectors; and on data from outside the family it is the
+    brute-force least-squares fit of the restricted model."""
+    rng = np.random.default_rng(5)
+    psi = psi_factors(family)(features)
+    k, n, p = psi.shape
+    mask = slope_columns(family, n)
+    diagonal = np.flatnonzero(mask)[:: n + 1]
+    b = rng.normal(0, 1, p)
+    b[mask], b[diagonal] = 0.0, -0.37
     proj = _projectors(rng, k, 4) if projected else None
-    y = pi if proj is None else np.einsum("kij,kj->ki", proj, pi)
-    gram, rhs = _global_system(q, y, proj)
-    prior = posture_pull_gains(gram, rhs, "linear-no-circle", N)
-    mask = slope_columns("linear-no-circle", N)
-    gains = prior[mask].reshape(N, N)
-    np.testing.assert_allclose(np.diag(gains), -g, rtol=1e-6)
-    assert np.abs(gains - np.diag(np.diag(gains))).max() == 0.0
-    assert np.abs(prior[~mask]).max() == 0.0  # the intercepts are not part of the prior mean
+    r = psi.project(proj)
+    dense = r.dense()
+    y = np.einsum("kip,p->ki", dense, b)
+    gram, rhs = normal_equations(r, y, np.ones((k, 1)))
+    prior = posture_pull_gains(gram[0], rhs[0], family, n)
+    gains = prior[mask].reshape(n, n)
+    np.testing.assert_allclose(np.diag(gains), -0.37, rtol=1e-6)
+    assert np.abs(gains - np.diag(np.diag(gains))).max() == 0.0 and np.abs(prior[~mask]).max() == 0.0
+    # outside the family: the restricted least squares, solved directly on the samples
+    y = rng.normal(0, 0.1, (k, n)) if proj is None else np.einsum("kij,kj->ki", proj, rng.normal(0, 0.1, (k, n)))
+    x = np.concatenate([dense[:, :, ~mask], -dense[:, :, diagonal].sum(axis=2, keepdims=True)], axis=2)
+    rate = np.linalg.lstsq(x.reshape(k * n, -1), y.reshape(-1), rcond=None)[0][-1]
+    gram, rhs = normal_equations(r, y, np.ones((k, 1)))
+    # the restricted solve carries the global model's relative ridge (1e-8 of the mean diagonal), which
+    # moves g of the worst-conditioned family (wiping-tilt under projection) by up to 2e-5 relative
+    np.testing.assert_allclose(-posture_pull_gains(gram[0], rhs[0], family, n)[diagonal], max(rate, 0.0),
+                               rtol=1e-4, atol=1e-12)
+
+
+def test_a_push_gives_the_zero_prior() -> None:
+    """Data that push away from the rest posture (g < 0) give the zero prior, not a push."""
+    rng = np.random.default_rng(8)
+    q = rng.uniform(-0.3, 0.3, (400, N))
+    gram, rhs = _global_system(q, 0.4 * q, None)
+    assert np.abs(posture_pull_gains(gram, rhs, "linear-no-circle", N)).max() == 0.0
 
 
 def test_pull_gains_of_a_per_joint_truth_are_its_weighted_mean_rate() -> None:
@@ -107,6 +146,22 @@ def test_unobserved_gains_go_to_the_fitted_rate_not_to_zero(robot) -> None:
 def test_unknown_posture_prior_is_a_usage_error() -> None:
     with pytest.raises(UsageError, match=r"unknown posture_prior 'towards'; expected one of zero, pull"):
         LocallyWeightedPolicy(None, posture_prior="towards").check_params()  # type: ignore[arg-type]
+    # without a global model the prior would have nothing to act on: said, not silently ignored
+    with pytest.raises(UsageError, match=r"posture_prior 'pull' acts through the global model"):
+        LocallyWeightedPolicy(None, posture_prior="pull", ridge_target="zero").check_params()  # type: ignore[arg-type]
+    LocallyWeightedPolicy(None, posture_prior="pull", ridge_target="zero", prior_weight=0.01).check_params()  # type: ignore[arg-type]
+
+
+def test_the_consistency_check_settings_are_the_library_defaults() -> None:
+    """The check's bars were calibrated with the library's defaults: the default fit uses its consensus
+    policy as it is, with no refit. Changing a default means recalibrating FACTOR and FLOOR or keeping
+    CHECK_SETTINGS as they are on purpose."""
+    import inspect
+
+    from lwcpl_cli.consistency import CHECK_SETTINGS
+
+    sig = inspect.signature(LocallyWeightedPolicy.__init__)
+    assert CHECK_SETTINGS == {k: sig.parameters[k].default for k in CHECK_SETTINGS}
 
 
 def test_cli_rejects_an_unknown_posture_prior_with_exit_2(tmp_path: Path) -> None:

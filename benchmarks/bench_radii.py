@@ -1,6 +1,7 @@
 """Issue 12: demonstrations asked for several radii — does the radius family learn α ≈ 1 and the offset?
 
     python benchmarks/bench_radii.py [--work runs/bench_radii] [--no-loo] [--loo-set r05] [--regressors wiping-tilt,...]
+                                     [--control]
 
 sample_logs' 12 demonstrators were all asked for 5.00 cm, so ``wiping-tilt-radius`` learns α ≈ 0.007 and
 the policy ignores ``--circle-radius``. Here the data are asked for three radii (the design,
@@ -40,25 +41,28 @@ from lwcpl_cli.robots import load_robot  # noqa: E402
 from lwcpl_cli.workflow.steps import estimate_dataset, fit_policy  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-#: asked radius (m) -> synth seed; fixed before any figure (bench_radii_design.md)
-SETS = {0.04: 101, 0.05: 102, 0.06: 103}
+#: tag -> (asked radius (m), synth seed); fixed before any figure (bench_radii_design.md)
+SETS = {"r04": (0.04, 101), "r05": (0.05, 102), "r06": (0.06, 103)}
 HELD = "r05_wipe_12"
+#: the control (``--control``, bench_radii_design.md, written before its figures): the same seeds, so the same
+#: 36 orientations and demonstrators, all asked 0.05 m; c102 is the r05 set itself
+CONTROL_SETS = {"c101": (0.05, 101), "c102": (0.05, 102), "c103": (0.05, 103)}
+CONTROL_HELD = "c102_wipe_12"
 REGRESSORS = ("wiping-tilt", "wiping-tilt-radius")
 SIM_RADII = (0.04, 0.07)
 
 
-def make_data(work: Path, robot: Any) -> tuple[Path, dict[str, Any]]:
+def make_data(work: Path, robot: Any, sets: dict[str, tuple[float, int]]) -> tuple[Path, dict[str, Any]]:
     """The three synth sets (made once, reused) and a folder of links to their logs under unique names."""
     from lwcpl_cli.artifacts.truth import read_truth
     from lwcpl_cli.synth.generate import synth_human
     from lwcpl_cli.synth.human import HumanConfig
     from lwcpl_cli.synth.truth import derive_truth
 
-    union = work / "union"
+    union = work / ("union" if sets is SETS else "union_control")
     union.mkdir(parents=True, exist_ok=True)
     truths = {}
-    for radius, seed in SETS.items():
-        tag = f"r{round(100 * radius):02d}"
+    for tag, (radius, seed) in sets.items():
         out = work / tag
         if not (out / "truth.h5").exists():
             synth_human(out, robot, HumanConfig(radius=radius), seed=seed, force=True)
@@ -85,12 +89,12 @@ def fit(cs: Any, robot: Any, exclude: list[str], regressors: str) -> Any:
         return fit_policy(cs, exclude=exclude, robot=robot, regressors=regressors).policy
 
 
-def held_nupe(truths: dict[str, Any], cs: Any, pol: Any) -> float:
+def held_nupe(truths: dict[str, Any], cs: Any, pol: Any, held: str = HELD) -> float:
     """nUPE of the held-out demo against its own set's truth (where it is named wipe_12)."""
     from dataclasses import replace
 
-    d = next(x for x in cs.demos if x.name == HELD)
-    tag, own = HELD.split("_", 1)
+    d = next(x for x in cs.demos if x.name == held)
+    tag, own = held.split("_", 1)
     return float(truth_metrics(**_truth_args(truths[tag], replace(d, name=own), pol))["nUPE"])
 
 
@@ -113,35 +117,37 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loo-set", default="", help="LOO: replay only the training demonstrations of this set (r04, r05, r06; "
                     "each still fitted on the other 34)")
     ap.add_argument("--regressors", default=",".join(REGRESSORS), help="comma list of regressors to measure")
+    ap.add_argument("--control", action="store_true", help="the control: the same three seeds (orientations), all asked 0.05 m")
     args = ap.parse_args(argv)
+    sets, held = (CONTROL_SETS, CONTROL_HELD) if args.control else (SETS, HELD)
     work = Path(args.work)
     robot = load_robot("iiwa")
     t0 = time.process_time()
-    union, truths = make_data(work, robot)
+    union, truths = make_data(work, robot, sets)
     cs = constraints(union, robot)
     radii = {d.name: d.circle.radius for d in cs.demos}
-    print(f"# bench_radii: {len(cs.demos)} demonstrations ({', '.join(f'{r:.2f} m seed {s}' for r, s in SETS.items())}), "
-          f"{HELD} held out; data and estimation {time.process_time() - t0:.0f} s CPU")
-    for tag in ("r04", "r05", "r06"):
+    print(f"# bench_radii: {len(cs.demos)} demonstrations ({', '.join(f'{t} {r:.2f} m seed {s}' for t, (r, s) in sets.items())}), "
+          f"{held} held out; data and estimation {time.process_time() - t0:.0f} s CPU")
+    for tag in sets:
         rs = [100 * v for k, v in radii.items() if k.startswith(tag)]
         print(f"ingest radii of {tag}: {min(rs):.2f}–{max(rs):.2f} cm (median {np.median(rs):.2f})")
-    train = [n for n in cs.names() if n != HELD]
+    train = [n for n in cs.names() if n != held]
     loo_names = [n for n in train if n.startswith(args.loo_set)]
     print(f"\n| regressors | held-out radius error | inside fields | nUPE | LOO ({len(loo_names)} of the 35): within ±10 % / inside / both / "
           "median abs error | r₀ (cm), α | PyBullet --circle-radius 0.04 / 0.07: wiped (cm) | CPU s |")
     print("|---|---|---|---|---|---|---|---|")
     for reg in args.regressors.split(","):
         t1 = time.process_time()
-        pol = fit(cs, robot, [HELD], reg)
-        err, inside = _demo_replay(robot, pol, cs, HELD)
-        nupe = held_nupe(truths, cs, pol)
+        pol = fit(cs, robot, [held], reg)
+        err, inside = _demo_replay(robot, pol, cs, held)
+        nupe = held_nupe(truths, cs, pol, held)
         law = "–"
         if reg in RADIUS_LEARNT:
             r0, alpha = learnt_radius(pol.global_params_)
             law = f"{100 * float(np.ravel(r0)[0]):.2f}, {float(np.ravel(alpha)[0]):.3f}"
         loo = "–"
         if not args.no_loo:
-            res = [_demo_replay(robot, fit(cs, robot, [HELD, j], reg), cs, j) for j in loo_names]
+            res = [_demo_replay(robot, fit(cs, robot, [held, j], reg), cs, j) for j in loo_names]
             worst = sorted(((abs(e), j, e) for (e, _), j in zip(res, loo_names, strict=True)), reverse=True)[:3]
             loo = (f"{sum(abs(e) <= 0.1 for e, _ in res)}/{len(res)} / {sum(i >= 1.0 for _, i in res)}/{len(res)} / "
                    f"**{sum(abs(e) <= 0.1 and i >= 1.0 for e, i in res)}/{len(res)}** / "

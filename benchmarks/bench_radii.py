@@ -1,7 +1,7 @@
 """Issue 12: demonstrations asked for several radii — does the radius family learn α ≈ 1 and the offset?
 
     python benchmarks/bench_radii.py [--work runs/bench_radii] [--no-loo] [--loo-set r05] [--regressors wiping-tilt,...]
-                                     [--control]
+                                     [--control same-radius|one-set]
 
 sample_logs' 12 demonstrators were all asked for 5.00 cm, so ``wiping-tilt-radius`` learns α ≈ 0.007 and
 the policy ignores ``--circle-radius``. Here the data are asked for three radii (the design,
@@ -48,6 +48,8 @@ HELD = "r05_wipe_12"
 #: 36 orientations and demonstrators, all asked 0.05 m; c102 is the r05 set itself
 CONTROL_SETS = {"c101": (0.05, 101), "c102": (0.05, 102), "c103": (0.05, 103)}
 CONTROL_HELD = "c102_wipe_12"
+#: the baseline of both (``--control one-set``): the r05 set alone (12 orientations, one asked radius), as sample_logs
+ONE_SET = {"c102": (0.05, 102)}
 REGRESSORS = ("wiping-tilt", "wiping-tilt-radius")
 SIM_RADII = (0.04, 0.07)
 
@@ -59,7 +61,7 @@ def make_data(work: Path, robot: Any, sets: dict[str, tuple[float, int]]) -> tup
     from lwcpl_cli.synth.human import HumanConfig
     from lwcpl_cli.synth.truth import derive_truth
 
-    union = work / ("union" if sets is SETS else "union_control")
+    union = work / {id(SETS): "union", id(CONTROL_SETS): "union_control"}.get(id(sets), "union_one_set")
     union.mkdir(parents=True, exist_ok=True)
     truths = {}
     for tag, (radius, seed) in sets.items():
@@ -117,9 +119,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loo-set", default="", help="LOO: replay only the training demonstrations of this set (r04, r05, r06; "
                     "each still fitted on the other 34)")
     ap.add_argument("--regressors", default=",".join(REGRESSORS), help="comma list of regressors to measure")
-    ap.add_argument("--control", action="store_true", help="the control: the same three seeds (orientations), all asked 0.05 m")
+    ap.add_argument("--control", choices=("same-radius", "one-set"), help="same-radius: the same three seeds "
+                    "(orientations), all asked 0.05 m; one-set: the 0.05 m set alone (12 orientations)")
     args = ap.parse_args(argv)
-    sets, held = (CONTROL_SETS, CONTROL_HELD) if args.control else (SETS, HELD)
+    sets, held = {"same-radius": (CONTROL_SETS, CONTROL_HELD), "one-set": (ONE_SET, CONTROL_HELD)}.get(
+        args.control or "", (SETS, HELD))
     work = Path(args.work)
     robot = load_robot("iiwa")
     t0 = time.process_time()
@@ -133,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ingest radii of {tag}: {min(rs):.2f}–{max(rs):.2f} cm (median {np.median(rs):.2f})")
     train = [n for n in cs.names() if n != held]
     loo_names = [n for n in train if n.startswith(args.loo_set)]
-    print(f"\n| regressors | held-out radius error | inside fields | nUPE | LOO ({len(loo_names)} of the 35): within ±10 % / inside / both / "
+    print(f"\n| regressors | held-out radius error | inside fields | nUPE | LOO ({len(loo_names)} of the {len(train)}): within ±10 % / inside / both / "
           "median abs error | r₀ (cm), α | PyBullet --circle-radius 0.04 / 0.07: wiped (cm) | CPU s |")
     print("|---|---|---|---|---|---|---|---|")
     for reg in args.regressors.split(","):

@@ -50,18 +50,21 @@ CONTROL_SETS = {"c101": (0.05, 101), "c102": (0.05, 102), "c103": (0.05, 103)}
 CONTROL_HELD = "c102_wipe_12"
 #: the baseline of both (``--control one-set``): the r05 set alone (12 orientations, one asked radius), as sample_logs
 ONE_SET = {"c102": (0.05, 102)}
+#: --control -> (sets, held-out demonstration, the folder of links to the union's logs)
+DATA = {"": (SETS, HELD, "union"), "same-radius": (CONTROL_SETS, CONTROL_HELD, "union_control"),
+        "one-set": (ONE_SET, CONTROL_HELD, "union_one_set")}
 REGRESSORS = ("wiping-tilt", "wiping-tilt-radius")
 SIM_RADII = (0.04, 0.07)
 
 
-def make_data(work: Path, robot: Any, sets: dict[str, tuple[float, int]]) -> tuple[Path, dict[str, Any]]:
+def make_data(work: Path, robot: Any, sets: dict[str, tuple[float, int]], name: str) -> tuple[Path, dict[str, Any]]:
     """The three synth sets (made once, reused) and a folder of links to their logs under unique names."""
     from lwcpl_cli.artifacts.truth import read_truth
     from lwcpl_cli.synth.generate import synth_human
     from lwcpl_cli.synth.human import HumanConfig
     from lwcpl_cli.synth.truth import derive_truth
 
-    union = work / {id(SETS): "union", id(CONTROL_SETS): "union_control"}.get(id(sets), "union_one_set")
+    union = work / name
     union.mkdir(parents=True, exist_ok=True)
     truths = {}
     for tag, (radius, seed) in sets.items():
@@ -122,12 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--control", choices=("same-radius", "one-set"), help="same-radius: the same three seeds "
                     "(orientations), all asked 0.05 m; one-set: the 0.05 m set alone (12 orientations)")
     args = ap.parse_args(argv)
-    sets, held = {"same-radius": (CONTROL_SETS, CONTROL_HELD), "one-set": (ONE_SET, CONTROL_HELD)}.get(
-        args.control or "", (SETS, HELD))
+    sets, held, union_name = DATA[args.control or ""]
     work = Path(args.work)
     robot = load_robot("iiwa")
     t0 = time.process_time()
-    union, truths = make_data(work, robot, sets)
+    union, truths = make_data(work, robot, sets, union_name)
     cs = constraints(union, robot)
     radii = {d.name: d.circle.radius for d in cs.demos}
     print(f"# bench_radii: {len(cs.demos)} demonstrations ({', '.join(f'{t} {r:.2f} m seed {s}' for t, (r, s) in sets.items())}), "

@@ -52,8 +52,8 @@ RIDGE_TARGETS = ("zero", "global")
 #: restricted model "pull towards one rest posture at one rate g", fitted on the same data
 POSTURE_PRIORS = ("zero", "pull")
 #: the default posture prior: "pull" with slope_ridge 1e-3 is the choice of the pooled
-#: leave-one-orientation-out figure on the benchmark protocol's validation seeds, but it biases
-#: small-motion data and fails human-mode held-out cases the default passes, so it is an option
+#: leave-one-orientation-out figure on the benchmark protocol's validation seeds, but LWCCL gains
+#: as much from it and it fails a human-mode held-out case the default passes, so it is an option
 #: (benchmarks/results/README.md, issue 12)
 POSTURE_PRIOR = "zero"
 #: relative ridge of the global model (all samples, weight 1)

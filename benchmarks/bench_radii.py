@@ -12,10 +12,12 @@ demonstrations, named r04_wipe_NN …) ingested and estimated as `lwcpl pipeline
 For the default regressors (``wiping-tilt``) and ``wiping-tilt-radius`` it prints: the held-out replay
 (bench_generalise part 1's, the report's: 600 steps under its estimated constraint, context = its ingest
 radius) radius error and share inside the fields, its nUPE against the 0.05 set's truth, the
-leave-one-out over the 35 training demonstrations (fit on 34, replay the 35th), the learnt r₀ and α of
+leave-one-out over the training demonstrations (fit on the others, replay the one left out), the learnt r₀ and α of
 the global model (``regressors.learnt_radius``), and PyBullet replays (flat, `lwcpl simulate`'s
 defaults) with ``--circle-radius`` 0.04 and 0.07: the radius wiped. One process; CPU times are
-``time.process_time``.
+``time.process_time``. ``--control same-radius``: the same three seeds (so the same 36 orientations), all
+asked 0.05 m, named c101 / c102 / c103, c102_wipe_12 held out; ``--control one-set``: the c102 set alone
+(12 orientations, 11 training demonstrations).
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ SIM_RADII = (0.04, 0.07)
 
 
 def make_data(work: Path, robot: Any, sets: dict[str, tuple[float, int]], name: str) -> tuple[Path, dict[str, Any]]:
-    """The three synth sets (made once, reused) and a folder of links to their logs under unique names."""
+    """The synth sets (made once, reused) and a folder ``name`` of links to their logs under unique names."""
     from lwcpl_cli.artifacts.truth import read_truth
     from lwcpl_cli.synth.generate import synth_human
     from lwcpl_cli.synth.human import HumanConfig
@@ -120,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", default=str(ROOT / "runs" / "bench_radii"), help="folder for the synth sets and policies")
     ap.add_argument("--no-loo", action="store_true", help="skip the leave-one-out over the training demonstrations")
     ap.add_argument("--loo-set", default="", help="LOO: replay only the training demonstrations of this set (r04, r05, r06; "
-                    "each still fitted on the other 34)")
+                    "c101 …; each still fitted on all the other training demonstrations)")
     ap.add_argument("--regressors", default=",".join(REGRESSORS), help="comma list of regressors to measure")
     ap.add_argument("--control", choices=("same-radius", "one-set"), help="same-radius: the same three seeds "
                     "(orientations), all asked 0.05 m; one-set: the 0.05 m set alone (12 orientations)")

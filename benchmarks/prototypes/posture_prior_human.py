@@ -17,6 +17,8 @@ import time
 import warnings
 from pathlib import Path
 
+import os
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread, as the other benchmarks
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))

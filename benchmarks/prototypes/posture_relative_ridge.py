@@ -6,6 +6,8 @@ Issue 12, session 7: measured, not kept in the library (benchmarks/results/READM
 """
 import sys
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
+import os
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread, as the other benchmarks
 import numpy as np
 import bench_generalise as G
 import lwcpl_cli.locally_weighted as LW

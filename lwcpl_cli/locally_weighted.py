@@ -644,7 +644,7 @@ class LocallyWeightedPolicy:
                              params=("ridge",))
         if self.posture_prior == "pull" and not self.uses_global:
             raise UsageError("posture_prior 'pull' acts through the global model, which is fitted only with "
-                             "ridge_target 'global' or prior_weight > 0", params=("posture_prior",))
+                             "ridge_target 'global' or prior_weight > 0", params=("posture_prior", "ridge_target", "prior_weight"))
 
     @property
     def uses_global(self) -> bool:

@@ -228,3 +228,12 @@ def test_benchmark_rejects_a_bad_prior_before_any_folder(tmp_path: Path) -> None
     assert res.exit_code == 2
     assert res.output == "lwcpl: error: unknown --posture-prior 'towards'; expected one of zero, pull\n"
     assert not out.exists()
+
+
+def test_cli_refuses_the_pull_prior_without_a_global_model(tmp_path: Path) -> None:
+    res = CliRunner().invoke(app, ["fit-policy", str(tmp_path / "missing.h5"), "-o", str(tmp_path / "p.h5"),
+                                   "--posture-prior", "pull", "--ridge-target", "zero"])
+    assert res.exit_code == 2
+    assert res.output == ("lwcpl: error: --posture-prior 'pull' acts through the global model, which is fitted only "
+                          "with --ridge-target 'global' or --prior-weight > 0\n")
+    assert not (tmp_path / "p.h5").exists()

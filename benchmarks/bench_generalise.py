@@ -145,14 +145,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # fifth session: the global model's posture gains pulled towards −g·I, g fitted on the same data (the
     # restricted model "pull towards one rest posture at one rate"), instead of towards zero; each local
     # model's gains towards the global model's as before, by the posture-gain ridge
-    "pull prior slope 1e-5": {"posture_prior": "pull", "slope_ridge": 1e-5},
-    "pull prior slope 1e-4": {"posture_prior": "pull", "slope_ridge": 1e-4},
-    "pull prior slope 1e-3": {"posture_prior": "pull", "slope_ridge": 1e-3},
-    "pull prior slope 1e-2": {"posture_prior": "pull", "slope_ridge": 1e-2},
-    "pull prior slope 3e-2": {"posture_prior": "pull", "slope_ridge": 3e-2},
-    "pull prior slope 1e-1": {"posture_prior": "pull", "slope_ridge": 1e-1},
-    "zero prior slope 1e-2": {"posture_prior": "zero", "slope_ridge": 1e-2},
-    "zero prior slope 1e-1": {"posture_prior": "zero", "slope_ridge": 1e-1},
+    **{f"pull prior slope {c}": {"posture_prior": "pull", "slope_ridge": float(c)}
+       for c in ("1e-5", "1e-4", "1e-3", "1e-2", "3e-2", "1e-1")},
+    **{f"zero prior slope {c}": {"posture_prior": "zero", "slope_ridge": float(c)} for c in ("1e-2", "1e-1")},
 }
 FIELD_KEYS = ("width", "min_weight", "placement")
 #: variant keys that are not LocallyWeightedPolicy parameters

@@ -414,9 +414,9 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     circles = {d.name: WipingContext(np.asarray(d.circle.centre, float), float(d.circle.radius))
                for d in cs.demos if d.circle is not None}
 
-    check_params = {**params, **CHECK_SETTINGS}
+    check_settings = {**params, **CHECK_SETTINGS}
 
-    def fit(names: list[str], choose_ridge: bool = False, settings: dict[str, Any] = params) -> LocallyWeightedPolicy:
+    def fit(names: list[str], choose_ridge: bool = False, settings: dict[str, Any] | None = None) -> LocallyWeightedPolicy:
         chosen = [by_name[n] for n in names]
         keep = np.concatenate([_inliers(d) for d in chosen])  # task outliers carry no clean null-space motion
         q = np.concatenate([d.q for d in chosen])[keep]
@@ -424,7 +424,7 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
         proj = np.concatenate([d.estimate.N for d in chosen])[keep] if method == "lwcpl" else None
         centre, radius = (None if a is None else a[keep] for a in _circle_arrays(chosen, params["regressors"]))
         st = ToolStates.concat([states[n] for n in names])
-        policy = LocallyWeightedPolicy(robot, **settings)
+        policy = LocallyWeightedPolicy(robot, **(params if settings is None else settings))
         if choose_ridge:
             groups = np.repeat(np.arange(len(chosen)), [len(d.q) for d in chosen])[keep]
             policy.choose_slope_ridge(q, y, proj, groups, centre=centre, radius=radius, states=st)
@@ -449,7 +449,7 @@ def fit_policy(cs: ConstraintSet, *, exclude: Sequence[str] = (), robot: Robot |
     trusted = [n for n in train if n not in bad] if skip else list(train)
     left_out: dict[str, str] = {}
     if method == "lwcpl" and undetermined == "skip" and len(train) >= MIN_CONSENSUS:
-        consensus = choose(train, trusted, lambda names: fit(names, settings=check_params), residual,
+        consensus = choose(train, trusted, lambda names: fit(names, settings=check_settings), residual,
                            alternatives=alternatives)
         policy, kept = consensus.policy, consensus.kept
         _warn_consensus(consensus, len(train))

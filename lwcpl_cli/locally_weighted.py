@@ -49,13 +49,15 @@ FAR_WEIGHT = 0.01
 #: what the ridge of each local model pulls its parameters towards
 RIDGE_TARGETS = ("zero", "global")
 #: what the global model's posture gains are pulled towards: zero, or the gains −g·I of the
-#: restricted model "pull towards one rest posture at one rate g", fitted on the same data
-POSTURE_PRIORS = ("zero", "pull")
-#: the default posture prior: "pull" with slope_ridge 1e-3 is the choice of the pooled
-#: leave-one-orientation-out figure on the benchmark protocol's validation seeds, but LWCCL gains
-#: as much from it and it fails a human-mode held-out case the default passes, so it is an option
-#: (benchmarks/results/README.md, issue 12)
-POSTURE_PRIOR = "zero"
+#: restricted model "pull towards one rest posture at one rate g", fitted on the same data; with
+#: "pull-hidden" also each local model keeps the restricted model's gains in the output directions
+#: its own data hide (:class:`Observability`)
+POSTURE_PRIORS = ("zero", "pull", "pull-hidden")
+#: the default posture prior, "pull-hidden": chosen by a rule declared before the benchmark's seed 0 and
+#: sample_logs were run with it (validation seeds 1-3, sample_logs' leave-one-orientation-out replays, LWCPL
+#: below LWCCL; benchmarks/prototypes/posture_hidden_ridge.py, benchmarks/results/README.md, issue 12);
+#: "zero" was the default until then
+POSTURE_PRIOR = "pull-hidden"
 #: relative ridge of the global model (all samples, weight 1)
 GLOBAL_RIDGE = 1e-8
 #: default ridge on the posture gains (Ψ's columns that multiply q), rad² per unit of weight,
@@ -546,6 +548,84 @@ def posture_pull_gains(gram: Array, rhs: Array, regressors: str, n: int) -> Arra
     return out
 
 
+def restricted_pull_model(gram: Array, rhs: Array, regressors: str, n: int) -> Array:
+    """The restricted model of :func:`posture_pull_gains` itself (P,): every posture gain matrix −g·I
+    and every other parameter free, solved on the normal equations ``gram`` (P, P), ``rhs`` (P,);
+    with g < 0 the gains are zero and the rest is solved again without them."""
+    p = rhs.shape[0]
+    head = CIRCLE_COLUMNS.get(regressors, 0)
+    diagonal = head + (n + 1) * np.arange(n)
+    free = np.setdiff1d(np.arange(p), head + np.arange(n * n))
+    t = np.zeros((p, free.size + 1))
+    t[free, np.arange(free.size)] = 1.0
+    t[diagonal, free.size] = -1.0
+    reduced = _solve_normal_equations((t.T @ gram @ t)[None], (t.T @ rhs)[None], GLOBAL_RIDGE)[0]
+    out = np.zeros(p)
+    if reduced[-1] >= 0:
+        out[free], out[diagonal] = reduced[:-1], -reduced[-1]
+    else:  # data that push away from every posture: no pull at all
+        out[free] = _solve_normal_equations(gram[np.ix_(free, free)][None], rhs[free][None], GLOBAL_RIDGE)[0]
+    return out
+
+
+@dataclass(frozen=True)
+class Observability:
+    """What each local model's data hide of the posture part's output, for ``posture_prior="pull-hidden"``.
+
+    The posture gains reach sample k's output through the regressors' basis B_k (N_ρ for the wiping
+    family, I for linear) and are observed through the projector P_k the method fits against (Ñ_k
+    for LWCPL, ns_ũ's line for LWCCL, I for DPL). What the basis carries and the projector removes,
+    B_kᵀ(I − P_kᵀP_k)B_k, is what that sample hides; model m hides H_m = Σ_k w_km B_kᵀ(I − P_kᵀP_k)B_k
+    / Σ_k w_km (a direction the basis itself removes is not hidden, and DPL hides nothing). The
+    statistics are sums over samples, so a leave-one-group-out fold subtracts its group's (:meth:`minus`).
+    """
+
+    hidden: Array  # (M, n, n): Σ_k w_km B_kᵀ(I − P_kᵀP_k)B_k
+    q_sum: Array   # (M, n): Σ_k w_km q_k
+    q2_sum: Array  # (M, n): Σ_k w_km q_k²
+    weight: Array  # (M,): Σ_k w_km
+
+    @classmethod
+    def of(cls, psi: FactoredPsi, projectors: Array | None, q: Array, weights: Array) -> Observability:
+        """The statistics of the regressors ``psi`` (unprojected) observed through ``projectors`` (K, n, n;
+        None: the identity) at ``q`` (K, n) under the local models' weights (K, M)."""
+        k, n = q.shape
+        m = weights.shape[1]
+        if projectors is None:
+            hidden = np.zeros((m, n, n))
+        else:
+            lost = np.eye(n)[None] - np.einsum("kji,kjl->kil", projectors, projectors)
+            if psi.basis is not None:
+                lost = np.einsum("kji,kjl,klh->kih", psi.basis, lost, psi.basis, optimize=True)
+            hidden = np.einsum("km,kij->mij", weights, lost, optimize=True)
+        return cls(hidden, weights.T @ q, weights.T @ q**2, weights.sum(axis=0))
+
+    def minus(self, other: Observability) -> Observability:
+        """These statistics without ``other``'s samples."""
+        return Observability(self.hidden - other.hidden, self.q_sum - other.q_sum, self.q2_sum - other.q2_sum,
+                             self.weight - other.weight)
+
+    def penalty(self, p: int, head: int) -> Array:
+        """(M, P, P): v_m·Σ_k w_km·(I_n ⊗ H_m) on the posture gains (columns head + a·n + j: input a,
+        output j), zero elsewhere; v_m the model's weighted posture variance (mean over joints), rad².
+
+        Why v_m: the gain in an output direction the model's data hide with share h is seen by the
+        data with a weight (1 − h)·var(q_a) and held by the prior with h·v_m, so the prior decides
+        where more than about half the model's weight hides the direction, at any scale of the
+        postures, and no constant is left to choose (a leave-one-orientation-out figure could not
+        choose it: it scores the held-out orientation in the directions its own constraint shows)."""
+        n = self.q_sum.shape[1]
+        w = np.maximum(self.weight, 1e-300)
+        mean = self.q_sum / w[:, None]
+        variance = np.maximum(self.q2_sum / w[:, None] - mean**2, 0.0).mean(axis=1)
+        out = np.zeros((self.weight.shape[0], p, p))
+        block_value = variance[:, None, None] * self.hidden  # v_m Σw H_m = v_m Σ_k w_km (hidden share)
+        for a in range(n):
+            block = slice(head + a * n, head + (a + 1) * n)
+            out[:, block, block] = block_value
+        return out
+
+
 def _context_arrays(k: int, centre: Any, radius: Any, context: WipingContext | None) -> tuple[Array, Array]:
     if context is not None:
         centre, radius = context.centre, context.radius
@@ -648,8 +728,9 @@ class LocallyWeightedPolicy:
 
     @property
     def uses_global(self) -> bool:
-        """Whether a global model (all samples, weight 1) is fitted: as the prior or the ridge target."""
-        return self.prior_weight > 0 or self.ridge_target == "global"
+        """Whether a global model (all samples, weight 1) is fitted: as the prior, the ridge target, or
+        (``posture_prior="pull-hidden"``) the restricted model the local models keep where their data hide."""
+        return self.prior_weight > 0 or self.ridge_target == "global" or self.posture_prior == "pull-hidden"
 
     def fit(
         self,
@@ -718,7 +799,9 @@ class LocallyWeightedPolicy:
         self.n_models_ = fields.n_models
         w_all = self._with_global(weights)
         gram, rhs = normal_equations(r, y, w_all)  # one GEMM for the local models and the global one
-        self.global_params_, self.params_ = self._solve(gram, rhs, w_all.sum(axis=0), self.slope_ridge, q.shape[1])
+        seen = Observability.of(psi, proj, q, weights) if self.posture_prior == "pull-hidden" else None
+        self.global_params_, self.params_ = self._solve(gram, rhs, w_all.sum(axis=0), self.slope_ridge, q.shape[1],
+                                                        seen=seen)
         self.n_samples_ = int(q.shape[0])
         self.train_demos_ = list(demos)
         self.held_out_ = list(held_out)
@@ -781,7 +864,9 @@ class LocallyWeightedPolicy:
         q, y, groups = np.asarray(q, dtype=float), np.asarray(y, dtype=float), np.asarray(groups)
         if groups.shape != (q.shape[0],) or np.unique(groups).size < 2:
             raise UsageError("leave-one-group-out needs a group label per sample and at least two groups")
-        r = self._psi_factors(q, centre, radius, None, states).project(projection_targets(self.method, y, projectors))
+        psi = self._psi_factors(q, centre, radius, None, states)
+        proj = projection_targets(self.method, y, projectors)
+        r = psi.project(proj)
         fields = self.fields or self._place_fields(q)
         weights = fields.weights(q)
         w_all = self._with_global(weights)
@@ -789,7 +874,10 @@ class LocallyWeightedPolicy:
         rows = [r.take(g) for g in masks]
         sums_of = [normal_equations(r_g, y[g], w_all[g]) for r_g, g in zip(rows, masks, strict=True)]
         gram, rhs = (np.sum([e[i] for e in sums_of], axis=0) for i in (0, 1))
-        parts = [(g, r_g, gram_g, rhs_g, w_all[g].sum(axis=0))
+        seen = Observability.of(psi, proj, q, weights) if self.posture_prior == "pull-hidden" else None
+        parts = [(g, r_g, gram_g, rhs_g, w_all[g].sum(axis=0),
+                  None if seen is None else seen.minus(Observability.of(psi.take(g), None if proj is None else proj[g],
+                                                                        q[g], weights[g])))
                  for g, r_g, (gram_g, rhs_g) in zip(masks, rows, sums_of, strict=True)]
         sums = w_all.sum(axis=0)
         out = {}
@@ -797,8 +885,9 @@ class LocallyWeightedPolicy:
             warnings.simplefilter("ignore")  # a field on the held-out group alone has no data left
             for c in slope_ridges:
                 err = 0.0
-                for g, r_g, gram_g, rhs_g, sums_g in parts:
-                    glob, params = self._solve(gram - gram_g, rhs - rhs_g, sums - sums_g, float(c), q.shape[1])
+                for g, r_g, gram_g, rhs_g, sums_g, seen_g in parts:
+                    glob, params = self._solve(gram - gram_g, rhs - rhs_g, sums - sums_g, float(c), q.shape[1],
+                                               seen=seen_g)
                     w = weights[g]
                     if glob is not None and self.prior_weight > 0:
                         mix = (w @ params + self.prior_weight * glob[None, :]) / (w.sum(axis=1, keepdims=True) + self.prior_weight)
@@ -820,9 +909,11 @@ class LocallyWeightedPolicy:
         """The weights (K, M) with the global model's (all ones) as column M when one is fitted."""
         return np.hstack([weights, np.ones((weights.shape[0], 1))]) if self.uses_global else weights
 
-    def _solve(self, gram: Array, rhs: Array, weight_sums: Array, slope_ridge: float, n: int) -> tuple[Array | None, Array]:
+    def _solve(self, gram: Array, rhs: Array, weight_sums: Array, slope_ridge: float, n: int, *,
+               seen: Observability | None = None) -> tuple[Array | None, Array]:
         """(global model (P,) or None, local models (M, P)) from the normal equations of every model
-        (the global one last when fitted), each model's summed weight and the joint count n;
+        (the global one last when fitted), each model's summed weight and the joint count n; with
+        ``seen`` (``posture_prior="pull-hidden"``) the local models' hidden-direction penalty;
         ``gram`` is overwritten."""
         # posture-gain ridge: slope_ridge (rad²) per unit of a model's weight, so a gain of g 1/s
         # costs as much as a velocity error of g·√slope_ridge rad/s on each of its samples
@@ -830,20 +921,31 @@ class LocallyWeightedPolicy:
         if slope_ridge > 0:
             slope = slope_ridge * weight_sums[:, None] * slope_columns(self.regressors, n)[None, :]
         m = gram.shape[0] - (1 if self.uses_global else 0)
-        glob = None
+        glob: Array | None = None
+        restricted: Array | None = None
         if self.uses_global:
-            prior = posture_pull_gains(gram[m], rhs[m], self.regressors, n) if self.posture_prior == "pull" else None
+            prior: Array | None = None
+            if self.posture_prior == "pull-hidden":
+                restricted = restricted_pull_model(gram[m], rhs[m], self.regressors, n)
+                prior = np.where(slope_columns(self.regressors, n), restricted, 0.0)  # = posture_pull_gains
+            elif self.posture_prior == "pull":
+                prior = posture_pull_gains(gram[m], rhs[m], self.regressors, n)
             glob = _solve_normal_equations(gram[m:], rhs[m:], GLOBAL_RIDGE, prior,
                                            slope=None if slope is None else slope[m:])[0]
         target = glob if self.ridge_target == "global" else None
         local_slope = None if slope is None else slope[:m]
+        gram, rhs = gram[:m], rhs[:m]
+        if seen is not None and restricted is not None:  # the restricted model holds where the data hide
+            penalty = seen.penalty(rhs.shape[1], CIRCLE_COLUMNS.get(self.regressors, 0))
+            gram += penalty
+            rhs = rhs + np.einsum("mpq,q->mp", penalty, restricted)
         if self.ridge_per_model == "fit":
-            return glob, _solve_normal_equations(gram[:m], rhs[:m], self.ridge, target, slope=local_slope)
+            return glob, _solve_normal_equations(gram, rhs, self.ridge, target, slope=local_slope)
         # a ridge per local model: an absolute diagonal penalty beside the posture gains' (both pulled
         # towards the target, as the relative ridge is), the relative ridge off
-        lam = local_ridges(gram[:m], weight_sums[:m], self.ridge, self.ridge_per_model, slope=local_slope)
+        lam = local_ridges(gram, weight_sums[:m], self.ridge, self.ridge_per_model, slope=local_slope)
         extra = lam[:, None] + (0.0 if local_slope is None else local_slope)
-        return glob, _solve_normal_equations(gram[:m], rhs[:m], 0.0, target, slope=np.broadcast_to(extra, rhs[:m].shape))
+        return glob, _solve_normal_equations(gram, rhs, 0.0, target, slope=np.broadcast_to(extra, rhs.shape))
 
     def _psi(self, q: Array, centre: Any, radius: Any, context: WipingContext | None, states: ToolStates | None) -> Array:
         """Ψ at ``q``, shape (K, n, P)."""

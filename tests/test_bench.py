@@ -41,10 +41,18 @@ def test_table1_structure(result):
             assert e["paper"] == dict(zip(("nUPE", "nCPE", "nCCE"), PAPER_TABLE1[(e["method"], 8, e["regressors"])], strict=True))
 
 
-def test_lwcpl_beats_lwccl(result):
-    """On the projected error always; on nUPE with the linear regressors. (With the wiping
-    regressors LWCCL comes close on nUPE in this protocol: benchmarks/results/README.md.)"""
-    by = {(e["method"], e["regressors"]): e for e in result.table1 if e["estimator"] == "closed-form"}
+@pytest.fixture(scope="module")
+def eight():
+    return run_benchmark(8, jobs=1, settings=TrialSettings(ncs=(8,), max_models=30, estimators=("closed-form",)),
+                         parts=("table1",))
+
+
+def test_lwcpl_beats_lwccl(eight):
+    """On the projected error and on nUPE, as the means of Table I (100 trials) show in every cell with
+    the default posture prior. A claim about means: a single trial can go the other way (trial 1 of
+    these, linear regressors: LWCPL nCPE 0.298 against LWCCL's 0.173), so it is checked over 8 trials."""
+    by = {(e["method"], e["regressors"]): e for e in eight.table1 if e["estimator"] == "closed-form"}
+    assert by[("lwcpl", "wiping")]["nUPE"] < by[("lwccl", "wiping")]["nUPE"]
     assert by[("lwcpl", "linear")]["nUPE"] < by[("lwccl", "linear")]["nUPE"]
     for reg in ("linear", "wiping"):
         assert by[("lwcpl", reg)]["nCPE"] < by[("lwccl", reg)]["nCPE"]

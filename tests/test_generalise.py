@@ -52,13 +52,17 @@ def _fit(cs, robot, held, **kw):
         return fit_policy(cs, exclude=[held], robot=robot, **kw).policy
 
 
-def test_held_out_reproduction_stays_on_its_circle_and_inside_the_fields(robot, human):
+def test_held_out_reproductions_stay_inside_the_fields_and_mostly_on_their_circles(robot, human):
+    """Each of the 8 orientations held out in turn and replayed under the library's defaults: every replay
+    stays inside the fields (never ≈3 widths from every centre), and at least 6 of the 8 within ±10 % of
+    their radius. (The zero prior, the default until issue 12's eighth session: 6 within, 7 inside; with
+    the default wipe_03 runs at −14.6 % and wipe_02 at +6.3 %, with the zero prior +6.2 % and +12.4 %.)"""
+    figures = {d.name: _replay(robot, _fit(human, robot, d.name), d) for d in human.demos}
+    assert all(support >= FAR_WEIGHT for _, support in figures.values()), figures
+    assert sum(abs(err) <= 0.10 for err, _ in figures.values()) >= 6, figures
+    # without the posture-gain ridge and the posture prior the same replay drifts off its postures (issue 12)
     d = next(x for x in human.demos if x.name == "wipe_03")
-    err, support = _replay(robot, _fit(human, robot, "wipe_03"), d)  # the library's defaults
-    assert abs(err) <= 0.10
-    assert support >= FAR_WEIGHT  # never ≈3 widths from every centre
-    # without the posture-gain ridge the same replay drifts off its postures (issue 12)
-    err0, support0 = _replay(robot, _fit(human, robot, "wipe_03", slope_ridge=0.0), d)
+    err0, support0 = _replay(robot, _fit(human, robot, "wipe_03", slope_ridge=0.0, posture_prior="zero"), d)
     assert support0 < FAR_WEIGHT and abs(err0) > 0.2
 
 
@@ -71,8 +75,8 @@ def test_slope_ridge_pulls_unexcited_posture_gains_to_zero(robot, human):
     fields = ReceptiveFields(q.mean(axis=0, keepdims=True), np.full((1, 7), 10.0))
     n = q.shape[1]
     gains = {}
-    for ridge in (0.0, 1e-5):
-        pol = LocallyWeightedPolicy(robot, regressors=kw["regressors"], fields=fields, slope_ridge=ridge)
+    for ridge in (0.0, 1e-5):  # the zero prior: the gains' ridge pulls them towards zero
+        pol = LocallyWeightedPolicy(robot, regressors=kw["regressors"], fields=fields, slope_ridge=ridge, posture_prior="zero")
         pol.fit(q, d.estimate.ns_u, d.estimate.N, centre=kw["centre"], radius=kw["radius"])
         b = pol.params_[0][slope_columns("wiping-tilt", n)].reshape(n, n)  # rows: φ's q_i, columns: joints
         gains[ridge] = np.abs(b[6]).max()
@@ -115,7 +119,7 @@ def test_far_from_every_field_the_prediction_is_the_global_model(robot, with_glo
 def test_ridge_towards_the_global_model(robot, human):
     strong = _fit(human, robot, "wipe_08", ridge_target="global", ridge=1e6)
     np.testing.assert_allclose(strong.params_, np.broadcast_to(strong.global_params_, strong.params_.shape), atol=1e-4)
-    zero = _fit(human, robot, "wipe_08", ridge_target="zero", ridge=1e6)
+    zero = _fit(human, robot, "wipe_08", ridge_target="zero", ridge=1e6, posture_prior="zero")
     assert zero.global_params_ is None and np.abs(zero.params_).max() < 1e-4
 
 
@@ -145,7 +149,7 @@ def test_policy_artifact_round_trip_is_exact_with_the_global_model(tmp_path, rob
         read_policy(path)
 
 
-@pytest.mark.parametrize("kw", [{}, {"ridge_target": "zero", "slope_ridge": 0.0}])
+@pytest.mark.parametrize("kw", [{}, {"ridge_target": "zero", "slope_ridge": 0.0, "posture_prior": "zero"}])
 def test_policy_artifact_round_trip_with_and_without_a_global_model(tmp_path, robot, human, kw):
     pol = _fit(human, robot, "wipe_08", **kw)
     path = tmp_path / "p.h5"

@@ -55,7 +55,7 @@ def test_pipeline_fit_options_equal_the_single_commands(tmp_path: Path) -> None:
     assert runner.invoke(app, ["-q", "fit-policy", str(cs), "-o", str(default), "--exclude", LOGS[-1].stem]).exit_code == 0
     d = _contents(default)
     assert (d["@width"], d["@slope_ridge"], d["@ridge_target"], d["@prior_weight"]) == (2.0, 1e-5, "global", 0.0)
-    assert d["@posture_prior"] == "zero"
+    assert d["@posture_prior"] == "pull-hidden"
     # --choose-slope-ridge: the value chosen among the grid is the one the policy keeps
     chosen = tmp_path / "chosen.h5"
     res = runner.invoke(app, ["-q", "fit-policy", str(cs), "-o", str(chosen), "--exclude", LOGS[-1].stem,

@@ -144,7 +144,7 @@ def test_unobserved_gains_go_to_the_fitted_rate_not_to_zero(robot) -> None:
 
 
 def test_unknown_posture_prior_is_a_usage_error() -> None:
-    with pytest.raises(UsageError, match=r"unknown posture_prior 'towards'; expected one of zero, pull"):
+    with pytest.raises(UsageError, match=r"unknown posture_prior 'towards'; expected one of zero, pull, pull-hidden"):
         LocallyWeightedPolicy(None, posture_prior="towards").check_params()  # type: ignore[arg-type]
     # without a global model the prior would have nothing to act on: said, not silently ignored
     with pytest.raises(UsageError, match=r"posture_prior 'pull' acts through the global model"):
@@ -152,23 +152,26 @@ def test_unknown_posture_prior_is_a_usage_error() -> None:
     LocallyWeightedPolicy(None, posture_prior="pull", ridge_target="zero", prior_weight=0.01).check_params()  # type: ignore[arg-type]
 
 
-def test_the_consistency_check_settings_are_the_library_defaults() -> None:
-    """The check's bars were calibrated with the library's defaults: the default fit uses its consensus
-    policy as it is, with no refit. Changing a default means recalibrating FACTOR and FLOOR or keeping
-    CHECK_SETTINGS as they are on purpose."""
+def test_the_consistency_check_settings_are_the_calibration_ones() -> None:
+    """The check's bars were calibrated with the library's defaults of issue 17's sessions. Since the
+    default posture prior became ``pull-hidden`` (issue 12, session 8) the check keeps the zero prior
+    it was calibrated with, on purpose, and the default fit refits with the run's settings; every other
+    setting is still the library's default."""
     import inspect
 
     from lwcpl_cli.consistency import CHECK_SETTINGS
 
     sig = inspect.signature(LocallyWeightedPolicy.__init__)
-    assert CHECK_SETTINGS == {k: sig.parameters[k].default for k in CHECK_SETTINGS}
+    defaults = {k: sig.parameters[k].default for k in CHECK_SETTINGS}
+    assert defaults["posture_prior"] == "pull-hidden"
+    assert CHECK_SETTINGS == {**defaults, "posture_prior": "zero"}
 
 
 def test_cli_rejects_an_unknown_posture_prior_with_exit_2(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["fit-policy", str(tmp_path / "missing.h5"), "-o", str(tmp_path / "p.h5"),
                                    "--posture-prior", "towards"])
     assert res.exit_code == 2
-    assert res.output == "lwcpl: error: unknown --posture-prior 'towards'; expected one of zero, pull\n"
+    assert res.output == "lwcpl: error: unknown --posture-prior 'towards'; expected one of zero, pull, pull-hidden\n"
     assert not (tmp_path / "p.h5").exists()
 
 
@@ -226,7 +229,7 @@ def test_benchmark_rejects_a_bad_prior_before_any_folder(tmp_path: Path) -> None
     res = CliRunner().invoke(app, ["benchmark", "--trials", "1", "--parts", "table1", "-o", str(out),
                                    "--posture-prior", "towards"])
     assert res.exit_code == 2
-    assert res.output == "lwcpl: error: unknown --posture-prior 'towards'; expected one of zero, pull\n"
+    assert res.output == "lwcpl: error: unknown --posture-prior 'towards'; expected one of zero, pull, pull-hidden\n"
     assert not out.exists()
 
 

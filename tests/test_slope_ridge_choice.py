@@ -23,16 +23,19 @@ def data(robot):
 
 @pytest.mark.filterwarnings("ignore:receptive fields reach")
 @pytest.mark.parametrize("regressors", ["wiping", "linear"])
-def test_leave_one_group_out_equals_refits_without_each_group(robot, data, regressors) -> None:
+@pytest.mark.parametrize("prior", ["zero", "pull-hidden"])
+def test_leave_one_group_out_equals_refits_without_each_group(robot, data, regressors, prior) -> None:
+    """For ``pull-hidden`` also the hidden-direction penalty: each fold's Observability is the full
+    statistics minus the group's, as a refit on the other groups computes them."""
     tr, fields = data
-    pol = LocallyWeightedPolicy(robot, regressors=regressors, fields=fields)
+    pol = LocallyWeightedPolicy(robot, regressors=regressors, fields=fields, posture_prior=prior)
     got = pol.slope_ridge_errors(tr.q, tr.ns, tr.N, tr.groups, GRID, centre=tr.centre, radius=tr.radius)
     assert tr.groups is not None and np.unique(tr.groups).size == 3
     for c in GRID:
         err = 0.0
         for g in np.unique(tr.groups):
             out = tr.groups == g
-            sub = LocallyWeightedPolicy(robot, regressors=regressors, fields=fields, slope_ridge=c)
+            sub = LocallyWeightedPolicy(robot, regressors=regressors, fields=fields, slope_ridge=c, posture_prior=prior)
             sub.fit(tr.q[~out], tr.ns[~out], tr.N[~out], centre=tr.centre[~out], radius=tr.radius[~out])
             pred = sub.predict(tr.q[out], centre=tr.centre[out], radius=tr.radius[out])
             err += float(np.sum((np.einsum("kij,kj->ki", tr.N[out], pred) - tr.ns[out]) ** 2))

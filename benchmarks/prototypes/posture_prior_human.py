@@ -5,8 +5,9 @@
 For each of bench_radii's 0.05 m sets (seeds 101, 102, 103: 12 orientations each, as sample_logs) and for
 sample_logs itself, every demonstration but the last is held out in turn (fit on the other 10 training
 ones, the last left out as the pipeline does), replayed as the report does (bench_generalise part 1), and
-counted within ±10 % radius and inside the fields all along; the default against `--posture-prior pull
---slope-ridge 1e-3`. Issue 12, session 7 (benchmarks/results/README.md).
+counted within ±10 % radius and inside the fields all along; the zero prior (the default until session 8)
+against `--posture-prior pull --slope-ridge 1e-3` and `pull-hidden`. Issue 12, sessions 7 and 8
+(benchmarks/results/README.md).
 """
 
 from __future__ import annotations
@@ -28,7 +29,9 @@ from bench_radii import CONTROL_SETS, constraints, make_data  # noqa: E402
 from lwcpl_cli.robots import load_robot  # noqa: E402
 from lwcpl_cli.workflow.steps import fit_policy  # noqa: E402
 
-VARIANTS = {"default": {}, "pull prior, slope 1e-3": {"posture_prior": "pull", "slope_ridge": 1e-3}}
+VARIANTS = {"zero prior (the default until session 8)": {"posture_prior": "zero"},
+            "pull prior, slope 1e-3": {"posture_prior": "pull", "slope_ridge": 1e-3},
+            "pull-hidden (the default from session 8)": {"posture_prior": "pull-hidden"}}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -150,9 +150,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     **{f"zero prior slope {c}": {"posture_prior": "zero", "slope_ridge": float(c)} for c in ("1e-2", "1e-1")},
     # eighth session: the global model is the restricted pull model itself, and each local model keeps its gains
     # in the output directions its own data hide (posture_prior="pull-hidden", locally_weighted.Observability);
-    # the posture-gain ridge (1e-5) as the default's
+    # the posture-gain ridge (1e-5) as the default's; the default since then ("slope chosen by LOO" is on top of it)
     "pull-hidden": {"posture_prior": "pull-hidden"},
-    "pull-hidden, slope chosen by LOO": {"posture_prior": "pull-hidden", "choose_slope_ridge": True},
 }
 FIELD_KEYS = ("width", "min_weight", "placement")
 #: variant keys that are not LocallyWeightedPolicy parameters

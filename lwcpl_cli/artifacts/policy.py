@@ -14,7 +14,8 @@ from lwcpl_cli.robots import robot_from_description
 
 KIND = "policy"
 _PARAMS = ("method", "regressors", "min_weight", "width", "ridge", "seed", "slope_ridge", "prior_weight", "ridge_target")
-#: settings added after schema 2 was first written: optional, and a policy without them was fitted with the default
+#: settings added after schema 2 was first written: optional, and a policy without them was fitted with these
+#: values (the defaults of its time; the posture prior's default has been pull-hidden since issue 12's eighth session)
 _OPTIONAL_PARAMS = {"placement": "grow", "ridge_per_model": "fit", "posture_prior": "zero"}
 
 

@@ -58,6 +58,12 @@ POSTURE_PRIORS = ("zero", "pull", "pull-hidden")
 #: below LWCCL; benchmarks/prototypes/posture_hidden_ridge.py, benchmarks/results/README.md, issue 12);
 #: "zero" was the default until then
 POSTURE_PRIOR = "pull-hidden"
+#: weight of the hidden-direction penalty on a model's prediction at its mean posture, per unit of weight,
+#: against 1 for a velocity error on each sample: a tie-break that places the offset where (almost) no sample
+#: shows it, consistently with the gains, instead of at the ridge target. Measured on the validation seeds
+#: (issue 12, session 8): 1e-8 … 1e-4 give the same Table I figures to ±0.01 × 10⁻², 1e-2 raises them by
+#: 20-80 %, so the largest harmless value, which dominates the relative ridge (1e-8) the most
+HIDDEN_ANCHOR = 1e-4
 #: relative ridge of the global model (all samples, weight 1)
 GLOBAL_RIDGE = 1e-8
 #: default ridge on the posture gains (Ψ's columns that multiply q), rad² per unit of weight,
@@ -591,39 +597,62 @@ class Observability:
         None: the identity) at ``q`` (K, n) under the local models' weights (K, M)."""
         k, n = q.shape
         m = weights.shape[1]
-        if projectors is None:
-            hidden = np.zeros((m, n, n))
-        else:
-            lost = np.eye(n)[None] - np.einsum("kji,kjl->kil", projectors, projectors)
-            if psi.basis is not None:
-                lost = np.einsum("kji,kjl,klh->kih", psi.basis, lost, psi.basis, optimize=True)
-            hidden = np.einsum("km,kij->mij", weights, lost, optimize=True)
-        return cls(hidden, weights.T @ q, weights.T @ q**2, weights.sum(axis=0))
+        with one_blas_thread():  # K × M products with n² columns: threads only spin, as in normal_equations
+            if projectors is None:
+                hidden = np.zeros((m, n, n))
+            else:
+                lost = np.eye(n)[None] - np.matmul(projectors.transpose(0, 2, 1), projectors)
+                if psi.basis is not None:
+                    lost = np.matmul(np.matmul(psi.basis.transpose(0, 2, 1), lost), psi.basis)
+                hidden = (weights.T @ lost.reshape(k, n * n)).reshape(m, n, n)
+            return cls(hidden, weights.T @ q, weights.T @ q**2, weights.sum(axis=0))
 
     def minus(self, other: Observability) -> Observability:
         """These statistics without ``other``'s samples."""
         return Observability(self.hidden - other.hidden, self.q_sum - other.q_sum, self.q2_sum - other.q2_sum,
                              self.weight - other.weight)
 
-    def penalty(self, p: int, head: int) -> Array:
-        """(M, P, P): v_m·Σ_k w_km·(I_n ⊗ H_m) on the posture gains (columns head + a·n + j: input a,
-        output j), zero elsewhere; v_m the model's weighted posture variance (mean over joints), rad².
+    def penalty(self, glob: Array, rate: float, head: int, n: int) -> tuple[Array, Array]:
+        """The hidden-direction penalty (M, P, P) and its target (M, P) for the global model ``glob`` (P,)
+        and the restricted model's pull ``rate`` g ≥ 0.
 
-        Why v_m: the gain in an output direction the model's data hide with share h is seen by the
-        data with a weight (1 − h)·var(q_a) and held by the prior with h·v_m, so the prior decides
-        where more than about half the model's weight hides the direction, at any scale of the
-        postures, and no constant is left to choose (a leave-one-orientation-out figure could not
-        choose it: it scores the held-out orientation in the directions its own constraint shows)."""
-        n = self.q_sum.shape[1]
+        Model m's affine posture map (gains G and offset c: the features q and 1, columns head + a·n + j
+        for feature a and output j) pays Σ_k w_km · tr(H_m Δ S_m Δᵀ), Δ = [G − G_t, c − c_t], with
+        S_m = [[v_m I + ε q̄q̄ᵀ, ε q̄], [ε q̄ᵀ, ε]] (q̄ = q̄_m the model's weighted mean posture, v_m its
+        weighted posture variance, mean over joints, rad²; ε = :data:`HIDDEN_ANCHOR`): v_m · tr(ΔGᵀ H ΔG)
+        on the gains, and ε · ‖ΔG q̄ + Δc‖²_H on the prediction at q̄. So in the directions it hides the
+        model's gains are pulled towards G_t = −g·I, and where no sample shows a direction its offset
+        goes where the global model's prediction at q̄_m puts it, c_t = c_glob + (G_glob + g·I) q̄_m,
+        consistently with those gains (not to the ridge target: zero, or an offset that belongs to other
+        gains). The offset term is a tie-break (ε small): where the data show a direction at all, they
+        place the offset. Other features (the linear family's circle context) are left to the other
+        ridges.
+
+        Why v_m: a gain in an output direction the model's data hide with share h is weighed by the
+        data with (1 − h)·var(q_a) and by this penalty with h·v_m, so the prior takes over as h grows,
+        at about h = ½ where var(q_a) = v_m, at any scale of the postures, and no strength is left to
+        choose (a leave-one-orientation-out figure could not choose it: it scores the held-out
+        orientation in the directions its own constraint shows)."""
+        m, p = self.weight.shape[0], glob.shape[0]
         w = np.maximum(self.weight, 1e-300)
         mean = self.q_sum / w[:, None]
         variance = np.maximum(self.q2_sum / w[:, None] - mean**2, 0.0).mean(axis=1)
-        out = np.zeros((self.weight.shape[0], p, p))
-        block_value = variance[:, None, None] * self.hidden  # v_m Σw H_m = v_m Σ_k w_km (hidden share)
-        for a in range(n):
-            block = slice(head + a * n, head + (a + 1) * n)
-            out[:, block, block] = block_value
-        return out
+        eps = HIDDEN_ANCHOR
+        second = np.zeros((m, n + 1, n + 1))
+        second[:, :n, :n] = variance[:, None, None] * np.eye(n)[None] + eps * np.einsum("mi,mj->mij", mean, mean)
+        second[:, :n, n] = second[:, n, :n] = eps * mean
+        second[:, n, n] = eps
+        features = (p - head) // n
+        cols = [head + a * n + np.arange(n) for a in (*range(n), features - 1)]  # q's gains, then the offset
+        idx = np.concatenate(cols)
+        block = np.einsum("mab,mjl->majbl", second, self.hidden).reshape(m, (n + 1) * n, (n + 1) * n)
+        out = np.zeros((m, p, p))
+        out[:, idx[:, None], idx[None, :]] = block
+        gains = glob[head : head + n * n].reshape(n, n).T  # output × input
+        target = np.zeros((m, p))
+        target[:, head : head + n * n] = (-rate * np.eye(n)).T.reshape(-1)
+        target[:, cols[-1]] = glob[cols[-1]][None, :] + mean @ (gains + rate * np.eye(n)).T
+        return out, target
 
 
 def _context_arrays(k: int, centre: Any, radius: Any, context: WipingContext | None) -> tuple[Array, Array]:
@@ -935,10 +964,12 @@ class LocallyWeightedPolicy:
         target = glob if self.ridge_target == "global" else None
         local_slope = None if slope is None else slope[:m]
         gram, rhs = gram[:m], rhs[:m]
-        if seen is not None and restricted is not None:  # the restricted model holds where the data hide
-            penalty = seen.penalty(rhs.shape[1], CIRCLE_COLUMNS.get(self.regressors, 0))
+        if seen is not None and restricted is not None and glob is not None:  # the pull holds where the data hide
+            head = CIRCLE_COLUMNS.get(self.regressors, 0)
+            rate = -float(restricted[head])  # the restricted model's gains are −g·I
+            penalty, goal = seen.penalty(glob, rate, head, n)
             gram += penalty
-            rhs = rhs + np.einsum("mpq,q->mp", penalty, restricted)
+            rhs = rhs + np.einsum("mpq,mq->mp", penalty, goal)
         if self.ridge_per_model == "fit":
             return glob, _solve_normal_equations(gram, rhs, self.ridge, target, slope=local_slope)
         # a ridge per local model: an absolute diagonal penalty beside the posture gains' (both pulled

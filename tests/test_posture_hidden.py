@@ -1,9 +1,10 @@
-"""Issue 12: ``posture_prior="pull-hidden"``: the global model is the restricted pull model, and each
-local model keeps its posture gains in the output directions its own data hide.
+"""Issue 12: ``posture_prior="pull-hidden"``: each local model keeps the restricted pull model's gains,
+through the global model's prediction at its mean posture, in the output directions its own data hide.
 
 Checked against independent computations: the restricted model by brute-force least squares on the
-samples, the observability statistics by their definition, the local solve by a dense least-squares
-problem with the penalty written out, and the behaviour on a direction one group alone observes.
+samples, the observability statistics and the penalty by their definitions, the local solve by a dense
+least-squares problem with the penalty written out, the behaviour on a direction one group alone
+observes, and a rest posture far from q = 0 in directions one field's data hide entirely.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import pytest
 
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.locally_weighted import (
+    HIDDEN_ANCHOR,
     LocallyWeightedPolicy,
     Observability,
     ReceptiveFields,
@@ -101,34 +103,48 @@ def test_observability_by_its_definition(features) -> None:
     lost = np.einsum("kji,jl,klh->kih", b_k, np.eye(n), b_k) - np.einsum("kji,kjl->kil", proj @ b_k, proj @ b_k)
     np.testing.assert_allclose(seen.hidden, np.einsum("km,kij->mij", weights, lost), rtol=1e-10, atol=1e-10)
     head = CIRCLE_COLUMNS[family]
-    pen = seen.penalty(p, head)
+    glob, rate = rng.normal(0, 1, p), 0.37
+    pen, target = seen.penalty(glob, rate, head, n)
     b = rng.normal(0, 1, p)
     gains = np.s_[head : head + n * n]
+    offset = np.s_[head + n * n : head + n * n + n]  # the wiping family's features: q, then 1
+    g_glob, c_glob = glob[gains].reshape(n, n).T, glob[offset]  # output × input
     for m in range(3):
         w = weights[:, m]
         mean = w @ features.q / w.sum()
         v = float(np.mean(w @ (features.q - mean) ** 2 / w.sum()))
-        dg = b[gains].reshape(n, n).T  # column a: the gains on q_a, row j: output j
-        np.testing.assert_allclose(b @ pen[m] @ b, v * np.trace(dg.T @ np.einsum("k,kij->ij", w, lost) @ dg), rtol=1e-9)
-        assert np.abs(np.delete(np.delete(pen[m], gains, 0), gains, 1)).max() == 0
+        hide = np.einsum("k,kij->ij", w, lost)  # Σ_k w_km (what sample k hides)
+        # the target map goes through the global model's posture prediction at the model's mean posture
+        c_t = target[m, offset]
+        np.testing.assert_allclose(-rate * mean + c_t, g_glob @ mean + c_glob, rtol=1e-12)
+        np.testing.assert_allclose(target[m, gains].reshape(n, n).T, -rate * np.eye(n), rtol=0, atol=0)
+        # the quadratic form: a spread v about the mean posture, in the hidden directions
+        dg = b[gains].reshape(n, n).T + rate * np.eye(n)
+        dc = b[offset] - c_t
+        at_mean = dg @ mean + dc
+        want = v * np.trace(dg.T @ hide @ dg) + HIDDEN_ANCHOR * at_mean @ hide @ at_mean
+        d = b - target[m]
+        np.testing.assert_allclose(d @ pen[m] @ d, want, rtol=1e-9)
+        rest = np.r_[np.s_[:head], np.s_[head + n * n + n : p]]
+        assert np.abs(pen[m][rest]).max() == 0 and np.abs(pen[m][:, rest]).max() == 0
     half = np.arange(k) < k // 2
     rest = seen.minus(Observability.of(psi.take(half), proj[half], features.q[half], weights[half]))
     alone = Observability.of(psi.take(~half), proj[~half], features.q[~half], weights[~half])
     for a, e in zip((rest.hidden, rest.q_sum, rest.q2_sum, rest.weight),
                     (alone.hidden, alone.q_sum, alone.q2_sum, alone.weight), strict=True):
         np.testing.assert_allclose(a, e, rtol=1e-9, atol=1e-9)
-    assert np.abs(Observability.of(psi, None, features.q, weights).hidden).max() == 0.0
-    whole = np.broadcast_to(np.eye(n), (k, n, n))
-    assert np.abs(Observability.of(psi, whole, features.q, weights).penalty(p, head)).max() < 1e-12
+    whole = np.broadcast_to(np.eye(n), (k, n, n))  # P = I: what the basis removes is not hidden
+    assert np.abs(Observability.of(psi, whole, features.q, weights).hidden).max() < 1e-12
 
 
 @pytest.mark.filterwarnings("ignore:receptive fields reach")
 @pytest.mark.parametrize("ridge_target", ["global", "zero"])
 def test_local_models_are_the_dense_penalised_least_squares(robot, features, ridge_target: str) -> None:
-    """Each local model minimises Σ_k w_km ‖y_k − P_kΨ_k b‖² + (b − b_r)ᵀ pen_m (b − b_r)
-    + (b − b_t)ᵀ diag(s_m + λ_m)(b − b_t): b_r the restricted model, b_t the ridges' target (the global
-    model, or zero); the same minimiser from a dense least squares of the stacked system. The global
-    model is the pull prior's (its gains pulled to the restricted model's), fitted with either target."""
+    """Each local model minimises Σ_k w_km ‖y_k − P_kΨ_k b‖² + (b − b_h)ᵀ pen_m (b − b_h)
+    + (b − b_t)ᵀ diag(s_m + λ_m)(b − b_t): pen_m, b_h the hidden-direction penalty and its target
+    (``Observability.penalty``, checked against its definition above), b_t the ridges' target (the global
+    model, or zero); the same minimiser from a dense least squares of the stacked system, so this checks
+    how the solve assembles them. The global model is the pull prior's, fitted with either target."""
     rng = np.random.default_rng(17)
     family = "wiping"
     k = features.q.shape[0]
@@ -149,7 +165,8 @@ def test_local_models_are_the_dense_penalised_least_squares(robot, features, rid
     twin.fit(features.q, y, proj, centre=features.centre, radius=features.radius, states=features.states)
     np.testing.assert_array_equal(pol.global_params_, twin.global_params_)  # the pull prior's global model
     target = pol.global_params_ if ridge_target == "global" else np.zeros(p)
-    pen = Observability.of(psi, proj, features.q, weights).penalty(p, CIRCLE_COLUMNS[family])
+    pen, goal = Observability.of(psi, proj, features.q, weights).penalty(pol.global_params_, -restricted[CIRCLE_COLUMNS[family]],
+                                                                        CIRCLE_COLUMNS[family], N)
     mask = slope_columns(family, N)
     for m in range(2):
         w = weights[:, m]
@@ -159,7 +176,7 @@ def test_local_models_are_the_dense_penalised_least_squares(robot, features, rid
         evals, evecs = np.linalg.eigh(pen[m])
         root = np.sqrt(np.clip(evals, 0, None))[:, None] * evecs.T  # rootᵀ root = pen
         a = np.concatenate([(np.sqrt(w)[:, None, None] * dense).reshape(k * N, p), root, np.diag(np.sqrt(diag))])
-        t = np.concatenate([(np.sqrt(w)[:, None] * y).reshape(-1), root @ restricted, np.sqrt(diag) * target])
+        t = np.concatenate([(np.sqrt(w)[:, None] * y).reshape(-1), root @ goal[m], np.sqrt(diag) * target])
         want = np.linalg.lstsq(a, t, rcond=None)[0]
         np.testing.assert_allclose(pol.params_[m], want, rtol=1e-6, atol=1e-7 * np.abs(want).max())
 
@@ -192,6 +209,37 @@ def test_a_direction_one_group_alone_observes_is_held_at_the_restricted_model(ro
     # the data weigh v's gains with their share 0.1 × var(q), the prior with 0.9 × the same variance
     assert along["pull-hidden"] == pytest.approx(0.1 * (-2 * g) + 0.9 * (-rate), abs=0.02 * g)
     assert abs(along["pull-hidden"] + rate) < 0.25 * abs(along["pull"] + rate)
+
+
+@pytest.mark.filterwarnings("ignore:receptive fields reach")
+@pytest.mark.parametrize("ridge_target", ["global", "zero"])
+def test_a_rest_posture_far_from_zero_is_kept_where_a_field_hides_it(robot, ridge_target: str) -> None:
+    """Two fields; field A's samples all hide three directions, field B's show everything. The truth
+    −G (q − q₀), a rate per joint, pulls towards a rest posture q₀ far from q = 0; the global model sees
+    all of it. In A's hidden directions the gains and the offset are held together: the map −g·I through
+    the global model's prediction at A's mean posture, so there A predicts the truth, whatever the ridge
+    target. (Holding only the gains, the offset went to the ridge target: zero, or the global model's
+    offset beside −g·I gains, a rest posture (G/g) q₀ instead of q₀.) The prediction is checked at A's
+    mean posture, where the tie-break puts it; away from it the slope is −g·I, not the truth's −G."""
+    rng = np.random.default_rng(21)
+    rates, q0 = np.linspace(0.3, 0.7, N), np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0])
+    near, far = q0 + rng.uniform(-0.2, 0.2, (600, N)), q0 + 0.8 + rng.uniform(-0.2, 0.2, (600, N))
+    q = np.vstack([near, far])
+    keep = np.linalg.qr(rng.standard_normal((N, N)))[0][:, :4]
+    proj = np.concatenate([np.broadcast_to(keep @ keep.T, (600, N, N)), np.broadcast_to(np.eye(N), (600, N, N))])
+    y = np.einsum("kij,kj->ki", proj, -rates * (q - q0))
+    fields = ReceptiveFields(np.vstack([q0, q0 + 0.8]), np.full((2, N), 0.15))
+    # the isotropic posture-gain ridge left out: it pulls the gains towards the ridge target too (towards
+    # zero, or the global model's per-joint rates), which biases this by up to 2e-4 rad/s at 1e-5
+    pol = LocallyWeightedPolicy(robot, method="lwcpl", regressors="linear-no-circle", fields=fields,
+                                posture_prior="pull-hidden", ridge_target=ridge_target, slope_ridge=0.0)
+    pol.fit(q, y, proj)
+    w = fields.weights(q)[:, 0]
+    mean = w @ q / w.sum()  # field A's mean posture (field B's weight is negligible there)
+    assert fields.weights(mean[None])[0, 1] < 1e-12
+    # the offset's tie-break (HIDDEN_ANCHOR, 1e-4) against the relative ridge (1e-8 of the mean diagonal)
+    # towards the ridge target leaves up to 2.4e-5 rad/s; holding only the gains gave 0.067 and 0.62
+    np.testing.assert_allclose(pol.predict(mean[None])[0], -rates * (mean - q0), atol=1e-4)
 
 
 def test_pull_hidden_fits_a_global_model_whatever_the_ridge_target(robot) -> None:

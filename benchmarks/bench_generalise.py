@@ -148,9 +148,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     **{f"pull prior slope {c}": {"posture_prior": "pull", "slope_ridge": float(c)}
        for c in ("1e-5", "1e-4", "1e-3", "1e-2", "3e-2", "1e-1")},
     **{f"zero prior slope {c}": {"posture_prior": "zero", "slope_ridge": float(c)} for c in ("1e-2", "1e-1")},
-    # eighth session: the global model is the restricted pull model itself, and each local model keeps its gains
-    # in the output directions its own data hide (posture_prior="pull-hidden", locally_weighted.Observability);
-    # the posture-gain ridge (1e-5) as the default's; the default since then ("slope chosen by LOO" is on top of it)
+    # eighth session: the pull prior, and each local model keeps the restricted model's gains −g·I in the
+    # output directions its own data hide (posture_prior="pull-hidden", locally_weighted.Observability); the
+    # posture-gain ridge (1e-5) as the default's; the default since then ("slope chosen by LOO" is on top of it)
     "pull-hidden": {"posture_prior": "pull-hidden"},
 }
 FIELD_KEYS = ("width", "min_weight", "placement")

@@ -37,7 +37,15 @@ observes it. Declared before seed 0 or sample_logs were run with it: it becomes 
     python benchmarks/prototypes/posture_hidden_ridge.py range 30 1 pull   # trials 0-29 of seed 1
     python benchmarks/prototypes/posture_hidden_ridge.py range 30 1 pull wiping lwccl short   # a short grid, LWCCL
 
-Measured, not kept in the library (benchmarks/results/README.md).
+What the library made of it (changed after seed 0 had first been run, for exactness, not for a figure; the
+library's posture_prior="pull-hidden", measured by posture_validation.py, differs from this script's
+``hidden variance`` rows): the global model is the pull prior's (its gains pulled towards −g·I, not held
+there), the hidden share counts only what the regressors' basis carries and the projector removes
+(Bᵀ(I − PᵀP)B, so DPL hides nothing), and where no sample shows a direction the offset follows the
+gains through the global model's prediction at the model's mean posture (a tie-break, HIDDEN_ANCHOR).
+This script's own solve builds its prior only for ``pull``, so it does not run the library's design.
+
+Measured on validation seeds only (benchmarks/results/README.md, "Eighth session").
 """
 import os
 import sys

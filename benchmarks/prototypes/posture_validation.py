@@ -1,0 +1,39 @@
+"""The library's posture prior on the benchmark protocol's validation seeds (never seed 0, the benchmark's own).
+
+    python benchmarks/prototypes/posture_validation.py SEED [METHOD [REGRESSORS]]   # e.g. 1 lwccl
+
+30 trials at Nc = 8 of ``TrialSettings(seed=SEED)``'s protocol (bench_generalise's data and split); each
+trial's training orientations fit the policy with the library's ``posture_prior="pull-hidden"`` (every other
+setting the default), scored on its held-out orientation: nUPE mean and median, nCPE mean (10⁻²).
+Issue 12, session 8 (benchmarks/results/README.md, "Eighth session"; outputs in
+benchmarks/results/posture_prior/validation_session8.txt).
+"""
+import os
+import sys
+import time
+
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread, as the other benchmarks
+import bench_generalise as G
+import numpy as np
+
+from lwcpl_cli.metrics import truth_metrics
+from lwcpl_cli.robots import load_robot
+
+if __name__ == "__main__":
+    robot = load_robot("iiwa")
+    G.TRIAL_SEED[0] = int(sys.argv[1])
+    method = sys.argv[2] if len(sys.argv) > 2 else "lwcpl"
+    reg = sys.argv[3] if len(sys.argv) > 3 else "wiping"
+    res = []
+    t0 = time.process_time()
+    for t in range(30):
+        d = G.protocol_trial(robot, t)
+        tr, te = d["train"], d["test"]
+        fields = G._fields({}, tr.q, d["seed"])
+        pol = G._policy(robot, method, reg, {"posture_prior": "pull-hidden"}, fields, d["seed"], tr, d["states"])
+        m = truth_metrics(te["pi"], te["ns"], te["N"], pol.predict(te["q"], centre=te["centre"], radius=te["radius"]))
+        res.append((100 * m["nUPE"], 100 * m["nCPE"]))
+    r = np.array(res)
+    print(f"seed {sys.argv[1]} {method} {reg}: nUPE mean {r[:, 0].mean():.2f} median {np.median(r[:, 0]):.2f} "
+          f"nCPE {r[:, 1].mean():.3f}  cpu {time.process_time() - t0:.1f}s")

@@ -61,8 +61,9 @@ POSTURE_PRIOR = "pull-hidden"
 #: weight of the hidden-direction penalty on a model's prediction at its mean posture, per unit of weight,
 #: against 1 for a velocity error on each sample: a tie-break that places the offset where (almost) no sample
 #: shows it, consistently with the gains, instead of at the ridge target. Measured on the validation seeds
-#: (issue 12, session 8): 1e-8 … 1e-4 give the same Table I figures to ±0.01 × 10⁻², 1e-2 raises them by
-#: 20-80 %, so the largest harmless value, which dominates the relative ridge (1e-8) the most
+#: (issue 12, session 8; the protocol's held-out nUPE on 30 trials each): 1e-8 … 1e-4 give the same figures to
+#: ±0.01 × 10⁻², 1e-2 raises them by 22-40 %, so the largest harmless value, which dominates the relative ridge
+#: (1e-8) the most
 HIDDEN_ANCHOR = 1e-4
 #: relative ridge of the global model (all samples, weight 1)
 GLOBAL_RIDGE = 1e-8

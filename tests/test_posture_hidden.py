@@ -88,26 +88,29 @@ def test_restricted_model_is_the_brute_force_restricted_least_squares(features, 
         np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6 * np.abs(want).max())
 
 
-def test_observability_by_its_definition(features) -> None:
-    """hidden = Σ w Bᵀ(I − PᵀP)B; the penalty's quadratic form is v_m tr(ΔGᵀ hidden_m ΔG) with ΔG
-    (output × input) read from the gain columns head + a·n + j; a group's statistics subtract; what the
-    basis itself removes is not hidden, so direct learning (P = I) hides nothing."""
+@pytest.mark.parametrize("family", ["wiping", "linear"])
+def test_observability_by_its_definition(features, family: str) -> None:
+    """hidden = Σ w Bᵀ(I − PᵀP)B; the penalty's quadratic form about its target is
+    v_m tr(ΔGᵀ hidden_m ΔG) + ε ‖ΔG q̄ + Δc‖²_hidden, ΔG (output × input) read from the gain columns
+    head + a·n + j and Δc from the constant feature's (the last: after the linear family's circle context);
+    the target's map goes through the global model's posture prediction at q̄; a group's statistics
+    subtract; what the basis itself removes is not hidden, so direct learning (P = I) hides nothing."""
     rng = np.random.default_rng(16)
-    family = "wiping"
     psi = psi_factors(family)(features)
     k, n, p = psi.shape
     proj = _projectors(rng, k, 4)
     weights = rng.uniform(0.0, 1.0, (k, 3))
     seen = Observability.of(psi, proj, features.q, weights)
-    b_k = psi.basis
+    b_k = psi.basis if psi.basis is not None else np.broadcast_to(np.eye(n), (k, n, n))
     lost = np.einsum("kji,jl,klh->kih", b_k, np.eye(n), b_k) - np.einsum("kji,kjl->kil", proj @ b_k, proj @ b_k)
     np.testing.assert_allclose(seen.hidden, np.einsum("km,kij->mij", weights, lost), rtol=1e-10, atol=1e-10)
-    head = CIRCLE_COLUMNS[family]
+    head = CIRCLE_COLUMNS.get(family, 0)
     glob, rate = rng.normal(0, 1, p), 0.37
     pen, target = seen.penalty(glob, rate, head, n)
     b = rng.normal(0, 1, p)
     gains = np.s_[head : head + n * n]
-    offset = np.s_[head + n * n : head + n * n + n]  # the wiping family's features: q, then 1
+    last = (p - head) // n - 1  # the constant feature
+    offset = np.s_[head + last * n : head + (last + 1) * n]
     g_glob, c_glob = glob[gains].reshape(n, n).T, glob[offset]  # output × input
     for m in range(3):
         w = weights[:, m]
@@ -125,7 +128,7 @@ def test_observability_by_its_definition(features) -> None:
         want = v * np.trace(dg.T @ hide @ dg) + HIDDEN_ANCHOR * at_mean @ hide @ at_mean
         d = b - target[m]
         np.testing.assert_allclose(d @ pen[m] @ d, want, rtol=1e-9)
-        rest = np.r_[np.s_[:head], np.s_[head + n * n + n : p]]
+        rest = np.setdiff1d(np.arange(p), np.r_[np.arange(head, head + n * n), np.arange(p)[offset]])
         assert np.abs(pen[m][rest]).max() == 0 and np.abs(pen[m][:, rest]).max() == 0
     half = np.arange(k) < k // 2
     rest = seen.minus(Observability.of(psi.take(half), proj[half], features.q[half], weights[half]))

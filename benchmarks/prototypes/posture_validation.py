@@ -1,10 +1,12 @@
 """The library's posture prior on the benchmark protocol's validation seeds (never seed 0, the benchmark's own).
 
-    python benchmarks/prototypes/posture_validation.py SEED [METHOD [REGRESSORS]]   # e.g. 1 lwccl
+    python benchmarks/prototypes/posture_validation.py SEED [METHOD [REGRESSORS [HIDDEN_ANCHOR]]]   # e.g. 1 lwccl
 
 30 trials at Nc = 8 of ``TrialSettings(seed=SEED)``'s protocol (bench_generalise's data and split); each
 trial's training orientations fit the policy with the library's ``posture_prior="pull-hidden"`` (every other
-setting the default), scored on its held-out orientation: nUPE mean and median, nCPE mean (10⁻²).
+setting the default), scored on its held-out orientation: nUPE mean and median, nCPE mean (10⁻²). HIDDEN_ANCHOR
+sets the library's offset tie-break (``locally_weighted.HIDDEN_ANCHOR``, 1e-4) for its sensitivity; 1 is the offset
+held with full weight through the global model's prediction (a mend measured and not kept).
 Issue 12, session 8 (benchmarks/results/README.md, "Eighth session"; outputs in
 benchmarks/results/posture_prior/validation_session8.txt).
 """
@@ -25,6 +27,10 @@ if __name__ == "__main__":
     G.TRIAL_SEED[0] = int(sys.argv[1])
     method = sys.argv[2] if len(sys.argv) > 2 else "lwcpl"
     reg = sys.argv[3] if len(sys.argv) > 3 else "wiping"
+    if len(sys.argv) > 4:
+        import lwcpl_cli.locally_weighted as LW
+
+        LW.HIDDEN_ANCHOR = float(sys.argv[4])  # read by Observability.penalty at every fit
     res = []
     t0 = time.process_time()
     for t in range(30):
@@ -35,5 +41,6 @@ if __name__ == "__main__":
         m = truth_metrics(te["pi"], te["ns"], te["N"], pol.predict(te["q"], centre=te["centre"], radius=te["radius"]))
         res.append((100 * m["nUPE"], 100 * m["nCPE"]))
     r = np.array(res)
-    print(f"seed {sys.argv[1]} {method} {reg}: nUPE mean {r[:, 0].mean():.2f} median {np.median(r[:, 0]):.2f} "
+    anchor = f" anchor {sys.argv[4]}" if len(sys.argv) > 4 else ""
+    print(f"seed {sys.argv[1]} {method} {reg}{anchor}: nUPE mean {r[:, 0].mean():.2f} median {np.median(r[:, 0]):.2f} "
           f"nCPE {r[:, 1].mean():.3f}  cpu {time.process_time() - t0:.1f}s")

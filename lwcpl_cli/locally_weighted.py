@@ -542,17 +542,7 @@ def posture_pull_gains(gram: Array, rhs: Array, regressors: str, n: int) -> Arra
     every sample. The paper's tertiary task "reach a comfortable configuration" (Section IV) is
     this restricted model; the posture-gain ridge lets each model's data move away from it.
     """
-    p = rhs.shape[0]
-    head = CIRCLE_COLUMNS.get(regressors, 0)  # the gains are columns head … head + n², q_j-major
-    diagonal = head + (n + 1) * np.arange(n)
-    free = np.setdiff1d(np.arange(p), head + np.arange(n * n))
-    t = np.zeros((p, free.size + 1))
-    t[free, np.arange(free.size)] = 1.0
-    t[diagonal, free.size] = -1.0
-    reduced = _solve_normal_equations((t.T @ gram @ t)[None], (t.T @ rhs)[None], GLOBAL_RIDGE)[0]
-    out = np.zeros(p)
-    out[diagonal] = -max(float(reduced[-1]), 0.0)
-    return out
+    return np.where(slope_columns(regressors, n), restricted_pull_model(gram, rhs, regressors, n), 0.0)
 
 
 def restricted_pull_model(gram: Array, rhs: Array, regressors: str, n: int) -> Array:
@@ -560,7 +550,7 @@ def restricted_pull_model(gram: Array, rhs: Array, regressors: str, n: int) -> A
     and every other parameter free, solved on the normal equations ``gram`` (P, P), ``rhs`` (P,);
     with g < 0 the gains are zero and the rest is solved again without them."""
     p = rhs.shape[0]
-    head = CIRCLE_COLUMNS.get(regressors, 0)
+    head = CIRCLE_COLUMNS.get(regressors, 0)  # the gains are columns head … head + n², q_j-major
     diagonal = head + (n + 1) * np.arange(n)
     free = np.setdiff1d(np.arange(p), head + np.arange(n * n))
     t = np.zeros((p, free.size + 1))
@@ -957,7 +947,7 @@ class LocallyWeightedPolicy:
             prior: Array | None = None
             if self.posture_prior == "pull-hidden":
                 restricted = restricted_pull_model(gram[m], rhs[m], self.regressors, n)
-                prior = np.where(slope_columns(self.regressors, n), restricted, 0.0)  # = posture_pull_gains
+                prior = np.where(slope_columns(self.regressors, n), restricted, 0.0)  # posture_pull_gains, once
             elif self.posture_prior == "pull":
                 prior = posture_pull_gains(gram[m], rhs[m], self.regressors, n)
             glob = _solve_normal_equations(gram[m:], rhs[m:], GLOBAL_RIDGE, prior,

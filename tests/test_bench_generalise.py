@@ -95,3 +95,11 @@ def test_the_offset_variant_registers_its_family_only_when_fitted(bench: ModuleT
         for name in ("wiping-offset", "wiping-tilt-offset"):
             for table in (R.PSI, R.PSI_FACTORS, R.CIRCLE_COLUMNS):
                 table.pop(name, None)
+
+
+def test_variant_names_survive_the_comma_list(bench: ModuleType) -> None:
+    """--variants is a comma list: a name with a comma would silently run as two other variants (it happened
+    with "pull-hidden, slope chosen by LOO", issue 12, session 8)."""
+    assert not [name for name in bench.VARIANTS if "," in name]
+    with pytest.raises(SystemExit):
+        bench.main(["--variants", "no such variant", "--parts", "sample"])

@@ -945,17 +945,15 @@ class LocallyWeightedPolicy:
         restricted: Array | None = None
         if self.uses_global:
             prior: Array | None = None
-            if self.posture_prior == "pull-hidden":
+            if self.posture_prior != "zero":  # both pulls: the global model's gains towards −g·I
                 restricted = restricted_pull_model(gram[m], rhs[m], self.regressors, n)
-                prior = np.where(slope_columns(self.regressors, n), restricted, 0.0)  # posture_pull_gains, once
-            elif self.posture_prior == "pull":
-                prior = posture_pull_gains(gram[m], rhs[m], self.regressors, n)
+                prior = np.where(slope_columns(self.regressors, n), restricted, 0.0)  # = posture_pull_gains
             glob = _solve_normal_equations(gram[m:], rhs[m:], GLOBAL_RIDGE, prior,
                                            slope=None if slope is None else slope[m:])[0]
         target = glob if self.ridge_target == "global" else None
         local_slope = None if slope is None else slope[:m]
         gram, rhs = gram[:m], rhs[:m]
-        if seen is not None and restricted is not None and glob is not None:  # the pull holds where the data hide
+        if seen is not None and restricted is not None and glob is not None:  # pull-hidden: the pull holds where the data hide
             head = CIRCLE_COLUMNS.get(self.regressors, 0)
             rate = -float(restricted[head])  # the restricted model's gains are −g·I
             penalty, goal = seen.penalty(glob, rate, head, n)

@@ -35,6 +35,25 @@ def truth_demos(robot):
     return [surface_demo(robot, r, p, rng, n_traj=3) for r, p in [*RING, HELD_OUT]]
 
 
+def random_projectors(rng: np.random.Generator, k: int, rank: int, n: int = 7) -> np.ndarray:
+    """k random orthogonal projectors of rank ``rank`` (n × n): a constraint's null space per sample."""
+    qr = np.linalg.qr(rng.standard_normal((k, n, rank)))[0]
+    return np.einsum("kir,kjr->kij", qr, qr)
+
+
+def posture_features(robot, seed: int, k: int):
+    """k random postures within ±0.4 rad of the iiwa's home, their tool states, and a circle context per
+    sample (a centre within ≈3 cm of the tool, radii 3–7 cm): the regressors' inputs (PolicyFeatures)."""
+    from lwcpl_cli.kinematics import tool_states
+    from lwcpl_cli.regressors import PolicyFeatures
+
+    rng = np.random.default_rng(seed)
+    q = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0]) + rng.uniform(-0.4, 0.4, (k, 7))
+    st = tool_states(robot, q)
+    return PolicyFeatures(q=q, states=st, centre=st.position + rng.normal(0, 0.03, (k, 3)),
+                          radius=rng.uniform(0.03, 0.07, k))
+
+
 def demo_names(n: int) -> list[str]:
     return [f"surface_{i:02d}" for i in range(n)]
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import posture_features, random_projectors
 
 from lwcpl_cli.errors import UsageError
 from lwcpl_cli.locally_weighted import (
@@ -28,22 +29,9 @@ N = 7
 FAMILIES = ("linear-no-circle", "linear", "wiping", "wiping-tilt", "wiping-radius", "wiping-tilt-radius")
 
 
-def _projectors(rng: np.random.Generator, k: int, rank: int) -> np.ndarray:
-    a = rng.standard_normal((k, N, rank))
-    qr = np.linalg.qr(a)[0]
-    return np.einsum("kir,kjr->kij", qr, qr)
-
-
 @pytest.fixture(scope="module")
 def features(robot) -> PolicyFeatures:
-    from lwcpl_cli.kinematics import tool_states
-
-    rng = np.random.default_rng(14)
-    k = 400
-    q = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0]) + rng.uniform(-0.4, 0.4, (k, N))
-    st = tool_states(robot, q)
-    return PolicyFeatures(q=q, states=st, centre=st.position + rng.normal(0, 0.03, (k, 3)),
-                          radius=rng.uniform(0.03, 0.07, k))
+    return posture_features(robot, 14, 400)
 
 
 def _restricted_design(dense: np.ndarray, mask: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -61,7 +49,7 @@ def test_restricted_model_is_the_brute_force_restricted_least_squares(features, 
     psi = psi_factors(family)(features)
     k, n, p = psi.shape
     mask = slope_columns(family, n)
-    proj = _projectors(rng, k, 4)
+    proj = random_projectors(rng, k, 4)
     r = psi.project(proj)
     dense = r.dense()
     b = rng.normal(0, 1, p)
@@ -98,7 +86,7 @@ def test_observability_by_its_definition(features, family: str) -> None:
     rng = np.random.default_rng(16)
     psi = psi_factors(family)(features)
     k, n, p = psi.shape
-    proj = _projectors(rng, k, 4)
+    proj = random_projectors(rng, k, 4)
     weights = rng.uniform(0.0, 1.0, (k, 3))
     seen = Observability.of(psi, proj, features.q, weights)
     b_k = psi.basis if psi.basis is not None else np.broadcast_to(np.eye(n), (k, n, n))
@@ -151,7 +139,7 @@ def test_local_models_are_the_dense_penalised_least_squares(robot, features, rid
     rng = np.random.default_rng(17)
     family = "wiping"
     k = features.q.shape[0]
-    proj = _projectors(rng, k, 4)
+    proj = random_projectors(rng, k, 4)
     y = np.einsum("kij,kj->ki", proj, rng.normal(0, 0.1, (k, N)) - 0.4 * (features.q - features.q.mean(axis=0)))
     fields = ReceptiveFields(features.q[[0, 1]], np.full((2, N), 0.4))
     pol = LocallyWeightedPolicy(robot, method="lwcpl", regressors=family, fields=fields, posture_prior="pull-hidden",
@@ -266,7 +254,7 @@ def test_a_truth_in_the_restricted_family_is_recovered_exactly(robot, features) 
     b = rng.normal(0, 1, p)
     b[mask] = 0.0
     b[np.flatnonzero(mask)[:: n + 1]] = -0.5
-    proj = _projectors(rng, k, 4)
+    proj = random_projectors(rng, k, 4)
     y = np.einsum("kip,p->ki", psi.project(proj).dense(), b)
     pol = LocallyWeightedPolicy(robot, method="lwcpl", regressors=family, max_models=6, posture_prior="pull-hidden")
     with pytest.warns(UserWarning, match="receptive fields reach"):

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import posture_features, random_projectors
 from typer.testing import CliRunner
 
 from lwcpl_cli.artifacts.policy import read_policy, write_policy
@@ -25,13 +26,6 @@ from lwcpl_cli.locally_weighted import (
 from lwcpl_cli.regressors import FactoredPsi, psi_factors
 
 N = 7
-
-
-def _projectors(rng: np.random.Generator, k: int, rank: int) -> np.ndarray:
-    """k random orthogonal projectors of rank ``rank`` (n × n): a constraint's null space per sample."""
-    a = rng.standard_normal((k, N, rank))
-    qr = np.linalg.qr(a)[0]
-    return np.einsum("kir,kjr->kij", qr, qr)
 
 
 def _global_system(q: np.ndarray, y: np.ndarray, proj: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -54,15 +48,7 @@ FAMILIES = ("linear-no-circle", "linear", "wiping", "wiping-tilt", "wiping-radiu
 @pytest.fixture(scope="module")
 def features(robot):
     """Random postures about home with their tool states, and a circle context per sample."""
-    from lwcpl_cli.kinematics import tool_states
-    from lwcpl_cli.regressors import PolicyFeatures
-
-    rng = np.random.default_rng(4)
-    k = 500
-    q = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0]) + rng.uniform(-0.4, 0.4, (k, N))
-    st = tool_states(robot, q)
-    return PolicyFeatures(q=q, states=st, centre=st.position + rng.normal(0, 0.03, (k, 3)),
-                          radius=rng.uniform(0.03, 0.07, k))
+    return posture_features(robot, 4, 500)
 
 
 @pytest.mark.parametrize("family", FAMILIES)
@@ -79,7 +65,7 @@ def test_pull_gains_are_the_rate_of_a_truth_in_the_restricted_family(features, f
     diagonal = np.flatnonzero(mask)[:: n + 1]
     b = rng.normal(0, 1, p)
     b[mask], b[diagonal] = 0.0, -0.37
-    proj = _projectors(rng, k, 4) if projected else None
+    proj = random_projectors(rng, k, 4) if projected else None
     r = psi.project(proj)
     dense = r.dense()
     y = np.einsum("kip,p->ki", dense, b)
@@ -127,7 +113,7 @@ def test_unobserved_gains_go_to_the_fitted_rate_not_to_zero(robot) -> None:
     k, g = 900, 0.5
     q = rng.uniform(-0.3, 0.3, (k, N))
     q[:, 6] = 0.01  # held still: its column of gains is not determined by the data
-    proj = _projectors(rng, k, 5)
+    proj = random_projectors(rng, k, 5)
     y = np.einsum("kij,kj->ki", proj, -g * q)
     fields = ReceptiveFields(np.zeros((1, N)), np.full((1, N), 10.0))
     mask = slope_columns("linear-no-circle", N)

@@ -55,6 +55,7 @@ sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread, as the other benchmarks
 import bench_generalise as G
 import numpy as np
+from posture_hidden_loo import hidden_shares
 
 import lwcpl_cli.locally_weighted as LW
 from lwcpl_cli.metrics import truth_metrics
@@ -117,15 +118,9 @@ def run(pol, q, y, proj, groups, grid, centre, radius, states):
         mean = wq1 / np.maximum(ws, 1e-300)[:, None]
         return np.maximum(wq2 / np.maximum(ws, 1e-300)[:, None] - mean**2, 0.0).mean(axis=1)
     wsum = w_all.sum(axis=0)
-    # the previous prototype's hidden-direction score (posture_hidden_loo.py): the held-out error counted in
-    # the directions the remaining orientations' projectors hide near each held-out sample
-    proj_sum = np.einsum("km,kij->mij", weights, proj)
-    hides = []
-    for g in masks:
-        w = weights[g]
-        obar = (proj_sum - np.einsum("km,kij->mij", w, proj[g])) / np.maximum(weights.sum(0) - w.sum(0), 1e-300)[:, None, None]
-        wn = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-300)
-        hides.append(np.eye(n)[None] - np.einsum("km,mij->kij", wn, obar))
+    # the previous prototype's hidden-direction score: the held-out error counted in the directions the remaining
+    # orientations' projectors hide near each held-out sample
+    hides = hidden_shares(weights, proj, masks)
     loo = {}
     hid = {}
     fits = {}

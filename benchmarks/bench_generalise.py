@@ -664,32 +664,38 @@ def part_table1_loo_pooled(robot: Any, data: list[dict[str, Any]], regressors: s
                   f"{time.process_time() - t0:.0f} |", flush=True)
 
 
-def part_floor(robot: Any, trials: list[int]) -> None:
+def part_floor(robot: Any, trials: list[int], nc: int = 8) -> None:
     """What the regressors and fields could reach if π were seen whole: the same fields and regressors
-    fitted (as DPL, no projection) on the true π at the training states, scored on the test orientation."""
+    fitted (as DPL, no projection) on the true π at the training states, scored on the test orientation;
+    and what LWCPL reaches in sample: fitted on every orientation, the test one included (fields refitted
+    on all), so generalising is not asked of it at all."""
     import copy
 
-    print(f"\n## 5. Table I, Nc = 8: the fully observed fit against the learned one ({len(trials)} trials, layout "
-          f"{LAYOUT[0]}, units 10⁻²)\n")
-    print("| regressors | LWCPL nUPE mean / median | LWCPL nCPE mean | fully observed nUPE mean / median | "
-          "fully observed nCPE mean | CPU s |")
-    print("|---|---|---|---|---|---|")
-    data = [protocol_trial(robot, t) for t in trials]
+    print(f"\n## 5. Table I, Nc = {nc}: the fully observed and the in-sample fits against the learned one "
+          f"({len(trials)} trials, layout {LAYOUT[0]}, units 10⁻²)\n")
+    print("| regressors | LWCPL nUPE mean / median | LWCPL nCPE mean / median | in sample nUPE mean / median | "
+          "in sample nCPE mean / median | fully observed nUPE mean / median | fully observed nCPE mean | CPU s |")
+    print("|---|---|---|---|---|---|---|---|")
+    data = [protocol_trial(robot, t, nc) for t in trials]
+    every = [T.training_data(robot, d["ds"], list(d["truth"].demos), "closed-form") for d in data]
     for reg in ("wiping", "linear"):
         t0 = time.process_time()
-        got: dict[str, list[tuple[float, float]]] = {"lwcpl": [], "whole": []}
-        for d in data:
+        got: dict[str, list[tuple[float, float]]] = {"lwcpl": [], "in": [], "whole": []}
+        for d, all_ in zip(data, every, strict=True):
             tr, test = d["train"], d["test"]
             fields = _fields({}, tr.q, d["seed"])
             whole = copy.copy(tr)
             whole.u = np.concatenate([d["truth"].demos[n].pi for n in tr.names])
-            for key, method, data_ in (("lwcpl", "lwcpl", tr), ("whole", "dpl", whole)):
-                pol = _policy(robot, method, reg, {}, fields, d["seed"], data_, d["states"])
+            fits = (("lwcpl", "lwcpl", tr, fields, d["states"]), ("whole", "dpl", whole, fields, d["states"]),
+                    ("in", "lwcpl", all_, _fields({}, all_.q, d["seed"]), tool_states(robot, all_.q)))
+            for key, method, data_, fields_, states in fits:
+                pol = _policy(robot, method, reg, {}, fields_, d["seed"], data_, states)
                 m = truth_metrics(test["pi"], test["ns"], test["N"],
                                   pol.predict(test["q"], centre=test["centre"], radius=test["radius"]))
                 got[key].append((100 * m["nUPE"], 100 * m["nCPE"]))
-        a, b = np.array(got["lwcpl"]), np.array(got["whole"])
-        print(f"| {reg} | {a[:, 0].mean():.2f} / {np.median(a[:, 0]):.2f} | {a[:, 1].mean():.2f} | "
+        a, i, b = (np.array(got[k]) for k in ("lwcpl", "in", "whole"))
+        print(f"| {reg} | {a[:, 0].mean():.2f} / {np.median(a[:, 0]):.2f} | {a[:, 1].mean():.2f} / {np.median(a[:, 1]):.2f} | "
+              f"{i[:, 0].mean():.2f} / {np.median(i[:, 0]):.2f} | {i[:, 1].mean():.2f} / {np.median(i[:, 1]):.2f} | "
               f"{b[:, 0].mean():.2f} / {np.median(b[:, 0]):.2f} | {b[:, 1].mean():.2f} | {time.process_time() - t0:.0f} |",
               flush=True)
 
@@ -753,10 +759,11 @@ def main(argv: list[str] | None = None) -> int:
                     "(part 2's measure, leave-one-orientation-out on the training orientations), table1, table1-loo-wiping, "
                     "table1-loo-linear (the posture-gain ridge chosen per trial by leave-one-orientation-out), tail (Table I's "
                     "worst trials taken apart), table1-pooled-wiping, table1-pooled-linear (posture prior and ridge by the "
-                    "leave-one-orientation-out error summed over the trials), floor (the fit to the true π seen whole beside LWCPL's)")
+                    "leave-one-orientation-out error summed over the trials), floor (the fit to the true π seen whole, and LWCPL in sample, beside LWCPL's)")
     ap.add_argument("--trial-seed", type=int, default=0, help="the trials' base seed (0: the benchmark's own)")
     ap.add_argument("--layout", default="split", choices=("split", "shared"), help="the protocol's layout (split: the benchmark's)")
     ap.add_argument("--floor-trials", default="", help="part floor: the trials (default: 0 … --table1-trials − 1)")
+    ap.add_argument("--floor-nc", default="8", help="part floor: comma list of orientation counts Nc (default 8)")
     ap.add_argument("--trials", type=int, default=10, help="protocol trials replayed (part 2)")
     ap.add_argument("--table1-trials", type=int, default=10, help="Table I trials (part 3)")
     ap.add_argument("--tail-trials", default=",".join(map(str, TAIL_TRIALS)), help="part tail: the trials to look at")
@@ -795,7 +802,9 @@ def main(argv: list[str] | None = None) -> int:
     if "tail" in parts:
         part_tail(robot, [int(t) for t in args.tail_trials.split(",")])
     if "floor" in parts:
-        part_floor(robot, [int(t) for t in args.floor_trials.split(",")] if args.floor_trials else list(range(args.table1_trials)))
+        for nc in (int(c) for c in args.floor_nc.split(",")):
+            part_floor(robot, [int(t) for t in args.floor_trials.split(",")] if args.floor_trials
+                       else list(range(args.table1_trials)), nc)
     for reg in ("wiping", "linear"):
         if f"table1-loo-{reg}" in parts:
             part_table1_loo(robot, data[: args.table1_trials], reg)

@@ -103,3 +103,25 @@ def test_variant_names_survive_the_comma_list(bench: ModuleType) -> None:
     assert not [name for name in bench.VARIANTS if "," in name]
     with pytest.raises(SystemExit):
         bench.main(["--variants", "no such variant", "--parts", "sample"])
+
+
+def test_the_floor_parts_learned_column_is_table_one_and_its_in_sample_fit_sees_the_test_orientation(
+        bench: ModuleType, robot, capsys: pytest.CaptureFixture[str]) -> None:
+    """Part 5 (``--parts floor``): its LWCPL columns are the benchmark's own Table I cells (computed here by the
+    library's ``table1_trial``, an independent path), so its in-sample and fully observed columns are floors
+    for those cells; the in-sample fit is given the held-out orientation's data."""
+    from lwcpl_cli.bench import trials as T
+
+    bench.part_floor(robot, [0], 8)
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in capsys.readouterr().out.splitlines() if line.startswith(("| wiping", "| linear"))}
+    cells = {r["regressors"]: r for r in T.table1_trial(0, T.TrialSettings(ncs=(8,), estimators=("closed-form",)))
+             if r["method"] == "lwcpl"}
+    for reg in ("wiping", "linear"):
+        nupe, ncpe = (float(c.split(" / ")[0]) for c in rows[reg][:2])
+        assert nupe == pytest.approx(100 * cells[reg]["nUPE"], abs=0.006)
+        assert ncpe == pytest.approx(100 * cells[reg]["nCPE"], abs=0.006)
+    d = bench.protocol_trial(robot, 0)
+    every = T.training_data(robot, d["ds"], list(d["truth"].demos), "closed-form")
+    assert set(d["test_names"]) <= set(every.names) and not set(d["test_names"]) & set(d["train"].names)
+    assert every.q.shape[0] == d["train"].q.shape[0] + d["test"]["q"].shape[0]

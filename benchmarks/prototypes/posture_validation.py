@@ -22,15 +22,10 @@ import numpy as np
 from lwcpl_cli.metrics import truth_metrics
 from lwcpl_cli.robots import load_robot
 
-if __name__ == "__main__":
+def validate(seed: int, method: str = "lwcpl", reg: str = "wiping", label: str = "") -> str:
+    """The 30 trials' figures of seed ``seed`` with the library as it is (or as a caller patched it), one line."""
     robot = load_robot("iiwa")
-    G.TRIAL_SEED[0] = int(sys.argv[1])
-    method = sys.argv[2] if len(sys.argv) > 2 else "lwcpl"
-    reg = sys.argv[3] if len(sys.argv) > 3 else "wiping"
-    if len(sys.argv) > 4:
-        import lwcpl_cli.locally_weighted as LW
-
-        LW.HIDDEN_ANCHOR = float(sys.argv[4])  # read by Observability.penalty at every fit
+    G.TRIAL_SEED[0] = seed
     res = []
     t0 = time.process_time()
     for t in range(30):
@@ -41,6 +36,13 @@ if __name__ == "__main__":
         m = truth_metrics(te["pi"], te["ns"], te["N"], pol.predict(te["q"], centre=te["centre"], radius=te["radius"]))
         res.append((100 * m["nUPE"], 100 * m["nCPE"]))
     r = np.array(res)
-    anchor = f" anchor {sys.argv[4]}" if len(sys.argv) > 4 else ""
-    print(f"seed {sys.argv[1]} {method} {reg}{anchor}: nUPE mean {r[:, 0].mean():.2f} median {np.median(r[:, 0]):.2f} "
-          f"nCPE {r[:, 1].mean():.3f}  cpu {time.process_time() - t0:.1f}s")
+    return (f"seed {seed} {method} {reg}{label}: nUPE mean {r[:, 0].mean():.2f} median {np.median(r[:, 0]):.2f} "
+            f"nCPE {r[:, 1].mean():.3f}  cpu {time.process_time() - t0:.1f}s")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 4:
+        import lwcpl_cli.locally_weighted as LW
+
+        LW.HIDDEN_ANCHOR = float(sys.argv[4])  # read by Observability.penalty at every fit
+    print(validate(int(sys.argv[1]), *sys.argv[2:4], label=f" anchor {sys.argv[4]}" if len(sys.argv) > 4 else ""))

@@ -41,7 +41,7 @@ def context_variant(scale: float) -> type:
     """An Observability whose penalty also holds the context gains (see the module's docstring)."""
 
     @dataclass(frozen=True)
-    class WithContext(LIBRARY):  # type: ignore[misc, valid-type]
+    class WithContext(LIBRARY):
         phi_sum: Any = None   # (M, f): Σ_k w_km φ_k
         phi2_sum: Any = None  # (M, f): Σ_k w_km φ_k²
 
@@ -86,13 +86,13 @@ def sharpen_variant(power: float) -> None:
         return library_penalty(LIBRARY(sharp, self.q_sum, self.q2_sum, self.weight), glob, rate, head, n)
 
     library_penalty = LIBRARY.penalty
-    LW.Observability.penalty = penalty  # type: ignore[method-assign]
+    LW.Observability.penalty = penalty
 
 
 if __name__ == "__main__":
     idea, _, value = sys.argv[1].partition("=")
     if idea == "context":
-        LW.Observability = context_variant(float(value or 1.0))  # type: ignore[misc]
+        LW.Observability = context_variant(float(value or 1.0))
     elif idea == "sharpen":
         sharpen_variant(float(value or 2.0))
     else:

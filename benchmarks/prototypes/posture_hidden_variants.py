@@ -9,9 +9,10 @@
   model's prediction at the model's mean features. The question: does the global model, which sees every
   orientation, carry the row-space part of J_ρ⁺κ that one model's orientations hide?
 - ``sharpen``: the hidden share H_m is replaced by H_m^POWER (default 2; eigenvalues in [0, 1]), so a direction
-  counts as hidden only when nearly every sample of the model hides it. Seen from the samples, this is what
-  "a direction is seen when any one orientation shows it well" comes to: the per-sample harmonic mean of the
-  projectors I − PᵀP is a spectral function of their arithmetic mean H, as they are idempotent. The question:
+  counts as hidden only when nearly every sample of the model hides it: the simplest form of "a direction is
+  seen when any one orientation shows it well". Where the samples' I − PᵀP are projectors (B = I), their
+  harmonic mean (each plus δI) is a spectral function of their arithmetic mean H, so a sharper function of H is
+  what such a share over the samples comes to (with the wiping basis B = N_ρ, approximately). The question:
   is sample_logs' wipe_02 (+8.3 %) held by directions it alone shows in fields other orientations dominate?
 
 SEED runs ``posture_validation.validate`` (30 protocol trials at Nc = 8, never seed 0); ``sample`` runs

@@ -664,40 +664,54 @@ def part_table1_loo_pooled(robot: Any, data: list[dict[str, Any]], regressors: s
                   f"{time.process_time() - t0:.0f} |", flush=True)
 
 
-def part_floor(robot: Any, trials: list[int], nc: int = 8) -> None:
-    """What the regressors and fields could reach if π were seen whole: the same fields and regressors
-    fitted (as DPL, no projection) on the true π at the training states, scored on the test orientation;
-    and what LWCPL reaches in sample: fitted on every orientation, the test one included (fields refitted
-    on all), so generalising is not asked of it at all."""
+#: part 5's fits: (label, method, which data): the learned one, then the references
+FLOOR_FITS = (("LWCPL held out (Table I's cell)", "lwcpl", "train"),
+              ("LWCPL in sample (every orientation)", "lwcpl", "every"),
+              ("LWCPL on the test orientation alone", "lwcpl", "own"),
+              ("π seen whole (DPL on the true π)", "dpl", "whole"))
+
+
+def floor_data(robot: Any, d: dict[str, Any]) -> dict[str, Any]:
+    """Part 5's training sets for one trial: ``train`` (the benchmark's), ``every`` orientation (the test one
+    included), the test orientation's ``own`` data alone, and the training states with the true π (``whole``)."""
     import copy
 
-    print(f"\n## 5. Table I, Nc = {nc}: the fully observed and the in-sample fits against the learned one "
-          f"({len(trials)} trials, layout {LAYOUT[0]}, units 10⁻²)\n")
-    print("| regressors | LWCPL nUPE mean / median | LWCPL nCPE mean / median | in sample nUPE mean / median | "
-          "in sample nCPE mean / median | fully observed nUPE mean / median | fully observed nCPE mean | CPU s |")
-    print("|---|---|---|---|---|---|---|---|")
+    whole = copy.copy(d["train"])
+    whole.u = np.concatenate([d["truth"].demos[n].pi for n in whole.names])
+    return {"train": d["train"], "whole": whole,
+            "every": T.training_data(robot, d["ds"], list(d["truth"].demos), "closed-form"),
+            "own": T.training_data(robot, d["ds"], d["test_names"], "closed-form")}
+
+
+def part_floor(robot: Any, trials: list[int], nc: int = 8) -> None:
+    """References for Table I's cells, each scored on the held-out orientation against the truth: LWCPL
+    fitted on every orientation, the test one included, or on the test orientation alone (generalising not
+    asked of it), and the same regressors fitted on the true π seen whole (as DPL, no projection). Each
+    fit grows its own fields on its own data, as Table I does."""
+    print(f"\n## 5. Table I, Nc = {nc}: the learned fit and its references ({len(trials)} trials, layout "
+          f"{LAYOUT[0]}, units 10⁻²)\n")
+    print("| regressors | fit | nUPE mean / median | nCPE mean / median | trials with nCPE below the held-out fit's | CPU s |")
+    print("|---|---|---|---|---|---|")
     data = [protocol_trial(robot, t, nc) for t in trials]
-    every = [T.training_data(robot, d["ds"], list(d["truth"].demos), "closed-form") for d in data]
+    sets = [floor_data(robot, d) for d in data]
     for reg in ("wiping", "linear"):
-        t0 = time.process_time()
-        got: dict[str, list[tuple[float, float]]] = {"lwcpl": [], "in": [], "whole": []}
-        for d, all_ in zip(data, every, strict=True):
-            tr, test = d["train"], d["test"]
-            fields = _fields({}, tr.q, d["seed"])
-            whole = copy.copy(tr)
-            whole.u = np.concatenate([d["truth"].demos[n].pi for n in tr.names])
-            fits = (("lwcpl", "lwcpl", tr, fields, d["states"]), ("whole", "dpl", whole, fields, d["states"]),
-                    ("in", "lwcpl", all_, _fields({}, all_.q, d["seed"]), tool_states(robot, all_.q)))
-            for key, method, data_, fields_, states in fits:
-                pol = _policy(robot, method, reg, {}, fields_, d["seed"], data_, states)
+        held: Any = None
+        for label, method, which in FLOOR_FITS:
+            t0 = time.process_time()
+            got = []
+            for d, s in zip(data, sets, strict=True):
+                tr, test = s[which], d["test"]
+                states = d["states"] if which in ("train", "whole") else tool_states(robot, tr.q)
+                pol = _policy(robot, method, reg, {}, _fields({}, tr.q, d["seed"]), d["seed"], tr, states)
                 m = truth_metrics(test["pi"], test["ns"], test["N"],
                                   pol.predict(test["q"], centre=test["centre"], radius=test["radius"]))
-                got[key].append((100 * m["nUPE"], 100 * m["nCPE"]))
-        a, i, b = (np.array(got[k]) for k in ("lwcpl", "in", "whole"))
-        print(f"| {reg} | {a[:, 0].mean():.2f} / {np.median(a[:, 0]):.2f} | {a[:, 1].mean():.2f} / {np.median(a[:, 1]):.2f} | "
-              f"{i[:, 0].mean():.2f} / {np.median(i[:, 0]):.2f} | {i[:, 1].mean():.2f} / {np.median(i[:, 1]):.2f} | "
-              f"{b[:, 0].mean():.2f} / {np.median(b[:, 0]):.2f} | {b[:, 1].mean():.2f} | {time.process_time() - t0:.0f} |",
-              flush=True)
+                got.append((100 * m["nUPE"], 100 * m["nCPE"]))
+            r = np.array(got)
+            held = r if held is None else held
+            below = "–" if r is held else f"{int((r[:, 1] < held[:, 1]).sum())}/{len(r)}"
+            print(f"| {reg} | {label} | {r[:, 0].mean():.2f} / {np.median(r[:, 0]):.2f} | "
+                  f"{r[:, 1].mean():.2f} / {np.median(r[:, 1]):.2f} | {below} | {time.process_time() - t0:.0f} |",
+                  flush=True)
 
 
 #: Table I's five worst LWCPL wiping trials at Nc = 8 (benchmark.json, 100 trials) and five others

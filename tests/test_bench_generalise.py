@@ -105,23 +105,33 @@ def test_variant_names_survive_the_comma_list(bench: ModuleType) -> None:
         bench.main(["--variants", "no such variant", "--parts", "sample"])
 
 
-def test_the_floor_parts_learned_column_is_table_one_and_its_in_sample_fit_sees_the_test_orientation(
-        bench: ModuleType, robot, capsys: pytest.CaptureFixture[str]) -> None:
-    """Part 5 (``--parts floor``): its LWCPL columns are the benchmark's own Table I cells (computed here by the
-    library's ``table1_trial``, an independent path), so its in-sample and fully observed columns are floors
-    for those cells; the in-sample fit is given the held-out orientation's data."""
+
+def test_the_floor_parts_rows_are_fits_of_the_data_they_name(bench: ModuleType, robot, capsys: pytest.CaptureFixture[str]) -> None:
+    """Part 5 (``--parts floor``): every row is recomputed here by the library's own Table I scoring
+    (``trials.score``: its own fields, fit and metrics) on the data the row names: the benchmark's training
+    orientations (so the first row is Table I's cell), every orientation, the test orientation alone, and
+    the training states with the true π for DPL; the in-sample sets hold the test orientation's samples."""
     from lwcpl_cli.bench import trials as T
 
+    assert [(m, w) for _, m, w in bench.FLOOR_FITS] == [("lwcpl", "train"), ("lwcpl", "every"), ("lwcpl", "own"),
+                                                         ("dpl", "whole")]
     bench.part_floor(robot, [0], 8)
-    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
-            for line in capsys.readouterr().out.splitlines() if line.startswith(("| wiping", "| linear"))}
-    cells = {r["regressors"]: r for r in T.table1_trial(0, T.TrialSettings(ncs=(8,), estimators=("closed-form",)))
-             if r["method"] == "lwcpl"}
-    for reg in ("wiping", "linear"):
-        nupe, ncpe = (float(c.split(" / ")[0]) for c in rows[reg][:2])
-        assert nupe == pytest.approx(100 * cells[reg]["nUPE"], abs=0.006)
-        assert ncpe == pytest.approx(100 * cells[reg]["nCPE"], abs=0.006)
+    printed = {(c[1].strip(), c[2].strip()): [float(x) for x in (c[3].split(" / ")[0], c[4].split(" / ")[0])]
+               for c in (line.split("|") for line in capsys.readouterr().out.splitlines())
+               if len(c) > 5 and c[1].strip() in ("wiping", "linear")}
     d = bench.protocol_trial(robot, 0)
-    every = T.training_data(robot, d["ds"], list(d["truth"].demos), "closed-form")
-    assert set(d["test_names"]) <= set(every.names) and not set(d["test_names"]) & set(d["train"].names)
-    assert every.q.shape[0] == d["train"].q.shape[0] + d["test"]["q"].shape[0]
+    sets = bench.floor_data(robot, d)
+    settings = T.TrialSettings(ncs=(8,), estimators=("closed-form",))
+    for label, method, which in bench.FLOOR_FITS:
+        for row in T.score(robot, sets[which], d["test"], (method,), ("wiping", "linear"), settings, d["seed"]):
+            nupe, ncpe = printed[(row["regressors"], label)]
+            assert nupe == pytest.approx(100 * row["nUPE"], abs=0.006), (label, row["regressors"])
+            assert ncpe == pytest.approx(100 * row["nCPE"], abs=0.006), (label, row["regressors"])
+    test_n = d["test"]["q"].shape[0]
+    assert np.array_equal(sets["own"].q, d["test"]["q"]) and list(sets["own"].names) == d["test_names"]
+    assert sets["every"].q.shape[0] == d["train"].q.shape[0] + test_n
+    assert not set(d["test_names"]) & set(d["train"].names) and set(d["test_names"]) <= set(sets["every"].names)
+    whole = sets["whole"]
+    assert np.array_equal(whole.q, d["train"].q) and not np.array_equal(whole.u, d["train"].u)
+    # π seen whole is the true π at the training states: its null-space part is the observed ns
+    assert np.allclose(np.einsum("kij,kj->ki", d["train"].N, whole.u), d["train"].ns, atol=1e-8)

@@ -4,7 +4,7 @@
     python benchmarks/prototypes/posture_hidden_variants.py sharpen[=POWER] SEED|sample [METHOD [REGRESSORS]]
 
 - ``context``: the linear family's circle-context gains (the features c_ρ) pay the hidden-direction penalty too,
-  towards the global model's context gains, weighed by the context's own variance (mean over its three
+  towards the global model's context gains, weighed by the context's own variance (mean over its two
   components) × SCALE (default 1), as the posture gains are by v_m; the offset's tie-break targets the global
   model's prediction at the model's mean features. The question: does the global model, which sees every
   orientation, carry the row-space part of J_ρ⁺κ that one model's orientations hide?

@@ -90,7 +90,8 @@ FLOOR = 0.02
 #: ridge or the posture prior (which bring a wrong Ñ's ρ down towards the others') change the policy
 #: that is written, not which demonstrations agree
 CHECK_SETTINGS: dict[str, Any] = {"ridge": 1e-8, "slope_ridge": 1e-5, "ridge_target": "global",
-                                  "prior_weight": 0.0, "posture_prior": "zero", "ridge_per_model": "fit"}
+                                  "prior_weight": 0.0, "posture_prior": "zero", "ridge_per_model": "fit",
+                                  "context_radius": "measured"}
 
 
 @dataclass

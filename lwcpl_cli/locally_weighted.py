@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from scipy.cluster.vq import kmeans2
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
+from lwcpl_cli import context_radius as latent
 from lwcpl_cli.blas import one_blas_thread
 from lwcpl_cli.errors import EstimationError, NotFittedError, UsageError
 from lwcpl_cli.kinematics import ToolStates, tool_states
@@ -658,7 +659,7 @@ def _context_arrays(k: int, centre: Any, radius: Any, context: WipingContext | N
 
 #: every attribute :meth:`LocallyWeightedPolicy.fit` sets (and a policy artifact restores)
 FITTED = ("fields_", "params_", "global_params_", "coverage_", "n_models_", "n_samples_", "train_demos_",
-          "held_out_", "demo_circles_")
+          "held_out_", "demo_circles_", "context_radii_")
 
 
 class LocallyWeightedPolicy:
@@ -690,6 +691,7 @@ class LocallyWeightedPolicy:
         placement: str = "grow",
         ridge_per_model: str = "fit",
         posture_prior: str = POSTURE_PRIOR,
+        context_radius: str = latent.CONTEXT_RADIUS,
     ) -> None:
         self.robot = robot
         self.method = method
@@ -707,6 +709,7 @@ class LocallyWeightedPolicy:
         self.placement = placement
         self.ridge_per_model = ridge_per_model
         self.posture_prior = posture_prior
+        self.context_radius = context_radius
 
     def check_params(self) -> None:
         """Raise UsageError for a parameter no fit can use (the same check as :meth:`fit`'s)."""
@@ -727,6 +730,9 @@ class LocallyWeightedPolicy:
         if self.posture_prior not in POSTURE_PRIORS:
             raise UsageError(f"unknown posture_prior {self.posture_prior!r}; expected one of {', '.join(POSTURE_PRIORS)}",
                              params=("posture_prior",))
+        if self.context_radius not in latent.CONTEXT_RADII:
+            raise UsageError(f"unknown context_radius {self.context_radius!r}; expected one of "
+                             f"{', '.join(latent.CONTEXT_RADII)}", params=("context_radius",))
         if self.ridge_target not in RIDGE_TARGETS:
             raise UsageError(f"unknown ridge_target {self.ridge_target!r}; expected one of {', '.join(RIDGE_TARGETS)}", params=("ridge_target",))
         if not (math.isfinite(self.ridge) and self.ridge >= 0):
@@ -751,6 +757,20 @@ class LocallyWeightedPolicy:
         """Whether a global model (all samples, weight 1) is fitted: as the prior, the ridge target, or
         (``posture_prior="pull-hidden"``) the restricted model the local models keep where their data hide."""
         return self.prior_weight > 0 or self.ridge_target == "global" or self.posture_prior == "pull-hidden"
+
+    @property
+    def uses_latent_radii(self) -> bool:
+        """Whether the fit estimates each circle's context radius (:mod:`lwcpl_cli.context_radius`): asked,
+        and the regressors' circle gain alone multiplies the radius."""
+        return self.context_radius == "latent" and self.regressors in latent.LATENT_FAMILIES
+
+    def latent_radius(self, centre: Any, radius: float) -> float:
+        """The radius the fit estimated for a training circle (``centre`` (3,), measured ``radius``), or
+        ``radius`` itself for a circle the fit did not see or did not estimate."""
+        for row in getattr(self, "context_radii_", np.zeros((0, 5))):
+            if np.allclose(row[:3], centre, rtol=0, atol=1e-12) and abs(row[3] - float(radius)) <= 1e-12:
+                return float(row[4])
+        return float(radius)
 
     def fit(
         self,
@@ -819,6 +839,11 @@ class LocallyWeightedPolicy:
         self.n_models_ = fields.n_models
         w_all = self._with_global(weights)
         gram, rhs = normal_equations(r, y, w_all)  # one GEMM for the local models and the global one
+        self.context_radii_ = np.zeros((0, 5))
+        radii = self._latent_radii(r, y, gram, rhs, centre, radius) if self.uses_latent_radii else None
+        if radii is not None:
+            latent.follow(gram, rhs, w_all, radii)
+            self.context_radii_ = radii.table
         seen = Observability.of(psi, proj, q, weights) if self.posture_prior == "pull-hidden" else None
         self.global_params_, self.params_ = self._solve(gram, rhs, w_all.sum(axis=0), self.slope_ridge, q.shape[1],
                                                         seen=seen)
@@ -916,6 +941,30 @@ class LocallyWeightedPolicy:
                     err += float(np.sum((r_g.apply(mix) - y[g]) ** 2))
                 out[float(c)] = err / float(np.sum(y**2))
         return out
+
+    def _latent_radii(self, r: FactoredPsi, y: Array, gram: Array, rhs: Array, centre: Any,
+                      radius: Any) -> latent.LatentRadii | None:
+        """The circles' latent radii from the projected regressors ``r`` at the measured radii and every model's
+        normal equations there (the global one last when fitted), solved as the global model is but for the
+        posture prior (its gains pulled towards zero, as the posture-gain ridge does)."""
+        k, n = y.shape
+        if self.uses_global:
+            glob_gram, glob_rhs = gram[-1].copy(), rhs[-1].copy()
+        else:
+            g1, r1 = normal_equations(r, y, np.ones((k, 1)))
+            glob_gram, glob_rhs = g1[0], r1[0]
+        slope = self.slope_ridge * k * slope_columns(self.regressors, n)[None, :] if self.slope_ridge > 0 else None
+
+        def solve(g: Array, b: Array) -> Array:
+            return _solve_normal_equations(g[None].copy(), b[None], GLOBAL_RIDGE, slope=slope)[0]
+
+        centre_a, radius_a = _context_arrays(k, centre, radius, None)
+        radii = latent.estimate(r, y, glob_gram, glob_rhs, np.asarray(centre_a, float), np.asarray(radius_a, float),
+                                solve)
+        if radii is None:
+            warnings.warn("the global model's circle gain is not positive: no circle law to read the circles' "
+                          "radii from, so their measured radii are used (context_radius 'measured')", stacklevel=3)
+        return radii
 
     def _place_fields(self, q: Array) -> ReceptiveFields:
         """The receptive fields over ``q`` by ``placement``."""

@@ -133,6 +133,9 @@ class FactoredPsi:
     head: Array
     phi: Array
     basis: Array | None
+    # ∂H/∂r (K, n, h), the head's derivative in the circle's context radius r (H is affine in r); None where
+    # the regressors do not take r (the linear families)
+    head_dr: Array | None = None
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -151,14 +154,16 @@ class FactoredPsi:
 
     def take(self, rows: NDArray[np.bool_]) -> FactoredPsi:
         """The factors of the samples ``rows`` (a (K,) mask)."""
-        return FactoredPsi(self.head[rows], self.phi[rows], None if self.basis is None else self.basis[rows])
+        return FactoredPsi(self.head[rows], self.phi[rows], None if self.basis is None else self.basis[rows],
+                           None if self.head_dr is None else self.head_dr[rows])
 
     def project(self, p: Array | None) -> FactoredPsi:
         """P_k Ψ_k for projectors P (K, n, n), or Ψ itself when ``p`` is None: P (φᵀ ⊗ B) = φᵀ ⊗ (P B)."""
         if p is None:
             return self
         basis = p if self.basis is None else np.matmul(p, self.basis)
-        return FactoredPsi(np.matmul(p, self.head), self.phi, basis)
+        return FactoredPsi(np.matmul(p, self.head), self.phi, basis,
+                           None if self.head_dr is None else np.matmul(p, self.head_dr))
 
     def apply(self, b: Array) -> Array:
         """Ψ_k b_k for one parameter vector per sample ``b`` (K, P), shape (K, n):
@@ -170,6 +175,14 @@ class FactoredPsi:
         if h:
             v += np.einsum("kih,kh->ki", self.head, b[:, :h])
         return cast(Array, v)
+
+
+    def transpose_apply(self, y: Array) -> Array:
+        """Ψ_kᵀ y_k for one vector per sample ``y`` (K, n), shape (K, P): [Hᵀy, φ ⊗ Bᵀy] in Ψ's column order."""
+        k, n, h = self.head.shape
+        bty = y if self.basis is None else np.einsum("kij,ki->kj", self.basis, y)
+        block = np.einsum("ka,kj->kaj", self.phi, bty).reshape(k, -1)
+        return np.concatenate([np.einsum("kih,ki->kh", self.head, y), block], axis=1) if h else block
 
 
 def linear_factors(f: PolicyFeatures) -> FactoredPsi:
@@ -211,7 +224,8 @@ def _plane_factors(f: PolicyFeatures, kappa: Callable[[Array, Array], Array]) ->
     j_rho = tool_plane_jacobian(f.states)
     j_pinv = damped_pinv(j_rho)
     n_rho = np.eye(n) - j_pinv @ j_rho
-    return FactoredPsi(j_pinv @ kappa(circle_in_tool_plane(f.states, f.centre), f.radius), _posture_phi(f.q), n_rho)
+    c_rho = circle_in_tool_plane(f.states, f.centre)
+    return FactoredPsi(j_pinv @ kappa(c_rho, f.radius), _posture_phi(f.q), n_rho, j_pinv @ _kappa_dr(kappa, c_rho))
 
 
 def _tilt_factors(f: PolicyFeatures, kappa: Callable[[Array, Array], Array]) -> FactoredPsi:
@@ -220,8 +234,15 @@ def _tilt_factors(f: PolicyFeatures, kappa: Callable[[Array, Array], Array]) -> 
     j_tau = tilt_holding_jacobian(f.states)
     j_pinv = damped_pinv(j_tau)
     n_tau = np.eye(n) - j_pinv @ j_tau
-    psi_k = j_pinv[:, :, :2] @ kappa(circle_in_tool_plane(f.states, f.centre), f.radius)
-    return FactoredPsi(psi_k, _posture_phi(f.q), n_tau)
+    c_rho = circle_in_tool_plane(f.states, f.centre)
+    psi_k = j_pinv[:, :, :2] @ kappa(c_rho, f.radius)
+    return FactoredPsi(psi_k, _posture_phi(f.q), n_tau, j_pinv[:, :, :2] @ _kappa_dr(kappa, c_rho))
+
+
+def _kappa_dr(kappa: Callable[[Array, Array], Array], c_rho: Array) -> Array:
+    """∂Ψ_κ/∂r (K, 2, h): Ψ_κ is affine in the context radius r, so its value at r = 1 less its value at r = 0."""
+    k = c_rho.shape[0]
+    return kappa(c_rho, np.ones(k)) - kappa(c_rho, np.zeros(k))
 
 
 def _posture_phi(q: Array) -> Array:

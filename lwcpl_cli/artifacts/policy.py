@@ -15,8 +15,10 @@ from lwcpl_cli.robots import robot_from_description
 KIND = "policy"
 _PARAMS = ("method", "regressors", "min_weight", "width", "ridge", "seed", "slope_ridge", "prior_weight", "ridge_target")
 #: settings added after schema 2 was first written: optional, and a policy without them was fitted with these
-#: values (the defaults of its time; the posture prior's default has been pull-hidden since issue 12's eighth session)
-_OPTIONAL_PARAMS = {"placement": "grow", "ridge_per_model": "fit", "posture_prior": "zero"}
+#: values (the defaults of its time; the posture prior's default has been pull-hidden since issue 12's eighth session,
+#: the context radius's latent since its ninth)
+_OPTIONAL_PARAMS = {"placement": "grow", "ridge_per_model": "fit", "posture_prior": "zero",
+                    "context_radius": "measured"}
 
 
 def write_policy(
@@ -48,6 +50,8 @@ def write_policy(
         g.create_dataset("params", data=policy.params_)
         if policy.global_params_ is not None:
             g.create_dataset("global_params", data=policy.global_params_)
+        if len(policy.context_radii_):
+            g.create_dataset("context_radii", data=policy.context_radii_)
 
     write_artifact(path, KIND, fill, force=force, attrs=attrs)
 
@@ -61,9 +65,10 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
     where = str(path)
     with open_artifact(path, KIND) as f:
         attrs = {k: get_attr(f, k) for k in f.attrs}
-        check_finite(f["model"], ("centres", "widths", "params", "global_params"), where)
+        check_finite(f["model"], ("centres", "widths", "params", "global_params", "context_radii"), where)
         centres, widths, params = (f["model"][k][()] for k in ("centres", "widths", "params"))
         global_params = f["model"]["global_params"][()] if "global_params" in f["model"] else None
+        context_radii = f["model"]["context_radii"][()] if "context_radii" in f["model"] else np.zeros((0, 5))
     for key, default in _OPTIONAL_PARAMS.items():  # a policy written before the setting existed had its default
         attrs.setdefault(key, default)
     _check_attr_types(attrs, where)
@@ -85,6 +90,7 @@ def read_policy(path: PathLike) -> LocallyWeightedPolicy:
             path=where,
         )
     _check_param_count(policy, where)
+    policy.context_radii_ = np.asarray(context_radii, dtype=float)  # its shape checked by the schema
     policy.coverage_ = float(attrs["coverage"])
     policy.n_models_ = int(attrs["n_models"])
     policy.n_samples_ = int(attrs["n_samples"])

@@ -32,6 +32,7 @@ from lwcpl_cli.consistency import CHECK_SETTINGS, choose, demonstration_alternat
 from lwcpl_cli.constraints import estimate_constraint
 from lwcpl_cli.demos import Dataset, Truth
 from lwcpl_cli.kinematics import tool_states
+from lwcpl_cli.context_radius import CONTEXT_RADIUS
 from lwcpl_cli.locally_weighted import POSTURE_PRIOR, SLOPE_RIDGE, LocallyWeightedPolicy, fit_receptive_fields
 from lwcpl_cli.metrics import truth_metrics
 from lwcpl_cli.regressors import per_sample_circles
@@ -65,6 +66,7 @@ class TrialSettings:
     estimators: tuple[str, ...] = ("closed-form", "auto")
     # the posture prior and posture-gain ridge of every scored policy (the library's defaults unless asked)
     posture_prior: str = POSTURE_PRIOR
+    context_radius: str = CONTEXT_RADIUS
     slope_ridge: float = SLOPE_RIDGE
 
 
@@ -183,7 +185,8 @@ def score(robot: Robot, train: Training, test: dict[str, Array], methods: tuple[
             y = train.u if method == "dpl" else train.ns
             policy = LocallyWeightedPolicy(robot, method=method, regressors=reg, min_weight=settings.min_weight,
                                            max_models=settings.max_models, fields=fields, seed=seed,
-                                           posture_prior=settings.posture_prior, slope_ridge=settings.slope_ridge)
+                                           posture_prior=settings.posture_prior, slope_ridge=settings.slope_ridge,
+                                           context_radius=settings.context_radius)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # coverage below min_weight is reported, not warned per fit
                 policy.fit(train.q, y, train.N if method == "lwcpl" else None,

@@ -30,6 +30,7 @@ def benchmark(
     sizes: Annotated[str, typer.Option("--sizes", help="closed-form: data sizes K, comma-separated.")] = "150,450,1500,3750",
     estimators: Annotated[str, typer.Option("--estimators", help="Constraint estimators scored side by side in Table I and Fig. 3, comma-separated: closed-form, auto, surface.")] = "closed-form,auto",
     posture_prior: opt.PosturePrior = opt.POSTURE_PRIOR,
+    context_radius: opt.ContextRadius = opt.CONTEXT_RADIUS,
     slope_ridge: opt.SlopeRidge = opt.SLOPE_RIDGE,
     dask: opt.Dask = None,
     seed: common.Seed = 0,
@@ -60,10 +61,10 @@ def benchmark(
     bad = [e for e in chosen_est if e not in MODELS]
     if bad or not chosen_est:
         raise UsageError(f"unknown --estimators {', '.join(bad) or estimators!r}; expected some of {', '.join(MODELS)}")
-    opt.fit_params(posture_prior=posture_prior, slope_ridge=slope_ridge)  # checked before any folder is made
+    opt.fit_params(posture_prior=posture_prior, slope_ridge=slope_ridge, context_radius=context_radius)  # checked before any folder is made
     files = _outputs(out, force)
     settings = TrialSettings(seed=seed, max_models=max_models, estimators=chosen_est, posture_prior=posture_prior,
-                             slope_ridge=slope_ridge)
+                             slope_ridge=slope_ridge, context_radius=context_radius)
     with Progress(disable=common.state.quiet or json_out, console=common.stderr, transient=True) as bar, \
             opt.task_runner(dask, bar) as runner:
         tasks = {} if runner else {p: bar.add_task(p, total=trials) for p in chosen if p != "closed-form"}

@@ -31,6 +31,7 @@ def fit_policy(
     ridge_target: opt.RidgeTarget = "global",
     prior_weight: opt.PriorWeight = 0.0,
     posture_prior: opt.PosturePrior = opt.POSTURE_PRIOR,
+    context_radius: opt.ContextRadius = opt.CONTEXT_RADIUS,
     choose_slope_ridge: opt.ChooseSlopeRidge = False,
     exclude: Annotated[list[str] | None, typer.Option("--exclude", help="Hold this demonstration out (repeatable); evaluate uses it.")] = None,
     undetermined: opt.Undetermined = "skip",
@@ -49,7 +50,8 @@ def fit_policy(
     params = opt.fit_params(method=method, regressors=regressors, min_weight=min_weight, max_models=max_models,
                             initial_models=initial_models, width=width, ridge=ridge,
                             slope_ridge=slope_ridge, ridge_target=ridge_target, prior_weight=prior_weight,
-                            choose_slope_ridge=choose_slope_ridge, posture_prior=posture_prior)
+                            choose_slope_ridge=choose_slope_ridge, posture_prior=posture_prior,
+                            context_radius=context_radius)
     cs = read_constraints(constraints)
     robot = robot_from_description(cs.robot, where=str(constraints))
     res = fit_policy_step(cs, exclude=exclude or [], robot=robot, undetermined=undetermined, seed=seed, **params)

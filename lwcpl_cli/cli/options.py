@@ -16,6 +16,7 @@ import typer
 
 from lwcpl_cli.distributed import Counts, Runner
 from lwcpl_cli.ingest.log_ingest import IngestOptions
+from lwcpl_cli.context_radius import CONTEXT_RADIUS
 from lwcpl_cli.locally_weighted import POSTURE_PRIOR, SLOPE_RIDGE, LocallyWeightedPolicy
 from lwcpl_cli.robots import Robot, load_robot
 
@@ -62,17 +63,19 @@ SlopeRidge = Annotated[float, typer.Option("--slope-ridge", help="Ridge on each 
 RidgeTarget = Annotated[str, typer.Option("--ridge-target", help="What both ridges pull each local model towards: global (a model fitted on all samples, its posture gains pulled to zero) or zero.")]
 ChooseSlopeRidge = Annotated[bool, typer.Option("--choose-slope-ridge", help="Choose --slope-ridge among 0, 1e-6, 1e-5 … 0.1 by leave-one-demonstration-out on the training demonstrations (each one an orientation: the value whose models, solved without a demonstration, best predict its null-space motion), instead of taking the given one.")]
 PosturePrior = Annotated[str, typer.Option("--posture-prior", help="What the posture gains fall back on where the data do not show them: pull-hidden (the default: the global model's gains pulled towards −g·I, g the rate of one pull towards a rest posture fitted on the same data, and each local model keeping those gains in the output directions its own data hide), pull (the global model's pull only; needs --ridge-target global or --prior-weight > 0) or zero (the gains pulled towards zero, the default until issue 12's eighth session).")]
+ContextRadius = Annotated[str, typer.Option("--context-radius", help="How the training circles' radii enter the fit: latent (the default: each circle's radius, the one its demonstrator was asked for, estimated from the demonstrations, since the radius a demonstrator draws under its constraint is the asked one plus an offset; wiping and wiping-tilt regressors) or measured (the ingest circles' radii as they are, the default until issue 12's ninth session). The radius asked at simulate and evaluate is the context either way.")]
 PriorWeight = Annotated[float, typer.Option("--prior-weight", help="Weight of the global model in the mix of local models (LWPR's default model): far from every field the policy becomes it (0: not in the mix).")]
 
 
 def fit_params(*, method: str = "lwcpl", regressors: str = "wiping-tilt", min_weight: float = 0.7, max_models: int = 300,
                initial_models: int = 25, width: float = 2.0, ridge: float = 1e-8, slope_ridge: float = SLOPE_RIDGE,
                ridge_target: str = "global", prior_weight: float = 0.0, choose_slope_ridge: bool = False,
-               posture_prior: str = POSTURE_PRIOR) -> dict[str, Any]:
+               posture_prior: str = POSTURE_PRIOR, context_radius: str = CONTEXT_RADIUS) -> dict[str, Any]:
     """The policy parameters of the fit flags above, checked before any work (their defaults are LocallyWeightedPolicy's)."""
     params: dict[str, Any] = {"method": method, "regressors": regressors, "min_weight": min_weight, "max_models": max_models,
                               "initial_models": initial_models, "width": width, "ridge": ridge, "slope_ridge": slope_ridge,
-                              "ridge_target": ridge_target, "prior_weight": prior_weight, "posture_prior": posture_prior}
+                              "ridge_target": ridge_target, "prior_weight": prior_weight, "posture_prior": posture_prior,
+                              "context_radius": context_radius}
     LocallyWeightedPolicy(None, **params).check_params()  # type: ignore[arg-type]  # the robot is not needed to check
     return {**params, "choose_slope_ridge": choose_slope_ridge}  # the last is fit_policy's, not the policy's
 

@@ -64,6 +64,7 @@ def pipeline(
     ridge_target: opt.RidgeTarget = "global",
     prior_weight: opt.PriorWeight = 0.0,
     posture_prior: opt.PosturePrior = opt.POSTURE_PRIOR,
+    context_radius: opt.ContextRadius = opt.CONTEXT_RADIUS,
     choose_slope_ridge: opt.ChooseSlopeRidge = False,
     simulate: Annotated[bool, typer.Option("--simulate/--no-simulate", help="Replay the policy in PyBullet (flat unseen orientation and a cylinder).")] = True,
     sim_duration: Annotated[float, typer.Option("--sim-duration", help="Simulated seconds per surface.")] = 8.0,
@@ -96,7 +97,8 @@ def pipeline(
     fit = opt.fit_params(method=method, regressors=regressors, min_weight=min_weight, max_models=max_models,
                          initial_models=initial_models, width=width, ridge=ridge,
                          slope_ridge=slope_ridge, ridge_target=ridge_target, prior_weight=prior_weight,
-                         choose_slope_ridge=choose_slope_ridge, posture_prior=posture_prior)
+                         choose_slope_ridge=choose_slope_ridge, posture_prior=posture_prior,
+                         context_radius=context_radius)
     opts = PipelineOptions(holdout=holdout, truth=truth, phi_b=phi_b, rank=rank, model=model, svd=svd, trim=trim,
                            undetermined=undetermined, keep_going=keep_going,
                            ingest=ingest, robot=model_robot, method=method, regressors=regressors, fit=fit, seed=seed,

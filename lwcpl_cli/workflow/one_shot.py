@@ -287,6 +287,7 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         res.reproductions = reproductions(cs, policy, robot, shown, opts.phi_b)
         res.figures["reproduction_radius_error"] = {n: r.radius_error for n, r in res.reproductions.items()}
         res.figures["reproduction_left_fields_s"] = {n: r.left_fields_s for n, r in res.reproductions.items()}
+        res.figures["reproduction_context_radius"] = {n: r.context_radius for n, r in res.reproductions.items()}
         write_report(stage, res, ds=ds, cs=cs, policy=policy, sims=sims, holdout=holdout)
 
     _step("report", hook, _report)

@@ -88,6 +88,17 @@ def _table(rows: list[list[str]], head: list[str]) -> str:
     return "\n".join(out)
 
 
+def _context_note(reps: dict[str, Any], policy: LocallyWeightedPolicy) -> str:
+    """What radius each reproduction was given, when the fit estimated the training circles' radii."""
+    if not len(getattr(policy, "context_radii_", ())):
+        return ""
+    given = ", ".join(f"{n} {100 * r.context_radius:.2f} cm" + ("" if r.held_out else f" (drawn {100 * r.circle_radius:.2f})")
+                      for n, r in reps.items())
+    return (" The radius each was given: " + given + ". A training demonstration is given the radius the fit "
+            "estimated for its circle (the one its demonstrator was asked for, `--context-radius latent`), the "
+            "held-out one its circle's, the only one its log holds.")
+
+
 def write_report(out: Path, res: PipelineResult, *, ds: Dataset, cs: ConstraintSet, policy: LocallyWeightedPolicy,
                  sims: dict[str, SimulationResult], holdout: list[str]) -> Path:
     """Write ``out/report.md`` and its PNGs from the run's result ``res`` (only read)."""
@@ -128,8 +139,10 @@ def write_report(out: Path, res: PipelineResult, *, ds: Dataset, cs: ConstraintS
     rows.append(["**all evaluated**", *(f"**{ev['pooled'][k]:.4g}**" for k in keys)])
     lines += [_table(rows, ["demo", *keys]), "", "## Demonstrated and reproduced tool paths", "",
               "Reproduced: u = Ã⁺b̃ + Ñπ̃ integrated from the demonstration's first state under its estimated constraint "
-              "(kinematics only, joint speeds clipped at 1.5 rad/s). Median radius error of the reproduced path: "
-              + ", ".join(f"{n} {100 * e:+.0f} %" for n, e in radius_err.items()) + "." + _left_note(left), "",
+              "(kinematics only, joint speeds clipped at 1.5 rad/s). Median radius error of the reproduced path "
+              "against the demonstrated circle: "
+              + ", ".join(f"{n} {100 * e:+.0f} %" for n, e in radius_err.items()) + "." + _left_note(left)
+              + _context_note(res.reproductions, policy), "",
               f"![tool paths]({paths.name})", ""]
     for kind, r in sims.items():
         lines += [f"## Simulation: {kind} ({r.surface.describe().get('kind', kind)})", "",

@@ -669,6 +669,7 @@ class Reproduction:
     reproduced: Array
     circle_radius: float  # m
     radius_error: float  # median over the last 3/4 of the path of r_reproduced / r_circle − 1
+    context_radius: float  # m: the radius π̃ was given (a training circle's estimated one, else the circle's)
     left_fields_s: float | None  # when the path left the receptive fields (None: never)
     left_at: Array | None  # (2,) mm: where it did
 
@@ -677,7 +678,9 @@ def reproductions(
     cs: ConstraintSet, policy: LocallyWeightedPolicy, robot: Robot, names: Sequence[str], phi_b: str,
     steps: int = 600,
 ) -> dict[str, Reproduction]:
-    """The report's reproduced paths of demonstrations ``names`` (each needs a circle)."""
+    """The report's reproduced paths of demonstrations ``names`` (each needs a circle). A training
+    demonstration's path is reproduced with the context radius the fit estimated for its circle
+    (``context_radius="latent"``), which is the one it was learned with; a held-out one with its circle's."""
     out = {}
     same = carried(cs, robot)
     for name in names:
@@ -687,7 +690,8 @@ def reproductions(
             raise EstimationError(f"demo {name!r} has no fitted circle to reproduce its path in")
         dt = float(np.median(np.diff(d.t)))
         k = min(steps, d.q.shape[0])
-        rep, rep_p = _reproduce(robot, policy, d.estimate.W, d.q[0], centre=circle.centre, radius=circle.radius,
+        context = policy.latent_radius(circle.centre, circle.radius)
+        rep, rep_p = _reproduce(robot, policy, d.estimate.W, d.q[0], centre=circle.centre, radius=context,
                                 steps=k, dt=dt, phi_b=phi_b, max_speed=1.5)
         demo_p = (d.states.position if d.states is not None and same else tool_states(robot, d.q[:k]).position)[:k]
         normal = np.asarray(circle.normal, float)
@@ -697,7 +701,7 @@ def reproductions(
         far = np.flatnonzero(policy.fields_.support(rep) < FAR_WEIGHT)
         out[name] = Reproduction(
             demo=name, held_out=name in policy.held_out_, demonstrated=(demo_p - circle.centre) @ e12 * 1e3,
-            reproduced=rel @ e12 * 1e3, circle_radius=float(circle.radius),
+            reproduced=rel @ e12 * 1e3, circle_radius=float(circle.radius), context_radius=context,
             radius_error=float(np.median(r_rep[k // 4 :]) / circle.radius - 1.0),
             left_fields_s=float(far[0] * dt) if far.size else None,
             left_at=rel[far[0]] @ e12 * 1e3 if far.size else None,

@@ -18,6 +18,7 @@ over the samples' products. Prediction is unchanged: the radius a user asks for 
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -39,6 +40,9 @@ CONTEXT_RADIUS = "latent"
 LATENT_FAMILIES = ("wiping", "wiping-tilt")
 #: Ψ's column of the circle gain k
 GAIN_COLUMN = 1
+#: a circle's radius is estimated only from this many samples on (a demonstration holds hundreds): with a
+#: circle per sample, say, the fixed effects would absorb the radial motion they are meant to measure
+MIN_CIRCLE_SAMPLES = 20
 
 
 def circle_groups(centre: Array, radius: Array) -> tuple[NDArray[np.intp], Array, Array]:
@@ -59,11 +63,12 @@ class LatentRadii:
     latent: Array             # (G,): the estimated asked radii
     gain: float               # the global model's circle gain k
     products: Array           # (K, P + 2): R_kᵀ d_k, ‖d_k‖², d_kᵀ y_k
+    estimated: NDArray[np.bool_]  # (G,): the circles estimated (the others keep their measured radius)
 
     @property
     def table(self) -> Array:
-        """(G, 5): centre, measured radius, latent radius, as the policy stores them."""
-        return np.column_stack([self.centres, self.measured, self.latent])
+        """(G', 5): centre, measured radius, latent radius of every estimated circle, as the policy stores them."""
+        return np.column_stack([self.centres, self.measured, self.latent])[self.estimated]
 
     def shift(self) -> Array:
         """δ per sample (K,): latent − measured radius of its circle."""
@@ -75,8 +80,10 @@ def estimate(r: FactoredPsi, y: Array, gram: Array, rhs: Array, centre: Array, r
     """The circles' latent radii from the projected regressors ``r`` (at the measured radii ``radius`` (K,),
     centres ``centre`` (K, 3); with ``head_dr``), the targets ``y`` (K, n) and the global model's normal
     equations ``gram`` (P, P), ``rhs`` (P,) at the measured radii; ``solve(gram, rhs)`` solves the global
-    model as the fit does (its ridges). None when the global circle gain is not positive (no circle law to
-    read a radius from: the measured radii stand)."""
+    model as the fit does (its ridges). Only circles of :data:`MIN_CIRCLE_SAMPLES` samples or more are
+    estimated (the others keep their measured radius and are not in the table). None when none is, or when
+    the global circle gain is not positive (no circle law to read a radius from; with a warning): the
+    measured radii stand."""
     if r.head_dr is None:
         raise ValueError("the regressors do not take the context radius")
     groups, centres, measured = circle_groups(centre, radius)
@@ -85,15 +92,21 @@ def estimate(r: FactoredPsi, y: Array, gram: Array, rhs: Array, centre: Array, r
     sums = np.zeros((measured.size, products.shape[1]))
     np.add.at(sums, groups, products)
     cross, size, target = sums[:, :-2], sums[:, -2], sums[:, -1]
-    seen = size > 1e-12 * max(float(size.max()), 1e-300)  # a circle whose samples show no radial direction
+    count = np.bincount(groups, minlength=measured.size)
+    # a circle too small to estimate, or whose samples show no radial direction, keeps its measured radius
+    seen = (count >= MIN_CIRCLE_SAMPLES) & (size > 1e-12 * max(float(size.max()), 1e-300))
+    if not seen.any():
+        return None
     inv = np.where(seen, 1.0 / np.where(seen, size, 1.0), 0.0)
     theta = solve(gram - (cross.T * inv) @ cross, rhs - cross.T @ (inv * target))
     gain = float(theta[GAIN_COLUMN])
     if not gain > 0:
+        warnings.warn("the global model's circle gain is not positive: no circle law to read the circles' radii "
+                      "from, so their measured radii are used (context_radius 'measured')", stacklevel=4)
         return None
     beta = inv * (target - cross @ theta)
     latent = np.maximum(measured + beta / gain, 0.0)
-    return LatentRadii(groups, centres, measured, latent, gain, products)
+    return LatentRadii(groups, centres, measured, latent, gain, products, seen)
 
 
 def follow(gram: Array, rhs: Array, weights: Array, radii: LatentRadii) -> None:

@@ -840,7 +840,14 @@ class LocallyWeightedPolicy:
         w_all = self._with_global(weights)
         gram, rhs = normal_equations(r, y, w_all)  # one GEMM for the local models and the global one
         self.context_radii_ = np.zeros((0, 5))
-        radii = self._latent_radii(r, y, gram, rhs, centre, radius) if self.uses_latent_radii else None
+        radii = None
+        if self.uses_latent_radii:
+            if self.uses_global:
+                glob_gram, glob_rhs = gram[-1].copy(), rhs[-1].copy()
+            else:
+                g1, r1 = normal_equations(r, y, np.ones((q.shape[0], 1)))
+                glob_gram, glob_rhs = g1[0], r1[0]
+            radii = self._latent_radii(r, y, glob_gram, glob_rhs, centre, radius)
         if radii is not None:
             latent.follow(gram, rhs, w_all, radii)
             self.context_radii_ = radii.table
@@ -897,7 +904,8 @@ class LocallyWeightedPolicy:
         batched solve, not a refit — and scored on them: Σ‖P_k Ψ_k b̄_k − y_k‖², b̄_k the fields'
         mix of the models at sample k (for ``lwcpl``: the held-out orientation's observed ns_ũ
         against Ñ π̃), summed over groups and divided by Σ‖y_k‖². The fields are placed once, so
-        with ``choose_slope_ridge`` and no ``fields`` :meth:`fit` places them a second time.
+        with ``choose_slope_ridge`` and no ``fields`` :meth:`fit` places them a second time; so, with
+        ``context_radius="latent"``, are the circles' radii: estimated once on all the data, shared by the folds.
         Arguments as :meth:`fit`, plus ``groups`` (K,), a label per sample.
 
         Returns
@@ -909,8 +917,10 @@ class LocallyWeightedPolicy:
         q, y, groups = np.asarray(q, dtype=float), np.asarray(y, dtype=float), np.asarray(groups)
         if groups.shape != (q.shape[0],) or np.unique(groups).size < 2:
             raise UsageError("leave-one-group-out needs a group label per sample and at least two groups")
-        psi = self._psi_factors(q, centre, radius, None, states)
         proj = projection_targets(self.method, y, projectors)
+        if self.uses_latent_radii:
+            radius = self._latent_per_sample(q, y, proj, centre, radius, states)
+        psi = self._psi_factors(q, centre, radius, None, states)
         r = psi.project(proj)
         fields = self.fields or self._place_fields(q)
         weights = fields.weights(q)
@@ -942,29 +952,29 @@ class LocallyWeightedPolicy:
                 out[float(c)] = err / float(np.sum(y**2))
         return out
 
-    def _latent_radii(self, r: FactoredPsi, y: Array, gram: Array, rhs: Array, centre: Any,
+    def _latent_radii(self, r: FactoredPsi, y: Array, glob_gram: Array, glob_rhs: Array, centre: Any,
                       radius: Any) -> latent.LatentRadii | None:
-        """The circles' latent radii from the projected regressors ``r`` at the measured radii and every model's
-        normal equations there (the global one last when fitted), solved as the global model is but for the
-        posture prior (its gains pulled towards zero, as the posture-gain ridge does)."""
+        """The circles' latent radii from the projected regressors ``r`` at the measured radii and the global
+        model's normal equations there, solved as the global model is but for the posture prior (its gains
+        pulled towards zero, as the posture-gain ridge does)."""
         k, n = y.shape
-        if self.uses_global:
-            glob_gram, glob_rhs = gram[-1].copy(), rhs[-1].copy()
-        else:
-            g1, r1 = normal_equations(r, y, np.ones((k, 1)))
-            glob_gram, glob_rhs = g1[0], r1[0]
         slope = self.slope_ridge * k * slope_columns(self.regressors, n)[None, :] if self.slope_ridge > 0 else None
 
         def solve(g: Array, b: Array) -> Array:
             return _solve_normal_equations(g[None].copy(), b[None], GLOBAL_RIDGE, slope=slope)[0]
 
         centre_a, radius_a = _context_arrays(k, centre, radius, None)
-        radii = latent.estimate(r, y, glob_gram, glob_rhs, np.asarray(centre_a, float), np.asarray(radius_a, float),
-                                solve)
-        if radii is None:
-            warnings.warn("the global model's circle gain is not positive: no circle law to read the circles' "
-                          "radii from, so their measured radii are used (context_radius 'measured')", stacklevel=3)
-        return radii
+        return latent.estimate(r, y, glob_gram, glob_rhs, np.asarray(centre_a, float), np.asarray(radius_a, float),
+                               solve)
+
+    def _latent_per_sample(self, q: Array, y: Array, proj: Array | None, centre: Any, radius: Any,
+                           states: ToolStates | None) -> Any:
+        """The context radius per sample (K,) with the circles' radii estimated on all of the data, or ``radius``
+        as given when none is estimated (for :meth:`slope_ridge_errors`, whose folds share these radii)."""
+        r = self._psi_factors(q, centre, radius, None, states).project(proj)
+        gram, rhs = normal_equations(r, y, np.ones((q.shape[0], 1)))
+        radii = self._latent_radii(r, y, gram[0], rhs[0], centre, radius)
+        return radius if radii is None else radii.measured[radii.groups] + radii.shift()
 
     def _place_fields(self, q: Array) -> ReceptiveFields:
         """The receptive fields over ``q`` by ``placement``."""

@@ -203,6 +203,38 @@ def test_factored_normal_equations_match_the_dense_ones(identity, h):
     np.testing.assert_allclose(rhs, np.einsum("km,kip,ki->mp", w, dense, y), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("identity", [False, True])
+@pytest.mark.parametrize("h", [0, 2])
+def test_transpose_apply_is_the_dense_transpose(identity, h):
+    """Ψ_kᵀ y_k from the factors equals the dense Ψ's, and ``take`` / ``project`` carry ∂H/∂r along."""
+    from lwcpl_cli.regressors import FactoredPsi
+
+    rng = np.random.default_rng(8)
+    k, n, f = 57, 3, 4
+    r = FactoredPsi(rng.normal(size=(k, n, h)), rng.normal(size=(k, f)), None if identity else rng.normal(size=(k, n, n)),
+                    rng.normal(size=(k, n, h)))
+    y = rng.normal(size=(k, n))
+    np.testing.assert_allclose(r.transpose_apply(y), np.einsum("kip,ki->kp", r.dense(), y), rtol=1e-12, atol=1e-12)
+    p = rng.normal(size=(k, n, n))
+    np.testing.assert_allclose(r.project(p).head_dr, p @ r.head_dr, rtol=1e-12)
+    rows = rng.uniform(size=k) < 0.5
+    np.testing.assert_array_equal(r.take(rows).head_dr, r.head_dr[rows])
+
+
+@pytest.mark.parametrize("family", ["wiping", "wiping-tilt", "wiping-radius", "wiping-tilt-radius"])
+def test_the_heads_radius_derivative_is_its_difference_quotient(robot, family):
+    """Ψ's head is affine in the context radius r: ∂H/∂r is H(r + 1 cm) − H(r) over 1 cm; the linear
+    families do not take r."""
+    from conftest import posture_features
+
+    from lwcpl_cli.regressors import psi_factors
+
+    f = posture_features(robot, 4, 50)
+    at = psi_factors(family)(f)
+    moved = psi_factors(family)(type(f)(q=f.q, states=f.states, centre=f.centre, radius=f.radius + 0.01))
+    np.testing.assert_allclose(at.head_dr, (moved.head - at.head) / 0.01, rtol=1e-7, atol=1e-9)
+    assert psi_factors("linear")(f).head_dr is None
+
 def test_weights_and_distances_in_chunks_match_the_definition():
     """More rows than one chunk (the one-BLAS-thread path) and a single row (predict's path)."""
     rng = np.random.default_rng(3)

@@ -141,16 +141,17 @@ def test_unknown_posture_prior_is_a_usage_error() -> None:
 def test_the_consistency_check_settings_are_the_calibration_ones() -> None:
     """The check's bars were calibrated with the library's defaults of issue 17's sessions. Since the
     default posture prior became ``pull-hidden`` (issue 12, session 8) the check keeps the zero prior
-    it was calibrated with, on purpose, and the default fit refits with the run's settings; every other
-    setting is still the library's default."""
+    it was calibrated with, on purpose, and the default fit refits with the run's settings; so does the
+    measured context radius since the latent one became the default (session 9); every other setting is
+    still the library's default."""
     import inspect
 
     from lwcpl_cli.consistency import CHECK_SETTINGS
 
     sig = inspect.signature(LocallyWeightedPolicy.__init__)
     defaults = {k: sig.parameters[k].default for k in CHECK_SETTINGS}
-    assert defaults["posture_prior"] == "pull-hidden"
-    assert CHECK_SETTINGS == {**defaults, "posture_prior": "zero"}
+    assert defaults["posture_prior"] == "pull-hidden" and defaults["context_radius"] == "latent"
+    assert CHECK_SETTINGS == {**defaults, "posture_prior": "zero", "context_radius": "measured"}
 
 
 def test_cli_rejects_an_unknown_posture_prior_with_exit_2(tmp_path: Path) -> None:

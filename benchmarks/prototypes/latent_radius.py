@@ -2,6 +2,7 @@
 
     python benchmarks/prototypes/latent_radius.py human [--work runs/bench_radii]   # rule parts 1, 2
     python benchmarks/prototypes/latent_radius.py SEED                              # rule part 3 (1, 2, 3)
+    python benchmarks/prototypes/latent_radius.py human|SEED --library              # the same with the library's
 
 **Why.** The wiping regressors take the circle's radius r as an input, Ψ_κ = [c⊥, c(1 − r/‖c‖)] (eq. 36), and
 the logs hold only the radius each demonstrator drew (the ingest circle's). Under its constraint the law runs
@@ -80,9 +81,15 @@ def _with_radii(cs: Any, radii: dict[str, float]) -> Any:
         d.circle, radius=radii.get(d.name, d.circle.radius))) for d in cs.demos])
 
 
+#: with --library: the library's context_radius ("latent" or "measured") instead of this prototype's estimate
+LIBRARY = [False]
+
+
 def fit_set(cs: Any, robot: Any, exclude: list[str], latent: bool) -> Any:
+    if LIBRARY[0]:
+        return G._fit(cs, robot, exclude, {"context_radius": "latent" if latent else "measured"})
     if not latent:
-        return G._fit(cs, robot, exclude, {})
+        return G._fit(cs, robot, exclude, {"context_radius": "measured"})
     train = [d for d in cs.demos if d.name not in exclude]
     cat = np.concatenate
     q = cat([d.q for d in train])
@@ -91,7 +98,7 @@ def fit_set(cs: Any, robot: Any, exclude: list[str], latent: bool) -> Any:
                        cat([np.full(len(d.q), d.circle.radius) for d in train]))
     starts = np.cumsum([0] + [len(d.q) for d in train])
     return G._fit(_with_radii(cs, {d.name: float(rad[s]) for d, s in zip(train, starts, strict=False)}), robot,
-                  exclude, {})
+                  exclude, {"context_radius": "measured"})
 
 
 def human(work: Path) -> None:
@@ -135,10 +142,11 @@ def protocol(seed: int) -> None:
         for t in range(30):
             d = G.protocol_trial(robot, t)
             tr, te = d["train"], d["test"]
-            if latent:
+            params = {"context_radius": "latent" if latent and LIBRARY[0] else "measured"}
+            if latent and not LIBRARY[0]:
                 tr = dataclasses.replace(tr, radius=latent_radii(robot, tr.q, tr.ns, tr.N, tr.centre, tr.radius,
                                                                  "wiping", d["states"]))
-            pol = G._policy(robot, "lwcpl", "wiping", {}, G._fields({}, tr.q, d["seed"]), d["seed"], tr, d["states"])
+            pol = G._policy(robot, "lwcpl", "wiping", params, G._fields({}, tr.q, d["seed"]), d["seed"], tr, d["states"])
             m = truth_metrics(te["pi"], te["ns"], te["N"], pol.predict(te["q"], centre=te["centre"], radius=te["radius"]))
             res.append(100 * m["nUPE"])
         print(f"seed {seed} lwcpl wiping {'latent' if latent else 'measured'}: nUPE mean {np.mean(res):.2f} "
@@ -148,8 +156,10 @@ def protocol(seed: int) -> None:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("what", help="human, or a validation seed")
+    ap.add_argument("--library", action="store_true", help="the library's context_radius, not this prototype's")
     ap.add_argument("--work", default=str(Path(__file__).resolve().parents[2] / "runs" / "bench_radii"))
     args = ap.parse_args()
+    LIBRARY[0] = args.library
     if args.what == "human":
         human(Path(args.work))
     else:

@@ -87,12 +87,14 @@ def estimate(r: FactoredPsi, y: Array, gram: Array, rhs: Array, centre: Array, r
     if r.head_dr is None:
         raise ValueError("the regressors do not take the context radius")
     groups, centres, measured = circle_groups(centre, radius)
+    count = np.bincount(groups, minlength=measured.size)
+    if not (count >= MIN_CIRCLE_SAMPLES).any():
+        return None
     d = r.head_dr[:, :, GAIN_COLUMN]
     products = np.column_stack([r.transpose_apply(d), np.einsum("ki,ki->k", d, d), np.einsum("ki,ki->k", d, y)])
-    sums = np.zeros((measured.size, products.shape[1]))
-    np.add.at(sums, groups, products)
+    order = np.argsort(groups, kind="stable")  # every circle has a sample: the sorted runs start at these
+    sums = np.add.reduceat(products[order], np.concatenate([[0], np.cumsum(count)[:-1]]), axis=0)
     cross, size, target = sums[:, :-2], sums[:, -2], sums[:, -1]
-    count = np.bincount(groups, minlength=measured.size)
     # a circle too small to estimate, or whose samples show no radial direction, keeps its measured radius
     seen = (count >= MIN_CIRCLE_SAMPLES) & (size > 1e-12 * max(float(size.max()), 1e-300))
     if not seen.any():

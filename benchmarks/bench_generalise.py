@@ -91,13 +91,13 @@ from lwcpl_cli.synth.protocol import ProtocolConfig, observe, simulate_protocol 
 
 ROOT = Path(__file__).resolve().parents[1]
 BEFORE = {"slope_ridge": 0.0, "prior_weight": 0.0, "ridge_target": "zero", "ridge": 1e-8, "width": 2.0, "min_weight": 0.7,
-          "posture_prior": "zero"}
+          "posture_prior": "zero", "context_radius": "measured"}
 #: name -> LocallyWeightedPolicy parameters ("default" is whatever the library's defaults are)
 VARIANTS: dict[str, dict[str, Any]] = {
     "before": BEFORE,
     "default": {},
     # the library's default from the second to the fourth session (the figures of those sessions' "default" rows)
-    "old default (slope 1e-5 zero prior)": {"slope_ridge": 1e-5, "posture_prior": "zero"},
+    "old default (slope 1e-5 zero prior)": {"slope_ridge": 1e-5, "posture_prior": "zero", "context_radius": "measured"},
     "prior 0.01": {**BEFORE, "prior_weight": 0.01},
     "global only": {**BEFORE, "prior_weight": 1e6},
     "ridge→global 1e-2": {**BEFORE, "ridge_target": "global", "ridge": 1e-2},
@@ -152,6 +152,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # output directions its own data hide (posture_prior="pull-hidden", locally_weighted.Observability); the
     # posture-gain ridge (1e-5) as the default's; the default since then ("slope chosen by LOO" is on top of it)
     "pull-hidden": {"posture_prior": "pull-hidden"},
+    # ninth session: each training circle's context radius estimated (context_radius="latent", the default
+    # since then); this row is the eighth session's default, the radii taken as measured
+    "measured radius": {"context_radius": "measured"},
 }
 FIELD_KEYS = ("width", "min_weight", "placement")
 #: variant keys that are not LocallyWeightedPolicy parameters
@@ -310,8 +313,9 @@ def part_sample(robot: Any, cs: Any, variants: list[str], loo: bool) -> None:
             print(f"  LOO: {sum(abs(e) <= 0.1 for e in errs)}/{len(errs)} within ±10 %, median |error| "
                   f"{100 * np.median(np.abs(errs)):.1f} %")
     print("\n| variant | wipe_12 radius error | wipe_12 inside fields | wipe_12 nUPE | wipe_01 / wipe_02 radius error "
+          "| the same given their estimated radii, as the report does (latent context radius) "
           "| LOO (11 training orientations): within ±10 % / inside all replay / both / median abs error | CPU s |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for v in variants:
         t0 = time.process_time()
         params = VARIANTS[v]
@@ -320,6 +324,9 @@ def part_sample(robot: Any, cs: Any, variants: list[str], loo: bool) -> None:
         d12 = next(x for x in cs.demos if x.name == held)
         m = truth_metrics(**_truth_args(truth, d12, pol))
         tr = [_demo_replay(robot, pol, cs, n)[0] for n in shown]
+        circles = {x.name: x.circle for x in cs.demos}
+        given = [_demo_replay(robot, pol, cs, n, pol.latent_radius(circles[n].centre, circles[n].radius))[0]
+                 if len(pol.context_radii_) else e for n, e in zip(shown, tr, strict=True)]
         loo_s = "–"
         if loo:
             res = [_demo_replay(robot, _fit(cs, robot, [held, j], params), cs, j) for j in train]
@@ -329,7 +336,7 @@ def part_sample(robot: Any, cs: Any, variants: list[str], loo: bool) -> None:
             loo_s = (f"{within}/{len(res)} / {inside}/{len(res)} / **{both}/{len(res)}** / "
                      f"{100 * np.median([abs(e) for e, _ in res]):.1f} %")
         print(f"| {v} | {100 * e12:+.1f} % | {100 * in12:.0f} % | {m['nUPE']:.4f} | "
-              f"{100 * tr[0]:+.1f} % / {100 * tr[1]:+.1f} % | {loo_s} | {time.process_time() - t0:.0f} |", flush=True)
+              f"{100 * tr[0]:+.1f} % / {100 * tr[1]:+.1f} % | {100 * given[0]:+.1f} % / {100 * given[1]:+.1f} % | {loo_s} | {time.process_time() - t0:.0f} |", flush=True)
 
 
 def _truth_args(truth: Any, d: Any, pol: Any) -> dict[str, Any]:

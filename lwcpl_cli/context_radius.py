@@ -49,8 +49,12 @@ def circle_groups(centre: Array, radius: Array) -> tuple[NDArray[np.intp], Array
     """The samples' circles: (per-sample group (K,), the circles' centres (G, 3), their radii (G,)).
     Samples with the same centre and radius share a circle (a demonstration, or one orientation's)."""
     keys = np.concatenate([centre, radius[:, None]], axis=1)
-    unique, groups = np.unique(keys, axis=0, return_inverse=True)
-    return groups.reshape(-1), unique[:, :3], unique[:, 3]
+    # a demonstration's samples are one run of equal rows: find the runs, then the distinct rows among their
+    # first rows (np.unique over all K rows sorts them: 8x slower)
+    run = np.concatenate([[0], np.cumsum(np.any(keys[1:] != keys[:-1], axis=1))])
+    firsts = keys[np.concatenate([[0], np.flatnonzero(np.diff(run)) + 1])]
+    unique, of_run = np.unique(firsts, axis=0, return_inverse=True)
+    return of_run.reshape(-1)[run], unique[:, :3], unique[:, 3]
 
 
 @dataclass(frozen=True)

@@ -849,7 +849,8 @@ class LocallyWeightedPolicy:
                 glob_gram, glob_rhs = g1[0], r1[0]
             radii = self._latent_radii(r, y, glob_gram, glob_rhs, centre, radius)
         if radii is not None:
-            latent.follow(gram, rhs, w_all, radii)
+            with one_blas_thread():  # one K × M product of P + 2 columns, as normal_equations' GEMM
+                latent.follow(gram, rhs, w_all, radii)
             self.context_radii_ = radii.table
         seen = Observability.of(psi, proj, q, weights) if self.posture_prior == "pull-hidden" else None
         self.global_params_, self.params_ = self._solve(gram, rhs, w_all.sum(axis=0), self.slope_ridge, q.shape[1],
@@ -964,8 +965,9 @@ class LocallyWeightedPolicy:
             return _solve_normal_equations(g[None].copy(), b[None], GLOBAL_RIDGE, slope=slope)[0]
 
         centre_a, radius_a = _context_arrays(k, centre, radius, None)
-        return latent.estimate(r, y, glob_gram, glob_rhs, np.asarray(centre_a, float), np.asarray(radius_a, float),
-                               solve)
+        with one_blas_thread():
+            return latent.estimate(r, y, glob_gram, glob_rhs, np.asarray(centre_a, float),
+                                   np.asarray(radius_a, float), solve)
 
     def _latent_per_sample(self, q: Array, y: Array, proj: Array | None, centre: Any, radius: Any,
                            states: ToolStates | None) -> Any:

@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -127,3 +128,27 @@ def test_the_report_says_which_demonstration_came_from_a_damaged_log(tmp_path):
     assert res.exit_code == 3, res.output
     report = (tmp_path / "run" / "report.md").read_text()
     assert "## Data loss" in report and "wipe_01" in report.split("## Data loss")[1].split("##")[0]
+
+
+def test_the_report_replays_training_demonstrations_with_their_estimated_radii(run_dir):
+    """The default latent context radius: the policy stores every training circle's drawn and estimated
+    radius, the report gives a training demonstration its estimated one and the held-out one its drawn one,
+    and says so; each training circle's estimate lies nearer the 5.00 cm its demonstrator was asked for
+    (sample_logs/truth.h5) than its drawn radius, on average."""
+    from lwcpl_cli.artifacts.policy import read_policy
+    from lwcpl_cli.artifacts.truth import read_truth
+
+    out, res = run_dir
+    policy = read_policy(out / "policy.h5")
+    table = policy.context_radii_
+    assert policy.context_radius == "latent" and table.shape == (11, 5)
+    asked = {float(d.circle_radius) for d in read_truth(SAMPLE / "truth.h5").demos.values()}
+    assert asked == {0.05}
+    assert np.abs(table[:, 4] - 0.05).mean() < 0.5 * np.abs(table[:, 3] - 0.05).mean()
+    given = res["figures"]["reproduction_context_radius"]
+    circles = {n: c for n, c in policy.demo_circles_.items()}
+    for name, radius in given.items():
+        c = circles[name]
+        want = c.radius if name in policy.held_out_ else policy.latent_radius(c.centre, c.radius)
+        assert radius == pytest.approx(want, abs=1e-12) and (name in policy.held_out_) == (radius == c.radius)
+    assert "The radius each was given: wipe_12 5.42 cm, wipe_01" in (out / "report.md").read_text()

@@ -43,6 +43,10 @@ GAIN_COLUMN = 1
 #: a circle's radius is estimated only from this many samples on (a demonstration holds hundreds): with a
 #: circle per sample, say, the fixed effects would absorb the radial motion they are meant to measure
 MIN_CIRCLE_SAMPLES = 20
+#: an estimate more than this share off its drawn radius is not credible: the constraints' offsets are a few
+#: per cent (sample_logs: within ±9 %), and a weak circle gain k makes β/k blow up (k = 0.07: 5.5 → 8.5 cm); such
+#: a circle keeps its measured radius, with a warning
+MAX_SHIFT = 0.25
 
 
 def circle_groups(centre: Array, radius: Array) -> tuple[NDArray[np.intp], Array, Array]:
@@ -110,8 +114,16 @@ def estimate(r: FactoredPsi, y: Array, gram: Array, rhs: Array, centre: Array, r
         warnings.warn("the global model's circle gain is not positive: no circle law to read the circles' radii "
                       "from, so their measured radii are used (context_radius 'measured')", stacklevel=4)
         return None
-    beta = inv * (target - cross @ theta)
-    latent = np.maximum(measured + beta / gain, 0.0)
+    latent = measured + inv * (target - cross @ theta) / gain
+    wild = seen & (np.abs(latent - measured) > MAX_SHIFT * measured)
+    if wild.any():
+        warnings.warn(f"{int(wild.sum())} of {int(seen.sum())} circles' estimated radii are more than "
+                      f"{100 * MAX_SHIFT:.0f} % off their measured ones (circle gain {gain:.3g}): those keep their "
+                      "measured radius", stacklevel=4)
+        seen = seen & ~wild
+        latent = np.where(seen, latent, measured)
+        if not seen.any():
+            return None
     return LatentRadii(groups, centres, measured, latent, gain, products, seen)
 
 

@@ -839,19 +839,8 @@ class LocallyWeightedPolicy:
         self.n_models_ = fields.n_models
         w_all = self._with_global(weights)
         gram, rhs = normal_equations(r, y, w_all)  # one GEMM for the local models and the global one
-        self.context_radii_ = np.zeros((0, 5))
-        radii = None
-        if self.uses_latent_radii:
-            if self.uses_global:
-                glob_gram, glob_rhs = gram[-1].copy(), rhs[-1].copy()
-            else:
-                g1, r1 = normal_equations(r, y, np.ones((q.shape[0], 1)))
-                glob_gram, glob_rhs = g1[0], r1[0]
-            radii = self._latent_radii(r, y, glob_gram, glob_rhs, centre, radius)
-        if radii is not None:
-            with one_blas_thread():  # one K × M product of P + 2 columns, as normal_equations' GEMM
-                latent.follow(gram, rhs, w_all, radii)
-            self.context_radii_ = radii.table
+        radii = self._follow_latent(r, y, gram, rhs, w_all, centre, radius, self.slope_ridge)
+        self.context_radii_ = np.zeros((0, 5)) if radii is None else radii.table
         seen = Observability.of(psi, proj, q, weights) if self.posture_prior == "pull-hidden" else None
         self.global_params_, self.params_ = self._solve(gram, rhs, w_all.sum(axis=0), self.slope_ridge, q.shape[1],
                                                         seen=seen)
@@ -905,8 +894,10 @@ class LocallyWeightedPolicy:
         batched solve, not a refit — and scored on them: Σ‖P_k Ψ_k b̄_k − y_k‖², b̄_k the fields'
         mix of the models at sample k (for ``lwcpl``: the held-out orientation's observed ns_ũ
         against Ñ π̃), summed over groups and divided by Σ‖y_k‖². The fields are placed once, so
-        with ``choose_slope_ridge`` and no ``fields`` :meth:`fit` places them a second time; so, with
-        ``context_radius="latent"``, are the circles' radii: estimated once on all the data, shared by the folds.
+        with ``choose_slope_ridge`` and no ``fields`` :meth:`fit` places them a second time. With
+        ``context_radius="latent"`` each fold estimates the other groups' circles' radii without the held-out
+        group, at the fold's posture-gain ridge, as a refit does; the held-out group is scored at its measured
+        radius (its own would be fitted on the samples it is scored on).
         Arguments as :meth:`fit`, plus ``groups`` (K,), a label per sample.
 
         Returns
@@ -919,8 +910,6 @@ class LocallyWeightedPolicy:
         if groups.shape != (q.shape[0],) or np.unique(groups).size < 2:
             raise UsageError("leave-one-group-out needs a group label per sample and at least two groups")
         proj = projection_targets(self.method, y, projectors)
-        if self.uses_latent_radii:
-            radius = self._latent_per_sample(q, y, proj, centre, radius, states)
         psi = self._psi_factors(q, centre, radius, None, states)
         r = psi.project(proj)
         fields = self.fields or self._place_fields(q)
@@ -936,14 +925,20 @@ class LocallyWeightedPolicy:
                                                                         q[g], weights[g])))
                  for g, r_g, (gram_g, rhs_g) in zip(masks, rows, sums_of, strict=True)]
         sums = w_all.sum(axis=0)
+        centre_a, radius_a = _context_arrays(len(q), centre, radius, None)
+        others = {id(g): (r.take(~g), ~g) for g in masks} if self.uses_latent_radii else {}
         out = {}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # a field on the held-out group alone has no data left
             for c in slope_ridges:
                 err = 0.0
                 for g, r_g, gram_g, rhs_g, sums_g, seen_g in parts:
-                    glob, params = self._solve(gram - gram_g, rhs - rhs_g, sums - sums_g, float(c), q.shape[1],
-                                               seen=seen_g)
+                    gram_f, rhs_f = gram - gram_g, rhs - rhs_g
+                    if self.uses_latent_radii:  # the other groups' circles estimated without this one, as a refit
+                        r_f, keep = others[id(g)]
+                        self._follow_latent(r_f, y[keep], gram_f, rhs_f, w_all[keep], centre_a[keep], radius_a[keep],
+                                            float(c))
+                    glob, params = self._solve(gram_f, rhs_f, sums - sums_g, float(c), q.shape[1], seen=seen_g)
                     w = weights[g]
                     if glob is not None and self.prior_weight > 0:
                         mix = (w @ params + self.prior_weight * glob[None, :]) / (w.sum(axis=1, keepdims=True) + self.prior_weight)
@@ -953,30 +948,33 @@ class LocallyWeightedPolicy:
                 out[float(c)] = err / float(np.sum(y**2))
         return out
 
-    def _latent_radii(self, r: FactoredPsi, y: Array, glob_gram: Array, glob_rhs: Array, centre: Any,
-                      radius: Any) -> latent.LatentRadii | None:
-        """The circles' latent radii from the projected regressors ``r`` at the measured radii and the global
-        model's normal equations there, solved as the global model is but for the posture prior (its gains
-        pulled towards zero, as the posture-gain ridge does)."""
+    def _follow_latent(self, r: FactoredPsi, y: Array, gram: Array, rhs: Array, weights: Array, centre: Any,
+                       radius: Any, slope_ridge: float) -> latent.LatentRadii | None:
+        """With ``context_radius="latent"``: estimate the circles' radii from the projected regressors ``r`` at the
+        measured radii and move every model's normal equations ``gram``, ``rhs`` (built there with ``weights``,
+        the global model last when fitted) to them, in place; the radii, or None when none were estimated.
+        The global model is solved as the fit solves it but for the posture prior (its gains pulled towards
+        zero, as the posture-gain ``slope_ridge`` does)."""
+        if not self.uses_latent_radii:
+            return None
         k, n = y.shape
-        slope = self.slope_ridge * k * slope_columns(self.regressors, n)[None, :] if self.slope_ridge > 0 else None
+        if self.uses_global:
+            glob_gram, glob_rhs = gram[-1].copy(), rhs[-1].copy()
+        else:
+            g1, r1 = normal_equations(r, y, np.ones((k, 1)))
+            glob_gram, glob_rhs = g1[0], r1[0]
+        slope = slope_ridge * k * slope_columns(self.regressors, n)[None, :] if slope_ridge > 0 else None
 
         def solve(g: Array, b: Array) -> Array:
             return _solve_normal_equations(g[None].copy(), b[None], GLOBAL_RIDGE, slope=slope)[0]
 
         centre_a, radius_a = _context_arrays(k, centre, radius, None)
-        with one_blas_thread():
-            return latent.estimate(r, y, glob_gram, glob_rhs, np.asarray(centre_a, float),
-                                   np.asarray(radius_a, float), solve)
-
-    def _latent_per_sample(self, q: Array, y: Array, proj: Array | None, centre: Any, radius: Any,
-                           states: ToolStates | None) -> Any:
-        """The context radius per sample (K,) with the circles' radii estimated on all of the data, or ``radius``
-        as given when none is estimated (for :meth:`slope_ridge_errors`, whose folds share these radii)."""
-        r = self._psi_factors(q, centre, radius, None, states).project(proj)
-        gram, rhs = normal_equations(r, y, np.ones((q.shape[0], 1)))
-        radii = self._latent_radii(r, y, gram[0], rhs[0], centre, radius)
-        return radius if radii is None else radii.measured[radii.groups] + radii.shift()
+        with one_blas_thread():  # small products and one K × M product of P + 2 columns, as normal_equations'
+            radii = latent.estimate(r, y, glob_gram, glob_rhs, np.asarray(centre_a, float),
+                                    np.asarray(radius_a, float), solve)
+            if radii is not None:
+                latent.follow(gram, rhs, weights, radii)
+        return radii
 
     def _place_fields(self, q: Array) -> ReceptiveFields:
         """The receptive fields over ``q`` by ``placement``."""

@@ -179,3 +179,47 @@ def test_cli_rejects_an_unknown_context_radius_with_exit_2(tmp_path) -> None:
         assert res.exit_code == 2, res.output
         assert res.output == "lwcpl: error: unknown --context-radius 'asked'; expected one of latent, measured\n"
     assert not (tmp_path / "p.h5").exists() and not (tmp_path / "run").exists()
+
+
+def test_a_weak_circle_gain_keeps_the_measured_radii_it_would_throw_off(robot) -> None:
+    """k small: β/k blows up. Estimates more than MAX_SHIFT off the drawn radius are not taken (warned)."""
+    from lwcpl_cli.context_radius import MAX_SHIFT
+
+    d = circles_data(robot, "wiping", 0.005)
+    d["y"] = d["y"] + np.random.default_rng(5).normal(0, 0.05, d["y"].shape)
+    with pytest.warns(UserWarning, match=r"circles' estimated radii are more than 25 % off their measured ones"):
+        pol = fit(robot, d)
+    table = pol.context_radii_
+    assert len(table) < 5 and (np.abs(table[:, 4] - table[:, 3]) <= MAX_SHIFT * table[:, 3]).all()
+    dropped = {round(r, 12) for r in d["measured"]} - {round(r, 12) for r in table[:, 3]}
+    assert dropped and all(pol.latent_radius(d["centre"][i], d["measured"][i]) == d["measured"][i]
+                           for i in range(len(d["q"])) if round(d["measured"][i], 12) in dropped)
+
+
+def test_circles_of_few_samples_keep_their_measured_radius(robot) -> None:
+    """Four circles of 120 samples and one of 19 (< MIN_CIRCLE_SAMPLES): the small one is not estimated."""
+    d = circles_data(robot, "wiping", 8.0)
+    keep = np.r_[0:4 * 120, 4 * 120 : 4 * 120 + 19]
+    d = {k: (v[keep] if k in ("q", "centre", "measured", "y", "proj") else v) for k, v in d.items()}
+    d["states"] = tool_states(robot, d["q"])
+    pol = fit(robot, d)
+    assert len(pol.context_radii_) == 4
+    assert pol.latent_radius(d["centre"][-1], d["measured"][-1]) == d["measured"][-1]
+    tiny = {k: (v[-19:] if k in ("q", "centre", "measured", "y", "proj") else v) for k, v in d.items()}
+    tiny["states"] = tool_states(robot, tiny["q"])
+    assert len(fit(robot, tiny).context_radii_) == 0  # nothing to estimate: no warning, the measured fit
+
+
+@pytest.mark.parametrize("method", ["lwccl", "dpl"])
+def test_the_baselines_recover_the_radii_too(robot, method: str) -> None:
+    """DPL sees Ψθ whole (no projector), LWCCL each sample's line of ns: the fixed effects work through either."""
+    d = circles_data(robot, "wiping", 8.0)
+    if method == "dpl":
+        psi = psi_factors("wiping")(PolicyFeatures(q=d["q"], states=d["states"], centre=d["centre"],
+                                                   radius=d["true"][np.repeat(np.arange(5), 120)]))
+        d["y"] = np.einsum("kip,p->ki", psi.dense(), d["b"])
+    pol = fit(robot, d, method=method)
+    table = pol.context_radii_
+    truth = {round(m, 12): t for m, t in zip(d["measured"], d["true"][np.repeat(np.arange(5), 120)], strict=True)}
+    expect = np.array([truth[round(m, 12)] for m in table[:, 3]])
+    assert len(table) == 5 and np.abs(table[:, 4] - expect).max() < 1e-5 * expect.max()

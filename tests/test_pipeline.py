@@ -130,11 +130,12 @@ def test_the_report_says_which_demonstration_came_from_a_damaged_log(tmp_path):
     assert "## Data loss" in report and "wipe_01" in report.split("## Data loss")[1].split("##")[0]
 
 
-def test_the_report_replays_training_demonstrations_with_their_estimated_radii(run_dir):
+
+def test_the_report_replays_training_demonstrations_also_with_their_estimated_radii(run_dir):
     """The default latent context radius: the policy stores every training circle's drawn and estimated
-    radius, the report gives a training demonstration its estimated one and the held-out one its drawn one,
-    and says so; each training circle's estimate lies nearer the 5.00 cm its demonstrator was asked for
-    (sample_logs/truth.h5) than its drawn radius, on average."""
+    radius; the report replays every shown demonstration given its drawn radius (the headline figures), and
+    the training ones also given their estimated radius, and says which is which; the estimates lie nearer
+    the 5.00 cm the demonstrators were asked for (sample_logs/truth.h5) than the drawn radii, on average."""
     from lwcpl_cli.artifacts.policy import read_policy
     from lwcpl_cli.artifacts.truth import read_truth
 
@@ -142,13 +143,14 @@ def test_the_report_replays_training_demonstrations_with_their_estimated_radii(r
     policy = read_policy(out / "policy.h5")
     table = policy.context_radii_
     assert policy.context_radius == "latent" and table.shape == (11, 5)
-    asked = {float(d.circle_radius) for d in read_truth(SAMPLE / "truth.h5").demos.values()}
-    assert asked == {0.05}
+    assert {float(d.circle_radius) for d in read_truth(SAMPLE / "truth.h5").demos.values()} == {0.05}
     assert np.abs(table[:, 4] - 0.05).mean() < 0.5 * np.abs(table[:, 3] - 0.05).mean()
-    given = res["figures"]["reproduction_context_radius"]
-    circles = {n: c for n, c in policy.demo_circles_.items()}
-    for name, radius in given.items():
-        c = circles[name]
-        want = c.radius if name in policy.held_out_ else policy.latent_radius(c.centre, c.radius)
-        assert radius == pytest.approx(want, abs=1e-12) and (name in policy.held_out_) == (radius == c.radius)
-    assert "The radius each was given: wipe_12 5.42 cm, wipe_01" in (out / "report.md").read_text()
+    figs = res["figures"]
+    shown = set(figs["reproduction_radius_error"])
+    assert shown == {"wipe_12", "wipe_01", "wipe_02"}
+    assert set(figs["reproduction_estimated_radius"]) == set(figs["reproduction_radius_error_estimated"]) == {
+        "wipe_01", "wipe_02"}  # the held-out one has no estimate
+    for name, radius in figs["reproduction_estimated_radius"].items():
+        c = policy.demo_circles_[name]
+        assert radius == pytest.approx(policy.latent_radius(c.centre, c.radius), abs=1e-15) and radius != c.radius
+    assert "Given instead the radius the fit estimated for its circle" in (out / "report.md").read_text()

@@ -27,27 +27,22 @@ def data(robot):
 @pytest.mark.parametrize("context", ["measured", "latent"])
 def test_leave_one_group_out_equals_refits_without_each_group(robot, data, regressors, prior, context) -> None:
     """For ``pull-hidden`` also the hidden-direction penalty: each fold's Observability is the full
-    statistics minus the group's, as a refit on the other groups computes them. With latent context radii
-    the folds share the radii estimated on all the data: the refits are given them."""
+    statistics minus the group's, as a refit on the other groups computes them; with latent context radii
+    each fold's circles are estimated without the held-out group at the fold's ridge, as the refit does,
+    and the held-out group is scored at its measured radius."""
     tr, fields = data
     pol = LocallyWeightedPolicy(robot, regressors=regressors, fields=fields, posture_prior=prior, context_radius=context)
     got = pol.slope_ridge_errors(tr.q, tr.ns, tr.N, tr.groups, GRID, centre=tr.centre, radius=tr.radius)
     assert tr.groups is not None and np.unique(tr.groups).size == 3
-    radius = tr.radius
-    if pol.uses_latent_radii:
-        every = LocallyWeightedPolicy(robot, regressors=regressors, fields=fields, posture_prior=prior).fit(
-            tr.q, tr.ns, tr.N, centre=tr.centre, radius=tr.radius)
-        assert len(every.context_radii_) == 3
-        radius = np.array([every.latent_radius(c, r) for c, r in zip(tr.centre, tr.radius, strict=True)])
-        assert np.abs(radius - tr.radius).max() > 1e-4  # the radii do move
     for c in GRID:
         err = 0.0
         for g in np.unique(tr.groups):
             out = tr.groups == g
             sub = LocallyWeightedPolicy(robot, regressors=regressors, fields=fields, slope_ridge=c, posture_prior=prior,
-                                        context_radius="measured")
-            sub.fit(tr.q[~out], tr.ns[~out], tr.N[~out], centre=tr.centre[~out], radius=radius[~out])
-            pred = sub.predict(tr.q[out], centre=tr.centre[out], radius=radius[out])
+                                        context_radius=context)
+            sub.fit(tr.q[~out], tr.ns[~out], tr.N[~out], centre=tr.centre[~out], radius=tr.radius[~out])
+            assert len(sub.context_radii_) == (2 if sub.uses_latent_radii else 0)  # the radii are estimated
+            pred = sub.predict(tr.q[out], centre=tr.centre[out], radius=tr.radius[out])
             err += float(np.sum((np.einsum("kij,kj->ki", tr.N[out], pred) - tr.ns[out]) ** 2))
         assert got[c] == pytest.approx(err / float(np.sum(tr.ns**2)), rel=1e-6)
     chosen = pol.choose_slope_ridge(tr.q, tr.ns, tr.N, tr.groups, GRID, centre=tr.centre, radius=tr.radius,

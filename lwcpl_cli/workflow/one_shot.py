@@ -287,7 +287,11 @@ def _run(inputs: Sequence[Path], out: Path, stage: Path, opts: PipelineOptions, 
         res.reproductions = reproductions(cs, policy, robot, shown, opts.phi_b)
         res.figures["reproduction_radius_error"] = {n: r.radius_error for n, r in res.reproductions.items()}
         res.figures["reproduction_left_fields_s"] = {n: r.left_fields_s for n, r in res.reproductions.items()}
-        res.figures["reproduction_context_radius"] = {n: r.context_radius for n, r in res.reproductions.items()}
+        res.figures["reproduction_estimated_radius"] = {n: r.estimated_radius for n, r in res.reproductions.items()
+                                                        if r.estimated_radius is not None}
+        res.figures["reproduction_radius_error_estimated"] = {n: r.radius_error_estimated
+                                                              for n, r in res.reproductions.items()
+                                                              if r.radius_error_estimated is not None}
         write_report(stage, res, ds=ds, cs=cs, policy=policy, sims=sims, holdout=holdout)
 
     _step("report", hook, _report)

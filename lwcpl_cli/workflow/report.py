@@ -88,15 +88,15 @@ def _table(rows: list[list[str]], head: list[str]) -> str:
     return "\n".join(out)
 
 
-def _context_note(reps: dict[str, Any], policy: LocallyWeightedPolicy) -> str:
-    """What radius each reproduction was given, when the fit estimated the training circles' radii."""
-    if not len(getattr(policy, "context_radii_", ())):
+def _context_note(reps: dict[str, Any]) -> str:
+    """The training reproductions given the radius the fit estimated for their circles, when it did."""
+    est = {n: r for n, r in reps.items() if r.radius_error_estimated is not None}
+    if not est:
         return ""
-    given = ", ".join(f"{n} {100 * r.context_radius:.2f} cm" + ("" if r.held_out else f" (drawn {100 * r.circle_radius:.2f})")
-                      for n, r in reps.items())
-    return (" The radius each was given: " + given + ". A training demonstration is given the radius the fit "
-            "estimated for its circle (the one its demonstrator was asked for, `--context-radius latent`), the "
-            "held-out one its circle's, the only one its log holds.")
+    return (" Given instead the radius the fit estimated for its circle (`--context-radius latent`: an estimate of "
+            "the radius its demonstrator was asked for, fitted on its own samples, so a consistency check rather "
+            "than a test): " + ", ".join(f"{n} {100 * r.radius_error_estimated:+.0f} % ({100 * r.estimated_radius:.2f} "
+                                         f"cm for the drawn {100 * r.circle_radius:.2f})" for n, r in est.items()) + ".")
 
 
 def write_report(out: Path, res: PipelineResult, *, ds: Dataset, cs: ConstraintSet, policy: LocallyWeightedPolicy,
@@ -139,10 +139,10 @@ def write_report(out: Path, res: PipelineResult, *, ds: Dataset, cs: ConstraintS
     rows.append(["**all evaluated**", *(f"**{ev['pooled'][k]:.4g}**" for k in keys)])
     lines += [_table(rows, ["demo", *keys]), "", "## Demonstrated and reproduced tool paths", "",
               "Reproduced: u = Ã⁺b̃ + Ñπ̃ integrated from the demonstration's first state under its estimated constraint "
-              "(kinematics only, joint speeds clipped at 1.5 rad/s). Median radius error of the reproduced path "
-              "against the demonstrated circle: "
+              "(kinematics only, joint speeds clipped at 1.5 rad/s), π̃ given the demonstrated circle's radius. "
+              "Median radius error of the reproduced path against that circle: "
               + ", ".join(f"{n} {100 * e:+.0f} %" for n, e in radius_err.items()) + "." + _left_note(left)
-              + _context_note(res.reproductions, policy), "",
+              + _context_note(res.reproductions), "",
               f"![tool paths]({paths.name})", ""]
     for kind, r in sims.items():
         lines += [f"## Simulation: {kind} ({r.surface.describe().get('kind', kind)})", "",

@@ -668,8 +668,9 @@ class Reproduction:
     demonstrated: Array
     reproduced: Array
     circle_radius: float  # m
-    radius_error: float  # median over the last 3/4 of the path of r_reproduced / r_circle − 1
-    context_radius: float  # m: the radius π̃ was given (a training circle's estimated one, else the circle's)
+    radius_error: float  # median over the last 3/4 of the path of r_reproduced / r_circle − 1, given r_circle
+    estimated_radius: float | None  # m: a training circle's radius as the fit estimated it (None: not estimated)
+    radius_error_estimated: float | None  # the same error, π̃ given that radius instead
     left_fields_s: float | None  # when the path left the receptive fields (None: never)
     left_at: Array | None  # (2,) mm: where it did
 
@@ -678,9 +679,11 @@ def reproductions(
     cs: ConstraintSet, policy: LocallyWeightedPolicy, robot: Robot, names: Sequence[str], phi_b: str,
     steps: int = 600,
 ) -> dict[str, Reproduction]:
-    """The report's reproduced paths of demonstrations ``names`` (each needs a circle). A training
-    demonstration's path is reproduced with the context radius the fit estimated for its circle
-    (``context_radius="latent"``), which is the one it was learned with; a held-out one with its circle's."""
+    """The report's reproduced paths of demonstrations ``names`` (each needs a circle), π̃ given the
+    circle's radius (the drawn one, the only one a log holds); a training demonstration whose circle's
+    radius the fit estimated (``context_radius="latent"``) is also reproduced given that one, the radius
+    it was learned with. That estimate is fitted on the demonstration's own samples, so its error is a
+    consistency check, not a test."""
     out = {}
     same = carried(cs, robot)
     for name in names:
@@ -690,9 +693,17 @@ def reproductions(
             raise EstimationError(f"demo {name!r} has no fitted circle to reproduce its path in")
         dt = float(np.median(np.diff(d.t)))
         k = min(steps, d.q.shape[0])
-        context = policy.latent_radius(circle.centre, circle.radius)
-        rep, rep_p = _reproduce(robot, policy, d.estimate.W, d.q[0], centre=circle.centre, radius=context,
+        rep, rep_p = _reproduce(robot, policy, d.estimate.W, d.q[0], centre=circle.centre, radius=circle.radius,
                                 steps=k, dt=dt, phi_b=phi_b, max_speed=1.5)
+        estimated = None if name in policy.held_out_ else policy.latent_radius(circle.centre, circle.radius)
+        error_estimated = None
+        if estimated is not None and estimated != circle.radius:
+            p_est = _reproduce(robot, policy, d.estimate.W, d.q[0], centre=circle.centre, radius=estimated, steps=k,
+                               dt=dt, phi_b=phi_b, max_speed=1.5)[1] - circle.centre
+            r_est = np.linalg.norm(p_est - np.outer(p_est @ circle.normal, circle.normal), axis=1)
+            error_estimated = float(np.median(r_est[k // 4 :]) / circle.radius - 1.0)
+        else:
+            estimated = None
         demo_p = (d.states.position if d.states is not None and same else tool_states(robot, d.q[:k]).position)[:k]
         normal = np.asarray(circle.normal, float)
         e12 = np.stack(perpendicular_axes(normal / np.linalg.norm(normal)), axis=1)  # (3, 2)
@@ -701,7 +712,8 @@ def reproductions(
         far = np.flatnonzero(policy.fields_.support(rep) < FAR_WEIGHT)
         out[name] = Reproduction(
             demo=name, held_out=name in policy.held_out_, demonstrated=(demo_p - circle.centre) @ e12 * 1e3,
-            reproduced=rel @ e12 * 1e3, circle_radius=float(circle.radius), context_radius=context,
+            reproduced=rel @ e12 * 1e3, circle_radius=float(circle.radius), estimated_radius=estimated,
+            radius_error_estimated=error_estimated,
             radius_error=float(np.median(r_rep[k // 4 :]) / circle.radius - 1.0),
             left_fields_s=float(far[0] * dt) if far.size else None,
             left_at=rel[far[0]] @ e12 * 1e3 if far.size else None,

@@ -44,8 +44,8 @@ GAIN_COLUMN = 1
 #: circle per sample, say, the fixed effects would absorb the radial motion they are meant to measure
 MIN_CIRCLE_SAMPLES = 20
 #: an estimate more than this share off its drawn radius is not credible: the constraints' offsets are a few
-#: per cent (sample_logs: within ±9 %), and a weak circle gain k makes β/k blow up (k = 0.07: 5.5 → 8.5 cm); such
-#: a circle keeps its measured radius, with a warning
+#: per cent (sample_logs: within ±9 %), and a weak or misfitted circle gain k makes β/k blow up (k = 0.07:
+#: 5.5 → 8.5 cm); such a circle keeps its measured radius, and when most circles do, all do (with a warning)
 MAX_SHIFT = 0.25
 
 
@@ -116,14 +116,17 @@ def estimate(r: FactoredPsi, y: Array, gram: Array, rhs: Array, centre: Array, r
         return None
     latent = measured + inv * (target - cross @ theta) / gain
     wild = seen & (np.abs(latent - measured) > MAX_SHIFT * measured)
+    if 2 * wild.sum() > seen.sum():  # most of them: the global circle law does not explain these circles
+        warnings.warn(f"{int(wild.sum())} of {int(seen.sum())} circles' estimated radii are more than "
+                      f"{100 * MAX_SHIFT:.0f} % off their measured ones (circle gain {gain:.3g}): the circle law does "
+                      "not fit these data, so every circle keeps its measured radius", stacklevel=4)
+        return None
     if wild.any():
         warnings.warn(f"{int(wild.sum())} of {int(seen.sum())} circles' estimated radii are more than "
                       f"{100 * MAX_SHIFT:.0f} % off their measured ones (circle gain {gain:.3g}): those keep their "
                       "measured radius", stacklevel=4)
         seen = seen & ~wild
         latent = np.where(seen, latent, measured)
-        if not seen.any():
-            return None
     return LatentRadii(groups, centres, measured, latent, gain, products, seen)
 
 

@@ -181,16 +181,19 @@ def test_cli_rejects_an_unknown_context_radius_with_exit_2(tmp_path) -> None:
     assert not (tmp_path / "p.h5").exists() and not (tmp_path / "run").exists()
 
 
-def test_a_weak_circle_gain_keeps_the_measured_radii_it_would_throw_off(robot) -> None:
-    """k small: β/k blows up. Estimates more than MAX_SHIFT off the drawn radius are not taken (warned)."""
+@pytest.mark.parametrize(("gain", "kept"), [(0.5, 3), (0.05, 0), (0.005, 0)])
+def test_a_weak_circle_gain_keeps_the_measured_radii_it_would_throw_off(robot, gain: float, kept: int) -> None:
+    """k small: β/k blows up. Estimates more than MAX_SHIFT off the drawn radius are not taken, and when most
+    circles' are, none is (warned either way)."""
     from lwcpl_cli.context_radius import MAX_SHIFT
 
-    d = circles_data(robot, "wiping", 0.005)
+    d = circles_data(robot, "wiping", gain)
     d["y"] = d["y"] + np.random.default_rng(5).normal(0, 0.05, d["y"].shape)
-    with pytest.warns(UserWarning, match=r"circles' estimated radii are more than 25 % off their measured ones"):
+    tail = "those keep their measured radius" if kept else "every circle keeps its measured radius"
+    with pytest.warns(UserWarning, match=rf"circles' estimated radii are more than 25 % off their measured ones .*{tail}"):
         pol = fit(robot, d)
     table = pol.context_radii_
-    assert len(table) < 5 and (np.abs(table[:, 4] - table[:, 3]) <= MAX_SHIFT * table[:, 3]).all()
+    assert len(table) == kept and (np.abs(table[:, 4] - table[:, 3]) <= MAX_SHIFT * table[:, 3]).all()
     dropped = {round(r, 12) for r in d["measured"]} - {round(r, 12) for r in table[:, 3]}
     assert dropped and all(pol.latent_radius(d["centre"][i], d["measured"][i]) == d["measured"][i]
                            for i in range(len(d["q"])) if round(d["measured"][i], 12) in dropped)

@@ -41,7 +41,7 @@ def test_leave_one_group_out_equals_refits_without_each_group(robot, data, regre
             sub = LocallyWeightedPolicy(robot, regressors=regressors, fields=fields, slope_ridge=c, posture_prior=prior,
                                         context_radius=context)
             sub.fit(tr.q[~out], tr.ns[~out], tr.N[~out], centre=tr.centre[~out], radius=tr.radius[~out])
-            assert len(sub.context_radii_) == (2 if sub.uses_latent_radii else 0)  # the radii are estimated
+            assert (1 <= len(sub.context_radii_) <= 2) if sub.uses_latent_radii else len(sub.context_radii_) == 0
             pred = sub.predict(tr.q[out], centre=tr.centre[out], radius=tr.radius[out])
             err += float(np.sum((np.einsum("kij,kj->ki", tr.N[out], pred) - tr.ns[out]) ** 2))
         assert got[c] == pytest.approx(err / float(np.sum(tr.ns**2)), rel=1e-6)

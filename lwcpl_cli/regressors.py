@@ -176,7 +176,6 @@ class FactoredPsi:
             v += np.einsum("kih,kh->ki", self.head, b[:, :h])
         return cast(Array, v)
 
-
     def transpose_apply(self, y: Array) -> Array:
         """Ψ_kᵀ y_k for one vector per sample ``y`` (K, n), shape (K, P): [Hᵀy, φ ⊗ Bᵀy] in Ψ's column order."""
         k, n, h = self.head.shape

@@ -40,7 +40,14 @@ def circles_data(robot, family: str, gain: float, *, seed: int = 3, circles: int
     proj = random_projectors(rng, q.shape[0], 4)
     y = np.einsum("kip,p->ki", psi.project(proj).dense(), b)
     measured = (true * (1 + np.asarray(offsets[:circles])))[groups]
-    return {"q": q, "states": st, "centre": centre, "true": true, "measured": measured, "y": y, "proj": proj, "b": b}
+    return {"q": q, "states": st, "centre": centre, "true": true, "measured": measured, "y": y, "proj": proj, "b": b,
+            "true_k": radius}
+
+
+def true_of(d, table: np.ndarray) -> np.ndarray:
+    """The true radius of each row of a policy's context_radii_ (matched by its measured radius)."""
+    by_measured = {round(m, 12): t for m, t in zip(d["measured"], d["true_k"], strict=True)}
+    return np.array([by_measured[round(m, 12)] for m in table[:, 3]])
 
 
 def one_field(q: np.ndarray) -> ReceptiveFields:
@@ -64,19 +71,18 @@ def test_the_true_radii_of_data_from_the_family_come_back(robot, family: str, pr
     order = np.argsort(table[:, 3])  # rows come sorted by circle; match them to the data's by measured radius
     want = np.sort(d["measured"][np.unique(d["measured"], return_index=True)[1]])
     assert np.allclose(table[order, 3], want, rtol=0, atol=1e-15)
-    true_by_measured = {round(m, 12): t for m, t in zip(d["measured"], d["true"][np.repeat(np.arange(5), 120)], strict=True)}
-    expect = np.array([true_by_measured[round(m, 12)] for m in table[:, 3]])
+    expect = true_of(d, table)
     assert np.abs(table[:, 4] - expect).max() < 1e-6 * expect.max()
     # and the policy is the truth's: its prediction at the true radii is the data's π
     truth = psi_factors(family)(PolicyFeatures(q=d["q"], states=d["states"], centre=d["centre"],
-                                               radius=d["true"][np.repeat(np.arange(5), 120)]))
-    pred = pol.predict(d["q"], centre=d["centre"], radius=d["true"][np.repeat(np.arange(5), 120)], states=d["states"])
+                                               radius=d["true_k"]))
+    pred = pol.predict(d["q"], centre=d["centre"], radius=d["true_k"], states=d["states"])
     pi = np.einsum("kip,p->ki", truth.dense(), d["b"])
     assert np.abs(pred - pi).max() < 1e-5 * np.abs(pi).max()
     # measured radii taken as they are miss it
     meas = fit(robot, d, regressors=family, context_radius="measured", **prior)
     assert len(meas.context_radii_) == 0
-    off = meas.predict(d["q"], centre=d["centre"], radius=d["true"][np.repeat(np.arange(5), 120)], states=d["states"])
+    off = meas.predict(d["q"], centre=d["centre"], radius=d["true_k"], states=d["states"])
     assert np.abs(off - pi).max() > 1e-3 * np.abs(pi).max()
 
 
@@ -219,10 +225,9 @@ def test_the_baselines_recover_the_radii_too(robot, method: str) -> None:
     d = circles_data(robot, "wiping", 8.0)
     if method == "dpl":
         psi = psi_factors("wiping")(PolicyFeatures(q=d["q"], states=d["states"], centre=d["centre"],
-                                                   radius=d["true"][np.repeat(np.arange(5), 120)]))
+                                                   radius=d["true_k"]))
         d["y"] = np.einsum("kip,p->ki", psi.dense(), d["b"])
     pol = fit(robot, d, method=method)
     table = pol.context_radii_
-    truth = {round(m, 12): t for m, t in zip(d["measured"], d["true"][np.repeat(np.arange(5), 120)], strict=True)}
-    expect = np.array([truth[round(m, 12)] for m in table[:, 3]])
+    expect = true_of(d, table)
     assert len(table) == 5 and np.abs(table[:, 4] - expect).max() < 1e-5 * expect.max()

@@ -3,6 +3,7 @@
     python benchmarks/prototypes/latent_radius.py human [--work runs/bench_radii]   # rule parts 1, 2
     python benchmarks/prototypes/latent_radius.py SEED                              # rule part 3 (1, 2, 3)
     python benchmarks/prototypes/latent_radius.py human|SEED --library              # the same with the library's
+    python benchmarks/prototypes/latent_radius.py estimates=SEED                    # the library's estimates, protocol
 
 **Why.** The wiping regressors take the circle's radius r as an input, Ψ_κ = [c⊥, c(1 − r/‖c‖)] (eq. 36), and
 the logs hold only the radius each demonstrator drew (the ingest circle's). Under its constraint the law runs
@@ -153,14 +154,31 @@ def protocol(seed: int) -> None:
               f"median {np.median(res):.2f}  cpu {time.process_time() - t0:.1f}s", flush=True)
 
 
+def protocol_estimates(seed: int) -> None:
+    """How far the library's estimates land from the protocol's exact contexts (LWCPL, wiping, Nc = 8, 30 trials)."""
+    robot = load_robot("iiwa")
+    G.TRIAL_SEED[0] = seed
+    rel: list[float] = []
+    for t in range(30):
+        d = G.protocol_trial(robot, t)
+        tr = d["train"]
+        pol = G._policy(robot, "lwcpl", "wiping", {}, G._fields({}, tr.q, d["seed"]), d["seed"], tr, d["states"])
+        rel += list(np.abs(pol.context_radii_[:, 4] / pol.context_radii_[:, 3] - 1))
+    r = 100 * np.array(rel)
+    print(f"seed {seed}: {r.size} circles estimated; |r̂/r − 1| median {np.median(r):.1f} %, 90th percentile "
+          f"{np.percentile(r, 90):.1f} %, max {r.max():.1f} %")
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", help="human, or a validation seed")
+    ap.add_argument("what", help="human, a validation seed, or estimates=SEED")
     ap.add_argument("--library", action="store_true", help="the library's context_radius, not this prototype's")
     ap.add_argument("--work", default=str(Path(__file__).resolve().parents[2] / "runs" / "bench_radii"))
     args = ap.parse_args()
     LIBRARY[0] = args.library
     if args.what == "human":
         human(Path(args.work))
+    elif args.what.startswith("estimates="):
+        protocol_estimates(int(args.what.split("=")[1]))
     else:
         protocol(int(args.what))

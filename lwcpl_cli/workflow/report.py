@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from lwcpl_cli.locally_weighted import LocallyWeightedPolicy
     from lwcpl_cli.sim.run import SimulationResult
     from lwcpl_cli.workflow.one_shot import PipelineResult
+    from lwcpl_cli.workflow.steps import Reproduction
 
 
 def _pyplot() -> Any:
@@ -88,15 +89,16 @@ def _table(rows: list[list[str]], head: list[str]) -> str:
     return "\n".join(out)
 
 
-def _context_note(reps: dict[str, Any]) -> str:
+def _context_note(reps: dict[str, Reproduction]) -> str:
     """The training reproductions given the radius the fit estimated for their circles, when it did."""
-    est = {n: r for n, r in reps.items() if r.radius_error_estimated is not None}
+    est = [(n, r.radius_error_estimated, r.estimated_radius, r.circle_radius) for n, r in reps.items()
+           if r.radius_error_estimated is not None and r.estimated_radius is not None]
     if not est:
         return ""
     return (" Given instead the radius the fit estimated for its circle (`--context-radius latent`: an estimate of "
             "the radius its demonstrator was asked for, fitted on its own samples, so a consistency check rather "
-            "than a test): " + ", ".join(f"{n} {100 * r.radius_error_estimated:+.0f} % ({100 * r.estimated_radius:.2f} "
-                                         f"cm for the drawn {100 * r.circle_radius:.2f})" for n, r in est.items()) + ".")
+            "than a test): " + ", ".join(f"{n} {100 * e:+.0f} % ({100 * r:.2f} cm for the drawn {100 * drawn:.2f})"
+                                         for n, e, r, drawn in est) + ".")
 
 
 def write_report(out: Path, res: PipelineResult, *, ds: Dataset, cs: ConstraintSet, policy: LocallyWeightedPolicy,

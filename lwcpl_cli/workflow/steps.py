@@ -23,7 +23,7 @@ from lwcpl_cli import findings as fd
 from lwcpl_cli.consistency import CHECK_SETTINGS, FACTOR, FLOOR, Consensus, choose, demonstration_alternatives, projected_residual
 from lwcpl_cli.constraint_models import check_model, estimate
 from lwcpl_cli.constraints import null_space_projectors, task_matrix, task_vector
-from lwcpl_cli.demos import Dataset, Demo, describe_loss
+from lwcpl_cli.demos import Circle, Dataset, Demo, describe_loss
 from lwcpl_cli.distributed import Runner, TaskError, outcome, run_tasks
 from lwcpl_cli.errors import ArtifactError, EstimationError, LwcplError, UsageError
 from lwcpl_cli.findings import Finding
@@ -675,6 +675,17 @@ class Reproduction:
     left_at: Array | None  # (2,) mm: where it did
 
 
+def _replay_circle(robot: Robot, policy: LocallyWeightedPolicy, d: DemoConstraint, circle: Circle, radius: float,
+                   k: int, dt: float, phi_b: str) -> tuple[Array, Array, float]:
+    """(joint path, tool path − circle centre, median radius error over its last 3/4) of ``k`` steps of π̃
+    given the context ``radius``, from the demonstration's first state under its estimated constraint."""
+    q_path, p_path = _reproduce(robot, policy, d.estimate.W, d.q[0], centre=circle.centre, radius=radius, steps=k,
+                                dt=dt, phi_b=phi_b, max_speed=1.5)
+    rel = p_path - circle.centre
+    r = np.linalg.norm(rel - np.outer(rel @ circle.normal, circle.normal), axis=1)
+    return q_path, rel, float(np.median(r[k // 4 :]) / circle.radius - 1.0)
+
+
 def reproductions(
     cs: ConstraintSet, policy: LocallyWeightedPolicy, robot: Robot, names: Sequence[str], phi_b: str,
     steps: int = 600,
@@ -693,28 +704,19 @@ def reproductions(
             raise EstimationError(f"demo {name!r} has no fitted circle to reproduce its path in")
         dt = float(np.median(np.diff(d.t)))
         k = min(steps, d.q.shape[0])
-        rep, rep_p = _reproduce(robot, policy, d.estimate.W, d.q[0], centre=circle.centre, radius=circle.radius,
-                                steps=k, dt=dt, phi_b=phi_b, max_speed=1.5)
-        estimated = None if name in policy.held_out_ else policy.latent_radius(circle.centre, circle.radius)
-        error_estimated = None
-        if estimated is not None and estimated != circle.radius:
-            p_est = _reproduce(robot, policy, d.estimate.W, d.q[0], centre=circle.centre, radius=estimated, steps=k,
-                               dt=dt, phi_b=phi_b, max_speed=1.5)[1] - circle.centre
-            r_est = np.linalg.norm(p_est - np.outer(p_est @ circle.normal, circle.normal), axis=1)
-            error_estimated = float(np.median(r_est[k // 4 :]) / circle.radius - 1.0)
-        else:
+        rep, rel, error = _replay_circle(robot, policy, d, circle, circle.radius, k, dt, phi_b)
+        estimated: float | None = None if name in policy.held_out_ else policy.latent_radius(circle.centre, circle.radius)
+        if estimated == circle.radius:  # a circle the fit did not estimate
             estimated = None
+        error_estimated = None if estimated is None else _replay_circle(robot, policy, d, circle, estimated, k, dt, phi_b)[2]
         demo_p = (d.states.position if d.states is not None and same else tool_states(robot, d.q[:k]).position)[:k]
         normal = np.asarray(circle.normal, float)
         e12 = np.stack(perpendicular_axes(normal / np.linalg.norm(normal)), axis=1)  # (3, 2)
-        rel = rep_p - circle.centre
-        r_rep = np.linalg.norm(rel - np.outer(rel @ circle.normal, circle.normal), axis=1)
         far = np.flatnonzero(policy.fields_.support(rep) < FAR_WEIGHT)
         out[name] = Reproduction(
             demo=name, held_out=name in policy.held_out_, demonstrated=(demo_p - circle.centre) @ e12 * 1e3,
             reproduced=rel @ e12 * 1e3, circle_radius=float(circle.radius), estimated_radius=estimated,
-            radius_error_estimated=error_estimated,
-            radius_error=float(np.median(r_rep[k // 4 :]) / circle.radius - 1.0),
+            radius_error=error, radius_error_estimated=error_estimated,
             left_fields_s=float(far[0] * dt) if far.size else None,
             left_at=rel[far[0]] @ e12 * 1e3 if far.size else None,
         )
